@@ -1,0 +1,244 @@
+"""Metrics: per-step elbow and wrist errors, their aggregates, and the cost of an estimate.
+
+A metric is a small object with a name, a unit, a direction (``higher_is_better``) and
+``compute(run) -> float`` on one :class:`TraceRun` (one estimator on one trace). Errors are in cm,
+against ground truth linearly interpolated at the estimator's output times (truth is usually
+sampled much faster than an estimator emits, so linear interpolation adds far less than a
+millimetre). Plots and tables live in reporting, not here.
+
+Peak memory is measured with :mod:`tracemalloc` (the peak of Python-heap allocations during the
+call, numpy arrays included, since numpy reports its buffers to tracemalloc). It is chosen over an
+RSS delta because it is deterministic and per call: RSS is shared by everything in the process,
+is not given back to the OS after a free, and so says more about earlier cells than this one.
+What tracemalloc misses (memory allocated inside numba-compiled code, or by C libraries that
+bypass Python's allocator) is recorded separately as ``rss_delta_mb``: the rise of the process's
+maximum resident set size during the call (0 when an earlier call already reached higher).
+"""
+
+from __future__ import annotations
+
+import resource
+import sys
+import time
+import tracemalloc
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import DataError
+from .types import Estimates, GroundTruth, Trace
+
+CM_PER_M = 100.0
+
+
+@dataclass(frozen=True)
+class StepErrors:
+    """Per-step Euclidean errors of one estimate, cm, at the estimator's output times."""
+
+    t: np.ndarray
+    elbow_cm: np.ndarray
+    wrist_cm: np.ndarray
+
+
+def truth_at(truth: GroundTruth, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Elbow and wrist truth (K, 3), m, linearly interpolated at times t (K,).
+
+    Times outside the truth's span are refused rather than clamped: an estimate of a moment
+    that has no truth cannot be scored honestly.
+    """
+    t = np.asarray(t, dtype=float)
+    # Half a truth sample of slack, for estimators that round their step times.
+    slack = 0.5 * float(np.median(np.diff(truth.t))) if len(truth.t) > 1 else 0.0
+    if t.size and (t.min() < truth.t[0] - slack or t.max() > truth.t[-1] + slack):
+        raise DataError("estimates", "t",
+                        f"spans [{t.min():.3f}, {t.max():.3f}] s, outside the ground truth's "
+                        f"[{truth.t[0]:.3f}, {truth.t[-1]:.3f}] s",
+                        "emit estimates only for times inside the trace")
+    elbow = np.column_stack([np.interp(t, truth.t, truth.elbow[:, i]) for i in range(3)])
+    wrist = np.column_stack([np.interp(t, truth.t, truth.wrist[:, i]) for i in range(3)])
+    return elbow, wrist
+
+
+def step_errors(estimates: Estimates, truth: GroundTruth) -> StepErrors:
+    """Elbow and wrist error per output step, cm."""
+    elbow, wrist = truth_at(truth, estimates.t)
+    return StepErrors(
+        t=np.asarray(estimates.t, dtype=float),
+        elbow_cm=CM_PER_M * np.linalg.norm(estimates.elbow - elbow, axis=1),
+        wrist_cm=CM_PER_M * np.linalg.norm(estimates.wrist - wrist, axis=1),
+    )
+
+
+def slope_per_minute(t_s: np.ndarray, values: np.ndarray) -> float:
+    """Least-squares slope of values against time, in value units per minute (NaN if < 2 steps)."""
+    t_min = np.asarray(t_s, dtype=float) / 60.0
+    values = np.asarray(values, dtype=float)
+    if t_min.size < 2 or np.ptp(t_min) == 0:
+        return float("nan")
+    tc = t_min - t_min.mean()
+    return float(np.dot(tc, values - values.mean()) / np.dot(tc, tc))
+
+
+@dataclass(frozen=True)
+class TraceRun:
+    """Everything a metric may look at: one estimator's output on one trace, and its cost."""
+
+    trace: Trace
+    """The trace WITH ground truth (metrics run after the estimator, never inside it)."""
+    estimates: Estimates
+    runtime_s: float
+    """Wall-clock seconds of the estimate() call."""
+    peak_mem_mb: float = float("nan")
+    """Peak traced allocation during the call, MB (see the module docstring)."""
+    rss_delta_mb: float = float("nan")
+    """Rise of the process's max RSS during the call, MB."""
+    _errors: list = field(default_factory=list, repr=False, compare=False)
+
+    @property
+    def errors(self) -> StepErrors:
+        """Per-step errors, computed once."""
+        if not self._errors:
+            if self.trace.truth is None:
+                raise DataError(f"trace '{self.trace.trace_id}'", "truth", "is missing",
+                                "score only traces with ground truth")
+            self._errors.append(step_errors(self.estimates, self.trace.truth))
+        return self._errors[0]
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One number per trace run."""
+
+    name: str
+    unit: str
+    higher_is_better: bool
+    compute: Callable[[TraceRun], float]
+    doc: str = ""
+
+
+def _quantile(joint: str, q: float) -> Callable[[TraceRun], float]:
+    return lambda run: float(np.quantile(getattr(run.errors, f"{joint}_cm"), q))
+
+
+def _mean(joint: str) -> Callable[[TraceRun], float]:
+    return lambda run: float(np.mean(getattr(run.errors, f"{joint}_cm")))
+
+
+def _slope(joint: str) -> Callable[[TraceRun], float]:
+    return lambda run: slope_per_minute(run.errors.t, getattr(run.errors, f"{joint}_cm"))
+
+
+def latency_s(estimates: Estimates) -> float:
+    """Algorithmic latency: median of emitted_at - t, seconds (trace time, not wall time)."""
+    return float(np.median(estimates.emitted_at - estimates.t)) if len(estimates.t) else float("nan")
+
+
+def _rtf(run: TraceRun) -> float:
+    return run.runtime_s / run.trace.duration if run.trace.duration > 0 else float("nan")
+
+
+METRICS: tuple[Metric, ...] = tuple(
+    [Metric(f"{j}_{stat}_cm", "cm", False, fn(j), f"{stat} of the per-step {j} error")
+     for j in ("elbow", "wrist")
+     for stat, fn in (("median", lambda j: _quantile(j, 0.5)), ("mean", _mean),
+                      ("p90", lambda j: _quantile(j, 0.9)))]
+    + [Metric(f"{j}_slope_cm_per_min", "cm/min", False, _slope(j),
+              f"least-squares slope of the {j} error over time") for j in ("elbow", "wrist")]
+    + [
+        Metric("runtime_s", "s", False, lambda run: float(run.runtime_s), "wall-clock time of estimate()"),
+        Metric("rtf", "1", False, _rtf, "real-time factor: runtime / trace duration"),
+        Metric("latency_s", "s", False, lambda run: latency_s(run.estimates),
+               "median of emitted_at - t"),
+        Metric("peak_mem_mb", "MB", False, lambda run: float(run.peak_mem_mb),
+               "tracemalloc peak during estimate()"),
+        Metric("rss_delta_mb", "MB", False, lambda run: float(run.rss_delta_mb),
+               "rise of the process max RSS during estimate()"),
+    ]
+)
+"""The default metric set, in table order."""
+
+METRIC_BY_NAME = {m.name: m for m in METRICS}
+
+
+def compute_metrics(run: TraceRun, metrics: tuple[Metric, ...] = METRICS) -> dict[str, float]:
+    return {m.name: m.compute(run) for m in metrics}
+
+
+def _max_rss_mb() -> float:
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0  # bytes vs KiB
+
+
+def measure(fn: Callable[[], Estimates], trace_memory: bool = True) -> tuple[Estimates, float, float, float]:
+    """Call fn once; return (its result, wall seconds, tracemalloc peak MB, max-RSS rise MB).
+
+    tracemalloc slows allocation-heavy Python code, so the runtime includes its overhead;
+    ``trace_memory=False`` switches it off (peak memory is then NaN).
+    """
+    rss0 = _max_rss_mb()
+    started_here = False
+    if trace_memory:
+        if not tracemalloc.is_tracing():
+            tracemalloc.start()
+            started_here = True
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+    t0 = time.perf_counter()
+    try:
+        out = fn()
+        elapsed = time.perf_counter() - t0
+        peak = (tracemalloc.get_traced_memory()[1] - base) / 1e6 if trace_memory else float("nan")
+    finally:
+        if started_here:
+            tracemalloc.stop()
+    return out, elapsed, peak, max(0.0, _max_rss_mb() - rss0)
+
+
+def pooled_aggregates(runs: list[TraceRun]) -> dict[str, float]:
+    """Aggregates over a group of traces (one session of one cell).
+
+    Errors are pooled over every step of every trace, as the paper reports them; runtime is the
+    total, rtf the total runtime over the total duration, latency the median over traces, memory
+    the maximum.
+    """
+    if not runs:
+        return {}
+    out: dict[str, float] = {}
+    t_all = []
+    for joint in ("elbow", "wrist"):
+        err = np.concatenate([getattr(r.errors, f"{joint}_cm") for r in runs])
+        out[f"{joint}_median_cm"] = float(np.median(err))
+        out[f"{joint}_mean_cm"] = float(np.mean(err))
+        out[f"{joint}_p90_cm"] = float(np.quantile(err, 0.9))
+        # Slope of the pooled errors against time since each trace's start.
+        t_all = np.concatenate([r.errors.t - r.trace.t0 for r in runs])
+        out[f"{joint}_slope_cm_per_min"] = slope_per_minute(t_all, err)
+    runtime = float(sum(r.runtime_s for r in runs))
+    duration = float(sum(r.trace.duration for r in runs))
+    out["runtime_s"] = runtime
+    out["rtf"] = runtime / duration if duration > 0 else float("nan")
+    out["latency_s"] = float(np.median([latency_s(r.estimates) for r in runs]))
+    out["peak_mem_mb"] = float(np.max([r.peak_mem_mb for r in runs]))
+    out["rss_delta_mb"] = float(np.max([r.rss_delta_mb for r in runs]))
+    out["duration_s"] = duration
+    out["n_steps"] = float(len(t_all))
+    return out
+
+
+def error_quantiles(errors_cm: np.ndarray, n: int = 21) -> list[float]:
+    """The error at n evenly spaced quantiles 0..1: a compact CDF for reports."""
+    return [float(v) for v in np.quantile(errors_cm, np.linspace(0.0, 1.0, n))]
+
+
+def error_over_time(run: TraceRun, bin_s: float = 5.0) -> dict[str, list[float]]:
+    """Mean elbow and wrist error per time bin since the trace start (empty bins are dropped)."""
+    e = run.errors
+    rel = e.t - run.trace.t0
+    idx = np.floor(rel / bin_s).astype(int)
+    keep = np.unique(idx)
+    return {
+        "t_s": [float((k + 0.5) * bin_s) for k in keep],
+        "elbow_cm": [float(e.elbow_cm[idx == k].mean()) for k in keep],
+        "wrist_cm": [float(e.wrist_cm[idx == k].mean()) for k in keep],
+    }
