@@ -1,0 +1,236 @@
+"""Run benchmark cells: (estimator, dataset, orientation source, seed) -> one result document.
+
+For each trace of the dataset the runner
+
+1. derives two generators from (seed, a stable hash of the trace id): one for the orientation
+   source, one for the estimator, so that results do not depend on trace order and changing the
+   orientation noise does not change the estimator's random stream;
+2. builds the TorsoView with the orientation source (on the trace WITH truth: only the oracle
+   source may read it);
+3. calls ``estimator.estimate(trace.without_truth().with_torso(view), rng)``: ground truth never
+   reaches an estimator;
+4. scores the estimates against the truth (metrics.py), timing the call and its peak memory.
+
+Aggregates are pooled per session (and over all traces as session 'all'). With a results store
+(``store_dir``) a finished cell is loaded instead of recomputed.
+
+Priors (issue 4): with ``prior='leave_one_user_out'`` the estimator of each user's traces gets
+``dataclasses.replace(estimator, prior=armtrak_bench.priors.fit_prior(other_users_traces))``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from .datasets.base import Dataset
+from .errors import ConfigError, DataError
+from .estimator import Estimator
+from .metrics import (METRICS, TraceRun, compute_metrics, error_over_time, error_quantiles, measure,
+                      pooled_aggregates)
+from .orientation import OrientationSource
+from .results import (CellKey, clean_stale_temp_files, find_finished, make_document, result_path,
+                      stable_hash, to_jsonable, write_json_atomic)
+from .types import Estimates, Trace
+
+log = logging.getLogger(__name__)
+
+PRIOR_MODES = ("none", "leave_one_user_out")
+
+
+def trace_hash(trace_id: str) -> int:
+    """A 64-bit integer from the trace id, the same on every machine and Python run."""
+    return int.from_bytes(hashlib.sha256(trace_id.encode("utf-8")).digest()[:8], "little")
+
+
+def trace_rngs(seed: int, trace_id: str) -> tuple[np.random.Generator, np.random.Generator]:
+    """(estimator rng, orientation rng) of one trace: default_rng([seed, h]) and ([seed, h, 1])."""
+    h = trace_hash(trace_id)
+    return np.random.default_rng([seed, h]), np.random.default_rng([seed, h, 1])
+
+
+def knob_hash(estimator: Estimator) -> str:
+    """Hash of the class, its optional code ``version`` and its knobs (the prior excluded: the
+    prior is derived from the data and recorded by the cell's prior mode)."""
+    knobs = {k: v for k, v in estimator.knobs().items() if k != "prior"}
+    cls = type(estimator)
+    return stable_hash({"class": f"{cls.__module__}.{cls.__qualname__}",
+                        "version": getattr(cls, "version", None), "knobs": knobs})
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work and of storage."""
+
+    estimator_name: str
+    """Registered name (conf/estimator/NAME.yaml), used in tables and file names."""
+    estimator: Estimator
+    dataset_name: str
+    """Config name of the dataset (e.g. sim_quick)."""
+    dataset: Dataset
+    orientation: OrientationSource
+    seed: int = 0
+    prior: str = "none"
+    """'none' or 'leave_one_user_out'."""
+    config: Mapping[str, Any] = field(default_factory=dict)
+    """The resolved config that produced this cell (recorded in the result)."""
+
+    def __post_init__(self):
+        if self.prior not in PRIOR_MODES:
+            raise ConfigError("runner", "prior", f"{self.prior!r} is not a prior mode",
+                              f"set prior to one of {', '.join(PRIOR_MODES)}")
+        if self.prior != "none" and "prior" not in {f.name for f in dataclasses.fields(self.estimator)}:
+            raise ConfigError(f"estimator '{self.estimator_name}'", "prior",
+                              f"prior={self.prior} was asked for, but this estimator has no 'prior' knob",
+                              "set prior=none, or choose an estimator that takes a posture prior")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ConfigError("runner", "seed", f"{self.seed!r} is not an integer >= 0",
+                              "set seed to a non-negative integer")
+
+    @property
+    def orientation_name(self) -> str:
+        return getattr(self.orientation, "name", type(self.orientation).__name__)
+
+    def key(self) -> CellKey:
+        return CellKey(
+            estimator=self.estimator_name, knob_hash=knob_hash(self.estimator),
+            dataset=self.dataset_name, dataset_version=str(self.dataset.version),
+            orientation=self.orientation_name,
+            orientation_hash=stable_hash(to_jsonable(self.orientation)),
+            seed=int(self.seed), prior=self.prior,
+        )
+
+
+def _user(trace: Trace) -> Any:
+    if "user" not in trace.meta:
+        raise DataError(f"trace '{trace.trace_id}'", "meta.user", "is missing",
+                        "leave-one-user-out priors need the user of every trace")
+    return trace.meta["user"]
+
+
+class _PriorCache:
+    """Fits one prior per held-out user, on the other users' traces, once per cell."""
+
+    def __init__(self, traces: list[Trace]):
+        self.traces = traces
+        self.by_user: dict[Any, Any] = {}
+
+    def for_user(self, user) -> Any:
+        if user not in self.by_user:
+            try:
+                from .priors import fit_prior
+            except ImportError as exc:
+                raise ConfigError("runner", "prior", f"armtrak_bench.priors is not available ({exc})",
+                                  "set prior=none until the posture priors are installed") from None
+            train = [t for t in self.traces if _user(t) != user]
+            if not train:
+                raise DataError("dataset", "meta.user", "has a single user, so leave-one-user-out "
+                                "has no training traces", "use a dataset with at least two users")
+            self.by_user[user] = fit_prior(train)
+        return self.by_user[user]
+
+
+def run_trace(cell: Cell, estimator: Estimator, trace: Trace, trace_memory: bool = True) -> tuple[dict, TraceRun]:
+    """One trace of a cell: its record for the result document and its TraceRun."""
+    rng, orient_rng = trace_rngs(int(cell.seed), trace.trace_id)
+    log.debug("trace %s: estimator rng default_rng([%d, %d]), orientation rng default_rng([%d, %d, 1])",
+              trace.trace_id, cell.seed, trace_hash(trace.trace_id), cell.seed, trace_hash(trace.trace_id))
+    view = cell.orientation.torso_view(trace, orient_rng)
+    blind = trace.without_truth().with_torso(view)
+    estimates, runtime, peak, rss = measure(lambda: estimator.estimate(blind, rng), trace_memory)
+    if not isinstance(estimates, Estimates):
+        raise DataError(f"estimator '{cell.estimator_name}'", "estimate",
+                        f"returned {type(estimates).__name__}, not Estimates",
+                        "return armtrak_bench.types.Estimates from estimate()")
+    run = TraceRun(trace=trace, estimates=estimates, runtime_s=runtime, peak_mem_mb=peak,
+                   rss_delta_mb=rss)
+    meta = dict(trace.meta)
+    record = {
+        "trace_id": trace.trace_id,
+        "user": meta.get("user"),
+        "session": meta.get("session"),
+        "gesture": meta.get("gesture"),
+        "repetition": meta.get("repetition"),
+        "duration_s": trace.duration,
+        "n_steps": int(len(estimates.t)),
+        "rng_seed": [int(cell.seed), trace_hash(trace.trace_id)],
+        "metrics": compute_metrics(run, METRICS),
+        "error_quantiles": {"q": [i / 20 for i in range(21)],
+                            "elbow_cm": error_quantiles(run.errors.elbow_cm),
+                            "wrist_cm": error_quantiles(run.errors.wrist_cm)},
+        "error_over_time": error_over_time(run),
+        "info": to_jsonable(dict(estimates.info)),
+    }
+    return record, run
+
+
+def compute_cell(cell: Cell, progress: bool = True, trace_memory: bool = True) -> dict:
+    """Run every trace of a cell and return its result document (not stored)."""
+    from tqdm import tqdm
+
+    ids = cell.dataset.trace_ids()
+    if not ids:
+        raise DataError(f"dataset '{cell.dataset_name}'", "trace_ids", "is empty",
+                        "check the dataset's configuration")
+    priors = None
+    if cell.prior == "leave_one_user_out":
+        all_traces = [cell.dataset.load(i) for i in ids]  # the prior needs the other users' traces
+        priors = _PriorCache(all_traces)
+        source: Iterable[Trace] = all_traces
+    else:
+        source = (cell.dataset.load(i) for i in ids)
+    records, runs_by_session = [], defaultdict(list)
+    bar = tqdm(source, total=len(ids), desc=f"{cell.estimator_name} | {cell.dataset_name} | seed {cell.seed}",
+               unit="trace", file=sys.stderr, disable=not progress, leave=False)
+    for trace in bar:
+        if trace.truth is None:
+            raise DataError(f"trace '{trace.trace_id}'", "truth", "is missing, so it cannot be scored",
+                            "benchmark only datasets with ground truth")
+        est = cell.estimator
+        if priors is not None:
+            est = dataclasses.replace(est, prior=priors.for_user(_user(trace)))
+        record, run = run_trace(cell, est, trace, trace_memory)
+        records.append(record)
+        runs_by_session[str(trace.meta.get("session", "unknown"))].append(run)
+    bar.close()
+    aggregates = [{"session": s, "n_traces": len(r), "metrics": pooled_aggregates(r)}
+                  for s, r in sorted(runs_by_session.items())]
+    every = [r for rs in runs_by_session.values() for r in rs]
+    aggregates.append({"session": "all", "n_traces": len(every), "metrics": pooled_aggregates(every)})
+    return make_document(cell.key(), cell.config, records, aggregates)
+
+
+def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, progress: bool = True,
+             trace_memory: bool = True) -> tuple[dict, bool]:
+    """The result document of a cell and whether it was computed now (False: loaded from store)."""
+    key = cell.key()
+    if store_dir is not None:
+        clean_stale_temp_files(store_dir)
+        if not rerun:
+            found = find_finished(store_dir, key)
+            if found is not None:
+                log.info("cell %s already finished: %s", key.cell_id, result_path(store_dir, key).name)
+                return found, False
+    doc = compute_cell(cell, progress=progress, trace_memory=trace_memory)
+    if store_dir is not None:
+        write_json_atomic(result_path(store_dir, key), doc)
+    return doc, True
+
+
+def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = False,
+              progress: bool = True, trace_memory: bool = True) -> list[tuple[dict, bool]]:
+    """Run (or load) each cell in order; each is stored as soon as it finishes."""
+    keys = [c.key().cell_id for c in cells]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise ConfigError("suite", "estimators", f"lists the same cell twice (cell {dup})",
+                          "remove the duplicate estimator from the suite")
+    return [run_cell(c, store_dir, rerun, progress, trace_memory) for c in cells]

@@ -1,0 +1,137 @@
+"""The runner: truth never reaches an estimator, per-trace seeding, store skipping, priors."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from armtrak_bench.arm_model import ArmLengths, forward_kinematics
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.runner import Cell, compute_cell, run_cell, run_cells, trace_hash, trace_rngs
+
+from runner_fakes import CopyingOracle as OracleOrientation
+from runner_fakes import FakeDataset, Jittery, ShoulderDown, Spy, WithPrior
+
+
+def _cell(est, seed=0, prior="none", dataset=None, orientation=None, name=None):
+    return Cell(estimator_name=name or est.name, estimator=est, dataset_name="fake",
+                dataset=dataset or FakeDataset(), orientation=orientation or OracleOrientation(),
+                seed=seed, prior=prior)
+
+
+def _per_trace(doc, metric):
+    return {tr["trace_id"]: tr["metrics"][metric] for tr in doc["traces"]}
+
+
+def test_estimator_never_sees_truth_and_gets_a_torso_view():
+    doc = compute_cell(_cell(Spy()), progress=False)
+    assert len(doc["traces"]) == 4
+
+
+def test_shoulder_down_errors_match_forward_kinematics_directly():
+    """The fake trace is theta1 = 40 + 40 sin(pi t + phase): recompute the error independently."""
+    doc = compute_cell(_cell(ShoulderDown(dt=0.25)), progress=False)
+    for tr in doc["traces"]:
+        u = int(tr["trace_id"][1])
+        arm = ArmLengths(0.28 + 0.01 * u, 0.25)
+        t = np.arange(0.0, 4.0 - 0.02 + 1e-9, 0.25)
+        theta = np.zeros((len(t), 5))
+        theta[:, 0] = 40 + 40 * np.sin(np.pi * t + 0.3 * u)
+        theta[:, 3], theta[:, 4] = 30.0, 90.0
+        pose = forward_kinematics(theta, arm)
+        elbow_err = 100 * np.linalg.norm(pose.elbow - [0, 0, -arm.upper_arm], axis=1)
+        wrist_err = 100 * np.linalg.norm(pose.wrist - [0, 0, -arm.total], axis=1)
+        # Truth is sampled at 50 Hz and linearly interpolated: sub-millimetre differences.
+        assert tr["metrics"]["elbow_median_cm"] == pytest.approx(np.median(elbow_err), abs=0.05)
+        assert tr["metrics"]["wrist_p90_cm"] == pytest.approx(np.quantile(wrist_err, 0.9), abs=0.05)
+        assert tr["n_steps"] == len(t)
+
+
+def test_aggregates_per_session_and_all():
+    doc = compute_cell(_cell(ShoulderDown()), progress=False)
+    aggs = {a["session"]: a for a in doc["aggregates"]}
+    assert set(aggs) == {"free_form", "gestures", "all"}
+    assert aggs["free_form"]["n_traces"] == 2 and aggs["all"]["n_traces"] == 4
+    total = sum(tr["metrics"]["runtime_s"] for tr in doc["traces"])
+    assert aggs["all"]["metrics"]["runtime_s"] == pytest.approx(total)
+
+
+def test_trace_rng_is_default_rng_of_seed_and_trace_hash():
+    rng, orient = trace_rngs(7, "u0_free_form")
+    h = trace_hash("u0_free_form")
+    assert rng.random() == np.random.default_rng([7, h]).random()
+    assert orient.random() == np.random.default_rng([7, h, 1]).random()
+    # Stable across processes: a fixed value of sha256, not Python's salted hash().
+    assert trace_hash("abc") == int.from_bytes(bytes.fromhex("ba7816bf8f01cfea"), "little")
+
+
+def test_same_seed_same_result_other_seed_differs_and_order_does_not_matter():
+    a = _per_trace(compute_cell(_cell(Jittery()), progress=False), "wrist_mean_cm")
+    b = _per_trace(compute_cell(_cell(Jittery()), progress=False), "wrist_mean_cm")
+    c = _per_trace(compute_cell(_cell(Jittery(), seed=1), progress=False), "wrist_mean_cm")
+    assert a == b
+    assert all(a[k] != c[k] for k in a)
+
+    class Reversed(FakeDataset):
+        def trace_ids(self):
+            return super().trace_ids()[::-1]
+
+    d = _per_trace(compute_cell(_cell(Jittery(), dataset=Reversed()), progress=False), "wrist_mean_cm")
+    assert d == a
+
+
+def test_orientation_noise_uses_its_own_stream():
+    """Adding orientation noise must not change the estimator's random draws."""
+    quiet = compute_cell(_cell(Jittery()), progress=False)
+    noisy = compute_cell(_cell(Jittery(), orientation=OracleOrientation(noise_deg=5.0)), progress=False)
+    # Jittery ignores the torso view, so its output (hence its errors) must be identical.
+    assert _per_trace(quiet, "wrist_mean_cm") == _per_trace(noisy, "wrist_mean_cm")
+    assert quiet["cell_id"] != noisy["cell_id"]
+
+
+def test_store_skips_finished_cells(tmp_path):
+    cell = _cell(Jittery())
+    doc1, ran1 = run_cell(cell, tmp_path, progress=False)
+    doc2, ran2 = run_cell(cell, tmp_path, progress=False)
+    assert ran1 and not ran2
+    assert doc2["traces"] == doc1["traces"]
+    _, ran3 = run_cell(cell, tmp_path, rerun=True, progress=False)
+    assert ran3
+    assert len(list(tmp_path.glob("*.json"))) == 1
+    # A changed knob is a different cell.
+    _, ran4 = run_cell(_cell(Jittery(noise_m=0.06)), tmp_path, progress=False)
+    assert ran4 and len(list(tmp_path.glob("*.json"))) == 2
+
+
+def test_duplicate_cells_in_a_suite_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="same cell twice"):
+        run_cells([_cell(Jittery()), _cell(Jittery())], tmp_path, progress=False)
+
+
+def test_leave_one_user_out_prior(monkeypatch):
+    seen = []
+
+    def fit_prior(train):
+        users = sorted({t.meta["user"] for t in train})
+        assert all(t.truth is not None for t in train)  # priors are fitted on truth of OTHER users
+        seen.append(users)
+        return f"prior-from-{users}"
+
+    monkeypatch.setitem(sys.modules, "armtrak_bench.priors", types.SimpleNamespace(fit_prior=fit_prior))
+    doc = compute_cell(_cell(WithPrior(), prior="leave_one_user_out", dataset=FakeDataset(n_users=3)),
+                       progress=False)
+    assert sorted(seen) == [[0, 1], [0, 2], [1, 2]]  # fitted once per held-out user
+    for tr in doc["traces"]:
+        others = [u for u in range(3) if u != tr["user"]]
+        assert tr["info"]["prior"] == repr(f"prior-from-{others}")
+    assert doc["key"]["prior"] == "leave_one_user_out"
+
+
+def test_prior_on_an_estimator_without_a_prior_knob_is_a_config_error():
+    with pytest.raises(ConfigError, match="no 'prior' knob"):
+        _cell(ShoulderDown(), prior="leave_one_user_out")
+    with pytest.raises(ConfigError, match="prior mode"):
+        _cell(WithPrior(), prior="sometimes")
