@@ -48,10 +48,11 @@ def analytic_trace(duration_s: float = 6.0, rate_hz: float = 200.0, seed: int = 
     h = 1e-3  # 5-point second difference: truncation ~h^4, rounding ~1e-16/h^2
     w = [forward_kinematics(theta(t + j * h), ARM).wrist for j in (-2, -1, 1, 2)]
     accel = (-w[0] + 16 * w[1] - 30 * pose.wrist + 16 * w[2] - w[3]) / (12 * h**2)
-    he = 1e-5  # body rate from the relative rotation over +-he: O(he^2)
-    r_minus = Rotation.from_matrix(forward_kinematics(theta(t - he), ARM).r_watch)
-    r_plus = Rotation.from_matrix(forward_kinematics(theta(t + he), ARM).r_watch)
-    gyro = (r_minus.inv() * r_plus).as_rotvec() / (2 * he)
+    # Gyro convention of armtrak_bench.imu: sample k is the constant body rate over
+    # [t_k, t_{k+1}], so that R_{k+1} = R_k exp(w_k dt) exactly; the last sample repeats.
+    rots = Rotation.from_matrix(pose.r_watch)
+    gyro = (rots[:-1].inv() * rots[1:]).as_rotvec() * rate_hz
+    gyro = np.vstack([gyro, gyro[-1:]])
     rot = Rotation.from_matrix(pose.r_watch)
     force = rot.inv().apply(accel - GRAVITY)
     truth = GroundTruth(t=t, elbow=pose.elbow, wrist=pose.wrist,

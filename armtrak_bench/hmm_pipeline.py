@@ -1,0 +1,189 @@
+"""The shared front end of the cloud-based estimators (averaging, the HMM/Viterbi family).
+
+Two knob sets, meant to be inherited by estimator dataclasses so that every knob is flat on the
+command line (``estimator.grid_spacing_cm=2``):
+
+- ``CloudKnobs``: the elbow grid, the step rate, how point clouds are computed, an optional
+  posture prior. Used by ``averaging``.
+- ``HmmKnobs(CloudKnobs)``: adds the HMM's motion model (v_max, sigma_accel), the prior's weight
+  and the memory budget. Used by ``viterbi`` and the fixed-lag / beam / smoother estimators.
+
+Per trace: the grid is built for the user's upper arm (spacing is a chord in cm on that sphere),
+the observations at the HMM rate come from ``observation.step_observations``, the allowed set at
+each step is the point cloud of the watch orientation there, and ``build_problem`` packs them into
+an ``hmm.HmmProblem`` after ``hmm.check_memory`` has accepted the lattice size.
+
+Choice of sigma_accel (default 1.0 m/s^2). It is the standard deviation of the residual between
+the grid path's second difference and the observation. Its parts, at the defaults (4 cm grid,
+dt = 0.2 s): snapping the elbow to the grid moves each point by about spacing / sqrt(12) = 1.2 cm
+per tangent axis, and c - 2b + a combines three such errors with weights 1, 2, 1, so the snapping
+term is sqrt(6) * 1.2 cm / dt^2 = 0.7 m/s^2; a watch accelerometer's offset of tens of mg adds
+0.1-0.5 m/s^2; an orientation error of 2-3 degrees misplaces gravity by 0.3-0.5 m/s^2; white
+accelerometer noise (about 180 ug/sqrt(Hz)) averaged by the kernel is only ~3e-3 m/s^2. The sum
+in quadrature is about 1 m/s^2. With a flat prior (prior_weight = 0) the Viterbi path does not
+depend on sigma at all (it scales every path's score alike); it matters for the prior's
+relative weight and for posterior (smoother) estimators.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError, DataError
+from .hmm import HmmProblem, check_memory, make_problem
+from .observation import StepObservations, step_observations
+from .sphere_grid import ElbowGrid, make_elbow_grid
+from .types import Estimates, Trace
+
+CLOUD_METHODS = ("exact", "lookup")
+
+
+def _where(obj) -> str:
+    return f"estimator '{getattr(obj, 'name', type(obj).__name__)}'"
+
+
+def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, zero_ok=False):
+    value = getattr(obj, knob)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    ok = ok and (value >= 0 if zero_ok else value > 0)
+    ok = ok and (lo is None or value >= lo) and (hi is None or value <= hi)
+    if not ok:
+        rng = f"{'>= 0' if zero_ok else '> 0'}" + (f", in [{lo}, {hi}]" if lo is not None else "")
+        raise ConfigError(_where(obj), knob, f"value {value!r} is out of range",
+                          f"set estimator.{knob} to a number {rng}")
+
+
+@lru_cache(maxsize=16)
+def _lookup_table(grid: ElbowGrid, angle_step_deg: float, quant_deg: float):
+    """One Algorithm-1 lookup table per (grid, knobs), built once per process: it is the
+    expensive part (seconds), and grids themselves are cached by sphere_grid."""
+    from .point_cloud import CloudLookupTable
+
+    return CloudLookupTable.build(grid, angle_step_deg=angle_step_deg, quant_deg=quant_deg)
+
+
+@dataclass(frozen=True)
+class CloudKnobs:
+    """Grid, step rate and point-cloud knobs shared by averaging and the HMM family."""
+
+    grid_spacing_cm: float = 4.0
+    """Distance between neighbouring elbow grid points on the user's upper-arm sphere, cm.
+    4 cm is about the accuracy the paper reports; finer grids cost N^3 in the HMM."""
+    dt_s: float = 0.2
+    """Seconds between steps (the paper's 5 Hz HMM rate); also the output rate."""
+    cloud_method: str = "exact"
+    """'exact' (analytic inverse of the arm model) or 'lookup' (Algorithm 1's quantised table,
+    what the paper's real-time mode runs on the watch)."""
+    cloud_tolerance_deg: float = 0.0
+    """Widens each cloud by this orientation error, degrees (0: the cloud of the orientation as
+    given). Raise it with the orientation error of the source."""
+    lookup_angle_step_deg: float = 10.0
+    """cloud_method='lookup' only: step of Algorithm 1's five-angle enumeration, degrees."""
+    lookup_quant_deg: float = 10.0
+    """cloud_method='lookup' only: size of the orientation cells of the table, degrees."""
+    prior: Any = None
+    """Posture prior (issue 4): an object with ``log_prior(directions) -> (N,)``, or None (flat)."""
+
+    def __post_init__(self):
+        _positive(self, "grid_spacing_cm", 0.2, 30.0)
+        _positive(self, "dt_s", 0.005, 5.0)
+        if self.cloud_method not in CLOUD_METHODS:
+            raise ConfigError(_where(self), "cloud_method", f"{self.cloud_method!r} is unknown",
+                              f"set estimator.cloud_method to one of {', '.join(CLOUD_METHODS)}")
+        _positive(self, "cloud_tolerance_deg", 0.0, 90.0, zero_ok=True)
+        _positive(self, "lookup_angle_step_deg", 1.0, 60.0)
+        _positive(self, "lookup_quant_deg", 1.0, 90.0)
+        if self.prior is not None and not callable(getattr(self.prior, "log_prior", None)):
+            raise ConfigError(_where(self), "prior", f"{type(self.prior).__name__} has no "
+                              "log_prior(directions) method", "pass a posture prior object or null")
+
+    # -- per-trace pieces ---------------------------------------------------------------------
+
+    def grid_for(self, trace: Trace) -> ElbowGrid:
+        return make_elbow_grid(spacing_cm=self.grid_spacing_cm, upper_arm_m=trace.arm.upper_arm)
+
+    def observations(self, trace: Trace) -> StepObservations:
+        if trace.torso is None:
+            raise DataError(f"trace '{trace.trace_id}'", "torso",
+                            "has no torso view (watch orientation in TCS)",
+                            "run estimators through the runner, which attaches the configured "
+                            "orientation source's view, or call trace.with_torso(view)")
+        return step_observations(trace.torso, trace.arm, self.dt_s)
+
+    def clouds(self, grid: ElbowGrid, obs: StepObservations) -> np.ndarray:
+        """(T, N) bool: grid point n is in the point cloud at step k."""
+        from .point_cloud import cloud_masks
+
+        table = None
+        if self.cloud_method == "lookup":
+            table = _lookup_table(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg))
+        return cloud_masks(grid.directions, obs.r_watch, method=self.cloud_method,
+                           tolerance_deg=self.cloud_tolerance_deg, table=table)
+
+    def log_prior(self, grid: ElbowGrid) -> np.ndarray | None:
+        """(N,) log prior over the grid, or None for a flat prior."""
+        if self.prior is None:
+            return None
+        lp = np.asarray(self.prior.log_prior(grid.directions), dtype=float)
+        if lp.shape != (grid.n,) or np.isnan(lp).any() or np.isposinf(lp).any():
+            raise DataError(_where(self), "prior", f"log_prior returned shape {lp.shape} "
+                            "or NaN/+inf values", f"return ({grid.n},) finite log values or -inf")
+        return lp
+
+
+@dataclass(frozen=True)
+class HmmKnobs(CloudKnobs):
+    """CloudKnobs plus the pair-state HMM's motion model (DESIGN.md 4)."""
+
+    v_max: float = 2.0
+    """Largest elbow speed, m/s: consecutive elbow points farther apart than v_max * dt_s are
+    not states. 2 m/s is a fast human elbow (the simulator's free-form motion stays below it)."""
+    sigma_accel: float = 1.0
+    """Standard deviation of the elbow-acceleration residual, m/s^2 (budget in the module doc)."""
+    prior_weight: float = 0.0
+    """Multiplies the prior's log density in the path score (0: the prior is ignored)."""
+    memory_budget_gb: float = 4.0
+    """A decode whose lattice (backpointers) would need more is refused before allocating."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        _positive(self, "v_max", 0.05, 20.0)
+        _positive(self, "sigma_accel", 1e-3, 1e3)
+        _positive(self, "prior_weight", 0.0, 1e3, zero_ok=True)
+        _positive(self, "memory_budget_gb", 1e-3, 1e4)
+        if self.prior_weight > 0 and self.prior is None:
+            raise ConfigError(_where(self), "prior_weight", f"is {self.prior_weight} but no prior "
+                              "is set", "set estimator.prior, or prior_weight=0")
+
+    def build_problem(self, trace: Trace, bytes_per_state: int = 8,
+                      ) -> tuple[HmmProblem, StepObservations, ElbowGrid]:
+        """The HMM of one trace; refuses (MemoryBudgetError) a lattice over the budget.
+
+        ``bytes_per_state`` is what the caller's decoder keeps per pair state (the reference
+        decoder: one int64 backpointer).
+        """
+        grid = self.grid_for(trace)
+        obs = self.observations(trace)
+        allowed = self.clouds(grid, obs)
+        lp = self.log_prior(grid) if self.prior_weight > 0 else None
+        problem = make_problem(grid.points(trace.arm.upper_arm), allowed, obs.elbow_accel,
+                               self.dt_s, self.v_max, self.sigma_accel, log_prior=lp,
+                               prior_weight=self.prior_weight)
+        check_memory(problem, bytes_per_state, int(self.memory_budget_gb * 1e9),
+                     what=getattr(self, "name", "hmm"))
+        return problem, obs, grid
+
+
+def path_to_estimates(path: np.ndarray, obs: StepObservations, grid: ElbowGrid, trace: Trace,
+                      emitted_at: np.ndarray | float, info: dict | None = None) -> Estimates:
+    """Grid path (T,) -> Estimates: elbow = grid point, wrist = elbow + F (eq. 7)."""
+    path = np.asarray(path, dtype=np.int64)
+    if path.shape != (obs.n_steps,):
+        raise ValueError(f"path has shape {path.shape}, expected ({obs.n_steps},)")
+    elbow = grid.points(trace.arm.upper_arm)[path]
+    return Estimates(t=obs.t, elbow=elbow, wrist=elbow + obs.forearm, emitted_at=emitted_at,
+                     info=info or {})
