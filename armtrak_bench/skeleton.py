@@ -1,0 +1,102 @@
+"""From skeleton joints (mocap, Kinect, any camera) to the torso frame and the arm in TCS.
+
+Shared by the motion-capture, recorded and UTD-MHAD loaders. The torso frame is binding
+(DESIGN.md 2): origin at the left shoulder, x forward, y left, z up, and the torso is taken as
+upright, so TCS differs from the world frame by the facing yaw alone. Real torsos lean; the lean
+is reported (``torso_lean_deg``) but, by the contract, not rotated away: ground truth in TCS then
+carries the lean, exactly as a watch-only estimator sees it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import DataError
+
+
+def _unit(v: np.ndarray, where: str, field: str) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if np.any(n < 1e-9) or not np.all(np.isfinite(n)):
+        bad = int(np.flatnonzero((n[..., 0] < 1e-9) | ~np.isfinite(n[..., 0]))[0])
+        raise DataError(where, field, f"is a zero-length or non-finite vector at frame {bad}",
+                        "check that the skeleton's joints are distinct and finite in every frame")
+    return v / n
+
+
+def world_to_ecs(up_axis: str) -> np.ndarray:
+    """A proper rotation taking a file's world frame to a z-up frame (ECS up to a constant yaw).
+
+    ``up_axis`` is 'y' (BVH, Kinect), 'z' or '-y'/'-z' etc. Heading is arbitrary in mocap data, so
+    only 'up' matters; the map is a cyclic permutation (det +1), never a reflection.
+    """
+    maps = {
+        "z": np.eye(3),
+        "y": np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),  # (x,y,z) -> (z,x,y)
+        "x": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+    }
+    key = up_axis.lstrip("+-")
+    if key not in maps:
+        raise DataError("skeleton", "up_axis", f"'{up_axis}' is not an axis", "use 'x', 'y' or 'z' (or with '-')")
+    m = maps[key]
+    if up_axis.startswith("-"):
+        m = np.diag([-1.0, 1.0, -1.0]) @ m  # flip up and one horizontal axis: still det +1
+    return m
+
+
+def torso_frame(left_shoulder: np.ndarray, right_shoulder: np.ndarray, spine_low: np.ndarray,
+                spine_high: np.ndarray, where: str = "skeleton") -> dict[str, np.ndarray]:
+    """Per-frame torso frame from shoulders and spine, all (F, 3) in a z-up world frame.
+
+    y (left) is the horizontal part of right->left shoulder; z is world up; x = y cross z is
+    forward. The shoulder line alone fixes the yaw because it stays horizontal when a person
+    bends forward (the spine does not); the spine gives the lean, reported for diagnostics and
+    used to check that the skeleton is upright and not mirrored (forward must agree with the
+    chest normal, left->right shoulder x spine).
+
+    Returns origin (F, 3) = left shoulder, r_world_from_tcs (F, 3, 3), yaw (F,) unwrapped,
+    lean_deg (F,), and handedness (F,): the cosine between x and the chest normal.
+    """
+    ls, rs = np.asarray(left_shoulder, float), np.asarray(right_shoulder, float)
+    lr = ls - rs
+    lr_h = lr.copy()
+    lr_h[..., 2] = 0.0
+    y = _unit(lr_h, where, "left_shoulder - right_shoulder (horizontal)")
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), y.shape)
+    x = np.cross(y, z)
+    rot = np.stack([x, y, z], axis=-1)  # columns are the TCS axes in the world
+    yaw = np.unwrap(np.arctan2(x[..., 1], x[..., 0]))
+    spine = _unit(np.asarray(spine_high, float) - np.asarray(spine_low, float), where, "spine")
+    lean = np.degrees(np.arccos(np.clip(spine[..., 2], -1.0, 1.0)))
+    chest = np.cross(_unit(lr, where, "shoulders"), spine)
+    chest_n = np.linalg.norm(chest, axis=-1)
+    cos = np.einsum("...i,...i->...", chest, x) / np.maximum(chest_n, 1e-9)
+    return {"origin": ls, "r_world_from_tcs": rot, "yaw": yaw, "lean_deg": lean, "handedness": cos}
+
+
+def to_tcs(points_world: np.ndarray, origin: np.ndarray, r_world_from_tcs: np.ndarray) -> np.ndarray:
+    """Points (F, 3) in the world -> TCS (F, 3)."""
+    return np.einsum("fji,fj->fi", r_world_from_tcs, np.asarray(points_world) - origin)
+
+
+def watch_rotation(elbow: np.ndarray, wrist: np.ndarray, dorsal: np.ndarray, where: str = "skeleton") -> np.ndarray:
+    """R_watch (F, 3, 3) from elbow and wrist positions and a dorsal direction, all in one frame.
+
+    Watch x = elbow->wrist; z = the dorsal direction made orthogonal to x (Gram-Schmidt); y = z x x.
+    Projecting out the x part removes wrist flexion from a hand-based dorsal direction (flexion
+    turns the hand about the watch y axis) while keeping the forearm's twist.
+    """
+    x = _unit(np.asarray(wrist, float) - np.asarray(elbow, float), where, "elbow->wrist")
+    d = np.asarray(dorsal, float)
+    z = _unit(d - np.einsum("...i,...i->...", d, x)[..., None] * x, where, "dorsal (orthogonal to the forearm)")
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=-1)
+
+
+def median_bone_length(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Median and interquartile range of |b - a| over frames (F, 3): robust to tracking glitches."""
+    d = np.linalg.norm(np.asarray(b, float) - np.asarray(a, float), axis=-1)
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        raise DataError("skeleton", "bone", "has no finite frames", "check the skeleton stream")
+    q1, med, q3 = np.percentile(d, [25, 50, 75])
+    return float(med), float(q3 - q1)
