@@ -32,7 +32,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -244,12 +244,13 @@ def environment() -> dict[str, Any]:
 
 
 def make_document(key: CellKey, config: Any, traces: list[dict], aggregates: list[dict],
-                  env: dict | None = None) -> dict:
+                  knobs: Mapping[str, Any] | None = None, env: dict | None = None) -> dict:
     """A result document of the current schema version."""
     return {
         "schema_version": SCHEMA_VERSION,
         "cell_id": key.cell_id,
         "key": dataclasses.asdict(key),
+        "knobs": to_jsonable(dict(knobs or {})),
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "config": to_jsonable(config),
         "environment": env if env is not None else environment(),
@@ -261,7 +262,7 @@ def make_document(key: CellKey, config: Any, traces: list[dict], aggregates: lis
 # ---------------------------------------------------------------------------------------------
 # Loading
 
-REQUIRED = ("schema_version", "cell_id", "key", "config", "traces", "aggregates")
+REQUIRED = ("schema_version", "cell_id", "key", "knobs", "config", "traces", "aggregates")
 
 # version -> function upgrading a document of that version to version + 1.
 _MIGRATIONS: dict[int, Callable[[dict], dict]] = {}
@@ -327,8 +328,7 @@ def _key_columns(doc: dict) -> dict[str, Any]:
             "dataset_version": key["dataset_version"], "orientation": key["orientation"],
             "seed": key["seed"], "prior": key.get("prior", "none"),
             "created_utc": doc.get("created_utc")}
-    knobs = (doc.get("config") or {}).get("estimator") or {}
-    for name, value in knobs.items():
+    for name, value in (doc.get("knobs") or {}).items():
         if name != "_target_" and not isinstance(value, (dict, list)):
             cols[f"knob.{name}"] = value
     return cols
@@ -394,6 +394,7 @@ def summary_table(df, sessions: bool = True):
     if sub.empty:
         return pd.DataFrame()
     index = ["estimator", "dataset", "session", "orientation", "seed", "prior", "knob_hash", "n_traces"]
-    wide = sub.pivot_table(index=index, columns="metric", values="value", aggfunc="first", dropna=False)
+    # unstack, not pivot_table: a pivot with dropna=False makes every combination of the index.
+    wide = sub.set_index(index + ["metric"])["value"].unstack("metric")
     wide.columns.name = None
     return wide.reset_index()

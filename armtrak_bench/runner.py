@@ -205,7 +205,8 @@ def compute_cell(cell: Cell, progress: bool = True, trace_memory: bool = True) -
                   for s, r in sorted(runs_by_session.items())]
     every = [r for rs in runs_by_session.values() for r in rs]
     aggregates.append({"session": "all", "n_traces": len(every), "metrics": pooled_aggregates(every)})
-    return make_document(cell.key(), cell.config, records, aggregates)
+    knobs = {k: v for k, v in cell.estimator.knobs().items() if k != "prior"}
+    return make_document(cell.key(), cell.config, records, aggregates, knobs=knobs)
 
 
 def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, progress: bool = True,
