@@ -15,13 +15,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import ConfigError, DataError
-from .frames import GRAVITY
+from .facing import FacingDetector, FacingTrack, facing_metrics
+from .frames import GRAVITY, G, angle_between_rotations_deg, rot_z
 from .types import TorsoView, Trace
 
 
 def linear_accel_tcs(quat_watch_tcs: np.ndarray, specific_force: np.ndarray) -> np.ndarray:
     """a = R f + g: the wrist's linear acceleration in TCS from the accelerometer (N, 3)."""
-    return Rotation.from_quat(quat_watch_tcs).apply(specific_force) + GRAVITY
+    # Copy: scipy's apply refuses the read-only views that Trace stores.
+    return Rotation.from_quat(quat_watch_tcs).apply(np.array(specific_force, dtype=float)) + GRAVITY
 
 
 def smooth_rotation_noise(n: int, fs: float, noise_deg: float, corr_time_s: float,
@@ -90,3 +92,386 @@ class OracleOrientation(OrientationSource):
         quat = rot.as_quat()
         return TorsoView(t=t, quat_watch=quat, accel=linear_accel_tcs(quat, trace.accel.data),
                          source="oracle" if self.noise_deg == 0 else f"oracle+{self.noise_deg:g}deg")
+
+
+# ---------------------------------------------------------------------------------------------
+# Estimated orientation (OEM): raw streams -> R_watch in an earth frame -> FDM -> TCS.
+# ---------------------------------------------------------------------------------------------
+
+FACING_CHOICES = ("fdm", "oracle")
+
+
+def resample_stream(stream, t: np.ndarray) -> np.ndarray:
+    """Linear interpolation of a SensorStream's components onto times t (held at the ends)."""
+    return np.stack([np.interp(t, stream.t, stream.data[:, j]) for j in range(stream.data.shape[1])],
+                    axis=1)
+
+
+def triad_ecs(f_watch: np.ndarray, m_watch: np.ndarray | None) -> np.ndarray:
+    """R_ecs_from_watch (ENU) from one specific-force and one magnetometer vector (watch frame).
+
+    At rest f is "up" in the watch frame; east = m x up (the field points north and down), north =
+    up x east. The rows of R are the ECS axes in watch coordinates. Without a magnetometer the
+    heading is arbitrary: the watch-frame direction closest to watch x (else y) that is
+    horizontal is taken as east, which gives a deterministic tilt-only rotation.
+    """
+    up = np.asarray(f_watch, float) / np.linalg.norm(f_watch)
+    ref = None
+    if m_watch is not None:
+        ref = np.cross(m_watch, up)
+    if ref is None or np.linalg.norm(ref) < 1e-9:
+        base = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        ref = base - up * (base @ up)
+    east = ref / np.linalg.norm(ref)
+    north = np.cross(up, east)
+    return np.stack([east, north, up])
+
+
+def estimate_field_reference(f_watch: np.ndarray, m_watch: np.ndarray,
+                             acc_tol: float = 0.5) -> tuple[float, float]:
+    """(strength uT, dip rad, positive down) of the field from raw samples, where |f| is near 1 g.
+
+    The angle between up (f) and the field is 90 deg + dip. A data-driven reference: no truth.
+    """
+    fn = np.linalg.norm(f_watch, axis=1)
+    mn = np.linalg.norm(m_watch, axis=1)
+    quiet = np.abs(fn - G) < acc_tol
+    if not quiet.any():
+        quiet = np.ones_like(fn, dtype=bool)
+    cos_um = np.einsum("ij,ij->i", f_watch[quiet], m_watch[quiet]) / (fn[quiet] * mn[quiet])
+    return float(np.median(mn)), float(np.median(np.arcsin(np.clip(-cos_um, -1, 1))))
+
+
+from numba import njit  # noqa: E402  (kept next to the kernel that needs it)
+
+
+@njit(cache=True)
+def _exp_so3(v):
+    """Rodrigues: rotation matrix of rotation vector v (3,)."""
+    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -v[2], v[1], v[2], -v[0], -v[1], v[0]
+    if th < 1e-12:
+        return np.eye(3) + k
+    a = np.sin(th) / th
+    b = (1.0 - np.cos(th)) / (th * th)
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+@njit(cache=True)
+def fuse_kernel(t, gyro, acc, mag, r0, acc_gain, mag_gain):
+    """Gyro integration with per-sample accelerometer (tilt) and magnetometer (heading) corrections.
+
+    R_k = R_{k-1} Exp(w_mid dt) (body-frame rates, trapezoidal rate); then, if acc_gain[k] > 0,
+    R is rotated in the earth frame by that fraction of the angle between R f_k and up; if
+    mag_gain[k] > 0, about up by that fraction of the heading of the horizontal part of R m_k
+    (east of north). Gains are fractions in [0, 1] per sample. Returns (N, 3, 3) R_ecs_from_watch.
+    """
+    n = t.shape[0]
+    out = np.empty((n, 3, 3))
+    r = r0.copy()
+    out[0] = r
+    for k in range(1, n):
+        dt = t[k] - t[k - 1]
+        w = 0.5 * (gyro[k - 1] + gyro[k]) * dt
+        r = r @ _exp_so3(w)
+        if acc_gain[k] > 0.0:
+            f = acc[k]
+            v = r @ f
+            nv = np.sqrt(v @ v)
+            if nv > 0.0:
+                v = v / nv
+                ax = np.array([v[1], -v[0], 0.0])  # v x up
+                s = np.sqrt(ax @ ax)
+                if s > 1e-12:
+                    ang = np.arctan2(s, v[2])
+                    r = _exp_so3(ax * (acc_gain[k] * ang / s)) @ r
+        if mag_gain[k] > 0.0:
+            h = r @ mag[k]
+            if h[0] * h[0] + h[1] * h[1] > 0.0:
+                err = np.arctan2(h[0], h[1])
+                r = _exp_so3(np.array([0.0, 0.0, mag_gain[k] * err])) @ r
+        if k % 256 == 0:  # re-orthonormalise against round-off (Gram-Schmidt on the columns)
+            c0 = r[:, 0].copy()
+            c0 /= np.sqrt(c0 @ c0)
+            c1 = r[:, 1].copy()
+            c1 -= (c0 @ c1) * c0
+            c1 /= np.sqrt(c1 @ c1)
+            r[:, 0], r[:, 1], r[:, 2] = c0, c1, np.cross(c0, c1)
+        out[k] = r
+    return out
+
+
+@dataclass(frozen=True)
+class EarthOrientation:
+    """An OEM's output: the watch in the filter's earth frame at the accelerometer timestamps."""
+
+    t: np.ndarray
+    r_ecs: np.ndarray
+    """(N, 3, 3) R_ecs_from_watch (columns: watch axes in the earth frame)."""
+    heading_known: bool
+    """True if the earth frame's heading is ENU's (magnetometer used); False: arbitrary heading."""
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    """Everything one estimated-orientation run produced, for metrics and the ablation."""
+
+    earth: EarthOrientation
+    facing: FacingTrack | None
+    view: TorsoView
+
+
+@dataclass(frozen=True)
+class EstimatedOrientation(OrientationSource):
+    """Base of the estimated sources: an earth-frame filter (OEM) followed by the facing step.
+
+    ``facing='fdm'`` runs the facing-direction module on the filter output (no ground truth).
+    ``facing='oracle'`` is the ablation's "estimated orientation, true facing" arm: it reads the
+    true torso yaw ``trace.truth.yaw`` (the one documented exception to "only the oracle reads
+    truth") and needs a filter whose heading is ENU's, i.e. one that uses the magnetometer.
+    """
+
+    facing: str = "fdm"
+    """'fdm' (facing-direction module) or 'oracle' (true torso yaw, for the ablation)."""
+    fdm: FacingDetector = FacingDetector()
+    """Knobs of the facing-direction module."""
+    init_s: float = 0.25
+    """The initial orientation is TRIAD on the mean accel (and mag) of the first init_s seconds."""
+    name: str = "estimated"
+
+    def _check_common(self) -> None:
+        where = f"orientation '{self.name}'"
+        if self.facing not in FACING_CHOICES:
+            raise ConfigError(where, "facing", f"{self.facing!r} is not one of {FACING_CHOICES}",
+                              "set orientation.facing=fdm or orientation.facing=oracle")
+        if not (np.isfinite(self.init_s) and self.init_s >= 0):
+            raise ConfigError(where, "init_s", f"{self.init_s!r} is negative",
+                              "set orientation.init_s >= 0 seconds")
+
+    def __post_init__(self):
+        self._check_common()
+
+    @abc.abstractmethod
+    def earth_orientation(self, trace: Trace) -> EarthOrientation:
+        """R_watch in the filter's earth frame at the accelerometer timestamps."""
+
+    # Helpers shared by the filters.
+    def _streams(self, trace: Trace, need_mag: bool):
+        t = trace.accel.t
+        gyro = trace.gyro.data if np.array_equal(trace.gyro.t, t) else resample_stream(trace.gyro, t)
+        mag = None
+        if trace.mag is not None:
+            mag = resample_stream(trace.mag, t)
+        elif need_mag:
+            raise DataError(f"trace '{trace.trace_id}'", "mag",
+                            f"has no magnetometer, which orientation '{self.name}' needs",
+                            "choose a filter that works without one (gyro, complementary with "
+                            "use_mag=false, madgwick/mahony with use_mag=false, a3) or a dataset with mag")
+        # Writable contiguous copies: the kernels and ahrs do not take read-only views.
+        return (np.array(t, dtype=float), np.array(gyro, dtype=float),
+                np.array(trace.accel.data, dtype=float), None if mag is None else np.array(mag))
+
+    def _initial(self, t, gyro, acc, mag) -> np.ndarray:
+        """TRIAD on the accel (and mag) of the first init_s seconds, averaged in the first
+        sample's watch frame (each sample is rotated back by the gyro-integrated relative
+        rotation), so that a trace that starts moving does not bias the start."""
+        k = int(np.searchsorted(t, t[0] + self.init_s, side="right"))
+        k = max(k, 1)
+        zeros = np.zeros(k)
+        rel = fuse_kernel(t[:k], gyro[:k], acc[:k], acc[:k], np.eye(3), zeros, zeros)
+        f0 = np.einsum("nij,nj->i", rel, acc[:k]) / k
+        m0 = None if mag is None else np.einsum("nij,nj->i", rel, mag[:k]) / k
+        return triad_ecs(f0, m0)
+
+    def run(self, trace: Trace) -> PipelineResult:
+        """Filter, facing step and TorsoView; deterministic (no randomness is used)."""
+        earth = self.earth_orientation(trace)
+        if self.facing == "oracle":
+            if trace.truth is None:
+                raise DataError(f"trace '{trace.trace_id}'", "truth",
+                                "has no ground-truth yaw, which facing=oracle needs",
+                                "set orientation.facing=fdm")
+            if not earth.heading_known:
+                raise ConfigError(f"orientation '{self.name}'", "facing",
+                                  "oracle facing needs an earth frame with a known heading, but this "
+                                  "filter runs without the magnetometer",
+                                  "use facing=fdm, or a filter with the magnetometer enabled")
+            yaw = np.interp(earth.t, trace.truth.t, np.unwrap(trace.truth.yaw))
+            track = None
+        else:
+            track = self.fdm.track(earth.t, earth.r_ecs, resample_stream(trace.gyro, earth.t))
+            yaw = track.yaw
+        r_tcs = rot_z(-yaw) @ earth.r_ecs
+        quat = Rotation.from_matrix(r_tcs).as_quat()
+        view = TorsoView(t=earth.t, quat_watch=quat, accel=linear_accel_tcs(quat, trace.accel.data),
+                         source=f"{self.name}+{self.facing}",
+                         facing_ok=None if track is None else track.ok)
+        return PipelineResult(earth=earth, facing=track, view=view)
+
+    def torso_view(self, trace: Trace, rng: np.random.Generator) -> TorsoView:
+        return self.run(trace).view
+
+
+def _gain(dt: float, tau: float) -> float:
+    """Per-sample correction fraction for a first-order time constant tau (0: no correction)."""
+    return 0.0 if tau <= 0 or not np.isfinite(tau) else float(min(1.0, dt / tau))
+
+
+@dataclass(frozen=True)
+class GyroOrientation(EstimatedOrientation):
+    """Plain gyro integration from a TRIAD start: drifts with the gyro bias, never corrected."""
+
+    use_mag: bool = True
+    """Use the magnetometer for the initial heading (if the trace has one)."""
+    name: str = "gyro"
+
+    def earth_orientation(self, trace: Trace) -> EarthOrientation:
+        t, gyro, acc, mag = self._streams(trace, need_mag=False)
+        mag = mag if self.use_mag else None
+        zeros = np.zeros(len(t))
+        r = fuse_kernel(t, gyro, acc, np.zeros_like(acc), self._initial(t, gyro, acc, mag), zeros, zeros)
+        return EarthOrientation(t=t, r_ecs=r, heading_known=mag is not None)
+
+
+@dataclass(frozen=True)
+class ComplementaryOrientation(EstimatedOrientation):
+    """Gyro integration pulled toward the accelerometer's tilt and the magnetometer's heading.
+
+    Corrections are applied at every sample with first-order time constants; linear acceleration
+    of the wrist leaks into the tilt in proportion to 1 / tau_acc.
+    """
+
+    tau_acc_s: float = 2.0
+    """Time constant of the tilt correction, seconds (larger: trust the gyro longer)."""
+    tau_mag_s: float = 5.0
+    """Time constant of the heading correction, seconds."""
+    use_mag: bool = True
+    """Use the magnetometer (initial heading and heading correction) if the trace has one."""
+    name: str = "complementary"
+
+    def __post_init__(self):
+        self._check_common()
+        for knob in ("tau_acc_s", "tau_mag_s"):
+            v = getattr(self, knob)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"orientation '{self.name}'", knob, f"{v!r} is not positive",
+                                  f"set orientation.{knob} > 0 seconds")
+
+    def _gains(self, t, acc, mag):
+        dt = float(np.median(np.diff(t)))
+        ka = np.full(len(t), _gain(dt, self.tau_acc_s))
+        km = np.full(len(t), _gain(dt, self.tau_mag_s) if mag is not None else 0.0)
+        return ka, km
+
+    def earth_orientation(self, trace: Trace) -> EarthOrientation:
+        t, gyro, acc, mag = self._streams(trace, need_mag=False)
+        mag = mag if self.use_mag else None
+        ka, km = self._gains(t, acc, mag)
+        r = fuse_kernel(t, gyro, acc, np.zeros_like(acc) if mag is None else mag,
+                        self._initial(t, gyro, acc, mag), ka, km)
+        return EarthOrientation(t=t, r_ecs=r, heading_known=mag is not None)
+
+
+@dataclass(frozen=True)
+class A3Orientation(ComplementaryOrientation):
+    """A3-style fusion (Zhou et al., MobiCom 2014): gyro first, corrected only when trustworthy.
+
+    The accelerometer corrects the tilt only at samples where |f| is within ``acc_tol`` of 1 g
+    and the watch turns slowly (then f is nearly pure gravity); the magnetometer corrects the
+    heading only where its strength and its dip against the measured gravity match the trace's
+    field reference (estimated from the raw data, see ``estimate_field_reference``) within
+    tolerances, which rejects magnetic disturbances. Corrections use the short time constants.
+    """
+
+    tau_acc_s: float = 0.5
+    """Time constant of the tilt correction at trusted samples, seconds."""
+    tau_mag_s: float = 1.0
+    """Time constant of the heading correction at trusted samples, seconds."""
+    acc_tol: float = 0.3
+    """Largest | |f| - g | for a trusted accelerometer sample, m/s^2."""
+    gyro_tol_rad_s: float = 1.0
+    """Largest gyro norm for a trusted accelerometer sample, rad/s."""
+    mag_tol_uT: float = 3.0
+    """Largest deviation of |m| from the reference strength for a trusted magnetometer sample, uT."""
+    dip_tol_deg: float = 5.0
+    """Largest deviation of the dip from the reference for a trusted magnetometer sample, deg."""
+    name: str = "a3"
+
+    def __post_init__(self):
+        super().__post_init__()
+        for knob in ("acc_tol", "gyro_tol_rad_s", "mag_tol_uT", "dip_tol_deg"):
+            v = getattr(self, knob)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"orientation '{self.name}'", knob, f"{v!r} is not positive",
+                                  f"set orientation.{knob} > 0")
+
+    def _gains_a3(self, t, gyro, acc, mag):
+        dt = float(np.median(np.diff(t)))
+        fn = np.linalg.norm(acc, axis=1)
+        acc_ok = (np.abs(fn - G) < self.acc_tol) & (np.linalg.norm(gyro, axis=1) < self.gyro_tol_rad_s)
+        ka = np.where(acc_ok, _gain(dt, self.tau_acc_s), 0.0)
+        km = np.zeros(len(t))
+        if mag is not None:
+            strength, dip = estimate_field_reference(acc, mag, self.acc_tol)
+            mn = np.linalg.norm(mag, axis=1)
+            cos_um = np.einsum("ij,ij->i", acc, mag) / (fn * mn)
+            dip_k = np.arcsin(np.clip(-cos_um, -1, 1))
+            mag_ok = (acc_ok & (np.abs(mn - strength) < self.mag_tol_uT)
+                      & (np.abs(dip_k - dip) < np.radians(self.dip_tol_deg)))
+            km = np.where(mag_ok, _gain(dt, self.tau_mag_s), 0.0)
+        return ka, km
+
+    def earth_orientation(self, trace: Trace) -> EarthOrientation:
+        t, gyro, acc, mag = self._streams(trace, need_mag=False)
+        mag = mag if self.use_mag else None
+        ka, km = self._gains_a3(t, gyro, acc, mag)
+        r = fuse_kernel(t, gyro, acc, np.zeros_like(acc) if mag is None else mag,
+                        self._initial(t, gyro, acc, mag), ka, km)
+        return EarthOrientation(t=t, r_ecs=r, heading_known=mag is not None)
+
+
+def orientation_metrics(trace: Trace, result: PipelineResult) -> dict[str, float]:
+    """Per-trace errors of an orientation pipeline against ground truth (degrees).
+
+    forearm_err: angle between estimated and true watch x (the forearm direction) in TCS;
+    orient_err: full geodesic angle between estimated and true R_watch in TCS; earth_* the same in
+    ECS (truth R_ecs = Rz(yaw) R_tcs), NaN when the filter's heading is arbitrary; tilt_err:
+    the angle between estimated and true gravity direction in the watch frame (heading-free).
+    Facing metrics come from ``facing.facing_metrics`` when the filter's heading is ENU's.
+    """
+    if trace.truth is None:
+        raise DataError(f"trace '{trace.trace_id}'", "truth", "has no ground truth to score against",
+                        "score orientation on simulated or motion-capture traces")
+    from scipy.spatial.transform import Slerp
+
+    truth = trace.truth
+    t = result.view.t
+    tq = np.clip(t, truth.t[0], truth.t[-1])
+    r_true = Slerp(truth.t, Rotation.from_quat(truth.quat_watch))(tq).as_matrix()
+    yaw_true = np.interp(tq, truth.t, np.unwrap(truth.yaw))
+    r_est = Rotation.from_quat(result.view.quat_watch).as_matrix()
+    fx = np.einsum("nij,nij->n", r_est[:, :, :1], r_true[:, :, :1])
+    forearm = np.degrees(np.arccos(np.clip(fx, -1, 1)))
+    orient = angle_between_rotations_deg(r_est, r_true)
+    r_true_ecs = rot_z(yaw_true) @ r_true
+    up_est = result.earth.r_ecs[:, 2, :]  # up in watch coordinates = third row
+    up_true = r_true_ecs[:, 2, :]
+    tilt = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", up_est, up_true), -1, 1)))
+    out = {
+        "forearm_err_deg_median": float(np.median(forearm)),
+        "forearm_err_deg_p90": float(np.percentile(forearm, 90)),
+        "orient_err_deg_median": float(np.median(orient)),
+        "tilt_err_deg_median": float(np.median(tilt)),
+    }
+    if result.earth.heading_known:
+        out["earth_orient_err_deg_median"] = float(np.median(
+            angle_between_rotations_deg(result.earth.r_ecs, r_true_ecs)))
+        if result.facing is not None:
+            out.update(facing_metrics(result.facing, yaw_true, t))
+    else:
+        out["earth_orient_err_deg_median"] = float("nan")
+    if result.facing is not None and "facing_no_fix_s" not in out:
+        dt = np.diff(t, append=t[-1])
+        out["facing_no_fix_s"] = float(dt[~result.facing.ok].sum())
+    return out
