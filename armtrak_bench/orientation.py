@@ -158,11 +158,35 @@ def _exp_so3(v):
     return np.eye(3) + a * k + b * (k @ k)
 
 
+GYRO_RULES = ("forward", "trapezoid")
+
+
+def interval_rates(gyro: np.ndarray, rule: str) -> np.ndarray:
+    """(N, 3) body rate to apply over [t_{k-1}, t_k] at row k (row 0 is unused).
+
+    'forward': the project's simulator convention (imu.py): sample k is the constant rate over
+    [t_k, t_{k+1}], so interval k-1 -> k uses sample k-1 and integration is exact. 'trapezoid':
+    for gyros that sample the instantaneous rate, the mean of the two end samples.
+    """
+    g = np.asarray(gyro, dtype=float)
+    out = np.empty_like(g)
+    out[0] = g[0]
+    if rule == "forward":
+        out[1:] = g[:-1]
+    elif rule == "trapezoid":
+        out[1:] = 0.5 * (g[:-1] + g[1:])
+    else:
+        raise ConfigError("orientation", "gyro_rule", f"{rule!r} is not one of {GYRO_RULES}",
+                          "set orientation.gyro_rule=forward or trapezoid")
+    return out
+
+
 @njit(cache=True)
-def fuse_kernel(t, gyro, acc, mag, r0, acc_gain, mag_gain):
+def fuse_kernel(t, rates, acc, mag, r0, acc_gain, mag_gain):
     """Gyro integration with per-sample accelerometer (tilt) and magnetometer (heading) corrections.
 
-    R_k = R_{k-1} Exp(w_mid dt) (body-frame rates, trapezoidal rate); then, if acc_gain[k] > 0,
+    R_k = R_{k-1} Exp(rates[k] dt) (body-frame rates over the interval, see interval_rates);
+    then, if acc_gain[k] > 0,
     R is rotated in the earth frame by that fraction of the angle between R f_k and up; if
     mag_gain[k] > 0, about up by that fraction of the heading of the horizontal part of R m_k
     (east of north). Gains are fractions in [0, 1] per sample. Returns (N, 3, 3) R_ecs_from_watch.
@@ -173,7 +197,7 @@ def fuse_kernel(t, gyro, acc, mag, r0, acc_gain, mag_gain):
     out[0] = r
     for k in range(1, n):
         dt = t[k] - t[k - 1]
-        w = 0.5 * (gyro[k - 1] + gyro[k]) * dt
+        w = rates[k] * dt
         r = r @ _exp_so3(w)
         if acc_gain[k] > 0.0:
             f = acc[k]
@@ -238,6 +262,9 @@ class EstimatedOrientation(OrientationSource):
     """Knobs of the facing-direction module."""
     init_s: float = 0.25
     """The initial orientation is TRIAD on the mean accel (and mag) of the first init_s seconds."""
+    gyro_rule: str = "forward"
+    """How gyro samples map to intervals: 'forward' (the simulator's convention, exact there) or
+    'trapezoid' (instantaneous-rate gyros); see interval_rates."""
     name: str = "estimated"
 
     def _check_common(self) -> None:
@@ -245,6 +272,9 @@ class EstimatedOrientation(OrientationSource):
         if self.facing not in FACING_CHOICES:
             raise ConfigError(where, "facing", f"{self.facing!r} is not one of {FACING_CHOICES}",
                               "set orientation.facing=fdm or orientation.facing=oracle")
+        if self.gyro_rule not in GYRO_RULES:
+            raise ConfigError(where, "gyro_rule", f"{self.gyro_rule!r} is not one of {GYRO_RULES}",
+                              "set orientation.gyro_rule=forward or trapezoid")
         if not (np.isfinite(self.init_s) and self.init_s >= 0):
             raise ConfigError(where, "init_s", f"{self.init_s!r} is negative",
                               "set orientation.init_s >= 0 seconds")
@@ -269,7 +299,7 @@ class EstimatedOrientation(OrientationSource):
                             "choose a filter that works without one (gyro, complementary with "
                             "use_mag=false, madgwick/mahony with use_mag=false, a3) or a dataset with mag")
         # Writable contiguous copies: the kernels and ahrs do not take read-only views.
-        return (np.array(t, dtype=float), np.array(gyro, dtype=float),
+        return (np.array(t, dtype=float), interval_rates(gyro, self.gyro_rule),
                 np.array(trace.accel.data, dtype=float), None if mag is None else np.array(mag))
 
     def _initial(self, t, gyro, acc, mag) -> np.ndarray:

@@ -40,7 +40,8 @@ def make_trace(r_ecs: np.ndarray, t: np.ndarray, gyro: np.ndarray, yaw: np.ndarr
 
 
 def smooth_motion(seconds: float = 20.0, fs: float = 200.0, seed: int = 3, sub: int = 20):
-    """Earth-frame rotations driven by a smooth random body rate (integrated on a finer grid)."""
+    """Earth-frame rotations driven by a smooth random body rate (integrated on a finer grid),
+    and the gyro samples of that motion."""
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * fs)) / fs
     freqs = rng.uniform(0.1, 0.8, size=(3, 3))
@@ -61,7 +62,9 @@ def smooth_motion(seconds: float = 20.0, fs: float = 200.0, seed: int = 3, sub: 
         if i % sub == 0:
             rs[i // sub] = r
         r = r @ incr[i]
-    return t, rs, rate(t)
+    # The simulator's gyro convention (imu.py): sample k is the constant rate over [t_k, t_k+1].
+    rel = Rotation.from_matrix(np.swapaxes(rs[:-1], 1, 2) @ rs[1:]).as_rotvec() * fs
+    return t, rs, np.concatenate([rel, rel[-1:]])
 
 
 def test_quaternion_order_roundtrip():
@@ -98,14 +101,16 @@ def test_constant_rate_integrates_back_exactly():
     assert np.abs(r - r_true).max() < 1e-9
 
 
-@pytest.mark.parametrize("source", [GyroOrientation(facing="oracle"),
-                                    ComplementaryOrientation(facing="oracle"),
-                                    A3Orientation(facing="oracle"),
-                                    MadgwickOrientation(facing="oracle"),
-                                    MahonyOrientation(facing="oracle"),
-                                    EkfOrientation(facing="oracle")],
-                         ids=lambda s: s.name)
-def test_filters_track_a_known_rotation_in_enu(source):
+# Our kernel integrates the simulator's gyro convention exactly; the ahrs filters integrate the
+# quaternion to first order (q += q_dot dt), which leaves a few tenths of a degree.
+@pytest.mark.parametrize("source,tol_deg", [(GyroOrientation(facing="oracle"), 1e-4),
+                                            (ComplementaryOrientation(facing="oracle"), 1e-4),
+                                            (A3Orientation(facing="oracle"), 1e-4),
+                                            (MadgwickOrientation(facing="oracle"), 1.0),
+                                            (MahonyOrientation(facing="oracle"), 1.0),
+                                            (EkfOrientation(facing="oracle"), 0.1)],
+                         ids=lambda s: getattr(s, "name", ""))
+def test_filters_track_a_known_rotation_in_enu(source, tol_deg):
     """Noiseless rotating watch, torso turned by 35 deg: every filter recovers R_tcs closely.
 
     A frame mix-up (NED vs ENU, scalar order, inverse) gives errors of tens of degrees.
@@ -115,8 +120,8 @@ def test_filters_track_a_known_rotation_in_enu(source):
     tr = make_trace(rs, t, w, yaw=yaw)
     res = source.run(tr)
     m = orientation_metrics(tr, res)
-    assert m["orient_err_deg_median"] < 1.0, m
-    assert m["earth_orient_err_deg_median"] < 1.0, m
+    assert m["orient_err_deg_median"] < tol_deg, m
+    assert m["earth_orient_err_deg_median"] < tol_deg, m
     lin = res.view.accel
     assert np.abs(lin).max() < 0.5  # R f + g vanishes for a wrist that does not accelerate
 

@@ -1,0 +1,17 @@
+# A3-style fusion: gyro first; accelerometer/magnetometer corrections only when trustworthy.
+_target_: armtrak_bench.orientation.A3Orientation
+facing: fdm
+use_mag: true
+tau_acc_s: 0.5
+tau_mag_s: 1.0
+acc_tol: 0.3         # | |f| - g | for a trusted accelerometer sample, m/s^2
+gyro_tol_rad_s: 1.0
+mag_tol_uT: 3.0
+dip_tol_deg: 5.0
+init_s: 0.25
+gyro_rule: forward
+fdm:
+  _target_: armtrak_bench.facing.FacingDetector
+  hang_tol_deg: 15.0
+  swing_tol_rad_s: 0.5
+  window_s: 0.75

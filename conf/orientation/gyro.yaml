@@ -1,0 +1,11 @@
+# Plain gyro integration from a TRIAD start (drifts with the gyro bias), then the facing step.
+_target_: armtrak_bench.orientation.GyroOrientation
+facing: fdm          # fdm (facing-direction module) | oracle (true torso yaw; needs use_mag)
+use_mag: true        # magnetometer for the initial heading, if the trace has one
+init_s: 0.25
+gyro_rule: forward   # forward (simulator convention) | trapezoid (instantaneous-rate gyros)
+fdm:
+  _target_: armtrak_bench.facing.FacingDetector
+  hang_tol_deg: 15.0
+  swing_tol_rad_s: 0.5
+  window_s: 0.75

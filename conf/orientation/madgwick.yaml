@@ -1,0 +1,12 @@
+# ahrs.filters.Madgwick through armtrak_bench.ahrs_adapter (NWU -> ENU, scalar-first -> last).
+_target_: armtrak_bench.ahrs_adapter.MadgwickOrientation
+facing: fdm
+gain: 0.033
+use_mag: true        # false: IMU mode (arbitrary heading; facing must be fdm)
+init_s: 0.25
+gyro_rule: forward
+fdm:
+  _target_: armtrak_bench.facing.FacingDetector
+  hang_tol_deg: 15.0
+  swing_tol_rad_s: 0.5
+  window_s: 0.75

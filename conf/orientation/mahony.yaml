@@ -1,0 +1,13 @@
+# ahrs.filters.Mahony through armtrak_bench.ahrs_adapter (ENU already; scalar-first -> last).
+_target_: armtrak_bench.ahrs_adapter.MahonyOrientation
+facing: fdm
+k_p: 1.0
+k_i: 0.3
+use_mag: true
+init_s: 0.25
+gyro_rule: forward
+fdm:
+  _target_: armtrak_bench.facing.FacingDetector
+  hang_tol_deg: 15.0
+  swing_tol_rad_s: 0.5
+  window_s: 0.75
