@@ -1,0 +1,25 @@
+# armtrak-bench main config. Command-line syntax: docs/running.md.
+#   armtrak-bench                                  the default suite on sim_quick
+#   armtrak-bench estimator=viterbi estimator.grid_spacing_cm=6 dataset=sim_quick
+defaults:
+  - dataset: sim_quick
+  - orientation: oracle
+  - suite: default      # the estimators run when no single estimator is chosen
+  - estimator: null     # estimator=NAME runs that one estimator instead of the suite
+  - _self_
+
+seed: 0                 # base seed: trace rng = default_rng([seed, sha256(trace_id)[:8]])
+prior: none             # none | leave_one_user_out (posture priors fitted on the other users)
+results_dir: ${armtrak_root:}/results/runs/cells   # store of finished cells: re-runs skip them
+rerun: false            # true: recompute cells even if they are in results_dir
+progress: true          # tqdm progress bars on stderr
+trace_memory: true      # tracemalloc peak memory per trace (adds a little runtime)
+
+hydra:
+  run:
+    dir: ${armtrak_root:}/results/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: ${armtrak_root:}/results/runs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

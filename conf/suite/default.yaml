@@ -1,0 +1,6 @@
+# The default suite: every estimator built so far, with the knobs of its conf/estimator/NAME.yaml.
+# Override a knob inside the suite with suite.estimators.NAME.KNOB=VALUE.
+defaults:
+  - /estimator@estimators.double_integration: double_integration
+  - /estimator@estimators.averaging: averaging
+  - /estimator@estimators.viterbi: viterbi
