@@ -121,7 +121,7 @@ class CloudKnobs:
         table = None
         if self.cloud_method == "lookup":
             table = _lookup_table(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg))
-        return cloud_masks(grid.directions, obs.r_watch, method=self.cloud_method,
+        return cloud_masks(grid, obs.r_watch, method=self.cloud_method,
                            tolerance_deg=self.cloud_tolerance_deg, table=table)
 
     def log_prior(self, grid: ElbowGrid) -> np.ndarray | None:

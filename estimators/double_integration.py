@@ -66,7 +66,7 @@ def start_elbow(r0: np.ndarray, upper_arm_m: float, spacing_cm: float) -> np.nda
     from armtrak_bench.point_cloud import exact_cloud
 
     grid = make_elbow_grid(spacing_cm=spacing_cm, upper_arm_m=upper_arm_m)
-    mask = np.asarray(exact_cloud(grid.directions, r0[None], 0.0))[0]
+    mask = np.asarray(exact_cloud(grid, r0[None], 0.0))[0]
     if not mask.any():
         return np.array([0.0, 0.0, -upper_arm_m])
     c = grid.directions[mask].mean(axis=0)
