@@ -1,0 +1,77 @@
+"""Full pair-state Viterbi, the paper's offline estimator (section 4.1; DESIGN.md 4).
+
+The HMM is built by ``armtrak_bench.hmm_pipeline`` (grid, eq. 13 observations, point clouds,
+memory check) and decoded exactly by the selected decoder:
+
+- 'reference': ``hmm.viterbi_reference``, plain numpy broadcasting, the oracle;
+- 'fast': ``hmm_fast.viterbi_fast``, a compiled exact decoder with the same path and tie-break.
+
+Offline: the whole trace is decoded before any estimate exists, so every estimate is emitted at
+the end of the trace (latency = trace end - t).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable, ClassVar
+
+import numpy as np
+
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.estimator import Estimator
+from armtrak_bench.hmm import Decoded, HmmProblem, viterbi_reference
+from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates
+from armtrak_bench.types import Estimates, Trace
+
+DECODERS = ("reference", "fast")
+
+REFERENCE_BYTES_PER_STATE = 8
+"""The reference decoder keeps one int64 backpointer per pair state."""
+
+
+def resolve_decoder(name: str, where: str = "estimator 'viterbi'") -> tuple[Callable[[HmmProblem], Decoded], int]:
+    """(decode function, backpointer bytes per pair state) for a decoder name.
+
+    'fast' imports ``armtrak_bench.hmm_fast`` lazily (numba compilation is paid only when used);
+    its bytes per state are ``hmm_fast.BYTES_PER_STATE`` if it declares them, else the
+    reference's 8 (a conservative memory check).
+    """
+    if name == "reference":
+        return viterbi_reference, REFERENCE_BYTES_PER_STATE
+    if name == "fast":
+        try:
+            module = importlib.import_module("armtrak_bench.hmm_fast")
+            fn = module.viterbi_fast
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(where, "decoder", f"'fast' is not available ({exc})",
+                              "use decoder=reference until armtrak_bench.hmm_fast.viterbi_fast "
+                              "exists") from None
+        return fn, int(getattr(module, "BYTES_PER_STATE", REFERENCE_BYTES_PER_STATE))
+    raise ConfigError(where, "decoder", f"{name!r} is unknown",
+                      f"set estimator.decoder to one of {', '.join(DECODERS)}")
+
+
+@dataclass(frozen=True)
+class Viterbi(HmmKnobs, Estimator):
+    """Exact MAP elbow path of the pair-state HMM over the whole trace."""
+
+    name: ClassVar[str] = "viterbi"
+
+    decoder: str = "reference"
+    """'reference' (hmm.viterbi_reference, the oracle) or 'fast' (hmm_fast.viterbi_fast, exact,
+    same path)."""
+
+    def __post_init__(self):
+        HmmKnobs.__post_init__(self)
+        resolve_decoder(self.decoder, f"estimator '{self.name}'")  # fail at configuration time
+
+    def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:
+        decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")
+        problem, obs, grid = self.build_problem(trace, bytes_per_state)
+        decoded = decode(problem)
+        info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,
+                "lattice_resets": len(decoded.resets), "empty_clouds": len(problem.empty_steps),
+                "score": float(decoded.score)}
+        return path_to_estimates(decoded.path, obs, grid, trace, emitted_at=float(obs.t[-1]),
+                                 info=info)

@@ -1,0 +1,130 @@
+"""The full-Viterbi estimator and the shared HMM front end (hmm_pipeline)."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from armtrak_bench.errors import ConfigError, DataError, MemoryBudgetError
+from armtrak_bench.hmm import path_score
+from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates
+from estimators.averaging import Averaging
+from estimators.viterbi import Viterbi
+from test_observation import analytic_trace, with_oracle
+
+
+@pytest.fixture(scope="module")
+def free_form():
+    """A 4-s noiseless free-form trace with brisk motion (peak elbow ~1.5 m/s)."""
+    trace = analytic_trace(duration_s=4.0, seed=2, amp_scale=1.6)
+    return trace, with_oracle(trace)
+
+
+@pytest.fixture(scope="module")
+def decoded(free_form):
+    trace, view = free_form
+    return Viterbi(grid_spacing_cm=4.0).estimate(view, np.random.default_rng(0))
+
+
+def _errors_cm(trace, est):
+    k = np.searchsorted(trace.truth.t, est.t - 1e-9)
+    return (100 * np.linalg.norm(est.elbow - trace.truth.elbow[k], axis=1),
+            100 * np.linalg.norm(est.wrist - trace.truth.wrist[k], axis=1))
+
+
+def test_viterbi_recovers_the_truth_to_about_the_grid_spacing(free_form, decoded):
+    trace, _ = free_form
+    elbow_cm, wrist_cm = _errors_cm(trace, decoded)
+    assert np.median(elbow_cm) < 4.0, np.median(elbow_cm)
+    assert np.median(wrist_cm) < 4.0, np.median(wrist_cm)
+    np.testing.assert_allclose(np.linalg.norm(decoded.elbow, axis=1), trace.arm.upper_arm)
+    assert decoded.info["lattice_resets"] == 0 and decoded.info["empty_clouds"] == 0
+
+
+def test_viterbi_scores_at_least_as_well_as_the_snapped_truth(free_form, decoded):
+    # MAP invariant: the decoded path's score is the maximum, so no feasible path (the true
+    # elbow snapped to the grid, where it is feasible) may score higher.
+    trace, view = free_form
+    problem, obs, grid = Viterbi().build_problem(view)
+    k = np.searchsorted(trace.truth.t, obs.t - 1e-9)
+    snapped = grid.nearest(trace.truth.elbow[k] / trace.arm.upper_arm)
+    truth_score = path_score(problem, snapped)
+    assert np.isfinite(truth_score)
+    assert decoded.info["score"] >= truth_score - 1e-9
+    path = grid.nearest(decoded.elbow / trace.arm.upper_arm)
+    assert path_score(problem, path) == pytest.approx(decoded.info["score"], rel=1e-9)
+
+
+def test_viterbi_beats_averaging_on_free_form_motion(free_form, decoded):
+    trace, view = free_form
+    avg = Averaging(grid_spacing_cm=4.0).estimate(view, np.random.default_rng(0))
+    assert np.median(_errors_cm(trace, decoded)[1]) < 0.5 * np.median(_errors_cm(trace, avg)[1])
+
+
+def test_viterbi_is_offline(free_form, decoded):
+    _, view = free_form
+    np.testing.assert_allclose(decoded.emitted_at, view.torso.t[-1])
+    np.testing.assert_allclose(decoded.t, 0.2 * np.arange(21))
+
+
+def test_wrist_is_the_elbow_plus_the_forearm_vector(free_form):
+    trace, view = free_form
+    knobs = HmmKnobs()
+    obs = knobs.observations(view)
+    grid = knobs.grid_for(view)
+    path = np.arange(obs.n_steps) % grid.n
+    est = path_to_estimates(path, obs, grid, view, emitted_at=obs.t)
+    np.testing.assert_allclose(est.elbow, grid.points(trace.arm.upper_arm)[path])
+    np.testing.assert_allclose(est.wrist, est.elbow + obs.forearm)
+    with pytest.raises(ValueError, match="path"):
+        path_to_estimates(path[:-1], obs, grid, view, emitted_at=obs.t)
+
+
+class FlatPrior:
+    def __init__(self, value):
+        self.value = value
+
+    def log_prior(self, directions):
+        return np.full(len(directions), self.value)
+
+
+def test_prior_reaches_the_problem(free_form):
+    _, view = free_form
+    problem, _, grid = HmmKnobs(grid_spacing_cm=6.0, prior=FlatPrior(-2.0), prior_weight=0.5
+                                ).build_problem(view)
+    np.testing.assert_allclose(problem.point_log_prior(), np.full(grid.n, -1.0))
+    problem0, _, _ = HmmKnobs(grid_spacing_cm=6.0, prior=FlatPrior(-2.0)).build_problem(view)
+    assert problem0.log_prior is None  # weight 0: the prior is not used
+
+
+def test_a_lattice_over_the_memory_budget_is_refused_before_decoding(free_form):
+    _, view = free_form
+    with pytest.raises(MemoryBudgetError, match="memory_budget_gb"):
+        Viterbi(memory_budget_gb=0.001).estimate(view, np.random.default_rng(0))
+
+
+def test_a_trace_without_a_torso_view_is_refused(free_form):
+    trace, _ = free_form
+    with pytest.raises(DataError, match="torso"):
+        Viterbi().estimate(trace.without_truth(), np.random.default_rng(0))
+
+
+def test_fast_decoder_is_refused_clearly_until_it_exists():
+    if importlib.util.find_spec("armtrak_bench.hmm_fast") is None:
+        with pytest.raises(ConfigError, match="decoder"):
+            Viterbi(decoder="fast")
+    else:
+        assert Viterbi(decoder="fast").decoder == "fast"
+
+
+@pytest.mark.parametrize("knob,value", [
+    ("decoder", "magic"), ("v_max", 0.0), ("v_max", -1.0), ("sigma_accel", 0.0),
+    ("sigma_accel", float("inf")), ("prior_weight", -1.0), ("prior_weight", 1.0),
+    ("memory_budget_gb", 0.0), ("dt_s", 10.0), ("grid_spacing_cm", "4"), ("cloud_method", None),
+])
+def test_bad_knobs_are_refused(knob, value):
+    # prior_weight = 1 without a prior is refused too: it would silently do nothing.
+    with pytest.raises(ConfigError, match=knob):
+        Viterbi(**{knob: value})
