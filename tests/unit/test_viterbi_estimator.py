@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
@@ -112,8 +110,10 @@ def test_a_trace_without_a_torso_view_is_refused(free_form):
 
 
 def test_fast_decoder_is_refused_clearly_until_it_exists():
-    if importlib.util.find_spec("armtrak_bench.hmm_fast") is None:
-        with pytest.raises(ConfigError, match="decoder"):
+    try:
+        from armtrak_bench.hmm_fast import viterbi_fast  # noqa: F401
+    except ImportError:
+        with pytest.raises(ConfigError, match="decoder.*hmm_fast"):
             Viterbi(decoder="fast")
     else:
         assert Viterbi(decoder="fast").decoder == "fast"
