@@ -1,0 +1,609 @@
+"""Compiled exact pair-state Viterbi (numba), returning the same ``Decoded`` as ``hmm.viterbi_reference``.
+
+Same objective, same tie-break, same lattice-death semantics as ``hmm.py`` (read its docstring);
+the path is identical to the reference's, and so is the score, bit for bit.
+
+How it is fast and still exact
+------------------------------
+For a middle point b and a successor c the reference maximises over predecessors a
+
+    delta[a, b] + T(a, b, c),   T = -|(c - 2b + a)/dt^2 - acc|^2 / (2 sigma^2).
+
+Writing q_c = c - 2b - acc dt^2 and K = 1 / (2 sigma^2 dt^4), T = -K (|q_c|^2 + 2 q_c.a + |a|^2),
+so up to a constant in a the candidate score is the affine form  w_a + v_a . q_c  with
+w_a = delta[a, b] - max_a delta - K|a|^2 and v_a = -2K a: three multiply-adds per transition,
+vectorised over a block of successors in float32.
+
+float32 rounding may reorder near-ties, so it only *proposes*: for every (b, c) the kernel keeps
+the best and the second-best float32 score. ``E`` bounds the error of a float32 score against the
+reference's float64 arithmetic (standard error analysis of the four-term sum with rounded inputs,
+times a safety factor of at least 2; see ``_error_bound``). If the runner-up is more than 2E below
+the best, the best is the reference's argmax for certain, and its score is recomputed with the
+reference's float64 expression in the reference's operation order (``_trans_exact``), so the
+stored lattice is bit-identical to the reference's. Otherwise (a near-tie) every predecessor is
+rescored in exact float64 and the lowest index wins among equals, as in the reference. The
+fraction of (b, c) that needed the exact rescan is reported as ``info['rescan_fraction']``.
+
+Memory
+------
+States of a step are stored only when allowed (|a - b| <= v_max dt), grouped by the current point
+(``off``: CSR offsets). Backpointers store the predecessor's position in the step's sorted cloud,
+as uint16 when the cloud has fewer than 65536 points (2 bytes per state), else int32. The rank
+of a predecessor inside a CSR row is recomputed from distances during backtracking instead of
+being stored. When the backpointers of the whole trace would exceed ``memory_budget_bytes`` the
+decoder checkpoints: it keeps the float64 scores of every S-th step only and recomputes the
+backpointers segment by segment while backtracking (about twice the work, memory
+O(T/S + S) steps).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .hmm import Decoded, HmmProblem
+
+EPS32 = float(np.finfo(np.float32).eps)
+EPS64 = float(np.finfo(np.float64).eps)
+BLOCK = 128
+"""Successors per register/L1 block in the float32 kernel."""
+
+
+# --------------------------------------------------------------------------------------------
+# Layers: the allowed pairs (x[k-1], x[k]) of one step
+# --------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _d2(p, q):
+    # Same operation order as the reference's ((p - q)**2).sum(-1) over three components.
+    dx = p[0] - q[0]
+    dy = p[1] - q[1]
+    dz = p[2] - q[2]
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def _build_layer(pa, pb, r2, order):
+    """Allowed pairs between the clouds pa (previous step) and pb (this step).
+
+    ``order`` is a permutation of pb's points in which successor lists are stored.
+    Returns off (nb+1,) CSR offsets of states grouped by the current point, prv (S,) the
+    predecessor position of each state, and, grouped by the previous point, soff (na+1,),
+    suc (S,) successor positions and spos (S,) the state index of each (prev, cur) pair.
+    """
+    na, nb = pa.shape[0], pb.shape[0]
+    ok = np.zeros((na, nb), dtype=np.bool_)
+    cnt = np.zeros(nb, dtype=np.int64)
+    scnt = np.zeros(na, dtype=np.int64)
+    for i in range(na):
+        for j in range(nb):
+            if _d2(pa[i], pb[j]) <= r2:
+                ok[i, j] = True
+                cnt[j] += 1
+                scnt[i] += 1
+    off = np.zeros(nb + 1, dtype=np.int64)
+    for j in range(nb):
+        off[j + 1] = off[j] + cnt[j]
+    soff = np.zeros(na + 1, dtype=np.int64)
+    for i in range(na):
+        soff[i + 1] = soff[i] + scnt[i]
+    n_states = off[nb]
+    prv = np.empty(n_states, dtype=np.int32)
+    suc = np.empty(n_states, dtype=np.int32)
+    spos = np.empty(n_states, dtype=np.int64)
+    cur = off[:-1].copy()
+    e = 0
+    for i in range(na):  # i increasing: each row j of the by-current CSR comes out sorted
+        for jj in range(nb):
+            j = order[jj]  # successors of i in spatial order (compact blocks for pruning)
+            if ok[i, j]:
+                prv[cur[j]] = i
+                suc[e] = j
+                spos[e] = cur[j]
+                cur[j] += 1
+                e += 1
+    return off, prv, soff, suc, spos
+
+
+@njit(cache=True)
+def _rank_in_row(pa, pbj, i, r2):
+    """Position of predecessor i among the allowed predecessors of the point pbj."""
+    r = 0
+    for t in range(i):
+        if _d2(pa[t], pbj) <= r2:
+            r += 1
+    return r
+
+
+# --------------------------------------------------------------------------------------------
+# The transition step
+# --------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _trans_exact(pa, pb, pc, acc, dt2, denom):
+    """The reference's T(a, b, c) with the reference's float64 operation order.
+
+    numpy's einsum over the three components adds them as (x^2 + z^2) + y^2 on this build (its
+    SIMD loop); tests/unit/test_hmm_fast.py checks this bit for bit against
+    ``hmm._transition_scores``, so a numpy that sums differently fails loudly there.
+    """
+    rx = ((pc[0] - 2.0 * pb[0]) + pa[0]) / dt2 - acc[0]
+    ry = ((pc[1] - 2.0 * pb[1]) + pa[1]) / dt2 - acc[1]
+    rz = ((pc[2] - 2.0 * pb[2]) + pa[2]) / dt2 - acc[2]
+    return -((rx * rx + rz * rz) + ry * ry) / denom
+
+
+@njit(cache=True)
+def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc, dt2, denom,
+                 out_delta, out_bp, stats):
+    """One Viterbi step: scores of the pairs (b, c) from the pairs (a, b).
+
+    ``delta`` is grouped by the current point b (``off``, ``prv``); the new states are written
+    at ``spos`` (grouped by c). Returns True if any new state is reachable. ``stats`` counts
+    [transitions, exact rescans, (b, c) pairs, transitions evaluated after pruning].
+    """
+    kk = 1.0 / (dt2 * dt2 * denom)
+    nb = pb.shape[0]
+    max_na = 0
+    for j in range(nb):
+        if off[j + 1] - off[j] > max_na:
+            max_na = off[j + 1] - off[j]
+    w = np.empty(max_na, dtype=np.float32)
+    vx = np.empty(max_na, dtype=np.float32)
+    vy = np.empty(max_na, dtype=np.float32)
+    vz = np.empty(max_na, dtype=np.float32)
+    ia = np.empty(max_na, dtype=np.int64)  # predecessor position in pa
+    sa = np.empty(max_na, dtype=np.int64)  # state index in delta
+    ub = np.empty(max_na, dtype=np.float64)
+    w2 = np.empty(max_na, dtype=np.float32)
+    vx2 = np.empty(max_na, dtype=np.float32)
+    vy2 = np.empty(max_na, dtype=np.float32)
+    vz2 = np.empty(max_na, dtype=np.float32)
+    keep = np.empty(max_na, dtype=np.int32)
+    qx = np.empty(BLOCK, dtype=np.float32)
+    qy = np.empty(BLOCK, dtype=np.float32)
+    qz = np.empty(BLOCK, dtype=np.float32)
+    b1 = np.empty(BLOCK, dtype=np.float32)
+    b2 = np.empty(BLOCK, dtype=np.float32)
+    arg = np.empty(BLOCK, dtype=np.int32)
+    ninf32 = np.float32(-np.inf)
+    for s in range(n_next):
+        out_delta[s] = -np.inf
+        out_bp[s] = 0
+    any_finite = False
+    for j in range(nb):
+        # Reachable predecessors of b, in increasing position (the tie-break order).
+        m = -np.inf
+        dmax = 0.0
+        na = 0
+        for s in range(off[j], off[j + 1]):
+            d = delta[s]
+            if d > -np.inf:
+                ia[na] = prv[s]
+                sa[na] = s
+                na += 1
+                if d > m:
+                    m = d
+                if abs(d) > dmax:
+                    dmax = abs(d)
+        ns = soff[j + 1] - soff[j]
+        if na == 0 or ns == 0:
+            continue
+        any_finite = True
+        mw = 0.0
+        mvx = 0.0
+        mvy = 0.0
+        mvz = 0.0
+        mpa = 0.0
+        for t in range(na):
+            p = pa[ia[t]]
+            ww = (delta[sa[t]] - m) - kk * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
+            w[t] = np.float32(ww)
+            vx[t] = np.float32(-2.0 * kk * p[0])
+            vy[t] = np.float32(-2.0 * kk * p[1])
+            vz[t] = np.float32(-2.0 * kk * p[2])
+            mw = max(mw, abs(ww))
+            mvx = max(mvx, abs(2.0 * kk * p[0]))
+            mvy = max(mvy, abs(2.0 * kk * p[1]))
+            mvz = max(mvz, abs(2.0 * kk * p[2]))
+            mpa = max(mpa, abs(p[0]) + abs(p[1]) + abs(p[2]))
+        bj = pb[j]
+        stats[0] += na * ns
+        stats[2] += ns
+        for c0 in range(soff[j], soff[j + 1], BLOCK):
+            c1 = min(c0 + BLOCK, soff[j + 1])
+            nc = c1 - c0
+            mqx = 0.0
+            mqy = 0.0
+            mqz = 0.0
+            mq1 = 0.0
+            qlx = np.inf
+            qly = np.inf
+            qlz = np.inf
+            qhx = -np.inf
+            qhy = -np.inf
+            qhz = -np.inf
+            for t in range(nc):
+                pcc = pc[suc[c0 + t]]
+                qxx = pcc[0] - 2.0 * bj[0] - acc[0] * dt2
+                qyy = pcc[1] - 2.0 * bj[1] - acc[1] * dt2
+                qzz = pcc[2] - 2.0 * bj[2] - acc[2] * dt2
+                qx[t] = np.float32(qxx)
+                qy[t] = np.float32(qyy)
+                qz[t] = np.float32(qzz)
+                mqx = max(mqx, abs(qxx))
+                mqy = max(mqy, abs(qyy))
+                mqz = max(mqz, abs(qzz))
+                mq1 = max(mq1, abs(qxx) + abs(qyy) + abs(qzz))
+                qlx = min(qlx, np.float64(qx[t]))
+                qly = min(qly, np.float64(qy[t]))
+                qlz = min(qlz, np.float64(qz[t]))
+                qhx = max(qhx, np.float64(qx[t]))
+                qhy = max(qhy, np.float64(qy[t]))
+                qhz = max(qhz, np.float64(qz[t]))
+                b1[t] = ninf32
+                b2[t] = ninf32
+                arg[t] = 0
+            err = _error_bound(mw, mvx * mqx + mvy * mqy + mvz * mqz, dmax,
+                               kk * (mq1 + mpa) * (mq1 + mpa))
+            # Exact dominance pruning over the block (successors are spatially ordered, so the
+            # block's q lie in a small box): a predecessor whose upper bound over the box is
+            # more than 4E below the best lower bound can be neither the float32 best nor
+            # within 2E of it, so dropping it changes neither the argmax nor the near-tie test.
+            hx = 0.5 * (qhx - qlx)
+            hy = 0.5 * (qhy - qly)
+            hz = 0.5 * (qhz - qlz)
+            cx = 0.5 * (qhx + qlx)
+            cy = 0.5 * (qhy + qly)
+            cz = 0.5 * (qhz + qlz)
+            lbest = -np.inf
+            for t in range(na):
+                cen = np.float64(w[t]) + np.float64(vx[t]) * cx + np.float64(vy[t]) * cy \
+                    + np.float64(vz[t]) * cz
+                sl = abs(np.float64(vx[t])) * hx + abs(np.float64(vy[t])) * hy \
+                    + abs(np.float64(vz[t])) * hz
+                ub[t] = cen + sl
+                if cen - sl > lbest:
+                    lbest = cen - sl
+            cut = lbest - 4.0 * err - 1e-9 * (mw + mvx * mqx + mvy * mqy + mvz * mqz)
+            nk = 0
+            for t in range(na):
+                if ub[t] >= cut:
+                    w2[nk] = w[t]
+                    vx2[nk] = vx[t]
+                    vy2[nk] = vy[t]
+                    vz2[nk] = vz[t]
+                    keep[nk] = t
+                    nk += 1
+            stats[3] += nk * nc
+            # Hot loop: float32 affine scores, best and runner-up per successor.
+            _hot_loop(nk, nc, w2, vx2, vy2, vz2, qx, qy, qz, b1, b2, arg)
+            for u in range(nc):
+                arg[u] = keep[arg[u]]
+            for u in range(nc):
+                e = c0 + u
+                pcc = pc[suc[e]]
+                if b2[u] >= b1[u] - 2.0 * err:
+                    # Near-tie in float32: rescore every predecessor exactly.
+                    stats[1] += 1
+                    best = -np.inf
+                    bt = -1
+                    for t in range(na):
+                        sc64 = delta[sa[t]] + _trans_exact(pa[ia[t]], bj, pcc, acc, dt2, denom)
+                        if sc64 > best:
+                            best = sc64
+                            bt = t
+                else:
+                    bt = arg[u]
+                    best = delta[sa[bt]] + _trans_exact(pa[ia[bt]], bj, pcc, acc, dt2, denom)
+                out_delta[spos[e]] = best + lp_c[suc[e]]
+                out_bp[spos[e]] = ia[bt]
+    return any_finite
+
+
+@njit(cache=True, fastmath={"contract"})
+def _hot_loop(na, nc, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
+    """Best and second-best of w[t] + v[t].q[u] over t, for every u (float32, FMA allowed).
+
+    Four predecessors per pass so that b1/b2/arg are loaded and stored once per four; the update
+    order among equal scores does not matter for exactness (an equal runner-up triggers the
+    exact rescan), only that b1 and b2 are the two largest values.
+    """
+    t = 0
+    while t + 4 <= na:
+        w0, w1, w2, w3 = w[t], w[t + 1], w[t + 2], w[t + 3]
+        x0, x1, x2, x3 = vx[t], vx[t + 1], vx[t + 2], vx[t + 3]
+        y0, y1, y2, y3 = vy[t], vy[t + 1], vy[t + 2], vy[t + 3]
+        z0, z1, z2, z3 = vz[t], vz[t + 1], vz[t + 2], vz[t + 3]
+        t0, t1, t2, t3 = np.int32(t), np.int32(t + 1), np.int32(t + 2), np.int32(t + 3)
+        for u in range(nc):
+            a = qx[u]
+            b = qy[u]
+            c = qz[u]
+            o = b1[u]
+            r = b2[u]
+            g = arg[u]
+            sc = w0 + x0 * a + y0 * b + z0 * c
+            gt = sc > o
+            lo = o if gt else sc
+            r = lo if lo > r else r
+            o = sc if gt else o
+            g = t0 if gt else g
+            sc = w1 + x1 * a + y1 * b + z1 * c
+            gt = sc > o
+            lo = o if gt else sc
+            r = lo if lo > r else r
+            o = sc if gt else o
+            g = t1 if gt else g
+            sc = w2 + x2 * a + y2 * b + z2 * c
+            gt = sc > o
+            lo = o if gt else sc
+            r = lo if lo > r else r
+            o = sc if gt else o
+            g = t2 if gt else g
+            sc = w3 + x3 * a + y3 * b + z3 * c
+            gt = sc > o
+            lo = o if gt else sc
+            r = lo if lo > r else r
+            o = sc if gt else o
+            g = t3 if gt else g
+            b1[u] = o
+            b2[u] = r
+            arg[u] = g
+        t += 4
+    while t < na:
+        wa, xa, ya, za, tt = w[t], vx[t], vy[t], vz[t], np.int32(t)
+        for u in range(nc):
+            sc = wa + xa * qx[u] + ya * qy[u] + za * qz[u]
+            o = b1[u]
+            gt = sc > o
+            lo = o if gt else sc
+            b2[u] = lo if lo > b2[u] else b2[u]
+            b1[u] = sc if gt else o
+            arg[u] = tt if gt else arg[u]
+        t += 1
+
+
+@njit(cache=True)
+def _error_bound(mw, mvq, dmax, tmax):
+    """Bound on |float32 score - reference float64 score| (up to a constant per (b, c)).
+
+    float32: every input (w, v, q) is rounded once (relative EPS32) and the sum w + v.q of four
+    terms takes at most four more roundings, so the error is below about 7 EPS32 (|w| + sum|v||q|);
+    we use 16. float64: the reference's own rounding of delta + T, below a few EPS64 times the
+    magnitudes; we use 64. Both are then doubled by the caller's 2E margin.
+    """
+    return 16.0 * 1.1920928955078125e-07 * (mw + mvq) + 64.0 * 2.220446049250313e-16 * (dmax + tmax)
+
+
+@njit(cache=True)
+def _fresh(off, prv, lp_a, lp_b, base):
+    """Scores of a segment that starts with the pairs of this layer (prior terms only)."""
+    out = np.empty(off[-1], dtype=np.float64)
+    for j in range(off.shape[0] - 1):
+        for s in range(off[j], off[j + 1]):
+            out[s] = (lp_a[prv[s]] + lp_b[j]) + base
+    return out
+
+
+@njit(cache=True)
+def _best_state(off, prv, delta):
+    """Index of the best state; ties go to the lexicographically lowest (prev, cur) pair."""
+    best = -np.inf
+    bs = -1
+    bi = 0
+    bj = 0
+    for j in range(off.shape[0] - 1):
+        for s in range(off[j], off[j + 1]):
+            d = delta[s]
+            i = prv[s]
+            if d > best or (d == best and bs >= 0 and (i < bi or (i == bi and j < bj))):
+                best = d
+                bs = s
+                bi = i
+                bj = j
+    return bs, bi, bj
+
+
+# --------------------------------------------------------------------------------------------
+# Python-level lattice walk (one compiled call per step)
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Layer:
+    """The allowed pairs (x[k-1], x[k]) of step k, grouped by the current point."""
+
+    k: int
+    off: np.ndarray
+    prv: np.ndarray
+    soff: np.ndarray
+    suc: np.ndarray
+    spos: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return int(self.off[-1])
+
+    def cur_of_states(self) -> np.ndarray:
+        return np.repeat(np.arange(len(self.off) - 1), np.diff(self.off))
+
+
+class Lattice:
+    """The step-by-step view of an HmmProblem shared by the exact decoders of this family."""
+
+    def __init__(self, problem: HmmProblem):
+        self.problem = problem
+        self.idx = [problem.step_indices(k) for k in range(problem.n_steps)]
+        self.pts = [np.ascontiguousarray(problem.points[i]) for i in self.idx]
+        self.lp = problem.point_log_prior()
+        self.lps = [np.ascontiguousarray(self.lp[i]) for i in self.idx]
+        self.r2 = problem.radius ** 2
+        self.dt2 = problem.dt ** 2
+        self.denom = 2.0 * problem.sigma_accel ** 2
+        self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
+        self.stats = np.zeros(4, dtype=np.int64)
+        self.order = [spatial_order(p) for p in self.pts]
+
+    def layer(self, k: int) -> Layer:
+        """Pairs (x[k-1], x[k]), k >= 1."""
+        return Layer(k, *_build_layer(self.pts[k - 1], self.pts[k], self.r2, self.order[k]))
+
+    def fresh(self, lay: Layer, base: float = 0.0) -> np.ndarray:
+        return _fresh(lay.off, lay.prv, self.lps[lay.k - 1], self.lps[lay.k], base)
+
+    def start(self) -> tuple[Layer, np.ndarray]:
+        lay = self.layer(1)
+        if lay.n_states == 0:
+            raise ValueError("no allowed pair at steps 0-1 (clouds farther apart than v_max * dt)")
+        return lay, self.fresh(lay)
+
+    def advance(self, lay: Layer, delta: np.ndarray) -> tuple[Layer, np.ndarray, np.ndarray,
+                                                            tuple[int, int] | None]:
+        """From step k's scores to step k+1's: (layer, scores, backpointers, link).
+
+        link is None, or the old segment's best final pair (positions into the clouds of
+        steps k-1 and k) when the lattice died and a new segment starts at step k+1.
+        """
+        k = lay.k
+        nxt = self.layer(k + 1)
+        out = np.empty(nxt.n_states)
+        bp = np.empty(nxt.n_states, dtype=self.bp_dtype)
+        alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], lay.off, lay.prv, delta,
+                             nxt.soff, nxt.suc, nxt.spos, nxt.n_states, self.lps[k + 1],
+                             np.ascontiguousarray(self.problem.accel[k]), self.dt2, self.denom,
+                             out, bp, self.stats)
+        link = None
+        if not (alive and np.any(out > -np.inf)):
+            s, i, j = _best_state(lay.off, lay.prv, delta)
+            link = (int(i), int(j))
+            out = self.fresh(nxt, float(delta[s]))
+            if nxt.n_states == 0:
+                raise ValueError(f"no allowed pair at steps {k}-{k + 1}")
+        return nxt, out, bp, link
+
+    def best_final(self, lay: Layer, delta: np.ndarray) -> tuple[int, int, float]:
+        s, i, j = _best_state(lay.off, lay.prv, delta)
+        return int(i), int(j), float(delta[s])
+
+    def back(self, lay_off: np.ndarray, bp: np.ndarray, m: int, i: int, j: int) -> int:
+        """Predecessor position (into step m-2's cloud) of the pair (i, j) of step m."""
+        rank = _rank_in_row(self.pts[m - 1], self.pts[m][j], i, self.r2)
+        return int(bp[lay_off[j] + rank])
+
+
+def spatial_order(p: np.ndarray) -> np.ndarray:
+    """A permutation of the points p that keeps neighbours together (cells of ~1/4 radius,
+    boustrophedon over the cells) so that consecutive successors form compact blocks."""
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    h = 0.25 * float(np.mean(np.linalg.norm(p, axis=1))) + 1e-12
+    c = np.floor(p / h).astype(np.int64)
+    c -= c.min(axis=0)
+    # Snake order: flip y on odd x, z on odd (x, y) rows, so neighbouring cells stay adjacent.
+    y = np.where(c[:, 0] % 2 == 1, -c[:, 1], c[:, 1])
+    z = np.where((c[:, 0] + c[:, 1]) % 2 == 1, -c[:, 2], c[:, 2])
+    return np.lexsort((z, y, c[:, 0])).astype(np.int64)
+
+
+def backpointer_bytes(problem: HmmProblem) -> int:
+    """Upper bound of the backpointer memory of a full decode (every pair of allowed points)."""
+    n = problem.allowed.sum(axis=1).astype(np.int64)
+    per = 2 if n.max() < 65536 else 4
+    return int(np.sum(n[:-1] * n[1:]) * per)
+
+
+def viterbi_fast(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
+                 checkpoint_every: int | None = None) -> Decoded:
+    """Exact pair-state Viterbi, compiled; same path and score as ``hmm.viterbi_reference``.
+
+    See ``viterbi_fast_info`` for the parameters; this drops the info dict.
+    """
+    return viterbi_fast_info(problem, memory_budget_bytes, checkpoint_every)[0]
+
+
+def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
+                      checkpoint_every: int | None = None) -> tuple[Decoded, dict]:
+    """Exact pair-state Viterbi with decoder statistics (transitions, rescan fraction).
+
+    Parameters
+    ----------
+    memory_budget_bytes:
+        Above this estimated backpointer memory the decoder checkpoints (see module docstring).
+    checkpoint_every:
+        Force checkpointing with this many steps per segment (tests); None decides by budget.
+    """
+    lat = Lattice(problem)
+    t_steps = problem.n_steps
+    if checkpoint_every is None and backpointer_bytes(problem) > memory_budget_bytes:
+        checkpoint_every = max(2, int(math.sqrt(t_steps)))
+    lay, delta = lat.start()
+    link: dict[int, tuple[int, int]] = {}
+    resets: list[int] = []
+
+    if checkpoint_every is None:
+        bps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for _ in range(1, t_steps - 1):
+            nxt, delta, bp, lk = lat.advance(lay, delta)
+            if lk is not None:
+                link[nxt.k] = lk
+                resets.append(nxt.k)
+            bps[nxt.k] = (nxt.off, bp)
+            lay = nxt
+        i, j, score = lat.best_final(lay, delta)
+        path = _walk_back(lat, bps, link, t_steps - 1, i, j, 1)
+    else:
+        # Forward: keep the scores of every checkpoint_every-th step only.
+        chk: dict[int, tuple[Layer, np.ndarray]] = {1: (lay, delta)}
+        for _ in range(1, t_steps - 1):
+            nxt, delta, _bp, lk = lat.advance(lay, delta)
+            if lk is not None:
+                link[nxt.k] = lk
+                resets.append(nxt.k)
+            lay = nxt
+            if lay.k % checkpoint_every == 0 and lay.k < t_steps - 1:
+                chk[lay.k] = (lay, delta)
+        i, j, score = lat.best_final(lay, delta)
+        path = np.empty(t_steps, dtype=np.int64)
+        starts = sorted(chk)
+        m_end = t_steps - 1
+        for s0 in reversed(starts):
+            # Recompute the backpointers of steps s0+1..m_end, then walk back to step s0.
+            lay0, d0 = chk[s0]
+            bps = {}
+            cur, cd = lay0, d0
+            for _ in range(s0, m_end):
+                nxt, cd, bp, _lk = lat.advance(cur, cd)
+                bps[nxt.k] = (nxt.off, bp)
+                cur = nxt
+            seg = _walk_back(lat, bps, link, m_end, i, j, s0)
+            path[s0 - 1:m_end + 1] = seg[s0 - 1:m_end + 1]
+            # The pair (x[s0-1], x[s0]) as positions, to continue from.
+            i, j = int(np.searchsorted(lat.idx[s0 - 1], seg[s0 - 1])), \
+                int(np.searchsorted(lat.idx[s0], seg[s0]))
+            m_end = s0
+    st = lat.stats
+    info = {"transitions": int(st[0]), "rescan_fraction": float(st[1] / max(st[2], 1)),
+            "evaluated_fraction": float(st[3] / max(st[0], 1)),
+            "checkpoint_every": checkpoint_every}
+    return Decoded(path=path, score=score, resets=tuple(resets)), info
+
+
+def _walk_back(lat: Lattice, bps: dict, link: dict, m: int, i: int, j: int, stop: int) -> np.ndarray:
+    """Backtrack from the pair (i, j) of step m down to the pair of step ``stop``.
+
+    Fills path[stop-1 .. m] (grid indices); other entries are undefined.
+    """
+    path = np.zeros(lat.problem.n_steps, dtype=np.int64)
+    path[m], path[m - 1] = lat.idx[m][j], lat.idx[m - 1][i]
+    while m > stop:
+        if m in link:
+            i, j = link[m]
+        else:
+            off, bp = bps[m]
+            i, j = lat.back(off, bp, m, i, j), i
+        path[m - 2] = lat.idx[m - 2][i]
+        m -= 1
+    return path
