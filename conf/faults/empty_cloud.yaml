@@ -1,0 +1,8 @@
+# An empty point cloud: 4-7 s into each trace the torso view reports a watch orientation no
+# posture in the range of motion produces (faults.UNREACHABLE_ROTVEC_DEG), so every cloud is empty.
+name: empty_cloud
+seed: 0
+transforms:
+  - _target_: armtrak_bench.faults.EmptyCloud
+    start_s: 4.0
+    duration_s: 3.0
