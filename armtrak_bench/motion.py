@@ -33,6 +33,7 @@ from scipy.optimize import least_squares
 
 from .arm_model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics
 from .errors import ConfigError
+from .frames import rot_x, rot_y, rot_z
 
 MAX_ELBOW_SPEED_MPS = 2.0
 """Human elbow speed limit, m/s."""
@@ -258,6 +259,8 @@ class _Segment:
 
     at: Callable[[np.ndarray], np.ndarray]
     duration: float
+    drawing: bool = False
+    """True for a wrist-path segment of a drawn shape or digit."""
 
 
 def _move(a: np.ndarray, b: np.ndarray, duration: float) -> _Segment:
@@ -269,8 +272,12 @@ def _hold(a: np.ndarray, duration: float) -> _Segment:
     return _move(a, a, duration)
 
 
-def _render(segments: Sequence[_Segment], arm: ArmLengths, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """Lengthen each segment to human speeds, concatenate, sample at rate_hz."""
+def _render(segments: Sequence[_Segment], arm: ArmLengths, rate_hz: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Lengthen each segment to human speeds, concatenate, sample at rate_hz.
+
+    Returns t, theta and the segments' start and end times.
+    """
     durations = []
     for seg in segments:
         s = np.linspace(0.0, 1.0, 401)
@@ -287,7 +294,7 @@ def _render(segments: Sequence[_Segment], arm: ArmLengths, rate_hz: float) -> tu
         sel = which == i
         if np.any(sel):
             theta[sel] = seg.at(min_jerk((t[sel] - starts[i]) / durations[i]))
-    return t, theta
+    return t, theta, starts, ends
 
 
 def _styled(posture: Sequence[float], base: np.ndarray, style: Style, rng: np.random.Generator) -> np.ndarray:
@@ -397,6 +404,36 @@ def _wrist_ik_one(target: np.ndarray, arm: ArmLengths, preferred: np.ndarray) ->
     return least_squares(resid, np.clip(preferred, lo, hi), bounds=(lo, hi), x_scale=10.0).x
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+_EX, _EY, _EZ = _skew(np.array([1.0, 0, 0])), _skew(np.array([0, 1.0, 0])), _skew(np.array([0, 0, 1.0]))
+
+
+def wrist_jacobian(theta_deg: np.ndarray, arm: ArmLengths) -> np.ndarray:
+    """d wrist / d theta (K, 3, 5), m per degree, in closed form (DESIGN.md 3 chain).
+
+    wrist = R_upper (v), v = (0, 0, -l_u) + Ry(-t4) (0, 0, -l_f); pronation (t5) does not move the
+    wrist. d Ra(a)/da = Ra(a) [e_a]x gives each column.
+    """
+    t = np.radians(np.atleast_2d(np.asarray(theta_deg, float)))
+    ry1, rx2, rz3 = rot_y(-t[:, 0]), rot_x(t[:, 1]), rot_z(-t[:, 2])
+    lf = np.array([0.0, 0.0, -arm.forearm])
+    fore = rot_y(-t[:, 3]) @ lf
+    v = fore + [0.0, 0.0, -arm.upper_arm]
+    r_up = ry1 @ rx2 @ rz3
+    cols = [
+        -np.einsum("kij,jl,klm,kmn,kn->ki", ry1, _EY, rx2, rz3, v),
+        np.einsum("kij,kjl,lm,kmn,kn->ki", ry1, rx2, _EX, rz3, v),
+        -np.einsum("kij,jl,kl->ki", r_up, _EZ, v),
+        -np.einsum("kij,kjl,lm,m->ki", r_up, rot_y(-t[:, 3]), _EY, lf),
+        np.zeros((len(t), 3)),
+    ]
+    return np.stack(cols, axis=2) * (np.pi / 180.0)
+
+
 def _wrist_ik_path(targets: np.ndarray, arm: ArmLengths, start: np.ndarray, preferred: np.ndarray) -> np.ndarray:
     """Joint angles (K, 5) along wrist targets (K, 3) in TCS; row 0 is ``start`` (already on target 0).
 
@@ -404,31 +441,39 @@ def _wrist_ik_path(targets: np.ndarray, arm: ArmLengths, start: np.ndarray, pref
     away from ``preferred`` (resolves the two spare degrees of freedom) and 0.3 per degree of
     second difference between keyframes (a smooth joint path, no branch jumps). Starting from
     ``start`` for every keyframe warm-starts it; pinning row 0 joins the path to what came before.
+    The Jacobian is analytic (``wrist_jacobian``) and sparse.
     """
+    from scipy import sparse
+
     k = len(targets) - 1
     lo = np.tile(FULL_BOUNDS_DEG[:, 0] + 1.0, k)
     hi = np.tile(FULL_BOUNDS_DEG[:, 1] - 1.0, k)
     start = np.asarray(start, float)
+    w_pref, w_smooth = 0.03, 0.3
+    # second differences of [start, x_1..x_k, x_k] (the last one is a first difference)
+    d2 = sparse.lil_matrix((k, k))
+    for i in range(k):
+        d2[i, i] = -2.0 if i < k - 1 else -1.0
+        if i > 0:
+            d2[i, i - 1] = 1.0
+        if i < k - 1:
+            d2[i, i + 1] = 1.0
+    smooth_jac = w_smooth * sparse.kron(d2.tocsr(), sparse.identity(5))
+    pref_jac = w_pref * sparse.identity(5 * k)
 
     def resid(flat):
         th = np.vstack([start, flat.reshape(k, 5)])
         pos = (forward_kinematics(th[1:], arm).wrist - targets[1:]) * 100.0
-        pref = 0.03 * (th[1:] - preferred)
-        padded = np.vstack([th, th[-1:]])  # the last keyframe's second difference is a first difference
-        smooth = 0.3 * (padded[2:] - 2.0 * padded[1:-1] + padded[:-2])
-        return np.concatenate([pos.ravel(), pref.ravel(), smooth.ravel()])
+        padded = np.vstack([th, th[-1:]])
+        smooth = w_smooth * (padded[2:] - 2.0 * padded[1:-1] + padded[:-2])
+        return np.concatenate([pos.ravel(), (w_pref * (th[1:] - preferred)).ravel(), smooth.ravel()])
 
-    from scipy.sparse import lil_matrix
+    def jac(flat):
+        blocks = wrist_jacobian(flat.reshape(k, 5), arm) * 100.0
+        return sparse.vstack([sparse.block_diag(list(blocks)), pref_jac, smooth_jac], format="csr")
 
-    sparsity = lil_matrix((3 * k + 5 * k + 5 * k, 5 * k), dtype=int)
-    for i in range(k):
-        sparsity[3 * i:3 * i + 3, 5 * i:5 * i + 5] = 1
-        sparsity[3 * k + 5 * i:3 * k + 5 * i + 5, 5 * i:5 * i + 5] = 1
-        for j in (i - 1, i, i + 1):
-            if 0 <= j < k:
-                sparsity[8 * k + 5 * i:8 * k + 5 * i + 5, 5 * j:5 * j + 5] = 1
     x0 = np.clip(np.tile(start, k), lo + 1e-9, hi - 1e-9)
-    sol = least_squares(resid, x0, bounds=(lo, hi), jac_sparsity=sparsity, x_scale=10.0, method="trf")
+    sol = least_squares(resid, x0, jac=jac, bounds=(lo, hi), x_scale=10.0, method="trf")
     return np.vstack([start, sol.x.reshape(k, 5)])
 
 
@@ -445,7 +490,7 @@ def _path_segment(curve2d: Callable[[np.ndarray], np.ndarray], to_tcs: Callable[
     theta_keys = _wrist_ik_path(targets, arm, start, preferred)
     err = float(np.max(np.linalg.norm(forward_kinematics(theta_keys, arm).wrist - targets, axis=1)))
     x_spline = CubicSpline(u, to_free(theta_keys, FULL_BOUNDS_DEG), axis=0)
-    return _Segment(lambda v: from_free(x_spline(v), FULL_BOUNDS_DEG), duration), theta_keys[-1], err
+    return _Segment(lambda v: from_free(x_spline(v), FULL_BOUNDS_DEG), duration, drawing=True), theta_keys[-1], err
 
 
 def _drawing(strokes: list[np.ndarray], width_m: float, height_m: float, hang, style: Style,
@@ -529,5 +574,8 @@ def gesture(name: str, arm: ArmLengths, rng: np.random.Generator, *, style: Styl
     else:
         segs, info = _GESTURE_FUNCS[name](hang, style, rng, arm)
     segs = [_hold(hang, max(hang_s, 0.2))] + segs + [_hold(hang, 0.5)]
-    t, theta = _render(segs, arm, rate_hz)
+    t, theta, starts, ends = _render(segs, arm, rate_hz)
+    drawn = [i for i, seg in enumerate(segs) if seg.drawing]
+    if drawn:  # when the wrist follows the drawn path (for tests and plots)
+        info = {**info, "draw_start_s": float(starts[drawn[0]]), "draw_end_s": float(ends[drawn[-1]])}
     return JointTrajectory(t=t, theta_deg=theta, label=f"gestures/{name}", info=info)
