@@ -179,14 +179,22 @@ def _hang_posture(rng: np.random.Generator, bounds: np.ndarray) -> np.ndarray:
 
 def _spline_trajectory(knot_t: np.ndarray, knot_theta: np.ndarray, bounds: np.ndarray, arm: ArmLengths,
                        rate_hz: float, duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sample a bounded C2 spline through the knots on [0, duration], with human speeds enforced."""
+    """Sample a bounded C2 spline through the knots on [0, duration], with human speeds enforced.
+
+    Knots 0 and 1 must hold the same posture (the starting hang), which is then held exactly for
+    the first 60 % of that interval.
+    """
     x = to_free(knot_theta, bounds)
     times = np.asarray(knot_t, float) - knot_t[0]
     t = _grid(duration, rate_hz)
 
     def sample(times_):
         spl = CubicSpline(times_, x, axis=0, bc_type="clamped")
-        theta_ = from_free(spl(t), bounds)
+        # The first two knots are the starting hang: blend from the exact posture (at rest) into
+        # the spline with a minimum-jerk weight, which keeps the result C2. The blend window is
+        # tied to the knot times so that the uniform time scaling below stays exact.
+        w = min_jerk((t - 0.6 * times_[1]) / (0.4 * times_[1]))[:, None]
+        theta_ = from_free(x[0] + w * (spl(t) - x[0]), bounds)
         return theta_, _speed_ratio(*joint_speeds(t, theta_, arm))
 
     theta, ratio = sample(times)
