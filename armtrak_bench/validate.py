@@ -1,0 +1,64 @@
+"""Check recording folders and report EVERY problem: ``python -m armtrak_bench.validate FOLDER``.
+
+FOLDER is one recording (it holds meta.json) or a folder of recordings. Each problem is printed
+as ``ERROR|WARNING: <file>: field '<field>': <problem>. Fix: <fix>``. The exit code is 1 if any
+error was found (the loader would refuse the folder), 2 for bad command-line use, 0 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .datasets.recorded import Checks, Problem, inspect_recording, trace_from_recording
+from .errors import ArmtrakError
+
+
+def validate_folder(folder: str | Path, checks: Checks = Checks()) -> list[Problem]:
+    """Every problem of one recording folder; if the checks pass, also try building the trace."""
+    rec = inspect_recording(folder, checks)
+    problems = list(rec.problems)
+    if not any(p.severity == "error" for p in problems):
+        try:
+            trace_from_recording(rec)
+        except ArmtrakError as exc:
+            problems.append(Problem(exc.where, exc.field, exc.problem, exc.fix))
+    return problems
+
+
+def recording_folders(path: Path) -> list[Path]:
+    """The folder itself if it is a recording, else its subfolders that are."""
+    if (path / "meta.json").is_file() or not path.is_dir():
+        return [path]
+    subs = [p for p in sorted(path.iterdir()) if p.is_dir()]
+    found = [p for p in subs if (p / "meta.json").is_file()]
+    return found or [path]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m armtrak_bench.validate", description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="a recording folder or a folder of recordings")
+    parser.add_argument("--max-gap-s", type=float, default=Checks.max_gap_s, help="longest allowed sample gap, s")
+    parser.add_argument("--max-jitter", type=float, default=Checks.max_jitter,
+                        help="warn above this interval std / median interval")
+    parser.add_argument("--min-duration-s", type=float, default=Checks.min_duration_s, help="shortest recording, s")
+    args = parser.parse_args(argv)
+    checks = Checks(args.max_gap_s, args.max_jitter, args.min_duration_s)
+    n_err = n_warn = 0
+    folders = recording_folders(args.folder)
+    for folder in folders:
+        problems = validate_folder(folder, checks)
+        errors = sum(p.severity == "error" for p in problems)
+        n_err += errors
+        n_warn += len(problems) - errors
+        status = "FAIL" if errors else "ok"
+        print(f"{status}: {folder} ({errors} errors, {len(problems) - errors} warnings)")
+        for p in problems:
+            print(f"  {p}")
+    print(f"{len(folders)} recording(s): {n_err} errors, {n_warn} warnings")
+    return 1 if n_err else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
