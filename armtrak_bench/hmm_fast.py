@@ -49,7 +49,9 @@ from .hmm import Decoded, HmmProblem
 EPS32 = float(np.finfo(np.float32).eps)
 EPS64 = float(np.finfo(np.float64).eps)
 BLOCK = 128
-"""Successors per register/L1 block in the float32 kernel."""
+"""Successors per block of the float32 kernel (one dominance test per block)."""
+BYTES_PER_STATE = 2
+"""Backpointer bytes per pair state (uint16); beyond the memory budget the decoder checkpoints."""
 
 
 # --------------------------------------------------------------------------------------------

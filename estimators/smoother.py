@@ -1,0 +1,91 @@
+"""Forward-backward smoothing over the pair-state lattice (beyond the paper).
+
+The posterior of the Gibbs distribution exp(score(path)) of the Viterbi objective (the HMM's
+path posterior when sigma_accel is the true residual noise), marginalised to the elbow point of
+each step, in log space (``hmm_family.OnlineSmoother``). The estimate is the posterior mean elbow
+(optionally scaled back onto the upper-arm sphere) or the marginal MAP point. Offline
+(lag_steps = null) or fixed-lag: at step k the marginal of step k - L given the data up to k.
+Unlike Viterbi, the answer depends on sigma_accel even with a flat prior (it sets how peaked
+the posterior is). Cost: one exp per transition, forward and backward (about 10x a Viterbi step
+per pass); a fixed lag L repeats L backward steps at every step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from armtrak_bench.estimator import OnlineEstimator, OnlineState
+from armtrak_bench.hmm_family import OnlineSmoother
+from armtrak_bench.hmm_pipeline import HmmKnobs
+from armtrak_bench.observation import step_times
+from armtrak_bench.types import Trace
+
+OUTPUTS = ("mean", "map")
+BYTES_PER_STATE = 16
+"""float64 forward and backward messages per pair state."""
+
+
+class _SmootherState(OnlineState):
+    def __init__(self, problem, obs, points, lag, output, project, radius):
+        self.sm = OnlineSmoother(problem, lag)
+        self.points, self.forearm = points, obs.forearm
+        self.output, self.project, self.radius = output, project, radius
+        self.info = {"lag_steps": lag, "latency_s": lag * float(problem.dt), "output": output,
+                     "n_steps": problem.n_steps, "n_points": problem.n_points}
+
+    def _out(self, items):
+        out = []
+        for s, marg in items:
+            pts = self.points[self.sm.lat.idx[s]]
+            if self.output == "map":
+                e = pts[int(np.argmax(marg))]
+            else:
+                e = marg @ pts
+                if self.project:
+                    e = e * (self.radius / max(np.linalg.norm(e), 1e-12))
+            out.append((s, e, e + self.forearm[s]))
+        self.info["segments"] = len(self.sm.starts)
+        return out
+
+    def step(self, k):
+        return self._out(self.sm.step(k))
+
+    def flush(self):
+        return self._out(self.sm.flush())
+
+
+@dataclass(frozen=True)
+class Smoother(HmmKnobs, OnlineEstimator):
+    """Posterior-mean (or marginal-MAP) elbow of the pair-state HMM, offline or fixed-lag."""
+
+    name: ClassVar[str] = "smoother"
+
+    lag_steps: int | None = None
+    """None: offline smoothing over the whole trace; L: emit step k - L at step k."""
+    output: str = "mean"
+    """'mean' (posterior mean elbow) or 'map' (the most probable grid point of each step)."""
+    project_to_sphere: bool = True
+    """output='mean' only: scale the mean back onto the upper-arm sphere (the mean of points on
+    a sphere lies inside it)."""
+
+    def __post_init__(self):
+        HmmKnobs.__post_init__(self)
+        if self.lag_steps is not None:
+            self._require("lag_steps", isinstance(self.lag_steps, int)
+                          and not isinstance(self.lag_steps, bool) and self.lag_steps >= 0,
+                          "an integer >= 0, or null (offline)")
+        self._require("output", self.output in OUTPUTS, f"one of {', '.join(OUTPUTS)}")
+        self._require("project_to_sphere", isinstance(self.project_to_sphere, bool), "true or false")
+
+    def output_times(self, trace: Trace) -> np.ndarray:
+        t = trace.torso.t if trace.torso is not None else trace.accel.t
+        return np.minimum(step_times(float(t[0]), float(t[-1]), self.dt_s), t[-1])
+
+    def start(self, trace: Trace, rng: np.random.Generator) -> _SmootherState:
+        problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
+        lag = 10**9 if self.lag_steps is None else int(self.lag_steps)
+        return _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
+                              self.project_to_sphere, trace.arm.upper_arm)
