@@ -168,14 +168,37 @@ class HmmKnobs(CloudKnobs):
         """
         grid = self.grid_for(trace)
         obs = self.observations(trace)
-        allowed = self.clouds(grid, obs)
+        points = grid.points(trace.arm.upper_arm)
+        allowed = unlink_inconsistent_clouds(self.clouds(grid, obs), points, self.v_max * self.dt_s)
         lp = self.log_prior(grid) if self.prior_weight > 0 else None
-        problem = make_problem(grid.points(trace.arm.upper_arm), allowed, obs.elbow_accel,
+        problem = make_problem(points, allowed, obs.elbow_accel,
                                self.dt_s, self.v_max, self.sigma_accel, log_prior=lp,
                                prior_weight=self.prior_weight)
         check_memory(problem, bytes_per_state, int(self.memory_budget_gb * 1e9),
                      what=getattr(self, "name", "hmm"))
         return problem, obs, grid
+
+
+def unlink_inconsistent_clouds(allowed: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
+    """Clear the cloud of every step that no point of the previous step's cloud can reach.
+
+    Orientation error can make two consecutive clouds tiny and farther apart than v_max * dt
+    (seen on sim_quick with 3 degrees of oracle noise and no cloud tolerance): then no pair state
+    exists at all and the decoder cannot even start a new segment. Such a step is made empty,
+    which ``hmm.make_problem`` turns into the whole grid and lists in ``empty_steps``, the same
+    treatment as a cloud that is empty to begin with. Returns a new (T, N) mask.
+    """
+    allowed = np.array(allowed, dtype=bool, copy=True)
+    r2 = radius**2
+    every = np.ones(allowed.shape[1], dtype=bool)
+    for k in range(1, allowed.shape[0]):
+        prev = allowed[k - 1] if allowed[k - 1].any() else every
+        if not allowed[k].any():
+            continue
+        a, b = points[prev], points[allowed[k]]
+        if ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1).min() > r2:
+            allowed[k] = False
+    return allowed
 
 
 def path_to_estimates(path: np.ndarray, obs: StepObservations, grid: ElbowGrid, trace: Trace,

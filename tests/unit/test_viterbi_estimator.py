@@ -7,7 +7,7 @@ import pytest
 
 from armtrak_bench.errors import ConfigError, DataError, MemoryBudgetError
 from armtrak_bench.hmm import path_score
-from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates
+from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates, unlink_inconsistent_clouds
 from estimators.averaging import Averaging
 from estimators.viterbi import Viterbi
 from test_observation import analytic_trace, with_oracle
@@ -38,7 +38,7 @@ def test_viterbi_recovers_the_truth_to_about_the_grid_spacing(free_form, decoded
     assert np.median(elbow_cm) < 4.0, np.median(elbow_cm)
     assert np.median(wrist_cm) < 4.0, np.median(wrist_cm)
     np.testing.assert_allclose(np.linalg.norm(decoded.elbow, axis=1), trace.arm.upper_arm)
-    assert decoded.info["lattice_resets"] == 0 and decoded.info["empty_clouds"] == 0
+    assert decoded.info["lattice_resets"] == 0 and decoded.info["empty_or_unlinked_clouds"] == 0
 
 
 def test_viterbi_scores_at_least_as_well_as_the_snapped_truth(free_form, decoded):
@@ -78,6 +78,18 @@ def test_wrist_is_the_elbow_plus_the_forearm_vector(free_form):
     np.testing.assert_allclose(est.wrist, est.elbow + obs.forearm)
     with pytest.raises(ValueError, match="path"):
         path_to_estimates(path[:-1], obs, grid, view, emitted_at=obs.t)
+
+
+def test_unreachable_clouds_are_cleared():
+    # Points on a line, 1 m apart; radius 1.5 links neighbours only.
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [3.0, 0, 0]])
+    allowed = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0], [1, 0, 0, 0]], bool)
+    out = unlink_inconsistent_clouds(allowed, pts, 1.5)
+    # step 2 ({3}) cannot be reached from {1}: cleared; step 3 stays empty; step 4 follows an
+    # empty cloud (the whole grid), so it stays.
+    np.testing.assert_array_equal(out, [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0],
+                                        [1, 0, 0, 0]])
+    assert allowed[2, 3]  # the input is not modified
 
 
 class FlatPrior:
