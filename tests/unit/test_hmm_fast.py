@@ -1,0 +1,117 @@
+"""hmm_fast.viterbi_fast returns exactly the reference decoder's answer (path, score bit for bit,
+restarts), including near-ties, exact ties, lattice deaths, empty clouds and checkpointing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armtrak_bench.hmm import _transition_scores, make_problem, viterbi_reference
+from armtrak_bench.hmm_fast import (BYTES_PER_STATE, backpointer_bytes, viterbi_fast,
+                                    viterbi_fast_info, _trans_exact)
+from armtrak_bench.hmm_family import fibonacci_sphere, synthetic_problem
+
+
+def _same(ref, fast):
+    assert np.array_equal(ref.path, fast.path), (ref.path, fast.path)
+    assert ref.score == fast.score  # bit for bit: same float64 operations in the same order
+    assert ref.resets == fast.resets
+
+
+def test_exact_transition_matches_the_reference_bit_for_bit():
+    # The fast decoder's rescoring must reproduce hmm._transition_scores exactly (numpy's einsum
+    # summation order included), or ties could break differently.
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pa, pc = 0.3 * rng.normal(size=(40, 3)), 0.3 * rng.normal(size=(30, 3))
+        pb, acc = 0.3 * rng.normal(size=3), 5 * rng.normal(size=3)
+        dt, sig = rng.uniform(0.05, 0.3), rng.uniform(0.2, 3)
+        ref = _transition_scores(pa, pb, pc, acc, dt, sig)
+        mine = np.array([[_trans_exact(a, pb, c, acc, dt**2, 2.0 * sig**2) for c in pc] for a in pa])
+        assert np.array_equal(ref, mine)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_fast_equals_reference_on_random_problems(seed):
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for _ in range(20):
+        p = synthetic_problem(rng, n_points=int(rng.integers(15, 90)),
+                              n_steps=int(rng.integers(3, 14)), cap=float(rng.uniform(0.2, 0.7)),
+                              empty_prob=0.1, jump_prob=0.15, prior=bool(rng.random() < 0.7),
+                              v_max=float(rng.choice([1.0, 2.0])),
+                              sigma=float(rng.uniform(0.3, 3.0)))
+        try:
+            ref = viterbi_reference(p)
+        except ValueError as exc:  # no pair at the first steps: the fast decoder refuses alike
+            with pytest.raises(ValueError):
+                viterbi_fast(p)
+            assert "no allowed pair" in str(exc)
+            continue
+        _same(ref, viterbi_fast(p))
+        checked += 1
+    assert checked >= 10
+
+
+def test_lattice_deaths_and_empty_clouds_are_handled_like_the_reference():
+    rng = np.random.default_rng(42)
+    n_resets = n_empty = 0
+    for _ in range(40):
+        # Small caps and v_max * dt = 0.2 m: a flip to the far side cannot be reached.
+        p = synthetic_problem(rng, n_points=50, n_steps=10, cap=0.15, v_max=1.0, empty_prob=0.15,
+                              jump_prob=0.3)
+        try:
+            ref = viterbi_reference(p)
+        except ValueError:
+            continue
+        _same(ref, viterbi_fast(p))
+        n_resets += len(ref.resets)
+        n_empty += len(p.empty_steps)
+    assert n_resets >= 5 and n_empty >= 5  # the cases were really exercised
+
+
+def test_exact_ties_take_the_reference_tie_break():
+    # Duplicated grid points make exactly equal scores; a flat prior and zero acceleration add
+    # symmetric ties. The float32 pass cannot order them, so the exact rescan must decide.
+    rng = np.random.default_rng(7)
+    base = fibonacci_sphere(20)
+    pts = np.repeat(base, 2, axis=0)
+    for trial in range(6):
+        allowed = rng.random((8, len(pts))) < 0.7
+        accel = np.zeros((8, 3)) if trial % 2 == 0 else rng.normal(size=(8, 3))
+        p = make_problem(pts, allowed, accel, 0.2, 2.0, 1.0)
+        ref = viterbi_reference(p)
+        fast, info = viterbi_fast_info(p)
+        _same(ref, fast)
+        assert info["rescan_fraction"] > 0
+
+
+@pytest.mark.parametrize("every", [2, 3, 5])
+def test_checkpointing_gives_the_same_answer(every):
+    rng = np.random.default_rng(100 + every)
+    for _ in range(5):
+        p = synthetic_problem(rng, n_points=60, n_steps=17, cap=0.4, jump_prob=0.1)
+        try:
+            ref = viterbi_reference(p)
+        except ValueError:
+            continue
+        _same(ref, viterbi_fast(p, checkpoint_every=every))
+
+
+def test_memory_budget_switches_to_checkpointing():
+    p = synthetic_problem(np.random.default_rng(3), n_points=80, n_steps=30, cap=0.5)
+    assert BYTES_PER_STATE == 2
+    assert backpointer_bytes(p) > 1000
+    fast, info = viterbi_fast_info(p, memory_budget_bytes=1000)
+    assert info["checkpoint_every"] is not None
+    _same(viterbi_reference(p), fast)
+    assert viterbi_fast_info(p)[1]["checkpoint_every"] is None
+
+
+def test_pruning_and_rescan_statistics_are_consistent():
+    p = synthetic_problem(np.random.default_rng(5), n_points=400, n_steps=6, cap=0.3)
+    fast, info = viterbi_fast_info(p)
+    _same(viterbi_reference(p), fast)
+    assert info["transitions"] > 0
+    assert 0 < info["evaluated_fraction"] <= 1
+    assert 0 <= info["rescan_fraction"] < 0.05  # near-ties are rare on random data
