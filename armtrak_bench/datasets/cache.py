@@ -48,7 +48,9 @@ def _json_default(obj):
 
 
 def _safe(part: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.\-+]", "_", str(part))
+    """One plain path component: other characters become '_', and '', '.', '..' become underscores."""
+    out = re.sub(r"[^A-Za-z0-9_.\-+]", "_", str(part))
+    return out if out.strip(".") else "_" * max(1, len(out))
 
 
 def cache_path(dataset_name: str, version: str, trace_id: str, knobs: Mapping[str, Any] | None = None) -> Path:

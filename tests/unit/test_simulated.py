@@ -55,10 +55,10 @@ def test_trace_ids_and_preset_sizes_without_generating(monkeypatch):
 
 
 @pytest.mark.parametrize("preset", ["sim_quick", "sim_paper", "sim_turning"])
-def test_hydra_presets_instantiate(preset):
-    from hydra.utils import instantiate
+def test_presets_instantiate_through_the_registry(preset):
+    from armtrak_bench import registry
 
-    ds = instantiate(OmegaConf.load(paths.CONF_DIR / "dataset" / f"{preset}.yaml"))
+    ds = registry.instantiate(OmegaConf.load(paths.CONF_DIR / "dataset" / f"{preset}.yaml"), preset, "dataset")
     assert isinstance(ds, SimulatedDataset) and ds.name == preset
     assert isinstance(ds.imu, ImuSpec) and isinstance(ds.gestures, tuple)
     if preset == "sim_quick":  # the yaml and the class defaults are the same dataset
@@ -256,6 +256,13 @@ def test_save_load_generic_trace_without_mag_or_truth_with_fused(tmp_path):
     with np.load(p, allow_pickle=False) as z:
         assert all(z[k].dtype != object for k in z.files)
     assert not list(Path(p.parent).glob("*.tmp"))  # no temporary left behind
+
+
+@pytest.mark.parametrize("part", ["", ".", "..", "../x", "a/b"])
+def test_cache_path_stays_inside_the_cache(part):
+    for args in ((part, "v1", "t1"), ("sim", part, "t1"), ("sim", "v1", part)):
+        rel = cache_path(*args).resolve().relative_to(paths.cache_dir().resolve())
+        assert len(rel.parts) == 3
 
 
 def test_knob_hash_is_stable_and_order_free():
