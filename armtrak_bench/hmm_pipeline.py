@@ -13,16 +13,19 @@ the observations at the HMM rate come from ``observation.step_observations``, th
 each step is the point cloud of the watch orientation there, and ``build_problem`` packs them into
 an ``hmm.HmmProblem`` after ``hmm.check_memory`` has accepted the lattice size.
 
-Choice of sigma_accel (default 1.0 m/s^2). It is the standard deviation of the residual between
-the grid path's second difference and the observation. Its parts, at the defaults (4 cm grid,
+Choice of sigma_accel (default 0.7 m/s^2). It is the per-axis standard deviation of the residual
+between a grid path's second difference and the observation. Budget at the defaults (4 cm grid,
 dt = 0.2 s): snapping the elbow to the grid moves each point by about spacing / sqrt(12) = 1.2 cm
-per tangent axis, and c - 2b + a combines three such errors with weights 1, 2, 1, so the snapping
-term is sqrt(6) * 1.2 cm / dt^2 = 0.7 m/s^2; a watch accelerometer's offset of tens of mg adds
-0.1-0.5 m/s^2; an orientation error of 2-3 degrees misplaces gravity by 0.3-0.5 m/s^2; white
-accelerometer noise (about 180 ug/sqrt(Hz)) averaged by the kernel is only ~3e-3 m/s^2. The sum
-in quadrature is about 1 m/s^2. With a flat prior (prior_weight = 0) the Viterbi path does not
-depend on sigma at all (it scales every path's score alike); it matters for the prior's
-relative weight and for posterior (smoother) estimators.
+per tangent axis, and c - 2b + a combines three such errors with weights 1, 2, 1, so snapping
+alone gives sqrt(6) * 1.2 cm / dt^2 = 0.7 m/s^2; a watch accelerometer's offset of tens of mg
+adds 0.1-0.5 m/s^2; an orientation error of 2-3 degrees misplaces gravity by 0.3-0.5 m/s^2;
+white accelerometer noise (about 180 ug/sqrt(Hz)) averaged by the kernel is only ~3e-3 m/s^2.
+Measured on sim_quick's free-form traces (oracle orientation, 0 or 3 degrees of noise): the
+residual of the true elbow path is 0.20-0.37 m/s^2 per axis, that of the true path snapped to
+the 4 cm grid 0.63-0.70 (0.37-0.48 at 2 cm). With a flat prior (prior_weight = 0) the Viterbi
+path does not depend on sigma at all (it scales every path's score alike); it sets the prior's
+relative weight and the spread of posterior (smoother) estimators. At finer grids a smaller
+sigma is more faithful.
 """
 
 from __future__ import annotations
@@ -142,8 +145,9 @@ class HmmKnobs(CloudKnobs):
     v_max: float = 2.0
     """Largest elbow speed, m/s: consecutive elbow points farther apart than v_max * dt_s are
     not states. 2 m/s is a fast human elbow (the simulator's free-form motion stays below it)."""
-    sigma_accel: float = 1.0
-    """Standard deviation of the elbow-acceleration residual, m/s^2 (budget in the module doc)."""
+    sigma_accel: float = 0.7
+    """Per-axis standard deviation of the elbow-acceleration residual, m/s^2 (budget and
+    measurement in the module doc; it does not change the Viterbi path under a flat prior)."""
     prior_weight: float = 0.0
     """Multiplies the prior's log density in the path score (0: the prior is ignored)."""
     memory_budget_gb: float = 4.0

@@ -4,7 +4,7 @@ decoder: reference          # reference | fast (hmm_fast.viterbi_fast, same path
 grid_spacing_cm: 4.0        # elbow grid spacing on the upper-arm sphere, cm
 dt_s: 0.2                   # HMM step, s (the paper's 5 Hz)
 v_max: 2.0                  # largest elbow speed, m/s
-sigma_accel: 1.0            # elbow-acceleration residual std, m/s^2
+sigma_accel: 0.7            # per-axis residual std, m/s^2 (measured at 4 cm)
 cloud_method: exact         # exact | lookup
 cloud_tolerance_deg: 0.0    # widen clouds for orientation error, degrees
 lookup_angle_step_deg: 10.0 # lookup only: Algorithm 1 angle grid step

@@ -15,8 +15,8 @@ from armtrak_bench.arm_model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kin
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.frames import GRAVITY, matrix_to_quat
 from armtrak_bench.observation import step_observations, step_times, triangular_filter
-from armtrak_bench.orientation import linear_accel_tcs, smooth_rotation_noise
-from armtrak_bench.types import GroundTruth, SensorStream, TorsoView, Trace
+from armtrak_bench.orientation import OracleOrientation
+from armtrak_bench.types import GroundTruth, SensorStream, Trace
 
 ARM = ArmLengths(upper_arm=0.30, forearm=0.25)
 
@@ -64,18 +64,8 @@ def analytic_trace(duration_s: float = 6.0, rate_hz: float = 200.0, seed: int = 
 
 
 def with_oracle(trace: Trace, noise_deg: float = 0.0, seed: int = 1) -> Trace:
-    """What the runner hands an estimator: truth stripped, an oracle torso view attached.
-
-    Built here rather than by OracleOrientation because truth and sensors share one time base
-    (and scipy 1.17's Rotation.apply refuses the read-only arrays of a SensorStream).
-    """
-    rot = Rotation.from_quat(np.array(trace.truth.quat_watch))
-    if noise_deg > 0:
-        rot = rot * smooth_rotation_noise(len(rot), trace.accel.rate_hz, noise_deg, 2.0,
-                                          np.random.default_rng(seed))
-    quat = rot.as_quat()
-    view = TorsoView(t=trace.accel.t, quat_watch=quat,
-                     accel=linear_accel_tcs(quat, np.array(trace.accel.data)), source="test-oracle")
+    """What the runner hands an estimator: truth stripped, the oracle's torso view attached."""
+    view = OracleOrientation(noise_deg=noise_deg).torso_view(trace, np.random.default_rng(seed))
     return trace.without_truth().with_torso(view)
 
 
