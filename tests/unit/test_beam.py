@@ -1,0 +1,72 @@
+"""Beam search: a beam as wide as the lattice is full Viterbi; the beam keeps exactly K states
+with the documented tie-break; its path is feasible and scored as claimed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.hmm import pair_states_per_step, path_score, viterbi_reference
+from armtrak_bench.hmm_family import beam_search, decode_online, prune_to_beam, synthetic_problem
+from estimators.beam_search import BeamSearch
+
+
+def _problems(seed, n=10, **kw):
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        p = synthetic_problem(rng, n_points=int(rng.integers(20, 60)), n_steps=int(rng.integers(4, 12)), **kw)
+        try:
+            out.append((p, viterbi_reference(p)))
+        except ValueError:
+            continue
+    return out
+
+
+def test_a_beam_as_wide_as_the_lattice_is_full_viterbi():
+    for p, ref in _problems(0, jump_prob=0.2, v_max=1.0, cap=0.25, empty_prob=0.1):
+        k = int(pair_states_per_step(p).max())
+        for width in (k, k + 1, 10 * k):
+            dec = beam_search(p, width)
+            np.testing.assert_array_equal(dec.path, ref.path)
+            assert dec.score == ref.score and dec.resets == ref.resets
+        path, _ = decode_online(p, lag=3, beam_width=k)
+        np.testing.assert_array_equal(path, decode_online(p, lag=3)[0])
+
+
+def test_narrow_beams_return_feasible_paths_scored_as_claimed():
+    for p, ref in _problems(1, cap=0.6):
+        if ref.resets:
+            continue
+        for width in (1, 3, 20):
+            dec = beam_search(p, width)
+            assert path_score(p, dec.path) == pytest.approx(dec.score, abs=1e-9)
+            assert dec.score <= ref.score + 1e-9
+
+
+def test_prune_keeps_the_best_k_with_the_lowest_pairs_on_ties():
+    delta = np.array([1.0, 5.0, 3.0, 5.0, 3.0, 3.0, -np.inf])
+    prv = np.array([0, 1, 2, 0, 1, 0, 3])
+    cur = np.array([0, 0, 0, 1, 1, 2, 2])
+    out = prune_to_beam(delta, prv, cur, 4)
+    # 5, 5 kept; of the three 3.0 states the lowest (prev, cur) pairs: (0, 2) and (1, 1).
+    np.testing.assert_array_equal(np.isfinite(out), [False, True, False, True, True, True, False])
+    assert prune_to_beam(delta, prv, cur, 7) is delta
+    np.testing.assert_array_equal(prune_to_beam(delta, prv, cur, 6), delta)  # only 6 finite
+
+
+def test_online_beam_with_the_whole_trace_as_lag_is_offline_beam():
+    for p, _ in _problems(2, cap=0.5):
+        for width in (2, 15):
+            path, when = decode_online(p, lag=p.n_steps, beam_width=width)
+            np.testing.assert_array_equal(path, beam_search(p, width).path)
+
+
+def test_knobs_are_validated():
+    with pytest.raises(ConfigError, match="beam_width"):
+        BeamSearch(beam_width=0)
+    with pytest.raises(ConfigError, match="lag_steps"):
+        BeamSearch(lag_steps=-2)
+    assert BeamSearch().lag() >= 10**6  # offline by default
+    assert BeamSearch(lag_steps=4).lag() == 4 and BeamSearch(lag_steps=4).beam() == 200
