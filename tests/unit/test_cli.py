@@ -1,0 +1,154 @@
+"""The armtrak-bench CLI: config composition, clear errors (exit 2), outputs, re-run skipping.
+
+End-to-end runs use the fake dataset and estimator of runner_fakes through a temporary config
+directory on hydra.searchpath, so they take about a second each.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from hydra import compose, initialize_config_dir
+
+from armtrak_bench import registry
+from armtrak_bench.cli import SUMMARY_COLUMNS, precheck
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
+from armtrak_bench.results import load_results
+
+FAKES_DIR = Path(__file__).resolve().parent
+REQUIRED = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm", "wrist_median_cm",
+            "elbow_p90_cm", "wrist_p90_cm", "runtime_s", "rtf", "latency_s", "peak_mem_mb"]
+
+
+@pytest.fixture
+def fake_conf(tmp_path, monkeypatch):
+    """A config dir with a fake dataset and estimator, trusted through ARMTRAK_EXTRA_TARGETS."""
+    conf = tmp_path / "conf"
+    (conf / "dataset").mkdir(parents=True)
+    (conf / "estimator").mkdir()
+    (conf / "dataset" / "fake.yaml").write_text("_target_: runner_fakes.FakeDataset\nn_users: 2\n"
+                                                "duration_s: 4.0\n")
+    (conf / "estimator" / "shoulder_down.yaml").write_text("_target_: runner_fakes.ShoulderDown\n"
+                                                           "dt: 0.2\nlag_steps: 0\n")
+    monkeypatch.setenv(registry.EXTRA_TARGETS_ENV, "runner_fakes")
+    monkeypatch.syspath_prepend(str(FAKES_DIR))
+    return conf
+
+
+def _base(conf, tmp_path):
+    return ["dataset=fake", f"hydra.searchpath=[file://{conf}]", f"results_dir={tmp_path / 'store'}",
+            "progress=false"]
+
+
+def _cli(args, cwd, env_extra=None):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(FAKES_DIR), str(PROJECT_ROOT)]),
+           registry.EXTRA_TARGETS_ENV: "runner_fakes", **(env_extra or {})}
+    env.pop("HYDRA_FULL_ERROR", None)
+    return subprocess.run([sys.executable, "-m", "armtrak_bench.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_default_config_runs_the_default_suite_on_sim_quick():
+    """`armtrak-bench` with no arguments: the suite's estimators, the sim_quick dataset."""
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", return_hydra_config=True)
+    assert cfg.hydra.runtime.choices["dataset"] == "sim_quick"
+    assert cfg.get("estimator") is None
+    suite = list(cfg.suite.estimators)
+    assert suite and all(name in registry.group_names("estimator") for name in suite)
+    assert {"double_integration", "averaging", "viterbi"} <= set(suite)
+    for name in suite:  # each suite entry is that estimator's own config
+        target = cfg.suite.estimators[name]._target_
+        assert target.startswith("estimators.")
+
+
+def test_end_to_end_outputs_and_rerun_skips(fake_conf, tmp_path):
+    run1, run2 = tmp_path / "run1", tmp_path / "run2"
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()  # the app must not depend on the working directory
+    args = _base(fake_conf, tmp_path) + ["estimator=shoulder_down", "estimator.dt=0.5"]
+    r1 = _cli(args + [f"hydra.run.dir={run1}"], cwd=elsewhere)
+    assert r1.returncode == 0, r1.stderr
+    assert "| shoulder_down | fake | all | 4 |" in r1.stdout
+    summary = pd.read_csv(run1 / "summary.csv")
+    assert list(summary.columns[: len(REQUIRED)]) == REQUIRED
+    assert list(summary.columns) == SUMMARY_COLUMNS
+    assert set(summary.session) == {"free_form", "gestures", "all"}
+    assert (summary.status == "ran").all()
+    (result,) = (run1 / "results").glob("*.json")
+    doc = json.loads(result.read_text())
+    assert doc["knobs"]["dt"] == 0.5 and doc["config"]["estimator"]["dt"] == 0.5
+    assert doc["config"]["dataset_name"] == "fake"
+    # The second run reuses the stored cell and reports the same numbers.
+    r2 = _cli(args + [f"hydra.run.dir={run2}"], cwd=elsewhere)
+    assert r2.returncode == 0, r2.stderr
+    summary2 = pd.read_csv(run2 / "summary.csv")
+    assert (summary2.status == "reused").all()
+    pd.testing.assert_series_equal(summary.wrist_median_cm, summary2.wrist_median_cm)
+    assert load_results(tmp_path)["cell_id"].nunique() == 1
+    assert not list(elsewhere.iterdir())  # nothing written to the cwd
+
+
+def test_multirun_sweeps_a_knob(fake_conf, tmp_path):
+    sweep = tmp_path / "sweep"
+    r = _cli(["-m", *_base(fake_conf, tmp_path), "estimator=shoulder_down", "estimator.lag_steps=0,2",
+              f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    latencies = sorted(pd.read_csv(p).query("session == 'all'").latency_s.item()
+                       for p in sweep.glob("*/summary.csv"))
+    assert latencies == pytest.approx([0.0, 0.4])  # lag_steps * dt
+
+
+@pytest.mark.parametrize("extra, where, listed", [
+    (["estimator=nope"], "no estimator called 'nope'", "shoulder_down"),
+    (["dataset=nope"], "no dataset called 'nope'", "fake"),
+    (["orientation=nope"], "no orientation called 'nope'", "oracle"),
+    (["estimator=shoulder_down", "estimator.foo=1"], "'foo': is not a knob of ShoulderDown", "lag_steps"),
+    (["estimator=shoulder_down", "+estimator.foo=1"], "'foo': is not a knob of ShoulderDown", "dt"),
+    (["estimator=shoulder_down", "estimator.dt=-1"], "out of range", "positive number"),
+    (["estimator=shoulder_down", "estimator.dt=0.1,-2"], "value -2 is out of range", "positive"),
+    (["estimator.dt=1"], "no estimator was chosen", "shoulder_down"),
+    (["estimator=shoulder_down", "dataset.bogus=1"], "'bogus': is not a knob of FakeDataset", "n_users"),
+    (["suite.estimators.viterbi.nope=1"], "'nope': is not a knob of Viterbi", "grid_spacing_cm"),
+    (["estimator=shoulder_down", "prior=leave_one_user_out"], "no 'prior' knob", "prior=none"),
+    (["estimator=shoulder_down", "prior=maybe"], "not a prior mode", "leave_one_user_out"),
+    (["estimator=shoulder_down", "seed=-1"], "'seed'", "seed=0"),
+])
+def test_bad_command_lines_give_errors_that_list_what_is_valid(fake_conf, tmp_path, extra, where, listed):
+    with pytest.raises(ConfigError) as info:
+        precheck(_base(fake_conf, tmp_path) + extra)
+    assert where in str(info.value) and listed in str(info.value)
+
+
+def test_bad_command_line_exits_2_with_one_paragraph_and_no_traceback(fake_conf, tmp_path):
+    r = _cli(_base(fake_conf, tmp_path) + ["estimator=shoulder_down", "estimator.dt=-1"], cwd=tmp_path)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and "HYDRA_FULL_ERROR" not in r.stderr
+    assert r.stderr.startswith("armtrak-bench: error: estimator 'shoulder_down': field 'dt'")
+    assert r.stdout == ""
+
+
+def test_only_documented_targets_are_instantiated(monkeypatch):
+    monkeypatch.delenv(registry.EXTRA_TARGETS_ENV, raising=False)
+    with pytest.raises(ConfigError, match="not a documented target"):
+        registry.instantiate({"_target_": "os.system", "command": "echo hi"}, "estimator 'x'", "estimator")
+    with pytest.raises(ConfigError, match="not a documented target"):
+        registry.instantiate({"_target_": "runner_fakes.ShoulderDown"}, "estimator 'x'", "estimator")
+    # An allowed module, but not an estimator.
+    with pytest.raises(ConfigError, match="is not a Estimator"):
+        registry.instantiate({"_target_": "armtrak_bench.orientation.OracleOrientation"},
+                             "estimator 'x'", "estimator")
+    # Nested targets are checked too.
+    monkeypatch.setenv(registry.EXTRA_TARGETS_ENV, "runner_fakes")
+    monkeypatch.syspath_prepend(str(FAKES_DIR))
+    with pytest.raises(ConfigError, match="not a documented target"):
+        registry.instantiate({"_target_": "runner_fakes.WithPrior",
+                              "prior": {"_target_": "subprocess.Popen", "args": ["true"]}},
+                             "estimator 'x'", "estimator")
