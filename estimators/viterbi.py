@@ -70,8 +70,10 @@ class Viterbi(HmmKnobs, Estimator):
         decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")
         problem, obs, grid = self.build_problem(trace, bytes_per_state)
         decoded = decode(problem)
+        # empty_clouds: steps whose cloud was empty or unreachable from the previous one
+        # (hmm_pipeline.unlink_inconsistent_clouds), decoded over the whole grid.
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,
-                "lattice_resets": len(decoded.resets), "empty_or_unlinked_clouds": len(problem.empty_steps),
+                "lattice_resets": len(decoded.resets), "empty_clouds": len(problem.empty_steps),
                 "score": float(decoded.score)}
         return path_to_estimates(decoded.path, obs, grid, trace, emitted_at=float(obs.t[-1]),
                                  info=info)

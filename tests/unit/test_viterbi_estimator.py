@@ -38,7 +38,7 @@ def test_viterbi_recovers_the_truth_to_about_the_grid_spacing(free_form, decoded
     assert np.median(elbow_cm) < 4.0, np.median(elbow_cm)
     assert np.median(wrist_cm) < 4.0, np.median(wrist_cm)
     np.testing.assert_allclose(np.linalg.norm(decoded.elbow, axis=1), trace.arm.upper_arm)
-    assert decoded.info["lattice_resets"] == 0 and decoded.info["empty_or_unlinked_clouds"] == 0
+    assert decoded.info["lattice_resets"] == 0 and decoded.info["empty_clouds"] == 0
 
 
 def test_viterbi_scores_at_least_as_well_as_the_snapped_truth(free_form, decoded):
