@@ -1,0 +1,250 @@
+"""UTD-MHAD (Chen, Jafari, Kehtarnavaz, ICIP 2015): a real right-wrist IMU with a Kinect v1 skeleton.
+
+Each (action, subject, trial) becomes a trace by way of the project's recording format: the two
+.mat files (read with scipy.io.loadmat, which never unpickles) are converted into a recording
+folder under the trace cache (accel in g, gyro in deg/s, the 20 Kinect joints in the camera
+frame, y up, metres), and that folder is loaded by :mod:`.recorded` with all its checks. So the
+converted recordings can also be inspected with ``python -m armtrak_bench.validate``.
+
+What the loader does with the data (docs/real_data.md has the measurements):
+
+- Time base: the inertial sensor at its nominal 50 Hz. The skeleton stream spans the same
+  interval but holds fewer frames than 30 fps would give (median 1.56x fewer: about 19 fps
+  effective), so it is stretched onto the IMU span ("align": "stretch").
+- Torso frame from the Kinect shoulders (yaw) and hip centre -> shoulder centre (lean).
+- The watch is on the RIGHT wrist: the recording loader mirrors the IMU and the skeleton into a
+  left arm (DESIGN.md 2).
+- Arm lengths: the median over frames of the right shoulder->elbow and elbow->wrist distances.
+- Ground-truth watch orientation: Kinect v1 has no forearm twist, so R_watch is the TRIAD of the
+  skeleton's forearm direction and the accelerometer's low-passed gravity direction (see
+  recorded._triad_truth). It is partly sensor-derived: meta['truth_orientation'] says so, and the
+  oracle orientation source on this dataset is not an independent oracle. Elbow and wrist truth
+  (what the metrics score) come from the skeleton alone.
+- No magnetometer: estimators that need one refuse these traces.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import ConfigError, DataError
+from ..paths import cache_dir, shared_data_dir
+from ..types import Trace
+from .base import Dataset
+from .recorded import FORMAT, FORMAT_VERSION, Checks, inspect_recording, trace_from_recording
+
+ACTIONS: dict[int, str] = {
+    1: "right_arm_swipe_to_the_left",
+    2: "right_arm_swipe_to_the_right",
+    3: "right_hand_wave",
+    4: "two_hand_front_clap",
+    5: "right_arm_throw",
+    6: "cross_arms_in_the_chest",
+    7: "basketball_shoot",
+    8: "right_hand_draw_x",
+    9: "right_hand_draw_circle_clockwise",
+    10: "right_hand_draw_circle_counter_clockwise",
+    11: "draw_triangle",
+    12: "bowling_right_hand",
+    13: "front_boxing",
+    14: "baseball_swing_from_right",
+    15: "tennis_right_hand_forehand_swing",
+    16: "arm_curl_two_arms",
+    17: "tennis_serve",
+    18: "two_hand_push",
+    19: "right_hand_knock_on_door",
+    20: "right_hand_catch_an_object",
+    21: "right_hand_pick_up_and_throw",
+}
+"""The 21 arm actions of UTD-MHAD (22-27 are whole-body actions and are not loaded)."""
+
+KINECT_JOINTS = ("head", "shoulder_center", "spine", "hip_center", "left_shoulder", "left_elbow",
+                 "left_wrist", "left_hand", "right_shoulder", "right_elbow", "right_wrist", "right_hand",
+                 "left_hip", "left_knee", "left_ankle", "left_foot", "right_hip", "right_knee",
+                 "right_ankle", "right_foot")
+"""Kinect v1 joint order of the Skeleton/*.mat files (Skeleton_joint_order.txt)."""
+
+ROLES = {"left_shoulder": "left_shoulder", "right_shoulder": "right_shoulder", "spine_low": "hip_center",
+         "spine_high": "shoulder_center", "left_elbow": "left_elbow", "left_wrist": "left_wrist",
+         "right_elbow": "right_elbow", "right_wrist": "right_wrist"}
+
+NOMINAL_SKELETON_HZ = 30.0
+_ID = re.compile(r"a(\d{2})_s(\d+)_t(\d+)")
+
+
+def _loadmat(path: Path, key: str, ndim: int) -> np.ndarray:
+    import scipy.io
+
+    if not path.is_file():
+        raise DataError(str(path), "file", "does not exist",
+                        "check dataset.root (or ARMTRAK_DATA) and that the file was not removed")
+    try:
+        mat = scipy.io.loadmat(str(path))
+    except Exception as exc:  # scipy raises ValueError/TypeError/OSError/MatReadError on bad files
+        raise DataError(str(path), "file", f"cannot be read as a MATLAB file ({type(exc).__name__}: {exc})",
+                        "restore the original UTD-MHAD file") from None
+    if key not in mat:
+        raise DataError(str(path), key, f"variable missing (has: {', '.join(k for k in mat if not k.startswith('__'))})",
+                        "restore the original UTD-MHAD file")
+    arr = np.asarray(mat[key])
+    if arr.ndim != ndim or not np.issubdtype(arr.dtype, np.number):
+        raise DataError(str(path), key, f"has shape {arr.shape} and type {arr.dtype}", "restore the original file")
+    if not np.all(np.isfinite(arr)):
+        raise DataError(str(path), key, "holds NaN or inf", "restore the original file")
+    return arr.astype(float)
+
+
+def convert(inertial: Path, skeleton: Path, folder: Path, action: int, subject: int, trial: int,
+            imu_rate_hz: float = 50.0) -> Path:
+    """Write one UTD-MHAD trial as a recording folder (docs/recording_format.md)."""
+    d = _loadmat(inertial, "d_iner", 2)
+    if d.shape[1] != 6 or d.shape[0] < 2:
+        raise DataError(str(inertial), "d_iner", f"has shape {d.shape}, expected (N, 6)",
+                        "restore the original file (accel x,y,z in g then gyro x,y,z in deg/s)")
+    k = _loadmat(skeleton, "d_skel", 3)
+    if k.shape[:2] != (20, 3) or k.shape[2] < 2:
+        raise DataError(str(skeleton), "d_skel", f"has shape {k.shape}, expected (20, 3, F)",
+                        "restore the original file (20 Kinect joints x 3 coordinates x frames)")
+    tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    t_imu = np.arange(d.shape[0]) / imu_rate_hz
+    for name, cols in (("accel", d[:, :3]), ("gyro", d[:, 3:])):
+        _write(tmp / f"{name}.csv", ["t", "x", "y", "z"], np.column_stack([t_imu, cols]))
+    frames = np.transpose(k, (2, 0, 1)).reshape(k.shape[2], 60)
+    header = ["t"] + [f"{j}_{a}" for j in KINECT_JOINTS for a in "xyz"]
+    _write(tmp / "skeleton.csv", header, np.column_stack([np.arange(k.shape[2]) / NOMINAL_SKELETON_HZ, frames]))
+    meta = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "trace_id": f"a{action:02d}_s{subject}_t{trial}",
+        "wrist": "right", "time_unit": "s", "units": {"accel": "g", "gyro": "deg/s"}, "align": "stretch",
+        "time_offsets_s": {},
+        "skeleton": {"frame": "camera", "up_axis": "y", "unit": "m", "joints": ROLES, "device": "Kinect v1"},
+        "user": f"s{subject}", "session": "gestures", "gesture": ACTIONS[action], "repetition": trial,
+        "meta": {"action": action, "source": "UTD-MHAD", "inertial_file": inertial.name,
+                 "skeleton_file": skeleton.name, "imu_samples": int(d.shape[0]),
+                 "skeleton_frames": int(k.shape[2]),
+                 "skeleton_effective_hz": float((k.shape[2] - 1) / t_imu[-1])},
+    }
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=2), encoding="utf-8")
+    try:
+        os.replace(tmp, folder)  # atomic: a reader sees the whole folder or none
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)  # another worker converted it first
+    return folder
+
+
+def _write(path: Path, header: list[str], rows: np.ndarray) -> None:
+    lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in rows]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _as_ints(value, name: str) -> tuple[int, ...]:
+    if isinstance(value, int):
+        return (value,)
+    try:
+        return tuple(int(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError("dataset 'utd_mhad'", name, f"{value!r} is not a list of integers",
+                          f"set dataset.{name}=[1,2,...]") from None
+
+
+@dataclass(frozen=True)
+class UtdMhadDataset(Dataset):
+    """UTD-MHAD arm actions 1-21: one trace per (action, subject, trial), right wrist mirrored."""
+
+    name: ClassVar[str] = "utd_mhad"
+    LOADER_VERSION: ClassVar[str] = "1"
+
+    root: str = ""
+    """Folder holding Inertial/ and Skeleton/ ('' = <shared data>/utd_mhad)."""
+    actions: tuple[int, ...] = tuple(range(1, 22))
+    """Actions to load (1-21; see ACTIONS)."""
+    subjects: tuple[int, ...] = ()
+    """Subjects to load (() = every subject with files)."""
+    trials: tuple[int, ...] = ()
+    """Trials to load (() = every trial with files)."""
+    imu_rate_hz: float = 50.0
+    """The inertial sensor's rate, the traces' time base (the skeleton is stretched onto it)."""
+    min_duration_s: float = 2.0
+    """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
+
+    def __post_init__(self):
+        where = "dataset 'utd_mhad'"
+        object.__setattr__(self, "actions", _as_ints(self.actions, "actions"))
+        object.__setattr__(self, "subjects", _as_ints(self.subjects, "subjects"))
+        object.__setattr__(self, "trials", _as_ints(self.trials, "trials"))
+        bad = [a for a in self.actions if a not in ACTIONS]
+        if bad or not self.actions:
+            raise ConfigError(where, "actions", f"{bad or list(self.actions)} are not arm actions",
+                              "choose actions among 1-21")
+        if not (isinstance(self.imu_rate_hz, (int, float)) and 1.0 <= self.imu_rate_hz <= 1000.0):
+            raise ConfigError(where, "imu_rate_hz", f"{self.imu_rate_hz!r} is out of range", "set 50 (UTD-MHAD's rate)")
+        if not (isinstance(self.min_duration_s, (int, float)) and self.min_duration_s > 0):
+            raise ConfigError(where, "min_duration_s", f"{self.min_duration_s!r} is not positive", "set a duration > 0 s")
+
+    @property
+    def folder(self) -> Path:
+        return Path(self.root).expanduser() if self.root else shared_data_dir() / "utd_mhad"
+
+    @property
+    def version(self) -> str:
+        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}-rec{FORMAT_VERSION}"
+
+    def _index(self) -> dict[str, tuple[int, int, int]]:
+        inertial = self.folder / "Inertial"
+        if not inertial.is_dir() or not (self.folder / "Skeleton").is_dir():
+            raise DataError(str(self.folder), "root", "has no Inertial/ and Skeleton/ folders",
+                            "set dataset.root, or ARMTRAK_DATA to the folder holding utd_mhad/")
+        found = {}
+        for p in inertial.glob("a*_s*_t*_inertial.mat"):
+            m = re.fullmatch(r"a(\d+)_s(\d+)_t(\d+)_inertial\.mat", p.name)
+            if not m:
+                continue
+            a, s, t = map(int, m.groups())
+            if a in self.actions and (not self.subjects or s in self.subjects) and (not self.trials or t in self.trials):
+                found[f"a{a:02d}_s{s}_t{t}"] = (a, s, t)
+        return dict(sorted(found.items(), key=lambda kv: kv[1]))
+
+    def trace_ids(self) -> list[str]:
+        return list(self._index())
+
+    def recording_folder(self, trace_id: str) -> Path:
+        """The converted recording of one trial (converted on first use)."""
+        index = self._index()
+        if trace_id not in index:
+            raise DataError(f"dataset 'utd_mhad' ({self.folder})", "trace_id", f"'{trace_id}' is not a trial here",
+                            "use an id like a03_s1_t2 (action 1-21, subject, trial) from trace_ids()")
+        a, s, t = index[trace_id]
+        inertial = self.folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat"
+        skeleton = self.folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat"
+        # The cache key names the source files and their size and modification time, so that
+        # another root or an edited file never reuses a stale conversion.
+        stamp = [str(inertial.resolve()), str(skeleton.resolve())]
+        for p in (inertial, skeleton):
+            st = p.stat() if p.is_file() else None
+            stamp += [st.st_size, st.st_mtime_ns] if st else ["missing"]
+        key = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
+        folder = cache_dir() / "utd_mhad" / self.version / f"{trace_id}-{key}"
+        if not (folder / "meta.json").is_file():
+            folder.parent.mkdir(parents=True, exist_ok=True)
+            convert(inertial, skeleton, folder, a, s, t, self.imu_rate_hz)
+        return folder
+
+    def load(self, trace_id: str) -> Trace:
+        rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
+        trace = trace_from_recording(rec, trace_id=trace_id)
+        meta = dict(trace.meta)
+        meta.update({"dataset": self.name, "dataset_version": self.version})
+        from dataclasses import replace
+
+        return replace(trace, meta=meta)
