@@ -10,8 +10,11 @@ tests/unit/test_orientation.py with known rotations:
 - Mahony's magnetometer reference is (0, |h_xy|, h_z): north on y, z up, i.e. ENU already.
   Mahony also skips an update whenever the gyro reads exactly zero (a property of ahrs 0.4).
 - The EKF is run with ``frame='ENU'`` and the field direction given explicitly as an ENU vector
-  (0, cos dip, -sin dip), the dip estimated from the raw data (no truth); with those, its frame
-  is ENU (its NED mode with a dip angle did not converge to a clean frame in our probe).
+  (0, cos dip, -sin dip), the dip estimated from the raw data (no truth). Its accelerometer model
+  expects the gravity direction ("down", a_ref = (0, 0, -1) in ENU), not specific force, so it is
+  fed -f. With +f it still matches a noiseless pure rotation (the innovation is then parallel to
+  the prediction and corrects nothing) but diverges as soon as the wrist accelerates: the
+  adapter test with linear acceleration guards this.
 
 All three start from the project's TRIAD initial orientation (converted to their frame), so that
 they do not spend the first seconds converging. Without a magnetometer they run in IMU mode and
@@ -121,9 +124,8 @@ class MahonyOrientation(EstimatedOrientation):
 class EkfOrientation(EstimatedOrientation):
     """ahrs.filters.EKF (quaternion EKF with accelerometer and magnetometer updates), ENU frame."""
 
-    gyro_noise: float = 0.05
-    """Gyro noise std the filter assumes, rad/s (its process noise; the library's default 0.3
-    gave 1.1 deg median error on noiseless data against 0.8 deg with 0.05)."""
+    gyro_noise: float = 0.3
+    """Gyro noise std the filter assumes, rad/s (enters its process noise; library default)."""
     acc_noise: float = 0.5
     """Accelerometer noise std on the normalised (unit) vector the filter assumes (library default)."""
     mag_noise: float = 0.8
@@ -150,6 +152,8 @@ class EkfOrientation(EstimatedOrientation):
         _, dip = estimate_field_reference(acc, mag)
         m_ref = np.array([0.0, np.cos(dip), -np.sin(dip)])
         q0 = _to_ahrs_q0(self._initial(t, gyro, acc, mag), np.eye(3))
-        flt = EKF(gyr=gyro, acc=acc, mag=mag, frequency=_rate(t), frame="ENU", magnetic_ref=m_ref,
+        # ahrs's EKF models the accelerometer as reading the gravity direction (its a_ref is
+        # "down": (0, 0, 1) in NED, (0, 0, -1) in ENU), the opposite of specific force: pass -f.
+        flt = EKF(gyr=gyro, acc=-acc, mag=mag, frequency=_rate(t), frame="ENU", magnetic_ref=m_ref,
                   q0=q0, noises=[self.gyro_noise**2, self.acc_noise**2, self.mag_noise**2])
         return EarthOrientation(t=t, r_ecs=_from_ahrs(flt.Q, np.eye(3)), heading_known=True)

@@ -9,7 +9,7 @@ Detection (all causal): a sample is "hanging" when watch x is within ``hang_tol_
 the gyroscope norm is under ``swing_tol_rad_s``; a fix is made at every sample that ends a run of
 at least ``window_s`` seconds of hanging samples, from the circular mean of the -y heading over
 that window. Between fixes the last yaw is held, so a user who turns is re-detected at the next
-hang. Before the first fix there is no yaw: the track is back-filled with the first fix (an
+hang (knob ``redetect``). Before the first fix there is no yaw: the track is back-filled with the first fix (an
 offline convenience) and ``ok`` is False there, so that "time without a fix" is reported honestly.
 
 The yaw is read in whatever earth frame the orientation filter works in. Filters without a
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConfigError, DataError
+from .frames import G
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
@@ -62,10 +63,19 @@ class FacingDetector:
 
     hang_tol_deg: float = 15.0
     """Largest angle between watch x and straight down for a sample to count as hanging, deg."""
-    swing_tol_rad_s: float = 0.5
-    """Largest gyroscope norm for a hanging sample, rad/s (small pendulum swings pass)."""
-    window_s: float = 0.75
+    swing_tol_rad_s: float = 0.6
+    """Largest gyroscope norm for a hanging sample, rad/s (small pendulum swings pass; the
+    simulator's start-of-trace hang settles with swings of up to 0.5 rad/s)."""
+    accel_tol: float = 0.5
+    """Largest | |f| - g | for a hanging sample, m/s^2 (a resting arm does not accelerate; used
+    when the specific force is given to ``track``)."""
+    window_s: float = 0.5
     """Hanging must last this long (seconds) before a fix; the fix averages over this window."""
+    redetect: bool = False
+    """True: every later hang updates the yaw (follows a user who turns, but any false detection
+    misleads it: on sim_quick, resting moments of gestures with the arm down but the palm not
+    toward the thigh gave a median facing error of 5.6 deg against 4.7 deg without); False:
+    keep the first hang's yaw for the whole trace."""
 
     def __post_init__(self):
         where = "facing detector"
@@ -75,18 +85,30 @@ class FacingDetector:
         if not (np.isfinite(self.swing_tol_rad_s) and self.swing_tol_rad_s > 0):
             raise ConfigError(where, "swing_tol_rad_s", f"{self.swing_tol_rad_s!r} is not positive",
                               "set orientation.fdm.swing_tol_rad_s > 0 rad/s")
+        if not isinstance(self.redetect, bool):
+            raise ConfigError(where, "redetect", f"{self.redetect!r} is not a boolean",
+                              "set orientation.fdm.redetect=true or false")
+        if not (np.isfinite(self.accel_tol) and self.accel_tol > 0):
+            raise ConfigError(where, "accel_tol", f"{self.accel_tol!r} is not positive",
+                              "set orientation.fdm.accel_tol > 0 m/s^2")
         if not (np.isfinite(self.window_s) and self.window_s > 0):
             raise ConfigError(where, "window_s", f"{self.window_s!r} is not positive",
                               "set orientation.fdm.window_s > 0 seconds")
 
-    def hanging(self, r_ecs: np.ndarray, gyro: np.ndarray) -> np.ndarray:
-        """(N,) bool: watch x within hang_tol_deg of down and the gyro norm below swing_tol."""
+    def hanging(self, r_ecs: np.ndarray, gyro: np.ndarray,
+                specific_force: np.ndarray | None = None) -> np.ndarray:
+        """(N,) bool: watch x within hang_tol_deg of down, the gyro norm below swing_tol, and
+        (if given) the specific-force magnitude within accel_tol of 1 g."""
         down_cos = -np.asarray(r_ecs)[:, 2, 0]  # watch x . (0, 0, -1)
         still = np.linalg.norm(gyro, axis=1) < self.swing_tol_rad_s
+        if specific_force is not None:
+            still &= np.abs(np.linalg.norm(specific_force, axis=1) - G) < self.accel_tol
         return (down_cos > np.cos(np.radians(self.hang_tol_deg))) & still
 
-    def track(self, t: np.ndarray, r_ecs: np.ndarray, gyro: np.ndarray) -> FacingTrack:
-        """Torso yaw at every sample from earth-frame watch rotations (N, 3, 3) and gyro (N, 3)."""
+    def track(self, t: np.ndarray, r_ecs: np.ndarray, gyro: np.ndarray,
+              specific_force: np.ndarray | None = None) -> FacingTrack:
+        """Torso yaw at every sample from earth-frame watch rotations (N, 3, 3), gyro (N, 3) and
+        optionally the accelerometer (N, 3)."""
         t = np.asarray(t, dtype=float)
         n = t.shape[0]
         if r_ecs.shape != (n, 3, 3) or gyro.shape != (n, 3):
@@ -95,12 +117,16 @@ class FacingDetector:
                             "give one rotation and one gyro sample per timestamp")
         fs = (n - 1) / (t[-1] - t[0]) if n > 1 else 1.0
         w = max(1, int(round(self.window_s * fs)))
-        hang = self.hanging(r_ecs, gyro)
+        hang = self.hanging(r_ecs, gyro, specific_force)
         # Length of the run of hanging samples ending at each sample.
         idx = np.arange(n)
         last_break = np.maximum.accumulate(np.where(hang, -1, idx))
         run = idx - last_break
         fixes = np.flatnonzero(run >= w)
+        if not self.redetect and fixes.size:
+            # Only the first episode: its consecutive fix samples.
+            breaks = np.flatnonzero(np.diff(fixes) != 1)
+            fixes = fixes[: breaks[0] + 1] if breaks.size else fixes
         yaw = np.zeros(n)
         ok = np.zeros(n, dtype=bool)
         if fixes.size == 0:

@@ -182,7 +182,7 @@ def interval_rates(gyro: np.ndarray, rule: str) -> np.ndarray:
 
 
 @njit(cache=True)
-def fuse_kernel(t, rates, acc, mag, r0, acc_gain, mag_gain):
+def fuse_kernel(t, rates, acc, mag, r0, acc_gain, mag_gain, agree_rad=np.inf, agree_growth=0.0):
     """Gyro integration with per-sample accelerometer (tilt) and magnetometer (heading) corrections.
 
     R_k = R_{k-1} Exp(rates[k] dt) (body-frame rates over the interval, see interval_rates);
@@ -190,15 +190,22 @@ def fuse_kernel(t, rates, acc, mag, r0, acc_gain, mag_gain):
     R is rotated in the earth frame by that fraction of the angle between R f_k and up; if
     mag_gain[k] > 0, about up by that fraction of the heading of the horizontal part of R m_k
     (east of north). Gains are fractions in [0, 1] per sample. Returns (N, 3, 3) R_ecs_from_watch.
+
+    Agreement gate (A3): a tilt correction is applied only if the measured up is within
+    agree_rad + agree_growth * (time since the last applied tilt correction) of the predicted
+    up; the growth lets the gate reopen after gyro drift has exceeded the base tolerance.
+    Heading corrections follow the same gate (they rely on the tilt). inf: no gate.
     """
     n = t.shape[0]
     out = np.empty((n, 3, 3))
     r = r0.copy()
     out[0] = r
+    t_last = t[0]
     for k in range(1, n):
         dt = t[k] - t[k - 1]
         w = rates[k] * dt
         r = r @ _exp_so3(w)
+        agreed = True
         if acc_gain[k] > 0.0:
             f = acc[k]
             v = r @ f
@@ -207,10 +214,13 @@ def fuse_kernel(t, rates, acc, mag, r0, acc_gain, mag_gain):
                 v = v / nv
                 ax = np.array([v[1], -v[0], 0.0])  # v x up
                 s = np.sqrt(ax @ ax)
-                if s > 1e-12:
-                    ang = np.arctan2(s, v[2])
-                    r = _exp_so3(ax * (acc_gain[k] * ang / s)) @ r
-        if mag_gain[k] > 0.0:
+                ang = np.arctan2(s, v[2])
+                agreed = ang <= agree_rad + agree_growth * (t[k] - t_last)
+                if agreed:
+                    t_last = t[k]
+                    if s > 1e-12:
+                        r = _exp_so3(ax * (acc_gain[k] * ang / s)) @ r
+        if mag_gain[k] > 0.0 and agreed:
             h = r @ mag[k]
             if h[0] * h[0] + h[1] * h[1] > 0.0:
                 err = np.arctan2(h[0], h[1])
@@ -330,7 +340,8 @@ class EstimatedOrientation(OrientationSource):
             yaw = np.interp(earth.t, trace.truth.t, np.unwrap(trace.truth.yaw))
             track = None
         else:
-            track = self.fdm.track(earth.t, earth.r_ecs, resample_stream(trace.gyro, earth.t))
+            track = self.fdm.track(earth.t, earth.r_ecs, resample_stream(trace.gyro, earth.t),
+                                   np.array(trace.accel.data))
             yaw = track.yaw
         r_tcs = rot_z(-yaw) @ earth.r_ecs
         quat = Rotation.from_matrix(r_tcs).as_quat()
@@ -426,11 +437,20 @@ class A3Orientation(ComplementaryOrientation):
     """Largest deviation of |m| from the reference strength for a trusted magnetometer sample, uT."""
     dip_tol_deg: float = 5.0
     """Largest deviation of the dip from the reference for a trusted magnetometer sample, deg."""
+    still_s: float = 0.1
+    """The accelerometer is trusted only where |f| stayed within acc_tol of 1 g over this window
+    (centred), so that brief passes of |f| through 1 g during motion do not count, seconds."""
+    agree_deg: float = 2.0
+    """A tilt correction needs the measured up within this angle of the gyro-predicted up, deg
+    (rejects accelerations perpendicular to gravity, which leave |f| near 1 g)..."""
+    agree_growth_deg_s: float = 2.0
+    """...plus this many degrees per second since the last accepted correction (gyro drift)."""
     name: str = "a3"
 
     def __post_init__(self):
         super().__post_init__()
-        for knob in ("acc_tol", "gyro_tol_rad_s", "mag_tol_uT", "dip_tol_deg"):
+        for knob in ("acc_tol", "gyro_tol_rad_s", "mag_tol_uT", "dip_tol_deg", "still_s",
+                     "agree_deg", "agree_growth_deg_s"):
             v = getattr(self, knob)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"orientation '{self.name}'", knob, f"{v!r} is not positive",
@@ -439,7 +459,13 @@ class A3Orientation(ComplementaryOrientation):
     def _gains_a3(self, t, gyro, acc, mag):
         dt = float(np.median(np.diff(t)))
         fn = np.linalg.norm(acc, axis=1)
-        acc_ok = (np.abs(fn - G) < self.acc_tol) & (np.linalg.norm(gyro, axis=1) < self.gyro_tol_rad_s)
+        near_g = np.abs(fn - G) < self.acc_tol
+        half = max(0, int(round(self.still_s / dt / 2)))
+        if half:  # every sample of the centred window must be near 1 g (a running minimum)
+            from scipy.ndimage import minimum_filter1d
+
+            near_g = minimum_filter1d(near_g.astype(np.uint8), 2 * half + 1, mode="nearest") > 0
+        acc_ok = near_g & (np.linalg.norm(gyro, axis=1) < self.gyro_tol_rad_s)
         ka = np.where(acc_ok, _gain(dt, self.tau_acc_s), 0.0)
         km = np.zeros(len(t))
         if mag is not None:
@@ -457,7 +483,8 @@ class A3Orientation(ComplementaryOrientation):
         mag = mag if self.use_mag else None
         ka, km = self._gains_a3(t, gyro, acc, mag)
         r = fuse_kernel(t, gyro, acc, np.zeros_like(acc) if mag is None else mag,
-                        self._initial(t, gyro, acc, mag), ka, km)
+                        self._initial(t, gyro, acc, mag), ka, km, np.radians(self.agree_deg),
+                        np.radians(self.agree_growth_deg_s))
         return EarthOrientation(t=t, r_ecs=r, heading_known=mag is not None)
 
 

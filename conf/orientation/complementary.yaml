@@ -9,5 +9,7 @@ gyro_rule: forward
 fdm:
   _target_: armtrak_bench.facing.FacingDetector
   hang_tol_deg: 15.0
-  swing_tol_rad_s: 0.5
-  window_s: 0.75
+  swing_tol_rad_s: 0.6
+  accel_tol: 0.5
+  redetect: false     # true: later hangs update the yaw (turning users)
+  window_s: 0.5

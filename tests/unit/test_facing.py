@@ -51,8 +51,10 @@ def test_detects_hang_and_redetects_after_a_turn():
     yaw1, yaw2 = np.radians(20.0), np.radians(-110.0)
     t, r, yaw, gyro = segments((2.0, RAISED, yaw1, 2.0), (1.5, HANG, yaw1, 0.1),
                                (3.0, RAISED, yaw2, 2.0), (1.5, HANG, yaw2, 0.1))
-    det = FacingDetector(window_s=0.75)
+    det = FacingDetector(window_s=0.75, redetect=True)
     tr = det.track(t, r, gyro)
+    first_only = FacingDetector(window_s=0.75, redetect=False).track(t, r, gyro)
+    assert np.allclose(first_only.yaw, yaw1) and first_only.fixes[-1] < int(4.0 * FS)
     # No fix during the first 2 s of motion and the first 0.75 s of the hang.
     first_fix = tr.fixes[0]
     assert np.isclose(t[first_fix], 2.0 + 0.75 - 1 / FS, atol=1.5 / FS)
@@ -73,6 +75,11 @@ def test_swinging_or_tilted_arm_is_not_a_hang():
     tilted = rot_x(np.radians(30.0)) @ HANG  # arm 30 deg out to the side
     t, r, _, gyro = segments((2.0, HANG, 0.0, 1.5), (2.0, tilted, 0.0, 0.0))
     tr = FacingDetector(hang_tol_deg=15.0, swing_tol_rad_s=0.5).track(t, r, gyro)
+    # A still, hanging watch that accelerates (e.g. the user walks briskly) is no hang either.
+    t2, r2, _, g2 = segments((2.0, HANG, 0.0, 0.0))
+    f2 = np.tile([9.80665 + 1.0, 0.0, 0.0], (len(t2), 1))
+    assert FacingDetector().track(t2, r2, g2, f2).fixes.size == 0
+    assert FacingDetector().track(t2, r2, g2, f2 * 9.80665 / f2[0, 0]).fixes.size > 0
     assert tr.fixes.size == 0 and not tr.ok.any()
     assert np.isnan(facing_metrics(tr, np.zeros_like(t), t)["facing_err_deg_median"])
 

@@ -39,13 +39,14 @@ def make_trace(r_ecs: np.ndarray, t: np.ndarray, gyro: np.ndarray, yaw: np.ndarr
                  mag=SensorStream("mag", t, m, "uT") if with_mag else None, truth=truth)
 
 
-def smooth_motion(seconds: float = 20.0, fs: float = 200.0, seed: int = 3, sub: int = 20):
+def smooth_motion(seconds: float = 20.0, fs: float = 200.0, seed: int = 3, sub: int = 20,
+                  rate_scale: float = 1.0):
     """Earth-frame rotations driven by a smooth random body rate (integrated on a finer grid),
     and the gyro samples of that motion."""
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * fs)) / fs
     freqs = rng.uniform(0.1, 0.8, size=(3, 3))
-    amps = rng.uniform(0.3, 1.2, size=(3, 3))
+    amps = rate_scale * rng.uniform(0.3, 1.2, size=(3, 3))
     phases = rng.uniform(0, 2 * np.pi, size=(3, 3))
 
     def rate(tt):
@@ -126,6 +127,24 @@ def test_filters_track_a_known_rotation_in_enu(source, tol_deg):
     assert np.abs(lin).max() < 0.5  # R f + g vanishes for a wrist that does not accelerate
 
 
+@pytest.mark.parametrize("source", [ComplementaryOrientation(facing="oracle"),
+                                    A3Orientation(facing="oracle"),
+                                    MadgwickOrientation(facing="oracle"),
+                                    MahonyOrientation(facing="oracle"),
+                                    EkfOrientation(facing="oracle")], ids=lambda s: s.name)
+def test_filters_stay_locked_when_the_wrist_accelerates(source):
+    """1 m/s^2 of linear acceleration: a sign error in a filter's accelerometer model turns its
+    corrections into positive feedback (ahrs's EKF fed +f diverged to 160 deg here). The wrist
+    is still (rotating only) for the first second, as in the simulator's start hang, so that
+    the initial orientation is right and A3 has one trustworthy stretch."""
+    t, rs, w = smooth_motion(seconds=20.0)
+    acc = np.sin(2 * np.pi * np.outer(t, [0.7, 1.1, 0.4])) * (t > 1.0)[:, None]
+    tr = make_trace(rs, t, w, lin_acc_ecs=acc)
+    m = orientation_metrics(tr, source.run(tr))
+    assert m["orient_err_deg_median"] < 2.0, m
+    assert m["forearm_err_deg_p90"] < 4.0, m
+
+
 def test_gyro_only_without_mag_needs_fdm_for_heading():
     t, rs, w = smooth_motion(seconds=2.0)
     tr = make_trace(rs, t, w, with_mag=False)
@@ -155,7 +174,7 @@ def test_fdm_pipeline_without_mag_gets_torso_frame_right():
     assert m["orient_err_deg_median"] < 1.0, m
     assert np.isnan(m["earth_orient_err_deg_median"])
     assert res.view.facing_ok[-1] and not res.view.facing_ok[0]
-    assert 0.7 < m["facing_no_fix_s"] < 0.8  # the FDM window (0.75 s) had to pass first
+    assert 0.45 < m["facing_no_fix_s"] < 0.55  # the FDM window (0.5 s) had to pass first
 
 
 def test_complementary_rejects_bad_knobs():
@@ -166,12 +185,13 @@ def test_complementary_rejects_bad_knobs():
 
 
 def test_a3_gating_beats_ungated_under_linear_acceleration():
-    """Strong wrist accelerations bias an always-on tilt correction; A3 skips those samples."""
-    t, rs, w = smooth_motion(seconds=10.0)
-    rng = np.random.default_rng(0)
-    # Bursts of 6 m/s^2 horizontal acceleration, 30% of the time.
-    burst = (np.sin(2 * np.pi * 0.3 * t) > 0.4)[:, None]
-    acc = burst * np.array([6.0, 0.0, 0.0]) + 0.0 * rng.normal(size=(len(t), 3))
+    """Strong wrist accelerations bias an always-on tilt correction; A3 skips those samples.
+
+    A slowly turning watch (A3 trusts the accelerometer only below gyro_tol_rad_s), with bursts
+    of 6 m/s^2 horizontal acceleration about 30% of the time after a still first second."""
+    t, rs, w = smooth_motion(seconds=10.0, rate_scale=0.25)
+    burst = ((np.sin(2 * np.pi * 0.3 * (t - 1.0)) > 0.4) & (t > 1.0))[:, None]
+    acc = burst * np.array([6.0, 0.0, 0.0])
     tr = make_trace(rs, t, w, lin_acc_ecs=acc)
     a3 = orientation_metrics(tr, A3Orientation(facing="oracle", tau_acc_s=0.5).run(tr))
     comp = orientation_metrics(tr, ComplementaryOrientation(facing="oracle", tau_acc_s=0.5).run(tr))
