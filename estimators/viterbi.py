@@ -75,5 +75,6 @@ class Viterbi(HmmKnobs, Estimator):
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,
                 "lattice_resets": len(decoded.resets), "empty_clouds": len(problem.empty_steps),
                 "score": float(decoded.score)}
-        return path_to_estimates(decoded.path, obs, grid, trace, emitted_at=float(obs.t[-1]),
-                                 info=info)
+        # Offline: nothing is known before the whole trace has been seen.
+        return path_to_estimates(decoded.path, obs, grid, trace,
+                                 emitted_at=float(trace.torso.t[-1]), info=info)
