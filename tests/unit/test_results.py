@@ -144,3 +144,107 @@ def test_load_results_tidy_frame_counts_a_copied_cell_once(tmp_path):
 def test_empty_results_dir_gives_an_empty_frame_with_columns(tmp_path):
     df = load_results(tmp_path)
     assert df.empty and "metric" in df.columns
+
+
+# ---------------------------------------------------------------------------------------------
+# Crash safety: SIGKILL mid-sweep and mid-write, then resume.
+
+N_CELLS = 6
+
+_DRIVER = r'''
+import os, signal, sys
+sys.path[:0] = [{fakes!r}, {root!r}]
+from runner_fakes import CopyingOracle, FakeDataset, Slow
+from armtrak_bench import results
+from armtrak_bench.runner import Cell, run_cell
+
+store, kill_on_replace = sys.argv[1], int(sys.argv[2])
+if kill_on_replace:
+    real_replace, calls = os.replace, [0]
+
+    def replace(src, dst):
+        calls[0] += 1
+        if calls[0] == kill_on_replace:  # the temp file is complete and fsynced; die before the rename
+            os.kill(os.getpid(), signal.SIGKILL)
+        real_replace(src, dst)
+
+    results.os.replace = replace
+cells = [Cell("slow", Slow(sleep_s=0.05), "fake", FakeDataset(n_users=2), CopyingOracle(), seed=s)
+         for s in range({n})]
+for cell in cells:
+    doc, ran = run_cell(cell, store, progress=False)
+    print(("ran " if ran else "reused ") + doc["cell_id"], flush=True)
+'''
+
+
+def _driver(tmp_path):
+    path = tmp_path / "driver.py"
+    root = str(Path(__file__).resolve().parents[2])
+    path.write_text(_DRIVER.format(fakes=str(Path(__file__).resolve().parent), root=root, n=N_CELLS))
+    return path
+
+
+def _finals(store: Path) -> list[Path]:
+    return [p for p in store.glob("*.json") if not p.name.startswith(TEMP_PREFIX)]
+
+
+def _expected_ids():
+    from runner_fakes import Slow
+
+    return {Cell("slow", Slow(sleep_s=0.05), "fake", FakeDataset(n_users=2), CopyingOracle(), seed=s)
+            .key().cell_id for s in range(N_CELLS)}
+
+
+def _check_store(store: Path):
+    finals = sorted(p for p in store.iterdir() if not p.name.startswith(TEMP_PREFIX))
+    assert [p for p in store.iterdir() if p.name.startswith(TEMP_PREFIX)] == []
+    assert all(p.suffix == ".json" for p in finals), finals  # nothing moved aside as corrupt
+    docs = [load_result(p) for p in finals]  # every file is complete, valid JSON
+    ids = [d["cell_id"] for d in docs]
+    assert len(ids) == len(set(ids)) == N_CELLS  # none lost, none duplicated
+    assert set(ids) == _expected_ids()
+    assert all(len(d["traces"]) == 4 for d in docs)
+    return {p.name: p.read_bytes() for p in finals}
+
+
+def test_sigkill_mid_sweep_resumes_with_nothing_lost_duplicated_or_corrupt(tmp_path):
+    import signal
+    import time
+
+    store = tmp_path / "store"
+    driver = _driver(tmp_path)
+    proc = subprocess.Popen([sys.executable, str(driver), str(store), "0"], stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # kill once at least two cells are stored
+        if store.is_dir() and len(_finals(store)) >= 2:
+            break
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    before = {p.name: p.read_bytes() for p in _finals(store)}
+    assert 2 <= len(before) < N_CELLS, "the kill came too late to test resuming"
+    out = subprocess.run([sys.executable, str(driver), str(store), "0"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.split()
+    assert lines.count("reused") == len(before) and lines.count("ran") == N_CELLS - len(before)
+    after = _check_store(store)
+    for name, data in before.items():  # finished cells were not recomputed or rewritten
+        assert after[name] == data
+
+
+def test_sigkill_between_temp_write_and_rename_loses_only_that_cell(tmp_path):
+    store = tmp_path / "store"
+    driver = _driver(tmp_path)
+    # Die on the 3rd rename: cells 0 and 1 are stored, cell 2's complete temp file is left behind.
+    first = subprocess.run([sys.executable, str(driver), str(store), "3"], capture_output=True, text=True,
+                           timeout=120)
+    assert first.returncode == -9
+    temps = [p for p in store.iterdir() if p.name.startswith(TEMP_PREFIX)]
+    assert len(temps) == 1 and len(_finals(store)) == 2
+    assert load_results(store)["cell_id"].nunique() == 2  # the temp file is never read as a result
+    out = subprocess.run([sys.executable, str(driver), str(store), "0"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split().count("ran") == N_CELLS - 2
+    _check_store(store)
