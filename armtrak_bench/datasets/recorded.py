@@ -169,6 +169,20 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
     return t, values[:, 1:]
 
 
+def _is_matrix(value) -> bool:
+    return (isinstance(value, list) and len(value) == 3 and all(isinstance(r, list) and len(r) == 3 for r in value)
+            and all(isinstance(v, (int, float)) and math.isfinite(v) for r in value for v in r))
+
+
+def _to_watch(s: SensorStream, m: np.ndarray) -> SensorStream:
+    """A stream from the sensor's axes to the watch frame: v_watch = M v_sensor (R_watch = R_sensor M^T)."""
+    if s.name == "rotation_vector":
+        data = matrix_to_quat(quat_to_matrix(s.data) @ m.T)
+    else:
+        data = s.data @ m.T  # vectors and pseudovectors alike: M is a proper rotation
+    return SensorStream(s.name, s.t, data, s.unit)
+
+
 def _is_float(text: str) -> bool:
     try:
         float(text)
@@ -260,6 +274,12 @@ def inspect_recording(folder: str | Path, checks: Checks = Checks()) -> Recordin
     offsets = meta.get("time_offsets_s", {})
     if not isinstance(offsets, dict) or not all(isinstance(v, (int, float)) for v in offsets.values()):
         out.add(meta_path, "time_offsets_s", "is not an object of numbers", "write e.g. {\"skeleton\": -0.12}")
+    mount = meta.get("sensor_to_watch")
+    if mount is not None:
+        m = np.asarray(mount, dtype=float) if _is_matrix(mount) else None
+        if m is None or m.shape != (3, 3) or not np.allclose(m @ m.T, np.eye(3), atol=1e-3) or np.linalg.det(m) < 0:
+            out.add(meta_path, "sensor_to_watch", f"{mount!r} is not a 3x3 rotation matrix",
+                    "give rows of a proper rotation (det +1) taking sensor axes to watch axes, or drop the key")
     align = meta.get("align", "offsets")
     if align not in ("offsets", "stretch"):
         out.add(meta_path, "align", f"'{align}' is unknown", "use 'offsets' or 'stretch'")
@@ -515,6 +535,10 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     meta = rec.meta
     mirrored = meta["wrist"] == "right"
     streams, sk_t = _align(rec)
+    if meta.get("sensor_to_watch") is not None:
+        # Mounting first, in the worn wrist's own watch convention; mirroring after.
+        m = np.asarray(meta["sensor_to_watch"], dtype=float)
+        streams = {n: _to_watch(s, m) for n, s in streams.items()}
     if mirrored:
         streams = {n: _mirror_stream(s) for n, s in streams.items()}
     fused = {n: streams[n] for n in ("linear_accel", "rotation_vector") if n in streams}

@@ -20,6 +20,12 @@ What the loader does with the data (docs/real_data.md has the measurements):
   recorded._triad_truth). It is partly sensor-derived: meta['truth_orientation'] says so, and the
   oracle orientation source on this dataset is not an independent oracle. Elbow and wrist truth
   (what the metrics score) come from the skeleton alone.
+- Sensor mounting: the sensor's y and z axes point opposite to the watch convention of the
+  right wrist (x toward the hand, z out of the back of the wrist). Measured: with the axes as
+  they are, the skeleton's elbow lies inside the point cloud of the truth orientation in 3-32 %
+  of frames (4 trials of subject 1); rotated by 180 deg about x, in 68-97 % (motion-capture
+  clips: 86-100 %). The converter therefore declares ``sensor_to_watch = diag(1, -1, -1)``
+  (knob ``flip_sensor_yz``).
 - No magnetometer: estimators that need one refuse these traces.
 """
 
@@ -103,8 +109,12 @@ def _loadmat(path: Path, key: str, ndim: int) -> np.ndarray:
     return arr.astype(float)
 
 
+SENSOR_TO_WATCH = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+"""UTD-MHAD's sensor axes -> the right wrist's watch axes (a 180 deg turn about x; see the module doc)."""
+
+
 def convert(inertial: Path, skeleton: Path, folder: Path, action: int, subject: int, trial: int,
-            imu_rate_hz: float = 50.0) -> Path:
+            imu_rate_hz: float = 50.0, flip_sensor_yz: bool = True) -> Path:
     """Write one UTD-MHAD trial as a recording folder (docs/recording_format.md)."""
     d = _loadmat(inertial, "d_iner", 2)
     if d.shape[1] != 6 or d.shape[0] < 2:
@@ -128,6 +138,7 @@ def convert(inertial: Path, skeleton: Path, folder: Path, action: int, subject: 
         "format": FORMAT, "format_version": FORMAT_VERSION, "trace_id": f"a{action:02d}_s{subject}_t{trial}",
         "wrist": "right", "time_unit": "s", "units": {"accel": "g", "gyro": "deg/s"}, "align": "stretch",
         "time_offsets_s": {},
+        **({"sensor_to_watch": SENSOR_TO_WATCH} if flip_sensor_yz else {}),
         "skeleton": {"frame": "camera", "up_axis": "y", "unit": "m", "joints": ROLES, "device": "Kinect v1"},
         "user": f"s{subject}", "session": "gestures", "gesture": ACTIONS[action], "repetition": trial,
         "meta": {"action": action, "source": "UTD-MHAD", "inertial_file": inertial.name,
@@ -177,6 +188,8 @@ class UtdMhadDataset(Dataset):
     """The inertial sensor's rate, the traces' time base (the skeleton is stretched onto it)."""
     min_duration_s: float = 2.0
     """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
+    flip_sensor_yz: bool = True
+    """Turn the sensor axes by 180 deg about x into the watch convention (measured; module doc)."""
 
     def __post_init__(self):
         where = "dataset 'utd_mhad'"
@@ -198,7 +211,8 @@ class UtdMhadDataset(Dataset):
 
     @property
     def version(self) -> str:
-        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}-rec{FORMAT_VERSION}"
+        flip = "-flipyz" if self.flip_sensor_yz else ""
+        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
@@ -237,7 +251,7 @@ class UtdMhadDataset(Dataset):
         folder = cache_dir() / "utd_mhad" / self.version / f"{trace_id}-{key}"
         if not (folder / "meta.json").is_file():
             folder.parent.mkdir(parents=True, exist_ok=True)
-            convert(inertial, skeleton, folder, a, s, t, self.imu_rate_hz)
+            convert(inertial, skeleton, folder, a, s, t, self.imu_rate_hz, self.flip_sensor_yz)
         return folder
 
     def load(self, trace_id: str) -> Trace:

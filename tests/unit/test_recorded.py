@@ -115,6 +115,24 @@ def test_time_offsets_and_stretching_align_the_skeleton(tmp_path, sim_trace):
     np.testing.assert_allclose(back.gyro.t, sim_trace.gyro.t, atol=1e-7)
 
 
+def test_sensor_to_watch_mounting_is_applied(tmp_path, sim_trace):
+    """Streams written in a sensor frame turned by a random rotation, with the rotation declared."""
+    from scipy.spatial.transform import Rotation
+
+    m = Rotation.from_rotvec([0.3, -1.1, 2.0]).as_matrix()  # watch = m @ sensor
+    folder = write_recording(tmp_path / "mount", sim_trace)
+    for name in ("accel", "gyro", "mag"):
+        path = folder / f"{name}.csv"
+        lines = path.read_text().splitlines()
+        rows = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+        rows[:, 1:] = rows[:, 1:] @ m  # sensor = m^T watch
+        path.write_text("\n".join([lines[0]] + [",".join(repr(float(x)) for x in r) for r in rows]) + "\n")
+    _edit_meta(folder, sensor_to_watch=m.tolist())
+    _assert_same_trace(sim_trace, load_recording(folder), atol=1e-9)
+    _edit_meta(folder, sensor_to_watch=(m * [1, 1, -1]).tolist())  # a reflection is refused
+    assert any(p.field == "sensor_to_watch" for p in inspect_recording(folder).problems)
+
+
 def test_right_wrist_recording_is_mirrored_into_the_left(tmp_path, sim_trace):
     """Write the mirror image of a left-wrist trace as a right-wrist recording: it loads back as the original."""
     folder = write_recording(tmp_path / "right", sim_trace)

@@ -27,8 +27,10 @@ def _write_trial(root, trace, action=3, subject=2, trial=1):
     """The mirror image of a left-wrist trace as UTD-MHAD files: right wrist, g and deg/s, Kinect camera frame."""
     (root / "Inertial").mkdir(parents=True, exist_ok=True)
     (root / "Skeleton").mkdir(parents=True, exist_ok=True)
-    accel = mirror_specific_force(trace.accel.data) / G
-    gyro = np.degrees(mirror_angular_rate(trace.gyro.data))
+    # right-wrist watch frame -> UTD-MHAD's sensor axes (y and z reversed; the loader turns them back)
+    flip = np.array([1.0, -1.0, -1.0])
+    accel = mirror_specific_force(trace.accel.data) / G * flip
+    gyro = np.degrees(mirror_angular_rate(trace.gyro.data)) * flip
     scipy.io.savemat(root / "Inertial" / f"a{action}_s{subject}_t{trial}_inertial.mat",
                      {"d_iner": np.hstack([accel, gyro])})
     tr = trace.truth
@@ -135,3 +137,19 @@ def test_shared_utd_mhad(shared_data):
         b = np.stack([np.convolve(w_skel[:, j], k, "valid") for j in range(3)], 1)
         correlations.append(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
     assert np.median(correlations) > 0.4, correlations
+
+
+def test_shared_utd_mhad_sensor_mounting(shared_data):
+    """The measured mounting: the skeleton's elbow is feasible for the truth orientation only with
+    the sensor's y and z reversed (docs/real_data.md)."""
+    from armtrak_bench.point_cloud import exact_cloud
+
+    def inside(ds, tid):
+        t = ds.load(tid).truth
+        u = t.elbow[::4] / np.linalg.norm(t.elbow[::4], axis=1, keepdims=True)
+        r = quat_to_matrix(t.quat_watch[::4])
+        return np.mean([exact_cloud(u[i:i + 1], r[i])[0] for i in range(len(u))])
+
+    for tid in ("a09_s1_t1", "a13_s1_t1"):
+        assert inside(UtdMhadDataset(), tid) > 0.6
+        assert inside(UtdMhadDataset(flip_sensor_yz=False), tid) < 0.3
