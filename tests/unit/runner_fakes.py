@@ -7,7 +7,7 @@ tests of the plumbing do not depend on the simulator or on a real estimator.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -16,7 +16,6 @@ from armtrak_bench.arm_model import ArmLengths, forward_kinematics
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.frames import GRAVITY, matrix_to_quat
-from armtrak_bench.orientation import OracleOrientation
 from armtrak_bench.types import Estimates, GroundTruth, SensorStream, Trace
 
 SESSIONS = ("free_form", "gestures")
@@ -145,22 +144,3 @@ class WithPrior(ShoulderDown):
         return Estimates(t=base.t, elbow=base.elbow, wrist=base.wrist, emitted_at=base.emitted_at,
                          info={"prior": repr(self.prior)})
 
-
-@dataclass(frozen=True)
-class CopyingOracle(OracleOrientation):
-    """The oracle source, but handing scipy a writable copy of the accelerometer samples.
-
-    scipy 1.17's Rotation.apply refuses read-only arrays, and Trace streams are read-only; until
-    orientation.py copies them, the plumbing tests use this twin (same output otherwise).
-    """
-
-    def torso_view(self, trace, rng):
-        from armtrak_bench.types import SensorStream as _S
-
-        writable = np.array(trace.accel.data)
-        accel = _S.__new__(_S)
-        object.__setattr__(accel, "name", trace.accel.name)
-        object.__setattr__(accel, "t", trace.accel.t)
-        object.__setattr__(accel, "data", writable)
-        object.__setattr__(accel, "unit", trace.accel.unit)
-        return super().torso_view(replace(trace, accel=accel), rng)

@@ -19,9 +19,10 @@ from armtrak_bench.errors import DataError
 from armtrak_bench.results import (SCHEMA_VERSION, TEMP_PREFIX, CellKey, canonical_json,
                                    clean_stale_temp_files, find_finished, load_result, load_results,
                                    result_path, summary_table, to_jsonable, write_json_atomic)
+from armtrak_bench.orientation import OracleOrientation
 from armtrak_bench.runner import Cell, compute_cell
 
-from runner_fakes import CopyingOracle, FakeDataset, ShoulderDown
+from runner_fakes import FakeDataset, ShoulderDown
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "result_schema_v1.json"
 
@@ -102,7 +103,7 @@ def test_future_and_missing_schema_versions_are_refused(tmp_path):
 
 def _fresh_doc():
     cell = Cell("shoulder_down", ShoulderDown(dt=0.5), "fake", FakeDataset(n_users=2, duration_s=2.0),
-                CopyingOracle(), seed=0)
+                OracleOrientation(), seed=0)
     return compute_cell(cell, progress=False)
 
 
@@ -154,7 +155,8 @@ N_CELLS = 6
 _DRIVER = r'''
 import os, signal, sys
 sys.path[:0] = [{fakes!r}, {root!r}]
-from runner_fakes import CopyingOracle, FakeDataset, Slow
+from runner_fakes import FakeDataset, Slow
+from armtrak_bench.orientation import OracleOrientation
 from armtrak_bench import results
 from armtrak_bench.runner import Cell, run_cell
 
@@ -169,7 +171,7 @@ if kill_on_replace:
         real_replace(src, dst)
 
     results.os.replace = replace
-cells = [Cell("slow", Slow(sleep_s=0.05), "fake", FakeDataset(n_users=2), CopyingOracle(), seed=s)
+cells = [Cell("slow", Slow(sleep_s=0.05), "fake", FakeDataset(n_users=2), OracleOrientation(), seed=s)
          for s in range({n})]
 for cell in cells:
     doc, ran = run_cell(cell, store, progress=False)
@@ -191,7 +193,7 @@ def _finals(store: Path) -> list[Path]:
 def _expected_ids():
     from runner_fakes import Slow
 
-    return {Cell("slow", Slow(sleep_s=0.05), "fake", FakeDataset(n_users=2), CopyingOracle(), seed=s)
+    return {Cell("slow", Slow(sleep_s=0.05), "fake", FakeDataset(n_users=2), OracleOrientation(), seed=s)
             .key().cell_id for s in range(N_CELLS)}
 
 

@@ -10,9 +10,9 @@ import pytest
 
 from armtrak_bench.arm_model import ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError
+from armtrak_bench.orientation import OracleOrientation
 from armtrak_bench.runner import Cell, compute_cell, run_cell, run_cells, trace_hash, trace_rngs
 
-from runner_fakes import CopyingOracle as OracleOrientation
 from runner_fakes import FakeDataset, Jittery, ShoulderDown, Spy, WithPrior
 
 
