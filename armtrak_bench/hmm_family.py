@@ -177,24 +177,23 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
                 m = alpha[s]
         if m == -np.inf:
             continue
-        bj = pb[j]
         for e in range(soff[j], soff[j + 1]):
-            pcc = pc[suc[e]]
+            cl = suc[e]
             tot = 0.0
             for s in range(off[j], off[j + 1]):
                 if alpha[s] > -np.inf:
-                    tot += math.exp(alpha[s] - m + _trans_exact(pa[prv[s]], bj, pcc, acc, dt2, denom))
+                    tot += math.exp(alpha[s] - m + _trans_exact(pa, prv[s], pb, j, pc, cl, acc, dt2, denom))
             if tot > 0.0:
                 val = m + math.log(tot)
             else:  # every term underflowed: shift by the exact maximum instead
                 mm = -np.inf
                 for s in range(off[j], off[j + 1]):
-                    v = alpha[s] + _trans_exact(pa[prv[s]], bj, pcc, acc, dt2, denom)
+                    v = alpha[s] + _trans_exact(pa, prv[s], pb, j, pc, cl, acc, dt2, denom)
                     if v > mm:
                         mm = v
                 tot = 0.0
                 for s in range(off[j], off[j + 1]):
-                    v = alpha[s] + _trans_exact(pa[prv[s]], bj, pcc, acc, dt2, denom)
+                    v = alpha[s] + _trans_exact(pa, prv[s], pb, j, pc, cl, acc, dt2, denom)
                     tot += math.exp(v - mm)
                 val = mm + math.log(tot)
             out[spos[e]] = val + lp_c[suc[e]]
@@ -215,25 +214,24 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
                 m = v
         if m == -np.inf:
             continue
-        bj = pb[j]
         for s in range(off[j], off[j + 1]):
-            paa = pa[prv[s]]
+            ia = prv[s]
             tot = 0.0
             mm = -np.inf
             for e in range(soff[j], soff[j + 1]):
                 v = lp_c[suc[e]] + beta_next[spos[e]]
                 if v > -np.inf:
-                    tot += math.exp(v - m + _trans_exact(paa, bj, pc[suc[e]], acc, dt2, denom))
+                    tot += math.exp(v - m + _trans_exact(pa, ia, pb, j, pc, suc[e], acc, dt2, denom))
             if tot > 0.0:
                 out[s] = m + math.log(tot)
             else:
                 for e in range(soff[j], soff[j + 1]):
-                    v = lp_c[suc[e]] + beta_next[spos[e]] + _trans_exact(paa, bj, pc[suc[e]], acc, dt2, denom)
+                    v = lp_c[suc[e]] + beta_next[spos[e]] + _trans_exact(pa, ia, pb, j, pc, suc[e], acc, dt2, denom)
                     if v > mm:
                         mm = v
                 tot = 0.0
                 for e in range(soff[j], soff[j + 1]):
-                    v = lp_c[suc[e]] + beta_next[spos[e]] + _trans_exact(paa, bj, pc[suc[e]], acc, dt2, denom)
+                    v = lp_c[suc[e]] + beta_next[spos[e]] + _trans_exact(pa, ia, pb, j, pc, suc[e], acc, dt2, denom)
                     tot += math.exp(v - mm)
                 out[s] = mm + math.log(tot) if tot > 0.0 else -np.inf
     return True

@@ -48,6 +48,8 @@ from .hmm import Decoded, HmmProblem
 
 EPS32 = float(np.finfo(np.float32).eps)
 EPS64 = float(np.finfo(np.float64).eps)
+EPS32_ = EPS32  # globals are compile-time constants in numba
+EPS64_ = EPS64
 BLOCK = 128
 """Successors per block of the float32 kernel (one dominance test per block)."""
 BYTES_PER_STATE = 2
@@ -59,11 +61,12 @@ BYTES_PER_STATE = 2
 # --------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _d2(p, q):
+def _d2(p, i, q, j):
     # Same operation order as the reference's ((p - q)**2).sum(-1) over three components.
-    dx = p[0] - q[0]
-    dy = p[1] - q[1]
-    dz = p[2] - q[2]
+    # Rows are indexed in place: a row view would cost a reference-count update per call.
+    dx = p[i, 0] - q[j, 0]
+    dy = p[i, 1] - q[j, 1]
+    dz = p[i, 2] - q[j, 2]
     return dx * dx + dy * dy + dz * dz
 
 
@@ -82,7 +85,7 @@ def _build_layer(pa, pb, r2, order):
     scnt = np.zeros(na, dtype=np.int64)
     for i in range(na):
         for j in range(nb):
-            if _d2(pa[i], pb[j]) <= r2:
+            if _d2(pa, i, pb, j) <= r2:
                 ok[i, j] = True
                 cnt[j] += 1
                 scnt[i] += 1
@@ -111,11 +114,11 @@ def _build_layer(pa, pb, r2, order):
 
 
 @njit(cache=True)
-def _rank_in_row(pa, pbj, i, r2):
-    """Position of predecessor i among the allowed predecessors of the point pbj."""
+def _rank_in_row(pa, pb, j, i, r2):
+    """Position of predecessor i among the allowed predecessors of the point pb[j]."""
     r = 0
     for t in range(i):
-        if _d2(pa[t], pbj) <= r2:
+        if _d2(pa, t, pb, j) <= r2:
             r += 1
     return r
 
@@ -125,16 +128,16 @@ def _rank_in_row(pa, pbj, i, r2):
 # --------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _trans_exact(pa, pb, pc, acc, dt2, denom):
-    """The reference's T(a, b, c) with the reference's float64 operation order.
+def _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denom):
+    """The reference's T(pa[i], pb[j], pc[l]) with the reference's float64 operation order.
 
     numpy's einsum over the three components adds them as (x^2 + z^2) + y^2 on this build (its
     SIMD loop); tests/unit/test_hmm_fast.py checks this bit for bit against
     ``hmm._transition_scores``, so a numpy that sums differently fails loudly there.
     """
-    rx = ((pc[0] - 2.0 * pb[0]) + pa[0]) / dt2 - acc[0]
-    ry = ((pc[1] - 2.0 * pb[1]) + pa[1]) / dt2 - acc[1]
-    rz = ((pc[2] - 2.0 * pb[2]) + pa[2]) / dt2 - acc[2]
+    rx = ((pc[l, 0] - 2.0 * pb[j, 0]) + pa[i, 0]) / dt2 - acc[0]
+    ry = ((pc[l, 1] - 2.0 * pb[j, 1]) + pa[i, 1]) / dt2 - acc[1]
+    rz = ((pc[l, 2] - 2.0 * pb[j, 2]) + pa[i, 2]) / dt2 - acc[2]
     return -((rx * rx + rz * rz) + ry * ry) / denom
 
 
@@ -201,18 +204,18 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
         mvz = 0.0
         mpa = 0.0
         for t in range(na):
-            p = pa[ia[t]]
-            ww = (delta[sa[t]] - m) - kk * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
+            px, py, pz = pa[ia[t], 0], pa[ia[t], 1], pa[ia[t], 2]
+            ww = (delta[sa[t]] - m) - kk * (px * px + py * py + pz * pz)
             w[t] = np.float32(ww)
-            vx[t] = np.float32(-2.0 * kk * p[0])
-            vy[t] = np.float32(-2.0 * kk * p[1])
-            vz[t] = np.float32(-2.0 * kk * p[2])
+            vx[t] = np.float32(-2.0 * kk * px)
+            vy[t] = np.float32(-2.0 * kk * py)
+            vz[t] = np.float32(-2.0 * kk * pz)
             mw = max(mw, abs(ww))
-            mvx = max(mvx, abs(2.0 * kk * p[0]))
-            mvy = max(mvy, abs(2.0 * kk * p[1]))
-            mvz = max(mvz, abs(2.0 * kk * p[2]))
-            mpa = max(mpa, abs(p[0]) + abs(p[1]) + abs(p[2]))
-        bj = pb[j]
+            mvx = max(mvx, abs(2.0 * kk * px))
+            mvy = max(mvy, abs(2.0 * kk * py))
+            mvz = max(mvz, abs(2.0 * kk * pz))
+            mpa = max(mpa, abs(px) + abs(py) + abs(pz))
+        bx2, by2, bz2 = 2.0 * pb[j, 0], 2.0 * pb[j, 1], 2.0 * pb[j, 2]
         stats[0] += na * ns
         stats[2] += ns
         for c0 in range(soff[j], soff[j + 1], BLOCK):
@@ -229,10 +232,10 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             qhy = -np.inf
             qhz = -np.inf
             for t in range(nc):
-                pcc = pc[suc[c0 + t]]
-                qxx = pcc[0] - 2.0 * bj[0] - acc[0] * dt2
-                qyy = pcc[1] - 2.0 * bj[1] - acc[1] * dt2
-                qzz = pcc[2] - 2.0 * bj[2] - acc[2] * dt2
+                cl = suc[c0 + t]
+                qxx = pc[cl, 0] - bx2 - acc[0] * dt2
+                qyy = pc[cl, 1] - by2 - acc[1] * dt2
+                qzz = pc[cl, 2] - bz2 - acc[2] * dt2
                 qx[t] = np.float32(qxx)
                 qy[t] = np.float32(qyy)
                 qz[t] = np.float32(qzz)
@@ -272,6 +275,10 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                     lbest = cen - sl
             cut = lbest - 4.0 * err - 1e-9 * (mw + mvx * mqx + mvy * mqy + mvz * mqz)
             nk = 0
+            mw2 = 0.0
+            mvx2 = 0.0
+            mvy2 = 0.0
+            mvz2 = 0.0
             for t in range(na):
                 if ub[t] >= cut:
                     w2[nk] = w[t]
@@ -280,28 +287,49 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                     vz2[nk] = vz[t]
                     keep[nk] = t
                     nk += 1
+                    mw2 = max(mw2, abs(np.float64(w[t])))
+                    mvx2 = max(mvx2, abs(np.float64(vx[t])))
+                    mvy2 = max(mvy2, abs(np.float64(vy[t])))
+                    mvz2 = max(mvz2, abs(np.float64(vz[t])))
             stats[3] += nk * nc
+            # The near-tie test only concerns the kept predecessors (every dropped one is more
+            # than 2E below the best), so their own, smaller, error bound suffices there.
+            err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
+                                (mvx2 * mqx + mvy2 * mqy + mvz2 * mqz) * (1.0 + 4.0 * EPS32_),
+                                dmax, kk * (mq1 + mpa) * (mq1 + mpa))
             # Hot loop: float32 affine scores, best and runner-up per successor.
             _hot_loop(nk, nc, w2, vx2, vy2, vz2, qx, qy, qz, b1, b2, arg)
             for u in range(nc):
-                arg[u] = keep[arg[u]]
-            for u in range(nc):
                 e = c0 + u
-                pcc = pc[suc[e]]
-                if b2[u] >= b1[u] - 2.0 * err:
-                    # Near-tie in float32: rescore every predecessor exactly.
+                cl = suc[e]
+                if b2[u] >= b1[u] - 2.0 * err2:
+                    # Near-tie in float32. Candidates: kept predecessors whose affine score
+                    # (recomputed in float64 from the same rounded inputs, so within err2 of
+                    # the reference too) is within 2 err2 of the best; rescore those exactly,
+                    # in increasing order so that the lowest index wins exact ties.
                     stats[1] += 1
+                    qxu = np.float64(qx[u])
+                    qyu = np.float64(qy[u])
+                    qzu = np.float64(qz[u])
+                    top = -np.inf
+                    for t in range(nk):
+                        ub[t] = np.float64(w2[t]) + np.float64(vx2[t]) * qxu \
+                            + np.float64(vy2[t]) * qyu + np.float64(vz2[t]) * qzu
+                        if ub[t] > top:
+                            top = ub[t]
                     best = -np.inf
                     bt = -1
-                    for t in range(na):
-                        sc64 = delta[sa[t]] + _trans_exact(pa[ia[t]], bj, pcc, acc, dt2, denom)
-                        if sc64 > best:
-                            best = sc64
-                            bt = t
+                    for t in range(nk):
+                        if ub[t] >= top - 2.0 * err2:
+                            tt = keep[t]
+                            sc64 = delta[sa[tt]] + _trans_exact(pa, ia[tt], pb, j, pc, cl, acc, dt2, denom)
+                            if sc64 > best:
+                                best = sc64
+                                bt = tt
                 else:
-                    bt = arg[u]
-                    best = delta[sa[bt]] + _trans_exact(pa[ia[bt]], bj, pcc, acc, dt2, denom)
-                out_delta[spos[e]] = best + lp_c[suc[e]]
+                    bt = keep[arg[u]]
+                    best = delta[sa[bt]] + _trans_exact(pa, ia[bt], pb, j, pc, cl, acc, dt2, denom)
+                out_delta[spos[e]] = best + lp_c[cl]
                 out_bp[spos[e]] = ia[bt]
     return any_finite
 
@@ -492,7 +520,7 @@ class Lattice:
 
     def back(self, lay_off: np.ndarray, bp: np.ndarray, m: int, i: int, j: int) -> int:
         """Predecessor position (into step m-2's cloud) of the pair (i, j) of step m."""
-        rank = _rank_in_row(self.pts[m - 1], self.pts[m][j], i, self.r2)
+        rank = _rank_in_row(self.pts[m - 1], self.pts[m], j, i, self.r2)
         return int(bp[lay_off[j] + rank])
 
 

@@ -27,7 +27,8 @@ def test_exact_transition_matches_the_reference_bit_for_bit():
         pb, acc = 0.3 * rng.normal(size=3), 5 * rng.normal(size=3)
         dt, sig = rng.uniform(0.05, 0.3), rng.uniform(0.2, 3)
         ref = _transition_scores(pa, pb, pc, acc, dt, sig)
-        mine = np.array([[_trans_exact(a, pb, c, acc, dt**2, 2.0 * sig**2) for c in pc] for a in pa])
+        mine = np.array([[_trans_exact(pa, i, pb[None], 0, pc, j, acc, dt**2, 2.0 * sig**2)
+                          for j in range(len(pc))] for i in range(len(pa))])
         assert np.array_equal(ref, mine)
 
 

@@ -1,0 +1,427 @@
+"""Performance benchmark of the HMM family (issue 3), and the accuracy/latency figures.
+
+    python -m armtrak_bench.bench                 # the full benchmark (long: tens of minutes)
+    python -m armtrak_bench.bench --quick         # CI-sized: 20 s trace, 4 and 6 cm grids
+    python -m armtrak_bench.bench --sections viterbi,ratio   # only some sections
+    python -m armtrak_bench.bench figures         # accuracy vs lag and vs beam width (PNG)
+
+Traces come from the simulator (free-form motion, one virtual user, oracle orientation: the
+benchmark measures the decoders, not the orientation filter). Every speed figure is measured in
+this run on this machine; the fast/reference ratio times both decoders on the same problem in
+the same process and checks that the paths are identical. Peak memory is the largest rise of
+the process's resident set size during the call (sampled every 5 ms), which also counts what
+numba allocates outside Python's allocator.
+
+Writes results/bench/<section>.csv and results/bench/bench.json; prints markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .paths import RESULTS_DIR
+
+SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long")
+
+
+# --------------------------------------------------------------------------------------------
+# Traces and problems
+# --------------------------------------------------------------------------------------------
+
+def free_form_view(duration_s: float, seed: int = 0):
+    """(trace with truth, the view an estimator gets) for a simulated free-form trace."""
+    from .datasets.simulated import SimulatedDataset
+    from .orientation import OracleOrientation
+
+    ds = SimulatedDataset(name="bench", n_users=1, sessions=("free_form",),
+                          free_form_s=float(duration_s), seed=seed)
+    trace = ds.load(ds.trace_ids()[0])
+    view = OracleOrientation().torso_view(trace, np.random.default_rng(seed))
+    return trace, trace.without_truth().with_torso(view)
+
+
+def build(view, spacing_cm: float, **knobs):
+    from .hmm_pipeline import HmmKnobs
+
+    hk = HmmKnobs(grid_spacing_cm=float(spacing_cm), memory_budget_gb=64.0, **knobs)
+    return hk.build_problem(view, 2)  # (problem, obs, grid)
+
+
+def wrist_error_cm(trace, obs, elbow: np.ndarray) -> tuple[float, float]:
+    """Median elbow and wrist errors, cm, of elbow estimates at the steps of obs."""
+    k = np.clip(np.searchsorted(trace.truth.t, obs.t - 1e-9), 0, len(trace.truth.t) - 1)
+    e = 100 * np.linalg.norm(elbow - trace.truth.elbow[k], axis=1)
+    w = 100 * np.linalg.norm(elbow + obs.forearm - trace.truth.wrist[k], axis=1)
+    return float(np.median(e)), float(np.median(w))
+
+
+class PeakRss:
+    """Largest rise of the resident set size while the block runs, bytes."""
+
+    def __enter__(self):
+        import psutil
+
+        self.proc = psutil.Process()
+        self.base = self.proc.memory_info().rss
+        self.peak = self.base
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._watch, daemon=True)
+        self.thread.start()
+        return self
+
+    def _watch(self):
+        while not self.stop.wait(0.005):
+            self.peak = max(self.peak, self.proc.memory_info().rss)
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join()
+        self.peak = max(self.peak, self.proc.memory_info().rss)
+        self.bytes = self.peak - self.base
+
+
+def warm_up():
+    """Compile (or load from numba's cache) every kernel outside the timed regions."""
+    from .hmm_family import beam_search, decode_online, smooth, synthetic_problem
+    from .hmm_fast import viterbi_fast
+
+    p = synthetic_problem(np.random.default_rng(0), n_points=30, n_steps=6)
+    viterbi_fast(p), viterbi_fast(p, checkpoint_every=2), beam_search(p, 5)
+    decode_online(p, 2), smooth(p)
+
+
+# --------------------------------------------------------------------------------------------
+# Sections
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Config:
+    duration_s: float = 180.0
+    spacings: tuple = (2.0, 3.0, 4.0, 6.0)
+    ratio_duration_s: float = 20.0
+    ratio_spacing: float = 4.0
+    lag_spacings: tuple = (4.0, 2.0)
+    lag_steps: int = 10
+    lag_duration_s: float = 60.0
+    beam_spacing: float = 4.0
+    beam_widths: tuple = (10, 30, 100, 300, 1000, 3000)
+    smoother_spacings: tuple = (6.0, 4.0)
+    smoother_duration_s: float = 60.0
+    scaling_spacing: float = 4.0
+    scaling_durations: tuple = (30.0, 60.0, 180.0, 600.0)
+    long_duration_s: float = 1800.0
+    long_spacings: tuple = (4.0, 2.0)
+    seed: int = 0
+
+
+QUICK = Config(duration_s=20.0, spacings=(4.0, 6.0), ratio_duration_s=8.0, ratio_spacing=6.0,
+               lag_spacings=(6.0,), lag_duration_s=20.0, beam_spacing=6.0,
+               beam_widths=(10, 100, 1000), smoother_spacings=(8.0,), smoother_duration_s=10.0,
+               scaling_spacing=6.0, scaling_durations=(10.0, 20.0), long_duration_s=60.0,
+               long_spacings=(6.0,))
+
+
+def sec_viterbi(cfg: Config, traces) -> list[dict]:
+    from .hmm_fast import viterbi_fast_info
+
+    trace, view = traces(cfg.duration_s)
+    rows = []
+    for s in cfg.spacings:
+        problem, obs, grid = build(view, s)
+        with PeakRss() as mem:
+            t0 = time.perf_counter()
+            dec, info = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3)
+            wall = time.perf_counter() - t0
+        e, w = wrist_error_cm(trace, obs, problem.points[dec.path])
+        rows.append(dict(spacing_cm=s, n_points=problem.n_points,
+                         mean_cloud=float(problem.allowed.sum(1).mean()), steps=problem.n_steps,
+                         wall_s=wall, rtf=wall / float(obs.t[-1] - obs.t[0]),
+                         transitions=info["transitions"],
+                         throughput_per_s=info["transitions"] / wall,
+                         evaluated_fraction=info["evaluated_fraction"],
+                         rescan_fraction=info["rescan_fraction"], peak_rss_mb=mem.bytes / 1e6,
+                         median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets)))
+        print(f"  viterbi {s} cm: {wall:.2f} s", flush=True)
+    return rows
+
+
+def sec_ratio(cfg: Config, traces) -> list[dict]:
+    from .hmm import viterbi_reference
+    from .hmm_fast import viterbi_fast_info
+
+    trace, view = traces(cfg.ratio_duration_s)
+    problem, obs, grid = build(view, cfg.ratio_spacing)
+    t0 = time.perf_counter()
+    ref = viterbi_reference(problem)
+    t_ref = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fast, info = viterbi_fast_info(problem)
+    t_fast = time.perf_counter() - t0
+    return [dict(spacing_cm=cfg.ratio_spacing, duration_s=cfg.ratio_duration_s,
+                 transitions=info["transitions"], reference_s=t_ref, fast_s=t_fast,
+                 speedup=t_ref / t_fast, same_path=bool(np.array_equal(ref.path, fast.path)),
+                 same_score=bool(ref.score == fast.score))]
+
+
+def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
+    from .hmm_family import OnlineViterbi
+
+    trace, view = traces(cfg.lag_duration_s)
+    rows = []
+    for s in cfg.lag_spacings:
+        problem, obs, grid = build(view, s)
+        dec = OnlineViterbi(problem, cfg.lag_steps)
+        times = []
+        path = np.full(problem.n_steps, -1)
+        for k in range(problem.n_steps):
+            t0 = time.perf_counter()
+            out = dec.step(k)
+            times.append(time.perf_counter() - t0)
+            for j, g in out:
+                path[j] = g
+        for j, g in dec.flush():
+            path[j] = g
+        e, w = wrist_error_cm(trace, obs, problem.points[path])
+        times = np.array(times[2:]) * 1e3
+        rows.append(dict(spacing_cm=s, lag_steps=cfg.lag_steps, steps=problem.n_steps,
+                         step_ms_median=float(np.median(times)),
+                         step_ms_p99=float(np.percentile(times, 99)),
+                         step_ms_max=float(times.max()), median_wrist_cm=w))
+    return rows
+
+
+def sec_beam(cfg: Config, traces) -> list[dict]:
+    from .hmm_family import beam_search
+    from .hmm_fast import viterbi_fast
+
+    trace, view = traces(cfg.duration_s)
+    problem, obs, grid = build(view, cfg.beam_spacing)
+    t0 = time.perf_counter()
+    full = viterbi_fast(problem)
+    t_full = time.perf_counter() - t0
+    rows = [dict(beam_width="full", wall_s=t_full, rtf=t_full / cfg.duration_s,
+                 median_wrist_cm=wrist_error_cm(trace, obs, problem.points[full.path])[1],
+                 score_gap=0.0, same_path=True)]
+    for k in cfg.beam_widths:
+        t0 = time.perf_counter()
+        dec = beam_search(problem, k)
+        wall = time.perf_counter() - t0
+        rows.append(dict(beam_width=k, wall_s=wall, rtf=wall / cfg.duration_s,
+                         median_wrist_cm=wrist_error_cm(trace, obs, problem.points[dec.path])[1],
+                         score_gap=float(full.score - dec.score),
+                         same_path=bool(np.array_equal(dec.path, full.path))))
+    return rows
+
+
+def sec_smoother(cfg: Config, traces) -> list[dict]:
+    from .hmm_family import smooth
+    from .hmm_fast import viterbi_fast
+
+    trace, view = traces(cfg.smoother_duration_s)
+    rows = []
+    for s in cfg.smoother_spacings:
+        problem, obs, grid = build(view, s)
+        t0 = time.perf_counter()
+        vit = viterbi_fast(problem)
+        t_vit = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        marg = smooth(problem)
+        t_sm = time.perf_counter() - t0
+        pts = [problem.points[problem.step_indices(k)] for k in range(problem.n_steps)]
+        mean = np.array([m @ p for m, p in zip(marg, pts)])
+        r = np.linalg.norm(problem.points[0])
+        proj = mean * (r / np.linalg.norm(mean, axis=1, keepdims=True))
+        mmap = np.array([p[int(np.argmax(m))] for m, p in zip(marg, pts)])
+        for name, elbow, wall in (("viterbi", problem.points[vit.path], t_vit),
+                                  ("smoother_mean", mean, t_sm),
+                                  ("smoother_mean_projected", proj, t_sm),
+                                  ("smoother_marginal_map", mmap, t_sm)):
+            e, w = wrist_error_cm(trace, obs, elbow)
+            rows.append(dict(spacing_cm=s, estimate=name, wall_s=wall, median_elbow_cm=e,
+                             median_wrist_cm=w))
+    return rows
+
+
+def sec_scaling(cfg: Config, traces) -> list[dict]:
+    from .hmm_fast import viterbi_fast_info
+
+    rows = []
+    for d in cfg.scaling_durations:
+        trace, view = traces(d)
+        problem, obs, grid = build(view, cfg.scaling_spacing)
+        with PeakRss() as mem:
+            t0 = time.perf_counter()
+            dec, info = viterbi_fast_info(problem)
+            wall = time.perf_counter() - t0
+        rows.append(dict(spacing_cm=cfg.scaling_spacing, duration_s=d, steps=problem.n_steps,
+                         wall_s=wall, wall_per_minute_s=wall / (d / 60), rtf=wall / d,
+                         transitions=info["transitions"], peak_rss_mb=mem.bytes / 1e6))
+        print(f"  scaling {d} s: {wall:.2f} s", flush=True)
+    return rows
+
+
+def sec_long(cfg: Config, traces) -> list[dict]:
+    from .hmm_fast import backpointer_bytes, viterbi_fast_info
+
+    trace, view = traces(cfg.long_duration_s)
+    rows = []
+    for s in cfg.long_spacings:
+        problem, obs, grid = build(view, s)
+        with PeakRss() as mem:
+            t0 = time.perf_counter()
+            dec, info = viterbi_fast_info(problem, memory_budget_bytes=512 * 1024**2)
+            wall = time.perf_counter() - t0
+        rows.append(dict(spacing_cm=s, duration_s=cfg.long_duration_s, wall_s=wall,
+                         rtf=wall / cfg.long_duration_s,
+                         full_backpointers_mb=backpointer_bytes(problem) / 1e6,
+                         checkpoint_every=info["checkpoint_every"], peak_rss_mb=mem.bytes / 1e6))
+        print(f"  long {s} cm: {wall:.1f} s", flush=True)
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+
+def markdown(rows: list[dict]) -> str:
+    if not rows:
+        return "(no rows)"
+    cols = list(rows[0])
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
+        return str(v)
+
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(r.get(c)) for c in cols) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def run(cfg: Config, sections, out_dir: Path) -> dict:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cache: dict = {}
+
+    def traces(d):
+        if d not in cache:
+            cache[d] = free_form_view(d, cfg.seed)
+        return cache[d]
+
+    warm_up()
+    funcs = dict(viterbi=sec_viterbi, ratio=sec_ratio, fixed_lag=sec_fixed_lag, beam=sec_beam,
+                 smoother=sec_smoother, scaling=sec_scaling, long=sec_long)
+    report = {"config": cfg.__dict__, "sections": {}}
+    import pandas as pd
+
+    for name in sections:
+        print(f"## {name}", flush=True)
+        rows = funcs[name](cfg, traces)
+        report["sections"][name] = rows
+        pd.DataFrame(rows).to_csv(out_dir / f"{name}.csv", index=False)
+        print(markdown(rows), flush=True)
+        print(flush=True)
+        (out_dir / "bench.json").write_text(json.dumps(report, indent=1, default=str))
+    return report
+
+
+# --------------------------------------------------------------------------------------------
+# Figures: accuracy versus lag and versus beam width
+# --------------------------------------------------------------------------------------------
+
+def figures(out_dir: Path, spacing_cm: float = 4.0, duration_s: float = 60.0, n_traces: int = 3,
+            lags=tuple(range(0, 51, 2)), widths=(3, 10, 30, 100, 300, 1000, 3000)) -> dict:
+    """Median wrist error versus the fixed lag (0..50 steps) and versus the beam width, with
+    averaging (zero latency) and full Viterbi (offline) as horizontal references."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .hmm_family import beam_search, decode_online
+    from .hmm_fast import viterbi_fast
+
+    warm_up()
+    errs = {"lag": {L: [] for L in lags}, "beam": {k: [] for k in widths}, "viterbi": [],
+            "averaging": []}
+    for seed in range(n_traces):
+        trace, view = free_form_view(duration_s, seed)
+        problem, obs, grid = build(view, spacing_cm)
+        pts = problem.points
+        errs["viterbi"].append(wrist_error_cm(trace, obs, pts[viterbi_fast(problem).path])[1])
+        centroid = np.array([pts[problem.allowed[k]].mean(axis=0) for k in range(problem.n_steps)])
+        errs["averaging"].append(wrist_error_cm(trace, obs, centroid)[1])
+        for L in lags:
+            errs["lag"][L].append(wrist_error_cm(trace, obs, pts[decode_online(problem, L)[0]])[1])
+        for k in widths:
+            errs["beam"][k].append(wrist_error_cm(trace, obs, pts[beam_search(problem, k).path])[1])
+        print(f"  figures: trace {seed + 1}/{n_traces} done", flush=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = {"spacing_cm": spacing_cm, "duration_s": duration_s, "n_traces": n_traces,
+               "viterbi": float(np.mean(errs["viterbi"])),
+               "averaging": float(np.mean(errs["averaging"])),
+               "lag": {int(L): float(np.mean(v)) for L, v in errs["lag"].items()},
+               "beam": {int(k): float(np.mean(v)) for k, v in errs["beam"].items()}}
+
+    def refs(ax):
+        ax.axhline(summary["viterbi"], color="k", ls="--", label="full Viterbi (offline)")
+        ax.axhline(summary["averaging"], color="tab:red", ls=":", label="averaging (no latency)")
+        ax.set_ylabel("median wrist error, cm (mean over traces)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(list(summary["lag"]), list(summary["lag"].values()), "o-", ms=3,
+            label="fixed-lag Viterbi")
+    ax.set_xlabel(f"lag L, steps of 0.2 s (latency = 0.2 L s)")
+    ax.set_title(f"Accuracy vs latency ({spacing_cm:g} cm grid, {n_traces} x {duration_s:g} s free-form)")
+    refs(ax)
+    fig.tight_layout()
+    fig.savefig(out_dir / "accuracy_vs_lag.png", dpi=120)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.semilogx(list(summary["beam"]), list(summary["beam"].values()), "o-", label="beam search")
+    ax.set_xlabel("beam width K (pair states kept per step)")
+    ax.set_title(f"Accuracy vs beam width ({spacing_cm:g} cm grid)")
+    refs(ax)
+    fig.tight_layout()
+    fig.savefig(out_dir / "accuracy_vs_beam.png", dpi=120)
+    plt.close("all")
+    (out_dir / "accuracy_vs_lag_beam.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m armtrak_bench.bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("command", nargs="?", default="bench", choices=("bench", "figures"))
+    ap.add_argument("--quick", action="store_true", help="CI-sized problems (about a minute)")
+    ap.add_argument("--sections", default=None,
+                    help=f"comma-separated subset of {','.join(SECTIONS)} (default: all but long)")
+    ap.add_argument("--out", default=None, help="output folder (default results/bench or "
+                    "results/figures)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.command == "figures":
+        out = Path(args.out) if args.out else RESULTS_DIR / "figures"
+        kw = dict(duration_s=20.0, n_traces=1, spacing_cm=6.0, lags=(0, 2, 5, 10),
+                  widths=(3, 30, 300)) if args.quick else {}
+        print(json.dumps(figures(out, **kw), indent=1))
+        return
+    cfg = QUICK if args.quick else Config()
+    cfg.seed = args.seed
+    sections = args.sections.split(",") if args.sections else [s for s in SECTIONS if s != "long"]
+    bad = [s for s in sections if s not in SECTIONS]
+    if bad:
+        ap.error(f"unknown sections {bad}; choose from {', '.join(SECTIONS)}")
+    out = Path(args.out) if args.out else RESULTS_DIR / "bench" / ("quick" if args.quick else "")
+    run(cfg, sections, out)
+
+
+if __name__ == "__main__":
+    main()
