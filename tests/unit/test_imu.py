@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, RotationSpline
@@ -180,8 +182,7 @@ def test_white_noise_std_matches_density():
 
 
 def test_offsets_have_the_spec_std_in_si_units():
-    spec = ImuSpec().noiseless()
-    spec = ImuSpec(**{**spec.__dict__, "accel_offset_mg": 30.0, "gyro_offset_dps": 0.5})
+    spec = dataclasses.replace(ImuSpec().noiseless(), accel_offset_mg=30.0, gyro_offset_dps=0.5)
     acc_off, gyr_off = [], []
     for seed in range(1000):
         accel, gyro, _ = _rest_streams(spec, 0.01, seed)

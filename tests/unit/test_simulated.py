@@ -54,7 +54,7 @@ def test_trace_ids_and_preset_sizes_without_generating(monkeypatch):
     assert paper.total_duration_estimate_s() > 8 * 360
 
 
-@pytest.mark.parametrize("preset", ["sim_quick", "sim_paper", "sim_turning"])
+@pytest.mark.parametrize("preset", ["sim_quick", "sim_paper", "sim_turning", "sim_clean"])
 def test_presets_instantiate_through_the_registry(preset):
     from armtrak_bench import registry
 
@@ -63,6 +63,11 @@ def test_presets_instantiate_through_the_registry(preset):
     assert isinstance(ds.imu, ImuSpec) and isinstance(ds.gestures, tuple)
     if preset == "sim_quick":  # the yaml and the class defaults are the same dataset
         assert ds.version == SimulatedDataset().version
+    if preset == "sim_clean":  # sim_quick's motions with a perfect IMU
+        assert ds.imu == ImuSpec().noiseless()
+        clean, quick = dataclasses.replace(ds, cache=False), SimulatedDataset(cache=False)
+        np.testing.assert_array_equal(clean.load("u02-gestures-eating-r00").truth.wrist,
+                                      quick.load("u02-gestures-eating-r00").truth.wrist)
 
 
 def test_unknown_trace_id_is_a_clear_error():
