@@ -10,7 +10,7 @@ same second difference the HMM scores (DESIGN.md 4). One step k-1 -> k:
 2. keep it on the sphere: p' <- l_u p' / |p'|, and v' = (p' - p) / dt, its speed capped at v_max;
 3. weight by the acceleration likelihood of the realised (projected) second difference,
    N((p' - 2 p + p_prev) / dt^2 ; a_obs[k-1], sigma_accel^2), and by soft point-cloud membership:
-   1 if the particle's nearest grid point is in step k's cloud (the shared exact/lookup clouds of
+   1 if the particle's nearest grid point (found on a fine raster, see direction_raster) is in step k's cloud (the shared exact/lookup clouds of
    hmm_pipeline.CloudKnobs, with their tolerance), ``outside_weight`` otherwise;
 4. estimate = the weighted mean of the particles (the elbow; wrist = elbow + forearm vector);
 5. resample when the effective sample size falls below ``ess_threshold`` * particles.
@@ -32,9 +32,12 @@ Online and causal: step k uses a_obs[k-1] (which needs data up to t_k) and the c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import ClassVar
 
 import numpy as np
+
+from numba import njit
 
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm_pipeline import CloudKnobs
@@ -106,6 +109,106 @@ def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
+# Nearest grid point of many directions, fast: a KD-tree query of 1000 points took ~2.6 ms per
+# step (most of the filter's time); a polar/azimuth raster of the nearest grid index answers it
+# in tens of microseconds. The raster cell's centre stands for every direction in the cell, so
+# a direction within half a cell (RASTER_DEG / 2) of a Voronoi boundary may get the neighbouring
+# grid point: negligible against grid spacings of several degrees.
+
+RASTER_DEG = 0.5
+
+
+@lru_cache(maxsize=8)
+def direction_raster(grid) -> tuple[np.ndarray, np.ndarray]:
+    """(nearest grid index, chord distance to it) for the centres of a RASTER_DEG polar/azimuth
+    raster, each (n_polar, n_azimuth). Cached per grid object (grids are cached themselves)."""
+    n_pol, n_az = int(round(180 / RASTER_DEG)), int(round(360 / RASTER_DEG))
+    pol = np.radians((np.arange(n_pol) + 0.5) * RASTER_DEG)
+    az = np.radians((np.arange(n_az) + 0.5) * RASTER_DEG)
+    sp = np.sin(pol)[:, None]
+    dirs = np.stack([sp * np.cos(az)[None], sp * np.sin(az)[None],
+                     np.broadcast_to(np.cos(pol)[:, None], (n_pol, n_az))], axis=-1)
+    idx = grid.nearest(dirs.reshape(-1, 3))
+    dist = np.linalg.norm(dirs.reshape(-1, 3) - grid.directions[idx], axis=1)
+    return idx.reshape(n_pol, n_az), dist.reshape(n_pol, n_az)
+
+
+def raster_lookup(raster: tuple[np.ndarray, np.ndarray], u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest grid index and (approximate) chord distance for unit directions u (P, 3)."""
+    idx, dist = raster
+    n_pol, n_az = idx.shape
+    i = np.minimum((np.arccos(np.clip(u[:, 2], -1, 1)) * (n_pol / np.pi)).astype(np.intp), n_pol - 1)
+    j = np.minimum((np.mod(np.arctan2(u[:, 1], u[:, 0]), 2 * np.pi) * (n_az / (2 * np.pi))).astype(np.intp),
+                   n_az - 1)
+    return idx[i, j], dist[i, j]
+
+
+# ---------------------------------------------------------------------------------------------
+# One propagation + weighting step (steps 1-3 of the module doc), as a plain numpy reference and
+# a compiled twin (tests check they agree); the noise eps is drawn by the caller from the rng.
+
+def propagate_weigh_numpy(p, v, a, have_a, eps, dt, radius, v_max, sigma, r_idx, r_dist, mask,
+                          use_mask, max_chord, log_out):
+    """(p', v', dlogw) for particles p, v (P, 3), observed accel a (3,), noise eps (P, 3)."""
+    p_new = p + v * dt + (a + eps) * dt**2
+    p_new = p_new * (radius / np.linalg.norm(p_new, axis=1, keepdims=True))
+    realised = (p_new - p - v * dt) / dt**2  # = (p' - 2 p + p_prev) / dt^2
+    v_new = (p_new - p) / dt
+    speed = np.linalg.norm(v_new, axis=1, keepdims=True)
+    v_new = v_new * np.minimum(1.0, v_max / np.maximum(speed, 1e-12))
+    dlogw = np.zeros(p.shape[0])
+    if have_a:
+        r = realised - a
+        dlogw -= np.einsum("ij,ij->i", r, r) / (2 * sigma**2)
+    if use_mask:
+        idx, dist = raster_lookup((r_idx, r_dist), p_new / radius)
+        dlogw += np.where(mask[idx] & (dist <= max_chord), 0.0, log_out)
+    return p_new, v_new, dlogw
+
+
+@njit(cache=True)
+def propagate_weigh_numba(p, v, a, have_a, eps, dt, radius, v_max, sigma, r_idx, r_dist, mask,
+                          use_mask, max_chord, log_out):
+    """Compiled twin of propagate_weigh_numpy (same arguments, same results)."""
+    n = p.shape[0]
+    n_pol, n_az = r_idx.shape
+    p_new = np.empty_like(p)
+    v_new = np.empty_like(v)
+    dlogw = np.zeros(n)
+    inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    for i in range(n):
+        q = np.empty(3)
+        for j in range(3):
+            q[j] = p[i, j] + v[i, j] * dt + (a[j] + eps[i, j]) * dt * dt
+        scale = radius / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+        sp = 0.0
+        rr = 0.0
+        for j in range(3):
+            q[j] *= scale
+            p_new[i, j] = q[j]
+            vj = (q[j] - p[i, j]) / dt
+            v_new[i, j] = vj
+            sp += vj * vj
+            res = (q[j] - p[i, j] - v[i, j] * dt) / (dt * dt) - a[j]
+            rr += res * res
+        speed = np.sqrt(sp)
+        cap = min(1.0, v_max / max(speed, 1e-12))
+        for j in range(3):
+            v_new[i, j] *= cap
+        if have_a:
+            dlogw[i] -= rr * inv2s2
+        if use_mask:
+            uz = min(1.0, max(-1.0, q[2] / radius))
+            ii = min(int(np.arccos(uz) * (n_pol / np.pi)), n_pol - 1)
+            az = np.arctan2(q[1], q[0]) % (2 * np.pi)
+            jj = min(int(az * (n_az / (2 * np.pi))), n_az - 1)
+            g = r_idx[ii, jj]
+            if not (mask[g] and r_dist[ii, jj] <= max_chord):
+                dlogw[i] += log_out
+    return p_new, v_new, dlogw
+
+
+# ---------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class PfKnobs:
@@ -139,6 +242,7 @@ class _SpherePfState(OnlineState):
         obs = est.observations(trace)
         self.grid, self.obs = grid, obs
         self.masks = est.clouds(grid, obs)
+        self.raster = direction_raster(grid)
         self.radius = trace.arm.upper_arm
         self.dt = obs.dt
         # A particle counts as "on the grid" within 1.5 nearest-neighbour spacings (chord).
@@ -152,9 +256,7 @@ class _SpherePfState(OnlineState):
         if not mask.any():
             self.info["empty_steps"] += 1
             return np.zeros(p.shape[0])
-        u = p / self.radius
-        idx = self.grid.nearest(u)
-        dist = np.linalg.norm(u - self.grid.directions[idx], axis=1)
+        idx, dist = raster_lookup(self.raster, p / self.radius)
         inside = mask[idx] & (dist <= self.max_chord)
         return np.where(inside, 0.0, self.log_out)
 
@@ -178,22 +280,18 @@ class _SpherePfState(OnlineState):
         if k == 0:
             self._init()
         else:
-            a = self.obs.elbow_accel[k - 1]
+            a = np.array(self.obs.elbow_accel[k - 1])
             have_a = bool(np.all(np.isfinite(a)))
             a = a if have_a else np.zeros(3)
-            dt = self.dt
             eps = self.rng.normal(0.0, est.process_noise, self.p.shape)
-            p_new = self.p + self.v * dt + (a + eps) * dt**2
-            p_new *= self.radius / np.linalg.norm(p_new, axis=1, keepdims=True)
-            realised = (p_new - self.p - self.v * dt) / dt**2  # = (p' - 2 p + p_prev) / dt^2
-            v_new = (p_new - self.p) / dt
-            speed = np.linalg.norm(v_new, axis=1, keepdims=True)
-            v_new *= np.minimum(1.0, est.v_max / np.maximum(speed, 1e-12))
-            if have_a:
-                r = realised - a
-                self.logw += -np.einsum("ij,ij->i", r, r) / (2 * est.sigma_accel**2)
-            self.logw += self._membership(p_new, k)
-            self.p, self.v = p_new, v_new
+            mask = self.masks[k]
+            use_mask = bool(mask.any())
+            if not use_mask:
+                self.info["empty_steps"] += 1
+            self.p, self.v, dlogw = propagate_weigh_numba(
+                self.p, self.v, a, have_a, eps, self.dt, self.radius, est.v_max, est.sigma_accel,
+                self.raster[0], self.raster[1], mask, use_mask, self.max_chord, self.log_out)
+            self.logw += dlogw
         if k == 0:
             self.logw += self._membership(self.p, 0)
         w = normalise_log_weights(self.logw)

@@ -13,8 +13,10 @@ from scipy.spatial.transform import Rotation
 from armtrak_bench.arm_model import ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.types import SensorStream, TorsoView, Trace
-from estimators.particle_filter import (ParticleFilter, effective_sample_size, resample,
-                                        resample_indices, resampling_draws)
+from estimators.particle_filter import (ParticleFilter, direction_raster, effective_sample_size,
+                                        propagate_weigh_numba, propagate_weigh_numpy, raster_lookup,
+                                        resample, resample_indices, resampling_draws)
+from armtrak_bench.sphere_grid import make_elbow_grid
 from estimators.particle_filter_joint import JointParticleFilter, reflect_into_range
 
 FILTERPY = {"systematic": systematic_resample, "stratified": stratified_resample,
@@ -164,3 +166,34 @@ def test_bad_knobs_are_refused():
         ParticleFilter(ess_threshold=0.0)
     with pytest.raises(ConfigError, match="init"):
         JointParticleFilter(init="everywhere")
+
+
+@pytest.mark.parametrize("have_a,use_mask", [(True, True), (False, True), (True, False)])
+def test_compiled_step_equals_the_numpy_reference(have_a, use_mask):
+    rng = np.random.default_rng(4)
+    grid = make_elbow_grid(spacing_deg=8.0)
+    raster = direction_raster(grid)
+    n, radius = 500, 0.3
+    u = rng.normal(size=(n, 3))
+    p = radius * u / np.linalg.norm(u, axis=1, keepdims=True)
+    v = rng.normal(0, 1.0, (n, 3))
+    eps = rng.normal(0, 1.0, (n, 3))
+    mask = rng.random(grid.n) < 0.3
+    args = (p, v, np.array([0.3, -1.0, 2.0]), have_a, eps, 0.2, radius, 2.0, 1.0, raster[0],
+            raster[1], mask, use_mask, 2 * np.sin(np.radians(12.0) / 2), np.log(0.05))
+    for x, y in zip(propagate_weigh_numpy(*args), propagate_weigh_numba(*args)):
+        assert np.allclose(x, y, rtol=1e-12, atol=1e-12)
+    assert np.all(np.isclose(np.linalg.norm(propagate_weigh_numba(*args)[0], axis=1), radius))
+
+
+def test_raster_lookup_agrees_with_the_kd_tree():
+    grid = make_elbow_grid(spacing_deg=6.0)
+    u = np.random.default_rng(1).normal(size=(2000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    idx, _ = raster_lookup(direction_raster(grid), u)
+    exact = grid.nearest(u)
+    # Off only where two grid points are nearly equidistant (within the raster's half cell).
+    d_got = np.linalg.norm(u - grid.directions[idx], axis=1)
+    d_best = np.linalg.norm(u - grid.directions[exact], axis=1)
+    assert np.mean(idx == exact) > 0.95
+    assert np.all(d_got - d_best < np.radians(0.5))

@@ -1,0 +1,306 @@
+"""The sensor-pipeline ablation (issue 4): every estimator under three orientation arms,
+
+    (a) oracle       : true watch orientation in TCS (OracleOrientation);
+    (b) est+oracle   : estimated earth-frame orientation (the chosen OEM), true torso yaw;
+    (c) est+fdm      : estimated orientation and the facing-direction module (no truth at all),
+
+plus a table of the orientation errors themselves (forearm-direction, full orientation and
+facing error per trace) and, with ``--priors``, averaging with and without leave-one-user-out
+posture priors. Cells run through the project's runner (``runner.compute_cell``), so the numbers
+are those the benchmark itself reports. Tables are written as markdown under results/tables/.
+
+    python -m armtrak_bench.ablation --dataset sim_quick --orientation ekf \\
+        --estimators averaging viterbi particle_filter --priors
+
+``--sessions`` and ``--max-per-session`` run a documented subset of a large dataset (sim_paper):
+the subset's trace ids enter the dataset version, so results of different subsets never mix.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .datasets.base import Dataset
+from .errors import ArmtrakError, ConfigError
+from .orientation import EstimatedOrientation, OracleOrientation, OrientationSource, orientation_metrics
+from .paths import CONF_DIR, RESULTS_DIR
+from .results import stable_hash
+
+log = logging.getLogger(__name__)
+
+ARMS = ("oracle", "est+oracle_facing", "est+fdm")
+
+
+def _instantiate(group: str, name: str, **overrides) -> Any:
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    path = CONF_DIR / group / f"{name}.yaml"
+    if not path.is_file():
+        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+        raise ConfigError("ablation", group, f"'{name}' is not a config of conf/{group}",
+                          f"choose one of {', '.join(options)}")
+    cfg = OmegaConf.load(path)
+    for key, value in overrides.items():
+        OmegaConf.update(cfg, key, value)
+    return instantiate(cfg)
+
+
+class SubsetDataset(Dataset):
+    """A fixed subset of another dataset's traces; its version names the subset."""
+
+    def __init__(self, base: Dataset, ids: Sequence[str]):
+        self.base, self.ids = base, list(ids)
+
+    @property
+    def version(self) -> str:
+        return f"{self.base.version}.subset-{stable_hash(self.ids, 10)}"
+
+    def trace_ids(self) -> list[str]:
+        return list(self.ids)
+
+    def load(self, trace_id: str):
+        return self.base.load(trace_id)
+
+
+def select_traces(dataset: Dataset, sessions: Sequence[str] | None, max_per_session: int | None) -> Dataset:
+    """The traces of the given sessions, at most max_per_session of each (in id order)."""
+    if not sessions and not max_per_session:
+        return dataset
+    keep, count = [], {}
+    for tid in dataset.trace_ids():
+        session = next((s for s in ("free_form", "below_shoulder", "gestures") if f"-{s}-" in tid), None)
+        if session is None:  # not a simulated id: load the meta to find the session
+            session = str(dataset.load(tid).meta.get("session"))
+        if sessions and session not in sessions:
+            continue
+        if max_per_session and count.get(session, 0) >= max_per_session:
+            continue
+        count[session] = count.get(session, 0) + 1
+        keep.append(tid)
+    if not keep:
+        raise ConfigError("ablation", "sessions", f"no trace of {list(sessions or [])} in the dataset",
+                          "choose sessions the dataset has")
+    return SubsetDataset(dataset, keep)
+
+
+def arms(estimated: EstimatedOrientation) -> dict[str, OrientationSource]:
+    return {"oracle": OracleOrientation(),
+            "est+oracle_facing": dataclasses.replace(estimated, facing="oracle"),
+            "est+fdm": dataclasses.replace(estimated, facing="fdm")}
+
+
+def orientation_table(dataset: Dataset, sources: dict[str, EstimatedOrientation]) -> list[dict]:
+    """Per source: medians over traces of the per-trace orientation metrics, and the worst trace."""
+    per: dict[str, list[dict]] = {name: [] for name in sources}
+    for tid in dataset.trace_ids():
+        trace = dataset.load(tid)
+        for name, src in sources.items():
+            t0 = time.perf_counter()
+            m = orientation_metrics(trace, src.run(trace))
+            m["runtime_s"] = time.perf_counter() - t0
+            per[name].append(m)
+    rows = []
+    for name, ms in per.items():
+        def col(k, agg=np.nanmedian):
+            vals = np.array([m.get(k, np.nan) for m in ms], dtype=float)
+            return float(agg(vals)) if np.isfinite(vals).any() else float("nan")
+        rows.append({"orientation": name, "traces": len(ms),
+                     "forearm_err_deg (median of trace medians)": col("forearm_err_deg_median"),
+                     "forearm_err_deg p90 (median)": col("forearm_err_deg_p90"),
+                     "orient_err_deg TCS (median)": col("orient_err_deg_median"),
+                     "earth_orient_err_deg (median)": col("earth_orient_err_deg_median"),
+                     "facing_err_deg (median)": col("facing_err_deg_median"),
+                     "facing_err_deg (worst trace)": col("facing_err_deg_median", np.nanmax),
+                     "no-fix s (median)": col("facing_no_fix_s"),
+                     "runtime_s (sum)": col("runtime_s", np.nansum)})
+    return rows
+
+
+def run_cells(dataset_name: str, dataset: Dataset, estimator_names: Sequence[str],
+              sources: dict[str, OrientationSource], seed: int, prior: str = "none",
+              estimator_overrides: dict | None = None, store: bool = True) -> list[dict]:
+    """One row per (estimator, arm): pooled medians per session and over all traces."""
+    from .runner import Cell, run_cell
+
+    rows = []
+    for est_name in estimator_names:
+        est = _instantiate("estimator", est_name, **(estimator_overrides or {}).get(est_name, {}))
+        for arm, src in sources.items():
+            cell = Cell(estimator_name=est_name, estimator=est, dataset_name=dataset_name,
+                        dataset=dataset, orientation=src, seed=seed, prior=prior,
+                        config={"ablation_arm": arm, "prior": prior})
+            doc, _ = run_cell(cell, store_dir=RESULTS_DIR / "runs" if store else None, progress=False)
+            for agg in doc["aggregates"]:
+                m = agg["metrics"]
+                rows.append({"estimator": est_name, "arm": arm, "prior": prior,
+                             "session": agg["session"], "traces": agg["n_traces"],
+                             "elbow_median_cm": m.get("elbow_median_cm"),
+                             "wrist_median_cm": m.get("wrist_median_cm"),
+                             "rtf": m.get("rtf")})
+            log.info("%s / %s done", est_name, arm)
+    return rows
+
+
+def markdown_table(rows: list[dict], columns: Sequence[str] | None = None, digits: int = 2) -> str:
+    if not rows:
+        return "(no rows)\n"
+    cols = list(columns or rows[0].keys())
+
+    def fmt(v):
+        if isinstance(v, float):
+            return "NaN" if not np.isfinite(v) else f"{v:.{digits}f}"
+        return str(v)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(fmt(r.get(c)) for c in cols) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def pivot_arms(rows: list[dict], session: str, value: str) -> list[dict]:
+    """estimator x arm table of one value for one session."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        if r["session"] != session:
+            continue
+        out.setdefault(r["estimator"], {"estimator": r["estimator"]})[r["arm"]] = r[value]
+    return [{"estimator": k, **{a: v.get(a, float("nan")) for a in ARMS}} for k, v in out.items()]
+
+
+def pf_speed(trace, particles: int = 1000, repeats: int = 3) -> dict[str, float]:
+    """HMM-rate steps per second of particle_filter's filtering loop (precomputation of the
+    clouds and observations excluded and timed apart), with a same-run reference: the same loop
+    with filterpy's own systematic_resample (seeded from the rng, a Python loop) in place of the
+    vectorised one. Best of ``repeats``."""
+    from estimators import particle_filter as pfm
+
+    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
+    x = trace.without_truth().with_torso(view)
+    est = pfm.ParticleFilter(particles=particles, ess_threshold=1.0)  # resample every step: worst case
+
+    def loop(resampler):
+        best_loop, best_pre, best_cpu = np.inf, np.inf, np.inf
+        for r in range(repeats):
+            rng = np.random.default_rng(r)
+            t0 = time.perf_counter()
+            state = est.start(x, rng)
+            t1, c1 = time.perf_counter(), time.process_time()
+            saved = pfm.resample
+            pfm.resample = resampler
+            try:
+                for k in range(len(est.output_times(x))):
+                    state.step(k)
+            finally:
+                pfm.resample = saved
+            t2, c2 = time.perf_counter(), time.process_time()
+            best_pre, best_loop = min(best_pre, t1 - t0), min(best_loop, t2 - t1)
+            best_cpu = min(best_cpu, c2 - c1)
+        return best_pre, best_loop, best_cpu
+
+    def filterpy_systematic(scheme, weights, rng):
+        from filterpy.monte_carlo import systematic_resample
+
+        saved = np.random.get_state()
+        np.random.seed(int(rng.integers(2**32)))
+        try:
+            return systematic_resample(weights)
+        finally:
+            np.random.set_state(saved)
+
+    import os
+
+    steps = len(est.output_times(x))
+    loop(pfm.resample)  # warm-up: numba's cached kernels load on first call
+    pre, ours, cpu = loop(pfm.resample)
+    _, ref, _ = loop(filterpy_systematic)
+    return {"steps": steps, "particles": particles, "precompute_s": pre,
+            "steps_per_s (wall)": steps / ours, "steps_per_s (process CPU)": steps / cpu,
+            "load_avg_1min": os.getloadavg()[0],
+            "steps_per_s_filterpy_loop (wall)": steps / ref,
+            "speedup_vs_filterpy_resampling": ref / ours,
+            "steps_per_s_including_precompute": steps / (ours + pre)}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m armtrak_bench.ablation", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", default="sim_quick", help="conf/dataset/NAME.yaml")
+    ap.add_argument("--orientation", default="ekf", help="the estimated source, conf/orientation/NAME.yaml")
+    ap.add_argument("--compare-orientations", nargs="*", default=None,
+                    help="extra estimated sources for the orientation table (default: all but oracle)")
+    ap.add_argument("--estimators", nargs="+", default=["averaging", "viterbi", "particle_filter"],
+                    help="conf/estimator names")
+    ap.add_argument("--sessions", nargs="*", default=None, help="subset: only these sessions")
+    ap.add_argument("--max-per-session", type=int, default=None, help="subset: at most N traces per session")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--priors", action="store_true",
+                    help="also run averaging with leave-one-user-out priors (oracle and est+fdm arms)")
+    ap.add_argument("--skip-estimators", action="store_true", help="only the orientation table")
+    ap.add_argument("--pf-benchmark", action="store_true",
+                    help="only the particle-filter throughput benchmark on the dataset's first trace")
+    ap.add_argument("--out", default=None, help="markdown file (default results/tables/ablation_<dataset>.md)")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        dataset = select_traces(_instantiate("dataset", args.dataset), args.sessions, args.max_per_session)
+        if args.pf_benchmark:
+            trace = dataset.load(dataset.trace_ids()[0])
+            res = pf_speed(trace)
+            print(f"trace {trace.trace_id} ({trace.duration:.0f} s):")
+            print(markdown_table([res]))
+            return 0
+        estimated = _instantiate("orientation", args.orientation)
+        if not isinstance(estimated, EstimatedOrientation):
+            raise ConfigError("ablation", "orientation", f"'{args.orientation}' is not an estimated source",
+                              "choose e.g. ekf, madgwick, a3, complementary")
+        names = args.compare_orientations
+        if names is None:
+            names = sorted(p.stem for p in (CONF_DIR / "orientation").glob("*.yaml") if p.stem != "oracle")
+        compare = {}
+        for n in names:
+            src = _instantiate("orientation", n)
+            compare[f"{n}+oracle_facing"] = dataclasses.replace(src, facing="oracle")
+            compare[f"{n}+fdm"] = dataclasses.replace(src, facing="fdm")
+        command = "python -m armtrak_bench.ablation " + " ".join(argv if argv is not None else sys.argv[1:])
+        parts = [f"# Sensor-pipeline ablation: {args.dataset}\n",
+                 f"Command: `{command}`  \nDataset version: `{dataset.version}`, "
+                 f"{len(dataset.trace_ids())} traces, seed {args.seed}.\n",
+                 "## Orientation (OEM) and facing (FDM) errors per trace\n",
+                 "Errors in degrees against ground truth; medians over traces of each trace's median.\n",
+                 markdown_table(orientation_table(dataset, compare))]
+        if not args.skip_estimators:
+            rows = run_cells(args.dataset, dataset, args.estimators, arms(estimated), args.seed)
+            parts.append(f"## Estimators under the three arms (estimated source: {args.orientation})\n")
+            for session in sorted({r["session"] for r in rows}):
+                parts.append(f"### Elbow median error, cm, session {session}\n")
+                parts.append(markdown_table(pivot_arms(rows, session, "elbow_median_cm"), ["estimator", *ARMS]))
+                parts.append(f"### Wrist median error, cm, session {session}\n")
+                parts.append(markdown_table(pivot_arms(rows, session, "wrist_median_cm"), ["estimator", *ARMS]))
+            if args.priors:
+                sub = {k: v for k, v in arms(estimated).items() if k in ("oracle", "est+fdm")}
+                prior_rows = (run_cells(args.dataset, dataset, ["averaging"], sub, args.seed, "none")
+                              + run_cells(args.dataset, dataset, ["averaging"], sub, args.seed,
+                                          "leave_one_user_out"))
+                parts.append("## Posture priors (leave one user out) with averaging\n")
+                parts.append(markdown_table(prior_rows, ["estimator", "arm", "prior", "session", "traces",
+                                                         "elbow_median_cm", "wrist_median_cm"]))
+        out = Path(args.out) if args.out else RESULTS_DIR / "tables" / f"ablation_{args.dataset}.md"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("\n".join(parts))
+        print("\n".join(parts))
+        print(f"written: {out}")
+    except ArmtrakError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
