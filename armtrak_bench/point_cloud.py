@@ -62,7 +62,12 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .arm_model import RANGE_OF_MOTION_DEG, shoulder_angles_from_direction, wrap_into_range
+from .arm_model import (
+    RANGE_OF_MOTION_DEG,
+    elbow_direction,
+    shoulder_angles_from_direction,
+    wrap_into_range,
+)
 from .errors import ConfigError
 from .frames import WATCH_FROM_FOREARM, rot_x, rot_y, rot_z
 from .sphere_grid import ElbowGrid
@@ -77,8 +82,9 @@ gimbal-lock rule); the orientation error of any split is then below pi * 1e-9.""
 POLE_EPS = 1e-12
 """1 - u_y below this: the elbow is on the shoulder pole +y, where t1 and t3 are the same twist."""
 
-TOLERANCE_SWEEPS = 4
-"""Coordinate-ascent sweeps (a, c, b) of the tolerance search; measured: more change nothing."""
+TOLERANCE_SWEEPS = 3
+"""Coordinate-ascent sweeps (c, a, b) of the tolerance search; measured: 1 to 4 sweeps give the
+same clouds on 3,000 perturbed postures, 3 leaves a margin."""
 
 _CHUNK_PAIRS = 1 << 20  # (orientation, direction) pairs per vectorised block: ~100 MB peak
 
@@ -205,29 +211,47 @@ def _argmax_sinusoid(a: np.ndarray, b: np.ndarray, lo: float, hi: float) -> np.n
 
 
 def _ascend(m: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, sweeps: int) -> np.ndarray:
-    """Largest tr(M^T Rz(a) Ry(b) Rz(c)) found by coordinate ascent inside the box; returns it."""
+    """Largest f = tr(M^T Rz(a) Ry(b) Rz(c)) found by coordinate ascent inside the box.
+
+    With K = Rz(a) Ry(b) Rz(c) written out (ZYZ), f is A cos x + B sin x + const in each of
+    a, b, c with the other two fixed; the coefficients below are read off K's entries.
+    """
     a_lo, a_hi = -_HI[2], -_LO[2]
     b_lo, b_hi = -_HI[3], -_LO[3]
     c_lo, c_hi = -_HI[4], -_LO[4]
-    mt = np.swapaxes(m, -1, -2)
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = [
+        [np.ascontiguousarray(m[:, i, j]) for j in range(3)] for i in range(3)]
+    ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
     for _ in range(sweeps):
-        w = mt @ rot_z(a) @ rot_y(b)  # f = tr(Rz(c) W)
-        c = _argmax_sinusoid(w[..., 0, 0] + w[..., 1, 1], w[..., 0, 1] - w[..., 1, 0], c_lo, c_hi)
-        w = rot_y(b) @ rot_z(c) @ mt  # f = tr(Rz(a) W)
-        a = _argmax_sinusoid(w[..., 0, 0] + w[..., 1, 1], w[..., 0, 1] - w[..., 1, 0], a_lo, a_hi)
-        w = rot_z(c) @ mt @ rot_z(a)  # f = tr(Ry(b) W)
-        b = _argmax_sinusoid(w[..., 0, 0] + w[..., 2, 2], w[..., 2, 0] - w[..., 0, 2], b_lo, b_hi)
-    k = rot_z(a) @ rot_y(b) @ rot_z(c)
-    return np.einsum("...ij,...ij->...", m, k)
+        c = _argmax_sinusoid(m00 * ca * cb - m01 * sa + m10 * sa * cb + m11 * ca - m20 * sb,
+                             -m00 * sa - m01 * ca * cb + m10 * ca - m11 * sa * cb + m21 * sb,
+                             c_lo, c_hi)
+        cc, sc = np.cos(c), np.sin(c)
+        a = _argmax_sinusoid(m00 * cb * cc - m01 * cb * sc + m02 * sb + m10 * sc + m11 * cc,
+                             -m00 * sc - m01 * cc + m10 * cb * cc - m11 * cb * sc + m12 * sb,
+                             a_lo, a_hi)
+        ca, sa = np.cos(a), np.sin(a)
+        b = _argmax_sinusoid(m00 * ca * cc - m01 * ca * sc + m10 * sa * cc - m11 * sa * sc + m22,
+                             m02 * ca + m12 * sa - m20 * cc + m21 * sc,
+                             b_lo, b_hi)
+        cb, sb = np.cos(b), np.sin(b)
+    return (m00 * (ca * cb * cc - sa * sc) + m01 * (-ca * cb * sc - sa * cc) + m02 * ca * sb
+            + m10 * (sa * cb * cc + ca * sc) + m11 * (-sa * cb * sc + ca * cc) + m12 * sa * sb
+            - m20 * sb * cc + m21 * sb * sc + m22 * cb)
 
 
 def _widened_block(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, tol_rad: float,
                    sweeps: int) -> np.ndarray:
     """(T, N) mask: exact, or some in-range posture along u within tol of r_fo (see module doc)."""
     m22 = -(r_fo[:, :, 2] @ sb.u.T)
-    # The z-axis of M is at angle arccos(M22) from e_z and that of any in-range posture at
-    # t4 <= 150 degrees; the geodesic angle is at least the angle between z-axes.
+    m21 = -(r_fo[:, :, 1] @ sb.u.T)
+    # Cheap lower bounds on the geodesic angle to any in-range K prune the search: it is at
+    # least the angle between the images of e_z under M and K (K e_z is t4 <= 150 degrees from
+    # e_z) and between the images under M^T and K^T (K^T e_z = (-sin b cos c, sin b sin c, cos b)
+    # has y = K21 >= 0 for b, c <= 0, so its distance to M^T e_z is >= asin(-M21)).
     cand = ~exact & (np.arccos(np.clip(m22, -1, 1)) <= _HI[3] + tol_rad) & sb.ok.any(axis=1)[None]
+    if tol_rad < np.pi / 2:
+        cand &= m21 >= -math.sin(tol_rad)
     out = exact.copy()
     ti, ni = np.nonzero(cand)
     if ti.size == 0:
@@ -375,11 +399,20 @@ class CloudLookupTable:
     """(n_cells, N) bool: direction n occurs in cell c."""
     n_postures: int
     """Postures enumerated."""
+    shoulder: str = "angles"
+    """Where (t1, t2) come from: 'angles' (the angle grid, as in the paper) or 'grid'."""
 
     @classmethod
     def build(cls, directions, angle_step_deg: float = 10.0, quant_deg: float = 10.0,
-              chunk_postures: int = 200_000) -> "CloudLookupTable":
-        """Enumerate the angle grid in chunks of ``chunk_postures`` (~0.5 kB of temporaries each)."""
+              shoulder: str = "angles", chunk_postures: int = 200_000) -> "CloudLookupTable":
+        """Enumerate postures and bin them (Algorithm 1).
+
+        ``shoulder``: 'angles' (the paper) puts (t1, t2) on the angle grid too and snaps each
+        elbow to its nearest grid direction; 'grid' takes (t1, t2) from every grid direction's
+        in-range shoulder branches instead, so that every grid direction is enumerated (with
+        the angle grid for t3, t4, t5 only). ``chunk_postures`` bounds the postures processed
+        at once (~1 kB of temporaries each).
+        """
         if not (np.isfinite(angle_step_deg) and 1.0 <= angle_step_deg <= 60.0):
             raise ConfigError("CloudLookupTable.build", "angle_step_deg",
                               f"{angle_step_deg!r} is out of range",
@@ -387,27 +420,39 @@ class CloudLookupTable:
         if chunk_postures < 1:
             raise ConfigError("CloudLookupTable.build", "chunk_postures", f"{chunk_postures!r} < 1",
                               "use a positive chunk size")
+        if shoulder not in ("angles", "grid"):
+            raise ConfigError("CloudLookupTable.build", "shoulder", f"{shoulder!r} is unknown",
+                              "use 'angles' (Algorithm 1 as in the paper) or 'grid'")
         u = _directions_of(directions)
         tree = directions._tree if isinstance(directions, ElbowGrid) else cKDTree(u)
         quantiser = _quantiser(float(quant_deg))
         axes = angle_grid(float(angle_step_deg))
-        sizes = [len(a) for a in axes]
-        n_post = int(np.prod(sizes))
+        if shoulder == "angles":
+            t12 = np.radians(np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), -1).reshape(-1, 2))
+            _, g12 = tree.query(elbow_direction(t12[:, 0], t12[:, 1]))  # the elbow needs t1, t2 only
+        else:
+            t1, t2 = shoulder_angles_from_direction(u)
+            slack = math.radians(ANGLE_SLACK_DEG)
+            ok = _in(t1, 0, slack) & _in(t2, 1, slack)
+            n_idx, branch = np.nonzero(ok)
+            t12 = np.stack([t1[n_idx, branch], t2[n_idx, branch]], axis=1)
+            g12 = n_idx
+        tail = np.radians(np.stack(np.meshgrid(*axes[2:], indexing="ij"), -1).reshape(-1, 3))
+        r_tail = rot_z(-tail[:, 0]) @ rot_y(-tail[:, 1]) @ rot_z(-tail[:, 2]) @ WATCH_FROM_FOREARM
+        per_chunk = max(1, chunk_postures // len(tail))
         keys = []
-        for s in range(0, n_post, chunk_postures):
-            idx = np.unravel_index(np.arange(s, min(s + chunk_postures, n_post)), sizes)
-            theta = np.radians(np.stack([axes[k][idx[k]] for k in range(5)], axis=1))
-            r_up = rot_y(-theta[:, 0]) @ rot_x(theta[:, 1]) @ rot_z(-theta[:, 2])
-            r_fo = r_up @ rot_y(-theta[:, 3]) @ rot_z(-theta[:, 4])
-            cell = quantiser.cells(r_fo @ WATCH_FROM_FOREARM)
-            _, g = tree.query(-r_up[:, :, 2])
-            keys.append(np.unique(cell.astype(np.int64) * u.shape[0] + g))
+        for s in range(0, len(t12), per_chunk):
+            r12 = rot_y(-t12[s:s + per_chunk, 0]) @ rot_x(t12[s:s + per_chunk, 1])
+            r_watch = (r12[:, None] @ r_tail[None]).reshape(-1, 3, 3)
+            cell = quantiser.cells(r_watch).astype(np.int64)
+            g = np.repeat(g12[s:s + per_chunk], len(tail))
+            keys.append(np.unique(cell * u.shape[0] + g))
         keys = np.unique(np.concatenate(keys))
         rows, cols = np.divmod(keys, u.shape[0])
         table = sparse.csr_matrix((np.ones(keys.size, dtype=bool), (rows, cols)),
                                   shape=(quantiser.n_cells, u.shape[0]))
         return cls(directions=u, angle_step_deg=float(angle_step_deg), quantiser=quantiser,
-                   table=table, n_postures=n_post)
+                   table=table, n_postures=len(t12) * len(tail), shoulder=shoulder)
 
     @property
     def quant_deg(self) -> float:
@@ -437,6 +482,14 @@ class CloudLookupTable:
                                  shape=(len(cells), self.quantiser.n_cells))
         out = (pick @ self.table.astype(np.int32)).toarray() > 0
         return out.reshape(lead + (self.directions.shape[0],))
+
+
+@lru_cache(maxsize=4)
+def lookup_table_for(grid: ElbowGrid, angle_step_deg: float = 10.0, quant_deg: float = 10.0,
+                     shoulder: str = "angles") -> CloudLookupTable:
+    """CloudLookupTable.build, cached per (grid, knobs) in this process: a build takes seconds
+    to a minute (see docs/point_clouds.md), so estimators share one table."""
+    return CloudLookupTable.build(grid, angle_step_deg, quant_deg, shoulder=shoulder)
 
 
 @lru_cache(maxsize=8)

@@ -244,15 +244,26 @@ def test_tolerance_recovers_a_perturbed_truth(theta, err_deg, seed):
 # --- the lookup table (Algorithm 1) ---------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def small_table():
+@pytest.fixture(scope="module", params=["angles", "grid"])
+def small_table(request):
     g = make_elbow_grid(spacing_deg=15.0)
-    return g, CloudLookupTable.build(g, angle_step_deg=30.0, quant_deg=30.0, chunk_postures=997)
+    return g, CloudLookupTable.build(g, angle_step_deg=30.0, quant_deg=30.0, chunk_postures=997,
+                                     shoulder=request.param)
 
 
-def _enumerated(step):
+def _enumerated(step, table=None, grid=None):
+    """The postures Algorithm 1 enumerates, written out independently of the table."""
     axes = angle_grid(step)
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 5)
+    if table is None or table.shoulder == "angles":
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 5)
+    t1, t2 = shoulder_angles_from_direction(grid.directions)
+    t12 = np.degrees(np.stack([t1, t2], axis=-1).reshape(-1, 2))
+    (lo1, hi1), (lo2, hi2) = RANGE_OF_MOTION_DEG[:2]
+    t12[:, 0] = wrap_into_range(t12[:, 0], lo1 - 1e-7, hi1)
+    t12[:, 1] = wrap_into_range(t12[:, 1], lo2 - 1e-7, hi2)
+    t12 = t12[(t12[:, 0] <= hi1 + 1e-7) & (t12[:, 1] <= hi2 + 1e-7)]
+    tail = np.stack(np.meshgrid(*axes[2:], indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.concatenate([np.repeat(t12, len(tail), axis=0), np.tile(tail, (len(t12), 1))], axis=1)
 
 
 def _nearest_centre_brute(table, r):
@@ -270,7 +281,7 @@ def _nearest_centre_brute(table, r):
 
 def test_lookup_equals_brute_force_algorithm_1(small_table):
     g, table = small_table
-    theta = _enumerated(30.0)
+    theta = _enumerated(30.0, table, g)
     assert table.n_postures == len(theta)
     p = forward_kinematics(theta, ARM)
     cell, _ = _nearest_centre_brute(table, p.r_watch)
@@ -287,7 +298,7 @@ def test_lookup_equals_brute_force_algorithm_1(small_table):
 
 def test_lookup_has_every_grid_posture(small_table):
     g, table = small_table
-    theta = _enumerated(30.0)[::7]
+    theta = _enumerated(30.0, table, g)[::7]
     p = forward_kinematics(theta, ARM)
     got = table.query(p.r_watch)
     assert got[np.arange(len(theta)), g.nearest(p.elbow / ARM.upper_arm)].all()
@@ -299,7 +310,7 @@ def test_lookup_is_sound_up_to_the_quantisation(small_table):
     # cell centre, here measured over exactly the rotations involved), and whose elbow is
     # therefore in the exact cloud widened by 2 rho.
     g, table = small_table
-    theta = _enumerated(30.0)
+    theta = _enumerated(30.0, table, g)
     p = forward_kinematics(theta, ARM)
     _, d_post = _nearest_centre_brute(table, p.r_watch)
     rng = np.random.default_rng(4)
