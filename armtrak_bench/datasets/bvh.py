@@ -285,16 +285,23 @@ def _motion_table(where: str, lines: list[str], start: int, n_frames: int, n_cha
 POSITION_MODES = ("root_adds", "add", "replace")
 
 
-def local_transforms(bvh: BvhFile, position_mode: str = "root_adds") -> tuple[np.ndarray, np.ndarray]:
-    """Per frame and joint: translation from the parent (F, J, 3, file units) and rotation (F, J, 3, 3)."""
+def local_transforms(bvh: BvhFile, position_mode: str = "root_adds",
+                     subset: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame and joint: translation from the parent (F, J, 3, file units) and rotation (F, J, 3, 3).
+
+    ``subset`` (joint indices) computes only those joints; the others are left as NaN.
+    """
     if position_mode not in POSITION_MODES:
         raise DataError(bvh.path, "position_mode", f"'{position_mode}' is not a known mode",
                         f"use one of {', '.join(POSITION_MODES)}")
     f = bvh.n_frames
     n = len(bvh.joints)
-    trans = np.empty((f, n, 3))
-    rots = np.empty((f, n, 3, 3))
+    trans = np.full((f, n, 3), np.nan)
+    rots = np.full((f, n, 3, 3), np.nan)
+    wanted = set(range(n)) if subset is None else set(subset)
     for j, joint in enumerate(bvh.joints):
+        if j not in wanted:
+            continue
         trans[:, j] = joint.offset
         rot_cols, order = [], ""
         for k, ch in enumerate(joint.channels):
@@ -316,16 +323,31 @@ def local_transforms(bvh: BvhFile, position_mode: str = "root_adds") -> tuple[np
     return trans, rots
 
 
-def world_poses(bvh: BvhFile, scale: float = 1.0, position_mode: str = "root_adds") -> BvhPoses:
-    """World position (metres = file units x ``scale``) and rotation of every joint in every frame."""
+def world_poses(bvh: BvhFile, scale: float = 1.0, position_mode: str = "root_adds",
+                joints: list[str] | None = None) -> BvhPoses:
+    """World position (metres = file units x ``scale``) and rotation of every joint in every frame.
+
+    ``joints`` (names) restricts the work to those joints and their ancestors (the others are
+    NaN): the mocap loader needs 7 of the CMU iClone rig's 141 joints.
+    """
     if not (np.isfinite(scale) and scale > 0):
         raise DataError(bvh.path, "scale", f"{scale!r} is not a positive number",
                         "give metres per file unit (0.01 for centimetres)")
-    trans, rots = local_transforms(bvh, position_mode)
+    subset = None
+    if joints is not None:
+        subset = set()
+        for name in joints:
+            j = bvh.index(name)
+            while j >= 0 and j not in subset:
+                subset.add(j)
+                j = bvh.joints[j].parent
+    trans, rots = local_transforms(bvh, position_mode, None if subset is None else sorted(subset))
     f, n = trans.shape[:2]
-    pos = np.empty((f, n, 3))
-    world = np.empty((f, n, 3, 3))
+    pos = np.full((f, n, 3), np.nan)
+    world = np.full((f, n, 3, 3), np.nan)
     for j, joint in enumerate(bvh.joints):  # parents come before children in file order
+        if subset is not None and j not in subset:
+            continue
         if joint.parent < 0:
             pos[:, j] = trans[:, j] * scale
             world[:, j] = rots[:, j]

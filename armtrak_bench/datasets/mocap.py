@@ -264,7 +264,8 @@ class MocapDataset(Dataset):
         if side == "auto":
             text = f"{file} {info.description}".lower()
             side = "right" if re.search(r"right[ _-]hand", text) else "left"
-        poses = world_poses(bvh, UNITS_M[info.units], self.position_mode)
+        needed = [*rig.left, *rig.right, rig.spine_low, rig.spine_high]
+        poses = world_poses(bvh, UNITS_M[info.units], self.position_mode, joints=needed)
         to_z_up = world_to_ecs(self.up_axis)
         pos = poses.positions @ to_z_up.T
         rot = to_z_up @ poses.rotations @ to_z_up.T

@@ -71,6 +71,20 @@ def test_world_poses_match_independent_matrix_chain(tmp_path, rng, mode):
             np.testing.assert_allclose(poses.positions[f, j], ref[j][:3, 3] * 0.01, atol=1e-9)
 
 
+def test_joint_subset_equals_the_full_computation(tmp_path, rng):
+    path = tmp_path / "tiny.bvh"
+    write_bvh(path, SKELETON, _motion(rng, 4), 1 / 60)
+    bvh = read_bvh(path)
+    full = world_poses(bvh)
+    part = world_poses(bvh, joints=["arm"])
+    for j in (0, 1, 2):  # 'arm' and its ancestors
+        np.testing.assert_array_equal(part.positions[:, j], full.positions[:, j])
+        np.testing.assert_array_equal(part.rotations[:, j], full.rotations[:, j])
+    assert np.isnan(part.positions[:, 3:]).all()
+    with pytest.raises(DataError, match="no joint named"):
+        world_poses(bvh, joints=["tail"])
+
+
 def test_zero_rotation_gives_offsets_summed(tmp_path):
     """Closed form: with every angle zero, positions are the cumulative offsets."""
     n_ch = sum(len(c) for *_, c in SKELETON)
@@ -171,8 +185,9 @@ def test_shared_bvh_files_parse_with_manifest_bone_lengths(shared_data):
     for row in manifest.itertuples():
         bvh = read_bvh(shared_data / "mocap" / row.file)
         assert bvh.n_frames == row.frames
-        poses = world_poses(bvh, scale[row.units])
-        sh, el, wr = (poses.index(n) for n in row.left_arm_joints.split("/"))
+        names = row.left_arm_joints.split("/")
+        poses = world_poses(bvh, scale[row.units], joints=names)
+        sh, el, wr = (poses.index(n) for n in names)
         lu = np.linalg.norm(poses.positions[:, el] - poses.positions[:, sh], axis=-1)
         lf = np.linalg.norm(poses.positions[:, wr] - poses.positions[:, el], axis=-1)
         assert np.median(lu) * 100 == pytest.approx(row.upper_arm_cm, abs=0.01), row.file

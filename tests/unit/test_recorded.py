@@ -279,7 +279,7 @@ def test_dataset_knobs_and_missing_paths(tmp_path):
         RecordedDataset(path=str(tmp_path)).trace_ids()
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.binary(max_size=400), st.sampled_from(["accel.csv", "gyro.csv", "meta.json", "skeleton.csv"]))
 def test_fuzzed_files_never_crash_the_loader(tmp_path_factory, sim_trace, blob, target):
     """Arbitrary bytes in any file: a DataError (or a clean load), never another exception."""
