@@ -31,7 +31,6 @@ sigma is more faithful.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -58,15 +57,6 @@ def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, 
         rng = f"{'>= 0' if zero_ok else '> 0'}" + (f", in [{lo}, {hi}]" if lo is not None else "")
         raise ConfigError(_where(obj), knob, f"value {value!r} is out of range",
                           f"set estimator.{knob} to a number {rng}")
-
-
-@lru_cache(maxsize=16)
-def _lookup_table(grid: ElbowGrid, angle_step_deg: float, quant_deg: float):
-    """One Algorithm-1 lookup table per (grid, knobs), built once per process: it is the
-    expensive part (seconds), and grids themselves are cached by sphere_grid."""
-    from .point_cloud import CloudLookupTable
-
-    return CloudLookupTable.build(grid, angle_step_deg=angle_step_deg, quant_deg=quant_deg)
 
 
 @dataclass(frozen=True)
@@ -123,7 +113,9 @@ class CloudKnobs:
 
         table = None
         if self.cloud_method == "lookup":
-            table = _lookup_table(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg))
+            from .point_cloud import lookup_table_for  # cached per (grid, knobs) in the process
+
+            table = lookup_table_for(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg))
         return cloud_masks(grid, obs.r_watch, method=self.cloud_method,
                            tolerance_deg=self.cloud_tolerance_deg, table=table)
 
