@@ -712,7 +712,19 @@ class RecordedDataset(Dataset):
 
     @property
     def version(self) -> str:
-        return f"recorded-v{self.LOADER_VERSION}-{FORMAT_VERSION}"
+        """Loader and format versions plus a hash of the folder, its files (size, mtime) and the
+        knobs: results of another folder, or of edited recordings, are never reused."""
+        import hashlib
+
+        stamp: list = [str(self.root.resolve()), self.max_gap_s, self.max_jitter, self.min_duration_s,
+                       self.crop_to_truth]
+        if self.root.is_dir():
+            for p in sorted(self.root.rglob("*")):
+                if p.is_file():
+                    st = p.stat()
+                    stamp.append((str(p.relative_to(self.root)), st.st_size, st.st_mtime_ns))
+        digest = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
+        return f"recorded-v{self.LOADER_VERSION}-{FORMAT_VERSION}-{digest}"
 
     def trace_ids(self) -> list[str]:
         return list(self._folders())

@@ -57,6 +57,14 @@ def test_round_trip_of_a_simulated_trace(tmp_path, sim_trace):
     loaded = ds.load(sim_trace.trace_id)
     _assert_same_trace(sim_trace, loaded, skip_meta=("dataset", "dataset_version"))
     assert loaded.meta["dataset"] == "recorded" and loaded.meta["source_dataset"] == sim_trace.meta["dataset"]
+    # another folder, or an edited recording, gets another version (results are keyed by it)
+    before = ds.version
+    write_recording(tmp_path / "other" / "x", sim_trace)
+    assert RecordedDataset(path=str(tmp_path / "other")).version != before
+    before = ds.version
+    assert ds.version == before  # stable while nothing changes
+    (folder / "meta.json").write_text((folder / "meta.json").read_text() + " ")
+    assert ds.version != before
 
 
 def _rewrite_csv(path, fn):
