@@ -7,10 +7,13 @@
 
 Traces come from the simulator (free-form motion, one virtual user, oracle orientation: the
 benchmark measures the decoders, not the orientation filter). Every speed figure is measured in
-this run on this machine; the fast/reference ratio times both decoders on the same problem in
-the same process and checks that the paths are identical. Peak memory is the largest rise of
-the process's resident set size during the call (sampled every 5 ms), which also counts what
-numba allocates outside Python's allocator.
+this run on this machine, as CPU time of the (single-threaded) process, because the
+machine is shared and wall time includes waiting for a core (wall time is shown too where it is
+measured); the fast/reference ratio times both decoders on the same problem in
+the same process and checks that the paths are identical. Peak memory is measured in a fresh
+process per decode (sections scaling and long): the rise of the peak resident set size over
+everything allocated before the decode, which also counts what numba allocates outside Python's
+allocator.
 
 Writes results/bench/<section>.csv and results/bench/bench.json; prints markdown tables.
 """
@@ -19,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,29 +64,43 @@ def wrist_error_cm(trace, obs, elbow: np.ndarray) -> tuple[float, float]:
     return float(np.median(e)), float(np.median(w))
 
 
-class PeakRss:
-    """Largest rise of the resident set size while the block runs, bytes."""
+_CHILD = r"""
+import json, resource, sys, time
+import psutil
+from armtrak_bench.bench import build, free_form_view, warm_up
+from armtrak_bench.hmm_fast import backpointer_bytes, viterbi_fast_info
+d, s, budget, seed = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+warm_up()
+trace, view = free_form_view(d, seed)
+problem, obs, grid = build(view, s)
+del trace, view
+base = psutil.Process().memory_info().rss
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+c0 = time.process_time()
+dec, info = viterbi_fast_info(problem, memory_budget_bytes=budget)
+cpu = time.process_time() - c0
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps(dict(cpu_s=cpu, transitions=info["transitions"],
+                      checkpoint_every=info["checkpoint_every"],
+                      full_backpointers_mb=backpointer_bytes(problem) / 1e6,
+                      rss_before_decode_mb=base / 1e6, peak_rss_mb=peak / 1e6,
+                      decode_peak_mb=max(peak - max(before, base), 0) / 1e6,
+                      peak_before_decode_mb=before / 1e6)))
+"""
 
-    def __enter__(self):
-        import psutil
 
-        self.proc = psutil.Process()
-        self.base = self.proc.memory_info().rss
-        self.peak = self.base
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._watch, daemon=True)
-        self.thread.start()
-        return self
+def decode_in_subprocess(duration_s: float, spacing_cm: float, budget_bytes: int, seed: int) -> dict:
+    """Full Viterbi in a fresh process, so that its peak resident set is measured alone.
 
-    def _watch(self):
-        while not self.stop.wait(0.005):
-            self.peak = max(self.peak, self.proc.memory_info().rss)
+    decode_peak_mb is how far the process's peak RSS rose above everything before the decode
+    (building the trace and the problem); peak_rss_mb is the whole process's peak.
+    """
+    import subprocess
+    import sys
 
-    def __exit__(self, *exc):
-        self.stop.set()
-        self.thread.join()
-        self.peak = max(self.peak, self.proc.memory_info().rss)
-        self.bytes = self.peak - self.base
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(duration_s), str(spacing_cm),
+                          str(budget_bytes), str(seed)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def warm_up():
@@ -105,7 +121,7 @@ def warm_up():
 class Config:
     duration_s: float = 180.0
     spacings: tuple = (2.0, 3.0, 4.0, 6.0)
-    ratio_duration_s: float = 20.0
+    ratio_duration_s: float = 30.0
     ratio_spacing: float = 4.0
     lag_spacings: tuple = (4.0, 2.0)
     lag_steps: int = 10
@@ -135,20 +151,19 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
     rows = []
     for s in cfg.spacings:
         problem, obs, grid = build(view, s)
-        with PeakRss() as mem:
-            t0 = time.perf_counter()
-            dec, info = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3)
-            wall = time.perf_counter() - t0
+        t0, c0 = time.perf_counter(), time.process_time()
+        dec, info = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         e, w = wrist_error_cm(trace, obs, problem.points[dec.path])
         rows.append(dict(spacing_cm=s, n_points=problem.n_points,
                          mean_cloud=float(problem.allowed.sum(1).mean()), steps=problem.n_steps,
-                         wall_s=wall, rtf=wall / float(obs.t[-1] - obs.t[0]),
+                         wall_s=wall, cpu_s=cpu, rtf_cpu=cpu / float(obs.t[-1] - obs.t[0]),
                          transitions=info["transitions"],
-                         throughput_per_s=info["transitions"] / wall,
+                         throughput_cpu_per_s=info["transitions"] / cpu,
                          evaluated_fraction=info["evaluated_fraction"],
-                         rescan_fraction=info["rescan_fraction"], peak_rss_mb=mem.bytes / 1e6,
+                         rescan_fraction=info["rescan_fraction"],
                          median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets)))
-        print(f"  viterbi {s} cm: {wall:.2f} s", flush=True)
+        print(f"  viterbi {s} cm: {cpu:.2f} s cpu, {wall:.2f} s wall", flush=True)
     return rows
 
 
@@ -158,14 +173,14 @@ def sec_ratio(cfg: Config, traces) -> list[dict]:
 
     trace, view = traces(cfg.ratio_duration_s)
     problem, obs, grid = build(view, cfg.ratio_spacing)
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     ref = viterbi_reference(problem)
-    t_ref = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t_ref = time.process_time() - c0
+    c0 = time.process_time()
     fast, info = viterbi_fast_info(problem)
-    t_fast = time.perf_counter() - t0
+    t_fast = time.process_time() - c0
     return [dict(spacing_cm=cfg.ratio_spacing, duration_s=cfg.ratio_duration_s,
-                 transitions=info["transitions"], reference_s=t_ref, fast_s=t_fast,
+                 transitions=info["transitions"], reference_cpu_s=t_ref, fast_cpu_s=t_fast,
                  speedup=t_ref / t_fast, same_path=bool(np.array_equal(ref.path, fast.path)),
                  same_score=bool(ref.score == fast.score))]
 
@@ -181,9 +196,9 @@ def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
         times = []
         path = np.full(problem.n_steps, -1)
         for k in range(problem.n_steps):
-            t0 = time.perf_counter()
+            c0 = time.thread_time()
             out = dec.step(k)
-            times.append(time.perf_counter() - t0)
+            times.append(time.thread_time() - c0)
             for j, g in out:
                 path[j] = g
         for j, g in dec.flush():
@@ -203,17 +218,17 @@ def sec_beam(cfg: Config, traces) -> list[dict]:
 
     trace, view = traces(cfg.duration_s)
     problem, obs, grid = build(view, cfg.beam_spacing)
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     full = viterbi_fast(problem)
-    t_full = time.perf_counter() - t0
-    rows = [dict(beam_width="full", wall_s=t_full, rtf=t_full / cfg.duration_s,
+    t_full = time.process_time() - c0
+    rows = [dict(beam_width="full", cpu_s=t_full, rtf_cpu=t_full / cfg.duration_s,
                  median_wrist_cm=wrist_error_cm(trace, obs, problem.points[full.path])[1],
                  score_gap=0.0, same_path=True)]
     for k in cfg.beam_widths:
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         dec = beam_search(problem, k)
-        wall = time.perf_counter() - t0
-        rows.append(dict(beam_width=k, wall_s=wall, rtf=wall / cfg.duration_s,
+        cpu = time.process_time() - c0
+        rows.append(dict(beam_width=k, cpu_s=cpu, rtf_cpu=cpu / cfg.duration_s,
                          median_wrist_cm=wrist_error_cm(trace, obs, problem.points[dec.path])[1],
                          score_gap=float(full.score - dec.score),
                          same_path=bool(np.array_equal(dec.path, full.path))))
@@ -228,12 +243,12 @@ def sec_smoother(cfg: Config, traces) -> list[dict]:
     rows = []
     for s in cfg.smoother_spacings:
         problem, obs, grid = build(view, s)
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         vit = viterbi_fast(problem)
-        t_vit = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_vit = time.process_time() - c0
+        c0 = time.process_time()
         marg = smooth(problem)
-        t_sm = time.perf_counter() - t0
+        t_sm = time.process_time() - c0
         pts = [problem.points[problem.step_indices(k)] for k in range(problem.n_steps)]
         mean = np.array([m @ p for m, p in zip(marg, pts)])
         r = np.linalg.norm(problem.points[0])
@@ -244,45 +259,31 @@ def sec_smoother(cfg: Config, traces) -> list[dict]:
                                   ("smoother_mean_projected", proj, t_sm),
                                   ("smoother_marginal_map", mmap, t_sm)):
             e, w = wrist_error_cm(trace, obs, elbow)
-            rows.append(dict(spacing_cm=s, estimate=name, wall_s=wall, median_elbow_cm=e,
+            rows.append(dict(spacing_cm=s, estimate=name, cpu_s=wall, median_elbow_cm=e,
                              median_wrist_cm=w))
     return rows
 
 
 def sec_scaling(cfg: Config, traces) -> list[dict]:
-    from .hmm_fast import viterbi_fast_info
-
     rows = []
     for d in cfg.scaling_durations:
-        trace, view = traces(d)
-        problem, obs, grid = build(view, cfg.scaling_spacing)
-        with PeakRss() as mem:
-            t0 = time.perf_counter()
-            dec, info = viterbi_fast_info(problem)
-            wall = time.perf_counter() - t0
-        rows.append(dict(spacing_cm=cfg.scaling_spacing, duration_s=d, steps=problem.n_steps,
-                         wall_s=wall, wall_per_minute_s=wall / (d / 60), rtf=wall / d,
-                         transitions=info["transitions"], peak_rss_mb=mem.bytes / 1e6))
-        print(f"  scaling {d} s: {wall:.2f} s", flush=True)
+        r = decode_in_subprocess(d, cfg.scaling_spacing, 1024**3, cfg.seed)
+        rows.append(dict(spacing_cm=cfg.scaling_spacing, duration_s=d, cpu_s=r["cpu_s"],
+                         cpu_per_minute_s=r["cpu_s"] / (d / 60), rtf_cpu=r["cpu_s"] / d,
+                         transitions=r["transitions"],
+                         throughput_cpu_per_s=r["transitions"] / r["cpu_s"],
+                         decode_peak_mb=r["decode_peak_mb"], peak_rss_mb=r["peak_rss_mb"]))
+        print(f"  scaling {d} s: {r['cpu_s']:.2f} s", flush=True)
     return rows
 
 
 def sec_long(cfg: Config, traces) -> list[dict]:
-    from .hmm_fast import backpointer_bytes, viterbi_fast_info
-
-    trace, view = traces(cfg.long_duration_s)
     rows = []
     for s in cfg.long_spacings:
-        problem, obs, grid = build(view, s)
-        with PeakRss() as mem:
-            t0 = time.perf_counter()
-            dec, info = viterbi_fast_info(problem, memory_budget_bytes=512 * 1024**2)
-            wall = time.perf_counter() - t0
-        rows.append(dict(spacing_cm=s, duration_s=cfg.long_duration_s, wall_s=wall,
-                         rtf=wall / cfg.long_duration_s,
-                         full_backpointers_mb=backpointer_bytes(problem) / 1e6,
-                         checkpoint_every=info["checkpoint_every"], peak_rss_mb=mem.bytes / 1e6))
-        print(f"  long {s} cm: {wall:.1f} s", flush=True)
+        r = decode_in_subprocess(cfg.long_duration_s, s, 512 * 1024**2, cfg.seed)
+        rows.append(dict(spacing_cm=s, duration_s=cfg.long_duration_s, **r,
+                         rtf_cpu=r["cpu_s"] / cfg.long_duration_s))
+        print(f"  long {s} cm: {r['cpu_s']:.1f} s", flush=True)
     return rows
 
 

@@ -37,12 +37,15 @@ from .hmm_fast import Lattice, _trans_exact, _walk_back
 
 def prune_to_beam(delta: np.ndarray, prv: np.ndarray, cur: np.ndarray, width: int) -> np.ndarray:
     """Keep the ``width`` best states (ties: lowest (prev, cur) pair first), the rest -> -inf."""
-    n = delta.shape[0]
-    if width >= n:
+    if width >= delta.shape[0]:
         return delta
-    thr = np.partition(delta, n - width)[n - width]  # the width-th largest score
-    if thr == -np.inf:
-        return delta  # fewer than width reachable states: nothing to prune
+    # Select among the reachable states only (after a narrow beam most are -inf, and
+    # introselect over many equal values is slow).
+    finite = delta[delta > -np.inf]
+    n = finite.shape[0]
+    if width >= n:
+        return delta  # no more reachable states than the beam holds: nothing to prune
+    thr = np.partition(finite, n - width)[n - width]  # the width-th largest score
     keep = delta > thr
     tied = np.flatnonzero(delta == thr)
     room = width - int(keep.sum())
