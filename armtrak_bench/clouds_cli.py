@@ -140,9 +140,9 @@ def _plot(rows, out: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=150)
     for name, frac, _ in rows:
         sns.ecdfplot(x=100 * np.asarray(frac), ax=ax, label=name)
-    ax.axvline(100 * PAPER_MEDIAN, color="k", ls="--", lw=1)
+    ax.axvline(100 * PAPER_MEDIAN, color="k", ls="--", lw=1, label="paper: median 8.3%")
     ax.axhline(0.5, color="grey", ls=":", lw=0.8)
-    ax.plot([25], [PAPER_UNDER_QUARTER], "kx", ms=7, label="paper: median 8.3%, 90% under 1/4")
+    ax.plot([25], [PAPER_UNDER_QUARTER], "kx", ms=7, label="paper: 90% under 1/4 sphere")
     ax.set_xlabel("point-cloud size, % of the sphere")
     ax.set_ylabel("fraction of postures (CDF)")
     ax.set_xlim(0, 60)

@@ -41,7 +41,10 @@ the exact cloud at 0.
 **Lookup table** (``CloudLookupTable``): the paper's Algorithm 1. Enumerate the five-angle grid
 (``angle_step_deg``), run the FK, snap each elbow direction to the nearest grid direction and
 bin the posture by its quantised watch orientation; a query returns the union of elbow indices
-of the query's bin. Quantisation: the cell centres are ``n_cells`` quasi-uniform rotations (a
+of the query's bin. ``shoulder='grid'`` is a variant that takes (t1, t2) from the elbow grid's
+own directions instead of the angle grid, so that every grid direction is enumerated (the
+paper's enumeration reaches only the ~425 directions of the (t1, t2) angle grid, a sparse subset
+of a fine elbow grid). Quantisation: the cell centres are ``n_cells`` quasi-uniform rotations (a
 super-Fibonacci spiral, Alexa, CVPR 2022), a rotation belongs to the cell of its nearest centre
 (geodesic angle, found as the nearest unit quaternion of +-q by a k-d tree), and ``n_cells`` is
 chosen so that a cell has the volume of a geodesic ball of diameter ``quant_deg``:

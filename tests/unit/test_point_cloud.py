@@ -345,3 +345,20 @@ def test_lookup_neighbours_and_tolerance_only_add(small_table):
         CloudLookupTable.build(g, angle_step_deg=0.1)
     with pytest.raises(ConfigError, match="quant_deg"):
         CloudLookupTable.build(g, angle_step_deg=30.0, quant_deg=0.5)
+
+
+# --- the Fig. 5 command ------------------------------------------------------------------------
+
+
+def test_clouds_cli_prints_and_plots(tmp_path, capsys):
+    from armtrak_bench.clouds_cli import main, summarise
+
+    out = tmp_path / "cdf.png"
+    assert main(["--n", "40", "--spacing-deg", "12", "--lookup", "30:30,30:30:grid",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "8.3%" in text and "exact (analytic inverse)" in text and "lookup 30:30:grid" in text
+    assert out.stat().st_size > 10_000
+    assert main(["--lookup", "10"]) == 2
+    s = summarise(np.array([0.1, 0.2, 0.3, 0.0]))
+    assert s["median"] == pytest.approx(0.15) and s["under_quarter"] == 0.75 and s["empty"] == 0.25
