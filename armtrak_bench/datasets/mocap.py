@@ -31,6 +31,7 @@ from __future__ import annotations
 import csv
 import re
 import zlib
+from functools import cached_property
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
@@ -226,10 +227,15 @@ class MocapDataset(Dataset):
         others = sorted(p.name for p in self.folder.glob("*.bvh") if p.name not in manifest)
         return list(manifest) + others
 
-    @property
+    @cached_property
     def version(self) -> str:
-        knobs = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("root",)}
-        digest = zlib.crc32(repr(sorted(knobs.items())).encode()) & 0xFFFFFFFF
+        """Loader version plus a hash of the knobs and of the clips (names, sizes): another folder
+        or edited files never reuse stale results. Sizes, not mtimes, so that a fresh copy of the
+        same shared data keeps its results."""
+        knobs = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "root"}
+        files = sorted((p.name, p.stat().st_size) for p in self.folder.glob("*")
+                       if p.suffix in (".bvh", ".csv")) if self.folder.is_dir() else []
+        digest = zlib.crc32(repr((sorted(knobs.items()), files)).encode()) & 0xFFFFFFFF
         return f"mocap-v{self.LOADER_VERSION}-{digest:08x}"
 
     def trace_ids(self) -> list[str]:

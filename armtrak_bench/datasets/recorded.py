@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from functools import cached_property
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -710,7 +711,7 @@ class RecordedDataset(Dataset):
                             "point dataset.path at recording folders (docs/recording_format.md)")
         return folders
 
-    @property
+    @cached_property
     def version(self) -> str:
         """Loader and format versions plus a hash of the folder, its files (size, mtime) and the
         knobs: results of another folder, or of edited recordings, are never reused."""

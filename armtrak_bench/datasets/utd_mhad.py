@@ -36,6 +36,7 @@ import json
 import os
 import re
 import shutil
+from functools import cached_property
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -209,10 +210,19 @@ class UtdMhadDataset(Dataset):
     def folder(self) -> Path:
         return Path(self.root).expanduser() if self.root else shared_data_dir() / "utd_mhad"
 
-    @property
+    @cached_property
     def version(self) -> str:
+        """Loader, rate, mounting and recording-format versions, plus a hash of the source files
+        (names and sizes) and the selection knobs."""
         flip = "-flipyz" if self.flip_sensor_yz else ""
-        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}"
+        files = []
+        for sub in ("Inertial", "Skeleton"):
+            d = self.folder / sub
+            if d.is_dir():
+                files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
+        stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
+        digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
+        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}-{digest}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
@@ -248,7 +258,8 @@ class UtdMhadDataset(Dataset):
             st = p.stat() if p.is_file() else None
             stamp += [st.st_size, st.st_mtime_ns] if st else ["missing"]
         key = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
-        folder = cache_dir() / "utd_mhad" / self.version / f"{trace_id}-{key}"
+        conv = f"conv-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{'-flipyz' if self.flip_sensor_yz else ''}"
+        folder = cache_dir() / "utd_mhad" / conv / f"{trace_id}-{key}"
         if not (folder / "meta.json").is_file():
             folder.parent.mkdir(parents=True, exist_ok=True)
             convert(inertial, skeleton, folder, a, s, t, self.imu_rate_hz, self.flip_sensor_yz)

@@ -61,10 +61,10 @@ def test_round_trip_of_a_simulated_trace(tmp_path, sim_trace):
     before = ds.version
     write_recording(tmp_path / "other" / "x", sim_trace)
     assert RecordedDataset(path=str(tmp_path / "other")).version != before
-    before = ds.version
-    assert ds.version == before  # stable while nothing changes
+    before = RecordedDataset(path=str(tmp_path)).version
+    assert RecordedDataset(path=str(tmp_path)).version == before  # stable while nothing changes
     (folder / "meta.json").write_text((folder / "meta.json").read_text() + " ")
-    assert ds.version != before
+    assert RecordedDataset(path=str(tmp_path)).version != before
 
 
 def _rewrite_csv(path, fn):
