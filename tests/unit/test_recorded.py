@@ -318,3 +318,25 @@ def _short(trace):
         truth = GroundTruth(tr.t[keep], tr.elbow[keep], tr.wrist[keep], tr.quat_watch[keep], tr.yaw[keep])
         _SHORT["t"] = replace(trace, accel=cut(trace.accel), gyro=cut(trace.gyro), mag=cut(trace.mag), truth=truth)
     return _SHORT["t"]
+
+
+def test_irregular_sampling_is_a_warning_and_missing_arm_without_skeleton_an_error(tmp_path, sim_trace):
+    folder = write_recording(tmp_path / "jitter", sim_trace)
+    rng = np.random.default_rng(7)
+
+    def jitter(lines):
+        rows = [line.split(",") for line in lines[1:]]
+        t = np.array([float(r[0]) for r in rows])
+        t = t + rng.uniform(-0.4, 0.4, t.size) * np.median(np.diff(t))  # still increasing
+        return [lines[0]] + [",".join([repr(float(ti))] + r[1:]) for ti, r in zip(t, rows)]
+
+    _rewrite_csv(folder / "gyro.csv", jitter)
+    problems = inspect_recording(folder).problems
+    assert [p.severity for p in problems if p.field == "t" and "gyro.csv" in p.where] == ["warning"]
+    load_recording(folder)  # a warning does not stop the loader
+
+    folder = write_recording(tmp_path / "noarm_noskel", sim_trace)
+    (folder / "skeleton.csv").unlink()
+    _edit_meta(folder, arm=None, skeleton=None)
+    errors = [p for p in inspect_recording(folder).problems if p.severity == "error"]
+    assert [p.field for p in errors] == ["arm"]
