@@ -192,3 +192,28 @@ def test_shared_bvh_files_parse_with_manifest_bone_lengths(shared_data):
         lf = np.linalg.norm(poses.positions[:, wr] - poses.positions[:, el], axis=-1)
         assert np.median(lu) * 100 == pytest.approx(row.upper_arm_cm, abs=0.01), row.file
         assert np.median(lf) * 100 == pytest.approx(row.forearm_cm, abs=0.01), row.file
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_fuzzed_bvh_never_crashes_the_reader(tmp_path_factory, data):
+    """Random token deletions, duplications and garbage: a DataError or a clean parse, nothing else."""
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = folder / "f.bvh"
+    write_bvh(path, SKELETON, np.zeros((2, 17)), 0.01)
+    tokens = path.read_text().replace("\n", " \n ").split(" ")
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, len(tokens) - 1))
+        op = data.draw(st.sampled_from(["delete", "duplicate", "garbage"]))
+        if op == "delete":
+            del tokens[i]
+        elif op == "duplicate":
+            tokens.insert(i, tokens[i])
+        else:
+            tokens[i] = data.draw(st.sampled_from(["{", "}", "JOINT", "x", "1e999", "-", "CHANNELS", "End"]))
+    path.write_text(" ".join(tokens))
+    try:
+        poses = world_poses(read_bvh(path))
+        assert np.all(np.isfinite(poses.positions))
+    except DataError as exc:
+        assert "Fix:" in str(exc)
