@@ -18,7 +18,7 @@ transforms:
     start_s: 4.0
     duration_s: 3.0
     accel_limit_g: 2.0
-    gyro_limit_dps: 250.0
+    gyro_limit_dps: 125.0
   - _target_: armtrak_bench.faults.MagneticDisturbance
     start_s: 4.0
     duration_s: 3.0

@@ -341,8 +341,9 @@ def test_every_shipped_config_target_is_a_documented_class():
 
 
 @pytest.mark.parametrize("override", [
-    "estimator._target_=os.system",
-    "estimator.prior={_target_: os.system, command: 'touch MARKER'}",  # nested, on a real knob
+    # Nested, on a real knob: the registry refuses it on its way down (the top-level case is
+    # test_registry_refuses_undocumented_targets; one CLI run keeps the suite fast).
+    "estimator.prior={_target_: os.system, command: 'touch MARKER'}",
 ])
 def test_cli_refuses_an_undocumented_target_before_running(tmp_path, override):
     env = dict(os.environ, ARMTRAK_CACHE=str(tmp_path / "cache"))
