@@ -21,7 +21,8 @@ shoulder branch. ZYZ branch 1 has t4 in [0, 180] and
 
 branch 2 is (t3 + 180, -t4, t5 + 180), in range only at t4 = 0. Angles are wrapped into their
 range (arm_model.wrap_into_range) and u is kept when any of the 2 x 2 branches lies in the range
-of motion. Gimbal lock (t4 = 0, forearm straight along the upper arm): M = Rz(-(t3 + t5)), only
+of motion (``inverse_postures`` spells this out; the vectorised kernel tests branch 1 without
+computing angles and leaves branch 2 to the gimbal rule, which covers t4 = 0). Gimbal lock (t4 = 0, forearm straight along the upper arm): M = Rz(-(t3 + t5)), only
 the sum s = t3 + t5 is determined, and u is feasible iff some t3 in [-30, 120], t5 in [0, 180]
 add up to s modulo 360, i.e. s wrapped into [-30, 330) is <= 300. At the shoulder pole u = +y
 (t2 = 90) t1 and t3 both twist the upper arm about y, and t1 - t3 covers the whole circle, so
@@ -34,8 +35,8 @@ start from each ZYZ branch with its angles clamped to the box (circularly, to th
 run ``TOLERANCE_SWEEPS`` sweeps of exact coordinate ascent: for two angles fixed,
 tr(M^T Rz(a) Ry(b) Rz(c)) is A cos x + B sin x + const in the third, maximised over an interval in
 closed form. Every candidate is a real in-range posture, so the widened cloud is a SUBSET of the
-exact widened set (a local optimum can miss a far-away better posture); the tests measure it
-against a brute-force search. The widened cloud grows monotonically with the tolerance and equals
+exact widened set (a local optimum can miss a far-away better posture, and the extra t1 / t3
+freedom at the shoulder pole is not used); the tests compare it with a brute-force search. The widened cloud grows monotonically with the tolerance and equals
 the exact cloud at 0.
 
 **Lookup table** (``CloudLookupTable``): the paper's Algorithm 1. Enumerate the five-angle grid
@@ -49,9 +50,9 @@ super-Fibonacci spiral, Alexa, CVPR 2022), a rotation belongs to the cell of its
 (geodesic angle, found as the nearest unit quaternion of +-q by a k-d tree), and ``n_cells`` is
 chosen so that a cell has the volume of a geodesic ball of diameter ``quant_deg``:
 n_cells = pi / (r - sin r), r = quant_deg / 2 in radians (the Haar measure of a ball of radius r
-is (r - sin r) / pi). ``covering_radius_deg`` (measured once per quantiser) bounds the angle of
-any rotation to its cell centre, so two rotations of one cell are at most twice that apart: the
-bound the tests check.
+is (r - sin r) / pi). The covering radius rho (largest angle of a rotation to its cell centre,
+estimated by ``OrientationQuantiser.covering_radius_deg``: about 0.7 quant_deg) bounds how far
+apart two rotations of one cell are (2 rho): the bound the tests check.
 """
 
 from __future__ import annotations
@@ -156,7 +157,9 @@ def _in_arc(vx: np.ndarray, vy: np.ndarray, norm: np.ndarray, lo: float, hi: flo
     Cheaper than atan2 + wrapping, and exact: for an arc no wider than a half-turn, v lies in it
     iff it is left of the start ray and right of the end ray. ``norm`` = |v| scales the slack.
     """
-    eps = math.sin(math.radians(ANGLE_SLACK_DEG)) * norm
+    # The slack is an angle for long v, and for short v (near gimbal lock, |v| = sin t4) an
+    # absolute 1e-15: the round-off of the entries of M, i.e. an orientation error below 1e-15.
+    eps = math.sin(math.radians(ANGLE_SLACK_DEG)) * norm + 1e-15
     return ((math.cos(lo) * vy - math.sin(lo) * vx >= -eps)
             & (vx * math.sin(hi) - vy * math.cos(hi) >= -eps))
 
@@ -187,8 +190,10 @@ def _exact_block(sb: _ShoulderBranches, r_fo: np.ndarray) -> np.ndarray:
     if ti.size:
         m00 = np.einsum("gk,gbk->gb", fx[ti], sb.x[ni])
         m10 = np.einsum("gk,gbk->gb", fx[ti], sb.y[ni])
+        m01 = np.einsum("gk,gbk->gb", fy[ti], sb.x[ni])
+        m11 = np.einsum("gk,gbk->gb", fy[ti], sb.y[ni])
         straight = (m22[ti, ni] > 0)[:, None]  # t4 = 0; t4 = 180 is out of range
-        s = -np.arctan2(m10, m00)  # t3 + t5
+        s = -np.arctan2(m10 - m01, m00 + m11)  # t3 + t5 (see inverse_postures)
         lo = _LO[2] + _LO[4] - slack
         ok_sum = (lo + np.mod(s - lo, 2 * np.pi) <= _HI[2] + _HI[4] + slack) | sb.pole[ni, None]
         feasible[ti, ni] = (straight & ok_sum & sb.ok[ni]).any(axis=-1)
@@ -535,12 +540,18 @@ def inverse_postures(u: np.ndarray, r_watch: np.ndarray) -> np.ndarray:
     t4 = np.arctan2(np.hypot(m[..., 0, 2], m[..., 1, 2]), m[..., 2, 2])
     t3 = -np.arctan2(-m[..., 1, 2], -m[..., 0, 2])
     t5 = -np.arctan2(-m[..., 2, 1], m[..., 2, 0])
-    # Gimbal lock (t4 = 0, M = Rz(-(t3 + t5))): split the sum s, wrapped into [-30, 330), as
-    # t3 = min(s, 120), t5 = s - t3, which is in range whenever any split is.
+    # Near t4 = 0 the atan2 of (~sin t4)-long vectors loses digits and t3 + t5, which is what
+    # the orientation depends on there, would err by ~1e-16 / sin t4. The sum is exact from
+    # M00 + M11 = (1 + cos t4) cos(t3 + t5), M10 - M01 = -(1 + cos t4) sin(t3 + t5), so for
+    # t4 < 90 degrees t5 is taken as (that sum) - t3.
+    total = -np.arctan2(m[..., 1, 0] - m[..., 0, 1], m[..., 0, 0] + m[..., 1, 1])  # t3 + t5
+    t5 = np.where(m[..., 2, 2] > 0, total - t3, t5)
+    # Gimbal lock (t4 = 0, M = Rz(-(t3 + t5))): split the sum, wrapped into [-30, 330), as
+    # t3 = min(sum, 120), t5 = sum - t3, which is in range whenever any split is.
     lock = np.sin(t4) < GIMBAL_SIN
     if np.any(lock):
         lo = _LO[2] + _LO[4]
-        s = lo + np.mod(-np.arctan2(m[..., 1, 0], m[..., 0, 0]) - lo, 2 * np.pi)
+        s = lo + np.mod(total - lo, 2 * np.pi)
         t3 = np.where(lock, np.minimum(s, _HI[2]), t3)
         t5 = np.where(lock, s - np.minimum(s, _HI[2]), t5)
     t1, t2 = np.broadcast_to(t1, t3.shape), np.broadcast_to(t2, t3.shape)

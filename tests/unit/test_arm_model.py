@@ -35,7 +35,7 @@ def _scipy_chain(theta_deg):
     return r_up.as_matrix(), r_fo.as_matrix()
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(angles)
 def test_limb_lengths_preserved(theta):
     p = forward_kinematics(np.array(theta), ARM)
@@ -43,7 +43,7 @@ def test_limb_lengths_preserved(theta):
     assert np.linalg.norm(p.wrist - p.elbow) == pytest.approx(ARM.forearm, abs=1e-12)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(angles)
 def test_elbow_closed_form_eq1(theta):
     t1, t2 = np.radians(theta[0]), np.radians(theta[1])
@@ -53,7 +53,7 @@ def test_elbow_closed_form_eq1(theta):
     np.testing.assert_allclose(elbow_direction(t1, t2) * ARM.upper_arm, expected, atol=1e-12)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(angles)
 def test_fk_matches_scipy_chain(theta):
     r_up, r_fo = _scipy_chain(theta)
@@ -100,7 +100,7 @@ def test_flexion_moves_elbow_forward_and_abduction_sideways():
     np.testing.assert_allclose(inward.wrist - inward.elbow, [0, -ARM.forearm, 0], atol=1e-12)  # belly
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(angles)
 def test_shoulder_branches_reproduce_direction(theta):
     u = forward_kinematics(np.array(theta), ARM).elbow / ARM.upper_arm

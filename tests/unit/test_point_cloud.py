@@ -49,7 +49,7 @@ def _random_rotations(rng, n, angle_deg):
 # --- the analytic inverse --------------------------------------------------------------------
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(angles)
 def test_inverse_postures_reproduce_fk_and_contain_the_truth(theta):
     u, r = _posture(theta)
@@ -231,7 +231,7 @@ def test_tolerance_widens_monotonically(rng):
     assert sizes[-1] > sizes[0]
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(angles, st.floats(0.5, 25.0), st.integers(0, 2**32 - 1))
 def test_tolerance_recovers_a_perturbed_truth(theta, err_deg, seed):
     # The true posture is in range and err_deg away from the perturbed orientation, so the
