@@ -137,6 +137,7 @@ def evaluate(estimators: Mapping[str, Estimator], chains: Sequence[str], dataset
                    for c in chains}
     out = {}
     for name, est in estimators.items():
+        clean_runs = [run_one(est, tr, orientation, seed, (math.nan, math.nan)) for tr in base]
         for chain in chains:
             t0 = time.perf_counter()
             traces = faulty_sets[chain]
@@ -145,7 +146,7 @@ def evaluate(estimators: Mapping[str, Estimator], chains: Sequence[str], dataset
                 w = F.fault_windows(tr)
                 spans.append((min(a for a, _ in w), max(b for _, b in w)))
             faulty = [run_one(est, tr, orientation, seed, s) for tr, s in zip(traces, spans)]
-            clean = [run_one(est, tr, orientation, seed, s) for tr, s in zip(base, spans)]
+            clean = [replace(r, start=s[0], end=s[1]) for r, s in zip(clean_runs, spans)]
             starts, ends = np.array(spans).T
             rec, max_d = recovery_time(faulty, clean, after_s, tol_cm)
             out[(name, chain)] = Cell(

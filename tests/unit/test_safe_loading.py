@@ -219,15 +219,10 @@ def test_cache_files_of_accepted_ids_stay_in_their_folder():
         assert p.parent == cache_dir() / "sim" / "v1" and p.name == f"{trace_id}.npz"
 
 
-_CACHE_XFAIL = pytest.mark.xfail(strict=True, reason=(
-    "datasets/cache.py _safe keeps '', '.' and '..' as folder names (reported fix: map them to "
-    "'_'); dataset names and versions come from code, not from users"))
-
-
-@pytest.mark.parametrize("where, part", [
-    pytest.param(where, part, marks=_CACHE_XFAIL if where != "trace_id" and part in ("", ".", "..") else ())
-    for where in ("dataset_name", "version", "trace_id") for part in ("../x", "a/b", "..", ".", "")])
+@pytest.mark.parametrize("where", ["dataset_name", "version", "trace_id"])
+@pytest.mark.parametrize("part", ["../x", "a/b", "..", ".", ""])
 def test_cache_path_never_leaves_its_folder(where, part):
+    """Each part of a cache path is one component directly under its parent, whatever it is."""
     from armtrak_bench.datasets.cache import cache_path
     from armtrak_bench.paths import cache_dir
 
