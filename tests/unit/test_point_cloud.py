@@ -147,6 +147,19 @@ def test_gimbal_lock_straight_arm(rng):
         assert exact_cloud(u[None], r)[0]
 
 
+@pytest.mark.parametrize("t4", [1e-12, 6e-8, 1e-6, 1e-3, 0.1])
+@pytest.mark.parametrize("t3,t5", [(0.0, 0.0), (-30.0, 180.0), (120.0, 0.0), (45.0, 90.0)])
+def test_near_gimbal_lock_at_range_boundaries(t4, t3, t5):
+    # Found by a long hypothesis run: at t4 ~ 1e-9 rad the separate atan2s of t3 and t5 err by
+    # ~1e-8 rad; boundary postures must stay in their own cloud and invert to the orientation.
+    for t1, t2 in ((0.0, 6.0), (70.0, -30.0), (150.0, 100.0)):
+        theta = np.array([t1, t2, t3, t4, t5])
+        u, r = _posture(theta)
+        assert exact_cloud(u[None], r)[0]
+        back = forward_kinematics(inverse_postures(u, r), ARM)
+        np.testing.assert_allclose(back.r_watch, np.broadcast_to(r, (4, 3, 3)), atol=1e-8)
+
+
 def test_shoulder_pole_twist_is_free():
     # Elbow straight out to the side (t2 = 90): t1 and t3 twist the upper arm about y alike,
     # so a t3 outside its range is reachable through t1.
