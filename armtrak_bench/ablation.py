@@ -71,20 +71,37 @@ class SubsetDataset(Dataset):
         return self.base.load(trace_id)
 
 
-def select_traces(dataset: Dataset, sessions: Sequence[str] | None, max_per_session: int | None) -> Dataset:
-    """The traces of the given sessions, at most max_per_session of each (in id order)."""
-    if not sessions and not max_per_session:
+def _user_session(dataset: Dataset, tid: str) -> tuple[str, str]:
+    """(user, session) from a simulated id 'uNN-<session>-...', else from the trace's meta."""
+    import re
+
+    m = re.match(r"(u\d+)-(free_form|below_shoulder|gestures)-", tid)
+    if m:
+        return m.group(1), m.group(2)
+    meta = dataset.load(tid).meta
+    return str(meta.get("user")), str(meta.get("session"))
+
+
+def select_traces(dataset: Dataset, sessions: Sequence[str] | None, max_per_session: int | None,
+                  max_repetition: int | None = None) -> Dataset:
+    """The traces of the given sessions, at most max_per_session per (user, session), in id
+    order (so every user stays in, as leave-one-user-out priors need), and only repetitions
+    below max_repetition (ids ending in -rNN)."""
+    import re
+
+    if not sessions and not max_per_session and not max_repetition:
         return dataset
     keep, count = [], {}
     for tid in dataset.trace_ids():
-        session = next((s for s in ("free_form", "below_shoulder", "gestures") if f"-{s}-" in tid), None)
-        if session is None:  # not a simulated id: load the meta to find the session
-            session = str(dataset.load(tid).meta.get("session"))
+        user, session = _user_session(dataset, tid)
         if sessions and session not in sessions:
             continue
-        if max_per_session and count.get(session, 0) >= max_per_session:
+        rep = re.search(r"-r(\d+)$", tid)
+        if max_repetition and rep and int(rep.group(1)) >= max_repetition:
             continue
-        count[session] = count.get(session, 0) + 1
+        if max_per_session and count.get((user, session), 0) >= max_per_session:
+            continue
+        count[(user, session)] = count.get((user, session), 0) + 1
         keep.append(tid)
     if not keep:
         raise ConfigError("ablation", "sessions", f"no trace of {list(sessions or [])} in the dataset",
@@ -238,7 +255,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--estimators", nargs="+", default=["averaging", "viterbi", "particle_filter"],
                     help="conf/estimator names")
     ap.add_argument("--sessions", nargs="*", default=None, help="subset: only these sessions")
-    ap.add_argument("--max-per-session", type=int, default=None, help="subset: at most N traces per session")
+    ap.add_argument("--max-per-session", type=int, default=None,
+                    help="subset: at most N traces per user and session")
+    ap.add_argument("--max-repetition", type=int, default=None,
+                    help="subset: only repetitions r00..r(K-1) of each (user, session, gesture)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--priors", action="store_true",
                     help="also run averaging with leave-one-user-out priors (oracle and est+fdm arms)")
@@ -249,7 +269,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
-        dataset = select_traces(_instantiate("dataset", args.dataset), args.sessions, args.max_per_session)
+        dataset = select_traces(_instantiate("dataset", args.dataset), args.sessions, args.max_per_session,
+                                args.max_repetition)
         if args.pf_benchmark:
             trace = dataset.load(dataset.trace_ids()[0])
             res = pf_speed(trace)

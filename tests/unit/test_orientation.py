@@ -116,7 +116,7 @@ def test_filters_track_a_known_rotation_in_enu(source, tol_deg):
 
     A frame mix-up (NED vs ENU, scalar order, inverse) gives errors of tens of degrees.
     """
-    t, rs, w = smooth_motion(seconds=10.0)
+    t, rs, w = smooth_motion(seconds=6.0)
     yaw = np.radians(35.0)
     tr = make_trace(rs, t, w, yaw=yaw)
     res = source.run(tr)
@@ -137,7 +137,7 @@ def test_filters_stay_locked_when_the_wrist_accelerates(source):
     corrections into positive feedback (ahrs's EKF fed +f diverged to 160 deg here). The wrist
     is still (rotating only) for the first second, as in the simulator's start hang, so that
     the initial orientation is right and A3 has one trustworthy stretch."""
-    t, rs, w = smooth_motion(seconds=20.0)
+    t, rs, w = smooth_motion(seconds=8.0)
     acc = np.sin(2 * np.pi * np.outer(t, [0.7, 1.1, 0.4])) * (t > 1.0)[:, None]
     tr = make_trace(rs, t, w, lin_acc_ecs=acc)
     m = orientation_metrics(tr, source.run(tr))

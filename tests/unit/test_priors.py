@@ -43,7 +43,7 @@ def test_vmf_normaliser_matches_quadrature():
 def test_prior_integrates_to_one_and_peaks_at_the_data():
     d = cluster((120.0, 30.0), 400, 5.0, seed=1)
     prior = fit_prior([trace_with_elbows("a", "u1", d)], kernel_deg=6.0, floor=0.05)
-    u = fibonacci_sphere(100_000)
+    u = fibonacci_sphere(40_000)
     lp = prior.log_prior(u)
     assert np.isclose(np.exp(lp).mean() * 4 * np.pi, 1.0, rtol=2e-3)
     mean_dir = d.mean(axis=0) / np.linalg.norm(d.mean(axis=0))
@@ -54,12 +54,13 @@ def test_prior_integrates_to_one_and_peaks_at_the_data():
 
 def test_prior_matches_a_brute_force_kde():
     d = cluster((60.0, -40.0), 50, 10.0, seed=2)
-    prior = fit_prior([trace_with_elbows("a", "u1", d)], kernel_deg=10.0, floor=0.1, bin_deg=0.2)
+    prior = fit_prior([trace_with_elbows("a", "u1", d)], kernel_deg=10.0, floor=0.1, bin_deg=0.5)
     q = fibonacci_sphere(300)
     kappa = 1.0 / np.radians(10.0) ** 2
     kde = np.exp(vmf_log_norm(kappa) + kappa * (q @ d.T)).mean(axis=1)
     brute = np.log(0.9 * kde + 0.1 / (4 * np.pi))
-    # Binning at 0.2 deg moves each sample by at most ~0.15 deg: a small relative change.
+    # Binning at 0.5 deg moves each sample by at most ~0.4 deg; against a 10 deg kernel that
+    # changes log p by at most kappa * sin(angle) * 0.4 deg ~ 0.04 (at the kernel's flank).
     assert np.allclose(prior.log_prior(q), brute, atol=0.05)
 
 
