@@ -78,6 +78,11 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
     if prior not in PRIOR_MODES:
         raise ConfigError("config", "prior", f"{prior!r} is not a prior mode",
                           f"set prior to one of: {', '.join(PRIOR_MODES)}")
+    from .metrics import MEMORY_MODES
+
+    if str(cfg.get("memory", "rss")) not in MEMORY_MODES:
+        raise ConfigError("config", "memory", f"{cfg.get('memory')!r} is not a memory mode",
+                          f"set memory to one of: {', '.join(MEMORY_MODES)}")
     seed = cfg.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ConfigError("config", "seed", f"{seed!r} is not an integer >= 0", "set seed=0 (or 1, 2, ...)")
@@ -278,7 +283,7 @@ def run_from_config(cfg: DictConfig, choices: dict, run_dir: Path) -> Any:
     cells = build_cells(cfg, choices)
     store = Path(str(cfg.results_dir)).expanduser()
     docs = run_cells(cells, store_dir=store, rerun=bool(cfg.get("rerun", False)),
-                     progress=bool(cfg.get("progress", True)), trace_memory=bool(cfg.get("trace_memory", True)))
+                     progress=bool(cfg.get("progress", True)), memory=str(cfg.get("memory", "rss")))
     run_dir.mkdir(parents=True, exist_ok=True)
     for cell, (doc, _) in zip(cells, docs):
         write_json_atomic(run_dir / "results" / cell.key().file_name, doc)

@@ -6,27 +6,27 @@ against ground truth linearly interpolated at the estimator's output times (trut
 sampled much faster than an estimator emits, so linear interpolation adds far less than a
 millimetre). Plots and tables live in reporting, not here.
 
-Peak memory is measured with :mod:`tracemalloc` (the peak of Python-heap allocations during the
-call, numpy arrays included, since numpy reports its buffers to tracemalloc). It is chosen over an
-RSS delta because it is deterministic and per call: RSS is shared by everything in the process,
-is not given back to the OS after a free, and so says more about earlier cells than this one.
-What tracemalloc misses (memory allocated inside numba-compiled code, or by C libraries that
-bypass Python's allocator) is recorded separately as ``rss_delta_mb``: the rise of the process's
-maximum resident set size during the call (0 when an earlier call already reached higher).
+Peak memory is measured, by default, as the peak resident set size sampled every 5 ms during
+the call minus the RSS at its start (``memory='rss'``): cheap enough that the timed call is not
+slowed, and it sees every allocator (numpy, numba, C libraries). ``memory='tracemalloc'`` gives
+the exact Python-heap peak in a second, untimed call. See :func:`measure` for the trade-offs and
+the measured overhead that ruled out timing under tracemalloc. ``rss_delta_mb`` is the rise of
+the process's maximum RSS during the call (0 when an earlier call already reached higher).
 """
 
 from __future__ import annotations
 
 import resource
 import sys
+import threading
 import time
 import tracemalloc
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
-from .errors import DataError
+from .errors import ConfigError, DataError
 from .types import Estimates, GroundTruth, Trace
 
 CM_PER_M = 100.0
@@ -90,7 +90,7 @@ class TraceRun:
     runtime_s: float
     """Wall-clock seconds of the estimate() call."""
     peak_mem_mb: float = float("nan")
-    """Peak traced allocation during the call, MB (see the module docstring)."""
+    """Peak memory of the call, MB (see measure())."""
     rss_delta_mb: float = float("nan")
     """Rise of the process's max RSS during the call, MB."""
     _errors: list = field(default_factory=list, repr=False, compare=False)
@@ -151,7 +151,7 @@ METRICS: tuple[Metric, ...] = tuple(
         Metric("latency_s", "s", False, lambda run: latency_s(run.estimates),
                "median of emitted_at - t"),
         Metric("peak_mem_mb", "MB", False, lambda run: float(run.peak_mem_mb),
-               "tracemalloc peak during estimate()"),
+               "peak memory of estimate() (method: the run's memory mode)"),
         Metric("rss_delta_mb", "MB", False, lambda run: float(run.rss_delta_mb),
                "rise of the process max RSS during estimate()"),
     ]
@@ -170,28 +170,82 @@ def _max_rss_mb() -> float:
     return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0  # bytes vs KiB
 
 
-def measure(fn: Callable[[], Estimates], trace_memory: bool = True) -> tuple[Estimates, float, float, float]:
-    """Call fn once; return (its result, wall seconds, tracemalloc peak MB, max-RSS rise MB).
+MEMORY_MODES = ("rss", "tracemalloc", "none")
 
-    tracemalloc slows allocation-heavy Python code, so the runtime includes its overhead;
-    ``trace_memory=False`` switches it off (peak memory is then NaN).
+
+class _RssSampler:
+    """Samples the process's resident set size every ``interval_s`` in a thread; keeps the peak.
+
+    psutil.memory_info costs tens of microseconds, so a 5 ms interval costs well under 1%.
     """
-    rss0 = _max_rss_mb()
-    started_here = False
-    if trace_memory:
-        if not tracemalloc.is_tracing():
-            tracemalloc.start()
-            started_here = True
-        tracemalloc.reset_peak()
-        base = tracemalloc.get_traced_memory()[0]
-    t0 = time.perf_counter()
+
+    def __init__(self, interval_s: float = 0.005):
+        import psutil
+
+        self._proc = psutil.Process()
+        self.interval_s = interval_s
+        self.base = self.peak = self._proc.memory_info().rss
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.wait(self.interval_s):
+            self.peak = max(self.peak, self._proc.memory_info().rss)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._proc.memory_info().rss)
+
+
+def _traced_peak_mb(fn: Callable[[], Any]) -> float:
+    started_here = not tracemalloc.is_tracing()
+    if started_here:
+        tracemalloc.start()
+    tracemalloc.reset_peak()
+    base = tracemalloc.get_traced_memory()[0]
     try:
-        out = fn()
-        elapsed = time.perf_counter() - t0
-        peak = (tracemalloc.get_traced_memory()[1] - base) / 1e6 if trace_memory else float("nan")
+        fn()
+        return (tracemalloc.get_traced_memory()[1] - base) / 1e6
     finally:
         if started_here:
             tracemalloc.stop()
+
+
+def measure(fn: Callable[[], Estimates], memory: str = "rss") -> tuple[Estimates, float, float, float]:
+    """Call fn; return (its result, wall seconds, peak memory MB, max-RSS rise MB).
+
+    The timed call never runs under tracemalloc (measured here: tracemalloc made the
+    Python-loop-heavy double_integration 5x and viterbi 1.2x slower). Peak memory by ``memory``:
+
+    - 'rss': the peak resident set size sampled every 5 ms during the timed call, minus the RSS at
+      its start. Covers every allocator (numpy, numba, C libraries) at negligible cost; it is a
+      lower bound when the call reuses memory that the allocator kept from earlier calls, and
+      can miss spikes shorter than 5 ms.
+    - 'tracemalloc': the exact peak of Python-heap allocations (numpy buffers included), measured
+      in a SECOND, untimed call of fn (so fn must be repeatable: the runner hands it a fresh rng).
+      Misses memory allocated inside numba-compiled code. Doubles the cost of a run.
+    - 'none': NaN.
+    """
+    if memory not in MEMORY_MODES:
+        raise ConfigError("runner", "memory", f"{memory!r} is not a memory mode",
+                          f"set memory to one of: {', '.join(MEMORY_MODES)}")
+    rss0 = _max_rss_mb()
+    if memory == "rss":
+        with _RssSampler() as sampler:
+            t0 = time.perf_counter()
+            out = fn()
+            elapsed = time.perf_counter() - t0
+        peak = max(0.0, (sampler.peak - sampler.base) / 1e6)
+    else:
+        t0 = time.perf_counter()
+        out = fn()
+        elapsed = time.perf_counter() - t0
+        peak = _traced_peak_mb(fn) if memory == "tracemalloc" else float("nan")
     return out, elapsed, peak, max(0.0, _max_rss_mb() - rss0)
 
 

@@ -138,14 +138,16 @@ class _PriorCache:
         return self.by_user[user]
 
 
-def run_trace(cell: Cell, estimator: Estimator, trace: Trace, trace_memory: bool = True) -> tuple[dict, TraceRun]:
+def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss") -> tuple[dict, TraceRun]:
     """One trace of a cell: its record for the result document and its TraceRun."""
-    rng, orient_rng = trace_rngs(int(cell.seed), trace.trace_id)
+    _, orient_rng = trace_rngs(int(cell.seed), trace.trace_id)
     log.debug("trace %s: estimator rng default_rng([%d, %d]), orientation rng default_rng([%d, %d, 1])",
               trace.trace_id, cell.seed, trace_hash(trace.trace_id), cell.seed, trace_hash(trace.trace_id))
     view = cell.orientation.torso_view(trace, orient_rng)
     blind = trace.without_truth().with_torso(view)
-    estimates, runtime, peak, rss = measure(lambda: estimator.estimate(blind, rng), trace_memory)
+    # A fresh generator per call: memory='tracemalloc' calls the estimator a second time.
+    estimates, runtime, peak, rss = measure(
+        lambda: estimator.estimate(blind, trace_rngs(int(cell.seed), trace.trace_id)[0]), memory)
     if not isinstance(estimates, Estimates):
         raise DataError(f"estimator '{cell.estimator_name}'", "estimate",
                         f"returned {type(estimates).__name__}, not Estimates",
@@ -172,7 +174,7 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, trace_memory: bool
     return record, run
 
 
-def compute_cell(cell: Cell, progress: bool = True, trace_memory: bool = True) -> dict:
+def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss") -> dict:
     """Run every trace of a cell and return its result document (not stored)."""
     from tqdm import tqdm
 
@@ -197,7 +199,7 @@ def compute_cell(cell: Cell, progress: bool = True, trace_memory: bool = True) -
         est = cell.estimator
         if priors is not None:
             est = dataclasses.replace(est, prior=priors.for_user(_user(trace)))
-        record, run = run_trace(cell, est, trace, trace_memory)
+        record, run = run_trace(cell, est, trace, memory)
         records.append(record)
         runs_by_session[str(trace.meta.get("session", "unknown"))].append(run)
     bar.close()
@@ -206,11 +208,13 @@ def compute_cell(cell: Cell, progress: bool = True, trace_memory: bool = True) -
     every = [r for rs in runs_by_session.values() for r in rs]
     aggregates.append({"session": "all", "n_traces": len(every), "metrics": pooled_aggregates(every)})
     knobs = {k: v for k, v in cell.estimator.knobs().items() if k != "prior"}
-    return make_document(cell.key(), cell.config, records, aggregates, knobs=knobs)
+    doc = make_document(cell.key(), cell.config, records, aggregates, knobs=knobs)
+    doc["measurement"] = {"memory": memory, "timer": "time.perf_counter, wall clock, one call"}
+    return doc
 
 
 def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, progress: bool = True,
-             trace_memory: bool = True) -> tuple[dict, bool]:
+             memory: str = "rss") -> tuple[dict, bool]:
     """The result document of a cell and whether it was computed now (False: loaded from store)."""
     key = cell.key()
     if store_dir is not None:
@@ -220,18 +224,18 @@ def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, pro
             if found is not None:
                 log.info("cell %s already finished: %s", key.cell_id, result_path(store_dir, key).name)
                 return found, False
-    doc = compute_cell(cell, progress=progress, trace_memory=trace_memory)
+    doc = compute_cell(cell, progress=progress, memory=memory)
     if store_dir is not None:
         write_json_atomic(result_path(store_dir, key), doc)
     return doc, True
 
 
 def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = False,
-              progress: bool = True, trace_memory: bool = True) -> list[tuple[dict, bool]]:
+              progress: bool = True, memory: str = "rss") -> list[tuple[dict, bool]]:
     """Run (or load) each cell in order; each is stored as soon as it finishes."""
     keys = [c.key().cell_id for c in cells]
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
         raise ConfigError("suite", "estimators", f"lists the same cell twice (cell {dup})",
                           "remove the duplicate estimator from the suite")
-    return [run_cell(c, store_dir, rerun, progress, trace_memory) for c in cells]
+    return [run_cell(c, store_dir, rerun, progress, memory) for c in cells]

@@ -13,7 +13,7 @@ prior: none             # none | leave_one_user_out (posture priors fitted on th
 results_dir: ${armtrak_root:}/results/runs/cells   # store of finished cells: re-runs skip them
 rerun: false            # true: recompute cells even if they are in results_dir
 progress: true          # tqdm progress bars on stderr
-trace_memory: true      # tracemalloc peak memory per trace (adds a little runtime)
+memory: rss             # peak memory: rss (sampled, ~free) | tracemalloc (exact Python heap, 2nd call) | none
 
 hydra:
   run:

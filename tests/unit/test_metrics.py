@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from armtrak_bench.errors import DataError
+from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.metrics import (METRIC_BY_NAME, TraceRun, compute_metrics, error_over_time,
                                    latency_s, measure, pooled_aggregates, slope_per_minute,
                                    step_errors, truth_at)
@@ -94,18 +94,27 @@ def test_latency_is_the_median_of_emission_delays():
 
 
 def test_measure_sees_a_known_allocation():
+    import time
+
     n_bytes = 40_000_000
+    calls = []
 
     def work():
-        a = np.ones(n_bytes // 8)
+        a = np.ones(n_bytes // 8)  # touches every page, so RSS grows by 40 MB too
+        time.sleep(0.05)  # hold it for several RSS samples
+        calls.append(1)
         return float(a.sum())
 
-    value, elapsed, peak_mb, rss_mb = measure(work)
-    assert value == n_bytes // 8
-    assert elapsed >= 0
+    value, elapsed, peak_mb, _ = measure(work, memory="tracemalloc")
+    assert value == n_bytes // 8 and len(calls) == 2  # timed call, then the traced call
+    assert elapsed >= 0.05
     assert 40.0 <= peak_mb < 41.0
-    _, _, peak_off, _ = measure(work, trace_memory=False)
-    assert np.isnan(peak_off)
+    _, _, rss_mb, _ = measure(work, memory="rss")
+    assert 36.0 <= rss_mb < 60.0  # pages of the allocator and interpreter come and go
+    _, _, none_mb, _ = measure(work, memory="none")
+    assert np.isnan(none_mb)
+    with pytest.raises(ConfigError, match="memory mode"):
+        measure(work, memory="psutil")
 
 
 def test_pooled_median_is_over_all_steps_not_a_median_of_medians():
