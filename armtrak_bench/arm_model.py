@@ -117,8 +117,9 @@ def shoulder_angles_from_direction(u: np.ndarray) -> tuple[np.ndarray, np.ndarra
     t2a = np.arcsin(s2)
     t2b = np.pi - t2a
     # cos(t2b) = -cos(t2a): theta1 flips by pi on branch 1.
-    t1a = np.arctan2(u[..., 0], -u[..., 2])
-    t1b = np.arctan2(-u[..., 0], u[..., 2])
+    # "+ 0.0" turns -0.0 into +0.0 so that at the poles atan2 gives 0, as documented.
+    t1a = np.arctan2(u[..., 0], -u[..., 2] + 0.0)
+    t1b = np.arctan2(-u[..., 0] + 0.0, u[..., 2] + 0.0)
     return np.stack([t1a, t1b], axis=-1), np.stack([t2a, t2b], axis=-1)
 
 
