@@ -44,6 +44,8 @@ from .types import Estimates, Trace
 
 DEFAULT_OUT = RESULTS_DIR / "tables" / "faults.md"
 DEFAULT_SOURCES = ("oracle", "complementary")
+CHAIN_ORDER = ("dropout", "jitter", "saturation", "magnetic", "drift", "cloud_miss", "empty_cloud", "all")
+"""Column order of the table (chains not listed follow, alphabetically)."""
 SLOW_CONFIGS = ("averaging_lookup",)
 """Skipped by default: building the lookup table costs more than the whole table (same estimator
 as 'averaging' otherwise)."""
@@ -254,6 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         chains = [c for c in (a.faults.split(",") if a.faults else F.chain_names()) if c and c != "none"]
+        chains.sort(key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else len(CHAIN_ORDER), c))
         for c in chains:
             F.load_chain_config(c)
         ests = load_estimators([n for n in a.estimators.split(",") if n] or None, a.grid_cm)

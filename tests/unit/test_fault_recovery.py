@@ -25,9 +25,11 @@ armtrak_bench.fault_table`` prints the measured times):
   recover.
 - the particle filters: resampling on the cloud-membership (particle_filter) or orientation
   (particle_filter_joint) likelihood should pull the particles back within a few steps.
-  Measured for particle_filter: 2.2 s (1.6 s on 6 traces); bound 3 s. particle_filter_joint
-  does not come back within the traces after any of the faults: strict xfails
-  (KNOWN_SLOW_RECOVERY), reported.
+  Measured for particle_filter: 2.2 s (1.6 s on 6 traces); bound 3 s; two clean runs with
+  different seeds agree within the criterion. particle_filter_joint fails the criterion after
+  every fault, but its clean runs with seeds 0 and 2 fail it against each other too: its
+  run-to-run spread exceeds the 3-cm tolerance on three traces, so its recovery is not resolved
+  here (strict xfails, KNOWN_SLOW_RECOVERY; reported).
 - double_integration: integrates once from rest, so an error is never forgotten (it is the
   paper's diverging baseline): finite estimates only, no recovery claimed.
 """
@@ -67,7 +69,8 @@ RECOVERY_BOUND_S = {"averaging": 0.0, **{name: 3.0 for name in HMM_FAMILY},
 """Stated recovery time per estimator config, seconds (see the module docstring)."""
 KNOWN_SLOW_RECOVERY = {
     ("particle_filter_joint", chain): "measured: its error level does not come back within the 5 s "
-    "the traces allow after any of these faults (fault table: '>X'); reported to its owner"
+    "the traces allow; but two CLEAN runs with seeds 0 and 2 already differ by more than the 3-cm "
+    "tolerance on this set, so the criterion cannot resolve its recovery (reported to its owner)"
     for chain in RECOVERY_CHAINS}
 """(estimator, chain) pairs measured to miss their bound: strict xfails, reported to the owner."""
 NO_RECOVERY = {"double_integration": "integrates from rest once: a fault's error is never forgotten"}
@@ -209,3 +212,19 @@ def test_a_dead_lattice_restarts_and_recovers(name, dataset):
     assert deaths >= 1, "no trace's lattice died: the test no longer exercises a restart"
     rec, _ = recovery_time(faulty_runs, clean_runs, AFTER_S, TOL_CM)
     assert rec <= RECOVERY_BOUND_S[name], rec
+
+
+@pytest.mark.xfail(strict=True, reason="runner.run_trace does not call faults.apply_torso_faults "
+                   "yet (requested from the runner's owner; remove this mark once it does)")
+def test_the_runner_applies_the_torso_view_faults(dataset):
+    """The benchmark's own path must see the orientation faults, as fault_table does."""
+    from armtrak_bench.runner import Cell, run_trace
+
+    est = load_estimators(["averaging"], GRID_CM)["averaging"]
+    faulty = from_config(dataset, F.load_chain_config("cloud_miss"))
+    cell = Cell(estimator_name="averaging", estimator=est, dataset_name="fault_recovery",
+                dataset=faulty, orientation=OracleOrientation())
+    trace = faulty.load(dataset.trace_ids()[0])
+    _, run = run_trace(cell, est, trace)
+    expected = estimate_with_faults(est, trace, OracleOrientation())
+    np.testing.assert_array_equal(run.estimates.elbow, expected.elbow)
