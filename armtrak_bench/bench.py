@@ -65,7 +65,7 @@ def wrist_error_cm(trace, obs, elbow: np.ndarray) -> tuple[float, float]:
 
 
 _CHILD = r"""
-import json, resource, sys, time
+import json, resource, sys, threading, time
 import psutil
 from armtrak_bench.bench import build, free_form_view, warm_up
 from armtrak_bench.hmm_fast import backpointer_bytes, viterbi_fast_info
@@ -74,26 +74,37 @@ warm_up()
 trace, view = free_form_view(d, seed)
 problem, obs, grid = build(view, s)
 del trace, view
-base = psutil.Process().memory_info().rss
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+proc = psutil.Process()
+base = proc.memory_info().rss
+top = [base]
+stop = threading.Event()
+def watch():
+    while not stop.wait(0.005):
+        top[0] = max(top[0], proc.memory_info().rss)
+th = threading.Thread(target=watch, daemon=True)
+th.start()
 c0 = time.process_time()
 dec, info = viterbi_fast_info(problem, memory_budget_bytes=budget)
 cpu = time.process_time() - c0
+stop.set()
+th.join()
+top[0] = max(top[0], proc.memory_info().rss)
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps(dict(cpu_s=cpu, transitions=info["transitions"],
                       checkpoint_every=info["checkpoint_every"],
                       full_backpointers_mb=backpointer_bytes(problem) / 1e6,
-                      rss_before_decode_mb=base / 1e6, peak_rss_mb=peak / 1e6,
-                      decode_peak_mb=max(peak - max(before, base), 0) / 1e6,
-                      peak_before_decode_mb=before / 1e6)))
+                      rss_before_decode_mb=base / 1e6, process_peak_rss_mb=peak / 1e6,
+                      decode_rss_rise_mb=(top[0] - base) / 1e6)))
 """
 
 
 def decode_in_subprocess(duration_s: float, spacing_cm: float, budget_bytes: int, seed: int) -> dict:
     """Full Viterbi in a fresh process, so that its peak resident set is measured alone.
 
-    decode_peak_mb is how far the process's peak RSS rose above everything before the decode
-    (building the trace and the problem); peak_rss_mb is the whole process's peak.
+    decode_rss_rise_mb is the largest rise of the resident set during the decode over its value
+    just before (sampled every 5 ms; it includes numba's allocations, which Python's tracemalloc
+    does not see); process_peak_rss_mb is the whole process's peak, building the trace and the
+    clouds included.
     """
     import subprocess
     import sys
@@ -132,16 +143,17 @@ class Config:
     smoother_duration_s: float = 60.0
     scaling_spacing: float = 4.0
     scaling_durations: tuple = (30.0, 60.0, 180.0, 600.0)
-    long_duration_s: float = 1800.0
-    long_spacings: tuple = (4.0, 2.0)
+    long_runs: tuple = ((1800.0, 4.0, 512 * 2**20), (180.0, 2.0, 64 * 2**20))
+    """(duration s, spacing cm, backpointer budget bytes) of the memory runs; the 2 cm run is
+    forced to checkpoint by its budget (a 30-minute 2 cm decode takes ~10 CPU minutes here)."""
     seed: int = 0
 
 
 QUICK = Config(duration_s=20.0, spacings=(4.0, 6.0), ratio_duration_s=8.0, ratio_spacing=6.0,
                lag_spacings=(6.0,), lag_duration_s=20.0, beam_spacing=6.0,
                beam_widths=(10, 100, 1000), smoother_spacings=(8.0,), smoother_duration_s=10.0,
-               scaling_spacing=6.0, scaling_durations=(10.0, 20.0), long_duration_s=60.0,
-               long_spacings=(6.0,))
+               scaling_spacing=6.0, scaling_durations=(10.0, 20.0),
+               long_runs=((60.0, 6.0, 512 * 2**20), (20.0, 6.0, 2**16)))
 
 
 def sec_viterbi(cfg: Config, traces) -> list[dict]:
@@ -272,18 +284,19 @@ def sec_scaling(cfg: Config, traces) -> list[dict]:
                          cpu_per_minute_s=r["cpu_s"] / (d / 60), rtf_cpu=r["cpu_s"] / d,
                          transitions=r["transitions"],
                          throughput_cpu_per_s=r["transitions"] / r["cpu_s"],
-                         decode_peak_mb=r["decode_peak_mb"], peak_rss_mb=r["peak_rss_mb"]))
+                         decode_rss_rise_mb=r["decode_rss_rise_mb"],
+                         process_peak_rss_mb=r["process_peak_rss_mb"]))
         print(f"  scaling {d} s: {r['cpu_s']:.2f} s", flush=True)
     return rows
 
 
 def sec_long(cfg: Config, traces) -> list[dict]:
     rows = []
-    for s in cfg.long_spacings:
-        r = decode_in_subprocess(cfg.long_duration_s, s, 512 * 1024**2, cfg.seed)
-        rows.append(dict(spacing_cm=s, duration_s=cfg.long_duration_s, **r,
-                         rtf_cpu=r["cpu_s"] / cfg.long_duration_s))
-        print(f"  long {s} cm: {r['cpu_s']:.1f} s", flush=True)
+    for d, s, budget in cfg.long_runs:
+        r = decode_in_subprocess(d, s, int(budget), cfg.seed)
+        rows.append(dict(spacing_cm=s, duration_s=d, budget_mb=budget / 2**20, **r,
+                         rtf_cpu=r["cpu_s"] / d))
+        print(f"  long {s} cm {d} s: {r['cpu_s']:.1f} s", flush=True)
     return rows
 
 
@@ -318,7 +331,10 @@ def run(cfg: Config, sections, out_dir: Path) -> dict:
     warm_up()
     funcs = dict(viterbi=sec_viterbi, ratio=sec_ratio, fixed_lag=sec_fixed_lag, beam=sec_beam,
                  smoother=sec_smoother, scaling=sec_scaling, long=sec_long)
-    report = {"config": cfg.__dict__, "sections": {}}
+    # A partial run (--sections) updates its sections and keeps the others' last results.
+    path = out_dir / "bench.json"
+    report = json.loads(path.read_text()) if path.exists() else {"sections": {}}
+    report["config"] = cfg.__dict__
     import pandas as pd
 
     for name in sections:
@@ -328,7 +344,7 @@ def run(cfg: Config, sections, out_dir: Path) -> dict:
         pd.DataFrame(rows).to_csv(out_dir / f"{name}.csv", index=False)
         print(markdown(rows), flush=True)
         print(flush=True)
-        (out_dir / "bench.json").write_text(json.dumps(report, indent=1, default=str))
+        path.write_text(json.dumps(report, indent=1, default=str))
     return report
 
 
