@@ -41,7 +41,7 @@ TABLE_COLUMNS = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm
 _PASS_THROUGH_FLAGS = {"-h", "--help", "--hydra-help", "--info", "-i", "-c", "--cfg", "-p", "--package",
                        "-cn", "--config-name", "-cp", "--config-path", "-cd", "--config-dir",
                        "--shell-completion", "-sc", "--resolve", "--experimental-rerun"}
-_GROUP_KEYS = ("estimator", "dataset", "orientation", "suite")
+_GROUP_KEYS = ("estimator", "dataset", "orientation", "faults", "suite")
 
 
 def _fail(exc: ArmtrakError) -> None:
@@ -89,8 +89,21 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
     orientation = registry.instantiate(cfg.orientation, f"orientation '{choices.get('orientation')}'",
                                        "orientation")
     ds_where = f"dataset '{choices.get('dataset')}'"
+    fault_cfg = cfg.get("faults")
+    fault_name = str(choices.get("faults") or "none")
+    if fault_cfg is not None:
+        from .faults import chain_from_config
+
+        chain_from_config(fault_cfg.get("transforms"))  # refuses unknown faults and knobs
+    dataset_name = str(choices.get("dataset"))
+    if fault_cfg is not None and fault_cfg.get("transforms"):
+        dataset_name = f"{dataset_name}+{fault_name}"  # tables keep faulty and clean runs apart
     if with_dataset:
         dataset = registry.instantiate(cfg.dataset, ds_where, "dataset")
+        if fault_cfg is not None:
+            from .datasets.transformed import from_config
+
+            dataset = from_config(dataset, fault_cfg)
     else:
         cls = registry.resolve_target(OmegaConf.select(cfg, "dataset._target_"), ds_where, "dataset")
         unknown = [k for k in cfg.dataset if k != "_target_" and k not in registry.knob_names(cls)]
@@ -102,7 +115,7 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
     for name, est_cfg in estimator_configs(cfg, choices):
         est = registry.instantiate(est_cfg, f"estimator '{name}'", "estimator")
         resolved = {"estimator_name": name, "estimator": OmegaConf.to_container(est_cfg, resolve=True),
-                    "dataset_name": choices.get("dataset"),
+                    "dataset_name": dataset_name, "faults": fault_name,
                     "dataset": OmegaConf.to_container(cfg.dataset, resolve=True),
                     "orientation_name": choices.get("orientation"),
                     "orientation": OmegaConf.to_container(cfg.orientation, resolve=True),
@@ -114,7 +127,7 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
                                   f"prior={prior} was asked for, but this estimator has no 'prior' knob",
                                   "set prior=none, or choose an estimator that takes a posture prior")
             continue
-        cells.append(Cell(estimator_name=name, estimator=est, dataset_name=str(choices.get("dataset")),
+        cells.append(Cell(estimator_name=name, estimator=est, dataset_name=dataset_name,
                           dataset=dataset, orientation=orientation, seed=seed, prior=prior, config=resolved))
     return cells
 

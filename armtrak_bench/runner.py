@@ -6,7 +6,8 @@ For each trace of the dataset the runner
    source, one for the estimator, so that results do not depend on trace order and changing the
    orientation noise does not change the estimator's random stream;
 2. builds the TorsoView with the orientation source (on the trace WITH truth: only the oracle
-   source may read it);
+   source may read it), then applies the torso-view hooks of any faults the dataset injected
+   (``faults.apply_torso_faults``);
 3. calls ``estimator.estimate(trace.without_truth().with_torso(view), rng)``: ground truth never
    reaches an estimator;
 4. scores the estimates against the truth (metrics.py), timing the call and its peak memory.
@@ -144,6 +145,10 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss
     log.debug("trace %s: estimator rng default_rng([%d, %d]), orientation rng default_rng([%d, %d, 1])",
               trace.trace_id, cell.seed, trace_hash(trace.trace_id), cell.seed, trace_hash(trace.trace_id))
     view = cell.orientation.torso_view(trace, orient_rng)
+    # Orientation faults (issue 7) act on the view, whatever source built it; a no-op without faults.
+    from .faults import apply_torso_faults
+
+    view = apply_torso_faults(trace, view)
     blind = trace.without_truth().with_torso(view)
     # A fresh generator per call: memory='tracemalloc' calls the estimator a second time.
     estimates, runtime, peak, rss = measure(

@@ -4,6 +4,7 @@
 defaults:
   - dataset: sim_quick
   - orientation: oracle
+  - faults: none        # a fault chain of conf/faults/ applied to the dataset (issue 7)
   - suite: default      # the estimators run when no single estimator is chosen
   - estimator: null     # estimator=NAME runs that one estimator instead of the suite
   - _self_

@@ -152,3 +152,19 @@ def test_only_documented_targets_are_instantiated(monkeypatch):
         registry.instantiate({"_target_": "runner_fakes.WithPrior",
                               "prior": {"_target_": "subprocess.Popen", "args": ["true"]}},
                              "estimator 'x'", "estimator")
+
+
+def test_a_fault_chain_wraps_the_dataset_and_names_it(fake_conf, tmp_path):
+    from armtrak_bench.cli import build_cells
+    from armtrak_bench.datasets.transformed import TransformedDataset
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        for faults, name, wrapped in (("dropout", "fake+dropout", True), ("none", "fake", False)):
+            cfg = compose(config_name="config", return_hydra_config=True,
+                          overrides=_base(fake_conf, tmp_path) + ["estimator=shoulder_down", f"faults={faults}"])
+            (cell,) = build_cells(cfg, dict(cfg.hydra.runtime.choices))
+            assert cell.dataset_name == name
+            assert isinstance(cell.dataset, TransformedDataset) == wrapped
+            assert cell.config["faults"] == faults
+    with pytest.raises(ConfigError, match="no faults called 'nope'"):
+        precheck(_base(fake_conf, tmp_path) + ["faults=nope"])
