@@ -168,3 +168,41 @@ def test_a_fault_chain_wraps_the_dataset_and_names_it(fake_conf, tmp_path):
             assert cell.config["faults"] == faults
     with pytest.raises(ConfigError, match="no faults called 'nope'"):
         precheck(_base(fake_conf, tmp_path) + ["faults=nope"])
+
+
+def test_a_sigkilled_cli_sweep_resumes_without_losing_or_duplicating_cells(fake_conf, tmp_path):
+    """The kill-and-resume test through the real entry point: a 5-seed multirun."""
+    import signal
+    import time
+
+    from armtrak_bench.results import TEMP_PREFIX, load_result
+
+    (fake_conf / "estimator" / "slow.yaml").write_text("_target_: runner_fakes.Slow\nsleep_s: 0.05\n")
+    store = tmp_path / "store"
+    args = ["-m", *_base(fake_conf, tmp_path), "estimator=slow", "seed=0,1,2,3,4"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(FAKES_DIR), str(PROJECT_ROOT)]),
+           registry.EXTRA_TARGETS_ENV: "runner_fakes"}
+
+    def finals():
+        return [p for p in store.glob("*.json") if not p.name.startswith(TEMP_PREFIX)] if store.is_dir() else []
+
+    proc = subprocess.Popen([sys.executable, "-m", "armtrak_bench.cli", *args, f"hydra.sweep.dir={tmp_path / 's1'}"],
+                            cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and len(finals()) < 2:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    before = {p.name: p.read_bytes() for p in finals()}
+    assert 2 <= len(before) < 5, "the kill came too late to test resuming"
+    r = _cli([*args, f"hydra.sweep.dir={tmp_path / 's2'}"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert [p.name for p in store.iterdir() if p.name.startswith(TEMP_PREFIX)] == []
+    docs = [load_result(p) for p in finals()]
+    assert sorted(d["key"]["seed"] for d in docs) == [0, 1, 2, 3, 4]  # none lost, none twice
+    for name, data in before.items():
+        assert (store / name).read_bytes() == data  # finished cells were reused, not rewritten
+    status = pd.concat([pd.read_csv(p) for p in (tmp_path / "s2").glob("*/summary.csv")])
+    status = status[status.session == "all"]
+    assert (status.status == "reused").sum() == len(before)
+    assert (status.status == "ran").sum() == 5 - len(before)
