@@ -1,7 +1,7 @@
 """Fault injection: pure, seeded, composable Trace -> Trace transforms (issue 7, item 2).
 
 Each fault is a small frozen dataclass whose fields are its knobs. It acts only inside its window,
-``start_s`` seconds after the trace's first accelerometer sample for ``duration_s`` seconds
+``start_s`` seconds after the trace's first accelerometer sample (before any fault) for ``duration_s`` seconds
 (``inf``: to the end), and it records in the trace's ``meta['faults']`` what it injected and when
 (a JSON string; read it with :func:`fault_log`).
 
@@ -48,6 +48,11 @@ from .types import SensorStream, TorsoView, Trace
 
 META_KEY = "faults"
 """Key of the fault log in ``Trace.meta``."""
+
+ORIGIN_KEY = "faults_origin_t"
+"""Key in ``Trace.meta`` of the time windows are measured from: the first accelerometer sample
+of the trace as it was before the first fault (a drop at the start must not shift the windows of
+the faults after it)."""
 
 STREAMS = ("accel", "gyro", "mag")
 """Raw streams a sensor fault can act on."""
@@ -121,7 +126,7 @@ class Fault:
     """True if the fault acts on the TorsoView (through ``torso_view``), not on raw streams."""
 
     start_s: float = 0.0
-    """Start of the window, seconds after the trace's first accelerometer sample."""
+    """Start of the window, seconds after the trace's first accelerometer sample (before any fault: see ORIGIN_KEY)."""
     duration_s: float = math.inf
     """Length of the window, seconds (inf: to the end of the trace)."""
 
@@ -145,7 +150,7 @@ class Fault:
 
     def bounds(self, trace: Trace) -> tuple[float, float]:
         """Absolute trace times [start, end) of the window."""
-        t_start = trace.t0 + self.start_s
+        t_start = window_origin(trace) + self.start_s
         return t_start, t_start + self.duration_s
 
     def apply(self, trace: Trace, rng: np.random.Generator) -> Trace:
@@ -164,7 +169,7 @@ class Fault:
         entry = {"fault": self.name, "start_t": _jsonable(float(t_start)),
                  "end_t": _jsonable(float(t_end)), "params": self.params(),
                  "effect": effect, "hook_seed": hook_seed}
-        return _append_log(out, entry)
+        return _append_log(out, entry, window_origin(trace))
 
     def _apply_streams(self, trace: Trace, t_start: float, t_end: float,
                        rng: np.random.Generator) -> tuple[Trace, dict[str, Any]]:
@@ -177,11 +182,17 @@ class Fault:
         return view
 
 
-def _append_log(trace: Trace, entry: dict[str, Any]) -> Trace:
+def window_origin(trace: Trace) -> float:
+    """The time fault windows are measured from (see ORIGIN_KEY)."""
+    return float(trace.meta.get(ORIGIN_KEY, trace.t0))
+
+
+def _append_log(trace: Trace, entry: dict[str, Any], origin: float) -> Trace:
     log = fault_log(trace)
     log.append(entry)
     meta = dict(trace.meta)
     meta[META_KEY] = json.dumps(log, sort_keys=True)
+    meta.setdefault(ORIGIN_KEY, origin)
     return replace(trace, meta=meta)
 
 

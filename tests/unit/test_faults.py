@@ -505,3 +505,29 @@ def test_transformed_dataset_refuses_bad_arguments():
         TransformedDataset(TinyDataset(), [object()])
     with pytest.raises(ConfigError, match="name"):
         TransformedDataset(TinyDataset(), [], label="../x")
+
+
+@settings(max_examples=25, deadline=None)
+@given(start=st.floats(0.0, 6.0), dur=st.floats(0.05, 4.0), p=st.floats(0.01, 1.0),
+       sigma=st.floats(0.01, 20.0), seed=st.integers(0, 2**32 - 1))
+def test_random_sensor_chains_give_valid_traces_changed_only_inside(start, dur, p, sigma, seed):
+    tr = make_trace(duration=7.0)
+    chain = [F.DropSamples(start_s=start, duration_s=dur, probability=p),
+             F.ClockJitter(start_s=start, duration_s=dur, sigma_ms=sigma)]
+    try:
+        out = F.apply_chain(tr, chain, np.random.default_rng(seed))
+    except DataError as exc:  # the only allowed refusal: a stream emptied by the drop
+        assert "leaves" in str(exc)
+        return
+    for name in F.STREAMS:
+        old, new = getattr(tr, name), getattr(out, name)
+        assert np.all(np.diff(new.t) > 0)
+        keep_old = ~inside(old.t, start, dur)
+        keep_new = ~inside(new.t, start, dur)
+        # Jitter may move a sample of the window across its edge, by less than half the interval
+        # to its neighbour (which the drop may have widened): compare the samples farther away.
+        m = 0.49 * np.diff(new.t).max() + 1.0 / old.rate_hz
+        far_old = keep_old & ~inside(old.t, start - m, dur + 2 * m)
+        far_new = keep_new & ~inside(new.t, start - m, dur + 2 * m)
+        np.testing.assert_array_equal(new.t[far_new], old.t[far_old])
+        np.testing.assert_array_equal(new.data[far_new], old.data[far_old])
