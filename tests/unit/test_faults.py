@@ -531,3 +531,32 @@ def test_random_sensor_chains_give_valid_traces_changed_only_inside(start, dur, 
         far_new = keep_new & ~inside(new.t, start - m, dur + 2 * m)
         np.testing.assert_array_equal(new.t[far_new], old.t[far_old])
         np.testing.assert_array_equal(new.data[far_new], old.data[far_old])
+
+
+def test_a_drop_at_the_start_does_not_shift_later_windows(trace):
+    chain = [F.DropBurst(start_s=0.0, duration_s=1.0), F.Saturation(start_s=2.0, duration_s=1.0,
+                                                                     accel_limit_g=0.5)]
+    out = F.apply_chain(trace, chain, np.random.default_rng(0))
+    assert out.t0 >= 1.0  # the trace now starts later ...
+    assert F.fault_windows(out) == [(0.0, 1.0), (2.0, 3.0)]  # ... the windows do not move
+    sat = inside(out.accel.t, 2.0, 1.0)
+    assert np.abs(out.accel.data[sat]).max() <= 0.5 * G
+    assert np.abs(out.accel.data[~sat & (out.accel.t < 2.0)]).max() > 0.5 * G
+
+
+def test_fault_table_command_writes_a_table(tmp_path):
+    from armtrak_bench import fault_table
+
+    out = tmp_path / "faults.md"
+    rc = fault_table.main(["--users", "1", "--duration-s", "12", "--grid-cm", "12", "--estimators",
+                           "averaging", "--faults", "cloud_miss,dropout", "--orientation", "oracle",
+                           "--out", str(out), "--quiet"])
+    assert rc == 0
+    text = out.read_text()
+    assert "| estimator | dropout | cloud_miss |" in text  # canonical column order
+    row = next(line for line in text.splitlines() if line.startswith("| averaging | ") and "/" in line)
+    cells = [c.strip() for c in row.strip("|").split("|")][1:]
+    during_miss = float(cells[1].split("/")[0])
+    clean_during = float(cells[1].split("(")[1].split("/")[0])
+    assert during_miss > clean_during  # the fault shows in the table
+    assert fault_table.main(["--faults", "nonsense", "--out", str(out), "--quiet"]) == 2
