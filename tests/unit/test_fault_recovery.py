@@ -214,8 +214,6 @@ def test_a_dead_lattice_restarts_and_recovers(name, dataset):
     assert rec <= RECOVERY_BOUND_S[name], rec
 
 
-@pytest.mark.xfail(strict=True, reason="runner.run_trace does not call faults.apply_torso_faults "
-                   "yet (requested from the runner's owner; remove this mark once it does)")
 def test_the_runner_applies_the_torso_view_faults(dataset):
     """The benchmark's own path must see the orientation faults, as fault_table does."""
     from armtrak_bench.runner import Cell, run_trace
