@@ -25,7 +25,7 @@ import dataclasses
 import hashlib
 import logging
 import sys
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -40,7 +40,7 @@ from .metrics import (METRICS, TraceRun, compute_metrics, error_over_time, error
 from .orientation import OrientationSource
 from .results import (CellKey, clean_stale_temp_files, find_finished, make_document, result_path,
                       stable_hash, to_jsonable, write_json_atomic)
-from .types import Estimates, Trace
+from .types import Estimates, TorsoView, Trace
 
 log = logging.getLogger(__name__)
 
@@ -139,12 +139,54 @@ class _PriorCache:
         return self.by_user[user]
 
 
-def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss") -> tuple[dict, TraceRun]:
+class ViewCache:
+    """TorsoViews shared by the cells of a suite that differ only in the estimator.
+
+    An estimated orientation source can cost seconds per trace (A3: about 10 s for a 60-s trace
+    on this machine), and its view depends only on (source and knobs, dataset and version, trace,
+    seed), so recomputing it for every estimator is waste. Least recently used views are dropped
+    beyond ``max_mb``.
+    """
+
+    def __init__(self, max_mb: float = 512.0):
+        self.max_bytes = max_mb * 1e6
+        self._views: "OrderedDict[tuple, TorsoView]" = OrderedDict()
+        self._bytes = 0.0
+        self.hits = self.misses = 0
+
+    @staticmethod
+    def _size(view: TorsoView) -> float:
+        extra = view.facing_ok.nbytes if view.facing_ok is not None else 0
+        return float(view.t.nbytes + view.quat_watch.nbytes + view.accel.nbytes + extra)
+
+    def get(self, key: tuple, make) -> TorsoView:
+        if key in self._views:
+            self.hits += 1
+            self._views.move_to_end(key)
+            return self._views[key]
+        self.misses += 1
+        view = make()
+        self._views[key] = view
+        self._bytes += self._size(view)
+        while self._bytes > self.max_bytes and len(self._views) > 1:
+            _, old = self._views.popitem(last=False)
+            self._bytes -= self._size(old)
+        return view
+
+
+def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss",
+              views: ViewCache | None = None) -> tuple[dict, TraceRun]:
     """One trace of a cell: its record for the result document and its TraceRun."""
     _, orient_rng = trace_rngs(int(cell.seed), trace.trace_id)
     log.debug("trace %s: estimator rng default_rng([%d, %d]), orientation rng default_rng([%d, %d, 1])",
               trace.trace_id, cell.seed, trace_hash(trace.trace_id), cell.seed, trace_hash(trace.trace_id))
-    view = cell.orientation.torso_view(trace, orient_rng)
+    if views is None:
+        view = cell.orientation.torso_view(trace, orient_rng)
+    else:
+        key = cell.key()
+        view = views.get((key.orientation, key.orientation_hash, key.dataset, key.dataset_version,
+                          trace.trace_id, key.seed),
+                         lambda: cell.orientation.torso_view(trace, orient_rng))
     # Orientation faults (issue 7) act on the view, whatever source built it; a no-op without faults.
     from .faults import apply_torso_faults
 
@@ -179,7 +221,8 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss
     return record, run
 
 
-def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss") -> dict:
+def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
+                 views: ViewCache | None = None) -> dict:
     """Run every trace of a cell and return its result document (not stored)."""
     from tqdm import tqdm
 
@@ -204,7 +247,7 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss") -> dict
         est = cell.estimator
         if priors is not None:
             est = dataclasses.replace(est, prior=priors.for_user(_user(trace)))
-        record, run = run_trace(cell, est, trace, memory)
+        record, run = run_trace(cell, est, trace, memory, views)
         records.append(record)
         runs_by_session[str(trace.meta.get("session", "unknown"))].append(run)
     bar.close()
@@ -219,7 +262,7 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss") -> dict
 
 
 def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, progress: bool = True,
-             memory: str = "rss") -> tuple[dict, bool]:
+             memory: str = "rss", views: ViewCache | None = None) -> tuple[dict, bool]:
     """The result document of a cell and whether it was computed now (False: loaded from store)."""
     key = cell.key()
     if store_dir is not None:
@@ -229,7 +272,7 @@ def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, pro
             if found is not None:
                 log.info("cell %s already finished: %s", key.cell_id, result_path(store_dir, key).name)
                 return found, False
-    doc = compute_cell(cell, progress=progress, memory=memory)
+    doc = compute_cell(cell, progress=progress, memory=memory, views=views)
     if store_dir is not None:
         write_json_atomic(result_path(store_dir, key), doc)
     return doc, True
@@ -243,4 +286,5 @@ def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = Fa
         dup = next(k for k in keys if keys.count(k) > 1)
         raise ConfigError("suite", "estimators", f"lists the same cell twice (cell {dup})",
                           "remove the duplicate estimator from the suite")
-    return [run_cell(c, store_dir, rerun, progress, memory) for c in cells]
+    views = ViewCache()  # the suite's estimators share each trace's orientation view
+    return [run_cell(c, store_dir, rerun, progress, memory, views) for c in cells]

@@ -144,3 +144,17 @@ class WithPrior(ShoulderDown):
         return Estimates(t=base.t, elbow=base.elbow, wrist=base.wrist, emitted_at=base.emitted_at,
                          info={"prior": repr(self.prior)})
 
+
+
+@dataclass(frozen=True)
+class ViewEcho(ShoulderDown):
+    """ShoulderDown displaced by the torso view's orientation: its output depends on the view."""
+
+    name: ClassVar[str] = "view_echo"
+
+    def estimate(self, trace, rng):
+        base = super().estimate(trace, rng)
+        idx = np.searchsorted(trace.torso.t, base.t).clip(0, len(trace.torso.t) - 1)
+        shift = 0.1 * trace.torso.quat_watch[idx, :3]
+        return Estimates(t=base.t, elbow=base.elbow + shift, wrist=base.wrist + shift,
+                         emitted_at=base.emitted_at)

@@ -135,3 +135,29 @@ def test_prior_on_an_estimator_without_a_prior_knob_is_a_config_error():
         _cell(ShoulderDown(), prior="leave_one_user_out")
     with pytest.raises(ConfigError, match="prior mode"):
         _cell(WithPrior(), prior="sometimes")
+
+
+def test_suite_estimators_share_orientation_views_with_identical_results(tmp_path):
+    from dataclasses import dataclass
+
+    calls = []
+
+    @dataclass(frozen=True)
+    class Counting(OracleOrientation):
+        noise_deg: float = 3.0  # a random view: sharing must reuse the very same draws
+
+        def torso_view(self, trace, rng):
+            calls.append(trace.trace_id)
+            return super().torso_view(trace, rng)
+
+    from runner_fakes import ViewEcho
+
+    cells = [_cell(Spy(), orientation=Counting()), _cell(ViewEcho(dt=0.25), orientation=Counting())]
+    shared = [doc for doc, _ in run_cells(cells, progress=False)]
+    assert len(calls) == 4  # one view per trace, not per (estimator, trace)
+    alone = compute_cell(cells[1], progress=False)  # no cache
+    assert _per_trace(alone, "wrist_mean_cm") == _per_trace(shared[1], "wrist_mean_cm")
+    assert len(calls) == 8
+    # And the view really matters to ViewEcho: another orientation noise changes its errors.
+    other = compute_cell(_cell(ViewEcho(dt=0.25), orientation=Counting(noise_deg=6.0)), progress=False)
+    assert _per_trace(other, "wrist_mean_cm") != _per_trace(alone, "wrist_mean_cm")
