@@ -26,7 +26,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from armtrak_bench.arm_model import ArmLengths
-from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
+from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
 from armtrak_bench.types import SensorStream, Trace
 
