@@ -174,6 +174,10 @@ class ViewCache:
         return view
 
 
+SHARED_VIEWS = ViewCache()
+"""The process-wide view cache of run_cells."""
+
+
 def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss",
               views: ViewCache | None = None) -> tuple[dict, TraceRun]:
     """One trace of a cell: its record for the result document and its TraceRun."""
@@ -279,12 +283,14 @@ def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, pro
 
 
 def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = False,
-              progress: bool = True, memory: str = "rss") -> list[tuple[dict, bool]]:
+              progress: bool = True, memory: str = "rss",
+              views: ViewCache | None = None) -> list[tuple[dict, bool]]:
     """Run (or load) each cell in order; each is stored as soon as it finishes."""
     keys = [c.key().cell_id for c in cells]
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
         raise ConfigError("suite", "estimators", f"lists the same cell twice (cell {dup})",
                           "remove the duplicate estimator from the suite")
-    views = ViewCache()  # the suite's estimators share each trace's orientation view
-    return [run_cell(c, store_dir, rerun, progress, memory, views) for c in cells]
+    # The estimators of a suite (and the jobs of a multirun in this process) share each trace's view.
+    return [run_cell(c, store_dir, rerun, progress, memory, views if views is not None else SHARED_VIEWS)
+            for c in cells]

@@ -153,7 +153,9 @@ def test_suite_estimators_share_orientation_views_with_identical_results(tmp_pat
     from runner_fakes import ViewEcho
 
     cells = [_cell(Spy(), orientation=Counting()), _cell(ViewEcho(dt=0.25), orientation=Counting())]
-    shared = [doc for doc, _ in run_cells(cells, progress=False)]
+    from armtrak_bench.runner import ViewCache
+
+    shared = [doc for doc, _ in run_cells(cells, progress=False, views=ViewCache())]
     assert len(calls) == 4  # one view per trace, not per (estimator, trace)
     alone = compute_cell(cells[1], progress=False)  # no cache
     assert _per_trace(alone, "wrist_mean_cm") == _per_trace(shared[1], "wrist_mean_cm")
