@@ -4,6 +4,13 @@ Every source turns a trace into the watch orientation in TCS and the wrist's lin
 in TCS (``R f + g``). Selected by the ``orientation`` config group. The oracle is the only source
 allowed to read ground truth; it adds a slowly varying orientation error so that estimators can
 be stressed with a known error level.
+
+The estimated sources (``EstimatedOrientation``: gyro, complementary, a3 here; madgwick, mahony,
+ekf in ahrs_adapter.py) run an earth-frame filter (OEM) and then the facing step: the
+facing-direction module (facing.py), or with ``facing='oracle'`` the true torso yaw, the one
+documented exception to truth-blindness, used by the ablation's "estimated orientation, true
+facing" arm. ``orientation_metrics`` scores a run against ground truth. See
+docs/sensor_pipeline.md.
 """
 
 from __future__ import annotations
