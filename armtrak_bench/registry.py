@@ -67,10 +67,18 @@ def resolve_target(target: Any, where: str, group: str | None = None) -> type:
     except (ImportError, AttributeError) as exc:
         raise ConfigError(where, "_target_", f"'{target}' cannot be imported ({exc})",
                           "check the module and class name") from None
+    # The class must be DEFINED under an allowed prefix: a name an allowed module merely imports
+    # (armtrak_bench.paths.Path is pathlib's) is not documented.
+    defined_in = f"{getattr(obj, '__module__', '')}."
+    if not defined_in.startswith(prefixes):
+        raise ConfigError(where, "_target_", f"'{target}' is defined in {defined_in[:-1]!r}, "
+                          "not in a documented package",
+                          f"name the class where it is defined, under {', '.join(prefixes)}")
     base = _base_for(group) if group else None
     if not inspect.isclass(obj) or (base is not None and not issubclass(obj, base)):
         kind = base.__name__ if base is not None else "class"
-        raise ConfigError(where, "_target_", f"'{target}' is not a {kind}",
+        article = "an" if kind[0].lower() in "aeiou" else "a"
+        raise ConfigError(where, "_target_", f"'{target}' is not {article} {kind}",
                           f"point _target_ at a subclass of armtrak_bench's {kind}")
     return obj
 

@@ -142,9 +142,12 @@ def test_only_documented_targets_are_instantiated(monkeypatch):
     with pytest.raises(ConfigError, match="not a documented target"):
         registry.instantiate({"_target_": "runner_fakes.ShoulderDown"}, "estimator 'x'", "estimator")
     # An allowed module, but not an estimator.
-    with pytest.raises(ConfigError, match="is not a Estimator"):
+    with pytest.raises(ConfigError, match="is not an Estimator"):
         registry.instantiate({"_target_": "armtrak_bench.orientation.OracleOrientation"},
                              "estimator 'x'", "estimator")
+    # A class an allowed module merely imports is not documented (pathlib.Path via paths.py).
+    with pytest.raises(ConfigError, match="not in a documented package"):
+        registry.resolve_target("armtrak_bench.paths.Path", "x", None)
     # Nested targets are checked too.
     monkeypatch.setenv(registry.EXTRA_TARGETS_ENV, "runner_fakes")
     monkeypatch.syspath_prepend(str(FAKES_DIR))
