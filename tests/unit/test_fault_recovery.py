@@ -226,3 +226,33 @@ def test_the_runner_applies_the_torso_view_faults(dataset):
     _, run = run_trace(cell, est, trace)
     expected = estimate_with_faults(est, trace, OracleOrientation())
     np.testing.assert_array_equal(run.estimates.elbow, expected.elbow)
+
+
+@pytest.mark.parametrize("chain", ["magnetic", "saturation", "drift", pytest.param("dropout", marks=pytest.mark.xfail(
+    strict=True, reason="the complementary source's view changes from the first sample (about 1e-4 "
+    "in the quaternion) when samples 4-7 s in are dropped (its earth orientation before 4 s is "
+    "identical): facing.FacingDetector.track sizes its hang window from the whole trace's mean "
+    "rate (n - 1) / (t[-1] - t[0]), which a later gap lowers (reported; fix: the median interval)"))])
+def test_sensor_faults_reach_a_causal_source_only_from_their_window(chain, dataset):
+    """Through the complementary filter (causal; gyro + accelerometer + magnetometer): the view is
+    bit-identical before the window, and differs inside it: the fault reaches the estimators."""
+    from scipy.spatial.transform import Rotation
+
+    from armtrak_bench.runner import trace_rngs
+
+    source = load_orientation("complementary")
+    tid = dataset.trace_ids()[0]
+    clean_tr = dataset.load(tid)
+    tr = from_config(dataset, F.load_chain_config(chain)).load(tid)
+    start = min(a for a, _ in F.fault_windows(tr))
+    clean = F.apply_torso_faults(clean_tr, source.torso_view(clean_tr, trace_rngs(0, tid)[1]))
+    view = F.apply_torso_faults(tr, source.torso_view(tr, trace_rngs(0, tid)[1]))
+    before_c, before_f = clean.t < start, view.t < start
+    np.testing.assert_array_equal(view.t[before_f], clean.t[before_c])
+    np.testing.assert_array_equal(view.quat_watch[before_f], clean.quat_watch[before_c])
+    # Inside the window (same timestamps only: dropout removes some), the orientation differs.
+    common, ia, ib = np.intersect1d(view.t, clean.t, return_indices=True)
+    win = (common >= start) & (common < FAULT_END_S)
+    angle = np.degrees((Rotation.from_quat(view.quat_watch[ia[win]]).inv()
+                        * Rotation.from_quat(clean.quat_watch[ib[win]])).magnitude())
+    assert angle.max() > 0.5, f"{chain}: the fault did not reach the orientation source"
