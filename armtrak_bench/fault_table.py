@@ -243,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m armtrak_bench.fault_table", description=__doc__.split("\n")[0])
     p.add_argument("--users", type=int, default=4, help="simulated users, one free-form trace each")
     p.add_argument("--duration-s", type=float, default=16.0, help="trace length, s (faults are at 4-7 s)")
-    p.add_argument("--grid-cm", type=float, default=8.0, help="elbow grid spacing for every estimator, cm")
+    p.add_argument("--grid-cm", type=float, default=10.0, help="elbow grid spacing for every estimator, cm")
     p.add_argument("--estimators", default="", help="comma-separated conf/estimator names (default: all "
                    f"but {', '.join(SLOW_CONFIGS)})")
     p.add_argument("--faults", default="", help="comma-separated conf/faults names (default: all but none)")
