@@ -58,10 +58,15 @@ def trace_rngs(seed: int, trace_id: str) -> tuple[np.random.Generator, np.random
     return np.random.default_rng([seed, h]), np.random.default_rng([seed, h, 1])
 
 
-def knob_hash(estimator: Estimator) -> str:
-    """Hash of the class, its optional code ``version`` and its knobs (the prior excluded: the
-    prior is derived from the data and recorded by the cell's prior mode)."""
-    knobs = {k: v for k, v in estimator.knobs().items() if k != "prior"}
+def hashed_knobs(estimator: Estimator, prior_mode: str = "none") -> dict[str, Any]:
+    """The knobs that identify a cell. With a fitted prior mode the ``prior`` knob is left out:
+    it is derived from the data, and the cell key records the mode instead."""
+    return {k: v for k, v in estimator.knobs().items() if not (k == "prior" and prior_mode != "none")}
+
+
+def knob_hash(estimator: Estimator, prior_mode: str = "none") -> str:
+    """Hash of the class, its optional code ``version`` and its knobs (see hashed_knobs)."""
+    knobs = hashed_knobs(estimator, prior_mode)
     cls = type(estimator)
     return stable_hash({"class": f"{cls.__module__}.{cls.__qualname__}",
                         "version": getattr(cls, "version", None), "knobs": knobs})
@@ -102,7 +107,7 @@ class Cell:
 
     def key(self) -> CellKey:
         return CellKey(
-            estimator=self.estimator_name, knob_hash=knob_hash(self.estimator),
+            estimator=self.estimator_name, knob_hash=knob_hash(self.estimator, self.prior),
             dataset=self.dataset_name, dataset_version=str(self.dataset.version),
             orientation=self.orientation_name,
             orientation_hash=stable_hash(to_jsonable(self.orientation)),
@@ -259,7 +264,7 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
                   for s, r in sorted(runs_by_session.items())]
     every = [r for rs in runs_by_session.values() for r in rs]
     aggregates.append({"session": "all", "n_traces": len(every), "metrics": pooled_aggregates(every)})
-    knobs = {k: v for k, v in cell.estimator.knobs().items() if k != "prior"}
+    knobs = hashed_knobs(cell.estimator, cell.prior)
     doc = make_document(cell.key(), cell.config, records, aggregates, knobs=knobs)
     doc["measurement"] = {"memory": memory, "timer": "time.perf_counter, wall clock, one call"}
     return doc

@@ -163,3 +163,11 @@ def test_suite_estimators_share_orientation_views_with_identical_results(tmp_pat
     # And the view really matters to ViewEcho: another orientation noise changes its errors.
     other = compute_cell(_cell(ViewEcho(dt=0.25), orientation=Counting(noise_deg=6.0)), progress=False)
     assert _per_trace(other, "wrist_mean_cm") != _per_trace(alone, "wrist_mean_cm")
+
+
+def test_a_configured_prior_object_enters_the_key_a_fitted_one_does_not():
+    plain = _cell(WithPrior()).key()
+    assert _cell(WithPrior(prior="hand-made")).key() != plain
+    fitted = _cell(WithPrior(), prior="leave_one_user_out").key()
+    assert fitted.knob_hash == _cell(WithPrior(prior="other"), prior="leave_one_user_out").key().knob_hash
+    assert fitted.cell_id != plain.cell_id
