@@ -291,9 +291,6 @@ def test_registry_refuses_a_hostile_nested_target():
     assert err.value.field == "_target_"
 
 
-@pytest.mark.xfail(strict=True, reason="registry.resolve_target accepts classes that armtrak_bench "
-                   "modules merely import (pathlib.Path via armtrak_bench.paths.Path); reported "
-                   "fix: also require obj.__module__ to start with an allowed prefix")
 def test_registry_refuses_classes_only_reexported_by_the_package():
     from armtrak_bench import registry
 
