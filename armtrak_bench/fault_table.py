@@ -1,7 +1,7 @@
 """The fault table: each estimator under each named fault chain, error during and after the fault.
 
     python -m armtrak_bench.fault_table                      # writes results/tables/faults.md
-    python -m armtrak_bench.fault_table --users 2 --grid-cm 10 --out /tmp/faults.md
+    python -m armtrak_bench.fault_table --users 2 --grid-cm 10 --out faults-small.md
 
 For every orientation source asked for (default: the oracle, and the complementary filter, which
 reads the gyro and the magnetometer, so that sensor faults reach the estimators), every estimator
