@@ -586,7 +586,9 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
         path = _walk_back(lat, bps, link, t_steps - 1, i, j, 1)
     else:
         # Forward: keep the scores of every checkpoint_every-th step only.
-        chk: dict[int, tuple[Layer, np.ndarray]] = {1: (lay, delta)}
+        # Only the scores are kept: a step's allowed pairs (16 bytes per state) are rebuilt
+        # from the clouds when the segment is replayed.
+        chk: dict[int, np.ndarray] = {1: delta}
         for _ in range(1, t_steps - 1):
             nxt, delta, _bp, lk = lat.advance(lay, delta)
             if lk is not None:
@@ -594,14 +596,14 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
                 resets.append(nxt.k)
             lay = nxt
             if lay.k % checkpoint_every == 0 and lay.k < t_steps - 1:
-                chk[lay.k] = (lay, delta)
+                chk[lay.k] = delta
         i, j, score = lat.best_final(lay, delta)
         path = np.empty(t_steps, dtype=np.int64)
         starts = sorted(chk)
         m_end = t_steps - 1
         for s0 in reversed(starts):
             # Recompute the backpointers of steps s0+1..m_end, then walk back to step s0.
-            lay0, d0 = chk[s0]
+            lay0, d0 = lat.layer(s0), chk[s0]
             bps = {}
             cur, cd = lay0, d0
             for _ in range(s0, m_end):
