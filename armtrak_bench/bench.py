@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -430,8 +430,7 @@ def main(argv=None) -> None:
                   widths=(3, 30, 300)) if args.quick else {}
         print(json.dumps(figures(out, **kw), indent=1))
         return
-    cfg = QUICK if args.quick else Config()
-    cfg.seed = args.seed
+    cfg = replace(QUICK if args.quick else Config(), seed=args.seed)
     sections = args.sections.split(",") if args.sections else [s for s in SECTIONS if s != "long"]
     bad = [s for s in sections if s not in SECTIONS]
     if bad:
