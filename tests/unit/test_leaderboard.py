@@ -1,0 +1,91 @@
+"""The leaderboard guard: recomputed on the frozen suite, it must match results/leaderboard.csv;
+a worse score, a better score, a missing or a new entry each fail until the update command runs."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from armtrak_bench import leaderboard as L
+
+
+@pytest.fixture(scope="module")
+def current():
+    return L.compute()
+
+
+def test_committed_leaderboard_matches_recomputed_suite(current):
+    findings = L.check(L.LEADERBOARD_CSV, current=current)
+    assert findings == [], "\n".join(map(str, findings)) + "\nintended? python -m armtrak_bench.leaderboard --update"
+
+
+def test_every_suite_entry_is_on_the_leaderboard(current):
+    stored = L.load()
+    assert set(stored["estimator"]) == {e.name for e in L.FROZEN_SUITE}
+    assert set(stored["session"]) == {"free_form", "gestures", "all"}
+    assert set(stored["metric"]) == set(L.METRICS)
+
+
+def test_worsened_knob_fails_then_passes_after_update(current, tmp_path):
+    csv = tmp_path / "leaderboard.csv"
+    shutil.copy(L.LEADERBOARD_CSV, csv)
+    # Widening every cloud by 45 degrees dilutes the centroid: averaging gets worse on every score
+    # (measured: +4.4 cm wrist median over all traces; 25 degrees is worse overall but better on gestures).
+    worse_avg = L.compute(["averaging"], overrides={"averaging": {"cloud_tolerance_deg": 45.0}})
+    worse = pd.concat([current[current["estimator"] != "averaging"], worse_avg], ignore_index=True)
+    findings = L.check(csv, current=worse)
+    assert findings, "a worsened knob must fail the check"
+    assert {f.kind for f in findings} == {"worse"}
+    assert {f.estimator for f in findings} == {"averaging"}
+    assert any(f.metric == "wrist_median_cm" and f.session == "all" for f in findings)
+    assert L.main(["--csv", str(csv), "--markdown"]) == 0
+    L.update(csv, worse)
+    assert L.check(csv, current=worse) == []
+    # ... and the original scores now count as "better" against the updated file.
+    back = L.check(csv, current=current)
+    assert back and {f.kind for f in back} == {"better"}
+
+
+def _stored_copy():
+    return L.load().copy()
+
+
+def test_better_missing_and_new_entries_fail():
+    stored = _stored_copy()
+    cur = stored.copy()
+    i = cur.index[(cur["estimator"] == "viterbi") & (cur["session"] == "all") & (cur["metric"] == "wrist_median_cm")][0]
+    cur.loc[i, "value"] -= 1e-3          # better by far more than the 1e-6 cm tolerance
+    j = cur.index[(cur["estimator"] == "averaging") & (cur["metric"] == "elbow_median_cm")][0]
+    removed = cur.loc[j].copy()
+    cur = cur.drop(index=j)
+    extra = removed.copy()
+    extra["estimator"] = "brand_new"
+    cur = pd.concat([cur, extra.to_frame().T], ignore_index=True)
+    kinds = {(f.kind, f.estimator) for f in L.compare(cur, stored)}
+    assert kinds == {("better", "viterbi"), ("missing", "averaging"), ("new", "brand_new")}
+
+
+def test_tolerances_deterministic_exact_stochastic_stated():
+    stored = _stored_copy()
+    det = stored[~stored["stochastic"].astype(bool)]
+    sto = stored[stored["stochastic"].astype(bool)]
+    assert np.all(det["tolerance"] == L.DETERMINISTIC_TOL_CM)
+    assert set(sto["estimator"]) == {"particle_filter"}
+    assert np.allclose(sto["tolerance"], np.maximum(L.STOCHASTIC_REL_TOL * sto["value"].abs(), L.STOCHASTIC_ABS_TOL_CM))
+    # Within tolerance passes, beyond it fails (both for the stochastic entry).
+    cur = stored.copy()
+    k = cur.index[cur["estimator"] == "particle_filter"][0]
+    cur.loc[k, "value"] += 0.9 * cur.loc[k, "tolerance"]
+    assert L.compare(cur, stored) == []
+    cur.loc[k, "value"] += 0.2 * cur.loc[k, "tolerance"]
+    assert [f.kind for f in L.compare(cur, stored)] == ["worse"]
+
+
+def test_unknown_entry_is_a_config_error():
+    from armtrak_bench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not in the frozen suite"):
+        L.compute(["nope"])
