@@ -1,0 +1,240 @@
+"""``armtrak-bench-report``: tables, figures, the paper report and the leaderboard.
+
+    armtrak-bench-report tables  RESULTS_DIR [--name NAME] [--metric M ...] [--out results/tables]
+    armtrak-bench-report figures RESULTS_DIR [--name NAME] [--out results/figures] [--trace ID]
+    armtrak-bench-report paper   RESULTS_DIR [--out results/paper] [--runtime-note TEXT]
+    armtrak-bench-report leaderboard [--update] [--csv results/leaderboard.csv] [--markdown]
+    armtrak-bench-report speedup [--repeats 3] [--out results/figures/joblib_speedup.png]
+
+(also ``python -m armtrak_bench.report_cli ...``). RESULTS_DIR is a store (``results_dir``) or a
+run/sweep directory: every result file below it is read, each cell once. See docs/experiments.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ArmtrakError, DataError
+from .paths import RESULTS_DIR
+
+
+def _docs(path: Path, datasets: Sequence[str] | None, estimators: Sequence[str] | None):
+    from . import reporting as R
+
+    if not Path(path).exists():
+        raise DataError(str(path), "results directory", "does not exist", "give a results_dir or sweep dir")
+    docs = R._select(R.load_documents(path), datasets, estimators)
+    if not docs:
+        raise DataError(str(path), "result files", "none found (after the filters)",
+                        "run a sweep first, or check --dataset/--estimator")
+    return docs
+
+
+def cmd_tables(args) -> int:
+    from . import reporting as R
+
+    docs = _docs(args.results, args.dataset, args.estimator)
+    df = R.documents_frame(docs)
+    spec = R.TableSpec(n_boot=args.n_boot, seed=args.seed)
+    paths = R.write_tables(df, args.out, args.name, metrics=args.metric, spec=spec)
+    for p in paths:
+        if p.suffix == ".md":
+            print(f"## {p.name}\n\n{p.read_text()}")
+    lat = R.latency_table(df)
+    lat_path = Path(args.out) / f"{args.name}_latency.csv"
+    lat.to_csv(lat_path, index=False)
+    (Path(args.out) / f"{args.name}_latency.md").write_text(latency_markdown(lat))
+    print(latency_markdown(lat))
+    print(f"wrote {len(paths) + 2} files under {args.out}")
+    return 0
+
+
+def latency_markdown(lat, metric: str = "wrist_median_cm") -> str:
+    """Table 2 style: error, latency and compute time per configuration (* = Pareto front)."""
+    lines = [f"| config | dataset | {metric} | latency_s | runtime_s | rtf | seeds | front |",
+             "|---|---|---:|---:|---:|---:|---:|---|"]
+    for r in lat.to_dict("records"):
+        lines.append(f"| {r['config']} | {r['dataset']} | {r[metric]:.2f} | {r['latency_s']:.2f} | "
+                     f"{r['runtime_s']:.2f} | {r['rtf']:.3g} | {r['n_seeds']} | {'*' if r['pareto'] else ''} |")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_figures(args) -> int:
+    from . import reporting as R
+
+    docs = _docs(args.results, args.dataset, args.estimator)
+    made = R.write_report_figures(docs, args.out, prefix=f"{args.name}_" if args.name else "",
+                                  trace_id=args.trace, skip_trajectories=args.no_trajectories)
+    for name, p in made.items():
+        print(f"{name}: {p}")
+    return 0
+
+
+def cmd_paper(args) -> int:
+    from .reporting import write_paper_report
+
+    docs = _docs(args.results, None, None)
+    notes = Path(args.notes).read_text() if args.notes else ""
+    path = write_paper_report(docs, Path(args.out), runtime_note=args.runtime_note, notes=notes)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_leaderboard(args) -> int:
+    from . import leaderboard
+
+    argv = ["--csv", str(args.csv)] + (["--update"] if args.update else []) + (["--markdown"] if args.markdown else [])
+    return leaderboard.main(argv)
+
+
+def cmd_speedup(args) -> int:
+    run_speedup(repeats=args.repeats, out=Path(args.out), jobs=args.jobs)
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="armtrak-bench-report", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, fn, help_ in (("tables", cmd_tables, "ablation tables (md, csv, tex) and Table 2"),
+                            ("figures", cmd_figures, "seaborn figures (PNG)")):
+        s = sub.add_parser(name, help=help_)
+        s.add_argument("results", type=Path, help="results directory (store or sweep dir)")
+        s.add_argument("--name", default="ablation", help="file name prefix (default ablation)")
+        s.add_argument("--dataset", nargs="*", help="only these dataset names")
+        s.add_argument("--estimator", nargs="*", help="only these estimator names")
+        s.set_defaults(func=fn)
+        if name == "tables":
+            s.add_argument("--metric", nargs="+", default=["wrist_median_cm", "elbow_median_cm"])
+            s.add_argument("--n-boot", type=int, default=2000)
+            s.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+            s.add_argument("--out", type=Path, default=RESULTS_DIR / "tables")
+        else:
+            s.add_argument("--out", type=Path, default=RESULTS_DIR / "figures")
+            s.add_argument("--trace", default=None, help="trace id of the trajectory figure")
+            s.add_argument("--no-trajectories", action="store_true",
+                           help="skip Fig. 15 (it recomputes one trace per cell)")
+    s = sub.add_parser("paper", help="the paper-reproduction report (markdown + figures)")
+    s.add_argument("results", type=Path)
+    s.add_argument("--out", type=Path, default=RESULTS_DIR / "paper")
+    s.add_argument("--runtime-note", default="", help="a sentence on how long the run took")
+    s.add_argument("--notes", default="", help="a markdown file of notes on the differences")
+    s.set_defaults(func=cmd_paper)
+    s = sub.add_parser("leaderboard", help="check or --update results/leaderboard.csv")
+    s.add_argument("--update", action="store_true")
+    s.add_argument("--markdown", action="store_true")
+    s.add_argument("--csv", type=Path, default=RESULTS_DIR / "leaderboard.csv")
+    s.set_defaults(func=cmd_leaderboard)
+    s = sub.add_parser("speedup", help="measure joblib (2 workers) against the basic launcher")
+    s.add_argument("--repeats", type=int, default=3)
+    s.add_argument("--jobs", type=int, default=2)
+    s.add_argument("--out", type=Path, default=RESULTS_DIR / "figures" / "joblib_speedup.png")
+    s.set_defaults(func=cmd_speedup)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ArmtrakError as exc:
+        print(f"armtrak-bench-report: error: {exc}", file=sys.stderr)
+        return 2
+
+
+
+# ---------------------------------------------------------------------------------------------
+# The joblib speed-up (issue 6): 2 workers against the basic launcher on a 12-cell sweep
+
+SPEEDUP_SWEEP = ("estimator=viterbi", "estimator.decoder=reference", "estimator.grid_spacing_cm=7,8,9,10",
+                 "seed=0,1,2", "dataset.free_form_s=20", "dataset.below_shoulder_s=20",
+                 "dataset.gestures=[circle]")
+"""12 cells (4 spacings x 3 seeds) of the plain reference Viterbi, a few seconds each."""
+
+
+def _timed_sweep(launcher_args: Sequence[str], work: Path) -> float:
+    import subprocess
+    import time
+
+    cmd = [sys.executable, "-m", "armtrak_bench.cli", "-m", *SPEEDUP_SWEEP, f"results_dir={work}/cells",
+           f"hydra.sweep.dir={work}/sweep", "progress=false", *launcher_args]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise DataError("speedup", "sweep", f"failed: {proc.stderr[-2000:]}", "run the command by hand to see why")
+    n = len(list((work / "cells").glob("*.json")))
+    if n != 12:
+        raise DataError("speedup", "cells", f"{n} result files, expected 12", "check the sweep")
+    return elapsed
+
+
+def run_speedup(repeats: int = 3, out: Path = RESULTS_DIR / "figures" / "joblib_speedup.png", jobs: int = 2) -> dict:
+    """Wall time of the same 12-cell sweep under the basic launcher and joblib with ``jobs``
+    workers, each in a fresh results store (nothing reused), interleaved (the order alternates
+    between repeats) so that the machine's changing load hits both alike. One untimed warm-up
+    run first fills the trace cache and the compiled-code caches. Writes the figure and a JSON."""
+    import json
+    import os
+    import tempfile
+
+    launchers = {"basic": [], f"joblib x{jobs}": ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"]}
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        _timed_sweep([], Path(tmp) / "warmup")
+        for r in range(repeats):
+            order = list(launchers) if r % 2 == 0 else list(reversed(list(launchers)))
+            for name in order:
+                load = os.getloadavg()[0]
+                wall = _timed_sweep(launchers[name], Path(tmp) / f"{name.replace(' ', '_')}-{r}")
+                runs.append({"repeat": r, "launcher": name, "wall_s": wall, "loadavg_1min_before": load})
+                print(f"repeat {r}: {name}: {wall:.1f} s (load {load:.1f})", flush=True)
+    by = {(x["repeat"], x["launcher"]): x["wall_s"] for x in runs}
+    ratios = [by[(r, "basic")] / by[(r, f"joblib x{jobs}")] for r in range(repeats)]
+    summary = {"sweep": list(SPEEDUP_SWEEP), "cells": 12, "jobs": jobs, "cpu_count": os.cpu_count(),
+               "runs": runs, "speedup_per_repeat": ratios, "speedup_median": float(np.median(ratios)),
+               "speedup_min": float(min(ratios)), "speedup_max": float(max(ratios))}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n")
+    _speedup_figure(runs, ratios, out, jobs)
+    print(f"speed-up of joblib x{jobs} over basic: median {summary['speedup_median']:.2f} "
+          f"(range {summary['speedup_min']:.2f}-{summary['speedup_max']:.2f}) over {repeats} paired repeats; "
+          f"wrote {out} and {out.with_suffix('.json')}")
+    return summary
+
+
+def _speedup_figure(runs: list[dict], ratios: list[float], out: Path, jobs: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+    import seaborn as sns
+
+    sns.set_theme(style="whitegrid", context="paper")
+    f = pd.DataFrame(runs)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(7.5, 3.0), gridspec_kw={"width_ratios": [2, 1]})
+    sns.stripplot(data=f, x="launcher", y="wall_s", hue="repeat", size=7, ax=a, jitter=False, palette="deep")
+    sns.pointplot(data=f, x="launcher", y="wall_s", estimator="median", errorbar=None, color="0.2",
+                  markers="_", markersize=20, linestyle="none", ax=a)
+    a.set_ylabel("wall time of the 12-cell sweep (s)")
+    a.set_ylim(bottom=0)
+    b.bar(range(len(ratios)), ratios, color="C2")
+    b.axhline(1.0, color="0.4", lw=0.8)
+    b.axhline(float(jobs), color="0.4", lw=0.8, ls=":")
+    b.set_xticks(range(len(ratios)))
+    b.set_xlabel("repeat")
+    b.set_ylabel(f"speed-up (basic / joblib x{jobs})")
+    fig.tight_layout()
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
