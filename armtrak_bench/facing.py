@@ -115,7 +115,9 @@ class FacingDetector:
             raise DataError("facing detector", "r_ecs/gyro",
                             f"shapes {r_ecs.shape} and {gyro.shape} do not match {n} timestamps",
                             "give one rotation and one gyro sample per timestamp")
-        fs = (n - 1) / (t[-1] - t[0]) if n > 1 else 1.0
+        # The median interval, not the mean over the trace: a later gap in the samples must not
+        # change the window (and so the fixes) before it (causality).
+        fs = 1.0 / float(np.median(np.diff(t))) if n > 1 else 1.0
         w = max(1, int(round(self.window_s * fs)))
         hang = self.hanging(r_ecs, gyro, specific_force)
         # Length of the run of hanging samples ending at each sample.

@@ -107,3 +107,15 @@ def test_bad_knobs_are_refused():
         FacingDetector(hang_tol_deg=95)
     with pytest.raises(ConfigError, match="window_s"):
         FacingDetector(window_s=0)
+
+
+def test_a_later_gap_does_not_change_earlier_fixes():
+    """Causality: dropping samples after the first hang leaves the track before the gap as it was."""
+    t, r, yaw, gyro = segments((1.5, HANG, 0.4, 0.1), (4.0, RAISED, 0.4, 2.0), (1.5, HANG, -0.3, 0.1))
+    det = FacingDetector(redetect=True)
+    full = det.track(t, r, gyro)
+    keep = (t < 3.0) | (t > 4.5)
+    gap = det.track(t[keep], r[keep], gyro[keep])
+    before = t[keep] < 3.0
+    assert np.array_equal(gap.yaw[before], full.yaw[t < 3.0])
+    assert np.array_equal(gap.ok[before], full.ok[t < 3.0])
