@@ -19,6 +19,7 @@ import abc
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from .errors import ConfigError, DataError
@@ -147,9 +148,6 @@ def estimate_field_reference(f_watch: np.ndarray, m_watch: np.ndarray,
         quiet = np.ones_like(fn, dtype=bool)
     cos_um = np.einsum("ij,ij->i", f_watch[quiet], m_watch[quiet]) / (fn[quiet] * mn[quiet])
     return float(np.median(mn)), float(np.median(np.arcsin(np.clip(-cos_um, -1, 1))))
-
-
-from numba import njit  # noqa: E402  (kept next to the kernel that needs it)
 
 
 @njit(cache=True)
