@@ -143,9 +143,11 @@ class Config:
     smoother_duration_s: float = 60.0
     scaling_spacing: float = 4.0
     scaling_durations: tuple = (30.0, 60.0, 180.0, 600.0)
-    long_runs: tuple = ((1800.0, 4.0, 512 * 2**20), (180.0, 2.0, 64 * 2**20))
-    """(duration s, spacing cm, backpointer budget bytes) of the memory runs; the 2 cm run is
-    forced to checkpoint by its budget (a 30-minute 2 cm decode takes ~10 CPU minutes here)."""
+    long_runs: tuple = ((1800.0, 4.0, 512 * 2**20), (180.0, 2.0, 64 * 2**20),
+                        (1800.0, 2.0, 2**30))
+    """(duration s, spacing cm, backpointer budget bytes) of the memory runs: 30 min at 4 cm, 3 min
+    at 2 cm forced to checkpoint by a small budget, 30 min at 2 cm with the default 1 GiB budget
+    (about 7 CPU minutes here)."""
     seed: int = 0
 
 
