@@ -545,6 +545,24 @@ def backpointer_bytes(problem: HmmProblem) -> int:
     return int(np.sum(n[:-1] * n[1:]) * per)
 
 
+def decode_memory_bytes(problem: HmmProblem, memory_budget_bytes: int = 1024**3) -> int:
+    """Upper bound of what ``viterbi_fast`` keeps at once under ``memory_budget_bytes``.
+
+    Without checkpointing: every backpointer. With it (S = sqrt(T) steps per segment): one
+    segment's backpointers plus the float64 scores of T/S checkpoint steps.
+    """
+    full = backpointer_bytes(problem)
+    if full <= memory_budget_bytes:
+        return full
+    t_steps = problem.n_steps
+    every = max(2, int(math.sqrt(t_steps)))
+    n = problem.allowed.sum(axis=1).astype(np.int64)
+    states = n[:-1] * n[1:]
+    segment = full * every / t_steps
+    checkpoints = (t_steps / every) * float(states.max()) * 8
+    return int(segment + checkpoints)
+
+
 def viterbi_fast(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
                  checkpoint_every: int | None = None) -> Decoded:
     """Exact pair-state Viterbi, compiled; same path and score as ``hmm.viterbi_reference``.

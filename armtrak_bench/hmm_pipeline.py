@@ -170,8 +170,9 @@ class HmmKnobs(CloudKnobs):
         problem = make_problem(points, allowed, obs.elbow_accel,
                                self.dt_s, self.v_max, self.sigma_accel, log_prior=lp,
                                prior_weight=self.prior_weight)
-        check_memory(problem, bytes_per_state, int(self.memory_budget_gb * 1e9),
-                     what=getattr(self, "name", "hmm"))
+        if bytes_per_state:  # 0: the caller's decoder checks its own (checkpointed) memory
+            check_memory(problem, bytes_per_state, int(self.memory_budget_gb * 1e9),
+                         what=getattr(self, "name", "hmm"))
         return problem, obs, grid
 
 

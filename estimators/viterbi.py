@@ -18,7 +18,7 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
-from armtrak_bench.errors import ConfigError
+from armtrak_bench.errors import ConfigError, MemoryBudgetError
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.hmm import Decoded, HmmProblem, viterbi_reference
 from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates
@@ -58,9 +58,9 @@ class Viterbi(HmmKnobs, Estimator):
 
     name: ClassVar[str] = "viterbi"
 
-    decoder: str = "reference"
-    """'reference' (hmm.viterbi_reference, the oracle) or 'fast' (hmm_fast.viterbi_fast, exact,
-    same path)."""
+    decoder: str = "fast"
+    """'fast' (hmm_fast.viterbi_fast: compiled, exact, same path as the reference) or
+    'reference' (hmm.viterbi_reference, the plain oracle)."""
 
     def __post_init__(self):
         HmmKnobs.__post_init__(self)
@@ -68,8 +68,23 @@ class Viterbi(HmmKnobs, Estimator):
 
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:
         decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")
-        problem, obs, grid = self.build_problem(trace, bytes_per_state)
-        decoded = decode(problem)
+        budget = int(self.memory_budget_gb * 1e9)
+        if self.decoder == "fast":
+            # The fast decoder checkpoints to stay inside the budget: check what it will keep.
+            from armtrak_bench import hmm_fast
+
+            problem, obs, grid = self.build_problem(trace, bytes_per_state=0)
+            need = hmm_fast.decode_memory_bytes(problem, budget)
+            if need > budget:
+                raise MemoryBudgetError(
+                    f"estimator '{self.name}'", "grid_spacing_cm",
+                    f"the lattice needs about {need / 1e9:.1f} GB even with checkpointing, over "
+                    f"the budget of {budget / 1e9:.1f} GB", "use a coarser grid, a shorter trace, "
+                    "a fixed-lag or beam decoder, or raise memory_budget_gb")
+            decoded = decode(problem, memory_budget_bytes=budget)
+        else:
+            problem, obs, grid = self.build_problem(trace, bytes_per_state)
+            decoded = decode(problem)
         # empty_clouds: steps whose cloud was empty or unreachable from the previous one
         # (hmm_pipeline.unlink_inconsistent_clouds), decoded over the whole grid.
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,

@@ -1,6 +1,6 @@
 # Full pair-state Viterbi (paper section 4.1), exact MAP path over the whole trace (offline).
 _target_: estimators.viterbi.Viterbi
-decoder: reference          # reference | fast (hmm_fast.viterbi_fast, same path)
+decoder: fast               # fast (hmm_fast.viterbi_fast, exact) | reference (the plain oracle, same path)
 grid_spacing_cm: 4.0        # elbow grid spacing on the upper-arm sphere, cm
 dt_s: 0.2                   # HMM step, s (the paper's 5 Hz)
 v_max: 2.0                  # largest elbow speed, m/s

@@ -4,3 +4,6 @@ defaults:
   - /estimator@estimators.double_integration: double_integration
   - /estimator@estimators.averaging: averaging
   - /estimator@estimators.viterbi: viterbi
+  - /estimator@estimators.fixed_lag_viterbi: fixed_lag_viterbi
+  - /estimator@estimators.beam_search: beam_search
+  - /estimator@estimators.smoother: smoother

@@ -109,10 +109,13 @@ def test_prior_reaches_the_problem(free_form):
     assert problem0.log_prior is None  # weight 0: the prior is not used
 
 
-def test_a_lattice_over_the_memory_budget_is_refused_before_decoding(free_form):
+@pytest.mark.parametrize("decoder, spacing_cm", [("reference", 4.0), ("fast", 2.0)])
+def test_a_lattice_over_the_memory_budget_is_refused_before_decoding(free_form, decoder, spacing_cm):
+    # The fast decoder checkpoints, so it is refused only when even that does not fit.
     _, view = free_form
     with pytest.raises(MemoryBudgetError, match="memory_budget_gb"):
-        Viterbi(memory_budget_gb=0.001).estimate(view, np.random.default_rng(0))
+        Viterbi(decoder=decoder, grid_spacing_cm=spacing_cm, memory_budget_gb=0.001
+                ).estimate(view, np.random.default_rng(0))
 
 
 def test_a_trace_without_a_torso_view_is_refused(free_form):
