@@ -240,10 +240,10 @@ def table_markdown(table, metric: str, digits: int = 2, level: float = 0.95) -> 
 
 
 def _tex(s: str) -> str:
+    """Escape LaTeX's special characters in a label (braces are kept: labels never hold them)."""
     for a, b in (("\\", r"\textbackslash{}"), ("_", r"\_"), ("%", r"\%"), ("&", r"\&"), ("#", r"\#"),
-                 ("$", r"\$"), ("{", r"\{"), ("}", r"\}")):
-        if a != "{" and a != "}":
-            s = s.replace(a, b)
+                 ("$", r"\$")):
+        s = s.replace(a, b)
     return s
 
 
@@ -659,9 +659,6 @@ def write_report_figures(docs: list[dict], out_dir: Path, prefix: str = "", trac
             continue
     return made
 
-
-def _is_nan(v: Any) -> bool:
-    return v is None or (isinstance(v, float) and math.isnan(v))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -192,9 +192,10 @@ def tiny_run(tmp_path_factory):
 
 def test_figures_are_written(tiny_run, tmp_path):
     docs = R.load_documents(tiny_run)
-    made = R.write_report_figures(docs, tmp_path, prefix="x_")
+    # Trajectories (Fig. 15) are checked on their own below: they recompute traces.
+    made = R.write_report_figures(docs, tmp_path, prefix="x_", skip_trajectories=True)
     assert set(made) == {"error_cdf_wrist", "error_cdf_elbow", "per_user", "per_gesture", "error_over_time",
-                         "pareto", "double_integration", "trajectories"}
+                         "pareto", "double_integration"}
     for p in made.values():
         assert p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG"
 
