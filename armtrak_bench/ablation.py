@@ -40,8 +40,9 @@ ARMS = ("oracle", "est+oracle_facing", "est+fdm")
 
 
 def _instantiate(group: str, name: str, **overrides) -> Any:
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
+
+    from . import registry
 
     path = CONF_DIR / group / f"{name}.yaml"
     if not path.is_file():
@@ -51,7 +52,7 @@ def _instantiate(group: str, name: str, **overrides) -> Any:
     cfg = OmegaConf.load(path)
     for key, value in overrides.items():
         OmegaConf.update(cfg, key, value)
-    return instantiate(cfg)
+    return registry.instantiate(cfg, f"{group} '{name}'", group)
 
 
 class SubsetDataset(Dataset):

@@ -228,11 +228,7 @@ def test_the_runner_applies_the_torso_view_faults(dataset):
     np.testing.assert_array_equal(run.estimates.elbow, expected.elbow)
 
 
-@pytest.mark.parametrize("chain", ["magnetic", "saturation", "drift", pytest.param("dropout", marks=pytest.mark.xfail(
-    strict=True, reason="the complementary source's view changes from the first sample (about 1e-4 "
-    "in the quaternion) when samples 4-7 s in are dropped (its earth orientation before 4 s is "
-    "identical): facing.FacingDetector.track sizes its hang window from the whole trace's mean "
-    "rate (n - 1) / (t[-1] - t[0]), which a later gap lowers (reported; fix: the median interval)"))])
+@pytest.mark.parametrize("chain", ["magnetic", "saturation", "drift", "dropout"])
 def test_sensor_faults_reach_a_causal_source_only_from_their_window(chain, dataset):
     """Through the complementary filter (causal; gyro + accelerometer + magnetometer): the view is
     bit-identical before the window, and differs inside it: the fault reaches the estimators."""
@@ -249,7 +245,9 @@ def test_sensor_faults_reach_a_causal_source_only_from_their_window(chain, datas
     view = F.apply_torso_faults(tr, source.torso_view(tr, trace_rngs(0, tid)[1]))
     before_c, before_f = clean.t < start, view.t < start
     np.testing.assert_array_equal(view.t[before_f], clean.t[before_c])
-    np.testing.assert_array_equal(view.quat_watch[before_f], clean.quat_watch[before_c])
+    # Identical up to rounding: numpy's vectorised loops may round differently for arrays of
+    # different lengths (about 1e-16 here); a causality leak shows as about 1e-4.
+    np.testing.assert_allclose(view.quat_watch[before_f], clean.quat_watch[before_c], rtol=0, atol=1e-12)
     # Inside the window (same timestamps only: dropout removes some), the orientation differs.
     common, ia, ib = np.intersect1d(view.t, clean.t, return_indices=True)
     win = (common >= start) & (common < FAULT_END_S)
