@@ -78,7 +78,7 @@ FROZEN_SUITE: tuple[Entry, ...] = (
     Entry("averaging", "averaging", COARSE),
     Entry("averaging_lookup", "averaging_lookup", {**COARSE, "lookup_angle_step_deg": 15.0,
                                                    "lookup_quant_deg": 15.0}),
-    Entry("viterbi", "viterbi", COARSE),
+    Entry("viterbi", "viterbi", {**COARSE, "decoder": "reference"}),  # the plain decoder, pinned
     Entry("viterbi_fast", "viterbi", {**COARSE, "decoder": "fast"}),
     Entry("fixed_lag_viterbi", "fixed_lag_viterbi", {**COARSE, "lag_steps": 5}),
     Entry("beam_search", "beam_search", {**COARSE, "beam_width": 50}),
@@ -230,6 +230,15 @@ def update(path: Path = LEADERBOARD_CSV, current=None) -> Path:
     if current is None:
         current = compute()
     path = Path(path)
+    current = current.copy()
+    if path.is_file():
+        # Entries within tolerance keep their stored value, so that the diff under review shows
+        # only the scores that changed (not round-off of the last digits).
+        old = {tuple(r[k] for k in KEY): r for r in load(path).to_dict("records")}
+        for i, r in current.iterrows():
+            prev = old.get(tuple(r[k] for k in KEY))
+            if prev is not None and abs(float(r["value"]) - float(prev["value"])) <= float(prev["tolerance"]):
+                current.loc[i, ["value", "tolerance"]] = [float(prev["value"]), float(prev["tolerance"])]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.tmp")
     current.sort_values(KEY).to_csv(tmp, index=False, float_format="%.15g")
