@@ -25,7 +25,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from .hmm import Decoded, HmmProblem, make_problem
 from .hmm_fast import Lattice, _trans_exact, _walk_back
@@ -168,7 +170,7 @@ def beam_search(problem: HmmProblem, width: int) -> Decoded:
 # --------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
+def _lse_forward_reference(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
     """out[(b, c)] = logsumexp_a (alpha[(a, b)] + T(a, b, c)) + lp[c]; returns any finite."""
     for s in range(n_next):
         out[s] = -np.inf
@@ -205,7 +207,7 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
 
 
 @njit(cache=True)
-def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
+def _lse_backward_reference(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
     """out[(a, b)] = logsumexp_c (T(a, b, c) + lp[c] + beta_next[(b, c)])."""
     for s in range(off[-1]):
         out[s] = -np.inf
@@ -240,6 +242,377 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
     return True
 
 
+# The fast kernels. For a middle point b, with q_c = c - 2b - acc dt^2 and K = 1 / (dt^4 denom),
+# T(a, b, c) = -K (|a|^2 + 2 a.q_c + |q_c|^2) (hmm_fast's affine decomposition), so
+#   forward:  alpha[(a, b)] + T = [alpha - K|a|^2] + (-2K a).q_c  - K|q_c|^2   (affine in q_c)
+#   backward: T + lp[c] + beta[(b, c)] = [lp + beta - K|q_c|^2] + (-2K q_c).a  - K|a|^2  (affine in a)
+# so each logsumexp is over affine scores s_t(r) = w_t + v_t.r: three fused multiply-adds per
+# transition and a branch-free float64 exp that the compiler vectorises (no libm call).
+#
+# The shift. logsumexp_t s_t = U + log sum_t exp(s_t - U) holds for any U; it is safe in floating
+# point when U >= max_t s_t (no overflow) and U <= max_t s_t + SHIFT_GAP (the largest term,
+# >= exp(-SHIFT_GAP), is still a normal number, so every term that matters keeps full relative
+# precision). For a block of rows r in a box (successors are stored in spatial order), interval
+# arithmetic gives, for every r of the box, max_t s_t(r) in [L, U] with
+# U = max_t (w_t + v_t.c + |v_t|.h) and L = max_t (w_t + v_t.c - |v_t|.h) (c, h: the box's
+# centre and half-widths); if U - L <= SHIFT_GAP the whole block shares the shift U and needs no
+# max pass. Otherwise (wide boxes, very peaked posteriors) each row takes its exact max.
+# Terms below exp(EXP_CUT - U) are dropped, i.e. below exp(SHIFT_GAP + EXP_CUT) = exp(-108) of the
+# row's largest term: a relative change of the sum below n * 1e-47, far below one rounding.
+# Everything is float64: the results differ from the reference kernels by rounding only (the
+# tests hold the marginals to 1e-9 of the reference's).
+
+LOG2E = 1.4426950408889634
+LN2_HI = 6.93147180369123816490e-01
+"""ln 2 with 32 trailing zero bits (fdlibm): k * LN2_HI is exact for |k| < 2**20."""
+LN2_LO = 1.90821492927058770002e-10
+EXP_CUT = -708.0
+"""_exp_nonpos returns 0 below this (exp(-708) is near the smallest normal float64)."""
+SHIFT_GAP = 600.0
+"""Largest allowed distance between a block's shared shift and a row's true max (see above)."""
+ROW_BLOCK = 64
+"""Rows (successors forward, predecessors backward) that share one shift."""
+
+
+@intrinsic
+def _f64_from_bits(typingctx, x):
+    """Reinterpret an int64 as a float64 (an LLVM bitcast, which vectorises; ldexp does not)."""
+    if not isinstance(x, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
+@njit(cache=True, fastmath={"contract"})
+def _exp_nonpos(x):
+    """exp(x) to a few ulp for EXP_CUT <= x <= 700, 0 below EXP_CUT (also for -inf), branch-free.
+
+    Cody-Waite reduction x = k ln2 + r, |r| <= ln2 / 2, then the degree-13 Taylor polynomial of
+    exp(r) (truncation below 5e-18 relative) times 2**k built from its bits.
+    """
+    xc = max(x, EXP_CUT)
+    kf = np.floor(xc * LOG2E + 0.5)
+    r = (xc - kf * LN2_HI) - kf * LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    y = p * _f64_from_bits((np.int64(kf) + 1023) << 52)
+    return y if x >= EXP_CUT else 0.0
+
+
+@njit(cache=True, fastmath={"reassoc"})
+def _row_sum(buf, n):
+    # Reassociation (vectorised partial sums) changes the rounding of a sum of positive terms only.
+    tot = 0.0
+    for t in range(n):
+        tot += buf[t]
+    return tot
+
+
+@njit(cache=True, fastmath={"contract"})
+def _exp_row(n, w, vx, vy, vz, rx, ry, rz, buf):
+    """buf[t] = exp(w[t] + v[t].r) for t < n; returns their sum."""
+    for t in range(n):
+        buf[t] = _exp_nonpos(w[t] + vx[t] * rx + vy[t] * ry + vz[t] * rz)
+    return _row_sum(buf, n)
+
+
+@njit(cache=True)
+def _lse_block(nt, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, out):
+    """out[u] = log sum_{t < nt} exp(w[t] + v[t].r[u]) for u < nr (nt >= 1, every w finite)."""
+    lx, ly, lz = np.inf, np.inf, np.inf
+    hx, hy, hz = -np.inf, -np.inf, -np.inf
+    for u in range(nr):
+        lx, hx = min(lx, rx[u]), max(hx, rx[u])
+        ly, hy = min(ly, ry[u]), max(hy, ry[u])
+        lz, hz = min(lz, rz[u]), max(hz, rz[u])
+    cx, cy, cz = 0.5 * (lx + hx), 0.5 * (ly + hy), 0.5 * (lz + hz)
+    dx, dy, dz = 0.5 * (hx - lx), 0.5 * (hy - ly), 0.5 * (hz - lz)
+    up = -np.inf
+    lo = -np.inf
+    for t in range(nt):
+        cen = w[t] + vx[t] * cx + vy[t] * cy + vz[t] * cz
+        sl = abs(vx[t]) * dx + abs(vy[t]) * dy + abs(vz[t]) * dz
+        up = max(up, cen + sl)
+        lo = max(lo, cen - sl)
+    # The margin covers the rounding of cen and sl (relative 1e-12 of their size is generous).
+    if up - lo <= SHIFT_GAP - 1e-12 * (abs(up) + abs(lo)) - 1.0:
+        for t in range(nt):
+            ws[t] = w[t] - up
+        for u in range(nr):
+            out[u] = up + math.log(_exp_row(nt, ws, vx, vy, vz, rx[u], ry[u], rz[u], buf))
+    else:
+        for u in range(nr):
+            mx = -np.inf
+            for t in range(nt):
+                mx = max(mx, w[t] + vx[t] * rx[u] + vy[t] * ry[u] + vz[t] * rz[u])
+            for t in range(nt):
+                ws[t] = w[t] - mx
+            out[u] = mx + math.log(_exp_row(nt, ws, vx, vy, vz, rx[u], ry[u], rz[u], buf))
+
+
+@njit(cache=True)
+def _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
+    """Same as ``_lse_forward_reference``, by affine rows (see above)."""
+    kk = 1.0 / (dt2 * dt2 * denom)
+    n = 1
+    for j in range(pb.shape[0]):
+        n = max(n, off[j + 1] - off[j])
+    w, vx, vy, vz, ws, buf = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    rx, ry, rz, res = np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK)
+    ax, ay, az = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
+    for s in range(n_next):
+        out[s] = -np.inf
+    alive = False
+    for j in range(pb.shape[0]):
+        m = -np.inf
+        for s in range(off[j], off[j + 1]):
+            m = max(m, alpha[s])
+        if m == -np.inf or soff[j + 1] == soff[j]:
+            continue
+        na = 0
+        for s in range(off[j], off[j + 1]):
+            if alpha[s] > -np.inf:  # unreachable predecessors add nothing
+                i = prv[s]
+                px, py, pz = pa[i, 0], pa[i, 1], pa[i, 2]
+                w[na] = (alpha[s] - m) - kk * (px * px + py * py + pz * pz)
+                vx[na] = -2.0 * kk * px
+                vy[na] = -2.0 * kk * py
+                vz[na] = -2.0 * kk * pz
+                na += 1
+        bx, by, bz = 2.0 * pb[j, 0], 2.0 * pb[j, 1], 2.0 * pb[j, 2]
+        for e0 in range(soff[j], soff[j + 1], ROW_BLOCK):
+            nr = min(ROW_BLOCK, soff[j + 1] - e0)
+            for u in range(nr):
+                cl = suc[e0 + u]
+                rx[u] = (pc[cl, 0] - bx) - ax
+                ry[u] = (pc[cl, 1] - by) - ay
+                rz[u] = (pc[cl, 2] - bz) - az
+            _lse_block(na, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)
+            for u in range(nr):
+                q2 = rx[u] * rx[u] + ry[u] * ry[u] + rz[u] * rz[u]
+                out[spos[e0 + u]] = (m + res[u] - kk * q2) + lp_c[suc[e0 + u]]
+        alive = True
+    return alive
+
+
+@njit(cache=True)
+def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
+    """Same as ``_lse_backward_reference``, by affine rows (see above)."""
+    kk = 1.0 / (dt2 * dt2 * denom)
+    n = 1
+    for j in range(pb.shape[0]):
+        n = max(n, soff[j + 1] - soff[j])
+    w, vx, vy, vz, ws, buf = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    rx, ry, rz, res = np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK)
+    ax, ay, az = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
+    for s in range(off[-1]):
+        out[s] = -np.inf
+    for j in range(pb.shape[0]):
+        m = -np.inf
+        for e in range(soff[j], soff[j + 1]):
+            m = max(m, lp_c[suc[e]] + beta_next[spos[e]])
+        if m == -np.inf:
+            continue
+        bx, by, bz = 2.0 * pb[j, 0], 2.0 * pb[j, 1], 2.0 * pb[j, 2]
+        nc = 0
+        for e in range(soff[j], soff[j + 1]):
+            cl = suc[e]
+            v = lp_c[cl] + beta_next[spos[e]]
+            if v > -np.inf:  # successors with no future add nothing
+                qx = (pc[cl, 0] - bx) - ax
+                qy = (pc[cl, 1] - by) - ay
+                qz = (pc[cl, 2] - bz) - az
+                w[nc] = (v - m) - kk * (qx * qx + qy * qy + qz * qz)
+                vx[nc] = -2.0 * kk * qx
+                vy[nc] = -2.0 * kk * qy
+                vz[nc] = -2.0 * kk * qz
+                nc += 1
+        for s0 in range(off[j], off[j + 1], ROW_BLOCK):
+            nr = min(ROW_BLOCK, off[j + 1] - s0)
+            for u in range(nr):
+                i = prv[s0 + u]
+                rx[u], ry[u], rz[u] = pa[i, 0], pa[i, 1], pa[i, 2]
+            _lse_block(nc, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)
+            for u in range(nr):
+                a2 = rx[u] * rx[u] + ry[u] * ry[u] + rz[u] * rz[u]
+                out[s0 + u] = m + res[u] - kk * a2
+    return True
+
+
+# The GEMM kernels (used whenever their exponent range allows, see ``_gemm_range``).
+# Centre both outer clouds (a0, c0: the centroids of the clouds of steps k-1 and k+1 around the
+# middle step). With p_b = 2b + acc dt^2,
+#   T(a, b, c) = -K|a - p_b + c|^2
+#              = -2K (a - a0).(c - c0)                                  [G(a, c): b-free]
+#                + (-K|a|^2 + 2K a.p_b - 2K a.c0)                       [a, b only]
+#                + (-K|c - p_b|^2 - 2K a0.c + 2K a0.c0)                 [b, c only]
+# so  sum_a exp(alpha[(a, b)] + T) = exp([b, c]) * sum_a U[b, a] G[a, c]  with
+# U[b, a] = exp(alpha[(a, b)] + [a, b] - S_b), S_b the row max: a matrix product (BLAS) of
+# nonnegative terms, one exp per pair state and per (a, c) instead of one per transition. The
+# backward message is the same product the other way round, Y[b, c] G^T.
+# Range: with B = 2K max|a - a0| max|c - c0| every G lies in [exp(-B), exp(B)]; the largest U of a
+# row is 1, so every sum lies in [exp(-B), n exp(B)], and a U that underflows (below exp(-708))
+# contributes less than exp(2B - 708) of the row's largest term. With B <= GEMM_MAX_EXPONENT = 300
+# that is below exp(-108): the results differ from the reference by rounding only. Larger B
+# (a peaked posterior, small sigma_accel, over wide clouds) falls back to the affine-row kernels.
+# The product also computes the disallowed (b, c) (never read): dense work n_a n_b n_c, a few
+# times the allowed transitions, at BLAS speed.
+
+GEMM_MAX_EXPONENT = 300.0
+"""Largest exponent range B of the GEMM kernels' G matrix (see above)."""
+
+
+@njit(cache=True)
+def _gemm_range(pa, pc, kk):
+    """(a0, c0, B): the centroids of pa and pc and the exponent range of G."""
+    a0 = np.zeros(3)
+    c0 = np.zeros(3)
+    for i in range(pa.shape[0]):
+        for d in range(3):
+            a0[d] += pa[i, d] / pa.shape[0]
+    for i in range(pc.shape[0]):
+        for d in range(3):
+            c0[d] += pc[i, d] / pc.shape[0]
+    ra = 0.0
+    rc = 0.0
+    for i in range(pa.shape[0]):
+        ra = max(ra, math.sqrt((pa[i, 0] - a0[0])**2 + (pa[i, 1] - a0[1])**2 + (pa[i, 2] - a0[2])**2))
+    for i in range(pc.shape[0]):
+        rc = max(rc, math.sqrt((pc[i, 0] - c0[0])**2 + (pc[i, 1] - c0[1])**2 + (pc[i, 2] - c0[2])**2))
+    return a0, c0, 2.0 * kk * ra * rc
+
+
+@njit(cache=True, fastmath={"contract"})
+def _gemm_g(pa, pc, a0, c0, kk):
+    """G[a, c] = exp(-2K (a - a0).(c - c0)), C-contiguous (n_a, n_c); arguments within +-B."""
+    na, nc = pa.shape[0], pc.shape[0]
+    cx, cy, cz = np.empty(nc), np.empty(nc), np.empty(nc)
+    for l in range(nc):
+        cx[l], cy[l], cz[l] = pc[l, 0] - c0[0], pc[l, 1] - c0[1], pc[l, 2] - c0[2]
+    g = np.empty((na, nc))
+    for i in range(na):
+        ax = -2.0 * kk * (pa[i, 0] - a0[0])
+        ay = -2.0 * kk * (pa[i, 1] - a0[1])
+        az = -2.0 * kk * (pa[i, 2] - a0[2])
+        for l in range(nc):
+            g[i, l] = _exp_nonpos(ax * cx[l] + ay * cy[l] + az * cz[l])
+    return g
+
+
+@njit(cache=True, fastmath={"contract"})
+def _axpy_rows(off, idx, coef, g, out_row, j):
+    """out_row[j, :] = sum_{s in row j} coef[s] * g[idx[s], :] (the sparse side of the product)."""
+    n = g.shape[1]
+    s = off[j]
+    while s + 4 <= off[j + 1]:
+        u0, u1, u2, u3 = coef[s], coef[s + 1], coef[s + 2], coef[s + 3]
+        g0, g1, g2, g3 = g[idx[s]], g[idx[s + 1]], g[idx[s + 2]], g[idx[s + 3]]
+        for l in range(n):
+            out_row[j, l] += ((u0 * g0[l] + u1 * g1[l]) + (u2 * g2[l] + u3 * g3[l]))
+        s += 4
+    while s < off[j + 1]:
+        u0, g0 = coef[s], g[idx[s]]
+        for l in range(n):
+            out_row[j, l] += u0 * g0[l]
+        s += 1
+
+
+@njit(cache=True)
+def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
+    """Same as ``_lse_forward_reference``: by one matrix product (see above), else by rows."""
+    kk = 1.0 / (dt2 * dt2 * denom)
+    a0, c0, big = _gemm_range(pa, pc, kk)
+    if big > GEMM_MAX_EXPONENT:
+        return _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
+                                 acc, dt2, denom, out)
+    nb = pb.shape[0]
+    u = np.empty(off[-1])
+    srow = np.full(nb, -np.inf)
+    for j in range(nb):
+        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
+            u[s] = alpha[s] + kk * ((-(ax * ax + ay * ay + az * az) + 2.0 * (ax * px + ay * py + az * pz))
+                                    - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
+            srow[j] = max(srow[j], u[s])
+        for s in range(off[j], off[j + 1]):
+            u[s] = math.exp(u[s] - srow[j]) if srow[j] > -np.inf else 0.0
+    g = _gemm_g(pa, pc, a0, c0, kk)
+    mm = np.zeros((nb, pc.shape[0]))
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    for s in range(n_next):
+        out[s] = -np.inf
+    alive = False
+    for j in range(nb):
+        if srow[j] == -np.inf or soff[j + 1] == soff[j]:
+            continue
+        _axpy_rows(off, prv, u, g, mm, j)
+        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
+            bc = -kk * ((qx * qx + qy * qy + qz * qz)
+                        + 2.0 * ((a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]) - a0c0))
+            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc) + lp_c[l]
+            alive = True
+    return alive
+
+
+@njit(cache=True)
+def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
+    """Same as ``_lse_backward_reference``: by one matrix product (see above), else by rows."""
+    kk = 1.0 / (dt2 * dt2 * denom)
+    a0, c0, big = _gemm_range(pa, pc, kk)
+    if big > GEMM_MAX_EXPONENT:
+        return _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next,
+                                  acc, dt2, denom, out)
+    nb = pb.shape[0]
+    y = np.empty(soff[-1])
+    rrow = np.full(nb, -np.inf)
+    for j in range(nb):
+        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
+            y[e] = (lp_c[l] + beta_next[spos[e]]) - kk * ((qx * qx + qy * qy + qz * qz)
+                                                          + 2.0 * (a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]))
+            rrow[j] = max(rrow[j], y[e])
+        for e in range(soff[j], soff[j + 1]):
+            y[e] = math.exp(y[e] - rrow[j]) if rrow[j] > -np.inf else 0.0
+    gt = _gemm_g(pc, pa, c0, a0, kk)  # G transposed: (n_c, n_a)
+    nn = np.zeros((nb, pa.shape[0]))
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    for s in range(off[-1]):
+        out[s] = -np.inf
+    for j in range(nb):
+        if rrow[j] == -np.inf:
+            continue
+        _axpy_rows(soff, suc, y, gt, nn, j)
+        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
+            ab = kk * ((-(ax * ax + ay * ay + az * az) + 2.0 * (ax * px + ay * py + az * pz))
+                       - 2.0 * ((ax * c0[0] + ay * c0[1] + az * c0[2]) - a0c0))
+            out[s] = (rrow[j] + math.log(nn[j, i])) + ab
+    return True
+
+
 def _normalised(logw: np.ndarray) -> np.ndarray:
     m = np.max(logw)
     w = np.exp(logw - m)
@@ -252,13 +625,20 @@ class OnlineSmoother:
 
     ``step`` / ``flush`` return lists of (step, marginal) with marginal an (n_k,) probability
     vector over the sorted cloud of that step (``self.lat.idx[step]``).
+
+    ``reference=True`` uses the straightforward kernels (one libm exp and one exact transition
+    per term), kept as the tests' oracle for the fast affine-row kernels; the two agree to
+    rounding.
     """
 
-    def __init__(self, problem: HmmProblem, lag: int):
+    def __init__(self, problem: HmmProblem, lag: int, reference: bool = False):
         if lag < 0:
             raise ValueError(f"lag must be >= 0, got {lag}")
         self.problem = problem
         self.lag = int(lag)
+        self.reference = bool(reference)
+        self._fwd = _lse_forward_reference if reference else _lse_forward
+        self._bwd = _lse_backward_reference if reference else _lse_backward
         self.lat = Lattice(problem)
         self.k = -1
         self.layers: dict = {}
@@ -274,7 +654,7 @@ class OnlineSmoother:
             prev = self.layers[k - 1]
             lay = lat.layer(k)
             a = np.empty(lay.n_states)
-            alive = _lse_forward(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
+            alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
                                  lat.lps[k], np.ascontiguousarray(self.problem.accel[k - 1]),
                                  lat.dt2, lat.denom, a)
@@ -296,7 +676,7 @@ class OnlineSmoother:
                 beta[m] = np.zeros(lay.n_states)  # a new segment starts after m: independent
                 continue
             b = np.empty(lay.n_states)
-            _lse_backward(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
+            self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
                           np.ascontiguousarray(self.problem.accel[m]), lat.dt2, lat.denom, b)
             beta[m] = b
@@ -345,17 +725,18 @@ class OnlineSmoother:
         return sorted(marg.items())
 
 
-def smooth(problem: HmmProblem) -> list[np.ndarray]:
+def smooth(problem: HmmProblem, reference: bool = False) -> list[np.ndarray]:
     """Offline posterior marginals of the elbow point at every step (over ``step_indices(k)``)."""
-    sm = OnlineSmoother(problem, lag=problem.n_steps)
+    sm = OnlineSmoother(problem, lag=problem.n_steps, reference=reference)
     for k in range(problem.n_steps):
         sm.step(k)
     return [m for _, m in sm.flush()]
 
 
-def smooth_online(problem: HmmProblem, lag: int) -> tuple[list[np.ndarray], np.ndarray]:
+def smooth_online(problem: HmmProblem, lag: int, reference: bool = False
+                  ) -> tuple[list[np.ndarray], np.ndarray]:
     """Fixed-lag marginals of every step and the step at which each was emitted."""
-    sm = OnlineSmoother(problem, lag)
+    sm = OnlineSmoother(problem, lag, reference=reference)
     marg: list = [None] * problem.n_steps
     when = np.full(problem.n_steps, -1, dtype=np.int64)
     for k in range(problem.n_steps):

@@ -4,12 +4,16 @@ far, a long lag is the offline smoother, it is causal; the estimator's outputs a
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.hmm import make_problem
-from armtrak_bench.hmm_family import smooth, smooth_online, synthetic_problem
+from armtrak_bench.hmm import make_problem, path_score, viterbi_reference
+from armtrak_bench.hmm_family import (GEMM_MAX_EXPONENT, OnlineSmoother, _exp_nonpos, _gemm_range,
+                                      smooth, smooth_online, synthetic_problem)
+from armtrak_bench.hmm_fast import Lattice
 from estimators.smoother import Smoother
 
 
@@ -85,3 +89,95 @@ def test_estimator_outputs(tmp_path):
     assert np.all(np.linalg.norm(raw.elbow, axis=1) <= trace.arm.upper_arm + 1e-12)
     lagged = Smoother(grid_spacing_cm=8.0, lag_steps=2).estimate(view, rng)
     np.testing.assert_allclose((lagged.emitted_at - lagged.t)[:-2], 0.4, atol=1e-9)
+
+
+# --- fast kernels against the reference kernels (the oracle) ---------------------------------
+# Both compute the same sums in float64 in a different order, so they agree to rounding: the
+# log messages to about 1e-13 of their size and the marginals to about 1e-14 (measured on
+# sim_quick: at most 3e-14). The tolerances below (1e-10) leave room for longer chains only.
+
+def _messages(p, reference):
+    sm = OnlineSmoother(p, lag=p.n_steps, reference=reference)
+    for k in range(p.n_steps):
+        sm.step(k)
+    alpha = dict(sm.alpha)
+    sm.flush()
+    return alpha, sm.starts
+
+
+def _gemm_ranges(p):
+    lat = Lattice(p)
+    kk = 1.0 / (lat.dt2**2 * lat.denom)
+    return np.array([_gemm_range(lat.pts[k - 2], lat.pts[k], kk)[2] for k in range(2, p.n_steps)])
+
+
+@pytest.mark.parametrize("kw", [dict(cap=0.4), dict(cap=0.25, v_max=1.0, jump_prob=0.25),
+                                dict(cap=0.5, empty_prob=0.2, prior=False)])
+def test_fast_kernels_match_the_reference(kw):
+    rng = np.random.default_rng(17)
+    for _ in range(3):
+        p = synthetic_problem(rng, n_points=int(rng.integers(30, 70)), n_steps=8, accel_scale=6.0, **kw)
+        try:
+            ref = smooth(p, reference=True)
+        except ValueError:  # no allowed pair at all: not a smoothing problem
+            continue
+        assert np.all(_gemm_ranges(p) <= GEMM_MAX_EXPONENT)  # the matrix-product path
+        for a, b in zip(smooth(p), ref):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+        fa, starts = _messages(p, False)
+        ra, starts_ref = _messages(p, True)
+        assert starts == starts_ref
+        for k in ra:
+            fin = ra[k] > -np.inf
+            np.testing.assert_array_equal(fa[k] > -np.inf, fin)
+            np.testing.assert_allclose(fa[k][fin], ra[k][fin], rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_peaked_posteriors_match_brute_force(seed):
+    """Small sigma_accel: the exponent range is too wide for the matrix product, so the affine-row
+    kernels run; checked against brute force over every path (exact max shift). Brute force is
+    the oracle here, not the reference kernels: at sigma 0.15 on 30-70 points their log messages
+    differ from the fast ones by up to 3e-11 relative, likely the reference's sums shifted by
+    max(alpha) that land in subnormals (few significant bits) before its exact fallback."""
+    rng = np.random.default_rng(400 + seed)
+    while True:
+        p = synthetic_problem(rng, n_points=10, n_steps=5, cap=0.7, accel_scale=4.0, sigma=0.15)
+        try:
+            if not viterbi_reference(p).resets:
+                break
+        except ValueError:
+            pass
+    assert np.all(_gemm_ranges(p) > GEMM_MAX_EXPONENT)
+    idx = [list(p.step_indices(k)) for k in range(p.n_steps)]
+    paths, scores = [], []
+    for path in itertools.product(*idx):
+        sc = path_score(p, np.array(path))
+        if np.isfinite(sc):
+            paths.append(path)
+            scores.append(sc)
+    w = np.exp(np.array(scores) - max(scores))
+    w /= w.sum()
+    ours = smooth(p)
+    for k in range(p.n_steps):
+        expect = np.zeros(len(idx[k]))
+        for path, wi in zip(paths, w):
+            expect[idx[k].index(path[k])] += wi
+        np.testing.assert_allclose(ours[k], expect, rtol=0, atol=1e-12)
+
+
+def test_fast_kernels_match_the_reference_fixed_lag():
+    for p in _problems(23, n=3, cap=0.4):
+        a, wa = smooth_online(p, 2)
+        b, wb = smooth_online(p, 2, reference=True)
+        np.testing.assert_array_equal(wa, wb)
+        for x, y in zip(a, b):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-10)
+
+
+def test_branch_free_exp_is_exp_to_a_few_ulp():
+    x = np.concatenate([np.linspace(-708.0, 700.0, 200001), -np.logspace(-300, 2, 1000), [0.0]])
+    got = np.array([_exp_nonpos(v) for v in x[::97]] + [_exp_nonpos(v) for v in x[-1001:]])
+    want = np.exp(np.concatenate([x[::97], x[-1001:]]))
+    np.testing.assert_allclose(got, want, rtol=4 * np.finfo(float).eps, atol=0)
+    assert _exp_nonpos(-708.5) == 0.0 and _exp_nonpos(-np.inf) == 0.0
