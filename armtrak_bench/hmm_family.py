@@ -8,7 +8,10 @@
 - ``beam_search``: offline beam decoding (traceback at the end).
 - ``OnlineSmoother`` / ``smooth``: forward-backward posterior marginals of the elbow point at each
   step, in log space, over the Gibbs distribution exp(score(path)) of the Viterbi objective;
-  fixed-lag (emit step k - lag using the observations up to step k) or offline.
+  fixed-lag (emit step k - lag using the observations up to step k) or offline. Each message
+  step is one sparse-by-dense matrix product (``_lse_forward`` / ``_lse_backward``, see the
+  comment above them; affine-row kernels when the exponent range is too wide); the plain
+  kernels (``reference=True``) are kept as the tests' oracle and agree to rounding.
 
 Causality: both online classes read the problem's data of step k (its cloud and the
 acceleration of step k - 1, which enters the transition into step k) only when ``step(k)`` is
@@ -259,8 +262,8 @@ def _lse_backward_reference(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_ne
 # max pass. Otherwise (wide boxes, very peaked posteriors) each row takes its exact max.
 # Terms below exp(EXP_CUT - U) are dropped, i.e. below exp(SHIFT_GAP + EXP_CUT) = exp(-108) of the
 # row's largest term: a relative change of the sum below n * 1e-47, far below one rounding.
-# Everything is float64: the results differ from the reference kernels by rounding only (the
-# tests hold the marginals to 1e-9 of the reference's).
+# Everything is float64: the results differ from the reference kernels by rounding only
+# (tests/unit/test_smoother.py checks these kernels against brute force on peaked problems).
 
 LOG2E = 1.4426950408889634
 LN2_HI = 6.93147180369123816490e-01
@@ -461,16 +464,18 @@ def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, a
 #                + (-K|a|^2 + 2K a.p_b - 2K a.c0)                       [a, b only]
 #                + (-K|c - p_b|^2 - 2K a0.c + 2K a0.c0)                 [b, c only]
 # so  sum_a exp(alpha[(a, b)] + T) = exp([b, c]) * sum_a U[b, a] G[a, c]  with
-# U[b, a] = exp(alpha[(a, b)] + [a, b] - S_b), S_b the row max: a matrix product (BLAS) of
-# nonnegative terms, one exp per pair state and per (a, c) instead of one per transition. The
-# backward message is the same product the other way round, Y[b, c] G^T.
+# U[b, a] = exp(alpha[(a, b)] + [a, b] - S_b), S_b the row max: a matrix product of
+# nonnegative terms (no cancellation), one exp per pair state and per (a, c) instead of one per
+# transition. The backward message is the same product the other way round, Y[b, c] G^T.
 # Range: with B = 2K max|a - a0| max|c - c0| every G lies in [exp(-B), exp(B)]; the largest U of a
 # row is 1, so every sum lies in [exp(-B), n exp(B)], and a U that underflows (below exp(-708))
 # contributes less than exp(2B - 708) of the row's largest term. With B <= GEMM_MAX_EXPONENT = 300
 # that is below exp(-108): the results differ from the reference by rounding only. Larger B
 # (a peaked posterior, small sigma_accel, over wide clouds) falls back to the affine-row kernels.
-# The product also computes the disallowed (b, c) (never read): dense work n_a n_b n_c, a few
-# times the allowed transitions, at BLAS speed.
+# U is sparse (allowed (a, b) only): each row of the product is a sum of rows of G (a
+# vectorised multiply-add over c), n_states(a, b) * n_c multiply-adds per step, including the
+# disallowed (b, c) (never read). A compiled loop rather than BLAS: one thread, no thread pool
+# fighting the other processes of a shared machine, and the work is small per step.
 
 GEMM_MAX_EXPONENT = 300.0
 """Largest exponent range B of the GEMM kernels' G matrix (see above)."""
@@ -613,6 +618,18 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
     return True
 
 
+@njit(cache=True)
+def _marginal(key, g, n):
+    """The normalised distribution over n points of sum_{s: key[s] = i} exp(g[s])."""
+    m = -np.inf
+    for s in range(g.shape[0]):
+        m = max(m, g[s])
+    w = np.zeros(n)
+    for s in range(g.shape[0]):
+        w[key[s]] += math.exp(g[s] - m)
+    return w / w.sum()
+
+
 def _normalised(logw: np.ndarray) -> np.ndarray:
     m = np.max(logw)
     w = np.exp(logw - m)
@@ -688,11 +705,8 @@ class OnlineSmoother:
             m = s + 1 if use_prev else s
             lay = self.layers[m]
             g = self.alpha[m] + beta[m]
-            n = len(lat.idx[s])
-            logm = np.full(n, -np.inf)
             key = lay.prv if use_prev else lay.cur_of_states()
-            np.logaddexp.at(logm, key, g)
-            out[s] = _normalised(logm)
+            out[s] = _marginal(key, g, len(lat.idx[s]))
         return out
 
     def step(self, k: int) -> list[tuple[int, np.ndarray]]:

@@ -6,8 +6,9 @@ each step, in log space (``hmm_family.OnlineSmoother``). The estimate is the pos
 (optionally scaled back onto the upper-arm sphere) or the marginal MAP point. Offline
 (lag_steps = null) or fixed-lag: at step k the marginal of step k - L given the data up to k.
 Unlike Viterbi, the answer depends on sigma_accel even with a flat prior (it sets how peaked
-the posterior is). Cost: one exp per transition, forward and backward (about 10x a Viterbi step
-per pass); a fixed lag L repeats L backward steps at every step.
+the posterior is). Cost: each forward or backward step is one sparse-by-dense matrix product
+(``hmm_family._lse_forward``; about the cost of a Viterbi step); a fixed lag L repeats L backward
+steps at every step.
 """
 
 from __future__ import annotations
