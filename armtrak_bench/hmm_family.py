@@ -537,6 +537,29 @@ def _axpy_rows(off, idx, coef, g, out_row, j):
 
 
 @njit(cache=True)
+def _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0):
+    """The two b-dependent parts of T (see above): ab[(a, b)] and bc[(b, c)] as dense arrays,
+    ab = K(-|a|^2 + 2 a.p_b - 2 a.c0) and bc = -K(|c - p_b|^2 + 2 a0.c - 2 a0.c0)."""
+    na, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
+    ab = np.empty((nb, na))
+    bc = np.empty((nb, nc))
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    for j in range(nb):
+        px = 2.0 * pb[j, 0] + acc[0] * dt2
+        py = 2.0 * pb[j, 1] + acc[1] * dt2
+        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        for i in range(na):
+            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
+            ab[j, i] = kk * ((2.0 * (ax * px + ay * py + az * pz) - (ax * ax + ay * ay + az * az))
+                             - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
+        for l in range(nc):
+            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
+            a0c = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
+            bc[j, l] = -kk * ((qx * qx + qy * qy + qz * qz) + 2.0 * (a0c - a0c0))
+    return ab, bc
+
+
+@njit(cache=True)
 def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
     """Same as ``_lse_forward_reference``: by one matrix product (see above), else by rows."""
     kk = 1.0 / (dt2 * dt2 * denom)
@@ -545,21 +568,17 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
         return _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
                                  acc, dt2, denom, out)
     nb = pb.shape[0]
-    u = np.empty(off[-1])
+    ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
+    u = np.empty(off[-1])  # U[b, a] of the state (a, b), row-shifted by its max srow[b]
     srow = np.full(nb, -np.inf)
     for j in range(nb):
-        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
         for s in range(off[j], off[j + 1]):
-            i = prv[s]
-            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
-            u[s] = alpha[s] + kk * ((-(ax * ax + ay * ay + az * az) + 2.0 * (ax * px + ay * py + az * pz))
-                                    - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
+            u[s] = alpha[s] + ab[j, prv[s]]
             srow[j] = max(srow[j], u[s])
         for s in range(off[j], off[j + 1]):
             u[s] = math.exp(u[s] - srow[j]) if srow[j] > -np.inf else 0.0
     g = _gemm_g(pa, pc, a0, c0, kk)
     mm = np.zeros((nb, pc.shape[0]))
-    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
     for s in range(n_next):
         out[s] = -np.inf
     alive = False
@@ -567,14 +586,10 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
         if srow[j] == -np.inf or soff[j + 1] == soff[j]:
             continue
         _axpy_rows(off, prv, u, g, mm, j)
-        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
         for e in range(soff[j], soff[j + 1]):
             l = suc[e]
-            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
-            bc = -kk * ((qx * qx + qy * qy + qz * qz)
-                        + 2.0 * ((a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]) - a0c0))
-            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc) + lp_c[l]
-            alive = True
+            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc[j, l]) + lp_c[l]
+        alive = True
     return alive
 
 
@@ -587,34 +602,27 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
         return _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next,
                                   acc, dt2, denom, out)
     nb = pb.shape[0]
-    y = np.empty(soff[-1])
+    ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
+    y = np.empty(soff[-1])  # Y[b, c] of the state (b, c), row-shifted by its max rrow[b]
     rrow = np.full(nb, -np.inf)
     for j in range(nb):
-        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
         for e in range(soff[j], soff[j + 1]):
             l = suc[e]
-            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
-            y[e] = (lp_c[l] + beta_next[spos[e]]) - kk * ((qx * qx + qy * qy + qz * qz)
-                                                          + 2.0 * (a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]))
+            y[e] = (lp_c[l] + beta_next[spos[e]]) + bc[j, l]
             rrow[j] = max(rrow[j], y[e])
         for e in range(soff[j], soff[j + 1]):
             y[e] = math.exp(y[e] - rrow[j]) if rrow[j] > -np.inf else 0.0
     gt = _gemm_g(pc, pa, c0, a0, kk)  # G transposed: (n_c, n_a)
     nn = np.zeros((nb, pa.shape[0]))
-    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
     for s in range(off[-1]):
         out[s] = -np.inf
     for j in range(nb):
         if rrow[j] == -np.inf:
             continue
         _axpy_rows(soff, suc, y, gt, nn, j)
-        px, py, pz = 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2, 2.0 * pb[j, 2] + acc[2] * dt2
         for s in range(off[j], off[j + 1]):
             i = prv[s]
-            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
-            ab = kk * ((-(ax * ax + ay * ay + az * az) + 2.0 * (ax * px + ay * py + az * pz))
-                       - 2.0 * ((ax * c0[0] + ay * c0[1] + az * c0[2]) - a0c0))
-            out[s] = (rrow[j] + math.log(nn[j, i])) + ab
+            out[s] = (rrow[j] + math.log(nn[j, i])) + ab[j, i]
     return True
 
 
