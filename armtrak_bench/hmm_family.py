@@ -245,7 +245,8 @@ def _lse_backward_reference(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_ne
     return True
 
 
-# The fast kernels. For a middle point b, with q_c = c - 2b - acc dt^2 and K = 1 / (dt^4 denom),
+# The affine-row kernels (the fallback of the matrix-product kernels below). For a middle point
+# b, with q_c = c - 2b - acc dt^2 and K = 1 / (dt^4 denom),
 # T(a, b, c) = -K (|a|^2 + 2 a.q_c + |q_c|^2) (hmm_fast's affine decomposition), so
 #   forward:  alpha[(a, b)] + T = [alpha - K|a|^2] + (-2K a).q_c  - K|q_c|^2   (affine in q_c)
 #   backward: T + lp[c] + beta[(b, c)] = [lp + beta - K|q_c|^2] + (-2K q_c).a  - K|a|^2  (affine in a)
@@ -456,7 +457,9 @@ def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, a
     return True
 
 
-# The GEMM kernels (used whenever their exponent range allows, see ``_gemm_range``).
+# The matrix-product kernels (the default, whenever their exponent range allows; see
+# ``_gemm_range``). Measured on sim_quick (4 cm grid): about 20x the reference kernels offline,
+# 35x at lag 5, marginals equal to 2e-14.
 # Centre both outer clouds (a0, c0: the centroids of the clouds of steps k-1 and k+1 around the
 # middle step). With p_b = 2b + acc dt^2,
 #   T(a, b, c) = -K|a - p_b + c|^2
