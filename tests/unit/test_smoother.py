@@ -137,9 +137,10 @@ def test_fast_kernels_match_the_reference(kw):
 def test_peaked_posteriors_match_brute_force(seed):
     """Small sigma_accel: the exponent range is too wide for the matrix product, so the affine-row
     kernels run; checked against brute force over every path (exact max shift). Brute force is
-    the oracle here, not the reference kernels: at sigma 0.15 on 30-70 points their log messages
-    differ from the fast ones by up to 3e-11 relative, likely the reference's sums shifted by
-    max(alpha) that land in subnormals (few significant bits) before its exact fallback."""
+    the oracle here, not the reference kernels: at sigma 0.15 on 30-70 points the two kernels' log
+    messages differ by up to 3e-11 relative (the reference shifts its sums by max(alpha), which
+    can leave them near the underflow threshold with few significant bits; which side is nearer
+    the truth there was not settled), while on these tiny problems both match brute force."""
     rng = np.random.default_rng(400 + seed)
     while True:
         p = synthetic_problem(rng, n_points=10, n_steps=5, cap=0.7, accel_scale=4.0, sigma=0.15)
