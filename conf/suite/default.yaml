@@ -7,3 +7,4 @@ defaults:
   - /estimator@estimators.fixed_lag_viterbi: fixed_lag_viterbi
   - /estimator@estimators.beam_search: beam_search
   - /estimator@estimators.smoother: smoother
+  - /estimator@estimators.particle_filter: particle_filter
