@@ -155,11 +155,16 @@ def check_memory(problem: HmmProblem, bytes_per_state: int,
     if estimate > budget_bytes:
         raise MemoryBudgetError(
             f"estimator '{what}'", "grid_spacing_cm",
-            f"the lattice needs about {estimate / 1e9:.1f} GB of backpointers, over the budget of "
-            f"{budget_bytes / 1e9:.1f} GB", "use a coarser grid, a shorter trace, a fixed-lag or "
+            f"the lattice needs about {format_bytes(estimate)} of backpointers, over the budget of "
+            f"{format_bytes(budget_bytes)}", "use a coarser grid, a shorter trace, a fixed-lag or "
             "beam decoder, or raise memory_budget_gb",
         )
     return estimate
+
+
+def format_bytes(n: float) -> str:
+    """'3.4 GB' or '12 MB': a budget of a few MB must not read '0.0 GB' in an error message."""
+    return f"{n / 1e9:.1f} GB" if n >= 1e8 else f"{n / 1e6:.3g} MB"
 
 
 def _transition_scores(pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, accel: np.ndarray,

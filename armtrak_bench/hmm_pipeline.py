@@ -31,12 +31,12 @@ sigma is more faithful.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from .errors import ConfigError, DataError
-from .hmm import HmmProblem, check_memory, make_problem
+from .errors import ConfigError, DataError, MemoryBudgetError
+from .hmm import HmmProblem, check_memory, format_bytes, make_problem
 from .observation import StepObservations, step_observations
 from .sphere_grid import ElbowGrid, make_elbow_grid
 from .types import Estimates, Trace
@@ -156,24 +156,50 @@ class HmmKnobs(CloudKnobs):
                               "is set", "set estimator.prior, or prior_weight=0")
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
+                      memory_need: Callable[[HmmProblem, int], int] | None = None,
                       ) -> tuple[HmmProblem, StepObservations, ElbowGrid]:
         """The HMM of one trace; refuses (MemoryBudgetError) a lattice over the budget.
 
         ``bytes_per_state`` is what the caller's decoder keeps per pair state (the reference
-        decoder: one int64 backpointer).
+        decoder: one int64 backpointer). A decoder that keeps something else (the checkpointed
+        fast decoder) passes ``memory_need(problem, budget_bytes) -> bytes`` instead, and
+        ``bytes_per_state=0``.
+
+        The budget is checked twice: on the raw clouds, before ``unlink_inconsistent_clouds``
+        (whose pairwise distances take O(n_k n_{k+1}) memory per step: a 0.2 cm grid would ask
+        numpy for tens of GB there), and on the final problem. Unlinking only turns steps into
+        the whole grid, so the first count is a lower bound of the second (the need is monotone
+        in the cloud sizes): the early refusal never refuses what the final check would accept.
         """
         grid = self.grid_for(trace)
         obs = self.observations(trace)
         points = grid.points(trace.arm.upper_arm)
-        allowed = unlink_inconsistent_clouds(self.clouds(grid, obs), points, self.v_max * self.dt_s)
         lp = self.log_prior(grid) if self.prior_weight > 0 else None
-        problem = make_problem(points, allowed, obs.elbow_accel,
-                               self.dt_s, self.v_max, self.sigma_accel, log_prior=lp,
-                               prior_weight=self.prior_weight)
-        if bytes_per_state:  # 0: the caller's decoder checks its own (checkpointed) memory
-            check_memory(problem, bytes_per_state, int(self.memory_budget_gb * 1e9),
-                         what=getattr(self, "name", "hmm"))
+
+        def pack(mask: np.ndarray) -> HmmProblem:
+            return make_problem(points, mask, obs.elbow_accel, self.dt_s, self.v_max, self.sigma_accel,
+                                log_prior=lp, prior_weight=self.prior_weight)
+
+        clouds = self.clouds(grid, obs)
+        self._check_memory(pack(clouds), bytes_per_state, memory_need)
+        problem = pack(unlink_inconsistent_clouds(clouds, points, self.v_max * self.dt_s))
+        self._check_memory(problem, bytes_per_state, memory_need)
         return problem, obs, grid
+
+    def _check_memory(self, problem: HmmProblem, bytes_per_state: int,
+                      memory_need: Callable[[HmmProblem, int], int] | None) -> None:
+        budget = int(self.memory_budget_gb * 1e9)
+        what = getattr(self, "name", "hmm")
+        if memory_need is not None:
+            need = memory_need(problem, budget)
+            if need > budget:
+                raise MemoryBudgetError(
+                    f"estimator '{what}'", "grid_spacing_cm",
+                    f"the lattice needs about {format_bytes(need)} even with checkpointing, over "
+                    f"the budget of {format_bytes(budget)}", "use a coarser grid, a shorter trace, "
+                    "a fixed-lag or beam decoder, or raise memory_budget_gb")
+        elif bytes_per_state:  # 0 and no memory_need: the caller checks its own memory
+            check_memory(problem, bytes_per_state, budget, what=what)
 
 
 def unlink_inconsistent_clouds(allowed: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
@@ -193,7 +219,10 @@ def unlink_inconsistent_clouds(allowed: np.ndarray, points: np.ndarray, radius: 
         if not allowed[k].any():
             continue
         a, b = points[prev], points[allowed[k]]
-        if ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1).min() > r2:
+        # In blocks of b: the (n_a, block, 3) temporary stays near 64 MB whatever the grid.
+        block = max(1, int(64e6 // (24 * a.shape[0])))
+        if all(((a[:, None, :] - b[None, i:i + block, :]) ** 2).sum(-1).min() > r2
+               for i in range(0, b.shape[0], block)):
             allowed[k] = False
     return allowed
 

@@ -18,7 +18,7 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
-from armtrak_bench.errors import ConfigError, MemoryBudgetError
+from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.hmm import Decoded, HmmProblem, viterbi_reference
 from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates
@@ -73,14 +73,8 @@ class Viterbi(HmmKnobs, Estimator):
             # The fast decoder checkpoints to stay inside the budget: check what it will keep.
             from armtrak_bench import hmm_fast
 
-            problem, obs, grid = self.build_problem(trace, bytes_per_state=0)
-            need = hmm_fast.decode_memory_bytes(problem, budget)
-            if need > budget:
-                raise MemoryBudgetError(
-                    f"estimator '{self.name}'", "grid_spacing_cm",
-                    f"the lattice needs about {need / 1e9:.1f} GB even with checkpointing, over "
-                    f"the budget of {budget / 1e9:.1f} GB", "use a coarser grid, a shorter trace, "
-                    "a fixed-lag or beam decoder, or raise memory_budget_gb")
+            problem, obs, grid = self.build_problem(trace, bytes_per_state=0,
+                                                    memory_need=hmm_fast.decode_memory_bytes)
             decoded = decode(problem, memory_budget_bytes=budget)
         else:
             problem, obs, grid = self.build_problem(trace, bytes_per_state)
