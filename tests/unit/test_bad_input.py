@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from armtrak_bench.datasets.simulated import SimulatedDataset
-from armtrak_bench.errors import ArmtrakError, MemoryBudgetError
+from armtrak_bench.errors import ArmtrakError, ConfigError, DataError, MemoryBudgetError
 from armtrak_bench.orientation import OracleOrientation
 
 
@@ -56,3 +56,295 @@ def test_grid_too_fine_is_refused_before_allocating(sim_trace, decoder):
     need_gb = float(info.value.problem.split("about ")[1].split(" GB")[0])
     assert need_gb > 4.0 and "budget of 4.0 GB" in info.value.problem
     assert peak < 0.5e9, peak  # the clouds and grids only
+
+
+# --- recording folders (datasets/recorded.py) ----------------------------------------------------
+
+def _recording(tmp_path, trace, name="rec"):
+    from armtrak_bench.datasets.recorded import write_recording
+
+    return write_recording(tmp_path / name, trace)
+
+
+def _edit_rows(path, fn):
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(fn(lines)) + "\n")
+
+
+def _scale(path, factor):
+    def fn(lines):
+        rows = [[float(x) for x in line.split(",")] for line in lines[1:]]
+        return [lines[0]] + [",".join(repr(v) for v in [r[0]] + [x * factor for x in r[1:]]) for r in rows]
+    _edit_rows(path, fn)
+
+
+def _edit_meta(folder, **changes):
+    import json
+
+    meta = json.loads((folder / "meta.json").read_text())
+    for key, value in changes.items():
+        if value is None:
+            meta.pop(key, None)
+        else:
+            meta[key] = value
+    (folder / "meta.json").write_text(json.dumps(meta))
+
+
+def _load_error(folder, **checks):
+    from armtrak_bench.datasets.recorded import Checks, load_recording
+
+    with pytest.raises(ArmtrakError) as info:
+        load_recording(folder, Checks(**checks))
+    return info.value
+
+
+# (class, break the folder, file named in the message, field, a word of the fix)
+RECORDING_CASES = {
+    "missing_folder": (lambda f: __import__("shutil").rmtree(f), "rec", "folder", "recording folder"),
+    "missing_meta_file": (lambda f: (f / "meta.json").unlink(), "meta.json", "file", "write meta.json"),
+    "missing_stream_file": (lambda f: (f / "gyro.csv").unlink(), "rec", "streams", "add the missing stream"),
+    "empty_file": (lambda f: (f / "accel.csv").write_text(""), "accel.csv", "file", "header line"),
+    "header_only_file": (lambda f: _edit_rows(f / "accel.csv", lambda l: l[:1]), "accel.csv", "file",
+                         "at least a few seconds"),
+    "truncated_last_row": (lambda f: _edit_rows(f / "gyro.csv", lambda l: l[:-1] + [l[-1].rsplit(",", 1)[0]]),
+                           "gyro.csv:", "row", "truncated"),
+    "truncated_meta_json": (lambda f: (f / "meta.json").write_text((f / "meta.json").read_text()[:40]),
+                            "meta.json", "file", "JSON syntax"),
+    "missing_column": (lambda f: _edit_rows(f / "accel.csv", lambda l: ["t,x,y"] + [r.rsplit(",", 1)[0] for r in l[1:]]),
+                       "accel.csv", "z", "t,x,y,z"),
+    "misnamed_column": (lambda f: _edit_rows(f / "accel.csv", lambda l: ["t,ax,ay,az"] + l[1:]),
+                        "accel.csv", "x", "t,x,y,z"),
+    "non_numeric_sample": (lambda f: _edit_rows(f / "accel.csv", lambda l: l[:5] + ["0.021,abc,0,0"] + l[6:]),
+                           "accel.csv:6", "x", "decimal numbers"),
+    "nan_sample": (lambda f: _edit_rows(f / "accel.csv", lambda l: l[:5] + ["0.021,nan,0,0"] + l[6:]),
+                   "accel.csv:6", "x", "interpolate"),
+    "inf_sample": (lambda f: _edit_rows(f / "gyro.csv", lambda l: l[:7] + ["0.031,0,-inf,0"] + l[8:]),
+                   "gyro.csv:8", "y", "interpolate"),
+    "non_monotonic_timestamps": (lambda f: _edit_rows(f / "gyro.csv", lambda l: l[:10] + [l[11], l[10]] + l[12:]),
+                                 "gyro.csv:12", "t", "sort the samples"),
+    "duplicated_timestamps": (lambda f: _edit_rows(f / "gyro.csv", lambda l: l[:10] + [l[10], l[10]] + l[11:]),
+                              "gyro.csv:12", "t", "drop the repeated samples"),
+    "gap_over_threshold": (lambda f: _edit_rows(f / "accel.csv", lambda l: l[:100] + l[200:]),
+                           "accel.csv:101", "t", "split the recording"),
+    "accel_in_g_declared_m_s2": (lambda f: _scale(f / "accel.csv", 1 / 9.80665), "accel.csv", "unit",
+                                 "declare the unit 'g'"),
+    "accel_in_m_s2_declared_g": (lambda f: _edit_meta(f, units={"accel": "g", "gyro": "rad/s", "mag": "uT"}),
+                                 "accel.csv", "unit", "declare the unit 'm/s^2'"),
+    "gyro_in_deg_s_declared_rad_s": (lambda f: _scale(f / "gyro.csv", 180 / np.pi), "gyro.csv", "unit",
+                                     "declare the unit 'deg/s'"),
+    "mag_in_nT_declared_uT": (lambda f: _scale(f / "mag.csv", 1000.0), "mag.csv", "unit", "real unit"),
+    "unknown_unit": (lambda f: _edit_meta(f, units={"accel": "furlong/s^2", "gyro": "rad/s", "mag": "uT"}),
+                     "meta.json", "units.accel", "m/s^2"),
+    "too_short_for_the_hmm": (lambda f: [_edit_rows(f / f"{n}.csv", lambda l: l[:60]) for n in ("accel", "gyro", "mag")],
+                              "rec", "duration", "HMM"),
+    "missing_arm_lengths_and_skeleton": (lambda f: ((f / "skeleton.csv").unlink(), _edit_meta(f, arm=None, skeleton=None)),
+                                         "meta.json", "arm", "upper_arm_m"),
+    "implausible_arm_length_cm": (lambda f: _edit_meta(f, arm={"upper_arm_m": 30.0, "forearm_m": 25.0}),
+                                  "meta.json", "arm.upper_arm_m", "metres"),
+    "skeleton_without_needed_joint": (lambda f: _edit_rows(f / "skeleton.csv", lambda l: [l[0].replace("spine_low_", "hip_")] + l[1:]),
+                                      "skeleton.csv", "spine_low_x", "name the columns"),
+    "skeleton_role_not_mapped": (lambda f: _edit_meta(f, skeleton={"frame": "world", "up_axis": "z", "unit": "m",
+                                                                   "joints": {"left_shoulder": "left_shoulder"}}),
+                                 "meta.json", "skeleton.joints", "map every role"),
+    "unknown_wrist": (lambda f: _edit_meta(f, wrist="ankle"), "meta.json", "wrist", "left"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RECORDING_CASES))
+def test_bad_recording(tmp_path, sim_trace, case):
+    breaker, where, field, fix = RECORDING_CASES[case]
+    folder = _recording(tmp_path, sim_trace)
+    breaker(folder)
+    expect(_load_error(folder), DataError, where, field, fix)
+
+
+def test_gap_threshold_is_a_knob(tmp_path, sim_trace):
+    """The 0.5 s gap refused above loads with max_gap_s=1 (the validator and dataset take the knob)."""
+    from armtrak_bench.datasets.recorded import Checks, load_recording
+
+    folder = _recording(tmp_path, sim_trace)
+    _edit_rows(folder / "accel.csv", lambda l: l[:100] + l[200:])
+    trace = load_recording(folder, Checks(max_gap_s=1.0))
+    assert np.max(np.diff(trace.accel.t)) == pytest.approx(101 * 0.005, abs=1e-9)  # rows 100-199 gone
+
+
+def test_irregular_sampling_is_a_warning_and_loads(tmp_path, sim_trace):
+    from armtrak_bench.datasets.recorded import inspect_recording, load_recording
+
+    folder = _recording(tmp_path, sim_trace)
+    rng = np.random.default_rng(7)
+
+    def jitter(lines):
+        t = np.array([float(line.split(",", 1)[0]) for line in lines[1:]])
+        t += rng.uniform(-0.4, 0.4, t.size) * np.median(np.diff(t))  # still increasing
+        return [lines[0]] + [repr(float(ti)) + "," + line.split(",", 1)[1] for ti, line in zip(t, lines[1:])]
+
+    _edit_rows(folder / "gyro.csv", jitter)
+    (warning,) = [p for p in inspect_recording(folder).problems if p.field == "t"]
+    assert warning.severity == "warning" and "gyro.csv" in warning.where and "irregular" in warning.problem
+    assert warning.fix
+    gyro = load_recording(folder, crop_to_truth=False).gyro
+    np.testing.assert_allclose(gyro.t, [float(line.split(",")[0]) for line in
+                                        (folder / "gyro.csv").read_text().splitlines()[1:]], atol=1e-12)
+
+
+def test_missing_magnetometer_warns_then_the_source_that_needs_it_refuses(tmp_path, sim_trace):
+    """No mag.csv: a warning at load; orientation 'ekf' (needs a field reference) refuses the
+    trace; the mag-optional filters run gyro + accel only (their use_mag is a preference)."""
+    from armtrak_bench.ahrs_adapter import EkfOrientation, MadgwickOrientation
+    from armtrak_bench.datasets.recorded import inspect_recording, load_recording
+    from armtrak_bench.errors import DataError
+
+    folder = _recording(tmp_path, sim_trace)
+    (folder / "mag.csv").unlink()
+    (warning,) = [p for p in inspect_recording(folder).problems if p.field == "mag.csv"]
+    assert warning.severity == "warning"
+    trace = load_recording(folder).without_truth()
+    rng = np.random.default_rng(0)
+    with pytest.raises(DataError) as info:
+        EkfOrientation().torso_view(trace, rng)
+    expect(info.value, DataError, f"trace '{trace.trace_id}'", "mag", "orientation=madgwick")
+    view = MadgwickOrientation(use_mag=True).torso_view(trace, rng)
+    assert np.all(np.isfinite(view.quat_watch)) and view.t.size == trace.accel.t.size
+
+
+def test_arm_lengths_from_the_skeleton_when_meta_has_none(tmp_path, sim_trace):
+    from armtrak_bench.datasets.recorded import load_recording
+
+    folder = _recording(tmp_path, sim_trace)
+    _edit_meta(folder, arm=None)
+    trace = load_recording(folder)
+    assert trace.meta["arm_source"] == "skeleton_median"
+    assert trace.arm.upper_arm == pytest.approx(sim_trace.arm.upper_arm, abs=1e-9)
+
+
+def test_implausible_arm_lengths_in_code():
+    from armtrak_bench.arm_model import ArmLengths
+    from armtrak_bench.errors import DataError
+
+    with pytest.raises(DataError) as info:
+        ArmLengths(0.30, float("nan"))
+    expect(info.value, DataError, "arm lengths", "forearm", "metres")
+
+
+def test_missing_dataset_folder():
+    from armtrak_bench.datasets.recorded import RecordedDataset
+    from armtrak_bench.errors import DataError
+
+    with pytest.raises(DataError) as info:
+        RecordedDataset(path="no/such/recordings").trace_ids()
+    expect(info.value, DataError, "recordings", "path", "dataset.path")
+
+
+# --- trace too short for the HMM rate (estimators) --------------------------------------------
+
+def test_trace_too_short_for_the_hmm_rate(sim_trace):
+    """A 0.3 s trace cannot hold two 0.2 s HMM steps: refused naming the knob dt_s."""
+    from dataclasses import replace
+
+    from armtrak_bench.errors import DataError
+    from armtrak_bench.types import SensorStream
+    from estimators.viterbi import Viterbi
+
+    def cut(s):
+        keep = s.t <= 0.3
+        return SensorStream(s.name, s.t[keep], s.data[keep], s.unit)
+
+    short = replace(sim_trace.without_truth(), accel=cut(sim_trace.accel), gyro=cut(sim_trace.gyro),
+                    mag=cut(sim_trace.mag))
+    rng = np.random.default_rng(0)
+    view = OracleOrientation().torso_view(sim_trace, rng)
+    from armtrak_bench.types import TorsoView
+
+    keep = view.t <= 0.3
+    short_view = TorsoView(t=view.t[keep], quat_watch=view.quat_watch[keep], accel=view.accel[keep],
+                           source=view.source)
+    with pytest.raises(DataError) as info:
+        Viterbi().estimate(short.with_torso(short_view), rng)
+    expect(info.value, DataError, "torso view", "t", "smaller dt_s")
+
+
+# --- BVH, motion capture, UTD-MHAD ------------------------------------------------------------
+
+BVH_SKELETON = [
+    ("hips", -1, (0.0, 90.0, 0.0), ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")),
+    ("arm", 0, (15.0, 5.0, 0.0), ("Zrotation", "Xrotation", "Yrotation")),
+    ("arm_end", 1, (25.0, 0.0, 0.0), ()),
+]
+
+
+@pytest.fixture
+def bvh_lines(tmp_path):
+    from armtrak_bench.datasets.bvh import write_bvh
+
+    path = tmp_path / "clip.bvh"
+    write_bvh(path, BVH_SKELETON, np.zeros((3, 9)), 0.01)
+    return path, path.read_text().splitlines()
+
+
+def _bvh_error(path, lines):
+    from armtrak_bench.datasets.bvh import read_bvh
+
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ArmtrakError) as info:
+        read_bvh(path)
+    return info.value
+
+
+def test_bvh_unknown_channel(bvh_lines):
+    from armtrak_bench.errors import DataError
+
+    path, lines = bvh_lines
+    k = next(i for i, line in enumerate(lines) if "CHANNELS 3" in line)
+    lines[k] = lines[k].replace("Xrotation", "Wrotation")
+    err = _bvh_error(path, lines)
+    expect(err, DataError, f"clip.bvh:{k + 1}", "CHANNELS", "Xposition")
+    assert "Wrotation" in err.problem
+
+
+def test_bvh_missing_empty_and_truncated(bvh_lines, tmp_path):
+    from armtrak_bench.datasets.bvh import read_bvh
+    from armtrak_bench.errors import DataError
+
+    with pytest.raises(DataError) as info:
+        read_bvh(tmp_path / "none.bvh")
+    expect(info.value, DataError, "none.bvh", "file", "check the path")
+    path, lines = bvh_lines
+    expect(_bvh_error(path, [""]), DataError, "clip.bvh:1", "HIERARCHY", "BVH file")
+    expect(_bvh_error(path, lines[:-1]), DataError, "clip.bvh", "MOTION", "re-export")
+
+
+def test_bvh_skeleton_without_the_needed_joint(bvh_lines):
+    from armtrak_bench.datasets.bvh import read_bvh, world_poses
+    from armtrak_bench.errors import DataError
+
+    path, _ = bvh_lines
+    with pytest.raises(DataError) as info:
+        world_poses(read_bvh(path), joints=["LeftForeArm"])
+    expect(info.value, DataError, "clip.bvh", "joint", "name a joint")
+    assert "hips, arm" in info.value.problem  # the joints it has are listed
+
+
+def test_mocap_skeleton_with_no_known_arm_rig(tmp_path):
+    """A BVH whose joint names match no rig of mocap.RIGS: refused naming the joints field."""
+    from armtrak_bench.datasets.bvh import write_bvh
+    from armtrak_bench.datasets.mocap import MocapDataset
+    from armtrak_bench.errors import DataError
+
+    write_bvh(tmp_path / "clip.bvh", BVH_SKELETON, np.zeros((50, 9)), 0.01)
+    (tmp_path / "manifest.csv").write_text(
+        "file,fps,units,frames,left_arm_joints,upper_arm_cm,forearm_cm\nclip.bvh,100,cm,50,,,\n")
+    ds = MocapDataset(root=str(tmp_path))
+    with pytest.raises(DataError) as info:
+        ds.load(ds.trace_ids()[0])
+    expect(info.value, DataError, "clip.bvh", "joints", "mocap.RIGS")
+
+
+def test_utd_mhad_file_not_a_mat_file(tmp_path):
+    from armtrak_bench.datasets.utd_mhad import convert
+    from armtrak_bench.errors import DataError
+
+    (tmp_path / "a1_s1_t1_inertial.mat").write_bytes(b"\x00garbage")
+    with pytest.raises(DataError) as info:
+        convert(tmp_path / "a1_s1_t1_inertial.mat", tmp_path / "a1_s1_t1_skeleton.mat", tmp_path / "out", 1, 1, 1)
+    expect(info.value, DataError, "a1_s1_t1_inertial.mat", "file", "restore the original")
