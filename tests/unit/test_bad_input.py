@@ -348,3 +348,65 @@ def test_utd_mhad_file_not_a_mat_file(tmp_path):
     with pytest.raises(DataError) as info:
         convert(tmp_path / "a1_s1_t1_inertial.mat", tmp_path / "a1_s1_t1_skeleton.mat", tmp_path / "out", 1, 1, 1)
     expect(info.value, DataError, "a1_s1_t1_inertial.mat", "file", "restore the original")
+
+
+# --- configuration on the command line (cli.py, registry.py) ----------------------------------
+
+# (class, overrides, config key named, field, a word of the fix)
+CLI_CASES = {
+    "unknown_estimator": (["estimator=nope"], "config group 'estimator'", "estimator", "viterbi"),
+    "unknown_dataset": (["dataset=nope"], "config group 'dataset'", "dataset", "sim_quick"),
+    "unknown_orientation": (["orientation=nope"], "config group 'orientation'", "orientation", "oracle"),
+    "unknown_knob": (["estimator=viterbi", "estimator.sigma=1"], "estimator 'viterbi'", "sigma", "sigma_accel"),
+    "negative_sigma": (["estimator=viterbi", "estimator.sigma_accel=-0.5"], "estimator 'viterbi'",
+                       "sigma_accel", "estimator.sigma_accel to a number > 0"),
+    "negative_orientation_noise": (["orientation=oracle", "orientation.noise_deg=-1"], "orientation 'oracle'",
+                                   "noise_deg", "noise_deg"),
+    "lag_below_zero": (["estimator=fixed_lag_viterbi", "estimator.lag_steps=-1"], "estimator 'fixed_lag_viterbi'",
+                       "lag_steps", "an integer >= 0"),
+    "beam_width_zero": (["estimator=beam_search", "estimator.beam_width=0"], "estimator 'beam_search'",
+                        "beam_width", "estimator.beam_width"),
+    "grid_below_the_finest": (["estimator=viterbi", "estimator.grid_spacing_cm=0.01"], "estimator 'viterbi'",
+                              "grid_spacing_cm", "in [0.2, 30.0]"),
+    "zero_memory_budget": (["estimator=viterbi", "estimator.memory_budget_gb=0"], "estimator 'viterbi'",
+                           "memory_budget_gb", "> 0"),
+    "one_bad_sweep_value": (["-m", "estimator=viterbi", "estimator.sigma_accel=0.7,-1"], "estimator 'viterbi'",
+                            "sigma_accel", "> 0"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CLI_CASES))
+def test_bad_command_line(case, monkeypatch, capsys, tmp_path):
+    """cli.main as the console script calls it: exit code 2, one paragraph, no traceback, nothing run."""
+    from armtrak_bench import cli
+
+    overrides, where, field, fix = CLI_CASES[case]
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setattr("sys.argv", ["armtrak-bench"])
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*overrides, f"results_dir={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert exit_info.value.code == 2
+    out, err = capsys.readouterr()
+    text = " ".join(err.split())  # the message is wrapped at 100 columns
+    assert out == "" and "Traceback" not in err
+    assert text.startswith(f"armtrak-bench: error: {where}: field '{field}':"), text
+    assert "Fix:" in text and fix in text.split("Fix:", 1)[1], text
+    assert not (tmp_path / "store").exists() and not (tmp_path / "run").exists()
+
+
+def test_bad_command_line_through_the_console_script(tmp_path):
+    """The installed `armtrak-bench` script in a subprocess: exit 2, message, no traceback."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = shutil.which("armtrak-bench") or str(Path(sys.executable).with_name("armtrak-bench"))
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    r = subprocess.run([exe, "estimator=beam_search", "estimator.beam_width=0", f"results_dir={tmp_path}"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    text = " ".join(r.stderr.split())
+    assert "estimator 'beam_search': field 'beam_width': value 0 is out of range. Fix: set estimator.beam_width" in text
