@@ -410,3 +410,112 @@ def test_bad_command_line_through_the_console_script(tmp_path):
     assert "Traceback" not in r.stderr and r.stdout == ""
     text = " ".join(r.stderr.split())
     assert "estimator 'beam_search': field 'beam_width': value 0 is out of range. Fix: set estimator.beam_width" in text
+
+
+# --- fuzzing the loaders not fuzzed elsewhere (test_recorded fuzzes whole files with random
+# bytes, test_bvh the BVH tokens): UTD-MHAD .mat files and garbage rows in a CSV stream ---------
+
+from hypothesis import HealthCheck, event, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra import numpy as hnp  # noqa: E402
+
+_FUZZ = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+_ODD_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=32) | st.sampled_from([0.0, 1.0, -1e30, 1e30])
+
+
+@st.composite
+def _mat_arrays(draw, like: str):
+    """d_iner (like='inertial') or d_skel (like='skeleton') candidates: mostly the right shape
+    and smooth values (so that some get past the shape checks), else wrong shapes, dtypes, values."""
+    kind = draw(st.sampled_from([like] * 3 + ["any"]))
+    if kind == "inertial":
+        shape = (draw(st.integers(0, 120)), draw(st.sampled_from([6, 6, 6, 5, 7])))
+    elif kind == "skeleton":
+        shape = (draw(st.sampled_from([20, 20, 20, 19])), 3, draw(st.integers(0, 40)))
+    else:
+        shape = draw(hnp.array_shapes(min_dims=1, max_dims=3, max_side=8))
+    dtype = draw(st.sampled_from([np.float64] * 4 + [np.int16, np.uint8, np.bool_]))
+    if dtype is np.float64:
+        if draw(st.booleans()):
+            return np.random.default_rng(draw(st.integers(0, 2**16))).normal(0.0, 1.0, shape)
+        return draw(hnp.arrays(np.float64, shape, elements=_ODD_FLOATS))
+    return draw(hnp.arrays(dtype, shape))
+
+
+@_FUZZ
+@given(d_iner=_mat_arrays("inertial"), d_skel=_mat_arrays("skeleton"),
+       key=st.sampled_from(["d_iner"] * 4 + ["x"]), garbage=st.none() | st.binary(max_size=200))
+def test_fuzzed_utd_mhad_files_load_or_raise_data_error(tmp_path_factory, d_iner, d_skel, key, garbage):
+    """Synthetic .mat files (scipy.io.savemat) of any shape, dtype and values, or random bytes:
+    the UTD-MHAD loader converts and loads them or raises DataError, never anything else."""
+    import scipy.io
+
+    from armtrak_bench.datasets.utd_mhad import UtdMhadDataset
+
+    root = tmp_path_factory.mktemp("utd")
+    (root / "Inertial").mkdir()
+    (root / "Skeleton").mkdir()
+    inertial = root / "Inertial" / "a1_s1_t1_inertial.mat"
+    if garbage is not None:
+        inertial.write_bytes(garbage)
+    else:
+        scipy.io.savemat(inertial, {key: d_iner})
+    scipy.io.savemat(root / "Skeleton" / "a1_s1_t1_skeleton.mat", {"d_skel": d_skel})
+    ds = UtdMhadDataset(root=str(root), min_duration_s=0.1)
+    try:
+        trace = ds.load("a01_s1_t1")
+    except DataError as exc:
+        event(f"DataError: {exc.field}")
+        assert exc.field and exc.fix and "Fix:" in str(exc)
+    else:
+        event("loaded")
+        assert np.all(np.isfinite(trace.accel.data)) and np.all(np.isfinite(trace.truth.elbow))
+
+
+_CSV_JUNK = st.text(alphabet=st.sampled_from(list("0123456789.,-+eEnaifNI \t;\"x")), max_size=40)
+
+
+@_FUZZ
+@given(rows=st.lists(st.tuples(st.integers(0, 499), _CSV_JUNK), min_size=1, max_size=4),
+       stream=st.sampled_from(["accel", "gyro", "mag", "skeleton"]))
+def test_fuzzed_csv_rows_load_or_raise_data_error(tmp_path_factory, fuzz_base, rows, stream):
+    """A valid recording with garbage rows spliced into one CSV: loads or DataError, nothing else."""
+    from armtrak_bench.datasets.recorded import load_recording
+
+    import shutil
+
+    folder = tmp_path_factory.mktemp("csv")
+    shutil.copytree(fuzz_base, folder, dirs_exist_ok=True)
+    path = folder / f"{stream}.csv"
+    lines = path.read_text().splitlines()
+    for k, text in rows:
+        lines.insert(1 + k % (len(lines) - 1), text)
+    path.write_text("\n".join(lines) + "\n")
+    try:
+        trace = load_recording(folder)
+    except DataError as exc:
+        event(f"DataError: {exc.field}")
+        assert exc.field and exc.fix and "Fix:" in str(exc)
+    else:
+        event("loaded")
+        assert np.all(np.isfinite(trace.accel.data)) and np.all(np.diff(trace.accel.t) > 0)
+
+
+@pytest.fixture(scope="module")
+def fuzz_base(tmp_path_factory, sim_trace):
+    """A 2.5 s recording written once, copied per example: fuzzing writes small files fast."""
+    from dataclasses import replace
+
+    from armtrak_bench.datasets.recorded import write_recording
+    from armtrak_bench.types import GroundTruth, SensorStream
+
+    def cut(s):
+        keep = s.t <= 2.5
+        return SensorStream(s.name, s.t[keep], s.data[keep], s.unit)
+
+    tr = sim_trace.truth
+    keep = tr.t <= 2.5
+    short = replace(sim_trace, accel=cut(sim_trace.accel), gyro=cut(sim_trace.gyro), mag=cut(sim_trace.mag),
+                    truth=GroundTruth(tr.t[keep], tr.elbow[keep], tr.wrist[keep], tr.quat_watch[keep],
+                                      tr.yaw[keep]))
+    return write_recording(tmp_path_factory.mktemp("fuzz_base") / "rec", short)
