@@ -8,6 +8,7 @@ defaults:
   - suite: default      # the estimators run when no single estimator is chosen
   - estimator: null     # estimator=NAME runs that one estimator instead of the suite
   - _self_
+  - experiment: null    # a named experiment of conf/experiment/ (# @package _global_); after _self_ so it wins
 
 seed: 0                 # base seed: trace rng = default_rng([seed, sha256(trace_id)[:8]])
 prior: none             # none | leave_one_user_out (posture priors fitted on the other users)
