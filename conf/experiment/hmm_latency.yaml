@@ -3,8 +3,8 @@
 # Viterbi at lags 0 (instantaneous traceback) to 5 s, beam search at widths 20 to 1000 (offline)
 # and online, with real-time averaging (the centroid) as the zero-latency baseline. One job per
 # seed; every estimator of a job shares each trace's orientation view.
-#   armtrak-bench -m +experiment=hmm_latency                         # sim_quick, seeds 0 and 1
-#   armtrak-bench -m +experiment=hmm_latency hmm_grid_cm=8 dataset.free_form_s=20   # quicker
+#   armtrak-bench -m experiment=hmm_latency                         # sim_quick, seeds 0 and 1
+#   armtrak-bench -m experiment=hmm_latency hmm_grid_cm=8 dataset.free_form_s=20   # quicker
 #   armtrak-bench-report tables results/runs/cells --name hmm_latency    (docs/experiments.md)
 defaults:
   - /estimator@suite.estimators.averaging: averaging

@@ -9,10 +9,10 @@
 #   Fig. 15  wrist trajectories                   (recomputed for one trace by the report)
 # The gesture numbers with priors from the other users are experiment paper_priors. Run both and
 # write the report:
-#   armtrak-bench -m +experiment=paper,paper_priors
+#   armtrak-bench -m experiment=paper,paper_priors
 #   armtrak-bench-report paper results/runs/cells
 # A reduced version (docs/experiments.md) for a 2-core machine:
-#   armtrak-bench -m +experiment=paper,paper_priors dataset.n_users=3 dataset.free_form_s=60 \
+#   armtrak-bench -m experiment=paper,paper_priors dataset.n_users=3 dataset.free_form_s=60 \
 #       dataset.below_shoulder_s=60 dataset.gesture_repetitions=2
 defaults:
   - /estimator@suite.estimators.double_integration: double_integration

@@ -39,7 +39,7 @@ def test_expected_experiments_exist():
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_experiment_composes_and_every_estimator_builds(name):
-    cfg = _compose([f"+experiment={name}"])
+    cfg = _compose([f"experiment={name}"])
     ests = _estimators(cfg)
     assert ests
     for label, est_cfg in ests.items():
@@ -49,7 +49,7 @@ def test_experiment_composes_and_every_estimator_builds(name):
 
 
 def test_hmm_latency_sweeps_lag_and_beam_width_at_one_grid():
-    cfg = _compose(["+experiment=hmm_latency", "hmm_grid_cm=8"])
+    cfg = _compose(["experiment=hmm_latency", "hmm_grid_cm=8"])
     ests = {k: OmegaConf.to_container(v, resolve=True) for k, v in cfg.suite.estimators.items()}
     lags = sorted(v["lag_steps"] for k, v in ests.items() if k.startswith("fixed_lag_"))
     widths = sorted(v["beam_width"] for k, v in ests.items() if k.startswith("beam_K"))
@@ -61,16 +61,16 @@ def test_hmm_latency_sweeps_lag_and_beam_width_at_one_grid():
 
 
 def test_grid_and_paper_experiments():
-    g = _compose(["+experiment=grid"])
+    g = _compose(["experiment=grid"])
     assert g.hydra.sweeper.params["estimator.grid_spacing_cm"] == "3,4,6,8,10"
     assert g.hydra.sweeper.params["estimator"] == "viterbi,averaging"
-    p = _compose(["+experiment=paper"])
+    p = _compose(["experiment=paper"])
     assert p.hydra.runtime.choices.dataset == "sim_paper" and p.dataset.n_users == 8
     assert {"double_integration", "averaging", "viterbi", "fixed_lag_L0"} <= set(p.suite.estimators)
     # A documented reduced run is the same experiment with dataset overrides.
-    r = _compose(["+experiment=paper", "dataset.n_users=3", "dataset.free_form_s=60"])
+    r = _compose(["experiment=paper", "dataset.n_users=3", "dataset.free_form_s=60"])
     assert r.dataset.n_users == 3 and list(r.suite.estimators) == list(p.suite.estimators)
-    q = _compose(["+experiment=paper_priors"])
+    q = _compose(["experiment=paper_priors"])
     assert q.prior == "leave_one_user_out" and q.hydra.runtime.choices.estimator == "averaging"
 
 
@@ -82,7 +82,7 @@ def test_grid_and_paper_experiments():
     (["hydra/launcher=slurm", "hydra.launcher.partition=cpu"], "submitit_launcher.SlurmLauncher", "partition", "cpu"),
 ])
 def test_launcher_configs_compose(overrides, target, field, value):
-    cfg = _compose(overrides + ["+experiment=grid"])
+    cfg = _compose(overrides + ["experiment=grid"])
     assert cfg.hydra.launcher._target_.endswith(target)
     if field:
         assert cfg.hydra.launcher[field] == value
@@ -91,9 +91,9 @@ def test_launcher_configs_compose(overrides, target, field, value):
 def test_cli_precheck_accepts_experiments_and_sweeps():
     from armtrak_bench.cli import precheck
 
-    precheck(["-m", "+experiment=paper,paper_priors", "dataset.n_users=3"])
-    precheck(["-m", "+experiment=hmm_latency", "hmm_grid_cm=8", "seed=0,1"])
-    precheck(["-m", "+experiment=grid", "estimator.grid_spacing_cm=6,8"])
+    precheck(["-m", "experiment=paper,paper_priors", "dataset.n_users=3"])
+    precheck(["-m", "experiment=hmm_latency", "hmm_grid_cm=8", "seed=0,1"])
+    precheck(["-m", "experiment=grid", "estimator.grid_spacing_cm=6,8"])
 
 
 TINY = ["estimator=averaging", "estimator.grid_spacing_cm=10,14", "dataset.free_form_s=6",
