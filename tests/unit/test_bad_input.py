@@ -519,3 +519,29 @@ def fuzz_base(tmp_path_factory, sim_trace):
                     truth=GroundTruth(tr.t[keep], tr.elbow[keep], tr.wrist[keep], tr.quat_watch[keep],
                                       tr.yaw[keep]))
     return write_recording(tmp_path_factory.mktemp("fuzz_base") / "rec", short)
+
+
+def test_grid_too_fine_through_the_cli(monkeypatch, capsys, tmp_path):
+    """An allowed grid that is too fine for the budget stops the run at its first cell: exit 2,
+    the estimate in the message, no traceback, no result written (fake dataset of test_cli)."""
+    from armtrak_bench import cli
+    from test_cli import FAKES_DIR, _base
+
+    conf = tmp_path / "conf"
+    (conf / "dataset").mkdir(parents=True)
+    (conf / "dataset" / "fake.yaml").write_text("_target_: runner_fakes.FakeDataset\nn_users: 1\n"
+                                                "duration_s: 4.0\n")
+    monkeypatch.setenv("ARMTRAK_EXTRA_TARGETS", "runner_fakes")
+    monkeypatch.syspath_prepend(str(FAKES_DIR))
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setattr("sys.argv", ["armtrak-bench"])
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*_base(conf, tmp_path), "estimator=viterbi", "estimator.grid_spacing_cm=1",
+                  "estimator.memory_budget_gb=0.001", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert exit_info.value.code == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "Traceback" not in err
+    assert err.startswith("armtrak-bench: error: estimator 'viterbi': field 'grid_spacing_cm': the lattice "
+                          "needs about "), err
+    assert "over the budget of 1 MB. Fix: use a coarser grid" in err
+    assert not list(tmp_path.glob("store/*.json"))
