@@ -13,6 +13,7 @@ run/sweep directory: every result file below it is read, each cell once. See doc
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -254,6 +255,8 @@ def run_speedup(repeats: int = 3, out: Path = RESULTS_DIR / "figures" / "joblib_
 
 
 def _speedup_figure(runs: list[dict], ratios: list[float], out: Path, jobs: int) -> None:
+    """Wall time per launcher and repeat; speed-up per paired repeat; cores the sweep used (own
+    CPU / wall) beside the cores other processes took meanwhile."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -263,22 +266,28 @@ def _speedup_figure(runs: list[dict], ratios: list[float], out: Path, jobs: int)
 
     sns.set_theme(style="whitegrid", context="paper")
     f = pd.DataFrame(runs)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(7.5, 3.0), gridspec_kw={"width_ratios": [2, 1]})
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(10, 3.0), gridspec_kw={"width_ratios": [1.4, 1, 1.4]})
     sns.stripplot(data=f, x="launcher", y="wall_s", hue="repeat", size=7, ax=a, jitter=False, palette="deep")
-    sns.pointplot(data=f, x="launcher", y="wall_s", estimator="median", errorbar=None, color="0.2",
-                  markers="_", markersize=20, linestyle="none", ax=a)
-    a.set_ylabel("wall time of the sweep (s)")
+    a.set_ylabel("wall time of the 12-cell sweep (s)")
     a.set_ylim(bottom=0)
+    a.legend(title="repeat", fontsize=7)
     b.bar(range(len(ratios)), ratios, color="C2")
     b.axhline(1.0, color="0.4", lw=0.8)
     b.axhline(float(jobs), color="0.4", lw=0.8, ls=":")
     b.set_xticks(range(len(ratios)))
     b.set_xlabel("repeat")
     b.set_ylabel(f"speed-up (basic / joblib x{jobs})")
+    if "own_cpu_s" in f:
+        g = f.assign(own_cores=f["own_cpu_s"] / f["wall_s"], other_cores=f["other_cpu_s"] / f["wall_s"])
+        g = g.melt(id_vars=["launcher", "repeat"], value_vars=["own_cores", "other_cores"],
+                   var_name="who", value_name="cores")
+        sns.barplot(data=g, x="launcher", y="cores", hue="who", errorbar=("pi", 100), ax=c)
+        c.axhline(float(os.cpu_count() or 2), color="0.4", lw=0.8, ls=":")
+        c.set_ylabel("cores busy during the sweep")
+        c.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out, dpi=130)
     plt.close(fig)
-
 
 if __name__ == "__main__":
     sys.exit(main())
