@@ -6,13 +6,14 @@ The catalogue with the messages users see is docs/bad_input.md; keep the two in 
 
 from __future__ import annotations
 
+import shutil
 import tracemalloc
 
 import numpy as np
 import pytest
 
 from armtrak_bench.datasets.simulated import SimulatedDataset
-from armtrak_bench.errors import ArmtrakError, ConfigError, DataError, MemoryBudgetError
+from armtrak_bench.errors import ArmtrakError, DataError, MemoryBudgetError
 from armtrak_bench.orientation import OracleOrientation
 
 
@@ -98,9 +99,25 @@ def _load_error(folder, **checks):
     return info.value
 
 
+STREAMS = ("accel", "gyro", "mag")
+
+
+def _drop_last_column(lines):
+    return ["t,x,y"] + [r.rsplit(",", 1)[0] for r in lines[1:]]
+
+
+def _rename_spine_low(lines):
+    return [lines[0].replace("spine_low_", "hip_")] + lines[1:]
+
+
+def _drop_arm_and_skeleton(folder):
+    (folder / "skeleton.csv").unlink()
+    _edit_meta(folder, arm=None, skeleton=None)
+
+
 # (class, break the folder, file named in the message, field, a word of the fix)
 RECORDING_CASES = {
-    "missing_folder": (lambda f: __import__("shutil").rmtree(f), "rec", "folder", "recording folder"),
+    "missing_folder": (shutil.rmtree, "rec", "folder", "recording folder"),
     "missing_meta_file": (lambda f: (f / "meta.json").unlink(), "meta.json", "file", "write meta.json"),
     "missing_stream_file": (lambda f: (f / "gyro.csv").unlink(), "rec", "streams", "add the missing stream"),
     "empty_file": (lambda f: (f / "accel.csv").write_text(""), "accel.csv", "file", "header line"),
@@ -110,7 +127,7 @@ RECORDING_CASES = {
                            "gyro.csv:", "row", "truncated"),
     "truncated_meta_json": (lambda f: (f / "meta.json").write_text((f / "meta.json").read_text()[:40]),
                             "meta.json", "file", "JSON syntax"),
-    "missing_column": (lambda f: _edit_rows(f / "accel.csv", lambda l: ["t,x,y"] + [r.rsplit(",", 1)[0] for r in l[1:]]),
+    "missing_column": (lambda f: _edit_rows(f / "accel.csv", _drop_last_column),
                        "accel.csv", "z", "t,x,y,z"),
     "misnamed_column": (lambda f: _edit_rows(f / "accel.csv", lambda l: ["t,ax,ay,az"] + l[1:]),
                         "accel.csv", "x", "t,x,y,z"),
@@ -135,13 +152,13 @@ RECORDING_CASES = {
     "mag_in_nT_declared_uT": (lambda f: _scale(f / "mag.csv", 1000.0), "mag.csv", "unit", "real unit"),
     "unknown_unit": (lambda f: _edit_meta(f, units={"accel": "furlong/s^2", "gyro": "rad/s", "mag": "uT"}),
                      "meta.json", "units.accel", "m/s^2"),
-    "too_short_for_the_hmm": (lambda f: [_edit_rows(f / f"{n}.csv", lambda l: l[:60]) for n in ("accel", "gyro", "mag")],
+    "too_short_for_the_hmm": (lambda f: [_edit_rows(f / f"{n}.csv", lambda l: l[:60]) for n in STREAMS],
                               "rec", "duration", "HMM"),
-    "missing_arm_lengths_and_skeleton": (lambda f: ((f / "skeleton.csv").unlink(), _edit_meta(f, arm=None, skeleton=None)),
+    "missing_arm_lengths_and_skeleton": (_drop_arm_and_skeleton,
                                          "meta.json", "arm", "upper_arm_m"),
     "implausible_arm_length_cm": (lambda f: _edit_meta(f, arm={"upper_arm_m": 30.0, "forearm_m": 25.0}),
                                   "meta.json", "arm.upper_arm_m", "metres"),
-    "skeleton_without_needed_joint": (lambda f: _edit_rows(f / "skeleton.csv", lambda l: [l[0].replace("spine_low_", "hip_")] + l[1:]),
+    "skeleton_without_needed_joint": (lambda f: _edit_rows(f / "skeleton.csv", _rename_spine_low),
                                       "skeleton.csv", "spine_low_x", "name the columns"),
     "skeleton_role_not_mapped": (lambda f: _edit_meta(f, skeleton={"frame": "world", "up_axis": "z", "unit": "m",
                                                                    "joints": {"left_shoulder": "left_shoulder"}}),
@@ -397,19 +414,21 @@ def test_bad_command_line(case, monkeypatch, capsys, tmp_path):
 def test_bad_command_line_through_the_console_script(tmp_path):
     """The installed `armtrak-bench` script in a subprocess: exit 2, message, no traceback."""
     import os
-    import shutil
     import subprocess
     import sys
     from pathlib import Path
 
-    exe = shutil.which("armtrak-bench") or str(Path(sys.executable).with_name("armtrak-bench"))
+    beside = Path(sys.executable).with_name("armtrak-bench")  # this environment's script first
+    exe = str(beside) if beside.is_file() else shutil.which("armtrak-bench")
+    assert exe, "armtrak-bench is not installed (pip install -e .)"
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     r = subprocess.run([exe, "estimator=beam_search", "estimator.beam_width=0", f"results_dir={tmp_path}"],
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""
     text = " ".join(r.stderr.split())
-    assert "estimator 'beam_search': field 'beam_width': value 0 is out of range. Fix: set estimator.beam_width" in text
+    assert ("estimator 'beam_search': field 'beam_width': value 0 is out of range. "
+            "Fix: set estimator.beam_width") in text
 
 
 # --- fuzzing the loaders not fuzzed elsewhere (test_recorded fuzzes whole files with random
@@ -481,8 +500,6 @@ _CSV_JUNK = st.text(alphabet=st.sampled_from(list("0123456789.,-+eEnaifNI \t;\"x
 def test_fuzzed_csv_rows_load_or_raise_data_error(tmp_path_factory, fuzz_base, rows, stream):
     """A valid recording with garbage rows spliced into one CSV: loads or DataError, nothing else."""
     from armtrak_bench.datasets.recorded import load_recording
-
-    import shutil
 
     folder = tmp_path_factory.mktemp("csv")
     shutil.copytree(fuzz_base, folder, dirs_exist_ok=True)
