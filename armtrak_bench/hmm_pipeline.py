@@ -151,9 +151,6 @@ class HmmKnobs(CloudKnobs):
         _positive(self, "sigma_accel", 1e-3, 1e3)
         _positive(self, "prior_weight", 0.0, 1e3, zero_ok=True)
         _positive(self, "memory_budget_gb", 1e-3, 1e4)
-        if self.prior_weight > 0 and self.prior is None:
-            raise ConfigError(_where(self), "prior_weight", f"is {self.prior_weight} but no prior "
-                              "is set", "set estimator.prior, or prior_weight=0")
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
                       memory_need: Callable[[HmmProblem, int], int] | None = None,
@@ -174,6 +171,12 @@ class HmmKnobs(CloudKnobs):
         grid = self.grid_for(trace)
         obs = self.observations(trace)
         points = grid.points(trace.arm.upper_arm)
+        # Checked here, not at construction: with prior=leave_one_user_out the runner gives each
+        # user's estimator its fitted prior after the config has been built.
+        if self.prior_weight > 0 and self.prior is None:
+            raise ConfigError(_where(self), "prior_weight", f"is {self.prior_weight} but no prior "
+                              "is set", "run with prior=leave_one_user_out (the runner fits one "
+                              "per user), or set prior_weight=0")
         lp = self.log_prior(grid) if self.prior_weight > 0 else None
 
         def pack(mask: np.ndarray) -> HmmProblem:

@@ -136,10 +136,17 @@ def test_fast_decoder_is_refused_clearly_until_it_exists():
 
 @pytest.mark.parametrize("knob,value", [
     ("decoder", "magic"), ("v_max", 0.0), ("v_max", -1.0), ("sigma_accel", 0.0),
-    ("sigma_accel", float("inf")), ("prior_weight", -1.0), ("prior_weight", 1.0),
+    ("sigma_accel", float("inf")), ("prior_weight", -1.0),
     ("memory_budget_gb", 0.0), ("dt_s", 10.0), ("grid_spacing_cm", "4"), ("cloud_method", None),
 ])
 def test_bad_knobs_are_refused(knob, value):
-    # prior_weight = 1 without a prior is refused too: it would silently do nothing.
     with pytest.raises(ConfigError, match=knob):
         Viterbi(**{knob: value})
+
+
+def test_a_prior_weight_without_a_prior_is_refused_when_decoding(free_form):
+    # Allowed at construction (the runner injects leave-one-user-out priors later), refused at
+    # estimate time: it would otherwise silently do nothing.
+    _, view = free_form
+    with pytest.raises(ConfigError, match="prior_weight"):
+        Viterbi(grid_spacing_cm=6.0, prior_weight=1.0).estimate(view, np.random.default_rng(0))
