@@ -192,6 +192,22 @@ def _is_float(text: str) -> bool:
         return False
 
 
+PLAUSIBLE_RATE_HZ = (2.0, 20000.0)
+"""Sample rates a watch sensor stream can have. Timestamps in ms declared as s read as a 1000
+times slower stream (200 Hz -> 0.2 Hz), which no other check catches: every interval is equal,
+so there is no gap, and the recording only looks 1000 times longer."""
+
+
+def _rate_check(t: np.ndarray, time_unit: str, where: Path, out: _Collector) -> None:
+    """Catch a time unit declared wrongly, by the median sample rate."""
+    rate = 1.0 / float(np.median(np.diff(t)))
+    lo, hi = PLAUSIBLE_RATE_HZ
+    if not lo <= rate <= hi:
+        out.add(where, "time_unit", f"with time_unit '{time_unit}' the median sample rate is {rate:.3g} Hz, "
+                f"not a watch sensor's ({lo:g} Hz - {hi:g} Hz)",
+                f"declare the timestamps' real unit in meta.json: \"time_unit\": one of {', '.join(TIME_UNITS)}")
+
+
 def _magnitude_check(name: str, unit: str, data_si: np.ndarray, where: Path, out: _Collector) -> None:
     """Catch a unit declared wrongly, by magnitude (a watch on a human arm)."""
     norm = np.linalg.norm(data_si, axis=1)
@@ -307,6 +323,7 @@ def inspect_recording(folder: str | Path, checks: Checks = Checks()) -> Recordin
         t, data = got
         data = data * UNITS[name][unit]
         n_before = len(out.errors)
+        _rate_check(t, time_unit, path, out)
         _magnitude_check(name, unit, data, path, out)
         if len(out.errors) > n_before:
             continue

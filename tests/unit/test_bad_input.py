@@ -79,6 +79,13 @@ def _scale(path, factor):
     _edit_rows(path, fn)
 
 
+def _scale_time(path, factor):
+    def fn(lines):
+        return [lines[0]] + [repr(float(line.split(",", 1)[0]) * factor) + "," + line.split(",", 1)[1]
+                             for line in lines[1:]]
+    _edit_rows(path, fn)
+
+
 def _edit_meta(folder, **changes):
     import json
 
@@ -164,6 +171,9 @@ RECORDING_CASES = {
                                                                    "joints": {"left_shoulder": "left_shoulder"}}),
                                  "meta.json", "skeleton.joints", "map every role"),
     "unknown_wrist": (lambda f: _edit_meta(f, wrist="ankle"), "meta.json", "wrist", "left"),
+    # ms timestamps declared as s: a 5 s, 200 Hz recording would load as 5000 s at 0.2 Hz
+    "time_in_ms_declared_s": (lambda f: [_scale_time(f / f"{n}.csv", 1000.0) for n in STREAMS + ("skeleton",)],
+                              "accel.csv", "time_unit", '"time_unit": one of s, ms'),
 }
 
 
