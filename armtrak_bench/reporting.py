@@ -726,14 +726,16 @@ def paper_comparison(docs: list[dict]) -> list[dict]:
     v_ff, v_bs, v_g = pair("viterbi", "free_form"), pair("viterbi", "below_shoulder"), pair("viterbi", "gestures")
     a_ff, a_g = pair("averaging", "free_form"), pair("averaging", "gestures")
     a_gp = pair("averaging", "gestures", "leave_one_user_out")
+    v_gp = pair("viterbi", "gestures", "leave_one_user_out")
     rows.append({"quantity": "free-form, offline HMM: median elbow / wrist (cm)",
                  "paper": _pair(*PAPER["free_form_hmm"]), "project": _pair(*v_ff), "estimator": "viterbi, free_form"})
     rows.append({"quantity": "elbow below the shoulder, offline HMM (cm)",
                  "paper": _pair(*PAPER["below_shoulder_hmm"]), "project": _pair(*v_bs),
                  "estimator": "viterbi, below_shoulder"})
     rows.append({"quantity": "gestures, priors from the other users (cm)", "paper": _pair(*PAPER["gestures_prior_hmm"]),
-                 "project": _pair(*a_gp), "estimator": "averaging + leave-one-user-out prior (HMM with a "
-                 f"prior not runnable from the CLI yet); without prior: viterbi {_pair(*v_g)}, averaging {_pair(*a_g)}"})
+                 "project": _pair(*v_gp), "estimator": "viterbi + leave-one-user-out prior (experiment "
+                 f"paper_priors); averaging + the same prior {_pair(*a_gp)}; without prior: viterbi "
+                 f"{_pair(*v_g)}, averaging {_pair(*a_g)}"})
     rows.append({"quantity": "real-time averaging (cm)", "paper": _pair(*PAPER["averaging"]),
                  "project": _pair(*a_ff), "estimator": "averaging, free_form"})
     med, mx = _di_error_at(ds, 60.0)
