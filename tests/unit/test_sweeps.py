@@ -71,7 +71,8 @@ def test_grid_and_paper_experiments():
     r = _compose(["experiment=paper", "dataset.n_users=3", "dataset.free_form_s=60"])
     assert r.dataset.n_users == 3 and list(r.suite.estimators) == list(p.suite.estimators)
     q = _compose(["experiment=paper_priors"])
-    assert q.prior == "leave_one_user_out" and q.hydra.runtime.choices.estimator == "averaging"
+    assert q.prior == "leave_one_user_out" and set(q.suite.estimators) == {"averaging", "viterbi"}
+    assert q.suite.estimators.viterbi.prior_weight > 0
 
 
 @pytest.mark.parametrize("overrides, target, field, value", [
