@@ -31,6 +31,28 @@ from .base import Dataset
 from .cache import cache_path, cached_trace, knob_hash
 
 SIM_VERSION = "1"
+
+
+def _generator_fingerprint() -> str:
+    """Hash of the source code that shapes simulated traces.
+
+    Part of every simulated dataset's version (hence of its cache keys and result keys), so that
+    an edit of the generator can never serve traces cached by the old code, even when nobody
+    remembered to bump SIM_VERSION (it happened once during development).
+    """
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    sources = [here / "simulated.py", here.parent / "motion.py", here.parent / "imu.py",
+               here.parent / "arm_model.py", here.parent / "frames.py"]
+    h = hashlib.sha256()
+    for path in sources:
+        h.update(path.read_bytes())
+    return h.hexdigest()[:8]
+
+
+GENERATOR_FINGERPRINT = _generator_fingerprint()
 """Generator version: bump it whenever a change to motion.py, imu.py or this file alters traces."""
 
 SESSIONS = ("free_form", "below_shoulder", "gestures")
@@ -152,8 +174,9 @@ class SimulatedDataset(Dataset):
 
     @cached_property
     def version(self) -> str:
-        """Generator version + hash of the knobs: changes whenever the traces would."""
-        return f"{SIM_VERSION}.{knob_hash(self.knobs())}"
+        """Generator version, generator source fingerprint and knob hash: changes whenever the
+        traces would."""
+        return f"{SIM_VERSION}.{GENERATOR_FINGERPRINT}.{knob_hash(self.knobs())}"
 
     @cached_property
     def _ids(self) -> tuple[str, ...]:

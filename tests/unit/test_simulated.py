@@ -273,3 +273,21 @@ def test_cache_path_stays_inside_the_cache(part):
 def test_knob_hash_is_stable_and_order_free():
     assert cache_mod.knob_hash({"a": 1, "b": (1, 2)}) == cache_mod.knob_hash({"b": [1, 2], "a": 1})
     assert cache_mod.knob_hash({"a": 1}) != cache_mod.knob_hash({"a": 2})
+
+
+def test_version_carries_a_fingerprint_of_the_generator_code(tmp_path, monkeypatch):
+    # A generator edit without a SIM_VERSION bump must still change the version (and so the
+    # cache key): the version embeds a hash of the generator's source files.
+    from pathlib import Path
+
+    fp = simulated._generator_fingerprint()
+    assert fp == simulated.GENERATOR_FINGERPRINT and fp in SimulatedDataset().version
+    motion_py = Path(simulated.__file__).resolve().parent.parent / "motion.py"
+    original = Path.read_bytes
+
+    def edited(path):
+        data = original(path)
+        return data + b"\n# edited\n" if Path(path).resolve() == motion_py else data
+
+    monkeypatch.setattr(Path, "read_bytes", edited)
+    assert simulated._generator_fingerprint() != fp
