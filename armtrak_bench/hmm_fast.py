@@ -52,6 +52,8 @@ EPS32_ = EPS32  # globals are compile-time constants in numba
 EPS64_ = EPS64
 BLOCK = 128
 """Successors per block of the float32 kernel (one dominance test per block)."""
+PAD = 16
+"""The float32 kernel runs over a multiple of this many successors (two AVX2 vectors)."""
 BYTES_PER_STATE = 2
 """Backpointer bytes per pair state (uint16); beyond the memory budget the decoder checkpoints."""
 
@@ -80,15 +82,34 @@ def _build_layer(pa, pb, r2, order):
     suc (S,) successor positions and spos (S,) the state index of each (prev, cur) pair.
     """
     na, nb = pa.shape[0], pb.shape[0]
-    ok = np.zeros((na, nb), dtype=np.bool_)
-    cnt = np.zeros(nb, dtype=np.int64)
+    # pb in successor order and as structure of arrays, so that the distance test over a row
+    # is one contiguous, vectorisable loop (same operation order as _d2, hence the same pairs).
+    bx = np.empty(nb)
+    by = np.empty(nb)
+    bz = np.empty(nb)
+    for jj in range(nb):
+        bx[jj] = pb[order[jj], 0]
+        by[jj] = pb[order[jj], 1]
+        bz[jj] = pb[order[jj], 2]
+    ok = np.empty((na, nb), dtype=np.uint8)  # column jj is the point pb[order[jj]]
+    ccnt = np.zeros(nb, dtype=np.int64)
     scnt = np.zeros(na, dtype=np.int64)
     for i in range(na):
-        for j in range(nb):
-            if _d2(pa, i, pb, j) <= r2:
-                ok[i, j] = True
-                cnt[j] += 1
-                scnt[i] += 1
+        ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
+        row = ok[i]
+        for jj in range(nb):
+            dx = ax - bx[jj]
+            dy = ay - by[jj]
+            dz = az - bz[jj]
+            row[jj] = 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
+        c = 0
+        for jj in range(nb):
+            c += row[jj]
+            ccnt[jj] += row[jj]
+        scnt[i] = c
+    cnt = np.zeros(nb, dtype=np.int64)
+    for jj in range(nb):
+        cnt[order[jj]] = ccnt[jj]
     off = np.zeros(nb + 1, dtype=np.int64)
     for j in range(nb):
         off[j + 1] = off[j] + cnt[j]
@@ -102,9 +123,10 @@ def _build_layer(pa, pb, r2, order):
     cur = off[:-1].copy()
     e = 0
     for i in range(na):  # i increasing: each row j of the by-current CSR comes out sorted
+        row = ok[i]
         for jj in range(nb):
-            j = order[jj]  # successors of i in spatial order (compact blocks for pruning)
-            if ok[i, j]:
+            if row[jj]:
+                j = order[jj]  # successors of i in spatial order (compact blocks for pruning)
                 prv[cur[j]] = i
                 suc[e] = j
                 spos[e] = cur[j]
@@ -163,6 +185,7 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
     ia = np.empty(max_na, dtype=np.int64)  # predecessor position in pa
     sa = np.empty(max_na, dtype=np.int64)  # state index in delta
     ub = np.empty(max_na, dtype=np.float64)
+    lb = np.empty(max_na, dtype=np.float64)
     w2 = np.empty(max_na, dtype=np.float32)
     vx2 = np.empty(max_na, dtype=np.float32)
     vy2 = np.empty(max_na, dtype=np.float32)
@@ -171,10 +194,35 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
     qx = np.empty(BLOCK, dtype=np.float32)
     qy = np.empty(BLOCK, dtype=np.float32)
     qz = np.empty(BLOCK, dtype=np.float32)
+    qdx = np.empty(BLOCK, dtype=np.float64)
+    qdy = np.empty(BLOCK, dtype=np.float64)
+    qdz = np.empty(BLOCK, dtype=np.float64)
     b1 = np.empty(BLOCK, dtype=np.float32)
     b2 = np.empty(BLOCK, dtype=np.float32)
     arg = np.empty(BLOCK, dtype=np.int32)
     ninf32 = np.float32(-np.inf)
+    # The predecessor-only parts of the affine form, once per step instead of once per (a, b):
+    # v_a = -2K a in float32 and K|a|^2, and cloud-wide maxima of |v| and |a|_1 for the error
+    # bound (an upper bound of the per-b maxima, so E stays a valid, slightly looser, bound).
+    npa = pa.shape[0]
+    cvx = np.empty(npa, dtype=np.float32)
+    cvy = np.empty(npa, dtype=np.float32)
+    cvz = np.empty(npa, dtype=np.float32)
+    ck = np.empty(npa, dtype=np.float64)
+    mvx = 0.0
+    mvy = 0.0
+    mvz = 0.0
+    mpa = 0.0
+    for i in range(npa):
+        px, py, pz = pa[i, 0], pa[i, 1], pa[i, 2]
+        ck[i] = kk * (px * px + py * py + pz * pz)
+        cvx[i] = np.float32(-2.0 * kk * px)
+        cvy[i] = np.float32(-2.0 * kk * py)
+        cvz[i] = np.float32(-2.0 * kk * pz)
+        mvx = max(mvx, abs(2.0 * kk * px))
+        mvy = max(mvy, abs(2.0 * kk * py))
+        mvz = max(mvz, abs(2.0 * kk * pz))
+        mpa = max(mpa, abs(px) + abs(py) + abs(pz))
     for s in range(n_next):
         out_delta[s] = -np.inf
         out_bp[s] = 0
@@ -199,59 +247,37 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             continue
         any_finite = True
         mw = 0.0
-        mvx = 0.0
-        mvy = 0.0
-        mvz = 0.0
-        mpa = 0.0
         for t in range(na):
-            px, py, pz = pa[ia[t], 0], pa[ia[t], 1], pa[ia[t], 2]
-            ww = (delta[sa[t]] - m) - kk * (px * px + py * py + pz * pz)
+            i = ia[t]
+            ww = (delta[sa[t]] - m) - ck[i]
             w[t] = np.float32(ww)
-            vx[t] = np.float32(-2.0 * kk * px)
-            vy[t] = np.float32(-2.0 * kk * py)
-            vz[t] = np.float32(-2.0 * kk * pz)
+            vx[t] = cvx[i]
+            vy[t] = cvy[i]
+            vz[t] = cvz[i]
             mw = max(mw, abs(ww))
-            mvx = max(mvx, abs(2.0 * kk * px))
-            mvy = max(mvy, abs(2.0 * kk * py))
-            mvz = max(mvz, abs(2.0 * kk * pz))
-            mpa = max(mpa, abs(px) + abs(py) + abs(pz))
         bx2, by2, bz2 = 2.0 * pb[j, 0], 2.0 * pb[j, 1], 2.0 * pb[j, 2]
         stats[0] += na * ns
         stats[2] += ns
         for c0 in range(soff[j], soff[j + 1], BLOCK):
             c1 = min(c0 + BLOCK, soff[j + 1])
             nc = c1 - c0
-            mqx = 0.0
-            mqy = 0.0
-            mqz = 0.0
-            mq1 = 0.0
-            qlx = np.inf
-            qly = np.inf
-            qlz = np.inf
-            qhx = -np.inf
-            qhy = -np.inf
-            qhz = -np.inf
             for t in range(nc):
                 cl = suc[c0 + t]
                 qxx = pc[cl, 0] - bx2 - acc[0] * dt2
                 qyy = pc[cl, 1] - by2 - acc[1] * dt2
                 qzz = pc[cl, 2] - bz2 - acc[2] * dt2
+                qdx[t] = qxx
+                qdy[t] = qyy
+                qdz[t] = qzz
                 qx[t] = np.float32(qxx)
                 qy[t] = np.float32(qyy)
                 qz[t] = np.float32(qzz)
-                mqx = max(mqx, abs(qxx))
-                mqy = max(mqy, abs(qyy))
-                mqz = max(mqz, abs(qzz))
-                mq1 = max(mq1, abs(qxx) + abs(qyy) + abs(qzz))
-                qlx = min(qlx, np.float64(qx[t]))
-                qly = min(qly, np.float64(qy[t]))
-                qlz = min(qlz, np.float64(qz[t]))
-                qhx = max(qhx, np.float64(qx[t]))
-                qhy = max(qhy, np.float64(qy[t]))
-                qhz = max(qhz, np.float64(qz[t]))
+            for t in range(nc):
                 b1[t] = ninf32
                 b2[t] = ninf32
                 arg[t] = 0
+            mqx, mqy, mqz, mq1, qlx, qly, qlz, qhx, qhy, qhz = _q_stats(nc, qdx, qdy, qdz,
+                                                                         qx, qy, qz)
             err = _error_bound(mw, mvx * mqx + mvy * mqy + mvz * mqz, dmax,
                                kk * (mq1 + mpa) * (mq1 + mpa))
             # Exact dominance pruning over the block (successors are spatially ordered, so the
@@ -264,41 +290,43 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             cx = 0.5 * (qhx + qlx)
             cy = 0.5 * (qhy + qly)
             cz = 0.5 * (qhz + qlz)
-            lbest = -np.inf
-            for t in range(na):
-                cen = np.float64(w[t]) + np.float64(vx[t]) * cx + np.float64(vy[t]) * cy \
-                    + np.float64(vz[t]) * cz
-                sl = abs(np.float64(vx[t])) * hx + abs(np.float64(vy[t])) * hy \
-                    + abs(np.float64(vz[t])) * hz
-                ub[t] = cen + sl
-                if cen - sl > lbest:
-                    lbest = cen - sl
+            _box_bounds(na, w, vx, vy, vz, cx, cy, cz, hx, hy, hz, ub, lb)
+            lbest = _max_finite(na, lb)
             cut = lbest - 4.0 * err - 1e-9 * (mw + mvx * mqx + mvy * mqy + mvz * mqz)
+            # Branch-free compaction (at fine grids a third of the predecessors go, in no
+            # predictable pattern): write every candidate, advance only past the kept ones.
             nk = 0
             mw2 = 0.0
-            mvx2 = 0.0
-            mvy2 = 0.0
-            mvz2 = 0.0
             for t in range(na):
-                if ub[t] >= cut:
-                    w2[nk] = w[t]
-                    vx2[nk] = vx[t]
-                    vy2[nk] = vy[t]
-                    vz2[nk] = vz[t]
-                    keep[nk] = t
-                    nk += 1
-                    mw2 = max(mw2, abs(np.float64(w[t])))
-                    mvx2 = max(mvx2, abs(np.float64(vx[t])))
-                    mvy2 = max(mvy2, abs(np.float64(vy[t])))
-                    mvz2 = max(mvz2, abs(np.float64(vz[t])))
+                w2[nk] = w[t]
+                vx2[nk] = vx[t]
+                vy2[nk] = vy[t]
+                vz2[nk] = vz[t]
+                keep[nk] = t
+                kept = ub[t] >= cut
+                aw = abs(np.float64(w[t]))
+                mw2 = aw if (kept and aw > mw2) else mw2
+                nk += 1 if kept else 0
             stats[3] += nk * nc
             # The near-tie test only concerns the kept predecessors (every dropped one is more
-            # than 2E below the best), so their own, smaller, error bound suffices there.
+            # than 2E below the best), so their own, smaller, error bound suffices there (|w|
+            # over the kept ones; |v| over the whole cloud bounds the kept ones' float32 |v|).
             err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
-                                (mvx2 * mqx + mvy2 * mqy + mvz2 * mqz) * (1.0 + 4.0 * EPS32_),
+                                (mvx * mqx + mvy * mqy + mvz * mqz) * (1.0 + 4.0 * EPS32_),
                                 dmax, kk * (mq1 + mpa) * (mq1 + mpa))
             # Hot loop: float32 affine scores, best and runner-up per successor.
-            _hot_loop(nk, nc, w2, vx2, vy2, vz2, qx, qy, qz, b1, b2, arg)
+            # Pad the block to a multiple of PAD successors (finite dummy q, results ignored):
+            # the vectorised loop then has no scalar remainder, which at ~100 successors per
+            # block cost about as much as the vector body.
+            ncp = min(BLOCK, ((nc + PAD - 1) // PAD) * PAD)
+            for t in range(nc, ncp):
+                qx[t] = 0.0
+                qy[t] = 0.0
+                qz[t] = 0.0
+                b1[t] = ninf32
+                b2[t] = ninf32
+                arg[t] = 0
+            _hot_loop(nk, ncp, w2, vx2, vy2, vz2, qx, qy, qz, b1, b2, arg)
             for u in range(nc):
                 e = c0 + u
                 cl = suc[e]
@@ -332,6 +360,87 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 out_delta[spos[e]] = best + lp_c[cl]
                 out_bp[spos[e]] = ia[bt]
     return any_finite
+
+
+@njit(cache=True)
+def _box_bounds(na, w, vx, vy, vz, cx, cy, cz, hx, hy, hz, ub, lb):
+    """Upper and lower bounds of w[t] + v[t].q over the box centre c, half-widths h (float64).
+
+    A plain element-wise loop (no reduction, no contraction) so that LLVM vectorises it.
+    """
+    for t in range(na):
+        x = np.float64(vx[t])
+        y = np.float64(vy[t])
+        z = np.float64(vz[t])
+        cen = np.float64(w[t]) + x * cx + y * cy + z * cz
+        sl = abs(x) * hx + abs(y) * hy + abs(z) * hz
+        ub[t] = cen + sl
+        lb[t] = cen - sl
+
+
+@njit(cache=True, fastmath={"nnan", "nsz"})
+def _q_stats(n, qdx, qdy, qdz, qx, qy, qz):
+    """max |q| per axis and of |q|_1 (float64 q), and the box [lo, hi] of the float32 q.
+
+    Only maxima and minima of NaN-free values, exact in any order: the flags only let LLVM
+    vectorise the reductions.
+    """
+    mqx = 0.0
+    mqy = 0.0
+    mqz = 0.0
+    mq1 = 0.0
+    for t in range(n):
+        ax, ay, az = abs(qdx[t]), abs(qdy[t]), abs(qdz[t])
+        mqx = ax if ax > mqx else mqx
+        mqy = ay if ay > mqy else mqy
+        mqz = az if az > mqz else mqz
+        a1 = ax + ay + az
+        mq1 = a1 if a1 > mq1 else mq1
+    lx = np.float32(np.inf)
+    ly = np.float32(np.inf)
+    lz = np.float32(np.inf)
+    hx = np.float32(-np.inf)
+    hy = np.float32(-np.inf)
+    hz = np.float32(-np.inf)
+    for t in range(n):
+        x, y, z = qx[t], qy[t], qz[t]
+        lx = x if x < lx else lx
+        ly = y if y < ly else ly
+        lz = z if z < lz else lz
+        hx = x if x > hx else hx
+        hy = y if y > hy else hy
+        hz = z if z > hz else hz
+    return (mqx, mqy, mqz, mq1, np.float64(lx), np.float64(ly), np.float64(lz),
+            np.float64(hx), np.float64(hy), np.float64(hz))
+
+
+@njit(cache=True, fastmath={"nnan", "nsz"})
+def _max_finite(n, x):
+    """max(x[:n]) of NaN-free values; a max is exact in any order, so the flags only let LLVM
+    vectorise the reduction."""
+    # Eight independent running maxima: a single one is a chain of dependent compares.
+    m0 = m1 = m2 = m3 = m4 = m5 = m6 = m7 = -np.inf
+    t = 0
+    while t + 8 <= n:
+        m0 = x[t] if x[t] > m0 else m0
+        m1 = x[t + 1] if x[t + 1] > m1 else m1
+        m2 = x[t + 2] if x[t + 2] > m2 else m2
+        m3 = x[t + 3] if x[t + 3] > m3 else m3
+        m4 = x[t + 4] if x[t + 4] > m4 else m4
+        m5 = x[t + 5] if x[t + 5] > m5 else m5
+        m6 = x[t + 6] if x[t + 6] > m6 else m6
+        m7 = x[t + 7] if x[t + 7] > m7 else m7
+        t += 8
+    while t < n:
+        m0 = x[t] if x[t] > m0 else m0
+        t += 1
+    m0 = m1 if m1 > m0 else m0
+    m2 = m3 if m3 > m2 else m2
+    m4 = m5 if m5 > m4 else m4
+    m6 = m7 if m7 > m6 else m6
+    m0 = m2 if m2 > m0 else m0
+    m4 = m6 if m6 > m4 else m4
+    return m4 if m4 > m0 else m0
 
 
 @njit(cache=True, fastmath={"contract"})
