@@ -6,10 +6,18 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
 
 from armtrak_bench.paths import DATA_ENV, shared_data_dir
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+# In CI, property tests draw the same examples every run (a red CI is then reproducible and never
+# flaky); locally they explore new examples each run. HYPOTHESIS_PROFILE=ci gives the CI draw.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI") or os.environ.get("HYPOTHESIS_PROFILE") == "ci":
+    settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")

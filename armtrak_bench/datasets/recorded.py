@@ -526,7 +526,9 @@ def _triad_truth(elbow: np.ndarray, wrist: np.ndarray, accel: SensorStream | Non
     if accel is None:
         raise DataError("recording", "accel", "no accelerometer to fix the forearm twist",
                         "add watch_qx..qw columns to skeleton.csv, or an accel stream")
-    k = max(1, int(round(0.5 * accel.rate_hz)))  # 0.5 s moving average: gravity dominates
+    # 0.5 s moving average (gravity dominates); never longer than the stream, or
+    # np.convolve(mode='same') returns the kernel's length instead of the data's.
+    k = max(1, min(int(round(0.5 * accel.rate_hz)), len(accel.t)))
     kernel = np.ones(k) / k
     f = np.stack([np.convolve(accel.data[:, i], kernel, mode="same") for i in range(3)], axis=1)
     up_w = np.stack([np.interp(t, accel.t, f[:, i]) for i in range(3)], axis=1)

@@ -340,3 +340,17 @@ def test_irregular_sampling_is_a_warning_and_missing_arm_without_skeleton_an_err
     _edit_meta(folder, arm=None, skeleton=None)
     errors = [p for p in inspect_recording(folder).problems if p.severity == "error"]
     assert [p.field for p in errors] == ["arm"]
+
+
+def test_twist_truth_of_a_stream_shorter_than_its_smoothing_window():
+    # Found by fuzzing: a 0.1-s accelerometer stream is shorter than the 0.5-s gravity filter;
+    # np.convolve(mode='same') then returned the kernel's length and np.interp failed.
+    from armtrak_bench.datasets.recorded import _triad_truth
+    from armtrak_bench.types import SensorStream
+
+    t = np.arange(6) * 0.02
+    accel = SensorStream("accel", t, np.tile([0.0, 0.0, 9.81], (6, 1)), "m/s^2")
+    elbow = np.tile([0.0, 0.0, -0.3], (5, 1))
+    wrist = elbow + [0.25, 0.0, 0.0]
+    quat = _triad_truth(elbow, wrist, accel, t[:5])
+    assert quat.shape == (5, 4) and np.all(np.isfinite(quat))
