@@ -77,7 +77,12 @@ class CloudKnobs:
     lookup_angle_step_deg: float = 10.0
     """cloud_method='lookup' only: step of Algorithm 1's five-angle enumeration, degrees."""
     lookup_quant_deg: float = 10.0
-    """cloud_method='lookup' only: size of the orientation cells of the table, degrees."""
+    """cloud_method='lookup' only: size of the orientation cells of the table, degrees (>= 2)."""
+    lookup_shoulder: str = "angles"
+    """cloud_method='lookup' only: 'angles' enumerates the shoulder angles too (the paper's
+    Algorithm 1; sparse clouds, about 9% recall of the exact cloud at 10/10 degrees), 'grid' takes
+    them from the elbow grid's own directions (agrees with the exact cloud at quant 20 degrees;
+    docs/point_clouds.md)."""
     prior: Any = None
     """Posture prior (issue 4): an object with ``log_prior(directions) -> (N,)``, or None (flat)."""
 
@@ -89,7 +94,10 @@ class CloudKnobs:
                               f"set estimator.cloud_method to one of {', '.join(CLOUD_METHODS)}")
         _positive(self, "cloud_tolerance_deg", 0.0, 90.0, zero_ok=True)
         _positive(self, "lookup_angle_step_deg", 1.0, 60.0)
-        _positive(self, "lookup_quant_deg", 1.0, 90.0)
+        _positive(self, "lookup_quant_deg", 2.0, 90.0)  # the orientation quantiser needs >= 2
+        if self.lookup_shoulder not in ("angles", "grid"):
+            raise ConfigError(_where(self), "lookup_shoulder", f"{self.lookup_shoulder!r} is unknown",
+                              "set estimator.lookup_shoulder to angles or grid")
         if self.prior is not None and not callable(getattr(self.prior, "log_prior", None)):
             raise ConfigError(_where(self), "prior", f"{type(self.prior).__name__} has no "
                               "log_prior(directions) method", "pass a posture prior object or null")
@@ -115,7 +123,8 @@ class CloudKnobs:
         if self.cloud_method == "lookup":
             from .point_cloud import lookup_table_for  # cached per (grid, knobs) in the process
 
-            table = lookup_table_for(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg))
+            table = lookup_table_for(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg),
+                                     shoulder=self.lookup_shoulder)
         return cloud_masks(grid, obs.r_watch, method=self.cloud_method,
                            tolerance_deg=self.cloud_tolerance_deg, table=table)
 

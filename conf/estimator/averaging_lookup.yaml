@@ -7,5 +7,6 @@ cloud_method: lookup        # exact | lookup
 cloud_tolerance_deg: 0.0    # widen clouds for orientation error, degrees
 lookup_angle_step_deg: 10.0 # lookup only: Algorithm 1 angle grid step
 lookup_quant_deg: 10.0      # lookup only: orientation cell size
+lookup_shoulder: angles     # lookup only: angles (paper's Algorithm 1) | grid (elbow grid directions)
 prior: null                 # posture prior object (issue 4): weights of the mean
 project_to_sphere: false    # false: plain mean of eq. 22

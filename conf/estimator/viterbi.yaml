@@ -9,6 +9,7 @@ cloud_method: exact         # exact | lookup
 cloud_tolerance_deg: 0.0    # widen clouds for orientation error, degrees
 lookup_angle_step_deg: 10.0 # lookup only: Algorithm 1 angle grid step
 lookup_quant_deg: 10.0      # lookup only: orientation cell size
+lookup_shoulder: angles     # lookup only: angles (paper's Algorithm 1) | grid (elbow grid directions)
 prior: null                 # posture prior object (issue 4)
 prior_weight: 0.0           # weight of the prior's log density
 memory_budget_gb: 4.0       # refuse larger lattices before allocating

@@ -128,7 +128,7 @@ def test_lookup_variant_tracks_the_exact_one(rng):
 @pytest.mark.parametrize("knob,value", [
     ("grid_spacing_cm", 0.0), ("grid_spacing_cm", -1.0), ("dt_s", 0.0), ("cloud_method", "magic"),
     ("cloud_tolerance_deg", -1.0), ("cloud_tolerance_deg", float("nan")),
-    ("lookup_quant_deg", 0.0), ("project_to_sphere", "yes"), ("prior", object()),
+    ("lookup_quant_deg", 0.0), ("lookup_quant_deg", 1.5), ("lookup_shoulder", "elbow"), ("project_to_sphere", "yes"), ("prior", object()),
 ])
 def test_bad_knobs_are_refused(knob, value):
     with pytest.raises(ConfigError, match=knob):
