@@ -144,15 +144,21 @@ class OnlineViterbi:
 def decode_online(problem: HmmProblem, lag: int, beam_width: int | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Run an OnlineViterbi over the whole problem: (path (T,), emitted_at_step (T,))."""
-    dec = OnlineViterbi(problem, lag, beam_width)
-    path = np.full(problem.n_steps, -1, dtype=np.int64)
-    when = np.full(problem.n_steps, -1, dtype=np.int64)
-    for k in range(problem.n_steps):
-        for s, g in dec.step(k):
-            path[s], when[s] = g, k
-    for s, g in dec.flush():
-        path[s], when[s] = g, problem.n_steps - 1
-    return path, when
+    values, when = _drive_online(OnlineViterbi(problem, lag, beam_width), problem.n_steps)
+    return np.array(values, dtype=np.int64), when
+
+
+def _drive_online(decoder, n_steps: int) -> tuple[list, np.ndarray]:
+    """Feed steps 0..n_steps-1 to an online decoder (``step``/``flush`` yielding (step, value)),
+    then flush: (value per step, the step at which each was emitted)."""
+    values: list = [None] * n_steps
+    when = np.full(n_steps, -1, dtype=np.int64)
+    for k in range(n_steps):
+        for s, v in decoder.step(k):
+            values[s], when[s] = v, k
+    for s, v in decoder.flush():
+        values[s], when[s] = v, n_steps - 1
+    return values, when
 
 
 def beam_search(problem: HmmProblem, width: int) -> Decoded:
@@ -761,20 +767,19 @@ def smooth(problem: HmmProblem, reference: bool = False) -> list[np.ndarray]:
 def smooth_online(problem: HmmProblem, lag: int, reference: bool = False
                   ) -> tuple[list[np.ndarray], np.ndarray]:
     """Fixed-lag marginals of every step and the step at which each was emitted."""
-    sm = OnlineSmoother(problem, lag, reference=reference)
-    marg: list = [None] * problem.n_steps
-    when = np.full(problem.n_steps, -1, dtype=np.int64)
-    for k in range(problem.n_steps):
-        for s, m in sm.step(k):
-            marg[s], when[s] = m, k
-    for s, m in sm.flush():
-        marg[s], when[s] = m, problem.n_steps - 1
-    return marg, when
+    return _drive_online(OnlineSmoother(problem, lag, reference=reference), problem.n_steps)
 
 
 # --------------------------------------------------------------------------------------------
 # Synthetic problems (tests and kernel benchmarks)
 # --------------------------------------------------------------------------------------------
+
+def truncated(problem: HmmProblem, k: int) -> HmmProblem:
+    """The problem of steps 0..k only: what a causal decoder may know at step k."""
+    p = problem
+    return make_problem(p.points, p.allowed[:k + 1], p.accel[:k + 1], p.dt, p.v_max,
+                        p.sigma_accel, log_prior=p.log_prior, prior_weight=p.prior_weight)
+
 
 def fibonacci_sphere(n: int, radius: float = 0.3) -> np.ndarray:
     """n nearly uniform points on a sphere (golden-angle spiral)."""

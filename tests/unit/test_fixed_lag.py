@@ -10,7 +10,7 @@ import pytest
 
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm import make_problem, viterbi_reference
-from armtrak_bench.hmm_family import OnlineViterbi, decode_online, synthetic_problem
+from armtrak_bench.hmm_family import OnlineViterbi, decode_online, synthetic_problem, truncated
 from estimators.fixed_lag_viterbi import FixedLagViterbi
 
 
@@ -26,12 +26,6 @@ def _problems(seed, n=12, **kw):
             continue
         out.append(p)
     return out
-
-
-def truncated(p, k):
-    """The problem of steps 0..k only."""
-    return make_problem(p.points, p.allowed[:k + 1], p.accel[:k + 1], p.dt, p.v_max,
-                        p.sigma_accel, log_prior=p.log_prior, prior_weight=p.prior_weight)
 
 
 @pytest.mark.parametrize("lag", [0, 1, 3])

@@ -12,7 +12,7 @@ import pytest
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm import make_problem, path_score, viterbi_reference
 from armtrak_bench.hmm_family import (GEMM_MAX_EXPONENT, OnlineSmoother, _exp_nonpos, _gemm_range,
-                                      smooth, smooth_online, synthetic_problem)
+                                      smooth, smooth_online, synthetic_problem, truncated)
 from armtrak_bench.hmm_fast import Lattice
 from estimators.smoother import Smoother
 
@@ -28,11 +28,6 @@ def _problems(seed, n=6, **kw):
             continue
         out.append(p)
     return out
-
-
-def truncated(p, k):
-    return make_problem(p.points, p.allowed[:k + 1], p.accel[:k + 1], p.dt, p.v_max,
-                        p.sigma_accel, log_prior=p.log_prior, prior_weight=p.prior_weight)
 
 
 @pytest.mark.parametrize("lag", [0, 2])
