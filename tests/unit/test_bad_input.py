@@ -86,16 +86,7 @@ def _scale_time(path, factor):
     _edit_rows(path, fn)
 
 
-def _edit_meta(folder, **changes):
-    import json
-
-    meta = json.loads((folder / "meta.json").read_text())
-    for key, value in changes.items():
-        if value is None:
-            meta.pop(key, None)
-        else:
-            meta[key] = value
-    (folder / "meta.json").write_text(json.dumps(meta))
+from test_recorded import _edit_meta  # noqa: E402  (the recording tests' meta.json editor)
 
 
 def _load_error(folder, **checks):
