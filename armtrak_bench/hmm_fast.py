@@ -51,9 +51,12 @@ EPS64 = float(np.finfo(np.float64).eps)
 EPS32_ = EPS32  # globals are compile-time constants in numba
 EPS64_ = EPS64
 BLOCK = 128
-"""Successors per block of the float32 kernel (one dominance test per block)."""
-PAD = 16
-"""The float32 kernel runs over a multiple of this many successors (two AVX2 vectors)."""
+"""Successors per block (the first dominance test; the error bound E is computed per block)."""
+SUB = 64
+"""Successors per sub-block: a second, tighter dominance test, then the float32 kernel over
+exactly this many successors (eight AVX2 vectors of float32)."""
+L2_MIN = 128
+"""The sub-block test runs only when more than this many predecessors survive the block's."""
 BYTES_PER_STATE = 2
 """Backpointer bytes per pair state (uint16); beyond the memory budget the decoder checkpoints."""
 
@@ -164,6 +167,20 @@ def _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denom):
 
 
 @njit(cache=True)
+def _exact_scores(n, u0, arg, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom, out):
+    """out[u] = d[p] + T(a_p, b, c_u) with p = arg[u], for u < n: ``_trans_exact``'s float64
+    operations in its order, with c - 2b precomputed (cm[u0 + u], the same first operation).
+    No fast-math, so every value is bit-identical to the reference's (LLVM may vectorise the
+    loop with gathers: vector and scalar IEEE operations round alike)."""
+    for u in range(n):
+        p = arg[u]
+        rx = (cmx[u0 + u] + ax[p]) / dt2 - accx
+        ry = (cmy[u0 + u] + ay[p]) / dt2 - accy
+        rz = (cmz[u0 + u] + az[p]) / dt2 - accz
+        out[u] = d[p] + (-((rx * rx + rz * rz) + ry * ry) / denom)
+
+
+@njit(cache=True)
 def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc, dt2, denom,
                  out_delta, out_bp, stats):
     """One Viterbi step: scores of the pairs (b, c) from the pairs (a, b).
@@ -184,23 +201,33 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
     vz = np.empty(max_na, dtype=np.float32)
     ia = np.empty(max_na, dtype=np.int64)  # predecessor position in pa
     sa = np.empty(max_na, dtype=np.int64)  # state index in delta
-    ub = np.empty(max_na, dtype=np.float64)
-    lb = np.empty(max_na, dtype=np.float64)
-    w2 = np.empty(max_na, dtype=np.float32)
-    vx2 = np.empty(max_na, dtype=np.float32)
-    vy2 = np.empty(max_na, dtype=np.float32)
-    vz2 = np.empty(max_na, dtype=np.float32)
-    keep = np.empty(max_na, dtype=np.int32)
+    cen = np.empty(max_na, dtype=np.float32)  # scratch of the pruning
+    gap = np.empty(max_na, dtype=np.float32)
+    sel = np.empty(max_na, dtype=np.int32)
+    cen64 = np.empty(max_na, dtype=np.float64)  # scratch of the near-tie rescans
+    w1 = np.empty(max_na, dtype=np.float32)  # survivors of the block's pruning
+    vx1 = np.empty(max_na, dtype=np.float32)
+    vy1 = np.empty(max_na, dtype=np.float32)
+    vz1 = np.empty(max_na, dtype=np.float32)
+    ia1 = np.empty(max_na, dtype=np.int64)
+    d1 = np.empty(max_na, dtype=np.float64)
+    ax1 = np.empty(max_na, dtype=np.float64)
+    ay1 = np.empty(max_na, dtype=np.float64)
+    az1 = np.empty(max_na, dtype=np.float64)
+    keep = np.empty(max_na, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
     qx = np.empty(BLOCK, dtype=np.float32)
     qy = np.empty(BLOCK, dtype=np.float32)
     qz = np.empty(BLOCK, dtype=np.float32)
-    qdx = np.empty(BLOCK, dtype=np.float64)
-    qdy = np.empty(BLOCK, dtype=np.float64)
-    qdz = np.empty(BLOCK, dtype=np.float64)
-    b1 = np.empty(BLOCK, dtype=np.float32)
-    b2 = np.empty(BLOCK, dtype=np.float32)
-    arg = np.empty(BLOCK, dtype=np.int32)
-    ninf32 = np.float32(-np.inf)
+    cmx = np.empty(BLOCK, dtype=np.float64)  # c - 2b
+    cmy = np.empty(BLOCK, dtype=np.float64)
+    cmz = np.empty(BLOCK, dtype=np.float64)
+    gs = np.empty(SUB, dtype=np.float64)  # the winners' exact new scores
+    sqx = np.empty(SUB, dtype=np.float32)
+    sqy = np.empty(SUB, dtype=np.float32)
+    sqz = np.empty(SUB, dtype=np.float32)
+    b1 = np.empty(SUB, dtype=np.float32)
+    b2 = np.empty(SUB, dtype=np.float32)
+    arg = np.empty(SUB, dtype=np.int32)
     # The predecessor-only parts of the affine form, once per step instead of once per (a, b):
     # v_a = -2K a in float32 and K|a|^2, and cloud-wide maxima of |v| and |a|_1 for the error
     # bound (an upper bound of the per-b maxima, so E stays a valid, slightly looser, bound).
@@ -256,170 +283,194 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             vz[t] = cvz[i]
             mw = max(mw, abs(ww))
         bx2, by2, bz2 = 2.0 * pb[j, 0], 2.0 * pb[j, 1], 2.0 * pb[j, 2]
+        adx, ady, adz = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
         stats[0] += na * ns
         stats[2] += ns
         for c0 in range(soff[j], soff[j + 1], BLOCK):
             c1 = min(c0 + BLOCK, soff[j + 1])
             nc = c1 - c0
+            # q = (c - 2b) - acc dt^2 per successor, with max |q| per axis and of |q|_1 (for E)
+            mqx = 0.0
+            mqy = 0.0
+            mqz = 0.0
+            mq1 = 0.0
             for t in range(nc):
                 cl = suc[c0 + t]
-                qxx = pc[cl, 0] - bx2 - acc[0] * dt2
-                qyy = pc[cl, 1] - by2 - acc[1] * dt2
-                qzz = pc[cl, 2] - bz2 - acc[2] * dt2
-                qdx[t] = qxx
-                qdy[t] = qyy
-                qdz[t] = qzz
+                mx = pc[cl, 0] - bx2  # c - 2b: also the first operation of _trans_exact
+                my = pc[cl, 1] - by2
+                mz = pc[cl, 2] - bz2
+                cmx[t] = mx
+                cmy[t] = my
+                cmz[t] = mz
+                qxx = mx - adx
+                qyy = my - ady
+                qzz = mz - adz
                 qx[t] = np.float32(qxx)
                 qy[t] = np.float32(qyy)
                 qz[t] = np.float32(qzz)
-            for t in range(nc):
-                b1[t] = ninf32
-                b2[t] = ninf32
-                arg[t] = 0
-            mqx, mqy, mqz, mq1, qlx, qly, qlz, qhx, qhy, qhz = _q_stats(nc, qdx, qdy, qdz,
-                                                                         qx, qy, qz)
-            err = _error_bound(mw, mvx * mqx + mvy * mqy + mvz * mqz, dmax,
-                               kk * (mq1 + mpa) * (mq1 + mpa))
-            # Exact dominance pruning over the block (successors are spatially ordered, so the
-            # block's q lie in a small box): a predecessor whose upper bound over the box is
-            # more than 4E below the best lower bound can be neither the float32 best nor
-            # within 2E of it, so dropping it changes neither the argmax nor the near-tie test.
-            hx = 0.5 * (qhx - qlx)
-            hy = 0.5 * (qhy - qly)
-            hz = 0.5 * (qhz - qlz)
-            cx = 0.5 * (qhx + qlx)
-            cy = 0.5 * (qhy + qly)
-            cz = 0.5 * (qhz + qlz)
-            _box_bounds(na, w, vx, vy, vz, cx, cy, cz, hx, hy, hz, ub, lb)
-            lbest = _max_finite(na, lb)
-            cut = lbest - 4.0 * err - 1e-9 * (mw + mvx * mqx + mvy * mqy + mvz * mqz)
-            # Branch-free compaction (at fine grids a third of the predecessors go, in no
-            # predictable pattern): write every candidate, advance only past the kept ones.
-            nk = 0
-            mw2 = 0.0
-            for t in range(na):
-                w2[nk] = w[t]
-                vx2[nk] = vx[t]
-                vy2[nk] = vy[t]
-                vz2[nk] = vz[t]
-                keep[nk] = t
-                kept = ub[t] >= cut
-                aw = abs(np.float64(w[t]))
-                mw2 = aw if (kept and aw > mw2) else mw2
-                nk += 1 if kept else 0
-            stats[3] += nk * nc
-            # The near-tie test only concerns the kept predecessors (every dropped one is more
-            # than 2E below the best), so their own, smaller, error bound suffices there (|w|
-            # over the kept ones; |v| over the whole cloud bounds the kept ones' float32 |v|).
-            err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
-                                (mvx * mqx + mvy * mqy + mvz * mqz) * (1.0 + 4.0 * EPS32_),
-                                dmax, kk * (mq1 + mpa) * (mq1 + mpa))
-            # Hot loop: float32 affine scores, best and runner-up per successor.
-            # Pad the block to a multiple of PAD successors (finite dummy q, results ignored):
-            # the vectorised loop then has no scalar remainder, which at ~100 successors per
-            # block cost about as much as the vector body.
-            ncp = min(BLOCK, ((nc + PAD - 1) // PAD) * PAD)
-            for t in range(nc, ncp):
-                qx[t] = 0.0
-                qy[t] = 0.0
-                qz[t] = 0.0
-                b1[t] = ninf32
-                b2[t] = ninf32
-                arg[t] = 0
-            _hot_loop(nk, ncp, w2, vx2, vy2, vz2, qx, qy, qz, b1, b2, arg)
-            for u in range(nc):
-                e = c0 + u
-                cl = suc[e]
-                if b2[u] >= b1[u] - 2.0 * err2:
-                    # Near-tie in float32. Candidates: kept predecessors whose affine score
-                    # (recomputed in float64 from the same rounded inputs, so within err2 of
-                    # the reference too) is within 2 err2 of the best; rescore those exactly,
-                    # in increasing order so that the lowest index wins exact ties.
-                    stats[1] += 1
-                    qxu = np.float64(qx[u])
-                    qyu = np.float64(qy[u])
-                    qzu = np.float64(qz[u])
-                    top = -np.inf
-                    for t in range(nk):
-                        ub[t] = np.float64(w2[t]) + np.float64(vx2[t]) * qxu \
-                            + np.float64(vy2[t]) * qyu + np.float64(vz2[t]) * qzu
-                        if ub[t] > top:
-                            top = ub[t]
-                    best = -np.inf
-                    bt = -1
-                    for t in range(nk):
-                        if ub[t] >= top - 2.0 * err2:
-                            tt = keep[t]
-                            sc64 = delta[sa[tt]] + _trans_exact(pa, ia[tt], pb, j, pc, cl, acc, dt2, denom)
-                            if sc64 > best:
-                                best = sc64
-                                bt = tt
-                else:
-                    bt = keep[arg[u]]
-                    best = delta[sa[bt]] + _trans_exact(pa, ia[bt], pb, j, pc, cl, acc, dt2, denom)
-                out_delta[spos[e]] = best + lp_c[cl]
-                out_bp[spos[e]] = ia[bt]
+                ax_, ay_, az_ = abs(qxx), abs(qyy), abs(qzz)
+                mqx = max(mqx, ax_)
+                mqy = max(mqy, ay_)
+                mqz = max(mqz, az_)
+                mq1 = max(mq1, ax_ + ay_ + az_)
+            mvq = mvx * mqx + mvy * mqy + mvz * mqz
+            err = _error_bound(mw, mvq, dmax, kk * (mq1 + mpa) * (mq1 + mpa))
+            # Exact dominance pruning (successors are spatially ordered, so a block's q lie in a
+            # small box): a predecessor that some other one beats by more than 4E everywhere in
+            # the box can be neither the float32 best nor within 2E of it, so dropping it changes
+            # neither the argmax nor the near-tie test. Two levels: the whole block, then each
+            # sub-block of SUB successors (a smaller box) over the block's survivors.
+            # The test is evaluated in float32 (eight lanes): its own rounding, below
+            # 40 EPS32 (|w| + |v||q|) (see _prune), is added to the 4E it must establish.
+            margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
+            n1 = _prune(na, w, vx, vy, vz, 0, nc, qx, qy, qz, margin, cen, gap, sel)
+            for k in range(n1):  # the block's survivors, contiguous, with what the exact
+                t = sel[k]        # rescoring of a winner needs
+                i = ia[t]
+                w1[k] = w[t]
+                vx1[k] = vx[t]
+                vy1[k] = vy[t]
+                vz1[k] = vz[t]
+                ia1[k] = i
+                d1[k] = delta[sa[t]]
+                ax1[k] = pa[i, 0]
+                ay1[k] = pa[i, 1]
+                az1[k] = pa[i, 2]
+            for u0 in range(0, nc, SUB):
+                u1 = min(u0 + SUB, nc)
+                if n1 > L2_MIN:
+                    n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, gap, keep)
+                else:  # too few survivors for a second test to pay
+                    n2 = n1
+                    for k in range(n1):
+                        keep[k] = k
+                stats[3] += n2 * (u1 - u0)
+                # The near-tie test only concerns the kept predecessors (every dropped one is
+                # more than 2E below the best), so their own, smaller, error bound suffices
+                # there (|w| over the kept ones; |v| over the whole cloud bounds theirs).
+                mw2 = 0.0
+                for k in range(n2):
+                    mw2 = max(mw2, abs(np.float64(w1[keep[k]])))
+                err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
+                                    mvq * (1.0 + 4.0 * EPS32_),
+                                    dmax, kk * (mq1 + mpa) * (mq1 + mpa))
+                # Hot loop over exactly SUB successors (finite dummy q past the block's end,
+                # results ignored): a constant trip count that LLVM vectorises without remainder.
+                for u in range(SUB):
+                    if u0 + u < nc:
+                        sqx[u] = qx[u0 + u]
+                        sqy[u] = qy[u0 + u]
+                        sqz[u] = qz[u0 + u]
+                    else:
+                        sqx[u] = 0.0
+                        sqy[u] = 0.0
+                        sqz[u] = 0.0
+                _hot_loop(n2, keep, w1, vx1, vy1, vz1, sqx, sqy, sqz, b1, b2, arg)
+                # The winner of each successor: from the float32 arg, or for a near-tie in
+                # float32 by an exact rescan of the kept predecessors whose affine score
+                # (recomputed in float64 from the same rounded inputs, so within err2 of the
+                # reference too) is within 2 err2 of the best, in increasing order so that the
+                # lowest index wins exact ties.
+                nu = u1 - u0
+                for u in range(nu):
+                    if b2[u] >= b1[u] - 2.0 * err2:
+                        stats[1] += 1
+                        cl = suc[c0 + u0 + u]
+                        qxu = np.float64(sqx[u])
+                        qyu = np.float64(sqy[u])
+                        qzu = np.float64(sqz[u])
+                        top = -np.inf
+                        for k in range(n2):
+                            t1 = keep[k]
+                            cen64[k] = np.float64(w1[t1]) + np.float64(vx1[t1]) * qxu \
+                                + np.float64(vy1[t1]) * qyu + np.float64(vz1[t1]) * qzu
+                            if cen64[k] > top:
+                                top = cen64[k]
+                        best = -np.inf
+                        bt = -1
+                        for k in range(n2):
+                            if cen64[k] >= top - 2.0 * err2:
+                                tt = keep[k]
+                                sc64 = d1[tt] + _trans_exact(pa, ia1[tt], pb, j, pc, cl, acc,
+                                                             dt2, denom)
+                                if sc64 > best:
+                                    best = sc64
+                                    bt = tt
+                        arg[u] = bt
+                # The winners' scores exactly as the reference computes them (_trans_exact's
+                # operations in its order, vectorised over the sub-block), then the scatter.
+                _exact_scores(nu, u0, arg, cmx, cmy, cmz, ax1, ay1, az1, d1, acc[0], acc[1],
+                              acc[2], dt2, denom, gs)
+                for u in range(nu):
+                    e = c0 + u0 + u
+                    out_delta[spos[e]] = gs[u] + lp_c[suc[e]]
+                    out_bp[spos[e]] = ia1[arg[u]]
     return any_finite
 
 
 @njit(cache=True)
-def _box_bounds(na, w, vx, vy, vz, cx, cy, cz, hx, hy, hz, ub, lb):
-    """Upper and lower bounds of w[t] + v[t].q over the box centre c, half-widths h (float64).
+def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, gap, sel):
+    """Positions t < n (into sel, increasing; returns how many) of the candidates that no single
+    champion provably beats by more than 4E everywhere in the box of the float32 q[u0:u1].
 
-    A plain element-wise loop (no reduction, no contraction) so that LLVM vectorises it.
+    The champion t* maximises the lower bound of f_t(q) = w_t + v_t.q over the box (centre c,
+    half-widths h); t is dropped when min over the box of f_t*(q) - f_t(q), which is
+    (f_t*(c) - f_t(c)) - |v_t* - v_t|.h, exceeds ``margin``. This is never weaker than comparing
+    t's upper bound with the best lower bound (|v* - v_t| <= |v*| + |v_t|), and much stronger
+    for predecessors near the champion. It runs in float32, eight lanes: with |c| <= max|q| and
+    |v* - v_t| <= 2 max|v|, the computed gap is within about 26 EPS32 (|w| + |v||q|) of the exact
+    one, so the caller adds 40 EPS32 (|w| + |v||q|) to the 4E the exactness argument needs.
+    The box is widened to contain every q after its centre is rounded to float32.
     """
-    for t in range(na):
-        x = np.float64(vx[t])
-        y = np.float64(vy[t])
-        z = np.float64(vz[t])
-        cen = np.float64(w[t]) + x * cx + y * cy + z * cz
-        sl = abs(x) * hx + abs(y) * hy + abs(z) * hz
-        ub[t] = cen + sl
-        lb[t] = cen - sl
-
-
-@njit(cache=True, fastmath={"nnan", "nsz"})
-def _q_stats(n, qdx, qdy, qdz, qx, qy, qz):
-    """max |q| per axis and of |q|_1 (float64 q), and the box [lo, hi] of the float32 q.
-
-    Only maxima and minima of NaN-free values, exact in any order: the flags only let LLVM
-    vectorise the reductions.
-    """
-    mqx = 0.0
-    mqy = 0.0
-    mqz = 0.0
-    mq1 = 0.0
-    for t in range(n):
-        ax, ay, az = abs(qdx[t]), abs(qdy[t]), abs(qdz[t])
-        mqx = ax if ax > mqx else mqx
-        mqy = ay if ay > mqy else mqy
-        mqz = az if az > mqz else mqz
-        a1 = ax + ay + az
-        mq1 = a1 if a1 > mq1 else mq1
     lx = np.float32(np.inf)
     ly = np.float32(np.inf)
     lz = np.float32(np.inf)
     hx = np.float32(-np.inf)
     hy = np.float32(-np.inf)
     hz = np.float32(-np.inf)
-    for t in range(n):
-        x, y, z = qx[t], qy[t], qz[t]
+    for u in range(u0, u1):
+        x, y, z = qx[u], qy[u], qz[u]
         lx = x if x < lx else lx
         ly = y if y < ly else ly
         lz = z if z < lz else lz
         hx = x if x > hx else hx
         hy = y if y > hy else hy
         hz = z if z > hz else hz
-    return (mqx, mqy, mqz, mq1, np.float64(lx), np.float64(ly), np.float64(lz),
-            np.float64(hx), np.float64(hy), np.float64(hz))
+    cx = np.float32(0.5 * (np.float64(hx) + np.float64(lx)))
+    cy = np.float32(0.5 * (np.float64(hy) + np.float64(ly)))
+    cz = np.float32(0.5 * (np.float64(hz) + np.float64(lz)))
+    up = 1.0 + 2.0 ** -20  # round the half-widths up: the box must contain every q
+    ex = np.float32(up * max(np.float64(hx) - np.float64(cx), np.float64(cx) - np.float64(lx)))
+    ey = np.float32(up * max(np.float64(hy) - np.float64(cy), np.float64(cy) - np.float64(ly)))
+    ez = np.float32(up * max(np.float64(hz) - np.float64(cz), np.float64(cz) - np.float64(lz)))
+    for t in range(n):
+        c = w[t] + vx[t] * cx + vy[t] * cy + vz[t] * cz
+        cen[t] = c
+        gap[t] = c - (abs(vx[t]) * ex + abs(vy[t]) * ey + abs(vz[t]) * ez)  # lower bound
+    best = _max_finite32(n, gap)
+    ts = 0
+    while gap[ts] < best:
+        ts += 1
+    sx, sy, sz = vx[ts], vy[ts], vz[ts]
+    top = np.float32(np.float64(cen[ts]) - margin)
+    for t in range(n):
+        gap[t] = (top - cen[t]) - (abs(sx - vx[t]) * ex + abs(sy - vy[t]) * ey
+                                   + abs(sz - vz[t]) * ez)
+    nk = 0
+    zero = np.float32(0.0)
+    for t in range(n):  # branch-free: write every position, advance past the kept ones
+        sel[nk] = t
+        nk += 1 if gap[t] <= zero else 0
+    return nk
 
 
 @njit(cache=True, fastmath={"nnan", "nsz"})
-def _max_finite(n, x):
-    """max(x[:n]) of NaN-free values; a max is exact in any order, so the flags only let LLVM
-    vectorise the reduction."""
-    # Eight independent running maxima: a single one is a chain of dependent compares.
-    m0 = m1 = m2 = m3 = m4 = m5 = m6 = m7 = -np.inf
+def _max_finite32(n, x):
+    """max(x[:n]) of NaN-free float32 values (n >= 1); a max is exact in any order, so the
+    flags only let LLVM vectorise it."""
+    # Eight independent running maxima: a single one is a chain of dependent compares
+    # (latency-bound, about 1.3 ns per element).
+    m0 = m1 = m2 = m3 = m4 = m5 = m6 = m7 = np.float32(-np.inf)
     t = 0
     while t + 8 <= n:
         m0 = x[t] if x[t] > m0 else m0
@@ -444,21 +495,29 @@ def _max_finite(n, x):
 
 
 @njit(cache=True, fastmath={"contract"})
-def _hot_loop(na, nc, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
-    """Best and second-best of w[t] + v[t].q[u] over t, for every u (float32, FMA allowed).
+def _hot_loop(na, sel, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
+    """Best and second-best of w[p] + v[p].q[u] over the candidates p = sel[k], k < na, for
+    each of the SUB successors u (float32, FMA allowed); arg holds the winning p. b1, b2 and
+    arg are reset here.
 
-    Four predecessors per pass so that b1/b2/arg are loaded and stored once per four; the update
-    order among equal scores does not matter for exactness (an equal runner-up triggers the
-    exact rescan), only that b1 and b2 are the two largest values.
+    Four candidates per pass; the update order among equal scores does not matter for
+    exactness (an equal runner-up triggers the exact rescan), only that b1 and b2 are the two
+    largest values.
     """
+    ninf = np.float32(-np.inf)
+    for u in range(SUB):
+        b1[u] = ninf
+        b2[u] = ninf
+        arg[u] = 0
     t = 0
     while t + 4 <= na:
-        w0, w1, w2, w3 = w[t], w[t + 1], w[t + 2], w[t + 3]
-        x0, x1, x2, x3 = vx[t], vx[t + 1], vx[t + 2], vx[t + 3]
-        y0, y1, y2, y3 = vy[t], vy[t + 1], vy[t + 2], vy[t + 3]
-        z0, z1, z2, z3 = vz[t], vz[t + 1], vz[t + 2], vz[t + 3]
-        t0, t1, t2, t3 = np.int32(t), np.int32(t + 1), np.int32(t + 2), np.int32(t + 3)
-        for u in range(nc):
+        p0, p1, p2, p3 = sel[t], sel[t + 1], sel[t + 2], sel[t + 3]
+        w0, w1, w2, w3 = w[p0], w[p1], w[p2], w[p3]
+        x0, x1, x2, x3 = vx[p0], vx[p1], vx[p2], vx[p3]
+        y0, y1, y2, y3 = vy[p0], vy[p1], vy[p2], vy[p3]
+        z0, z1, z2, z3 = vz[p0], vz[p1], vz[p2], vz[p3]
+        t0, t1, t2, t3 = np.int32(p0), np.int32(p1), np.int32(p2), np.int32(p3)
+        for u in range(SUB):
             a = qx[u]
             b = qy[u]
             c = qz[u]
@@ -494,8 +553,9 @@ def _hot_loop(na, nc, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
             arg[u] = g
         t += 4
     while t < na:
-        wa, xa, ya, za, tt = w[t], vx[t], vy[t], vz[t], np.int32(t)
-        for u in range(nc):
+        p = sel[t]
+        wa, xa, ya, za, tt = w[p], vx[p], vy[p], vz[p], np.int32(p)
+        for u in range(SUB):
             sc = wa + xa * qx[u] + ya * qy[u] + za * qz[u]
             o = b1[u]
             gt = sc > o
