@@ -167,17 +167,17 @@ def _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denom):
 
 
 @njit(cache=True)
-def _exact_scores(n, u0, arg, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom, out):
-    """out[u] = d[p] + T(a_p, b, c_u) with p = arg[u], for u < n: ``_trans_exact``'s float64
-    operations in its order, with c - 2b precomputed (cm[u0 + u], the same first operation).
-    No fast-math, so every value is bit-identical to the reference's (LLVM may vectorise the
-    loop with gathers: vector and scalar IEEE operations round alike)."""
+def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom, out):
+    """out[u] = d[u] + T(a_u, b, c_u) for u < n: ``_trans_exact``'s float64 operations in its
+    order, with c - 2b precomputed (cm, the same first operation). A plain element-wise loop
+    without fast-math over contiguous arrays, so LLVM vectorises it (four divisions per pair,
+    latency-bound in scalar form) and every value stays bit-identical to the reference's
+    (vector and scalar IEEE operations round alike)."""
     for u in range(n):
-        p = arg[u]
-        rx = (cmx[u0 + u] + ax[p]) / dt2 - accx
-        ry = (cmy[u0 + u] + ay[p]) / dt2 - accy
-        rz = (cmz[u0 + u] + az[p]) / dt2 - accz
-        out[u] = d[p] + (-((rx * rx + rz * rz) + ry * ry) / denom)
+        rx = (cmx[u] + ax[u]) / dt2 - accx
+        ry = (cmy[u] + ay[u]) / dt2 - accy
+        rz = (cmz[u] + az[u]) / dt2 - accz
+        out[u] = d[u] + (-((rx * rx + rz * rz) + ry * ry) / denom)
 
 
 @njit(cache=True)
@@ -221,13 +221,17 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
     cmx = np.empty(BLOCK, dtype=np.float64)  # c - 2b
     cmy = np.empty(BLOCK, dtype=np.float64)
     cmz = np.empty(BLOCK, dtype=np.float64)
+    gx = np.empty(SUB, dtype=np.float64)  # the winners' coordinates and scores, gathered
+    gy = np.empty(SUB, dtype=np.float64)
+    gz = np.empty(SUB, dtype=np.float64)
+    gd = np.empty(SUB, dtype=np.float64)
     gs = np.empty(SUB, dtype=np.float64)  # the winners' exact new scores
     sqx = np.empty(SUB, dtype=np.float32)
     sqy = np.empty(SUB, dtype=np.float32)
     sqz = np.empty(SUB, dtype=np.float32)
     b1 = np.empty(SUB, dtype=np.float32)
     b2 = np.empty(SUB, dtype=np.float32)
-    arg = np.empty(SUB, dtype=np.int32)
+    arg = np.empty(SUB, dtype=np.uint32)  # unsigned: indexing by it needs no wraparound
     # The predecessor-only parts of the affine form, once per step instead of once per (a, b):
     # v_a = -2K a in float32 and K|a|^2, and cloud-wide maxima of |v| and |a|_1 for the error
     # bound (an upper bound of the per-b maxima, so E stays a valid, slightly looser, bound).
@@ -397,9 +401,14 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                                     best = sc64
                                     bt = tt
                         arg[u] = bt
+                    p = arg[u]  # gather the winner's inputs: the next loop is then contiguous
+                    gx[u] = ax1[p]
+                    gy[u] = ay1[p]
+                    gz[u] = az1[p]
+                    gd[u] = d1[p]
                 # The winners' scores exactly as the reference computes them (_trans_exact's
                 # operations in its order, vectorised over the sub-block), then the scatter.
-                _exact_scores(nu, u0, arg, cmx, cmy, cmz, ax1, ay1, az1, d1, acc[0], acc[1],
+                _exact_scores(nu, cmx[u0:], cmy[u0:], cmz[u0:], gx, gy, gz, gd, acc[0], acc[1],
                               acc[2], dt2, denom, gs)
                 for u in range(nu):
                     e = c0 + u0 + u
@@ -516,7 +525,7 @@ def _hot_loop(na, sel, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
         x0, x1, x2, x3 = vx[p0], vx[p1], vx[p2], vx[p3]
         y0, y1, y2, y3 = vy[p0], vy[p1], vy[p2], vy[p3]
         z0, z1, z2, z3 = vz[p0], vz[p1], vz[p2], vz[p3]
-        t0, t1, t2, t3 = np.int32(p0), np.int32(p1), np.int32(p2), np.int32(p3)
+        t0, t1, t2, t3 = np.uint32(p0), np.uint32(p1), np.uint32(p2), np.uint32(p3)
         for u in range(SUB):
             a = qx[u]
             b = qy[u]
@@ -554,7 +563,7 @@ def _hot_loop(na, sel, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
         t += 4
     while t < na:
         p = sel[t]
-        wa, xa, ya, za, tt = w[p], vx[p], vy[p], vz[p], np.int32(p)
+        wa, xa, ya, za, tt = w[p], vx[p], vy[p], vz[p], np.uint32(p)
         for u in range(SUB):
             sc = wa + xa * qx[u] + ya * qy[u] + za * qz[u]
             o = b1[u]
