@@ -149,9 +149,13 @@ class Config:
     at 2 cm forced to checkpoint by a small budget, 30 min at 2 cm with the default 1 GiB budget
     (about 7 CPU minutes here)."""
     seed: int = 0
+    repeats: int = 3
+    """Timed runs per decode in the viterbi and fixed_lag sections: the machine is shared, so
+    noise only ever adds time; the minimum over repeats estimates the code's own cost (the
+    median is reported beside it)."""
 
 
-QUICK = Config(duration_s=20.0, spacings=(4.0, 6.0), ratio_duration_s=8.0, ratio_spacing=6.0,
+QUICK = Config(repeats=1, duration_s=20.0, spacings=(4.0, 6.0), ratio_duration_s=8.0, ratio_spacing=6.0,
                lag_spacings=(6.0,), lag_duration_s=20.0, beam_spacing=6.0,
                beam_widths=(10, 100, 1000), smoother_spacings=(8.0,), smoother_duration_s=10.0,
                scaling_spacing=6.0, scaling_durations=(10.0, 20.0),
@@ -165,13 +169,18 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
     rows = []
     for s in cfg.spacings:
         problem, obs, grid = build(view, s)
-        t0, c0 = time.perf_counter(), time.process_time()
-        dec, info = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        cpus, walls = [], []
+        for _ in range(max(1, cfg.repeats)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            dec, info = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        wall, cpu = min(walls), min(cpus)
         e, w = wrist_error_cm(trace, obs, problem.points[dec.path])
         rows.append(dict(spacing_cm=s, n_points=problem.n_points,
                          mean_cloud=float(problem.allowed.sum(1).mean()), steps=problem.n_steps,
-                         wall_s=wall, cpu_s=cpu, rtf_cpu=cpu / float(obs.t[-1] - obs.t[0]),
+                         wall_s=wall, cpu_s=cpu, cpu_s_median=float(np.median(cpus)),
+                         repeats=len(cpus), rtf_cpu=cpu / float(obs.t[-1] - obs.t[0]),
                          transitions=info["transitions"],
                          throughput_cpu_per_s=info["transitions"] / cpu,
                          evaluated_fraction=info["evaluated_fraction"],
@@ -206,23 +215,30 @@ def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
     rows = []
     for s in cfg.lag_spacings:
         problem, obs, grid = build(view, s)
-        dec = OnlineViterbi(problem, cfg.lag_steps)
-        times = []
-        path = np.full(problem.n_steps, -1)
-        for k in range(problem.n_steps):
-            c0 = time.thread_time()
-            out = dec.step(k)
-            times.append(time.thread_time() - c0)
-            for j, g in out:
+        runs = []
+        for _ in range(max(1, cfg.repeats)):
+            dec = OnlineViterbi(problem, cfg.lag_steps)
+            times = []
+            path = np.full(problem.n_steps, -1)
+            for k in range(problem.n_steps):
+                c0 = time.thread_time()
+                out = dec.step(k)
+                times.append(time.thread_time() - c0)
+                for j, g in out:
+                    path[j] = g
+            for j, g in dec.flush():
                 path[j] = g
-        for j, g in dec.flush():
-            path[j] = g
+            runs.append(times)
+        # Per step, the fastest of the repeats (noise only adds time), then the percentiles.
+        times = np.min(np.array(runs), axis=0)
+        first_p99 = float(np.percentile(np.array(runs[0][2:]) * 1e3, 99))
         e, w = wrist_error_cm(trace, obs, problem.points[path])
         times = np.array(times[2:]) * 1e3
         rows.append(dict(spacing_cm=s, lag_steps=cfg.lag_steps, steps=problem.n_steps,
                          step_ms_median=float(np.median(times)),
                          step_ms_p99=float(np.percentile(times, 99)),
-                         step_ms_max=float(times.max()), median_wrist_cm=w))
+                         step_ms_max=float(times.max()), step_ms_p99_first_run=first_p99,
+                         repeats=len(runs), median_wrist_cm=w))
     return rows
 
 

@@ -14,7 +14,7 @@ from armtrak_bench.bench import QUICK, run
 
 def test_quick_bench_sections_run_and_write_results(tmp_path):
     cfg = replace(QUICK, duration_s=6.0, spacings=(8.0,), ratio_duration_s=6.0, ratio_spacing=8.0,
-                  lag_spacings=(8.0,), lag_duration_s=6.0, beam_spacing=8.0, beam_widths=(5, 50))
+                  lag_spacings=(8.0,), lag_duration_s=6.0, beam_spacing=8.0, beam_widths=(5, 50), repeats=2)
     report = run(cfg, ["viterbi", "ratio", "fixed_lag", "beam"], tmp_path)
     assert report["sections"]["ratio"][0]["same_path"] and report["sections"]["ratio"][0]["same_score"]
     for name in ("viterbi", "ratio", "fixed_lag", "beam"):
