@@ -20,9 +20,20 @@ reference's float64 arithmetic (standard error analysis of the four-term sum wit
 times a safety factor of at least 2; see ``_error_bound``). If the runner-up is more than 2E below
 the best, the best is the reference's argmax for certain, and its score is recomputed with the
 reference's float64 expression in the reference's operation order (``_trans_exact``), so the
-stored lattice is bit-identical to the reference's. Otherwise (a near-tie) every predecessor is
-rescored in exact float64 and the lowest index wins among equals, as in the reference. The
-fraction of (b, c) that needed the exact rescan is reported as ``info['rescan_fraction']``.
+stored lattice is bit-identical to the reference's. Otherwise (a near-tie) every candidate within
+2E of the best is rescored in exact float64 and the lowest index wins among equals, as in the
+reference. The fraction of (b, c) that needed the exact rescan is reported as
+``info['rescan_fraction']``.
+
+Exact pruning: successors are stored in a spatial order, so a block of them has its q in a small
+box. A predecessor t that one champion t* beats by more than 4E everywhere in the box
+(min over the box of f_t* - f_t = (f_t*(centre) - f_t(centre)) - |v_t* - v_t|.halfwidths > 4E,
+with f = w + v.q) can be neither the argmax nor within 2E of it, so dropping it changes nothing.
+Comparing against one nearby champion is far tighter than comparing t's upper bound with the best
+lower bound (|v* - v_t| instead of |v*| + |v_t|). The test runs twice: over a block of BLOCK
+successors, then over each sub-block of SUB successors among the block's survivors; only about
+a fifth of the transitions at 2 cm (two fifths at 4 cm) are then evaluated
+(``info['evaluated_fraction']``).
 
 Memory
 ------
@@ -426,9 +437,11 @@ def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, gap, sel):
     half-widths h); t is dropped when min over the box of f_t*(q) - f_t(q), which is
     (f_t*(c) - f_t(c)) - |v_t* - v_t|.h, exceeds ``margin``. This is never weaker than comparing
     t's upper bound with the best lower bound (|v* - v_t| <= |v*| + |v_t|), and much stronger
-    for predecessors near the champion. It runs in float32, eight lanes: with |c| <= max|q| and
-    |v* - v_t| <= 2 max|v|, the computed gap is within about 26 EPS32 (|w| + |v||q|) of the exact
-    one, so the caller adds 40 EPS32 (|w| + |v||q|) to the 4E the exactness argument needs.
+    for predecessors near the champion. Any champion is valid; only the gap must be safe. It
+    runs in float32, eight lanes: each operation rounds once, the centre values carry at most
+    2 EPS32 (|w| + |v||c|) each, and with |c| <= max|q|, |v* - v_t| <= 2 max|v| the computed gap
+    is within 12 EPS32 (|w| + |v||q|) + 1.5 EPS32 margin of the exact one, so the caller adds
+    40 EPS32 (|w| + |v||q|) to the 4E the exactness argument needs.
     The box is widened to contain every q after its centre is rounded to float32.
     """
     lx = np.float32(np.inf)
