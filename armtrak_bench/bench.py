@@ -71,6 +71,8 @@ from armtrak_bench.bench import build, free_form_view, warm_up
 from armtrak_bench.hmm_fast import backpointer_bytes, viterbi_fast_info
 d, s, budget, seed = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 warm_up()
+# Compile (or load) the kernels for this problem's exact argument types, outside the timing.
+viterbi_fast_info(build(free_form_view(5.0, seed)[1], s)[0], memory_budget_bytes=budget)
 trace, view = free_form_view(d, seed)
 problem, obs, grid = build(view, s)
 del trace, view
