@@ -32,7 +32,7 @@ with f = w + v.q) can be neither the argmax nor within 2E of it, so dropping it 
 Comparing against one nearby champion is far tighter than comparing t's upper bound with the best
 lower bound (|v* - v_t| instead of |v*| + |v_t|). The test runs twice: over a block of BLOCK
 successors, then over each sub-block of SUB successors among the block's survivors; only about
-a fifth of the transitions at 2 cm (two fifths at 4 cm) are then evaluated
+a fifth of the transitions at 2 cm (half at 4 cm) are then evaluated
 (``info['evaluated_fraction']``).
 
 Memory
