@@ -62,7 +62,8 @@ EPS64 = float(np.finfo(np.float64).eps)
 EPS32_ = EPS32  # globals are compile-time constants in numba
 EPS64_ = EPS64
 BLOCK = 128
-"""Successors per block (the first dominance test; the error bound E is computed per block)."""
+"""Successors per block (the first dominance test; the error bound E is computed per block).
+Read when a Lattice is made, as is L2_MIN."""
 SUB = 64
 """Successors per sub-block: a second, tighter dominance test, then the float32 kernel over
 exactly this many successors (eight AVX2 vectors of float32)."""
@@ -193,12 +194,14 @@ def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom,
 
 @njit(cache=True)
 def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc, dt2, denom,
-                 out_delta, out_bp, stats):
+                 out_delta, out_bp, stats, block, l2_min):
     """One Viterbi step: scores of the pairs (b, c) from the pairs (a, b).
 
     ``delta`` is grouped by the current point b (``off``, ``prv``); the new states are written
     at ``spos`` (grouped by c). Returns True if any new state is reachable. ``stats`` counts
-    [transitions, exact rescans, (b, c) pairs, transitions evaluated after pruning].
+    [transitions, exact rescans, (b, c) pairs, transitions evaluated after pruning, sub-block
+    tests run]. ``block`` successors per block (at most ``block`` scratch), sub-block test when
+    more than ``l2_min`` predecessors survive the block's.
     """
     kk = 1.0 / (dt2 * dt2 * denom)
     nb = pb.shape[0]
@@ -226,12 +229,12 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
     ay1 = np.empty(max_na, dtype=np.float64)
     az1 = np.empty(max_na, dtype=np.float64)
     keep = np.empty(max_na, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
-    qx = np.empty(BLOCK, dtype=np.float32)
-    qy = np.empty(BLOCK, dtype=np.float32)
-    qz = np.empty(BLOCK, dtype=np.float32)
-    cmx = np.empty(BLOCK, dtype=np.float64)  # c - 2b
-    cmy = np.empty(BLOCK, dtype=np.float64)
-    cmz = np.empty(BLOCK, dtype=np.float64)
+    qx = np.empty(block, dtype=np.float32)
+    qy = np.empty(block, dtype=np.float32)
+    qz = np.empty(block, dtype=np.float32)
+    cmx = np.empty(block, dtype=np.float64)  # c - 2b
+    cmy = np.empty(block, dtype=np.float64)
+    cmz = np.empty(block, dtype=np.float64)
     gx = np.empty(SUB, dtype=np.float64)  # the winners' coordinates and scores, gathered
     gy = np.empty(SUB, dtype=np.float64)
     gz = np.empty(SUB, dtype=np.float64)
@@ -301,8 +304,8 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
         adx, ady, adz = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
         stats[0] += na * ns
         stats[2] += ns
-        for c0 in range(soff[j], soff[j + 1], BLOCK):
-            c1 = min(c0 + BLOCK, soff[j + 1])
+        for c0 in range(soff[j], soff[j + 1], block):
+            c1 = min(c0 + block, soff[j + 1])
             nc = c1 - c0
             # q = (c - 2b) - acc dt^2 per successor, with max |q| per axis and of |q|_1 (for E)
             mqx = 0.0
@@ -353,7 +356,8 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 az1[k] = pa[i, 2]
             for u0 in range(0, nc, SUB):
                 u1 = min(u0 + SUB, nc)
-                if n1 > L2_MIN:
+                if n1 > l2_min:
+                    stats[4] += 1
                     n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, gap, keep)
                 else:  # too few survivors for a second test to pay
                     n2 = n1
@@ -665,7 +669,11 @@ class Lattice:
         self.dt2 = problem.dt ** 2
         self.denom = 2.0 * problem.sigma_accel ** 2
         self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
-        self.stats = np.zeros(4, dtype=np.int64)
+        self.stats = np.zeros(5, dtype=np.int64)
+        # Read at run time (not numba globals), so that tests can exercise small blocks and the
+        # sub-block test on small problems.
+        self.block = int(BLOCK)
+        self.l2_min = int(L2_MIN)
         self.order = [spatial_order(p) for p in self.pts]
 
     def layer(self, k: int) -> Layer:
@@ -695,7 +703,7 @@ class Lattice:
         alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], lay.off, lay.prv, delta,
                              nxt.soff, nxt.suc, nxt.spos, nxt.n_states, self.lps[k + 1],
                              np.ascontiguousarray(self.problem.accel[k]), self.dt2, self.denom,
-                             out, bp, self.stats)
+                             out, bp, self.stats, self.block, self.l2_min)
         link = None
         if not (alive and np.any(out > -np.inf)):
             s, i, j = _best_state(lay.off, lay.prv, delta)
@@ -828,7 +836,7 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
     st = lat.stats
     info = {"transitions": int(st[0]), "rescan_fraction": float(st[1] / max(st[2], 1)),
             "evaluated_fraction": float(st[3] / max(st[0], 1)),
-            "checkpoint_every": checkpoint_every}
+            "sub_block_tests": int(st[4]), "checkpoint_every": checkpoint_every}
     return Decoded(path=path, score=score, resets=tuple(resets)), info
 
 

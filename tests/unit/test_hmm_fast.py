@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from armtrak_bench import hmm_fast
 from armtrak_bench.hmm import _transition_scores, make_problem, viterbi_reference
 from armtrak_bench.hmm_fast import (BYTES_PER_STATE, backpointer_bytes, viterbi_fast,
                                     viterbi_fast_info, _trans_exact)
@@ -116,3 +117,21 @@ def test_pruning_and_rescan_statistics_are_consistent():
     assert info["transitions"] > 0
     assert 0 < info["evaluated_fraction"] <= 1
     assert 0 <= info["rescan_fraction"] < 0.05  # near-ties are rare on random data
+
+
+@pytest.mark.parametrize("block,l2_min", [(8, 0), (16, 0), (256, 0), (128, 10)])
+def test_small_blocks_and_the_sub_block_test_stay_exact(monkeypatch, block, l2_min):
+    # The default tuning (128 successors per block, sub-block test above 128 survivors) only
+    # reaches several blocks per middle point and the second test on large clouds; these
+    # settings exercise both paths on problems the reference decodes quickly.
+    monkeypatch.setattr(hmm_fast, "BLOCK", block)
+    monkeypatch.setattr(hmm_fast, "L2_MIN", l2_min)
+    rng = np.random.default_rng(block + l2_min)
+    tested = 0
+    for n_points, cap in [(60, 0.6), (90, 0.7), (300, 0.5)] * 3:
+        p = synthetic_problem(rng, n_points=n_points, n_steps=int(rng.integers(4, 9)), cap=cap,
+                              jump_prob=0.1, prior=bool(rng.random() < 0.5))
+        fast, info = viterbi_fast_info(p)
+        _same(viterbi_reference(p), fast)
+        tested += info["sub_block_tests"]
+    assert tested > 0  # the second test really ran
