@@ -338,8 +338,9 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             # the box can be neither the float32 best nor within 2E of it, so dropping it changes
             # neither the argmax nor the near-tie test. Two levels: the whole block, then each
             # sub-block of SUB successors (a smaller box) over the block's survivors.
-            # The test is evaluated in float32 (eight lanes): its own rounding, below
-            # 40 EPS32 (|w| + |v||q|) (see _prune), is added to the 4E it must establish.
+            # The test is evaluated in float32 (eight lanes): its own rounding (below
+            # 12 EPS32 (|w| + |v||q|) + 1.5 EPS32 margin, see _prune) is covered by adding
+            # 40 EPS32 (|w| + |v||q|) to the 4E it must establish.
             margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
             n1 = _prune(na, w, vx, vy, vz, 0, nc, qx, qy, qz, margin, cen, gap, sel)
             for k in range(n1):  # the block's survivors, contiguous, with what the exact
