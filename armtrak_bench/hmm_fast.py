@@ -277,7 +277,8 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
         m = -np.inf
         dmax = 0.0
         na = 0
-        for s in range(off[j], off[j + 1]):
+        for s_ in range(off[j], off[j + 1]):
+            s = np.uintp(s_)  # unsigned indices: numba adds no negative-index wraparound
             d = delta[s]
             if d > -np.inf:
                 ia[na] = prv[s]
@@ -293,8 +294,8 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
         any_finite = True
         mw = 0.0
         for t in range(na):
-            i = ia[t]
-            ww = (delta[sa[t]] - m) - ck[i]
+            i = np.uintp(ia[t])
+            ww = (delta[np.uintp(sa[t])] - m) - ck[i]
             w[t] = np.float32(ww)
             vx[t] = cvx[i]
             vy[t] = cvy[i]
@@ -313,7 +314,7 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             mqz = 0.0
             mq1 = 0.0
             for t in range(nc):
-                cl = suc[c0 + t]
+                cl = np.uintp(suc[np.uintp(c0 + t)])
                 mx = pc[cl, 0] - bx2  # c - 2b: also the first operation of _trans_exact
                 my = pc[cl, 1] - by2
                 mz = pc[cl, 2] - bz2
@@ -344,14 +345,14 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
             n1 = _prune(na, w, vx, vy, vz, 0, nc, qx, qy, qz, margin, cen, gap, sel)
             for k in range(n1):  # the block's survivors, contiguous, with what the exact
-                t = sel[k]        # rescoring of a winner needs
-                i = ia[t]
+                t = np.uintp(sel[k])  # rescoring of a winner needs
+                i = np.uintp(ia[t])
                 w1[k] = w[t]
                 vx1[k] = vx[t]
                 vy1[k] = vy[t]
                 vz1[k] = vz[t]
                 ia1[k] = i
-                d1[k] = delta[sa[t]]
+                d1[k] = delta[np.uintp(sa[t])]
                 ax1[k] = pa[i, 0]
                 ay1[k] = pa[i, 1]
                 az1[k] = pa[i, 2]
@@ -370,7 +371,7 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 # there (|w| over the kept ones; |v| over the whole cloud bounds theirs).
                 mw2 = 0.0
                 for k in range(n2):
-                    mw2 = max(mw2, abs(np.float64(w1[keep[k]])))
+                    mw2 = max(mw2, abs(np.float64(w1[np.uintp(keep[k])])))
                 err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
                                     mvq * (1.0 + 4.0 * EPS32_),
                                     dmax, kk * (mq1 + mpa) * (mq1 + mpa))
@@ -427,9 +428,10 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 _exact_scores(nu, cmx[u0:], cmy[u0:], cmz[u0:], gx, gy, gz, gd, acc[0], acc[1],
                               acc[2], dt2, denom, gs)
                 for u in range(nu):
-                    e = c0 + u0 + u
-                    out_delta[spos[e]] = gs[u] + lp_c[suc[e]]
-                    out_bp[spos[e]] = ia1[arg[u]]
+                    e = np.uintp(c0 + u0 + u)
+                    se = np.uintp(spos[e])
+                    out_delta[se] = gs[u] + lp_c[np.uintp(suc[e])]
+                    out_bp[se] = ia1[arg[u]]
     return any_finite
 
 
@@ -538,7 +540,8 @@ def _hot_loop(na, sel, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
         arg[u] = 0
     t = 0
     while t + 4 <= na:
-        p0, p1, p2, p3 = sel[t], sel[t + 1], sel[t + 2], sel[t + 3]
+        p0, p1 = np.uintp(sel[t]), np.uintp(sel[t + 1])  # unsigned: no wraparound code
+        p2, p3 = np.uintp(sel[t + 2]), np.uintp(sel[t + 3])
         w0, w1, w2, w3 = w[p0], w[p1], w[p2], w[p3]
         x0, x1, x2, x3 = vx[p0], vx[p1], vx[p2], vx[p3]
         y0, y1, y2, y3 = vy[p0], vy[p1], vy[p2], vy[p3]
@@ -580,7 +583,7 @@ def _hot_loop(na, sel, w, vx, vy, vz, qx, qy, qz, b1, b2, arg):
             arg[u] = g
         t += 4
     while t < na:
-        p = sel[t]
+        p = np.uintp(sel[t])
         wa, xa, ya, za, tt = w[p], vx[p], vy[p], vz[p], np.uint32(p)
         for u in range(SUB):
             sc = wa + xa * qx[u] + ya * qy[u] + za * qz[u]
