@@ -679,6 +679,8 @@ class Lattice:
         self.block = int(BLOCK)
         self.l2_min = int(L2_MIN)
         self.order = [spatial_order(p) for p in self.pts]
+        self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
+        self.lp_finite = [bool(np.all(np.isfinite(lp))) for lp in self.lps]
 
     def layer(self, k: int) -> Layer:
         """Pairs (x[k-1], x[k]), k >= 1."""
@@ -706,10 +708,12 @@ class Lattice:
         bp = np.empty(nxt.n_states, dtype=self.bp_dtype)
         alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], lay.off, lay.prv, delta,
                              nxt.soff, nxt.suc, nxt.spos, nxt.n_states, self.lps[k + 1],
-                             np.ascontiguousarray(self.problem.accel[k]), self.dt2, self.denom,
+                             self.accel[k], self.dt2, self.denom,
                              out, bp, self.stats, self.block, self.l2_min)
         link = None
-        if not (alive and np.any(out > -np.inf)):
+        # With a finite prior at step k+1, a middle point with predecessors and successors
+        # (alive) gives finite scores; only a prior with zeros needs the scan.
+        if not (alive and (self.lp_finite[k + 1] or np.any(out > -np.inf))):
             s, i, j = _best_state(lay.off, lay.prv, delta)
             link = (int(i), int(j))
             out = self.fresh(nxt, float(delta[s]))
@@ -733,12 +737,50 @@ def spatial_order(p: np.ndarray) -> np.ndarray:
     if len(p) == 0:
         return np.zeros(0, dtype=np.int64)
     h = 0.25 * float(np.mean(np.linalg.norm(p, axis=1))) + 1e-12
+    return _snake_order(np.ascontiguousarray(p, dtype=np.float64), h)
+
+
+def spatial_order_reference(p: np.ndarray) -> np.ndarray:
+    """``spatial_order`` in plain numpy (lexsort over the snake cell coordinates): the oracle
+    of the compiled version, which is once per step and was 7% of a 4 cm decode."""
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    h = 0.25 * float(np.mean(np.linalg.norm(p, axis=1))) + 1e-12
     c = np.floor(p / h).astype(np.int64)
     c -= c.min(axis=0)
     # Snake order: flip y on odd x, z on odd (x, y) rows, so neighbouring cells stay adjacent.
     y = np.where(c[:, 0] % 2 == 1, -c[:, 1], c[:, 1])
     z = np.where((c[:, 0] + c[:, 1]) % 2 == 1, -c[:, 2], c[:, 2])
     return np.lexsort((z, y, c[:, 0])).astype(np.int64)
+
+
+@njit(cache=True)
+def _snake_order(p, h):
+    """The permutation of ``spatial_order_reference``: one integer key per point, lexicographic
+    in (x cell, snake y, snake z), sorted stably (as lexsort is)."""
+    n = p.shape[0]
+    c = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for a in range(3):
+            c[i, a] = np.int64(np.floor(p[i, a] / h))
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.zeros(3, dtype=np.int64)
+    for a in range(3):
+        lo[a] = c[0, a]
+        for i in range(n):
+            lo[a] = min(lo[a], c[i, a])
+    for i in range(n):
+        for a in range(3):
+            c[i, a] -= lo[a]
+            hi[a] = max(hi[a], c[i, a])
+    ny = 2 * hi[1] + 1  # snake y and z lie in [-hi, hi]
+    nz = 2 * hi[2] + 1
+    key = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        y = -c[i, 1] if c[i, 0] % 2 == 1 else c[i, 1]
+        z = -c[i, 2] if (c[i, 0] + c[i, 1]) % 2 == 1 else c[i, 2]
+        key[i] = (c[i, 0] * ny + (y + hi[1])) * nz + (z + hi[2])
+    return np.argsort(key, kind="mergesort").astype(np.int64)
 
 
 def backpointer_bytes(problem: HmmProblem) -> int:

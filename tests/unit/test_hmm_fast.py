@@ -135,3 +135,13 @@ def test_small_blocks_and_the_sub_block_test_stay_exact(monkeypatch, block, l2_m
         _same(viterbi_reference(p), fast)
         tested += info["sub_block_tests"]
     assert tested > 0  # the second test really ran
+
+
+def test_compiled_spatial_order_is_the_reference_permutation():
+    rng = np.random.default_rng(11)
+    for n in [0, 1, 2, 7, 50, 300, 1200]:
+        p = fibonacci_sphere(max(n, 1))[:n] + rng.normal(scale=0.01, size=(n, 3))
+        p = p[rng.permutation(n)]
+        assert np.array_equal(hmm_fast.spatial_order(p), hmm_fast.spatial_order_reference(p))
+        if n:
+            assert np.array_equal(np.sort(hmm_fast.spatial_order(p)), np.arange(n))
