@@ -96,7 +96,7 @@ print(json.dumps(dict(cpu_s=cpu, transitions=info["transitions"],
                       checkpoint_every=info["checkpoint_every"],
                       full_backpointers_mb=backpointer_bytes(problem) / 1e6,
                       rss_before_decode_mb=base / 1e6, process_peak_rss_mb=peak / 1e6,
-                      decode_rss_rise_mb=(top[0] - base) / 1e6)))
+                      decode_rss_rise_mb=(top[0] - base) / 1e6, decode_peak_rss_mb=top[0] / 1e6)))
 """
 
 
@@ -105,8 +105,9 @@ def decode_in_subprocess(duration_s: float, spacing_cm: float, budget_bytes: int
 
     decode_rss_rise_mb is the largest rise of the resident set during the decode over its value
     just before (sampled every 5 ms; it includes numba's allocations, which Python's tracemalloc
-    does not see); process_peak_rss_mb is the whole process's peak, building the trace and the
-    clouds included.
+    does not see) and decode_peak_rss_mb the largest resident set during the decode;
+    process_peak_rss_mb is the kernel's ru_maxrss, which Linux carries over from the parent
+    across fork and exec, so it is at least the parent's peak.
     """
     import subprocess
     import sys
