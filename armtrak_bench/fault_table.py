@@ -173,28 +173,26 @@ def _fmt(x: float) -> str:
 def markdown_tables(cells: Mapping[tuple[str, str], Cell], estimators: Sequence[str],
                     chains: Sequence[str], source: str) -> str:
     """Two markdown tables for one orientation source: errors, then recovery times."""
+
+    def table(text) -> list[str]:  # one row per estimator, one column per fault chain
+        rows = ["| estimator | " + " | ".join(chains) + " |", "|---" * (len(chains) + 1) + "|"]
+        return rows + [f"| {name} | " + " | ".join(text(cells[(name, chain)]) for chain in chains)
+                       + " |" for name in estimators]
+
+    def error(c: Cell) -> str:
+        flag = "" if c.finite else " **non-finite!**"
+        return f"{_fmt(c.during)} / {_fmt(c.after)} ({_fmt(c.clean_during)} / {_fmt(c.clean_after)}){flag}"
+
+    def recovery(c: Cell) -> str:
+        return f">{c.max_delay_s:.1f}" if not math.isfinite(c.recovery_s) else f"{c.recovery_s:.1f}"
+
     lines = [f"#### Orientation source: {source}", "",
              "Median elbow error (cm), pooled over the traces: **during** the fault window / in the "
              "3 s **after** it. The clean run's figures over the same spans are in brackets.", ""]
-    lines.append("| estimator | " + " | ".join(chains) + " |")
-    lines.append("|---" * (len(chains) + 1) + "|")
-    for name in estimators:
-        row = []
-        for chain in chains:
-            c = cells[(name, chain)]
-            flag = "" if c.finite else " **non-finite!**"
-            row.append(f"{_fmt(c.during)} / {_fmt(c.after)} ({_fmt(c.clean_during)} / {_fmt(c.clean_after)}){flag}")
-        lines.append(f"| {name} | " + " | ".join(row) + " |")
+    lines += table(error)
     lines += ["", "Recovery time (s): delay after the fault's end from which the pooled median "
               "error over the next 3 s stays within 3 cm of the clean run's ('>X': not within the traces).", ""]
-    lines.append("| estimator | " + " | ".join(chains) + " |")
-    lines.append("|---" * (len(chains) + 1) + "|")
-    for name in estimators:
-        row = []
-        for chain in chains:
-            c = cells[(name, chain)]
-            row.append(f">{c.max_delay_s:.1f}" if not math.isfinite(c.recovery_s) else f"{c.recovery_s:.1f}")
-        lines.append(f"| {name} | " + " | ".join(row) + " |")
+    lines += table(recovery)
     return "\n".join(lines) + "\n"
 
 

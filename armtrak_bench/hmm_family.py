@@ -375,14 +375,21 @@ def _lse_block(nt, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, out):
 
 
 @njit(cache=True)
+def _row_scratch(offsets):
+    """Scratch of the affine-row kernels: six arrays as long as the longest CSR row of
+    ``offsets`` (the terms being summed), four of ROW_BLOCK (the rows being evaluated)."""
+    n = 1
+    for j in range(offsets.shape[0] - 1):
+        n = max(n, offsets[j + 1] - offsets[j])
+    return (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+            np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK))
+
+
+@njit(cache=True)
 def _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
     """Same as ``_lse_forward_reference``, by affine rows (see above)."""
     kk = 1.0 / (dt2 * dt2 * denom)
-    n = 1
-    for j in range(pb.shape[0]):
-        n = max(n, off[j + 1] - off[j])
-    w, vx, vy, vz, ws, buf = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    rx, ry, rz, res = np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK)
+    w, vx, vy, vz, ws, buf, rx, ry, rz, res = _row_scratch(off)
     ax, ay, az = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
     for s in range(n_next):
         out[s] = -np.inf
@@ -423,11 +430,7 @@ def _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c
 def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
     """Same as ``_lse_backward_reference``, by affine rows (see above)."""
     kk = 1.0 / (dt2 * dt2 * denom)
-    n = 1
-    for j in range(pb.shape[0]):
-        n = max(n, soff[j + 1] - soff[j])
-    w, vx, vy, vz, ws, buf = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    rx, ry, rz, res = np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK), np.empty(ROW_BLOCK)
+    w, vx, vy, vz, ws, buf, rx, ry, rz, res = _row_scratch(soff)
     ax, ay, az = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
     for s in range(off[-1]):
         out[s] = -np.inf

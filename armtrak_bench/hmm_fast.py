@@ -333,7 +333,8 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 mqz = max(mqz, az_)
                 mq1 = max(mq1, ax_ + ay_ + az_)
             mvq = mvx * mqx + mvy * mqy + mvz * mqz
-            err = _error_bound(mw, mvq, dmax, kk * (mq1 + mpa) * (mq1 + mpa))
+            tmax = kk * (mq1 + mpa) * (mq1 + mpa)  # bounds |T| over the block (float64 term of E)
+            err = _error_bound(mw, mvq, dmax, tmax)
             # Exact dominance pruning (successors are spatially ordered, so a block's q lie in a
             # small box): a predecessor that some other one beats by more than 4E everywhere in
             # the box can be neither the float32 best nor within 2E of it, so dropping it changes
@@ -373,8 +374,7 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 for k in range(n2):
                     mw2 = max(mw2, abs(np.float64(w1[np.uintp(keep[k])])))
                 err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
-                                    mvq * (1.0 + 4.0 * EPS32_),
-                                    dmax, kk * (mq1 + mpa) * (mq1 + mpa))
+                                    mvq * (1.0 + 4.0 * EPS32_), dmax, tmax)
                 # Hot loop over exactly SUB successors (finite dummy q past the block's end,
                 # results ignored): a constant trip count that LLVM vectorises without remainder.
                 for u in range(SUB):
