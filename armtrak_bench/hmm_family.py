@@ -33,31 +33,34 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from .hmm import Decoded, HmmProblem, make_problem
-from .hmm_fast import Lattice, _trans_exact, _walk_back
+from .hmm_fast import DenseLattice, Lattice, _trans_exact, _walk_back
 
 
 # --------------------------------------------------------------------------------------------
 # Beam pruning and fixed-lag Viterbi
 # --------------------------------------------------------------------------------------------
 
-def prune_to_beam(delta: np.ndarray, prv: np.ndarray, cur: np.ndarray, width: int) -> np.ndarray:
-    """Keep the ``width`` best states (ties: lowest (prev, cur) pair first), the rest -> -inf."""
-    if width >= delta.shape[0]:
+def prune_to_beam(delta: np.ndarray, width: int) -> np.ndarray:
+    """Keep the ``width`` best states of ``delta[cur, prev]`` (ties: lowest (prev, cur) pair
+    first), the rest -> -inf."""
+    if width >= delta.size:
         return delta
+    n_prev = delta.shape[1]
+    delta = delta.ravel()
     # Select among the reachable states only (after a narrow beam most are -inf, and
     # introselect over many equal values is slow).
     finite = delta[delta > -np.inf]
     n = finite.shape[0]
     if width >= n:
-        return delta  # no more reachable states than the beam holds: nothing to prune
+        return delta.reshape(-1, n_prev)  # no more reachable states than the beam holds
     thr = np.partition(finite, n - width)[n - width]  # the width-th largest score
     keep = delta > thr
     tied = np.flatnonzero(delta == thr)
     room = width - int(keep.sum())
     if room > 0:
-        order = np.lexsort((cur[tied], prv[tied]))
+        order = np.lexsort((tied // n_prev, tied % n_prev))
         keep[tied[order[:room]]] = True
-    return np.where(keep, delta, -np.inf)
+    return np.where(keep, delta, -np.inf).reshape(-1, n_prev)
 
 
 class OnlineViterbi:
@@ -76,19 +79,17 @@ class OnlineViterbi:
         self.problem = problem
         self.lag = int(lag)
         self.beam_width = beam_width
-        self.lat = Lattice(problem)
+        self.lat = DenseLattice(problem)
         self.k = -1
-        self.lay = None
         self.delta = None
-        self.bps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.bps: dict[int, np.ndarray] = {}
         self.link: dict[int, tuple[int, int]] = {}
         self.resets: list[int] = []
         self.emitted = 0  # steps 0 .. emitted-1 are out
 
     def _prune(self) -> None:
         if self.beam_width is not None:
-            self.delta = prune_to_beam(self.delta, self.lay.prv, self.lay.cur_of_states(),
-                                       self.beam_width)
+            self.delta = prune_to_beam(self.delta, self.beam_width)
 
     def step(self, k: int) -> list[tuple[int, int]]:
         if k != self.k + 1 or k >= self.problem.n_steps:
@@ -101,19 +102,17 @@ class OnlineViterbi:
             lp = self.lat.lps[0]
             return self._emit([(0, int(self.lat.idx[0][int(np.argmax(lp))]))])
         if k == 1:
-            self.lay, self.delta = self.lat.start()
+            self.delta = self.lat.start()
         else:
-            nxt, self.delta, bp, lk = self.lat.advance(self.lay, self.delta)
+            self.delta, self.bps[k], lk = self.lat.advance(k - 1, self.delta)
             if lk is not None:
                 self.link[k] = lk
                 self.resets.append(k)
-            self.bps[k] = (nxt.off, bp)
-            self.lay = nxt
         self._prune()
         target = k - self.lag
         if target < self.emitted:
             return []
-        i, j, _ = self.lat.best_final(self.lay, self.delta)
+        i, j, _ = self.lat.best_final(self.delta)
         if self.lag == 0:
             out = [(k, int(self.lat.idx[k][j]))]
         else:
@@ -135,7 +134,7 @@ class OnlineViterbi:
             raise ValueError(f"flush after step {self.k}, expected {t_steps - 1}")
         if self.emitted >= t_steps:
             return []
-        i, j, self.final_score = self.lat.best_final(self.lay, self.delta)
+        i, j, self.final_score = self.lat.best_final(self.delta)
         stop = max(self.emitted, 1)
         path = _walk_back(self.lat, self.bps, self.link, t_steps - 1, i, j, stop)
         return self._emit([(s, int(path[s])) for s in range(self.emitted, t_steps)])

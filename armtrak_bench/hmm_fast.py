@@ -150,16 +150,6 @@ def _build_layer(pa, pb, r2, order):
     return off, prv, soff, suc, spos
 
 
-@njit(cache=True)
-def _rank_in_row(pa, pb, j, i, r2):
-    """Position of predecessor i among the allowed predecessors of the point pb[j]."""
-    r = 0
-    for t in range(i):
-        if _d2(pa, t, pb, j) <= r2:
-            r += 1
-    return r
-
-
 # --------------------------------------------------------------------------------------------
 # The transition step
 # --------------------------------------------------------------------------------------------
@@ -193,42 +183,39 @@ def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom,
 
 
 @njit(cache=True)
-def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc, dt2, denom,
-                 out_delta, out_bp, stats, block, l2_min):
-    """One Viterbi step: scores of the pairs (b, c) from the pairs (a, b).
+def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out_bp, stats,
+                 block, l2_min):
+    """One Viterbi step on dense score matrices: the pairs (b, c) from the pairs (a, b).
 
-    ``delta`` is grouped by the current point b (``off``, ``prv``); the new states are written
-    at ``spos`` (grouped by c). Returns True if any new state is reachable. ``stats`` counts
-    [transitions, exact rescans, (b, c) pairs, transitions evaluated after pruning, sub-block
-    tests run]. ``block`` successors per block (at most ``block`` scratch), sub-block test when
-    more than ``l2_min`` predecessors survive the block's.
+    ``delta[b, a]`` is the score of the pair (pa[a], pb[b]), -inf when the pair is not allowed
+    or not reachable. Writes ``out[b, c]``, the score of the pair (pb[b], pc[c]) (-inf when
+    not allowed or not reachable), and ``out_bp[b, c]``, its best predecessor a (only where
+    ``out`` is finite). Returns True if some middle point has both a reachable predecessor and
+    an allowed successor. ``stats`` counts [transitions, exact rescans, (b, c) pairs,
+    transitions evaluated after pruning, sub-block tests run]. ``block`` successors per block
+    (at most ``block`` scratch), sub-block test when more than ``l2_min`` predecessors survive
+    the block's.
     """
     kk = 1.0 / (dt2 * dt2 * denom)
-    nb = pb.shape[0]
-    max_na = 0
-    for j in range(nb):
-        if off[j + 1] - off[j] > max_na:
-            max_na = off[j + 1] - off[j]
-    w = np.empty(max_na, dtype=np.float32)
-    vx = np.empty(max_na, dtype=np.float32)
-    vy = np.empty(max_na, dtype=np.float32)
-    vz = np.empty(max_na, dtype=np.float32)
-    ia = np.empty(max_na, dtype=np.int64)  # predecessor position in pa
-    sa = np.empty(max_na, dtype=np.int64)  # state index in delta
-    cen = np.empty(max_na, dtype=np.float32)  # scratch of the pruning
-    gap = np.empty(max_na, dtype=np.float32)
-    sel = np.empty(max_na, dtype=np.int32)
-    cen64 = np.empty(max_na, dtype=np.float64)  # scratch of the near-tie rescans
-    w1 = np.empty(max_na, dtype=np.float32)  # survivors of the block's pruning
-    vx1 = np.empty(max_na, dtype=np.float32)
-    vy1 = np.empty(max_na, dtype=np.float32)
-    vz1 = np.empty(max_na, dtype=np.float32)
-    ia1 = np.empty(max_na, dtype=np.int64)
-    d1 = np.empty(max_na, dtype=np.float64)
-    ax1 = np.empty(max_na, dtype=np.float64)
-    ay1 = np.empty(max_na, dtype=np.float64)
-    az1 = np.empty(max_na, dtype=np.float64)
-    keep = np.empty(max_na, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
+    npa, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
+    w = np.empty(npa, dtype=np.float32)
+    vx = np.empty(npa, dtype=np.float32)
+    vy = np.empty(npa, dtype=np.float32)
+    vz = np.empty(npa, dtype=np.float32)
+    ia = np.empty(npa, dtype=np.int64)  # predecessor position in pa
+    da = np.empty(npa, dtype=np.float64)  # its score
+    cen = np.empty(npa, dtype=np.float32)  # scratch of the pruning
+    gap = np.empty(npa, dtype=np.float32)
+    sel = np.empty(npa, dtype=np.int32)
+    cen64 = np.empty(npa, dtype=np.float64)  # scratch of the near-tie rescans
+    w1 = np.empty(npa, dtype=np.float32)  # survivors of the block's pruning
+    vx1 = np.empty(npa, dtype=np.float32)
+    vy1 = np.empty(npa, dtype=np.float32)
+    vz1 = np.empty(npa, dtype=np.float32)
+    ia1 = np.empty(npa, dtype=np.int64)
+    d1 = np.empty(npa, dtype=np.float64)
+    keep = np.empty(npa, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
+    sl = np.empty(nc, dtype=np.int64)  # allowed successors of b, positions in spatial order
     qx = np.empty(block, dtype=np.float32)
     qy = np.empty(block, dtype=np.float32)
     qz = np.empty(block, dtype=np.float32)
@@ -246,10 +233,19 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
     b1 = np.empty(SUB, dtype=np.float32)
     b2 = np.empty(SUB, dtype=np.float32)
     arg = np.empty(SUB, dtype=np.uint32)  # unsigned: indexing by it needs no wraparound
+    # The successor cloud in spatial order, as structure of arrays: the allowed-pair test over
+    # it is one contiguous, vectorisable loop (same operations as _d2, hence the same pairs).
+    ox = np.empty(nc)
+    oy = np.empty(nc)
+    oz = np.empty(nc)
+    for jj in range(nc):
+        c = order_c[jj]
+        ox[jj] = pc[c, 0]
+        oy[jj] = pc[c, 1]
+        oz[jj] = pc[c, 2]
     # The predecessor-only parts of the affine form, once per step instead of once per (a, b):
     # v_a = -2K a in float32 and K|a|^2, and cloud-wide maxima of |v| and |a|_1 for the error
     # bound (an upper bound of the per-b maxima, so E stays a valid, slightly looser, bound).
-    npa = pa.shape[0]
     cvx = np.empty(npa, dtype=np.float32)
     cvy = np.empty(npa, dtype=np.float32)
     cvz = np.empty(npa, dtype=np.float32)
@@ -268,56 +264,65 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
         mvy = max(mvy, abs(2.0 * kk * py))
         mvz = max(mvz, abs(2.0 * kk * pz))
         mpa = max(mpa, abs(px) + abs(py) + abs(pz))
-    for s in range(n_next):
-        out_delta[s] = -np.inf
-        out_bp[s] = 0
+    adx, ady, adz = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
     any_finite = False
     for j in range(nb):
+        orow = out[j]
+        for c in range(nc):
+            orow[c] = -np.inf
         # Reachable predecessors of b, in increasing position (the tie-break order).
+        drow = delta[j]
         m = -np.inf
         dmax = 0.0
         na = 0
-        for s_ in range(off[j], off[j + 1]):
-            s = np.uintp(s_)  # unsigned indices: numba adds no negative-index wraparound
-            d = delta[s]
-            if d > -np.inf:
-                ia[na] = prv[s]
-                sa[na] = s
-                na += 1
-                if d > m:
-                    m = d
-                if abs(d) > dmax:
-                    dmax = abs(d)
-        ns = soff[j + 1] - soff[j]
-        if na == 0 or ns == 0:
+        for i in range(npa):
+            d = drow[i]
+            ia[na] = i  # branch-free: write every position, advance past the reachable ones
+            da[na] = d
+            na += 1 if d > -np.inf else 0
+        if na == 0:
+            continue
+        for t in range(na):
+            d = da[t]
+            m = d if d > m else m
+            dmax = max(dmax, abs(d))
+        # Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it), in spatial order.
+        bx, by, bz = pb[j, 0], pb[j, 1], pb[j, 2]
+        ns = 0
+        for jj in range(nc):
+            dx = bx - ox[jj]
+            dy = by - oy[jj]
+            dz = bz - oz[jj]
+            sl[ns] = jj
+            ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
+        if ns == 0:
             continue
         any_finite = True
         mw = 0.0
         for t in range(na):
             i = np.uintp(ia[t])
-            ww = (delta[np.uintp(sa[t])] - m) - ck[i]
+            ww = (da[t] - m) - ck[i]
             w[t] = np.float32(ww)
             vx[t] = cvx[i]
             vy[t] = cvy[i]
             vz[t] = cvz[i]
             mw = max(mw, abs(ww))
-        bx2, by2, bz2 = 2.0 * pb[j, 0], 2.0 * pb[j, 1], 2.0 * pb[j, 2]
-        adx, ady, adz = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
+        bx2, by2, bz2 = 2.0 * bx, 2.0 * by, 2.0 * bz
         stats[0] += na * ns
         stats[2] += ns
-        for c0 in range(soff[j], soff[j + 1], block):
-            c1 = min(c0 + block, soff[j + 1])
-            nc = c1 - c0
+        for c0 in range(0, ns, block):
+            c1 = min(c0 + block, ns)
+            nblk = c1 - c0
             # q = (c - 2b) - acc dt^2 per successor, with max |q| per axis and of |q|_1 (for E)
             mqx = 0.0
             mqy = 0.0
             mqz = 0.0
             mq1 = 0.0
-            for t in range(nc):
-                cl = np.uintp(suc[np.uintp(c0 + t)])
-                mx = pc[cl, 0] - bx2  # c - 2b: also the first operation of _trans_exact
-                my = pc[cl, 1] - by2
-                mz = pc[cl, 2] - bz2
+            for t in range(nblk):
+                jj = np.uintp(sl[c0 + t])
+                mx = ox[jj] - bx2  # c - 2b: also the first operation of _trans_exact
+                my = oy[jj] - by2
+                mz = oz[jj] - bz2
                 cmx[t] = mx
                 cmy[t] = my
                 cmz[t] = mz
@@ -344,41 +349,40 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
             # 12 EPS32 (|w| + |v||q|) + 1.5 EPS32 margin, see _prune) is covered by adding
             # 40 EPS32 (|w| + |v||q|) to the 4E it must establish.
             margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
-            n1 = _prune(na, w, vx, vy, vz, 0, nc, qx, qy, qz, margin, cen, gap, sel)
+            n1 = _prune(na, w, vx, vy, vz, 0, nblk, qx, qy, qz, margin, cen, gap, sel)
+            mw1 = 0.0
             for k in range(n1):  # the block's survivors, contiguous, with what the exact
                 t = np.uintp(sel[k])  # rescoring of a winner needs
-                i = np.uintp(ia[t])
                 w1[k] = w[t]
                 vx1[k] = vx[t]
                 vy1[k] = vy[t]
                 vz1[k] = vz[t]
-                ia1[k] = i
-                d1[k] = delta[np.uintp(sa[t])]
-                ax1[k] = pa[i, 0]
-                ay1[k] = pa[i, 1]
-                az1[k] = pa[i, 2]
-            for u0 in range(0, nc, SUB):
-                u1 = min(u0 + SUB, nc)
+                ia1[k] = ia[t]
+                d1[k] = da[t]
+                mw1 = max(mw1, abs(np.float64(w[t])))
+            for u0 in range(0, nblk, SUB):
+                u1 = min(u0 + SUB, nblk)
                 if n1 > l2_min:
                     stats[4] += 1
                     n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, gap, keep)
+                    mw2 = 0.0
+                    for k in range(n2):
+                        mw2 = max(mw2, abs(np.float64(w1[np.uintp(keep[k])])))
                 else:  # too few survivors for a second test to pay
                     n2 = n1
                     for k in range(n1):
                         keep[k] = k
+                    mw2 = mw1
                 stats[3] += n2 * (u1 - u0)
                 # The near-tie test only concerns the kept predecessors (every dropped one is
                 # more than 2E below the best), so their own, smaller, error bound suffices
                 # there (|w| over the kept ones; |v| over the whole cloud bounds theirs).
-                mw2 = 0.0
-                for k in range(n2):
-                    mw2 = max(mw2, abs(np.float64(w1[np.uintp(keep[k])])))
                 err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
                                     mvq * (1.0 + 4.0 * EPS32_), dmax, tmax)
                 # Hot loop over exactly SUB successors (finite dummy q past the block's end,
                 # results ignored): a constant trip count that LLVM vectorises without remainder.
                 for u in range(SUB):
-                    if u0 + u < nc:
+                    if u0 + u < nblk:
                         sqx[u] = qx[u0 + u]
                         sqy[u] = qy[u0 + u]
                         sqz[u] = qz[u0 + u]
@@ -396,7 +400,7 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                 for u in range(nu):
                     if b2[u] >= b1[u] - 2.0 * err2:
                         stats[1] += 1
-                        cl = suc[c0 + u0 + u]
+                        cl = order_c[sl[c0 + u0 + u]]
                         qxu = np.float64(sqx[u])
                         qyu = np.float64(sqy[u])
                         qzu = np.float64(sqz[u])
@@ -419,20 +423,35 @@ def _step_kernel(pa, pb, pc, off, prv, delta, soff, suc, spos, n_next, lp_c, acc
                                     bt = tt
                         arg[u] = bt
                     p = arg[u]  # gather the winner's inputs: the next loop is then contiguous
-                    gx[u] = ax1[p]
-                    gy[u] = ay1[p]
-                    gz[u] = az1[p]
+                    i = np.uintp(ia1[p])
+                    gx[u] = pa[i, 0]
+                    gy[u] = pa[i, 1]
+                    gz[u] = pa[i, 2]
                     gd[u] = d1[p]
                 # The winners' scores exactly as the reference computes them (_trans_exact's
-                # operations in its order, vectorised over the sub-block), then the scatter.
+                # operations in its order, vectorised over the sub-block), then the writes
+                # (within the row of b).
                 _exact_scores(nu, cmx[u0:], cmy[u0:], cmz[u0:], gx, gy, gz, gd, acc[0], acc[1],
                               acc[2], dt2, denom, gs)
+                brow = out_bp[j]
                 for u in range(nu):
-                    e = np.uintp(c0 + u0 + u)
-                    se = np.uintp(spos[e])
-                    out_delta[se] = gs[u] + lp_c[np.uintp(suc[e])]
-                    out_bp[se] = ia1[arg[u]]
+                    cl = np.uintp(order_c[np.uintp(sl[c0 + u0 + u])])
+                    orow[cl] = gs[u] + lp_c[cl]
+                    brow[cl] = ia1[arg[u]]
     return any_finite
+
+
+@njit(cache=True)
+def _transpose(a, out):
+    """out[c, b] = a[b, c], in 32 x 32 tiles (both sides stay in cache)."""
+    nb, nc = a.shape
+    for b0 in range(0, nb, 32):
+        b1 = min(b0 + 32, nb)
+        for c0 in range(0, nc, 32):
+            c1 = min(c0 + 32, nc)
+            for c in range(c0, c1):
+                for b in range(b0, b1):
+                    out[c, b] = a[b, c]
 
 
 @njit(cache=True)
@@ -619,31 +638,58 @@ def _fresh(off, prv, lp_a, lp_b, base):
 
 
 @njit(cache=True)
-def _best_state(off, prv, delta):
-    """Index of the best state; ties go to the lexicographically lowest (prev, cur) pair."""
+def _fresh_dense(pa, pb, r2, lp_a, lp_b, base):
+    """Scores (nb, na) of a segment that starts with the pairs (pa[a], pb[b]): prior terms
+    where the pair is allowed, -inf elsewhere (the pairs and the sums of ``_fresh``)."""
+    na, nb = pa.shape[0], pb.shape[0]
+    out = np.empty((nb, na), dtype=np.float64)
+    for j in range(nb):
+        for i in range(na):
+            out[j, i] = (lp_a[i] + lp_b[j]) + base if _d2(pa, i, pb, j) <= r2 else -np.inf
+    return out
+
+
+@njit(cache=True)
+def _best_pair(delta):
+    """(prev, cur) positions of the best pair of ``delta[cur, prev]`` (score -inf if none);
+    ties go to the lexicographically lowest (prev, cur) pair."""
     best = -np.inf
-    bs = -1
-    bi = 0
-    bj = 0
-    for j in range(off.shape[0] - 1):
-        for s in range(off[j], off[j + 1]):
-            d = delta[s]
-            i = prv[s]
-            if d > best or (d == best and bs >= 0 and (i < bi or (i == bi and j < bj))):
+    bi = -1
+    bj = -1
+    for j in range(delta.shape[0]):
+        for i in range(delta.shape[1]):
+            d = delta[j, i]
+            if d > best or (d == best and bi >= 0 and (i < bi or (i == bi and j < bj))):
                 best = d
-                bs = s
                 bi = i
                 bj = j
-    return bs, bi, bj
+    return bi, bj, best
 
 
 # --------------------------------------------------------------------------------------------
 # Python-level lattice walk (one compiled call per step)
 # --------------------------------------------------------------------------------------------
 
+class Steps:
+    """The per-step clouds, priors and constants of an HmmProblem (positions index the sorted
+    cloud of each step, ``idx[k]``)."""
+
+    def __init__(self, problem: HmmProblem):
+        self.problem = problem
+        self.idx = [problem.step_indices(k) for k in range(problem.n_steps)]
+        self.pts = [np.ascontiguousarray(problem.points[i]) for i in self.idx]
+        self.lp = problem.point_log_prior()
+        self.lps = [np.ascontiguousarray(self.lp[i]) for i in self.idx]
+        self.r2 = problem.radius ** 2
+        self.dt2 = problem.dt ** 2
+        self.denom = 2.0 * problem.sigma_accel ** 2
+
+
 @dataclass(frozen=True)
 class Layer:
-    """The allowed pairs (x[k-1], x[k]) of step k, grouped by the current point."""
+    """The allowed pairs (x[k-1], x[k]) of step k as sparse lists, grouped by the current point
+    (``off``: CSR offsets, ``prv``: predecessor positions) and by the previous one (``soff``,
+    ``suc``: successor positions, ``spos``: the state index of each)."""
 
     k: int
     off: np.ndarray
@@ -660,27 +706,12 @@ class Layer:
         return np.repeat(np.arange(len(self.off) - 1), np.diff(self.off))
 
 
-class Lattice:
-    """The step-by-step view of an HmmProblem shared by the exact decoders of this family."""
+class Lattice(Steps):
+    """Sparse pair layers (states only where allowed), for the forward-backward smoother."""
 
     def __init__(self, problem: HmmProblem):
-        self.problem = problem
-        self.idx = [problem.step_indices(k) for k in range(problem.n_steps)]
-        self.pts = [np.ascontiguousarray(problem.points[i]) for i in self.idx]
-        self.lp = problem.point_log_prior()
-        self.lps = [np.ascontiguousarray(self.lp[i]) for i in self.idx]
-        self.r2 = problem.radius ** 2
-        self.dt2 = problem.dt ** 2
-        self.denom = 2.0 * problem.sigma_accel ** 2
-        self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
-        self.stats = np.zeros(5, dtype=np.int64)
-        # Read at run time (not numba globals), so that tests can exercise small blocks and the
-        # sub-block test on small problems.
-        self.block = int(BLOCK)
-        self.l2_min = int(L2_MIN)
+        super().__init__(problem)
         self.order = [spatial_order(p) for p in self.pts]
-        self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
-        self.lp_finite = [bool(np.all(np.isfinite(lp))) for lp in self.lps]
 
     def layer(self, k: int) -> Layer:
         """Pairs (x[k-1], x[k]), k >= 1."""
@@ -695,40 +726,68 @@ class Lattice:
             raise ValueError("no allowed pair at steps 0-1 (clouds farther apart than v_max * dt)")
         return lay, self.fresh(lay)
 
-    def advance(self, lay: Layer, delta: np.ndarray) -> tuple[Layer, np.ndarray, np.ndarray,
-                                                            tuple[int, int] | None]:
-        """From step k's scores to step k+1's: (layer, scores, backpointers, link).
+
+class DenseLattice(Steps):
+    """The Viterbi decoders' view: the scores of step k as a dense matrix ``delta[cur, prev]``
+    over the clouds of steps k and k-1 (-inf where the pair is not allowed or not reachable).
+
+    With v_max dt about the size of a cloud nearly every pair of consecutive clouds is
+    allowed, so a dense matrix costs no more memory than lists of the allowed pairs and needs
+    no index arrays: rows are contiguous, the backpointers of step k are ``bp[prev, cur]``.
+    """
+
+    def __init__(self, problem: HmmProblem):
+        super().__init__(problem)
+        self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
+        self.stats = np.zeros(5, dtype=np.int64)
+        # Read at run time (not numba globals), so that tests can exercise small blocks and the
+        # sub-block test on small problems.
+        self.block = int(BLOCK)
+        self.l2_min = int(L2_MIN)
+        self.order = [spatial_order(p) for p in self.pts]
+        self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
+        self.lp_finite = [bool(np.all(np.isfinite(lp))) for lp in self.lps]
+
+    def fresh(self, k: int, base: float = 0.0) -> np.ndarray:
+        """Scores of a segment starting with the pairs (x[k-1], x[k]): prior terms only."""
+        return _fresh_dense(self.pts[k - 1], self.pts[k], self.r2, self.lps[k - 1], self.lps[k],
+                            base)
+
+    def start(self) -> np.ndarray:
+        delta = self.fresh(1)
+        if not np.any(delta > -np.inf):
+            raise ValueError("no allowed pair at steps 0-1 (clouds farther apart than v_max * dt)")
+        return delta
+
+    def advance(self, k: int, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                         tuple[int, int] | None]:
+        """From step k's scores to step k+1's: (scores, backpointers, link).
 
         link is None, or the old segment's best final pair (positions into the clouds of
         steps k-1 and k) when the lattice died and a new segment starts at step k+1.
         """
-        k = lay.k
-        nxt = self.layer(k + 1)
-        out = np.empty(nxt.n_states)
-        bp = np.empty(nxt.n_states, dtype=self.bp_dtype)
-        alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], lay.off, lay.prv, delta,
-                             nxt.soff, nxt.suc, nxt.spos, nxt.n_states, self.lps[k + 1],
-                             self.accel[k], self.dt2, self.denom,
-                             out, bp, self.stats, self.block, self.l2_min)
+        nb, nc = len(self.pts[k]), len(self.pts[k + 1])
+        out = np.empty((nb, nc))
+        bp = np.empty((nb, nc), dtype=self.bp_dtype)
+        alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], self.order[k + 1],
+                             delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2,
+                             self.denom, out, bp, self.stats, self.block, self.l2_min)
+        nxt = np.empty((nc, nb))
+        _transpose(out, nxt)
         link = None
         # With a finite prior at step k+1, a middle point with predecessors and successors
         # (alive) gives finite scores; only a prior with zeros needs the scan.
-        if not (alive and (self.lp_finite[k + 1] or np.any(out > -np.inf))):
-            s, i, j = _best_state(lay.off, lay.prv, delta)
+        if not (alive and (self.lp_finite[k + 1] or np.any(nxt > -np.inf))):
+            i, j, score = _best_pair(delta)
             link = (int(i), int(j))
-            out = self.fresh(nxt, float(delta[s]))
-            if nxt.n_states == 0:
+            nxt = self.fresh(k + 1, float(score))
+            if not np.any(nxt > -np.inf):
                 raise ValueError(f"no allowed pair at steps {k}-{k + 1}")
-        return nxt, out, bp, link
+        return nxt, bp, link
 
-    def best_final(self, lay: Layer, delta: np.ndarray) -> tuple[int, int, float]:
-        s, i, j = _best_state(lay.off, lay.prv, delta)
-        return int(i), int(j), float(delta[s])
-
-    def back(self, lay_off: np.ndarray, bp: np.ndarray, m: int, i: int, j: int) -> int:
-        """Predecessor position (into step m-2's cloud) of the pair (i, j) of step m."""
-        rank = _rank_in_row(self.pts[m - 1], self.pts[m], j, i, self.r2)
-        return int(bp[lay_off[j] + rank])
+    def best_final(self, delta: np.ndarray) -> tuple[int, int, float]:
+        i, j, score = _best_pair(delta)
+        return int(i), int(j), float(score)
 
 
 def spatial_order(p: np.ndarray) -> np.ndarray:
@@ -828,51 +887,43 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
     checkpoint_every:
         Force checkpointing with this many steps per segment (tests); None decides by budget.
     """
-    lat = Lattice(problem)
+    lat = DenseLattice(problem)
     t_steps = problem.n_steps
     if checkpoint_every is None and backpointer_bytes(problem) > memory_budget_bytes:
         checkpoint_every = max(2, int(math.sqrt(t_steps)))
-    lay, delta = lat.start()
+    delta = lat.start()
     link: dict[int, tuple[int, int]] = {}
     resets: list[int] = []
 
     if checkpoint_every is None:
-        bps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        for _ in range(1, t_steps - 1):
-            nxt, delta, bp, lk = lat.advance(lay, delta)
+        bps: dict[int, np.ndarray] = {}
+        for k in range(1, t_steps - 1):
+            delta, bps[k + 1], lk = lat.advance(k, delta)
             if lk is not None:
-                link[nxt.k] = lk
-                resets.append(nxt.k)
-            bps[nxt.k] = (nxt.off, bp)
-            lay = nxt
-        i, j, score = lat.best_final(lay, delta)
+                link[k + 1] = lk
+                resets.append(k + 1)
+        i, j, score = lat.best_final(delta)
         path = _walk_back(lat, bps, link, t_steps - 1, i, j, 1)
     else:
-        # Forward: keep the scores of every checkpoint_every-th step only.
-        # Only the scores are kept: a step's allowed pairs (16 bytes per state) are rebuilt
-        # from the clouds when the segment is replayed.
+        # Forward: keep the scores of every checkpoint_every-th step only, then recompute the
+        # backpointers segment by segment while walking back.
         chk: dict[int, np.ndarray] = {1: delta}
-        for _ in range(1, t_steps - 1):
-            nxt, delta, _bp, lk = lat.advance(lay, delta)
+        for k in range(1, t_steps - 1):
+            delta, _bp, lk = lat.advance(k, delta)
             if lk is not None:
-                link[nxt.k] = lk
-                resets.append(nxt.k)
-            lay = nxt
-            if lay.k % checkpoint_every == 0 and lay.k < t_steps - 1:
-                chk[lay.k] = delta
-        i, j, score = lat.best_final(lay, delta)
+                link[k + 1] = lk
+                resets.append(k + 1)
+            if (k + 1) % checkpoint_every == 0 and k + 1 < t_steps - 1:
+                chk[k + 1] = delta
+        i, j, score = lat.best_final(delta)
         path = np.empty(t_steps, dtype=np.int64)
-        starts = sorted(chk)
         m_end = t_steps - 1
-        for s0 in reversed(starts):
+        for s0 in reversed(sorted(chk)):
             # Recompute the backpointers of steps s0+1..m_end, then walk back to step s0.
-            lay0, d0 = lat.layer(s0), chk[s0]
             bps = {}
-            cur, cd = lay0, d0
-            for _ in range(s0, m_end):
-                nxt, cd, bp, _lk = lat.advance(cur, cd)
-                bps[nxt.k] = (nxt.off, bp)
-                cur = nxt
+            d = chk[s0]
+            for k in range(s0, m_end):
+                d, bps[k + 1], _lk = lat.advance(k, d)
             seg = _walk_back(lat, bps, link, m_end, i, j, s0)
             path[s0 - 1:m_end + 1] = seg[s0 - 1:m_end + 1]
             # The pair (x[s0-1], x[s0]) as positions, to continue from.
@@ -886,8 +937,10 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
     return Decoded(path=path, score=score, resets=tuple(resets)), info
 
 
-def _walk_back(lat: Lattice, bps: dict, link: dict, m: int, i: int, j: int, stop: int) -> np.ndarray:
-    """Backtrack from the pair (i, j) of step m down to the pair of step ``stop``.
+def _walk_back(lat: DenseLattice, bps: dict, link: dict, m: int, i: int, j: int,
+               stop: int) -> np.ndarray:
+    """Backtrack from the pair (i, j) of step m down to the pair of step ``stop``; ``bps[m]``
+    are step m's backpointers, ``bp[prev, cur]``.
 
     Fills path[stop-1 .. m] (grid indices); other entries are undefined.
     """
@@ -897,8 +950,7 @@ def _walk_back(lat: Lattice, bps: dict, link: dict, m: int, i: int, j: int, stop
         if m in link:
             i, j = link[m]
         else:
-            off, bp = bps[m]
-            i, j = lat.back(off, bp, m, i, j), i
+            i, j = int(bps[m][i, j]), i
         path[m - 2] = lat.idx[m - 2][i]
         m -= 1
     return path

@@ -46,14 +46,16 @@ def test_narrow_beams_return_feasible_paths_scored_as_claimed():
 
 
 def test_prune_keeps_the_best_k_with_the_lowest_pairs_on_ties():
-    delta = np.array([1.0, 5.0, 3.0, 5.0, 3.0, 3.0, -np.inf])
-    prv = np.array([0, 1, 2, 0, 1, 0, 3])
-    cur = np.array([0, 0, 0, 1, 1, 2, 2])
-    out = prune_to_beam(delta, prv, cur, 4)
+    delta = np.array([[1.0, 5.0, 3.0, -np.inf],   # delta[cur, prev]
+                      [5.0, 3.0, -np.inf, -np.inf],
+                      [3.0, -np.inf, -np.inf, -np.inf]])
+    out = prune_to_beam(delta, 4)
     # 5, 5 kept; of the three 3.0 states the lowest (prev, cur) pairs: (0, 2) and (1, 1).
-    np.testing.assert_array_equal(np.isfinite(out), [False, True, False, True, True, True, False])
-    assert prune_to_beam(delta, prv, cur, 7) is delta
-    np.testing.assert_array_equal(prune_to_beam(delta, prv, cur, 6), delta)  # only 6 finite
+    np.testing.assert_array_equal(np.isfinite(out), [[False, True, False, False],
+                                                     [True, True, False, False],
+                                                     [True, False, False, False]])
+    assert prune_to_beam(delta, 12) is delta
+    np.testing.assert_array_equal(prune_to_beam(delta, 6), delta)  # only 6 finite
 
 
 def test_online_beam_with_the_whole_trace_as_lag_is_offline_beam():
