@@ -69,6 +69,8 @@ SUB = 64
 exactly this many successors (eight AVX2 vectors of float32)."""
 L2_MIN = 128
 """The sub-block test runs only when more than this many predecessors survive the block's."""
+TILE = 16
+"""Middle points per tile of the step's output transposition."""
 BYTES_PER_STATE = 2
 """Backpointer bytes per pair state (uint16); beyond the memory budget the decoder checkpoints."""
 
@@ -188,9 +190,9 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
     """One Viterbi step on dense score matrices: the pairs (b, c) from the pairs (a, b).
 
     ``delta[b, a]`` is the score of the pair (pa[a], pb[b]), -inf when the pair is not allowed
-    or not reachable. Writes ``out[b, c]``, the score of the pair (pb[b], pc[c]) (-inf when
-    not allowed or not reachable), and ``out_bp[b, c]``, its best predecessor a (only where
-    ``out`` is finite). Returns True if some middle point has both a reachable predecessor and
+    or not reachable. Writes ``out[c, b]``, the score of the pair (pb[b], pc[c]) (-inf when
+    not allowed or not reachable: every entry is written), and ``out_bp[b, c]``, its best
+    predecessor a (only where ``out`` is finite). Returns True if some middle point has both a reachable predecessor and
     an allowed successor. ``stats`` counts [transitions, exact rescans, (b, c) pairs,
     transitions evaluated after pruning, sub-block tests run]. ``block`` successors per block
     (at most ``block`` scratch), sub-block test when more than ``l2_min`` predecessors survive
@@ -265,9 +267,19 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
         mvz = max(mvz, abs(2.0 * kk * pz))
         mpa = max(mpa, abs(px) + abs(py) + abs(pz))
     adx, ady, adz = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
+    # The rows of TILE middle points are written into a scratch tile, then transposed into
+    # out[:, b0:b0 + TILE] (contiguous runs in every row of out instead of one scattered
+    # write per row and middle point).
+    tile = np.empty((TILE, nc))
     any_finite = False
-    for j in range(nb):
-        orow = out[j]
+    for j in range(nb + 1):
+        if j % TILE == 0 and j > 0:  # the tile of rows j - TILE .. j - 1 is complete
+            for c in range(nc):
+                for r in range(TILE):
+                    out[c, j - TILE + r] = tile[r, c]
+        if j == nb:
+            break
+        orow = tile[j % TILE]
         for c in range(nc):
             orow[c] = -np.inf
         # Reachable predecessors of b, in increasing position (the tie-break order).
@@ -438,20 +450,11 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
                     cl = np.uintp(order_c[np.uintp(sl[c0 + u0 + u])])
                     orow[cl] = gs[u] + lp_c[cl]
                     brow[cl] = ia1[arg[u]]
+    j0 = nb - nb % TILE  # the last, partial tile
+    for c in range(nc):
+        for r in range(nb - j0):
+            out[c, j0 + r] = tile[r, c]
     return any_finite
-
-
-@njit(cache=True)
-def _transpose(a, out):
-    """out[c, b] = a[b, c], in 32 x 32 tiles (both sides stay in cache)."""
-    nb, nc = a.shape
-    for b0 in range(0, nb, 32):
-        b1 = min(b0 + 32, nb)
-        for c0 in range(0, nc, 32):
-            c1 = min(c0 + 32, nc)
-            for c in range(c0, c1):
-                for b in range(b0, b1):
-                    out[c, b] = a[b, c]
 
 
 @njit(cache=True)
@@ -767,13 +770,11 @@ class DenseLattice(Steps):
         steps k-1 and k) when the lattice died and a new segment starts at step k+1.
         """
         nb, nc = len(self.pts[k]), len(self.pts[k + 1])
-        out = np.empty((nb, nc))
+        nxt = np.empty((nc, nb))
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
         alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], self.order[k + 1],
                              delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2,
-                             self.denom, out, bp, self.stats, self.block, self.l2_min)
-        nxt = np.empty((nc, nb))
-        _transpose(out, nxt)
+                             self.denom, nxt, bp, self.stats, self.block, self.l2_min)
         link = None
         # With a finite prior at step k+1, a middle point with predecessors and successors
         # (alive) gives finite scores; only a prior with zeros needs the scan.
