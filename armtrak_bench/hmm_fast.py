@@ -35,16 +35,21 @@ successors, then over each sub-block of SUB successors among the block's survivo
 a fifth of the transitions at 2 cm (half at 4 cm) are then evaluated
 (``info['evaluated_fraction']``).
 
-Memory
-------
-States of a step are stored only when allowed (|a - b| <= v_max dt), grouped by the current point
-(``off``: CSR offsets). Backpointers store the predecessor's position in the step's sorted cloud,
-as uint16 when the cloud has fewer than 65536 points (2 bytes per state), else int32. The rank
-of a predecessor inside a CSR row is recomputed from distances during backtracking instead of
-being stored. When the backpointers of the whole trace would exceed ``memory_budget_bytes`` the
-decoder checkpoints: it keeps the float64 scores of every S-th step only and recomputes the
-backpointers segment by segment while backtracking (about twice the work, memory
-O(T/S + S) steps).
+Layout and memory
+-----------------
+The scores of step k are a dense matrix ``delta[cur, prev]`` over the sorted clouds of steps k
+and k-1, -inf where the pair is not allowed (|a - b| > v_max dt) or not reachable. With
+v_max dt = 0.4 m and clouds about that wide, most pairs of consecutive clouds are allowed (79%
+on the benchmark trace at 2 and 4 cm, ``info['pair_fill']``), so the dense matrices (10 bytes
+per entry with the backpointers) take less memory than lists of the allowed pairs with their
+index arrays did (26 bytes per pair), and need no index arithmetic: the rows a middle point
+reads are contiguous, and its new scores are written into a tile of rows that is transposed
+into the next matrix every 16 middle points.
+Backpointers ``bp[prev, cur]`` store the predecessor's position in its cloud, as uint16 when
+clouds have fewer than 65536 points (2 bytes per pair), else int32. When the backpointers of
+the whole trace would exceed ``memory_budget_bytes`` the decoder checkpoints: it keeps the
+float64 scores of every S-th step only and recomputes the backpointers segment by segment
+while backtracking (about twice the work, memory O(T/S + S) steps).
 """
 
 from __future__ import annotations
@@ -734,15 +739,15 @@ class DenseLattice(Steps):
     """The Viterbi decoders' view: the scores of step k as a dense matrix ``delta[cur, prev]``
     over the clouds of steps k and k-1 (-inf where the pair is not allowed or not reachable).
 
-    With v_max dt about the size of a cloud nearly every pair of consecutive clouds is
-    allowed, so a dense matrix costs no more memory than lists of the allowed pairs and needs
-    no index arrays: rows are contiguous, the backpointers of step k are ``bp[prev, cur]``.
+    See the module docstring (Layout and memory); the backpointers of step k are
+    ``bp[prev, cur]``.
     """
 
     def __init__(self, problem: HmmProblem):
         super().__init__(problem)
         self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
         self.stats = np.zeros(5, dtype=np.int64)
+        self.dense_pairs = 0  # entries of the score matrices computed by advance()
         # Read at run time (not numba globals), so that tests can exercise small blocks and the
         # sub-block test on small problems.
         self.block = int(BLOCK)
@@ -770,6 +775,7 @@ class DenseLattice(Steps):
         steps k-1 and k) when the lattice died and a new segment starts at step k+1.
         """
         nb, nc = len(self.pts[k]), len(self.pts[k + 1])
+        self.dense_pairs += nb * nc
         nxt = np.empty((nc, nb))
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
         alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], self.order[k + 1],
@@ -844,7 +850,8 @@ def _snake_order(p, h):
 
 
 def backpointer_bytes(problem: HmmProblem) -> int:
-    """Upper bound of the backpointer memory of a full decode (every pair of allowed points)."""
+    """Backpointer memory of a full decode: one dense (n_{k-1}, n_k) matrix per step
+    (every pair of cloud points, allowed or not; steps 0 and 1 hold none, so this bounds it)."""
     n = problem.allowed.sum(axis=1).astype(np.int64)
     per = 2 if n.max() < 65536 else 4
     return int(np.sum(n[:-1] * n[1:]) * per)
@@ -934,7 +941,9 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
     st = lat.stats
     info = {"transitions": int(st[0]), "rescan_fraction": float(st[1] / max(st[2], 1)),
             "evaluated_fraction": float(st[3] / max(st[0], 1)),
-            "sub_block_tests": int(st[4]), "checkpoint_every": checkpoint_every}
+            "sub_block_tests": int(st[4]), "checkpoint_every": checkpoint_every,
+            # the share of the dense score matrices' entries that are allowed, reachable pairs
+            "pair_fill": float(st[2] / max(lat.dense_pairs, 1))}
     return Decoded(path=path, score=score, resets=tuple(resets)), info
 
 

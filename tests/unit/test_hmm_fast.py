@@ -145,3 +145,35 @@ def test_compiled_spatial_order_is_the_reference_permutation():
         assert np.array_equal(hmm_fast.spatial_order(p), hmm_fast.spatial_order_reference(p))
         if n:
             assert np.array_equal(np.sort(hmm_fast.spatial_order(p)), np.arange(n))
+
+
+def _reachable_pair_share(p):
+    """Brute force of info['pair_fill'] for a problem with a finite prior and no lattice death:
+    the pairs (b, c) of steps k, k+1 (k = 1 .. T-2) that are allowed and whose b ends an
+    allowed pair of steps k-1, k, over all pairs of those clouds."""
+    clouds = [p.points[p.step_indices(k)] for k in range(p.n_steps)]
+
+    def allowed(a, b):
+        return ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1) <= p.radius ** 2
+
+    live = allowed(clouds[0], clouds[1]).any(axis=0)
+    pairs = dense = 0
+    for k in range(1, p.n_steps - 1):
+        ok = allowed(clouds[k], clouds[k + 1])
+        pairs += int(ok[live].sum())
+        dense += ok.size
+        live = ok[live].any(axis=0)
+    return pairs / dense
+
+
+def test_pair_fill_is_the_allowed_reachable_share_of_the_dense_matrices():
+    rng = np.random.default_rng(8)
+    for v_max, n_points in [(10.0, 60), (2.0, 200), (1.0, 300)]:  # 10 m/s: every pair allowed
+        p = synthetic_problem(rng, n_points=n_points, n_steps=6, cap=0.6, v_max=v_max, prior=False)
+        dec, info = viterbi_fast_info(p)
+        assert not dec.resets
+        assert info["pair_fill"] == pytest.approx(_reachable_pair_share(p), rel=1e-12)
+        if v_max == 10.0:
+            assert info["pair_fill"] == 1.0
+        else:
+            assert 0 < info["pair_fill"] < 1
