@@ -92,11 +92,17 @@ stop.set()
 th.join()
 top[0] = max(top[0], proc.memory_info().rss)
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+same = None
+if info["checkpoint_every"] is not None and backpointer_bytes(problem) <= 2**30:
+    # A forced checkpointing run: the plain decode fits, so check that it is the same answer.
+    plain = viterbi_fast_info(problem, memory_budget_bytes=2**30)[0]
+    same = bool((plain.path == dec.path).all() and plain.score == dec.score)
 print(json.dumps(dict(cpu_s=cpu, transitions=info["transitions"],
                       checkpoint_every=info["checkpoint_every"],
                       full_backpointers_mb=backpointer_bytes(problem) / 1e6,
                       rss_before_decode_mb=base / 1e6, process_peak_rss_mb=peak / 1e6,
-                      decode_rss_rise_mb=(top[0] - base) / 1e6, decode_peak_rss_mb=top[0] / 1e6)))
+                      decode_rss_rise_mb=(top[0] - base) / 1e6, decode_peak_rss_mb=top[0] / 1e6,
+                      same_as_plain_decode=same)))
 """
 
 
@@ -107,7 +113,9 @@ def decode_in_subprocess(duration_s: float, spacing_cm: float, budget_bytes: int
     just before (sampled every 5 ms; it includes numba's allocations, which Python's tracemalloc
     does not see) and decode_peak_rss_mb the largest resident set during the decode;
     process_peak_rss_mb is the kernel's ru_maxrss, which Linux carries over from the parent
-    across fork and exec, so it is at least the parent's peak.
+    across fork and exec, so it is at least the parent's peak. same_as_plain_decode: for a
+    checkpointing decode whose plain decode fits in 1 GiB, whether the plain decode (run after
+    the timing) gives the same path and score; None otherwise.
     """
     import subprocess
     import sys

@@ -117,7 +117,7 @@ class OnlineViterbi:
             out = [(k, int(self.lat.idx[k][j]))]
         else:
             stop = max(target, 1)
-            path = _walk_back(self.lat, self.bps, self.link, k, i, j, stop)
+            path, _ = _walk_back(self.lat, self.bps, self.link, k, i, j, stop)
             out = [(s, int(path[s])) for s in range(self.emitted, target + 1)]
         for m in [m for m in self.bps if m <= target + 1]:
             del self.bps[m]  # never needed again: later tracebacks stop above target
@@ -136,7 +136,7 @@ class OnlineViterbi:
             return []
         i, j, self.final_score = self.lat.best_final(self.delta)
         stop = max(self.emitted, 1)
-        path = _walk_back(self.lat, self.bps, self.link, t_steps - 1, i, j, stop)
+        path, _ = _walk_back(self.lat, self.bps, self.link, t_steps - 1, i, j, stop)
         return self._emit([(s, int(path[s])) for s in range(self.emitted, t_steps)])
 
 

@@ -911,7 +911,7 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
                 link[k + 1] = lk
                 resets.append(k + 1)
         i, j, score = lat.best_final(delta)
-        path = _walk_back(lat, bps, link, t_steps - 1, i, j, 1)
+        path, _ = _walk_back(lat, bps, link, t_steps - 1, i, j, 1)
     else:
         # Forward: keep the scores of every checkpoint_every-th step only, then recompute the
         # backpointers segment by segment while walking back.
@@ -926,17 +926,20 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
         i, j, score = lat.best_final(delta)
         path = np.empty(t_steps, dtype=np.int64)
         m_end = t_steps - 1
+        top = t_steps  # path[top:] is final
         for s0 in reversed(sorted(chk)):
             # Recompute the backpointers of steps s0+1..m_end, then walk back to step s0.
             bps = {}
             d = chk[s0]
             for k in range(s0, m_end):
                 d, bps[k + 1], _lk = lat.advance(k, d)
-            seg = _walk_back(lat, bps, link, m_end, i, j, s0)
-            path[s0 - 1:m_end + 1] = seg[s0 - 1:m_end + 1]
-            # The pair (x[s0-1], x[s0]) as positions, to continue from.
-            i, j = int(np.searchsorted(lat.idx[s0 - 1], seg[s0 - 1])), \
-                int(np.searchsorted(lat.idx[s0], seg[s0]))
+            # Continue from the pair the walk reached at step s0, not from the pair read off the
+            # path: after a lattice death at step s0 + 1 it is the old segment's final pair,
+            # whose x[s0] is not the path's (the new segment's). Likewise the walk's first two
+            # entries (x[m_end - 1], x[m_end]) are already final from the later segment.
+            seg, (i, j) = _walk_back(lat, bps, link, m_end, i, j, s0)
+            path[s0 - 1:top] = seg[s0 - 1:top]
+            top = s0 - 1
             m_end = s0
     st = lat.stats
     info = {"transitions": int(st[0]), "rescan_fraction": float(st[1] / max(st[2], 1)),
@@ -952,7 +955,8 @@ def _walk_back(lat: DenseLattice, bps: dict, link: dict, m: int, i: int, j: int,
     """Backtrack from the pair (i, j) of step m down to the pair of step ``stop``; ``bps[m]``
     are step m's backpointers, ``bp[prev, cur]``.
 
-    Fills path[stop-1 .. m] (grid indices); other entries are undefined.
+    Returns the path, filled at stop-1 .. m (grid indices; other entries are undefined), and
+    the pair (positions) reached at step ``stop``, the state to continue from.
     """
     path = np.zeros(lat.problem.n_steps, dtype=np.int64)
     path[m], path[m - 1] = lat.idx[m][j], lat.idx[m - 1][i]
@@ -963,4 +967,4 @@ def _walk_back(lat: DenseLattice, bps: dict, link: dict, m: int, i: int, j: int,
             i, j = int(bps[m][i, j]), i
         path[m - 2] = lat.idx[m - 2][i]
         m -= 1
-    return path
+    return path, (i, j)

@@ -100,6 +100,24 @@ def test_checkpointing_gives_the_same_answer(every):
         _same(ref, viterbi_fast(p, checkpoint_every=every))
 
 
+def test_checkpointing_with_a_lattice_death_right_after_a_checkpoint():
+    # A segment replayed from checkpoint s0 whose walk back crosses a lattice death at s0 + 1
+    # must continue from the old segment's final pair, not from the path's x[s0] (the new
+    # segment's). Every reset r gets a checkpoint at r - 1.
+    rng = np.random.default_rng(41)
+    cases = 0
+    while cases < 6:
+        p = synthetic_problem(rng, n_points=50, n_steps=20, cap=0.4, jump_prob=0.15)
+        try:
+            ref = viterbi_reference(p)
+        except ValueError:
+            continue
+        for r in ref.resets:
+            if 3 <= r <= p.n_steps - 2:
+                _same(ref, viterbi_fast(p, checkpoint_every=r - 1))
+                cases += 1
+
+
 def test_memory_budget_switches_to_checkpointing():
     p = synthetic_problem(np.random.default_rng(3), n_points=80, n_steps=30, cap=0.5)
     assert BYTES_PER_STATE == 2
