@@ -467,8 +467,9 @@ def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, gap, sel):
     """Positions t < n (into sel, increasing; returns how many) of the candidates that no single
     champion provably beats by more than 4E everywhere in the box of the float32 q[u0:u1].
 
-    The champion t* maximises the lower bound of f_t(q) = w_t + v_t.q over the box (centre c,
-    half-widths h); t is dropped when min over the box of f_t*(q) - f_t(q), which is
+    The champion t* is the best f_t(q) = w_t + v_t.q at the centre c of the box (half-widths h;
+    it leaves fewer survivors than the best lower bound over the box, and costs less); t is
+    dropped when min over the box of f_t*(q) - f_t(q), which is
     (f_t*(c) - f_t(c)) - |v_t* - v_t|.h, exceeds ``margin``. This is never weaker than comparing
     t's upper bound with the best lower bound (|v* - v_t| <= |v*| + |v_t|), and much stronger
     for predecessors near the champion. Any champion is valid; only the gap must be safe. It
@@ -500,12 +501,10 @@ def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, gap, sel):
     ey = np.float32(up * max(np.float64(hy) - np.float64(cy), np.float64(cy) - np.float64(ly)))
     ez = np.float32(up * max(np.float64(hz) - np.float64(cz), np.float64(cz) - np.float64(lz)))
     for t in range(n):
-        c = w[t] + vx[t] * cx + vy[t] * cy + vz[t] * cz
-        cen[t] = c
-        gap[t] = c - (abs(vx[t]) * ex + abs(vy[t]) * ey + abs(vz[t]) * ez)  # lower bound
-    best = _max_finite32(n, gap)
+        cen[t] = w[t] + vx[t] * cx + vy[t] * cy + vz[t] * cz
+    best = _max_finite32(n, cen)
     ts = 0
-    while gap[ts] < best:
+    while cen[ts] < best:  # the champion: the first best at the centre
         ts += 1
     sx, sy, sz = vx[ts], vy[ts], vz[ts]
     top = np.float32(np.float64(cen[ts]) - margin)
