@@ -158,12 +158,13 @@ class Config:
                         (1800.0, 2.0, 2**30))
     """(duration s, spacing cm, backpointer budget bytes) of the memory runs: 30 min at 4 cm, 3 min
     at 2 cm forced to checkpoint by a small budget, 30 min at 2 cm with the default 1 GiB budget
-    (about 7 CPU minutes here)."""
+    (about 3.5 CPU minutes here)."""
     seed: int = 0
-    repeats: int = 3
+    repeats: int = 5
     """Timed runs per decode in the viterbi and fixed_lag sections: the machine is shared, so
     noise only ever adds time; the minimum over repeats estimates the code's own cost (the
-    median is reported beside it)."""
+    median is reported beside it). Five, because with three the median of the 4 cm decode was
+    still 7% above its minimum on the shared machine."""
 
 
 QUICK = Config(repeats=1, duration_s=20.0, spacings=(4.0, 6.0), ratio_duration_s=8.0, ratio_spacing=6.0,
