@@ -197,8 +197,8 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
     ``delta[b, a]`` is the score of the pair (pa[a], pb[b]), -inf when the pair is not allowed
     or not reachable. Writes ``out[c, b]``, the score of the pair (pb[b], pc[c]) (-inf when
     not allowed or not reachable: every entry is written), and ``out_bp[b, c]``, its best
-    predecessor a (only where ``out`` is finite). Returns True if some middle point has both a reachable predecessor and
-    an allowed successor. ``stats`` counts [transitions, exact rescans, (b, c) pairs,
+    predecessor a (only where ``out`` is finite). Returns True if some middle point has both a
+    reachable predecessor and an allowed successor. ``stats`` counts [transitions, exact rescans, (b, c) pairs,
     transitions evaluated after pruning, sub-block tests run]. ``block`` successors per block
     (at most ``block`` scratch), sub-block test when more than ``l2_min`` predecessors survive
     the block's.
@@ -277,13 +277,9 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
     # write per row and middle point).
     tile = np.empty((TILE, nc))
     any_finite = False
-    for j in range(nb + 1):
+    for j in range(nb):
         if j % TILE == 0 and j > 0:  # the tile of rows j - TILE .. j - 1 is complete
-            for c in range(nc):
-                for r in range(TILE):
-                    out[c, j - TILE + r] = tile[r, c]
-        if j == nb:
-            break
+            _flush_tile(tile, TILE, out, j - TILE)
         orow = tile[j % TILE]
         for c in range(nc):
             orow[c] = -np.inf
@@ -455,11 +451,18 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
                     cl = np.uintp(order_c[np.uintp(sl[c0 + u0 + u])])
                     orow[cl] = gs[u] + lp_c[cl]
                     brow[cl] = ia1[arg[u]]
-    j0 = nb - nb % TILE  # the last, partial tile
-    for c in range(nc):
-        for r in range(nb - j0):
-            out[c, j0 + r] = tile[r, c]
+    if nb > 0:  # the last tile, complete or not
+        j0 = (nb - 1) // TILE * TILE
+        _flush_tile(tile, nb - j0, out, j0)
     return any_finite
+
+
+@njit(cache=True)
+def _flush_tile(tile, rows, out, j0):
+    """out[c, j0 + r] = tile[r, c] for r < rows: a tile of middle points' rows, transposed."""
+    for c in range(tile.shape[1]):
+        for r in range(rows):
+            out[c, j0 + r] = tile[r, c]
 
 
 @njit(cache=True)
@@ -690,6 +693,7 @@ class Steps:
         self.r2 = problem.radius ** 2
         self.dt2 = problem.dt ** 2
         self.denom = 2.0 * problem.sigma_accel ** 2
+        self.order = [spatial_order(p) for p in self.pts]  # successors in compact blocks
 
 
 @dataclass(frozen=True)
@@ -715,10 +719,6 @@ class Layer:
 
 class Lattice(Steps):
     """Sparse pair layers (states only where allowed), for the forward-backward smoother."""
-
-    def __init__(self, problem: HmmProblem):
-        super().__init__(problem)
-        self.order = [spatial_order(p) for p in self.pts]
 
     def layer(self, k: int) -> Layer:
         """Pairs (x[k-1], x[k]), k >= 1."""
@@ -751,7 +751,6 @@ class DenseLattice(Steps):
         # sub-block test on small problems.
         self.block = int(BLOCK)
         self.l2_min = int(L2_MIN)
-        self.order = [spatial_order(p) for p in self.pts]
         self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
         self.lp_finite = [bool(np.all(np.isfinite(lp))) for lp in self.lps]
 

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-
 from armtrak_bench.paths import DATA_ENV, shared_data_dir
 
 os.environ.setdefault("MPLBACKEND", "Agg")

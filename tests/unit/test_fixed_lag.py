@@ -3,8 +3,6 @@ step (an independent oracle), L >= T is full Viterbi, and it is causal."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
