@@ -25,15 +25,17 @@ stored lattice is bit-identical to the reference's. Otherwise (a near-tie) every
 reference. The fraction of (b, c) that needed the exact rescan is reported as
 ``info['rescan_fraction']``.
 
-Exact pruning: successors are stored in a spatial order, so a block of them has its q in a small
-box. A predecessor t that one champion t* beats by more than 4E everywhere in the box
-(min over the box of f_t* - f_t = (f_t*(centre) - f_t(centre)) - |v_t* - v_t|.halfwidths > 4E,
+Exact pruning: each cloud is cut into the leaves of a k-d tree (at most LEAF = 64 points each,
+``spatial_leaves``), so the allowed successors of a middle point that lie in one leaf have their
+q in a small box. A predecessor t that one champion t* beats by more than 4E everywhere in the
+box (min over the box of f_t* - f_t = (f_t*(centre) - f_t(centre)) - |v_t* - v_t|.halfwidths > 4E,
 with f = w + v.q) can be neither the argmax nor within 2E of it, so dropping it changes nothing.
 Comparing against one nearby champion is far tighter than comparing t's upper bound with the best
-lower bound (|v* - v_t| instead of |v*| + |v_t|). The test runs twice: over a block of BLOCK
-successors, then over each sub-block of SUB successors among the block's survivors; only about
-a fifth of the transitions at 2 cm (half at 4 cm) are then evaluated
-(``info['evaluated_fraction']``).
+lower bound (|v* - v_t| instead of |v*| + |v_t|). The test runs twice: over a block of two
+sub-blocks, then over each sub-block among the block's survivors. A sub-block is one leaf's
+allowed successors, or those of consecutive leaves that the ball around the middle point cut
+down so far that they fit into 64 together. Only about a seventh of the transitions at 2 cm
+(less than half at 4 cm) are then evaluated (``info['evaluated_fraction']``).
 
 Layout and memory
 -----------------
@@ -66,12 +68,16 @@ EPS32 = float(np.finfo(np.float32).eps)
 EPS64 = float(np.finfo(np.float64).eps)
 EPS32_ = EPS32  # globals are compile-time constants in numba
 EPS64_ = EPS64
-BLOCK = 128
-"""Successors per block (the first dominance test; the error bound E is computed per block).
-Read when a Lattice is made, as is L2_MIN."""
 SUB = 64
-"""Successors per sub-block: a second, tighter dominance test, then the float32 kernel over
-exactly this many successors (eight AVX2 vectors of float32)."""
+"""Successors per sub-block at most: the float32 kernel runs over exactly this many (eight AVX2
+vectors of float32)."""
+SUBS_PER_BLOCK = 2
+"""Sub-blocks per block (the first dominance test, and the error bound E)."""
+LEAF = SUB
+"""Points per leaf of the clouds' k-d partition (``spatial_leaves``), at most SUB, and the most
+successors per sub-block: a sub-block is a leaf's allowed successors, or those of consecutive
+leaves that a middle point's ball cuts down to fit together. Read when a Lattice is made, as is
+L2_MIN (tests use small leaves to reach several blocks on small problems)."""
 L2_MIN = 128
 """The sub-block test runs only when more than this many predecessors survive the block's."""
 TILE = 16
@@ -190,8 +196,8 @@ def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom,
 
 
 @njit(cache=True)
-def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out_bp, stats,
-                 block, l2_min):
+def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2, denom,
+                 out, out_bp, stats, l2_min):
     """One Viterbi step on dense score matrices: the pairs (b, c) from the pairs (a, b).
 
     ``delta[b, a]`` is the score of the pair (pa[a], pb[b]), -inf when the pair is not allowed
@@ -199,10 +205,11 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
     not allowed or not reachable: every entry is written), and ``out_bp[b, c]``, its best
     predecessor a (only where ``out`` is finite). Returns True if some middle point has both a
     reachable predecessor and an allowed successor. ``stats`` counts [transitions, exact rescans, (b, c) pairs,
-    transitions evaluated after pruning, sub-block tests run]. ``block`` successors per block
-    (at most ``block`` scratch), sub-block test when more than ``l2_min`` predecessors survive
-    the block's.
+    transitions evaluated after pruning, sub-block tests run]. ``order_c`` and ``leaf_off``
+    are pc's ``spatial_leaves``; sub-blocks hold at most ``leaf_cap`` <= SUB successors; the
+    sub-block test runs when more than ``l2_min`` predecessors survive the block's.
     """
+    block = SUBS_PER_BLOCK * SUB
     kk = 1.0 / (dt2 * dt2 * denom)
     npa, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
     w = np.empty(npa, dtype=np.float32)
@@ -223,6 +230,9 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
     d1 = np.empty(npa, dtype=np.float64)
     keep = np.empty(npa, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
     sl = np.empty(nc, dtype=np.int64)  # allowed successors of b, positions in spatial order
+    n_leaves = leaf_off.shape[0] - 1
+    lstart = np.empty(n_leaves + 1, dtype=np.int64)  # leaf L's allowed successors: sl[lstart[L]:lstart[L + 1]]
+    sb = np.empty(n_leaves + 1, dtype=np.int64)  # sub-block s of b: sl[sb[s]:sb[s + 1]]
     qx = np.empty(block, dtype=np.float32)
     qy = np.empty(block, dtype=np.float32)
     qz = np.empty(block, dtype=np.float32)
@@ -302,12 +312,31 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
         # Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it), in spatial order.
         bx, by, bz = pb[j, 0], pb[j, 1], pb[j, 2]
         ns = 0
-        for jj in range(nc):
-            dx = bx - ox[jj]
-            dy = by - oy[jj]
-            dz = bz - oz[jj]
-            sl[ns] = jj
-            ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
+        for leaf in range(n_leaves):
+            lstart[leaf] = ns
+            for jj in range(leaf_off[leaf], leaf_off[leaf + 1]):
+                dx = bx - ox[jj]
+                dy = by - oy[jj]
+                dz = bz - oz[jj]
+                sl[ns] = jj
+                ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
+        lstart[n_leaves] = ns
+        # Sub-blocks: runs of consecutive leaves' allowed successors, merged greedily while
+        # they fit in SUB (a leaf cut by the ball around b leaves a small run); blocks: two
+        # consecutive sub-blocks.
+        nsb = 0
+        sb[0] = 0
+        run = 0
+        for leaf in range(n_leaves):
+            c = lstart[leaf + 1] - lstart[leaf]
+            if run + c > leaf_cap:
+                nsb += 1
+                sb[nsb] = lstart[leaf]
+                run = 0
+            run += c
+        if run > 0:
+            nsb += 1
+            sb[nsb] = ns
         if ns == 0:
             continue
         any_finite = True
@@ -323,8 +352,9 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
         bx2, by2, bz2 = 2.0 * bx, 2.0 * by, 2.0 * bz
         stats[0] += na * ns
         stats[2] += ns
-        for c0 in range(0, ns, block):
-            c1 = min(c0 + block, ns)
+        for s0 in range(0, nsb, SUBS_PER_BLOCK):
+            s1 = min(s0 + SUBS_PER_BLOCK, nsb)
+            c0, c1 = sb[s0], sb[s1]
             nblk = c1 - c0
             # q = (c - 2b) - acc dt^2 per successor, with max |q| per axis and of |q|_1 (for E)
             mqx = 0.0
@@ -373,9 +403,9 @@ def _step_kernel(pa, pb, pc, order_c, delta, r2, lp_c, acc, dt2, denom, out, out
                 ia1[k] = ia[t]
                 d1[k] = da[t]
                 mw1 = max(mw1, abs(np.float64(w[t])))
-            for u0 in range(0, nblk, SUB):
-                u1 = min(u0 + SUB, nblk)
-                if n1 > l2_min:
+            for sub in range(s0, s1):
+                u0, u1 = sb[sub] - c0, sb[sub + 1] - c0
+                if s1 - s0 > 1 and n1 > l2_min:  # (a single sub-block's box is the block's)
                     stats[4] += 1
                     n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, gap, keep)
                     mw2 = 0.0
@@ -693,7 +723,12 @@ class Steps:
         self.r2 = problem.radius ** 2
         self.dt2 = problem.dt ** 2
         self.denom = 2.0 * problem.sigma_accel ** 2
-        self.order = [spatial_order(p) for p in self.pts]  # successors in compact blocks
+        if not 1 <= LEAF <= SUB:
+            raise ValueError(f"LEAF must be in [1, {SUB}], got {LEAF}")
+        self.leaf = int(LEAF)
+        # successors in compact boxes: (order, leaf_off) per step
+        self.leaves = [spatial_leaves(p, self.leaf) for p in self.pts]
+        self.order = [lv[0] for lv in self.leaves]
 
 
 @dataclass(frozen=True)
@@ -749,7 +784,6 @@ class DenseLattice(Steps):
         self.dense_pairs = 0  # entries of the score matrices computed by advance()
         # Read at run time (not numba globals), so that tests can exercise small blocks and the
         # sub-block test on small problems.
-        self.block = int(BLOCK)
         self.l2_min = int(L2_MIN)
         self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
         self.lp_finite = [bool(np.all(np.isfinite(lp))) for lp in self.lps]
@@ -776,9 +810,10 @@ class DenseLattice(Steps):
         self.dense_pairs += nb * nc
         nxt = np.empty((nc, nb))
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
-        alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], self.order[k + 1],
-                             delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2,
-                             self.denom, nxt, bp, self.stats, self.block, self.l2_min)
+        order, leaf_off = self.leaves[k + 1]
+        alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off,
+                             self.leaf, delta, self.r2, self.lps[k + 1], self.accel[k],
+                             self.dt2, self.denom, nxt, bp, self.stats, self.l2_min)
         link = None
         # With a finite prior at step k+1, a middle point with predecessors and successors
         # (alive) gives finite scores; only a prior with zeros needs the scan.
@@ -795,56 +830,104 @@ class DenseLattice(Steps):
         return int(i), int(j), float(score)
 
 
-def spatial_order(p: np.ndarray) -> np.ndarray:
-    """A permutation of the points p that keeps neighbours together (cells of ~1/4 radius,
-    boustrophedon over the cells) so that consecutive successors form compact blocks."""
+def spatial_leaves(p: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:
+    """A k-d tree partition of the points p into leaves of at most ``leaf`` points: compact
+    boxes for the pruning (the kernel's sub-blocks are the leaves' allowed successors).
+
+    Returns (order, leaf_off): ``order`` lists the points leaf after leaf, leaf L is
+    order[leaf_off[L]:leaf_off[L + 1]]. A node of n > 2 ``leaf`` points is split along its
+    widest axis (stable sort; the first axis among equal extents) so that its first part holds
+    a whole number of pairs of full leaves, about half of it; a node of ``leaf`` < n <= 2 ``leaf``
+    points is halved the same way. So leaves are mostly full, consecutive leaves mostly
+    siblings, and a leaf's box is small: about 19 cm summed over its three half-widths at 2 cm,
+    against 27 cm for 64 consecutive points in a cell-by-cell order.
+    """
     if len(p) == 0:
-        return np.zeros(0, dtype=np.int64)
-    h = 0.25 * float(np.mean(np.linalg.norm(p, axis=1))) + 1e-12
-    return _snake_order(np.ascontiguousarray(p, dtype=np.float64), h)
+        return np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    return _kd_leaves(np.ascontiguousarray(p, dtype=np.float64), int(leaf))
 
 
-def spatial_order_reference(p: np.ndarray) -> np.ndarray:
-    """``spatial_order`` in plain numpy (lexsort over the snake cell coordinates): the oracle
-    of the compiled version, which is once per step and was 7% of a 4 cm decode."""
+def _first_part(n: int, leaf: int) -> int:
+    """Points in the first child of a k-d node of n > ``leaf`` points (see ``spatial_leaves``)."""
+    if n > 2 * leaf:
+        return max(2 * leaf, (n + 2 * leaf) // (4 * leaf) * (2 * leaf))
+    return n // 2
+
+
+def spatial_leaves_reference(p: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:
+    """``spatial_leaves`` as a plain recursive numpy function: the compiled version's oracle."""
+    leaves: list[np.ndarray] = []
+
+    def node(idx: np.ndarray) -> None:
+        if len(idx) <= leaf:
+            leaves.append(idx)
+            return
+        q = p[idx]
+        axis = int(np.argmax(q.max(axis=0) - q.min(axis=0)))
+        idx = idx[np.argsort(q[:, axis], kind="stable")]
+        n1 = _first_part(len(idx), leaf)
+        node(idx[:n1])
+        node(idx[n1:])
+
     if len(p) == 0:
-        return np.zeros(0, dtype=np.int64)
-    h = 0.25 * float(np.mean(np.linalg.norm(p, axis=1))) + 1e-12
-    c = np.floor(p / h).astype(np.int64)
-    c -= c.min(axis=0)
-    # Snake order: flip y on odd x, z on odd (x, y) rows, so neighbouring cells stay adjacent.
-    y = np.where(c[:, 0] % 2 == 1, -c[:, 1], c[:, 1])
-    z = np.where((c[:, 0] + c[:, 1]) % 2 == 1, -c[:, 2], c[:, 2])
-    return np.lexsort((z, y, c[:, 0])).astype(np.int64)
+        return np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    node(np.arange(len(p)))
+    sizes = [len(x) for x in leaves]
+    return (np.concatenate(leaves).astype(np.int64),
+            np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64))
 
 
 @njit(cache=True)
-def _snake_order(p, h):
-    """The permutation of ``spatial_order_reference``: one integer key per point, lexicographic
-    in (x cell, snake y, snake z), sorted stably (as lexsort is)."""
-    n = p.shape[0]
-    c = np.empty((n, 3), dtype=np.int64)
-    for i in range(n):
-        for a in range(3):
-            c[i, a] = np.int64(np.floor(p[i, a] / h))
-    lo = np.empty(3, dtype=np.int64)
-    hi = np.zeros(3, dtype=np.int64)
+def _sort_segment(p, order, s, e):
+    """Sort order[s:e] stably along the widest axis of its points (the first among equals)."""
+    ext = np.empty(3)
     for a in range(3):
-        lo[a] = c[0, a]
-        for i in range(n):
-            lo[a] = min(lo[a], c[i, a])
-    for i in range(n):
-        for a in range(3):
-            c[i, a] -= lo[a]
-            hi[a] = max(hi[a], c[i, a])
-    ny = 2 * hi[1] + 1  # snake y and z lie in [-hi, hi]
-    nz = 2 * hi[2] + 1
-    key = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        y = -c[i, 1] if c[i, 0] % 2 == 1 else c[i, 1]
-        z = -c[i, 2] if (c[i, 0] + c[i, 1]) % 2 == 1 else c[i, 2]
-        key[i] = (c[i, 0] * ny + (y + hi[1])) * nz + (z + hi[2])
-    return np.argsort(key, kind="mergesort").astype(np.int64)
+        lo = np.inf
+        hi = -np.inf
+        for t in range(s, e):
+            x = p[order[t], a]
+            lo = min(lo, x)
+            hi = max(hi, x)
+        ext[a] = hi - lo
+    axis = 0
+    for a in range(1, 3):
+        if ext[a] > ext[axis]:
+            axis = a
+    keys = np.empty(e - s)
+    for t in range(s, e):
+        keys[t - s] = p[order[t], axis]
+    seg = order[s:e][np.argsort(keys, kind="mergesort")]
+    order[s:e] = seg
+
+
+@njit(cache=True)
+def _kd_leaves(p, leaf):
+    """``spatial_leaves_reference`` without recursion: a stack of segments of ``order``, the
+    first part on top."""
+    n = p.shape[0]
+    order = np.arange(n)
+    leaf_off = np.empty(n + 1, dtype=np.int64)  # at most n leaves
+    nl = 0
+    stack_s = np.empty(64, dtype=np.int64)  # depth about log2(n / leaf) + 1, far below 64
+    stack_e = np.empty(64, dtype=np.int64)
+    stack_s[0] = 0
+    stack_e[0] = n
+    top = 1
+    while top > 0:
+        top -= 1
+        s, e = stack_s[top], stack_e[top]
+        m = e - s
+        if m <= leaf:
+            leaf_off[nl] = s
+            nl += 1
+            continue
+        _sort_segment(p, order, s, e)
+        n1 = max(2 * leaf, (m + 2 * leaf) // (4 * leaf) * (2 * leaf)) if m > 2 * leaf else m // 2
+        stack_s[top], stack_e[top] = s + n1, e
+        stack_s[top + 1], stack_e[top + 1] = s, s + n1
+        top += 2
+    leaf_off[nl] = n
+    return order, leaf_off[:nl + 1].copy()
 
 
 def backpointer_bytes(problem: HmmProblem) -> int:

@@ -137,14 +137,14 @@ def test_pruning_and_rescan_statistics_are_consistent():
     assert 0 <= info["rescan_fraction"] < 0.05  # near-ties are rare on random data
 
 
-@pytest.mark.parametrize("block,l2_min", [(8, 0), (16, 0), (256, 0), (128, 10)])
-def test_small_blocks_and_the_sub_block_test_stay_exact(monkeypatch, block, l2_min):
-    # The default tuning (128 successors per block, sub-block test above 128 survivors) only
-    # reaches several blocks per middle point and the second test on large clouds; these
-    # settings exercise both paths on problems the reference decodes quickly.
-    monkeypatch.setattr(hmm_fast, "BLOCK", block)
+@pytest.mark.parametrize("leaf,l2_min", [(1, 0), (3, 0), (8, 0), (64, 0), (64, 10)])
+def test_small_leaves_and_the_sub_block_test_stay_exact(monkeypatch, leaf, l2_min):
+    # The default tuning (leaves of 64 points, sub-block test above 128 survivors) only reaches
+    # several blocks per middle point and the second test on large clouds; these settings
+    # exercise both paths on problems the reference decodes quickly.
+    monkeypatch.setattr(hmm_fast, "LEAF", leaf)
     monkeypatch.setattr(hmm_fast, "L2_MIN", l2_min)
-    rng = np.random.default_rng(block + l2_min)
+    rng = np.random.default_rng(leaf + l2_min)
     tested = 0
     for n_points, cap in [(60, 0.6), (90, 0.7), (300, 0.5)] * 3:
         p = synthetic_problem(rng, n_points=n_points, n_steps=int(rng.integers(4, 9)), cap=cap,
@@ -155,14 +155,46 @@ def test_small_blocks_and_the_sub_block_test_stay_exact(monkeypatch, block, l2_m
     assert tested > 0  # the second test really ran
 
 
-def test_compiled_spatial_order_is_the_reference_permutation():
-    rng = np.random.default_rng(11)
-    for n in [0, 1, 2, 7, 50, 300, 1200]:
+def test_a_leaf_size_beyond_the_float32_loop_is_refused(monkeypatch):
+    monkeypatch.setattr(hmm_fast, "LEAF", hmm_fast.SUB + 1)
+    p = synthetic_problem(np.random.default_rng(0), n_points=30, n_steps=4, cap=0.6)
+    with pytest.raises(ValueError, match="LEAF"):
+        viterbi_fast_info(p)
+
+
+def _check_leaves(p, leaf, order, leaf_off):
+    n = len(p)
+    assert np.array_equal(np.sort(order), np.arange(n))
+    assert leaf_off[0] == 0 and leaf_off[-1] == n
+    sizes = np.diff(leaf_off)
+    assert np.all(sizes >= 1 if n else sizes == 0) and np.all(sizes <= leaf)
+    if n > leaf:  # each leaf is a strictly smaller box than the whole cloud
+        widest = (p.max(axis=0) - p.min(axis=0)).max()
+        for s, e in zip(leaf_off[:-1], leaf_off[1:]):
+            q = p[order[s:e]]
+            assert (q.max(axis=0) - q.min(axis=0)).max() < widest
+
+
+@pytest.mark.parametrize("leaf", [1, 2, 5, 64])
+def test_compiled_spatial_leaves_are_the_reference_partition(leaf):
+    rng = np.random.default_rng(11 + leaf)
+    for n in [0, 1, 2, 7, 50, 64, 65, 128, 129, 300, 1200]:
         p = fibonacci_sphere(max(n, 1))[:n] + rng.normal(scale=0.01, size=(n, 3))
         p = p[rng.permutation(n)]
-        assert np.array_equal(hmm_fast.spatial_order(p), hmm_fast.spatial_order_reference(p))
-        if n:
-            assert np.array_equal(np.sort(hmm_fast.spatial_order(p)), np.arange(n))
+        if n > 10:
+            p[:4] = p[4]  # equal coordinates: the stable sort decides
+        fast = hmm_fast.spatial_leaves(p, leaf)
+        ref = hmm_fast.spatial_leaves_reference(p, leaf)
+        assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1])
+        _check_leaves(p, leaf, *fast)
+
+
+def test_full_leaves_of_a_large_cloud():
+    # 1052 points, leaves of 64: the pairs of full leaves come first, the rest is halved.
+    p = np.random.default_rng(2).normal(size=(1052, 3))
+    order, leaf_off = hmm_fast.spatial_leaves(p, 64)
+    sizes = np.diff(leaf_off)
+    assert sizes.sum() == 1052 and sizes.max() == 64 and (sizes == 64).sum() >= 15
 
 
 def _reachable_pair_share(p):
