@@ -219,8 +219,9 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     ia = np.empty(npa, dtype=np.int64)  # predecessor position in pa
     da = np.empty(npa, dtype=np.float64)  # its score
     cen = np.empty(npa, dtype=np.float32)  # scratch of the pruning
-    gap = np.empty(npa, dtype=np.float32)
-    sel = np.empty(npa, dtype=np.int32)
+    kept = np.zeros((npa + 7) // 8 * 8, dtype=np.uint8)  # the pruning's verdicts, and as
+    kept8 = kept.view(np.uint64)  # words of eight (whole words of drops are skipped)
+    sel = np.empty(npa + 8, dtype=np.int32)
     cen64 = np.empty(npa, dtype=np.float64)  # scratch of the near-tie rescans
     w1 = np.empty(npa, dtype=np.float32)  # survivors of the block's pruning
     vx1 = np.empty(npa, dtype=np.float32)
@@ -228,7 +229,7 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     vz1 = np.empty(npa, dtype=np.float32)
     ia1 = np.empty(npa, dtype=np.int64)
     d1 = np.empty(npa, dtype=np.float64)
-    keep = np.empty(npa, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
+    keep = np.empty(npa + 8, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
     sl = np.empty(nc, dtype=np.int64)  # allowed successors of b, positions in spatial order
     n_leaves = leaf_off.shape[0] - 1
     lstart = np.empty(n_leaves + 1, dtype=np.int64)  # leaf L's allowed successors: sl[lstart[L]:lstart[L + 1]]
@@ -260,6 +261,13 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
         ox[jj] = pc[c, 0]
         oy[jj] = pc[c, 1]
         oz[jj] = pc[c, 2]
+    # Each leaf's bounding box, for the allowed-successor test of a whole leaf at once.
+    box = np.empty((n_leaves, 6))
+    for leaf in range(n_leaves):
+        s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
+        box[leaf, 0], box[leaf, 1] = np.min(ox[s0:s1]), np.max(ox[s0:s1])
+        box[leaf, 2], box[leaf, 3] = np.min(oy[s0:s1]), np.max(oy[s0:s1])
+        box[leaf, 4], box[leaf, 5] = np.min(oz[s0:s1]), np.max(oz[s0:s1])
     # The predecessor-only parts of the affine form, once per step instead of once per (a, b):
     # v_a = -2K a in float32 and K|a|^2, and cloud-wide maxima of |v| and |a|_1 for the error
     # bound (an upper bound of the per-b maxima, so E stays a valid, slightly looser, bound).
@@ -309,17 +317,25 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
             d = da[t]
             m = d if d > m else m
             dmax = max(dmax, abs(d))
-        # Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it), in spatial order.
+        # Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it), in spatial order:
+        # whole leaves at once where the leaf's box is entirely inside or outside the ball.
         bx, by, bz = pb[j, 0], pb[j, 1], pb[j, 2]
         ns = 0
         for leaf in range(n_leaves):
             lstart[leaf] = ns
-            for jj in range(leaf_off[leaf], leaf_off[leaf + 1]):
-                dx = bx - ox[jj]
-                dy = by - oy[jj]
-                dz = bz - oz[jj]
-                sl[ns] = jj
-                ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
+            s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
+            inside = _box_test(bx, by, bz, box[leaf], r2)
+            if inside == 1:
+                for jj in range(s0, s1):
+                    sl[ns + jj - s0] = jj
+                ns += s1 - s0
+            elif inside == 0:
+                for jj in range(s0, s1):
+                    dx = bx - ox[jj]
+                    dy = by - oy[jj]
+                    dz = bz - oz[jj]
+                    sl[ns] = jj
+                    ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
         lstart[n_leaves] = ns
         # Sub-blocks: runs of consecutive leaves' allowed successors, merged greedily while
         # they fit in SUB (a leaf cut by the ball around b leaves a small run); blocks: two
@@ -392,7 +408,7 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
             # 12 EPS32 (|w| + |v||q|) + 1.5 EPS32 margin, see _prune) is covered by adding
             # 40 EPS32 (|w| + |v||q|) to the 4E it must establish.
             margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
-            n1 = _prune(na, w, vx, vy, vz, 0, nblk, qx, qy, qz, margin, cen, gap, sel)
+            n1 = _prune(na, w, vx, vy, vz, 0, nblk, qx, qy, qz, margin, cen, kept, kept8, sel)
             mw1 = 0.0
             for k in range(n1):  # the block's survivors, contiguous, with what the exact
                 t = np.uintp(sel[k])  # rescoring of a winner needs
@@ -407,7 +423,7 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
                 u0, u1 = sb[sub] - c0, sb[sub + 1] - c0
                 if s1 - s0 > 1 and n1 > l2_min:  # (a single sub-block's box is the block's)
                     stats[4] += 1
-                    n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, gap, keep)
+                    n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, kept, kept8, keep)
                     mw2 = 0.0
                     for k in range(n2):
                         mw2 = max(mw2, abs(np.float64(w1[np.uintp(keep[k])])))
@@ -488,6 +504,30 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
 
 
 @njit(cache=True)
+def _box_test(bx, by, bz, box, r2):
+    """1 if every point of the box (lo_x, hi_x, lo_y, hi_y, lo_z, hi_z) passes the allowed-pair
+    test against b as the kernel computes it (fl((dx^2 + dy^2) + dz^2) <= r^2, dx = fl(bx - x)),
+    -1 if none does, 0 if undecided. Exact, not a tolerance: rounding is monotonic, so the
+    computed distance of any point in the box lies between the same computation on the box's
+    nearest and farthest coordinates."""
+    far = 0.0
+    near = 0.0
+    for a in range(3):
+        b = bx if a == 0 else (by if a == 1 else bz)
+        dlo = b - box[2 * a]  # >= b - x for every x in the box, in floating point too
+        dhi = b - box[2 * a + 1]
+        f = max(abs(dlo), abs(dhi))
+        n = 0.0 if dhi <= 0.0 <= dlo else min(abs(dlo), abs(dhi))
+        far = far + f * f if a > 0 else f * f
+        near = near + n * n if a > 0 else n * n
+    if far <= r2:
+        return 1
+    if near > r2:
+        return -1
+    return 0
+
+
+@njit(cache=True)
 def _flush_tile(tile, rows, out, j0):
     """out[c, j0 + r] = tile[r, c] for r < rows: a tile of middle points' rows, transposed."""
     for c in range(tile.shape[1]):
@@ -496,7 +536,7 @@ def _flush_tile(tile, rows, out, j0):
 
 
 @njit(cache=True)
-def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, gap, sel):
+def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, kept, kept8, sel):
     """Positions t < n (into sel, increasing; returns how many) of the candidates that no single
     champion provably beats by more than 4E everywhere in the box of the float32 q[u0:u1].
 
@@ -541,14 +581,24 @@ def _prune(n, w, vx, vy, vz, u0, u1, qx, qy, qz, margin, cen, gap, sel):
         ts += 1
     sx, sy, sz = vx[ts], vy[ts], vz[ts]
     top = np.float32(np.float64(cen[ts]) - margin)
-    for t in range(n):
-        gap[t] = (top - cen[t]) - (abs(sx - vx[t]) * ex + abs(sy - vy[t]) * ey
-                                   + abs(sz - vz[t]) * ez)
-    nk = 0
     zero = np.float32(0.0)
-    for t in range(n):  # branch-free: write every position, advance past the kept ones
-        sel[nk] = t
-        nk += 1 if gap[t] <= zero else 0
+    for t in range(n):
+        gap = (top - cen[t]) - (abs(sx - vx[t]) * ex + abs(sy - vy[t]) * ey
+                                + abs(sz - vz[t]) * ez)
+        kept[t] = 1 if gap <= zero else 0
+    n8 = (n + 7) // 8
+    for t in range(n, 8 * n8):
+        kept[t] = 0
+    # Compaction: most words of eight verdicts are all drops (the survivors are few and come
+    # in runs), and those are skipped whole; in the others, branch-free: write every position,
+    # advance past the kept ones (sel has room for the overshoot of a last, partial word).
+    nk = 0
+    for g in range(n8):
+        if kept8[g] == 0:
+            continue
+        for t in range(8 * g, 8 * g + 8):
+            sel[nk] = t
+            nk += kept[t]
     return nk
 
 

@@ -227,3 +227,29 @@ def test_pair_fill_is_the_allowed_reachable_share_of_the_dense_matrices():
             assert info["pair_fill"] == 1.0
         else:
             assert 0 < info["pair_fill"] < 1
+
+
+def test_whole_leaf_allowed_test_agrees_with_the_pointwise_test():
+    # _box_test decides a whole leaf only when every point of it would pass (1) or fail (-1)
+    # the kernel's pointwise test; radii at a point's exact computed distance are the edge.
+    rng = np.random.default_rng(4)
+
+    def d2(b, x):
+        dx, dy, dz = b[0] - x[:, 0], b[1] - x[:, 1], b[2] - x[:, 2]
+        return dx * dx + dy * dy + dz * dz
+
+    decided = {1: 0, -1: 0, 0: 0}
+    for _ in range(3000):
+        x = rng.normal(scale=0.05, size=(int(rng.integers(1, 40)), 3)) + rng.normal(size=3) * 0.1
+        b = rng.normal(size=3) * 0.1
+        box = np.array([x[:, 0].min(), x[:, 0].max(), x[:, 1].min(), x[:, 1].max(),
+                        x[:, 2].min(), x[:, 2].max()])
+        dist = d2(b, x)
+        for r2 in (dist.max(), dist.min(), np.nextafter(dist.min(), 0), rng.uniform(0, 0.1)):
+            verdict = hmm_fast._box_test(b[0], b[1], b[2], box, r2)
+            decided[verdict] += 1
+            if verdict == 1:
+                assert np.all(dist <= r2)
+            elif verdict == -1:
+                assert np.all(dist > r2)
+    assert min(decided.values()) > 100  # all three outcomes were exercised
