@@ -197,14 +197,15 @@ def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom,
 
 @njit(cache=True)
 def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2, denom,
-                 out, out_bp, stats, l2_min):
+                 out, out_bp, top_pair, stats, l2_min):
     """One Viterbi step on dense score matrices: the pairs (b, c) from the pairs (a, b).
 
     ``delta[b, a]`` is the score of the pair (pa[a], pb[b]), -inf when the pair is not allowed
     or not reachable. Writes ``out[c, b]``, the score of the pair (pb[b], pc[c]) (-inf when
     not allowed or not reachable: every entry is written), and ``out_bp[b, c]``, its best
-    predecessor a (only where ``out`` is finite). Returns True if some middle point has both a
-    reachable predecessor and an allowed successor. ``stats`` counts [transitions, exact rescans, (b, c) pairs,
+    predecessor a (only where ``out`` is finite), and into ``top_pair`` the best pair of ``out``
+    as (prev, cur, score), ties to the lexicographically lowest (prev, cur) as in
+    ``_best_pair`` (score -inf and positions -1 if no entry is finite). ``stats`` counts [transitions, exact rescans, (b, c) pairs,
     transitions evaluated after pruning, sub-block tests run]. ``order_c`` and ``leaf_off``
     are pc's ``spatial_leaves``; sub-blocks hold at most ``leaf_cap`` <= SUB successors; the
     sub-block test runs when more than ``l2_min`` predecessors survive the block's.
@@ -294,7 +295,9 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     # out[:, b0:b0 + TILE] (contiguous runs in every row of out instead of one scattered
     # write per row and middle point).
     tile = np.empty((TILE, nc))
-    any_finite = False
+    best_b = -1
+    best_c = -1
+    best_v = -np.inf
     for j in range(nb):
         if j % TILE == 0 and j > 0:  # the tile of rows j - TILE .. j - 1 is complete
             _flush_tile(tile, TILE, out, j - TILE)
@@ -355,7 +358,6 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
             sb[nsb] = ns
         if ns == 0:
             continue
-        any_finite = True
         mw = 0.0
         for t in range(na):
             i = np.uintp(ia[t])
@@ -495,12 +497,21 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
                 brow = out_bp[j]
                 for u in range(nu):
                     cl = np.uintp(order_c[np.uintp(sl[c0 + u0 + u])])
-                    orow[cl] = gs[u] + lp_c[cl]
+                    v = gs[u] + lp_c[cl]
+                    orow[cl] = v
                     brow[cl] = ia1[arg[u]]
+                    # the best pair: middle points come in increasing order, so only a
+                    # strictly better score moves it to a later b; within b, the lowest c
+                    if v > best_v or (v == best_v and j == best_b and cl < best_c):
+                        best_v = v
+                        best_b = j
+                        best_c = cl
     if nb > 0:  # the last tile, complete or not
         j0 = (nb - 1) // TILE * TILE
         _flush_tile(tile, nb - j0, out, j0)
-    return any_finite
+    top_pair[0] = best_b
+    top_pair[1] = best_c
+    top_pair[2] = best_v
 
 
 @njit(cache=True)
@@ -836,7 +847,7 @@ class DenseLattice(Steps):
         # sub-block test on small problems.
         self.l2_min = int(L2_MIN)
         self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
-        self.lp_finite = [bool(np.all(np.isfinite(lp))) for lp in self.lps]
+        self._best: tuple[np.ndarray, tuple[int, int, float]] | None = None
 
     def fresh(self, k: int, base: float = 0.0) -> np.ndarray:
         """Scores of a segment starting with the pairs (x[k-1], x[k]): prior terms only."""
@@ -861,21 +872,25 @@ class DenseLattice(Steps):
         nxt = np.empty((nc, nb))
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
         order, leaf_off = self.leaves[k + 1]
-        alive = _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off,
-                             self.leaf, delta, self.r2, self.lps[k + 1], self.accel[k],
-                             self.dt2, self.denom, nxt, bp, self.stats, self.l2_min)
+        best = np.empty(3)
+        _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off, self.leaf,
+                     delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2, self.denom, nxt,
+                     bp, best, self.stats, self.l2_min)
         link = None
-        # With a finite prior at step k+1, a middle point with predecessors and successors
-        # (alive) gives finite scores; only a prior with zeros needs the scan.
-        if not (alive and (self.lp_finite[k + 1] or np.any(nxt > -np.inf))):
-            i, j, score = _best_pair(delta)
-            link = (int(i), int(j))
-            nxt = self.fresh(k + 1, float(score))
+        if best[2] == -np.inf:  # no finite score: the lattice died
+            i, j, score = self.best_final(delta)
+            link = (i, j)
+            nxt = self.fresh(k + 1, score)
             if not np.any(nxt > -np.inf):
                 raise ValueError(f"no allowed pair at steps {k}-{k + 1}")
+        else:  # the kernel's best pair, for best_final (the online decoders ask every step)
+            self._best = (nxt, (int(best[0]), int(best[1]), float(best[2])))
         return nxt, bp, link
 
     def best_final(self, delta: np.ndarray) -> tuple[int, int, float]:
+        """(prev, cur, score) of the best pair of ``delta``, ties to the lowest (prev, cur)."""
+        if self._best is not None and self._best[0] is delta:
+            return self._best[1]
         i, j, score = _best_pair(delta)
         return int(i), int(j), float(score)
 

@@ -253,3 +253,25 @@ def test_whole_leaf_allowed_test_agrees_with_the_pointwise_test():
             elif verdict == -1:
                 assert np.all(dist > r2)
     assert min(decided.values()) > 100  # all three outcomes were exercised
+
+
+def test_the_kernels_best_pair_is_the_scan_of_the_scores():
+    # The step kernel reports the best pair of the scores it writes (the online decoders read
+    # it every step); it must be _best_pair's answer, ties included (duplicated points).
+    rng = np.random.default_rng(8)
+    pts = np.repeat(fibonacci_sphere(20), 2, axis=0)
+    tied = 0
+    for trial in range(8):
+        if trial % 2:
+            p = synthetic_problem(rng, n_points=120, n_steps=8, cap=0.5, jump_prob=0.1)
+        else:
+            p = make_problem(pts, rng.random((8, len(pts))) < 0.7, np.zeros((8, 3)), 0.2, 2.0, 1.0)
+        lat = hmm_fast.DenseLattice(p)
+        delta = lat.start()
+        for k in range(1, p.n_steps - 1):
+            delta, _bp, link = lat.advance(k, delta)
+            assert lat.best_final(delta) == tuple(
+                int(x) if n < 2 else float(x) for n, x in enumerate(hmm_fast._best_pair(delta)))
+            if link is None:
+                tied += int(np.sum(delta == delta.max()) > 1)
+    assert tied > 0  # some steps had several best pairs
