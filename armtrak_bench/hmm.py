@@ -169,9 +169,13 @@ def format_bytes(n: float) -> str:
 
 def _transition_scores(pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, accel: np.ndarray,
                        dt: float, sigma: float) -> np.ndarray:
-    """(n_a, n_c) log transition scores for a fixed middle point pb."""
-    resid = (pc[None, :, :] - 2.0 * pb[None, None, :] + pa[:, None, :]) / dt**2 - accel
-    return -np.einsum("acd,acd->ac", resid, resid) / (2.0 * sigma**2)
+    """(n_a, n_c) log transition scores for a fixed middle point pb.
+
+    Multiplications by the reciprocals of dt^2 and 2 sigma^2 (a division per transition costs
+    more than the rest of its arithmetic in the compiled decoder, which repeats exactly these
+    operations so that its scores are bit-identical)."""
+    resid = (pc[None, :, :] - 2.0 * pb[None, None, :] + pa[:, None, :]) * (1.0 / dt**2) - accel
+    return -np.einsum("acd,acd->ac", resid, resid) * (1.0 / (2.0 * sigma**2))
 
 
 def viterbi_reference(problem: HmmProblem) -> Decoded:

@@ -175,24 +175,26 @@ def _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denom):
     SIMD loop); tests/unit/test_hmm_fast.py checks this bit for bit against
     ``hmm._transition_scores``, so a numpy that sums differently fails loudly there.
     """
-    rx = ((pc[l, 0] - 2.0 * pb[j, 0]) + pa[i, 0]) / dt2 - acc[0]
-    ry = ((pc[l, 1] - 2.0 * pb[j, 1]) + pa[i, 1]) / dt2 - acc[1]
-    rz = ((pc[l, 2] - 2.0 * pb[j, 2]) + pa[i, 2]) / dt2 - acc[2]
-    return -((rx * rx + rz * rz) + ry * ry) / denom
+    inv_dt2 = 1.0 / dt2
+    rx = ((pc[l, 0] - 2.0 * pb[j, 0]) + pa[i, 0]) * inv_dt2 - acc[0]
+    ry = ((pc[l, 1] - 2.0 * pb[j, 1]) + pa[i, 1]) * inv_dt2 - acc[1]
+    rz = ((pc[l, 2] - 2.0 * pb[j, 2]) + pa[i, 2]) * inv_dt2 - acc[2]
+    return -((rx * rx + rz * rz) + ry * ry) * (1.0 / denom)
 
 
 @njit(cache=True)
 def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom, out):
     """out[u] = d[u] + T(a_u, b, c_u) for u < n: ``_trans_exact``'s float64 operations in its
     order, with c - 2b precomputed (cm, the same first operation). A plain element-wise loop
-    without fast-math over contiguous arrays, so LLVM vectorises it (four divisions per pair,
-    latency-bound in scalar form) and every value stays bit-identical to the reference's
-    (vector and scalar IEEE operations round alike)."""
+    without fast-math over contiguous arrays, so LLVM vectorises it, and every value stays
+    bit-identical to the reference's (vector and scalar IEEE operations round alike)."""
+    inv_dt2 = 1.0 / dt2
+    inv_denom = 1.0 / denom
     for u in range(n):
-        rx = (cmx[u] + ax[u]) / dt2 - accx
-        ry = (cmy[u] + ay[u]) / dt2 - accy
-        rz = (cmz[u] + az[u]) / dt2 - accz
-        out[u] = d[u] + (-((rx * rx + rz * rz) + ry * ry) / denom)
+        rx = (cmx[u] + ax[u]) * inv_dt2 - accx
+        ry = (cmy[u] + ay[u]) * inv_dt2 - accy
+        rz = (cmz[u] + az[u]) * inv_dt2 - accz
+        out[u] = d[u] + (-((rx * rx + rz * rz) + ry * ry) * inv_denom)
 
 
 @njit(cache=True)
