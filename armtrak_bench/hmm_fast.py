@@ -207,11 +207,11 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     not allowed or not reachable: every entry is written), and ``out_bp[b, c]``, its best
     predecessor a (only where ``out`` is finite), and into ``top_pair`` the best pair of ``out``
     as (prev, cur, score), ties to the lexicographically lowest (prev, cur) as in
-    ``_best_pair`` (score -inf and positions -1 if no entry is finite). ``stats`` counts [transitions, exact rescans, (b, c) pairs,
-    transitions evaluated after pruning, sub-block tests run]. ``order_c`` and ``leaf_off``
-    are pc's ``spatial_leaves``; sub-blocks hold at most ``leaf_cap`` <= SUB successors; the
-    sub-block test runs when more than ``l2_min`` predecessors survive the block's.
-    """
+    ``_best_pair`` (score -inf and positions -1 if no entry is finite). ``stats`` counts
+    [transitions, exact rescans, (b, c) pairs, transitions evaluated after pruning, sub-block
+    tests run]. ``order_c`` and ``leaf_off`` are pc's ``spatial_leaves``; sub-blocks hold at
+    most ``leaf_cap`` <= SUB successors; the sub-block test runs when more than ``l2_min``
+    predecessors survive the block's."""
     block = SUBS_PER_BLOCK * SUB
     kk = 1.0 / (dt2 * dt2 * denom)
     npa, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
@@ -235,7 +235,7 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     keep = np.empty(npa + 8, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
     sl = np.empty(nc, dtype=np.int64)  # allowed successors of b, positions in spatial order
     n_leaves = leaf_off.shape[0] - 1
-    lstart = np.empty(n_leaves + 1, dtype=np.int64)  # leaf L's allowed successors: sl[lstart[L]:lstart[L + 1]]
+    lstart = np.empty(n_leaves + 1, dtype=np.int64)  # leaf L's: sl[lstart[L]:lstart[L + 1]]
     sb = np.empty(n_leaves + 1, dtype=np.int64)  # sub-block s of b: sl[sb[s]:sb[s + 1]]
     qx = np.empty(block, dtype=np.float32)
     qy = np.empty(block, dtype=np.float32)
@@ -403,11 +403,12 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
             mvq = mvx * mqx + mvy * mqy + mvz * mqz
             tmax = kk * (mq1 + mpa) * (mq1 + mpa)  # bounds |T| over the block (float64 term of E)
             err = _error_bound(mw, mvq, dmax, tmax)
-            # Exact dominance pruning (successors are spatially ordered, so a block's q lie in a
-            # small box): a predecessor that some other one beats by more than 4E everywhere in
-            # the box can be neither the float32 best nor within 2E of it, so dropping it changes
-            # neither the argmax nor the near-tie test. Two levels: the whole block, then each
-            # sub-block of SUB successors (a smaller box) over the block's survivors.
+            # Exact dominance pruning (a sub-block's successors lie in one k-d leaf, or a few
+            # neighbouring cut ones, so its q lie in a small box): a predecessor that some other
+            # one beats by more than 4E everywhere in the box can be neither the float32 best
+            # nor within 2E of it, so dropping it changes neither the argmax nor the near-tie
+            # test. Two levels: the whole block, then each of its sub-blocks (a smaller box)
+            # over the block's survivors.
             # The test is evaluated in float32 (eight lanes): its own rounding (below
             # 12 EPS32 (|w| + |v||q|) + 1.5 EPS32 margin, see _prune) is covered by adding
             # 40 EPS32 (|w| + |v||q|) to the 4E it must establish.
@@ -427,11 +428,12 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
                 u0, u1 = sb[sub] - c0, sb[sub + 1] - c0
                 if s1 - s0 > 1 and n1 > l2_min:  # (a single sub-block's box is the block's)
                     stats[4] += 1
-                    n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, kept, kept8, keep)
+                    n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, kept,
+                                kept8, keep)
                     mw2 = 0.0
                     for k in range(n2):
                         mw2 = max(mw2, abs(np.float64(w1[np.uintp(keep[k])])))
-                else:  # too few survivors for a second test to pay
+                else:  # too few survivors for a second test to pay, or the block's own box
                     n2 = n1
                     for k in range(n1):
                         keep[k] = k
