@@ -343,8 +343,8 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
                     ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
         lstart[n_leaves] = ns
         # Sub-blocks: runs of consecutive leaves' allowed successors, merged greedily while
-        # they fit in SUB (a leaf cut by the ball around b leaves a small run); blocks: two
-        # consecutive sub-blocks.
+        # they fit in leaf_cap (a leaf cut by the ball around b leaves a small run); blocks:
+        # SUBS_PER_BLOCK consecutive sub-blocks.
         nsb = 0
         sb[0] = 0
         run = 0
@@ -892,7 +892,10 @@ class DenseLattice(Steps):
         return nxt, bp, link
 
     def best_final(self, delta: np.ndarray) -> tuple[int, int, float]:
-        """(prev, cur, score) of the best pair of ``delta``, ties to the lowest (prev, cur)."""
+        """(prev, cur, score) of the best pair of ``delta``, ties to the lowest (prev, cur).
+
+        For the matrix the last ``advance`` returned, the kernel's answer (keyed by identity:
+        score matrices are never changed in place; ``prune_to_beam`` makes a new one)."""
         if self._best is not None and self._best[0] is delta:
             return self._best[1]
         i, j, score = _best_pair(delta)
