@@ -235,7 +235,6 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     keep = np.empty(npa + 8, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
     sl = np.empty(nc, dtype=np.int64)  # allowed successors of b, positions in spatial order
     n_leaves = leaf_off.shape[0] - 1
-    lstart = np.empty(n_leaves + 1, dtype=np.int64)  # leaf L's: sl[lstart[L]:lstart[L + 1]]
     sb = np.empty(n_leaves + 1, dtype=np.int64)  # sub-block s of b: sl[sb[s]:sb[s + 1]]
     qx = np.empty(block, dtype=np.float32)
     qy = np.empty(block, dtype=np.float32)
@@ -324,10 +323,16 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
             dmax = max(dmax, abs(d))
         # Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it), in spatial order:
         # whole leaves at once where the leaf's box is entirely inside or outside the ball.
+        # Sub-blocks as they come: runs of consecutive leaves' allowed successors, merged
+        # greedily while they fit in leaf_cap (a leaf cut by the ball around b leaves a small
+        # run); blocks: SUBS_PER_BLOCK consecutive sub-blocks.
         bx, by, bz = pb[j, 0], pb[j, 1], pb[j, 2]
         ns = 0
+        nsb = 0
+        sb[0] = 0
+        run = 0
         for leaf in range(n_leaves):
-            lstart[leaf] = ns
+            start = ns
             s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
             inside = _box_test(bx, by, bz, box[leaf], r2)
             if inside == 1:
@@ -341,20 +346,11 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
                     dz = bz - oz[jj]
                     sl[ns] = jj
                     ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
-        lstart[n_leaves] = ns
-        # Sub-blocks: runs of consecutive leaves' allowed successors, merged greedily while
-        # they fit in leaf_cap (a leaf cut by the ball around b leaves a small run); blocks:
-        # SUBS_PER_BLOCK consecutive sub-blocks.
-        nsb = 0
-        sb[0] = 0
-        run = 0
-        for leaf in range(n_leaves):
-            c = lstart[leaf + 1] - lstart[leaf]
-            if run + c > leaf_cap:
+            if run + ns - start > leaf_cap:  # this leaf's run starts a new sub-block
                 nsb += 1
-                sb[nsb] = lstart[leaf]
+                sb[nsb] = start
                 run = 0
-            run += c
+            run += ns - start
         if run > 0:
             nsb += 1
             sb[nsb] = ns
@@ -793,7 +789,6 @@ class Steps:
         self.leaf = int(LEAF)
         # successors in compact boxes: (order, leaf_off) per step
         self.leaves = [spatial_leaves(p, self.leaf) for p in self.pts]
-        self.order = [lv[0] for lv in self.leaves]
 
 
 @dataclass(frozen=True)
@@ -822,7 +817,7 @@ class Lattice(Steps):
 
     def layer(self, k: int) -> Layer:
         """Pairs (x[k-1], x[k]), k >= 1."""
-        return Layer(k, *_build_layer(self.pts[k - 1], self.pts[k], self.r2, self.order[k]))
+        return Layer(k, *_build_layer(self.pts[k - 1], self.pts[k], self.r2, self.leaves[k][0]))
 
     def fresh(self, lay: Layer, base: float = 0.0) -> np.ndarray:
         return _fresh(lay.off, lay.prv, self.lps[lay.k - 1], self.lps[lay.k], base)
@@ -847,8 +842,8 @@ class DenseLattice(Steps):
         self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
         self.stats = np.zeros(5, dtype=np.int64)
         self.dense_pairs = 0  # entries of the score matrices computed by advance()
-        # Read at run time (not numba globals), so that tests can exercise small blocks and the
-        # sub-block test on small problems.
+        # Read at run time (not a numba global), as LEAF is in Steps, so that tests can
+        # exercise the sub-block test on small problems.
         self.l2_min = int(L2_MIN)
         self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
         self._best: tuple[np.ndarray, tuple[int, int, float]] | None = None
@@ -919,6 +914,7 @@ def spatial_leaves(p: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:
     return _kd_leaves(np.ascontiguousarray(p, dtype=np.float64), int(leaf))
 
 
+@njit(cache=True)
 def _first_part(n: int, leaf: int) -> int:
     """Points in the first child of a k-d node of n > ``leaf`` points (see ``spatial_leaves``)."""
     if n > 2 * leaf:
@@ -994,7 +990,7 @@ def _kd_leaves(p, leaf):
             nl += 1
             continue
         _sort_segment(p, order, s, e)
-        n1 = max(2 * leaf, (m + 2 * leaf) // (4 * leaf) * (2 * leaf)) if m > 2 * leaf else m // 2
+        n1 = _first_part(m, leaf)
         stack_s[top], stack_e[top] = s + n1, e
         stack_s[top + 1], stack_e[top + 1] = s, s + n1
         top += 2
