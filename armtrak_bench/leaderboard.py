@@ -16,7 +16,18 @@ change of score shows in review:
     python -m armtrak_bench.leaderboard --update   # rewrite results/leaderboard.csv
     armtrak-bench-report leaderboard [--update]    # the same
 
-Tolerances: deterministic estimators are held to 1e-6 cm (floating-point reordering only).
+Precision. Deterministic estimators are compared at ``DETERMINISTIC_TOL_CM`` = 0.01 cm (0.1 mm),
+or 1e-5 of the score where that is larger (only the diverging double integration's metres).
+A score is a median of floating-point errors, and a change of platform or library (numpy's
+summation order, scipy's rotations, numba's code generation, pandas) moves it in the last digits:
+recomputed with the locked versions of constraints.txt and with the oldest versions that
+pyproject.toml allows (numpy 2.0, scipy 1.13, numba 0.60, pandas 2.2), the suite's scores differed
+by at most about 2e-4 cm (docs/running.md, "Locked versions and the leaderboard's precision"), so
+0.01 cm is some 50 times what such a change does by itself, and a hundred times smaller than the
+smallest knob change the tests make (a 45-degree cloud tolerance moves averaging by centimetres).
+The library versions that produced the stored file are kept beside it in ``leaderboard_env.json``;
+a failing check prints both sets, so that a difference can be explained.
+
 Stochastic ones (the particle filters) run with fixed seeds too and so reproduce exactly on one
 machine, but their random streams pass through more library code (filterpy-style resampling,
 compiled kernels), and an equivalent change of stream (a different draw order) moves the score by
@@ -41,7 +52,14 @@ from .errors import ArmtrakError, ConfigError, DataError
 from .paths import CONF_DIR, RESULTS_DIR
 
 LEADERBOARD_CSV = RESULTS_DIR / "leaderboard.csv"
-DETERMINISTIC_TOL_CM = 1e-6
+DETERMINISTIC_TOL_CM = 0.01
+"""Precision of a deterministic score, cm (see the module doc for why this value)."""
+DETERMINISTIC_REL_TOL = 1e-5
+"""... or this share of the score where that is larger (the diverging double integration's scores
+are metres, and round-off scales with the value: measured about 2e-7 of it)."""
+ENV_PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "pandas", "hydra-core", "omegaconf", "filterpy",
+                "ahrs", "matplotlib")
+"""Libraries whose versions are recorded with the leaderboard (they can move a score)."""
 STOCHASTIC_REL_TOL = 0.08
 STOCHASTIC_ABS_TOL_CM = 0.5
 METRICS = ("elbow_median_cm", "wrist_median_cm", "wrist_p90_cm")
@@ -147,7 +165,7 @@ def compute(names: Sequence[str] | None = None,
 
 def tolerance(value: float, stochastic: bool) -> float:
     if not stochastic:
-        return DETERMINISTIC_TOL_CM
+        return float(max(DETERMINISTIC_TOL_CM, DETERMINISTIC_REL_TOL * abs(value)))
     return float(max(STOCHASTIC_REL_TOL * abs(value), STOCHASTIC_ABS_TOL_CM))
 
 
@@ -225,6 +243,57 @@ def check(path: Path = LEADERBOARD_CSV, current=None) -> list[Finding]:
     return compare(current, stored)
 
 
+def env_path(csv: Path) -> Path:
+    """The file beside ``csv`` that records the environment it was computed in."""
+    csv = Path(csv)
+    return csv.with_name(csv.stem + "_env.json")
+
+
+def current_env() -> dict[str, Any]:
+    """Python, machine and the versions of the libraries that can move a score."""
+    import platform
+    from importlib import metadata
+
+    versions: dict[str, str | None] = {}
+    for name in ENV_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {"python": platform.python_version(), "machine": platform.machine(),
+            "system": platform.system(), "packages": versions}
+
+
+def stored_env(csv: Path = LEADERBOARD_CSV) -> dict[str, Any] | None:
+    """The environment recorded with ``csv`` (None if there is no record)."""
+    import json
+
+    path = env_path(csv)
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise DataError(str(path), "file", f"cannot be read as JSON ({exc})",
+                        "regenerate it with: python -m armtrak_bench.leaderboard --update") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("packages"), dict):
+        raise DataError(str(path), "packages", "is missing or not an object",
+                        "regenerate it with: python -m armtrak_bench.leaderboard --update")
+    return doc
+
+
+def env_differences(stored: Mapping[str, Any] | None, now: Mapping[str, Any]) -> list[str]:
+    """Lines 'name: stored -> now' for every recorded item that differs (all if nothing is stored)."""
+    if stored is None:
+        return ["no environment is recorded with the stored leaderboard"]
+    out = [f"{k}: {stored.get(k)} -> {now[k]}" for k in ("python", "machine", "system")
+           if stored.get(k) != now[k]]
+    old, new = stored.get("packages", {}), now["packages"]
+    out += [f"{name}: {old.get(name)} -> {new.get(name)}" for name in sorted(set(old) | set(new))
+            if old.get(name) != new.get(name)]
+    return out
+
+
 def update(path: Path = LEADERBOARD_CSV, current=None) -> Path:
     """Write the recomputed leaderboard to path (the only way the stored scores change)."""
     if current is None:
@@ -233,16 +302,20 @@ def update(path: Path = LEADERBOARD_CSV, current=None) -> Path:
     current = current.copy()
     if path.is_file():
         # Entries within tolerance keep their stored value, so that the diff under review shows
-        # only the scores that changed (not round-off of the last digits).
+        # only the scores that changed (not round-off of the last digits). The tolerance is always
+        # today's rule.
         old = {tuple(r[k] for k in KEY): r for r in load(path).to_dict("records")}
         for i, r in current.iterrows():
             prev = old.get(tuple(r[k] for k in KEY))
-            if prev is not None and abs(float(r["value"]) - float(prev["value"])) <= float(prev["tolerance"]):
-                current.loc[i, ["value", "tolerance"]] = [float(prev["value"]), float(prev["tolerance"])]
+            if prev is not None and abs(float(r["value"]) - float(prev["value"])) <= float(r["tolerance"]):
+                current.loc[i, "value"] = float(prev["value"])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.tmp")
     current.sort_values(KEY).to_csv(tmp, index=False, float_format="%.15g")
     tmp.replace(path)
+    from .results import write_json_atomic
+
+    write_json_atomic(env_path(path), current_env())
     return path
 
 
@@ -259,7 +332,7 @@ def markdown(stored, metric: str = "wrist_median_cm") -> str:
              "|---|" + "---:|" * len(sessions) + "---|"]
     for est, row in wide.iterrows():
         tol = (f"max({STOCHASTIC_REL_TOL:.0%}, {STOCHASTIC_ABS_TOL_CM} cm)" if bool(stoch.get(est))
-               else f"{DETERMINISTIC_TOL_CM:g} cm")
+               else f"max({DETERMINISTIC_TOL_CM:g} cm, {DETERMINISTIC_REL_TOL:g})")
         lines.append(f"| {est} | " + " | ".join("-" if np.isnan(v) else f"{v:.2f}" for v in row) + f" | {tol} |")
     return "\n".join(lines) + "\n"
 
@@ -290,6 +363,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for f in findings:
         print(f)
     if findings:
+        diffs = env_differences(stored_env(args.csv), current_env())
+        print("environment, stored -> now: " + ("; ".join(diffs) if diffs else "the same"), file=sys.stderr)
         print(f"{len(findings)} difference(s) from {args.csv}; if intended, run "
               "python -m armtrak_bench.leaderboard --update and commit the csv", file=sys.stderr)
         return 1

@@ -57,7 +57,7 @@ def test_better_missing_and_new_entries_fail():
     stored = _stored_copy()
     cur = stored.copy()
     i = cur.index[(cur["estimator"] == "viterbi") & (cur["session"] == "all") & (cur["metric"] == "wrist_median_cm")][0]
-    cur.loc[i, "value"] -= 1e-3          # better by far more than the 1e-6 cm tolerance
+    cur.loc[i, "value"] -= 5 * L.DETERMINISTIC_TOL_CM     # better by five times the precision
     j = cur.index[(cur["estimator"] == "averaging") & (cur["metric"] == "elbow_median_cm")][0]
     removed = cur.loc[j].copy()
     cur = cur.drop(index=j)
@@ -72,7 +72,8 @@ def test_tolerances_deterministic_exact_stochastic_stated():
     stored = _stored_copy()
     det = stored[~stored["stochastic"].astype(bool)]
     sto = stored[stored["stochastic"].astype(bool)]
-    assert np.all(det["tolerance"] == L.DETERMINISTIC_TOL_CM)
+    assert np.allclose(det["tolerance"], np.maximum(L.DETERMINISTIC_TOL_CM, L.DETERMINISTIC_REL_TOL * det["value"].abs()))
+    assert (det["tolerance"] == L.DETERMINISTIC_TOL_CM).sum() > len(det) / 2
     assert set(sto["estimator"]) == {"particle_filter"}
     assert np.allclose(sto["tolerance"], np.maximum(L.STOCHASTIC_REL_TOL * sto["value"].abs(), L.STOCHASTIC_ABS_TOL_CM))
     # Within tolerance passes, beyond it fails (both for the stochastic entry).
@@ -89,3 +90,34 @@ def test_unknown_entry_is_a_config_error():
 
     with pytest.raises(ConfigError, match="not in the frozen suite"):
         L.compute(["nope"])
+
+
+def test_precision_passes_round_off_and_fails_a_real_change():
+    """A library-sized difference (measured: at most about 2e-4 cm) passes in both directions;
+    twice the stated precision fails, as worse and as better."""
+    stored = _stored_copy()
+    det = stored.index[~stored["stochastic"].astype(bool) & (stored["value"] < 100)]
+    for delta in (2e-4, -2e-4):
+        cur = stored.copy()
+        cur.loc[det, "value"] += delta
+        assert L.compare(cur, stored) == []
+    for delta, kind in ((2 * L.DETERMINISTIC_TOL_CM, "worse"), (-2 * L.DETERMINISTIC_TOL_CM, "better")):
+        cur = stored.copy()
+        cur.loc[det[0], "value"] += delta
+        assert [f.kind for f in L.compare(cur, stored)] == [kind]
+
+
+def test_environment_is_recorded_with_the_leaderboard(tmp_path):
+    env = L.stored_env()
+    assert env is not None, "results/leaderboard_env.json is missing: python -m armtrak_bench.leaderboard --update"
+    assert set(L.ENV_PACKAGES) <= set(env["packages"])
+    assert env["packages"]["numpy"] and env["python"]
+    now = L.current_env()
+    assert L.env_differences(now, now) == []
+    older = {**now, "packages": {**now["packages"], "numpy": "0.0"}}
+    assert L.env_differences(older, now) == [f"numpy: 0.0 -> {now['packages']['numpy']}"]
+    assert L.env_differences(None, now) == ["no environment is recorded with the stored leaderboard"]
+    # update() writes the record beside the csv it writes.
+    csv = tmp_path / "board.csv"
+    L.update(csv, L.load())
+    assert L.env_path(csv).name == "board_env.json" and L.stored_env(csv) == L.current_env()
