@@ -12,6 +12,17 @@ For each trace of the dataset the runner
    reaches an estimator;
 4. scores the estimates against the truth (metrics.py), timing the call and its peak memory.
 
+Compilation is not runtime. The compiled estimators (numba) pay their compile time on their first
+call in a process: tens of seconds on a fresh machine, which would stay in the stored runtime and
+real-time factor for good. So before the first timed trace of a cell the runner calls the
+estimator once, untimed for the metrics, on the first ``WARMUP_S`` seconds of that trace (the whole
+trace if a prefix is refused, e.g. as too short), with a generator of its own so that no result
+depends on the warm-up. The warm-up's wall time is kept apart, in the result's
+``measurement.warmup_s`` (the summary's ``warmup_s`` column): it holds the compile time of what the
+cell's first call compiled, and is about the prefix's runtime when nothing was left to compile.
+A code path that only long traces reach (e.g. the checkpointed lattice) may still compile inside
+a timed call.
+
 Aggregates are pooled per session (and over all traces as session 'all'). With a results store
 (``store_dir``) a finished cell is loaded instead of recomputed.
 
@@ -45,6 +56,8 @@ from .types import Estimates, TorsoView, Trace
 log = logging.getLogger(__name__)
 
 PRIOR_MODES = ("none", "leave_one_user_out")
+WARMUP_S = 4.0
+"""Seconds of the first trace that the untimed warm-up call of a cell runs on."""
 
 
 def trace_hash(trace_id: str) -> int:
@@ -183,9 +196,9 @@ SHARED_VIEWS = ViewCache()
 """The process-wide view cache of run_cells."""
 
 
-def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss",
-              views: ViewCache | None = None) -> tuple[dict, TraceRun]:
-    """One trace of a cell: its record for the result document and its TraceRun."""
+def blind_trace(cell: Cell, trace: Trace, views: ViewCache | None = None) -> Trace:
+    """What the cell's estimator sees of a trace: no truth, the orientation source's torso view
+    (shared through ``views`` when given), with the dataset's orientation faults applied."""
     _, orient_rng = trace_rngs(int(cell.seed), trace.trace_id)
     log.debug("trace %s: estimator rng default_rng([%d, %d]), orientation rng default_rng([%d, %d, 1])",
               trace.trace_id, cell.seed, trace_hash(trace.trace_id), cell.seed, trace_hash(trace.trace_id))
@@ -199,8 +212,16 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss
     # Orientation faults (issue 7) act on the view, whatever source built it; a no-op without faults.
     from .faults import apply_torso_faults
 
-    view = apply_torso_faults(trace, view)
-    blind = trace.without_truth().with_torso(view)
+    return trace.without_truth().with_torso(apply_torso_faults(trace, view))
+
+
+def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss",
+              views: ViewCache | None = None, blind: Trace | None = None) -> tuple[dict, TraceRun]:
+    """One trace of a cell: its record for the result document and its TraceRun.
+
+    ``blind``: the trace as blind_trace(cell, trace, views) gives it, if already built."""
+    if blind is None:
+        blind = blind_trace(cell, trace, views)
     # A fresh generator per call: memory='tracemalloc' calls the estimator a second time.
     estimates, runtime, peak, rss = measure(
         lambda: estimator.estimate(blind, trace_rngs(int(cell.seed), trace.trace_id)[0]), memory)
@@ -230,9 +251,56 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss
     return record, run
 
 
+def _stream_head(stream, t_end: float):
+    if stream is None:
+        return None
+    keep = stream.t <= t_end
+    return dataclasses.replace(stream, t=stream.t[keep], data=stream.data[keep])
+
+
+def trace_head(trace: Trace, seconds: float) -> Trace:
+    """The first ``seconds`` of a trace without truth (its streams and torso view cut alike)."""
+    t_end = trace.t0 + seconds
+    torso = trace.torso
+    if torso is not None:
+        keep = torso.t <= t_end
+        torso = dataclasses.replace(torso, t=torso.t[keep], quat_watch=torso.quat_watch[keep],
+                                    accel=torso.accel[keep],
+                                    facing_ok=None if torso.facing_ok is None else torso.facing_ok[keep])
+    return dataclasses.replace(trace, truth=None, accel=_stream_head(trace.accel, t_end),
+                               gyro=_stream_head(trace.gyro, t_end), mag=_stream_head(trace.mag, t_end),
+                               fused={k: _stream_head(v, t_end) for k, v in trace.fused.items()},
+                               torso=torso)
+
+
+def warm_up(estimator: Estimator, blind: Trace, seed: int) -> float:
+    """Call the estimator once on the first WARMUP_S seconds of ``blind`` (a blind_trace), so that
+    compilation happens here, and return the call's wall seconds (see the module doc). Its
+    generator is its own, default_rng([seed, h, 2]), so no result depends on the warm-up."""
+    import time
+
+    def rng():
+        return np.random.default_rng([int(seed), trace_hash(blind.trace_id), 2])
+
+    t0 = time.perf_counter()
+    try:
+        estimator.estimate(trace_head(blind, WARMUP_S), rng())
+    except (DataError, ConfigError):
+        # A prefix can be too short for an estimator: warm up on the whole trace instead. An
+        # error of the whole trace is raised by the timed call that follows, not here.
+        t0 = time.perf_counter()
+        try:
+            estimator.estimate(blind, rng())
+        except (DataError, ConfigError):
+            pass
+    return time.perf_counter() - t0
+
+
 def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
-                 views: ViewCache | None = None) -> dict:
-    """Run every trace of a cell and return its result document (not stored)."""
+                 views: ViewCache | None = None, warmup: bool = True) -> dict:
+    """Run every trace of a cell and return its result document (not stored).
+
+    ``warmup``: call the estimator once untimed before the first timed trace (module doc)."""
     from tqdm import tqdm
 
     ids = cell.dataset.trace_ids()
@@ -247,6 +315,7 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
     else:
         source = (cell.dataset.load(i) for i in ids)
     records, runs_by_session = [], defaultdict(list)
+    warmup_s = None
     bar = tqdm(source, total=len(ids), desc=f"{cell.estimator_name} | {cell.dataset_name} | seed {cell.seed}",
                unit="trace", file=sys.stderr, disable=not progress, leave=False)
     for trace in bar:
@@ -256,7 +325,10 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
         est = cell.estimator
         if priors is not None:
             est = dataclasses.replace(est, prior=priors.for_user(_user(trace)))
-        record, run = run_trace(cell, est, trace, memory, views)
+        blind = blind_trace(cell, trace, views)
+        if warmup and warmup_s is None:
+            warmup_s = warm_up(est, blind, cell.seed)
+        record, run = run_trace(cell, est, trace, memory, views, blind=blind)
         records.append(record)
         runs_by_session[str(trace.meta.get("session", "unknown"))].append(run)
     bar.close()
@@ -266,7 +338,8 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
     aggregates.append({"session": "all", "n_traces": len(every), "metrics": pooled_aggregates(every)})
     knobs = hashed_knobs(cell.estimator, cell.prior)
     doc = make_document(cell.key(), cell.config, records, aggregates, knobs=knobs)
-    doc["measurement"] = {"memory": memory, "timer": "time.perf_counter, wall clock, one call"}
+    doc["measurement"] = {"memory": memory, "timer": "time.perf_counter, wall clock, one call",
+                          "warmup_s": warmup_s, "warmup_trace_s": WARMUP_S if warmup else None}
     return doc
 
 

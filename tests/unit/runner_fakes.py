@@ -158,3 +158,16 @@ class ViewEcho(ShoulderDown):
         shift = 0.1 * trace.torso.quat_watch[idx, :3]
         return Estimates(t=base.t, elbow=base.elbow + shift, wrist=base.wrist + shift,
                          emitted_at=base.emitted_at)
+
+
+@dataclass(frozen=True)
+class Compiling(ShoulderDown):
+    """ShoulderDown that calls a numba kernel per trace (its first call compiles)."""
+
+    kernel: object = None
+    """A fresh numba function (not yet compiled)."""
+    name: ClassVar[str] = "compiling"
+
+    def estimate(self, trace, rng):
+        self.kernel(trace.accel.data[:, 0].copy())
+        return super().estimate(trace, rng)

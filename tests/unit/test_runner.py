@@ -171,3 +171,46 @@ def test_a_configured_prior_object_enters_the_key_a_fitted_one_does_not():
     fitted = _cell(WithPrior(), prior="leave_one_user_out").key()
     assert fitted.knob_hash == _cell(WithPrior(prior="other"), prior="leave_one_user_out").key().knob_hash
     assert fitted.cell_id != plain.cell_id
+
+
+def _compiled_kernel():
+    """A real numba kernel made fresh per call, so that its first call compiles (tens to hundreds
+    of ms) and later calls of the same object do not."""
+    from numba import njit
+
+    @njit
+    def kernel(x):
+        acc = 0.0
+        for i in range(x.shape[0]):
+            acc += np.sin(x[i]) * np.cos(x[i])
+        return acc
+
+    return kernel
+
+
+def test_stored_runtime_excludes_compilation():
+    """The first call of a compiled estimator pays numba's compile time; the runner's untimed
+    warm-up takes it, so no trace's runtime (nor the cell's) includes it."""
+    from runner_fakes import Compiling
+
+    est = Compiling(kernel=_compiled_kernel())
+    doc = compute_cell(_cell(est, name="compiling"), progress=False)
+    warm = doc["measurement"]["warmup_s"]
+    runtimes = [tr["metrics"]["runtime_s"] for tr in doc["traces"]]
+    # The warm-up holds the compilation: it costs far more than any timed call.
+    assert warm > 0.05
+    assert max(runtimes) < warm / 5, (warm, runtimes)
+    # Without the warm-up the first timed trace pays the compilation instead: the test can fail.
+    cold = compute_cell(_cell(Compiling(kernel=_compiled_kernel()), name="compiling"), progress=False,
+                        warmup=False)
+    first = cold["traces"][0]["metrics"]["runtime_s"]
+    assert cold["measurement"]["warmup_s"] is None
+    assert first > 5 * max(tr["metrics"]["runtime_s"] for tr in cold["traces"][1:])
+
+
+def test_warm_up_changes_no_result():
+    """The warm-up draws from a generator of its own: a stochastic estimator's scores are the same
+    with and without it."""
+    a = compute_cell(_cell(Jittery()), progress=False)
+    b = compute_cell(_cell(Jittery()), progress=False, warmup=False)
+    assert _per_trace(a, "wrist_mean_cm") == _per_trace(b, "wrist_mean_cm")
