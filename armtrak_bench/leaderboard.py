@@ -18,13 +18,15 @@ change of score shows in review:
 
 Precision. Deterministic estimators are compared at ``DETERMINISTIC_TOL_CM`` = 0.01 cm (0.1 mm),
 or 1e-5 of the score where that is larger (only the diverging double integration's metres).
-A score is a median of floating-point errors, and a change of platform or library (numpy's
-summation order, scipy's rotations, numba's code generation, pandas) moves it in the last digits:
-recomputed with the locked versions of constraints.txt and with the oldest versions that
-pyproject.toml allows (numpy 2.0, scipy 1.13, numba 0.60, pandas 2.2), the suite's scores differed
-by at most about 2e-4 cm (docs/running.md, "Locked versions and the leaderboard's precision"), so
-0.01 cm is some 50 times what such a change does by itself, and a hundred times smaller than the
-smallest knob change the tests make (a 45-degree cloud tolerance moves averaging by centimetres).
+A score is a median of floating-point errors, and a change of platform or library (the CPU's
+vector width in numpy's and numba's reductions, scipy's rotations, numba's code generation) moves
+it in the last digits: the scores stored before this rule, made on another machine of the same
+kind, differed from a recomputation here by up to 1.5e-4 cm (2e-7 of the diverging double
+integration's metres), while the locked versions of constraints.txt and the oldest stack that
+pyproject.toml allows (numpy 2.0.2, scipy 1.15.3, numba 0.60, pandas 2.2.3) gave identical scores
+on one machine (docs/running.md, "Locked versions and the leaderboard's precision"). 0.01 cm is
+some 70 times what such a change did by itself, and hundreds of times smaller than the knob change
+the tests make (a 45-degree cloud tolerance moves averaging by centimetres).
 The library versions that produced the stored file are kept beside it in ``leaderboard_env.json``;
 a failing check prints both sets, so that a difference can be explained.
 
@@ -261,7 +263,17 @@ def current_env() -> dict[str, Any]:
         except metadata.PackageNotFoundError:
             versions[name] = None
     return {"python": platform.python_version(), "machine": platform.machine(),
-            "system": platform.system(), "packages": versions}
+            "system": platform.system(), "cpu": _host_cpu(), "packages": versions}
+
+
+def _host_cpu() -> str | None:
+    """The CPU that numba compiles for (e.g. 'znver3'): vector widths, and so round-off, follow it."""
+    try:
+        import llvmlite.binding
+
+        return str(llvmlite.binding.get_host_cpu_name())
+    except Exception:  # an environment without llvmlite simply records nothing
+        return None
 
 
 def stored_env(csv: Path = LEADERBOARD_CSV) -> dict[str, Any] | None:
@@ -286,7 +298,7 @@ def env_differences(stored: Mapping[str, Any] | None, now: Mapping[str, Any]) ->
     """Lines 'name: stored -> now' for every recorded item that differs (all if nothing is stored)."""
     if stored is None:
         return ["no environment is recorded with the stored leaderboard"]
-    out = [f"{k}: {stored.get(k)} -> {now[k]}" for k in ("python", "machine", "system")
+    out = [f"{k}: {stored.get(k)} -> {now[k]}" for k in ("python", "machine", "system", "cpu")
            if stored.get(k) != now[k]]
     old, new = stored.get("packages", {}), now["packages"]
     out += [f"{name}: {old.get(name)} -> {new.get(name)}" for name in sorted(set(old) | set(new))
