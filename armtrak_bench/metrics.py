@@ -49,7 +49,7 @@ def truth_at(truth: GroundTruth, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     """
     t = np.asarray(t, dtype=float)
     # Half a truth sample of slack, for estimators that round their step times.
-    slack = 0.5 * float(np.median(np.diff(truth.t))) if len(truth.t) > 1 else 0.0
+    slack = _slack(truth.t)
     if t.size and (t.min() < truth.t[0] - slack or t.max() > truth.t[-1] + slack):
         raise DataError("estimates", "t",
                         f"spans [{t.min():.3f}, {t.max():.3f}] s, outside the ground truth's "
@@ -60,13 +60,46 @@ def truth_at(truth: GroundTruth, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return elbow, wrist
 
 
-def step_errors(estimates: Estimates, truth: GroundTruth) -> StepErrors:
-    """Elbow and wrist error per output step, cm."""
-    elbow, wrist = truth_at(truth, estimates.t)
+def _slack(t: np.ndarray) -> float:
+    return 0.5 * float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def scored_mask(truth: GroundTruth, t: np.ndarray) -> np.ndarray:
+    """Which output times have ground truth (within half a truth sample of its span)."""
+    slack = _slack(truth.t)
+    t = np.asarray(t, dtype=float)
+    return (t >= truth.t[0] - slack) & (t <= truth.t[-1] + slack)
+
+
+def step_errors(estimates: Estimates, truth: GroundTruth,
+                trace_t: np.ndarray | None = None) -> StepErrors:
+    """Elbow and wrist error per output step, cm.
+
+    Without ``trace_t`` every output time must have truth (truth_at refuses the others). With the
+    trace's own timestamps (``trace_t``, the accelerometer's), an estimator may run on a recording
+    longer than its truth (e.g. a watch that starts before the camera, ``crop_to_truth=false``):
+    output times inside the trace but outside the truth are left out of the errors, and times
+    outside the trace itself are still refused.
+    """
+    t = np.asarray(estimates.t, dtype=float)
+    keep = slice(None)
+    if trace_t is not None:
+        slack = max(_slack(np.asarray(trace_t, float)), _slack(truth.t))
+        if t.size and (t.min() < trace_t[0] - slack or t.max() > trace_t[-1] + slack):
+            raise DataError("estimates", "t", f"spans [{t.min():.3f}, {t.max():.3f}] s, outside the "
+                            f"trace's [{trace_t[0]:.3f}, {trace_t[-1]:.3f}] s",
+                            "emit estimates only for times inside the trace")
+        keep = scored_mask(truth, t)
+        if t.size and not keep.any():
+            raise DataError("estimates", "t", f"none of the {t.size} output times falls inside the "
+                            f"ground truth's [{truth.t[0]:.3f}, {truth.t[-1]:.3f}] s",
+                            "check the recording's time offsets or sync (the truth and the IMU "
+                            "do not overlap where the estimator ran)")
+    elbow, wrist = truth_at(truth, t[keep])
     return StepErrors(
-        t=np.asarray(estimates.t, dtype=float),
-        elbow_cm=CM_PER_M * np.linalg.norm(estimates.elbow - elbow, axis=1),
-        wrist_cm=CM_PER_M * np.linalg.norm(estimates.wrist - wrist, axis=1),
+        t=t[keep],
+        elbow_cm=CM_PER_M * np.linalg.norm(estimates.elbow[keep] - elbow, axis=1),
+        wrist_cm=CM_PER_M * np.linalg.norm(estimates.wrist[keep] - wrist, axis=1),
     )
 
 
@@ -97,12 +130,12 @@ class TraceRun:
 
     @property
     def errors(self) -> StepErrors:
-        """Per-step errors, computed once."""
+        """Per-step errors where the trace has truth, computed once (see step_errors)."""
         if not self._errors:
             if self.trace.truth is None:
                 raise DataError(f"trace '{self.trace.trace_id}'", "truth", "is missing",
                                 "score only traces with ground truth")
-            self._errors.append(step_errors(self.estimates, self.trace.truth))
+            self._errors.append(step_errors(self.estimates, self.trace.truth, self.trace.accel.t))
         return self._errors[0]
 
 

@@ -240,6 +240,7 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss
         "repetition": meta.get("repetition"),
         "duration_s": trace.duration,
         "n_steps": int(len(estimates.t)),
+        "n_scored": int(len(run.errors.t)),
         "rng_seed": [int(cell.seed), trace_hash(trace.trace_id)],
         "metrics": compute_metrics(run, METRICS),
         "error_quantiles": {"q": [i / 20 for i in range(21)],

@@ -40,6 +40,27 @@ def test_estimates_outside_the_truth_span_are_refused():
         step_errors(est, truth)
 
 
+def test_a_trace_longer_than_its_truth_is_scored_where_truth_exists():
+    """crop_to_truth=false: the estimator runs on the whole recording (0-20 s), the truth covers
+    5-15 s; the errors are those of the steps inside the truth, the others are left out."""
+    truth = _linear_truth(np.linspace(5, 15, 101))
+    trace_t = np.linspace(0, 20, 1001)
+    t = np.arange(0.0, 20.0 + 1e-9, 0.5)
+    elbow, _ = truth_at(truth, np.clip(t, 5, 15))
+    offset = np.where((t >= 5) & (t <= 15), 0.02, 7.0)[:, None] * np.array([1.0, 0, 0])
+    est = Estimates(t=t, elbow=elbow + offset, wrist=elbow + offset + [0, 0, -0.25], emitted_at=t)
+    err = step_errors(est, truth, trace_t)
+    assert err.t.min() == 5.0 and err.t.max() == 15.0 and len(err.t) == 21
+    np.testing.assert_allclose(err.elbow_cm, 2.0, atol=1e-9)
+    # Outside the trace itself is still refused, and so is an estimate with no step in the truth.
+    late = Estimates(t=[1.0, 21.0], elbow=np.zeros((2, 3)), wrist=np.zeros((2, 3)), emitted_at=0.0)
+    with pytest.raises(DataError, match="outside the trace"):
+        step_errors(late, truth, trace_t)
+    early = Estimates(t=[1.0, 2.0], elbow=np.zeros((2, 3)), wrist=np.zeros((2, 3)), emitted_at=0.0)
+    with pytest.raises(DataError, match="none of the 2 output times"):
+        step_errors(early, truth, trace_t)
+
+
 def test_known_offsets_give_known_errors_and_aggregates():
     t = np.linspace(0, 10, 101)
     truth = _linear_truth(t)
