@@ -50,11 +50,12 @@ def torso_frame(left_shoulder: np.ndarray, right_shoulder: np.ndarray, spine_low
     y (left) is the horizontal part of right->left shoulder; z is world up; x = y cross z is
     forward. The shoulder line alone fixes the yaw because it stays horizontal when a person
     bends forward (the spine does not); the spine gives the lean, reported for diagnostics and
-    used to check that the skeleton is upright and not mirrored (forward must agree with the
-    chest normal, left->right shoulder x spine).
+    checked by the recording loader (a lean near 90 deg means a wrong up axis).
 
     Returns origin (F, 3) = left shoulder, r_world_from_tcs (F, 3, 3), yaw (F,) unwrapped,
-    lean_deg (F,), and handedness (F,): the cosine between x and the chest normal.
+    lean_deg (F,), and handedness (F,): the cosine between x and the chest normal. That cosine
+    is about +1 by construction (both flip with the shoulder line), so it cannot reveal a
+    mirrored skeleton; :func:`front_and_behind` can (it uses where the arm is).
     """
     ls, rs = np.asarray(left_shoulder, float), np.asarray(right_shoulder, float)
     lr = ls - rs
@@ -100,3 +101,22 @@ def median_bone_length(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
         raise DataError("skeleton", "bone", "has no finite frames", "check the skeleton stream")
     q1, med, q3 = np.percentile(d, [25, 50, 75])
     return float(med), float(q3 - q1)
+
+
+def front_and_behind(points: np.ndarray, origin: np.ndarray, r_world_from_tcs: np.ndarray,
+                     margin_m: float = 0.10) -> tuple[float, float]:
+    """Fractions of frames with the points more than ``margin_m`` in front of / behind the origin.
+
+    The handedness check of a skeleton: TCS forward is y cross z with y toward the joint named
+    left, so in a mirrored skeleton (a reflected frame, or every left/right name swapped) forward
+    points out of the person's back and the hand, which works mostly in front of the body,
+    appears behind it. Hanging or swinging arms stay near the frontal plane and decide nothing.
+    """
+    x_fwd = to_tcs(points, origin, r_world_from_tcs)[:, 0]
+    return float(np.mean(x_fwd > margin_m)), float(np.mean(x_fwd < -margin_m))
+
+
+def axis_name(v: np.ndarray) -> str:
+    """The signed file axis ('x', '-y', ...) closest to the direction v (3,)."""
+    k = int(np.argmax(np.abs(v)))
+    return ("-" if v[k] < 0 else "") + "xyz"[k]

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
-from .datasets.recorded import Checks, Problem, inspect_recording, trace_from_recording
+from .datasets.recorded import (Checks, Problem, RecordingWarning, inspect_recording, skipped_folders,
+                                trace_from_recording)
 from .errors import ArmtrakError
 
 
@@ -21,7 +23,9 @@ def validate_folder(folder: str | Path, checks: Checks = Checks()) -> list[Probl
     problems = list(rec.problems)
     if not any(p.severity == "error" for p in problems):
         try:
-            trace_from_recording(rec)
+            with warnings.catch_warnings():  # the loader's warnings are in the list already
+                warnings.simplefilter("ignore", RecordingWarning)
+                trace_from_recording(rec)
         except ArmtrakError as exc:
             problems.append(Problem(exc.where, exc.field, exc.problem, exc.fix))
     return problems
@@ -47,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     checks = Checks(args.max_gap_s, args.max_jitter, args.min_duration_s)
     n_err = n_warn = 0
     folders = recording_folders(args.folder)
+    if folders != [args.folder]:
+        for sub in skipped_folders(args.folder):
+            n_warn += 1
+            print(f"skipped: {sub}")
+            print(f"  {Problem(str(sub), 'meta.json', 'does not exist: not a recording, skipped', 'add meta.json if it is one (docs/recording_format.md)', 'warning')}")
     for folder in folders:
         problems = validate_folder(folder, checks)
         errors = sum(p.severity == "error" for p in problems)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings
 from functools import cached_property
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +32,7 @@ from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths
 from ..errors import ConfigError, DataError
 from ..frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y, mirror_specific_force,
                       quat_to_matrix, rot_z)
-from ..skeleton import median_bone_length, to_tcs, torso_frame, world_to_ecs
+from ..skeleton import axis_name, front_and_behind, median_bone_length, to_tcs, torso_frame, world_to_ecs
 from ..types import GroundTruth, SensorStream, Trace
 from .base import Dataset
 
@@ -66,6 +67,9 @@ class Problem:
     fix: str
     severity: str = "error"
     """'error' (the folder cannot be loaded) or 'warning' (loaded, but check it)."""
+    loud: bool = False
+    """A warning the loader also emits as a RecordingWarning (the plausibility checks' warnings:
+    the trace loads, but its numbers may be wrong, so a run should say so, not only the validator)."""
 
     def __str__(self) -> str:
         return f"{self.severity.upper()}: {self.where}: field '{self.field}': {self.problem}. Fix: {self.fix}"
@@ -90,8 +94,8 @@ class _Collector:
     def __init__(self):
         self.problems: list[Problem] = []
 
-    def add(self, where, fld, problem, fix, severity="error"):
-        self.problems.append(Problem(str(where), fld, problem, fix, severity))
+    def add(self, where, fld, problem, fix, severity="error", loud=False):
+        self.problems.append(Problem(str(where), fld, problem, fix, severity, loud))
 
     @property
     def errors(self) -> list[Problem]:
@@ -334,6 +338,7 @@ def inspect_recording(folder: str | Path, checks: Checks = Checks()) -> Recordin
 
     _inspect_skeleton(rec, meta, meta_path, out, time_unit, checks)
     _inspect_arm(rec, meta, meta_path, out)
+    _plausibility(rec, meta, meta_path, out, checks)
     span = [s.t[-1] - s.t[0] for s in rec.streams.values()]
     if span and min(span) < checks.min_duration_s:
         out.add(folder, "duration", f"the shortest stream spans {min(span):.2f} s", "record at least "
@@ -387,6 +392,13 @@ def _inspect_skeleton(rec: Recording, meta: dict, meta_path: Path, out: _Collect
     if all(q in header for q in WATCH_QUAT):
         cols += list(WATCH_QUAT)
         has_quat = True
+    # The other arm, when mapped and in the file, is read for the plausibility checks only (is
+    # the watch on the declared wrist?); it is optional, so its absence is no problem.
+    other = "right" if side == "left" else "left"
+    extra = [f"{other}_elbow", f"{other}_wrist"]
+    if not all(r in joints and f"{joints[r]}_{a}" in header for r in extra for a in "xyz"):
+        extra = []
+    cols += [f"{joints[r]}_{a}" for r in extra for a in "xyz"]
     got = _read_csv(sk_path, cols, out, TIME_UNITS[time_unit], checks)
     if got is None:
         return
@@ -395,8 +407,11 @@ def _inspect_skeleton(rec: Recording, meta: dict, meta_path: Path, out: _Collect
     to_z = world_to_ecs(str(up))
     for k, role in enumerate(needed):
         rec.skeleton[role] = (data[:, 3 * k:3 * k + 3] * scale) @ to_z.T
+    k0 = 3 * len(needed) + (4 if has_quat else 0)
+    for k, role in enumerate(extra):
+        rec.skeleton[role] = (data[:, k0 + 3 * k:k0 + 3 * k + 3] * scale) @ to_z.T
     if has_quat:
-        q = data[:, 3 * len(needed):]
+        q = data[:, 3 * len(needed):3 * len(needed) + 4]
         if np.any(np.abs(np.linalg.norm(q, axis=1) - 1) > 0.05):
             out.add(sk_path, "watch_q*", "watch quaternions are not unit length", "write unit quaternions x,y,z,w")
             return
@@ -429,6 +444,340 @@ def _inspect_arm(rec: Recording, meta: dict, meta_path: Path, out: _Collector) -
         elif not lo <= value <= hi:
             out.add(meta_path, f"arm.{key}", f"{value!r} m is not a plausible adult length ({lo}-{hi} m)",
                     "give metres (not cm or mm)")
+
+
+# ---------------------------------------------------------------------------------------------
+# Plausibility: checks that compare the files with each other (docs/bad_input.md)
+# ---------------------------------------------------------------------------------------------
+
+
+class RecordingWarning(UserWarning):
+    """A recording that loads but looks wrong; the text is '<where>: field ...: <problem>. Fix: ...'."""
+
+
+@dataclass(frozen=True)
+class Plausibility:
+    """Thresholds of the plausibility checks, chosen on real data (docs/bad_input.md, 'Plausibility
+    checks': 335 UTD-MHAD Kinect trials and the motion-capture clips raise none of them)."""
+
+    bone_warn_ratio: float = 1.33
+    """Warn when a skeleton bone and the declared arm length differ by more than this factor.
+    Kinect v1 joint centres sit inside the limb: its upper arms measure 0.23-0.29 m where a tape
+    gives about 0.30-0.36 m, so a correct recording can be 25 % off; beyond that, check it."""
+    bone_error_ratio: float = 2.0
+    """Refuse a factor beyond this (no skeleton is that far from the limb; a wrong joint, unit or
+    user is). Factors within 2x of 10, 100 or 1000 name the skeleton unit that fits."""
+    lean_warn_deg: float = 15.0
+    """Warn when the median torso lean (spine vs world up) exceeds this: a tilted camera or a
+    stooping user (UTD-MHAD medians 2.5-10 deg)."""
+    lean_error_deg: float = 45.0
+    """Refuse a median lean beyond this: the declared skeleton.up_axis is not up."""
+    behind_margin_m: float = 0.10
+    """A hand counts as in front of / behind the torso beyond this distance from the shoulder."""
+    behind_error_fraction: float = 0.30
+    """A mirrored skeleton: the watch-side hand behind the torso in at least this fraction of the
+    frames, and 3 times as often as in front (UTD-MHAD: at most 0.29 behind, never 3x front)."""
+    wrist_corr_margin: float = 0.40
+    """Watch on the other wrist: the gyro's cross-forearm rate correlates with the other arm's
+    forearm rate by this much more than with the declared arm's (UTD-MHAD: at most 0.25)."""
+    wrist_corr_min: float = 0.60
+    """... and with the other arm at least this well."""
+    clip_fraction: float = 0.995
+    """Samples at this fraction of the sensor range or more count as clipped (saturated)."""
+    range_margin: float = 0.05
+    """Samples beyond the range by more than this fraction are refused (calibration can push a
+    saturated reading slightly beyond the nominal range; 1e30 is a corrupt sample)."""
+
+
+PLAUSIBILITY = Plausibility()
+
+DEFAULT_RANGES = {"accel": 16.0, "gyro": 2000.0, "mag": 4900.0}
+"""Full-scale ranges assumed when meta.json has no 'ranges': watch IMUs are +-16 g and
++-2000 deg/s, magnetometers +-4900 uT (AK09916/AK09918 class)."""
+RANGE_UNITS = {"accel": ("g", G), "gyro": ("deg/s", math.pi / 180.0), "mag": ("uT", 1.0)}
+"""Unit of each 'ranges' entry and its factor to SI; linear_accel shares the accelerometer's."""
+_RANGE_OF = {"accel": "accel", "linear_accel": "accel", "gyro": "gyro", "mag": "mag"}
+
+
+def _plausibility(rec: Recording, meta: dict, meta_path: Path, out: _Collector, checks: Checks,
+                  lim: Plausibility = PLAUSIBILITY) -> None:
+    """Checks between files: sensor ranges, time overlap, skeleton vs arm, up axis, shoulders,
+    mirroring, the worn wrist. Each needs the pieces it compares and is skipped without them."""
+    _range_check(rec, meta, meta_path, out, lim)
+    _overlap_check(rec, out, checks)
+    if not rec.skeleton or not isinstance(meta.get("skeleton"), dict):
+        return
+    side = "right" if meta.get("wrist") == "right" else "left"
+    sk_path = rec.folder / "skeleton.csv"
+    swapped = _shoulder_check(rec, side, meta_path, out)
+    if not swapped:
+        _bone_check(rec, meta, side, meta_path, out, lim)
+    tf = _lean_check(rec, meta, sk_path, meta_path, out, lim)
+    if tf is not None and not swapped:
+        _mirror_check(rec, side, tf, meta_path, out, lim)
+    _wrist_check(rec, meta, side, meta_path, out, lim)
+
+
+def _range_check(rec: Recording, meta: dict, meta_path: Path, out: _Collector, lim: Plausibility) -> None:
+    """Every sample within the sensor's full-scale range (medians catch units, not single samples).
+
+    Beyond the range (by more than the margin) is an error naming the first line: a corrupt sample
+    (1e30) would otherwise pass, and 1e300 overflows later. At the range is clipping: counted and
+    warned about, since a saturated accelerometer under-reads fast gestures.
+    """
+    ranges = dict(DEFAULT_RANGES)
+    given = meta.get("ranges")
+    declared: set[str] = set()
+    if given is not None:
+        if not isinstance(given, dict):
+            out.add(meta_path, "ranges", "is not an object",
+                    "write e.g. \"ranges\": {\"accel\": 16, \"gyro\": 2000, \"mag\": 4900} (g, deg/s, uT)")
+            return
+        for key, value in given.items():
+            if key not in DEFAULT_RANGES:
+                out.add(meta_path, f"ranges.{key}", "is not a sensor with a range",
+                        f"use {', '.join(DEFAULT_RANGES)}")
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or value <= 0:
+                out.add(meta_path, f"ranges.{key}", f"is {value!r}",
+                        f"give the full-scale range as a positive number in {RANGE_UNITS[key][0]}")
+            else:
+                ranges[key] = float(value)
+                declared.add(key)
+    for name in list(rec.streams):
+        if name not in _RANGE_OF:
+            continue
+        s = rec.streams[name]
+        key = _RANGE_OF[name]
+        unit, factor = RANGE_UNITS[key]
+        limit = ranges[key] * factor
+        how = "declared in meta.json 'ranges'" if key in declared else "assumed; meta.json has no 'ranges'"
+        path = rec.folder / f"{name}.csv"
+        a = np.abs(s.data)
+        beyond = np.flatnonzero((a > limit * (1.0 + lim.range_margin)).any(axis=1))
+        if beyond.size:
+            i = int(beyond[0])
+            col = "xyz"[int(np.argmax(a[i]))]
+            out.add(f"{path}:{i + 2}", col, f"{s.data[i, 'xyz'.index(col)] / factor:.4g} {unit} is beyond the "
+                    f"sensor's range of +-{ranges[key]:g} {unit} ({how}; {beyond.size} such samples)",
+                    f"drop or repair the corrupt samples, or declare the sensor's real range: \"ranges\": "
+                    f"{{\"{key}\": <full scale in {unit}>}}")
+            del rec.streams[name]
+            continue
+        clipped = int(np.sum((a >= limit * lim.clip_fraction).any(axis=1)))
+        if clipped:
+            out.add(path, "ranges." + key, f"{clipped} samples ({100.0 * clipped / len(a):.2g} %) sit at the "
+                    f"sensor's range of +-{ranges[key]:g} {unit} ({how}): the sensor clipped",
+                    "record with a larger range (fast gestures exceed +-8 g), or expect errors during those "
+                    "samples", severity="warning", loud=True)
+
+
+def _aligned(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None] | None:
+    """_align's result, or None where it is undefined (no reference stream, offsets not numbers:
+    inspect_recording reports those)."""
+    if "accel" not in rec.streams and "linear_accel" not in rec.streams:
+        return None
+    offsets = rec.meta.get("time_offsets_s", {})
+    if not isinstance(offsets, dict) or not all(isinstance(v, (int, float)) for v in offsets.values()):
+        return None
+    return _align(rec)
+
+
+def _overlap_check(rec: Recording, out: _Collector, checks: Checks) -> None:
+    """Every stream and the skeleton overlap the reference (accel) by at least min_duration_s.
+
+    Streams that do not share a time span load with nothing left after the crop to the truth;
+    orientation filters then fail far from the cause. Each stream is compared with the
+    reference; two streams that both overlap it are compared with each other as well.
+    """
+    aligned = _aligned(rec)
+    if aligned is None:
+        return
+    streams, sk_t = aligned
+    ref = "accel" if "accel" in streams else "linear_accel"
+    spans = {f"{n}.csv": (float(s.t[0]), float(s.t[-1])) for n, s in streams.items()}
+    if sk_t is not None and rec.skeleton:
+        spans["skeleton.csv"] = (float(sk_t[0]), float(sk_t[-1]))
+    ref_file = f"{ref}.csv"
+
+    def overlap(a, b):
+        return min(spans[a][1], spans[b][1]) - max(spans[a][0], spans[b][0])
+
+    def report(a, b):
+        (a0, a1), (b0, b1) = spans[a], spans[b]
+        out.add(rec.folder, "time_offsets_s", f"{a} ({a0:.2f} s to {a1:.2f} s) and {b} ({b0:.2f} s to {b1:.2f} s, "
+                f"after the offsets, from the first {ref_file} sample) overlap by {overlap(a, b):.2f} s, less "
+                f"than min_duration_s = {checks.min_duration_s:g} s",
+                "align the clocks with meta.json \"time_offsets_s\" (seconds added per stream), check "
+                "\"time_unit\", or use \"align\": \"stretch\" for streams that start and stop together")
+
+    good = [ref_file]
+    for name in spans:
+        if name == ref_file:
+            continue
+        if overlap(ref_file, name) < checks.min_duration_s:
+            report(ref_file, name)
+            continue
+        for other in good[1:]:
+            if overlap(other, name) < checks.min_duration_s:
+                report(other, name)
+        good.append(name)
+
+
+def _shoulder_check(rec: Recording, side: str, meta_path: Path, out: _Collector) -> bool:
+    """The watch-side elbow must sit nearer its own shoulder than the other one (swapped roles)."""
+    other = "right" if side == "left" else "left"
+    elbow = rec.skeleton[f"{side}_elbow"]
+    d_own = float(np.median(np.linalg.norm(elbow - rec.skeleton[f"{side}_shoulder"], axis=1)))
+    d_other = float(np.median(np.linalg.norm(elbow - rec.skeleton[f"{other}_shoulder"], axis=1)))
+    if d_own <= d_other:
+        return False
+    out.add(meta_path, "skeleton.joints", f"the {side} elbow sits a median {d_own:.3f} m (skeleton units as "
+            f"declared) from the joint mapped as {side}_shoulder but {d_other:.3f} m from {other}_shoulder, so "
+            "the shoulder roles are swapped", "swap the joint names of left_shoulder and right_shoulder in "
+            "\"skeleton\": {\"joints\": ...}")
+    return True
+
+
+def _bone_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _Collector,
+                lim: Plausibility) -> None:
+    """Skeleton bone lengths against the declared arm lengths (or plausible adult ones)."""
+    sk = rec.skeleton
+    desc = meta["skeleton"]
+    unit = desc.get("unit", "m")
+    scale = {"m": 1.0, "cm": 0.01, "mm": 0.001}[unit]
+    bones = {"upper_arm_m": median_bone_length(sk[f"{side}_shoulder"], sk[f"{side}_elbow"])[0],
+             "forearm_m": median_bone_length(sk[f"{side}_elbow"], sk[f"{side}_wrist"])[0]}
+    arm = meta.get("arm")
+    limits = {"upper_arm_m": PLAUSIBLE_UPPER_ARM_M, "forearm_m": PLAUSIBLE_FOREARM_M}
+    if isinstance(arm, dict) and all(isinstance(arm.get(k), (int, float)) and math.isfinite(arm[k])
+                                     and limits[k][0] <= arm[k] <= limits[k][1] for k in bones):
+        ref = {k: float(arm[k]) for k in bones}
+        against = "declared in meta.json 'arm'"
+    elif arm is None:
+        # No arm lengths: the skeleton's become the trace's; they must be an adult's.
+        if all(limits[k][0] <= bones[k] <= limits[k][1] for k in bones):
+            return
+        ref = {k: 0.5 * (limits[k][0] + limits[k][1]) for k in bones}
+        against = "a typical adult's (meta.json has no 'arm')"
+    else:
+        return  # an invalid 'arm' is reported by _inspect_arm
+    ratio = {k: bones[k] / ref[k] for k in bones}
+    text = ", ".join(f"{k[:-2].replace('_', ' ')} {bones[k]:.3g} m vs {ref[k]:.3g} m" for k in bones)
+    power = {k: round(math.log10(r)) for k, r in ratio.items()}
+    near = all(abs(math.log10(r) - power[k]) < math.log10(2.0) for k, r in ratio.items())
+    p = power["upper_arm_m"]
+    if near and p != 0 and power["forearm_m"] == p:
+        real = {1.0: "m", 0.01: "cm", 0.001: "mm"}.get(round(scale * 10.0 ** -p, 12))
+        fix = (f"declare the skeleton's real unit: \"skeleton\": {{\"unit\": \"{real}\"}}" if real else
+               "convert the skeleton to m, cm or mm and declare that unit")
+        out.add(meta_path, "skeleton.unit", f"with unit '{unit}' the skeleton's median bones are 10^{p} times "
+                f"the arm lengths {against} ({text})", fix)
+        return
+    if arm is None:
+        out.add(meta_path, "skeleton.unit", f"the skeleton's median bones are no adult's ({text})",
+                "check the skeleton's unit and its joint mapping, or give \"arm\" in meta.json")
+        return
+    worst = max(bones, key=lambda k: max(ratio[k], 1.0 / ratio[k]))
+    factor = max(ratio[worst], 1.0 / ratio[worst])
+    if factor <= lim.bone_warn_ratio:
+        return
+    field_ = f"arm.{worst}"
+    problem = (f"the skeleton's median bones differ from the arm lengths {against} by a factor "
+               f"{factor:.2f} ({text})")
+    fix = ("check the arm lengths (metres, measured on this user), the skeleton's unit and its joint mapping "
+           "(a Kinect's bones read up to 25 % short)")
+    if factor > lim.bone_error_ratio:
+        out.add(meta_path, field_, problem, fix)
+    else:
+        out.add(meta_path, field_, problem, fix, severity="warning", loud=True)
+
+
+def _lean_check(rec: Recording, meta: dict, sk_path: Path, meta_path: Path, out: _Collector,
+                lim: Plausibility) -> dict | None:
+    """The torso must be upright in the declared up axis; returns the torso frame (or None)."""
+    sk = rec.skeleton
+    try:
+        tf = torso_frame(sk["left_shoulder"], sk["right_shoulder"], sk["spine_low"], sk["spine_high"], str(sk_path))
+    except DataError as exc:
+        out.add(exc.where, exc.field, exc.problem + " (is skeleton.up_axis right? the shoulder line must not be "
+                "vertical)", exc.fix)
+        return None
+    lean = float(np.median(tf["lean_deg"]))
+    up = str(meta["skeleton"].get("up_axis", "z"))
+    if lean > lim.lean_error_deg:
+        spine = np.median(sk["spine_high"] - sk["spine_low"], axis=0)
+        real = axis_name(world_to_ecs(up).T @ spine)
+        out.add(meta_path, "skeleton.up_axis", f"with up_axis '{up}' the torso leans a median {lean:.0f} deg from "
+                f"vertical; the spine points along the file's '{real}' axis",
+                f"declare \"skeleton\": {{\"up_axis\": \"{real}\"}}" if real != up else
+                "rotate the skeleton into a frame with a vertical axis, then declare it")
+        return None
+    if lean > lim.lean_warn_deg:
+        out.add(meta_path, "skeleton.up_axis", f"the torso leans a median {lean:.0f} deg from the declared up "
+                f"axis '{up}' (a tilted camera, or a stooping user); the torso frame takes the body as "
+                "upright, so ground truth carries the tilt", "level the camera, or rotate the skeleton into "
+                "a level world frame (\"frame\": \"world\") before saving", severity="warning", loud=True)
+    return tf
+
+
+def _mirror_check(rec: Recording, side: str, tf: dict, meta_path: Path, out: _Collector,
+                  lim: Plausibility) -> None:
+    """The watch-side hand must not work mostly behind the torso (a mirrored skeleton)."""
+    sk = rec.skeleton
+    front, behind = front_and_behind(sk[f"{side}_wrist"], sk[f"{side}_shoulder"], tf["r_world_from_tcs"],
+                                     lim.behind_margin_m)
+    if behind >= lim.behind_error_fraction and behind >= 3.0 * front:
+        out.add(meta_path, "skeleton.frame", f"the {side} hand is behind the torso in {100 * behind:.0f} % of "
+                f"the frames and in front of it in {100 * front:.0f} %: the skeleton is mirrored (a reflected "
+                "camera frame, or every left/right joint name swapped)", "convert the coordinates with a "
+                "rotation (never negate a single axis), or swap every left_*/right_* name in skeleton.joints")
+
+
+def _wrist_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _Collector,
+                 lim: Plausibility) -> None:
+    """The watch's gyroscope must follow the declared arm's forearm, not the other arm's.
+
+    For a rigid forearm along watch x, the gyro's components across the forearm have the
+    magnitude of the forearm direction's rate of change, |du/dt| = |w_y, w_z|, which the
+    skeleton gives for both arms without any watch orientation; both are smoothed over 0.2 s
+    (Kinect jitter) and correlated.
+    """
+    other = "right" if side == "left" else "left"
+    sk = rec.skeleton
+    aligned = _aligned(rec)
+    if "gyro" not in rec.streams or f"{other}_elbow" not in sk or aligned is None or aligned[1] is None:
+        return
+    streams, sk_t = aligned
+    g = streams["gyro"]
+    mount = meta.get("sensor_to_watch")
+    w = g.data @ np.asarray(mount, float).T if mount is not None else g.data
+    inside = (g.t >= sk_t[0]) & (g.t <= sk_t[-1])
+    if inside.sum() < 20:
+        return
+    t = g.t[inside]
+    k = max(1, int(round(0.2 * len(g.t) / max(g.t[-1] - g.t[0], 1e-9))))
+
+    def smooth(x):
+        kk = min(k, len(x))
+        return np.convolve(x, np.ones(kk) / kk, mode="same")
+
+    measured = smooth(np.linalg.norm(w[:, 1:], axis=1))[inside]
+    corr, spread = {}, {}
+    for arm in (side, other):
+        u = sk[f"{arm}_wrist"] - sk[f"{arm}_elbow"]
+        u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
+        ui = np.stack([np.interp(t, sk_t, u[:, i]) for i in range(3)], axis=1)
+        ui /= np.maximum(np.linalg.norm(ui, axis=1, keepdims=True), 1e-9)
+        rate = smooth(np.linalg.norm(np.gradient(ui, t, axis=0), axis=1))
+        spread[arm] = float(np.std(rate))
+        ok = spread[arm] > 1e-6 and np.std(measured) > 1e-6
+        corr[arm] = float(np.corrcoef(measured, rate)[0, 1]) if ok else 0.0
+    if spread[other] > 0.2 and corr[other] >= lim.wrist_corr_min and corr[other] - corr[side] >= lim.wrist_corr_margin:
+        out.add(meta_path, "wrist", f"is '{side}', but the gyroscope follows the {other} forearm (correlation "
+                f"{corr[other]:.2f}) rather than the {side} one ({corr[side]:.2f})",
+                f"set \"wrist\": \"{other}\" if the watch was on that arm, or check the elbow/wrist names in "
+                "skeleton.joints")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -552,6 +901,9 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
         first = errors[0]
         more = f" ({len(errors) - 1} more; run python -m armtrak_bench.validate on the folder)" if len(errors) > 1 else ""
         raise DataError(first.where, first.field, first.problem + more, first.fix)
+    for p in rec.problems:
+        if p.loud and p.severity == "warning":
+            warnings.warn(str(p), RecordingWarning, stacklevel=2)
     meta = rec.meta
     mirrored = meta["wrist"] == "right"
     streams, sk_t = _align(rec)
@@ -683,6 +1035,28 @@ def _jsonable(obj):
 # ---------------------------------------------------------------------------------------------
 
 
+def skipped_folders(root: Path) -> list[Path]:
+    """Subfolders of a folder of recordings that hold no meta.json (hidden ones aside): they are
+    not recordings, so the dataset and the validator skip them, and say so."""
+    return [p for p in sorted(root.iterdir()) if p.is_dir() and not p.name.startswith(".")
+            and not (p / "meta.json").is_file()]
+
+
+_WARNED_SKIPPED: set[str] = set()
+
+
+def _warn_skipped(root: Path) -> None:
+    """Name the skipped subfolders once per root and process (the dataset lists folders often)."""
+    key = str(root.resolve())
+    skipped = skipped_folders(root)
+    if skipped and key not in _WARNED_SKIPPED:
+        _WARNED_SKIPPED.add(key)
+        names = ", ".join(p.name for p in skipped)
+        warnings.warn(str(Problem(str(root), "meta.json", f"{len(skipped)} subfolder(s) without meta.json are "
+                                  f"skipped: {names}", "add meta.json to the ones that are recordings "
+                                  "(docs/recording_format.md)", "warning")), RecordingWarning, stacklevel=3)
+
+
 @dataclass(frozen=True)
 class RecordedDataset(Dataset):
     """Every recording folder under ``path`` (or ``path`` itself if it holds meta.json)."""
@@ -728,6 +1102,7 @@ class RecordedDataset(Dataset):
         if not folders:
             raise DataError(str(root), "path", "holds no recording (no meta.json in it or its subfolders)",
                             "point dataset.path at recording folders (docs/recording_format.md)")
+        _warn_skipped(root)
         return folders
 
     @cached_property
