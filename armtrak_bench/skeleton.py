@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arm_model import RANGE_OF_MOTION_DEG, shoulder_angles_from_direction, wrap_into_range
 from .errors import DataError
+from .frames import rot_x, rot_y
 
 
 def _unit(v: np.ndarray, where: str, field: str) -> np.ndarray:
@@ -55,7 +57,7 @@ def torso_frame(left_shoulder: np.ndarray, right_shoulder: np.ndarray, spine_low
     Returns origin (F, 3) = left shoulder, r_world_from_tcs (F, 3, 3), yaw (F,) unwrapped,
     lean_deg (F,), and handedness (F,): the cosine between x and the chest normal. That cosine
     is about +1 by construction (both flip with the shoulder line), so it cannot reveal a
-    mirrored skeleton; :func:`front_and_behind` can (it uses where the arm is).
+    mirrored skeleton; :func:`in_range_of_motion_fraction` can (it uses the arm's poses).
     """
     ls, rs = np.asarray(left_shoulder, float), np.asarray(right_shoulder, float)
     lr = ls - rs
@@ -103,18 +105,33 @@ def median_bone_length(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(med), float(q3 - q1)
 
 
-def front_and_behind(points: np.ndarray, origin: np.ndarray, r_world_from_tcs: np.ndarray,
-                     margin_m: float = 0.10) -> tuple[float, float]:
-    """Fractions of frames with the points more than ``margin_m`` in front of / behind the origin.
+def in_range_of_motion_fraction(elbow_tcs: np.ndarray, wrist_tcs: np.ndarray, margin_deg: float = 15.0) -> float:
+    """Fraction of frames whose left-arm pose (elbow, wrist (F, 3) in TCS) the range of motion allows.
 
-    The handedness check of a skeleton: TCS forward is y cross z with y toward the joint named
-    left, so in a mirrored skeleton (a reflected frame, or every left/right name swapped) forward
-    points out of the person's back and the hand, which works mostly in front of the body,
-    appears behind it. Hanging or swinging arms stay near the frontal plane and decide nothing.
+    The handedness check of a skeleton, needing no watch orientation: the shoulder angles
+    theta1, theta2 follow from the elbow direction (both branches), the humeral rotation theta3
+    and the elbow flexion theta4 from the forearm direction in the upper arm's frame
+    (R_upper = Ry(-t1) Rx(t2) Rz(-t3), forearm = R_upper Ry(-t4) (0, 0, -1), arm_model.py).
+    theta3 is left free with the arm nearly straight (flexion under 20 deg), where it is
+    undefined. In a mirrored skeleton (a reflected frame, or every left/right name swapped) the
+    torso frame's forward is the person's backward, so a pose appears with x negated: an elbow
+    bent backward, which the range of motion refuses.
     """
-    x_fwd = to_tcs(points, origin, r_world_from_tcs)[:, 0]
-    return float(np.mean(x_fwd > margin_m)), float(np.mean(x_fwd < -margin_m))
-
+    e = np.asarray(elbow_tcs, float)
+    f = np.asarray(wrist_tcs, float) - e
+    u = e / np.maximum(np.linalg.norm(e, axis=-1, keepdims=True), 1e-12)
+    f = f / np.maximum(np.linalg.norm(f, axis=-1, keepdims=True), 1e-12)
+    t1s, t2s = shoulder_angles_from_direction(u)
+    lo, hi = RANGE_OF_MOTION_DEG[:, 0] - margin_deg, RANGE_OF_MOTION_DEG[:, 1] + margin_deg
+    ok = np.zeros(u.shape[0], dtype=bool)
+    for b in range(2):
+        t1, t2 = t1s[:, b], t2s[:, b]
+        f_up = np.einsum("nji,nj->ni", rot_y(-t1) @ rot_x(t2), f)  # forearm in the frame of Rz(-t3)
+        t4 = np.degrees(np.arccos(np.clip(-f_up[:, 2], -1.0, 1.0)))
+        t3 = np.degrees(np.arctan2(-f_up[:, 1], f_up[:, 0]))
+        inside = [wrap_into_range(np.degrees(t), lo[k], hi[k]) <= hi[k] for k, t in ((0, t1), (1, t2))]
+        ok |= inside[0] & inside[1] & (t4 <= hi[3]) & ((t4 < 20.0) | (wrap_into_range(t3, lo[2], hi[2]) <= hi[2]))
+    return float(np.mean(ok)) if ok.size else 1.0
 
 def axis_name(v: np.ndarray) -> str:
     """The signed file axis ('x', '-y', ...) closest to the direction v (3,)."""

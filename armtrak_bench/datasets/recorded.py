@@ -32,7 +32,7 @@ from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths
 from ..errors import ConfigError, DataError
 from ..frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y, mirror_specific_force,
                       quat_to_matrix, rot_z)
-from ..skeleton import axis_name, front_and_behind, median_bone_length, to_tcs, torso_frame, world_to_ecs
+from ..skeleton import axis_name, in_range_of_motion_fraction, median_bone_length, to_tcs, torso_frame, world_to_ecs
 from ..types import GroundTruth, SensorStream, Trace
 from .base import Dataset
 
@@ -214,7 +214,8 @@ def _rate_check(t: np.ndarray, time_unit: str, where: Path, out: _Collector) -> 
 
 def _magnitude_check(name: str, unit: str, data_si: np.ndarray, where: Path, out: _Collector) -> None:
     """Catch a unit declared wrongly, by magnitude (a watch on a human arm)."""
-    norm = np.linalg.norm(data_si, axis=1)
+    with np.errstate(over="ignore"):  # a corrupt 1e300 sample: _range_check names its line
+        norm = np.linalg.norm(data_si, axis=1)
     if name == "accel":
         med = float(np.median(norm))
         if med < 0.3 * G:
@@ -472,11 +473,11 @@ class Plausibility:
     stooping user (UTD-MHAD medians 2.5-10 deg)."""
     lean_error_deg: float = 45.0
     """Refuse a median lean beyond this: the declared skeleton.up_axis is not up."""
-    behind_margin_m: float = 0.10
-    """A hand counts as in front of / behind the torso beyond this distance from the shoulder."""
-    behind_error_fraction: float = 0.30
-    """A mirrored skeleton: the watch-side hand behind the torso in at least this fraction of the
-    frames, and 3 times as often as in front (UTD-MHAD: at most 0.29 behind, never 3x front)."""
+    mirror_margin: float = 0.30
+    """A mirrored skeleton: the arm's poses with forward and backward exchanged fit the range of
+    motion (15 deg margin) in this larger a fraction of the frames than the poses as given (real
+    data: at most +0.01 on 335 UTD-MHAD trials, -0.26 on the motion-capture clips; their mirror
+    images: at least +0.3 on 92 % and 96 % of them)."""
     wrist_corr_margin: float = 0.40
     """Watch on the other wrist: the gyro's cross-forearm rate correlates with the other arm's
     forearm rate by this much more than with the declared arm's (UTD-MHAD: at most 0.25)."""
@@ -484,6 +485,10 @@ class Plausibility:
     """... and with the other arm at least this well."""
     clip_fraction: float = 0.995
     """Samples at this fraction of the sensor range or more count as clipped (saturated)."""
+    clip_min_samples: int = 3
+    """Warn about clipping from this many such samples: a saturated sensor holds its limit over
+    a flat top, while one sample near the limit is a peak that fitted (a motion-capture clip's
+    synthesised gyro peaks once at 1994 deg/s)."""
     range_margin: float = 0.05
     """Samples beyond the range by more than this fraction are refused (calibration can push a
     saturated reading slightly beyond the nominal range; 1e30 is a corrupt sample)."""
@@ -512,9 +517,9 @@ def _plausibility(rec: Recording, meta: dict, meta_path: Path, out: _Collector, 
     swapped = _shoulder_check(rec, side, meta_path, out)
     if not swapped:
         _bone_check(rec, meta, side, meta_path, out, lim)
-    tf = _lean_check(rec, meta, sk_path, meta_path, out, lim)
-    if tf is not None and not swapped:
-        _mirror_check(rec, side, tf, meta_path, out, lim)
+    upright = _lean_check(rec, meta, sk_path, meta_path, out, lim)
+    if upright and not swapped:
+        _mirror_check(rec, side, meta_path, out, lim)
     _wrist_check(rec, meta, side, meta_path, out, lim)
 
 
@@ -565,11 +570,11 @@ def _range_check(rec: Recording, meta: dict, meta_path: Path, out: _Collector, l
             del rec.streams[name]
             continue
         clipped = int(np.sum((a >= limit * lim.clip_fraction).any(axis=1)))
-        if clipped:
+        if clipped >= lim.clip_min_samples:
             out.add(path, "ranges." + key, f"{clipped} samples ({100.0 * clipped / len(a):.2g} %) sit at the "
                     f"sensor's range of +-{ranges[key]:g} {unit} ({how}): the sensor clipped",
-                    "record with a larger range (fast gestures exceed +-8 g), or expect errors during those "
-                    "samples", severity="warning", loud=True)
+                    "record with a larger range if the sensor has one (declare it in \"ranges\"), or expect "
+                    "larger errors around those samples, whose peaks are cut", severity="warning", loud=True)
 
 
 def _aligned(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None] | None:
@@ -603,11 +608,15 @@ def _overlap_check(rec: Recording, out: _Collector, checks: Checks) -> None:
     def overlap(a, b):
         return min(spans[a][1], spans[b][1]) - max(spans[a][0], spans[b][0])
 
+    def short(a, b):  # a stream shorter than min_duration_s is the duration check's: ask its span
+        need = min(checks.min_duration_s, spans[a][1] - spans[a][0], spans[b][1] - spans[b][0])
+        return overlap(a, b) < need - 1e-6
+
     def report(a, b):
         (a0, a1), (b0, b1) = spans[a], spans[b]
         out.add(rec.folder, "time_offsets_s", f"{a} ({a0:.2f} s to {a1:.2f} s) and {b} ({b0:.2f} s to {b1:.2f} s, "
                 f"after the offsets, from the first {ref_file} sample) overlap by {overlap(a, b):.2f} s, less "
-                f"than min_duration_s = {checks.min_duration_s:g} s",
+                f"than min_duration_s = {checks.min_duration_s:g} s or the shorter span",
                 "align the clocks with meta.json \"time_offsets_s\" (seconds added per stream), check "
                 "\"time_unit\", or use \"align\": \"stretch\" for streams that start and stop together")
 
@@ -615,11 +624,11 @@ def _overlap_check(rec: Recording, out: _Collector, checks: Checks) -> None:
     for name in spans:
         if name == ref_file:
             continue
-        if overlap(ref_file, name) < checks.min_duration_s:
+        if short(ref_file, name):
             report(ref_file, name)
             continue
         for other in good[1:]:
-            if overlap(other, name) < checks.min_duration_s:
+            if short(other, name):
                 report(other, name)
         good.append(name)
 
@@ -694,15 +703,15 @@ def _bone_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _Co
 
 
 def _lean_check(rec: Recording, meta: dict, sk_path: Path, meta_path: Path, out: _Collector,
-                lim: Plausibility) -> dict | None:
-    """The torso must be upright in the declared up axis; returns the torso frame (or None)."""
+                lim: Plausibility) -> bool:
+    """The torso must be upright in the declared up axis; False if it is not (an error)."""
     sk = rec.skeleton
     try:
         tf = torso_frame(sk["left_shoulder"], sk["right_shoulder"], sk["spine_low"], sk["spine_high"], str(sk_path))
     except DataError as exc:
         out.add(exc.where, exc.field, exc.problem + " (is skeleton.up_axis right? the shoulder line must not be "
                 "vertical)", exc.fix)
-        return None
+        return False
     lean = float(np.median(tf["lean_deg"]))
     up = str(meta["skeleton"].get("up_axis", "z"))
     if lean > lim.lean_error_deg:
@@ -712,26 +721,45 @@ def _lean_check(rec: Recording, meta: dict, sk_path: Path, meta_path: Path, out:
                 f"vertical; the spine points along the file's '{real}' axis",
                 f"declare \"skeleton\": {{\"up_axis\": \"{real}\"}}" if real != up else
                 "rotate the skeleton into a frame with a vertical axis, then declare it")
-        return None
+        return False
     if lean > lim.lean_warn_deg:
         out.add(meta_path, "skeleton.up_axis", f"the torso leans a median {lean:.0f} deg from the declared up "
                 f"axis '{up}' (a tilted camera, or a stooping user); the torso frame takes the body as "
                 "upright, so ground truth carries the tilt", "level the camera, or rotate the skeleton into "
                 "a level world frame (\"frame\": \"world\") before saving", severity="warning", loud=True)
-    return tf
+    return True
 
 
-def _mirror_check(rec: Recording, side: str, tf: dict, meta_path: Path, out: _Collector,
-                  lim: Plausibility) -> None:
-    """The watch-side hand must not work mostly behind the torso (a mirrored skeleton)."""
+def _mirror_check(rec: Recording, side: str, meta_path: Path, out: _Collector, lim: Plausibility) -> None:
+    """The arm's poses must fit the range of motion better as given than mirrored front to back.
+
+    Mirroring (a reflected camera frame, every left/right name swapped) is invisible to the torso
+    frame, which follows the shoulder names; it shows in the arm: the elbow then bends backward.
+    """
     sk = rec.skeleton
-    front, behind = front_and_behind(sk[f"{side}_wrist"], sk[f"{side}_shoulder"], tf["r_world_from_tcs"],
-                                     lim.behind_margin_m)
-    if behind >= lim.behind_error_fraction and behind >= 3.0 * front:
-        out.add(meta_path, "skeleton.frame", f"the {side} hand is behind the torso in {100 * behind:.0f} % of "
-                f"the frames and in front of it in {100 * front:.0f} %: the skeleton is mirrored (a reflected "
-                "camera frame, or every left/right joint name swapped)", "convert the coordinates with a "
-                "rotation (never negate a single axis), or swap every left_*/right_* name in skeleton.joints")
+    if side == "right":  # as a left arm, the way _truth builds it
+        m = {k: sk[k] @ S_MIRROR for k in ("left_shoulder", "right_shoulder", "spine_low", "spine_high",
+                                             "right_elbow", "right_wrist")}
+        ls, rs, el, wr = m["right_shoulder"], m["left_shoulder"], m["right_elbow"], m["right_wrist"]
+        lo, hi = m["spine_low"], m["spine_high"]
+    else:
+        ls, rs, el, wr = sk["left_shoulder"], sk["right_shoulder"], sk["left_elbow"], sk["left_wrist"]
+        lo, hi = sk["spine_low"], sk["spine_high"]
+    try:
+        tf = torso_frame(ls, rs, lo, hi)
+    except DataError:
+        return  # reported by _lean_check
+    elbow = to_tcs(el, tf["origin"], tf["r_world_from_tcs"])
+    wrist = to_tcs(wr, tf["origin"], tf["r_world_from_tcs"])
+    flip = np.array([-1.0, 1.0, 1.0])
+    as_given = in_range_of_motion_fraction(elbow, wrist)
+    mirrored = in_range_of_motion_fraction(elbow * flip, wrist * flip)
+    if mirrored - as_given >= lim.mirror_margin:
+        out.add(meta_path, "skeleton.frame", f"the {side} arm's poses fit the range of motion in "
+                f"{100 * as_given:.0f} % of the frames, their front-back mirror image in {100 * mirrored:.0f} %: "
+                "the skeleton is mirrored (a reflected camera frame, or every left/right joint name swapped)",
+                "convert the coordinates with a rotation (never negate a single axis), or swap every "
+                "left_*/right_* name in skeleton.joints")
 
 
 def _wrist_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _Collector,
