@@ -564,7 +564,7 @@ def _range_check(rec: Recording, meta: dict, meta_path: Path, out: _Collector, l
             i = int(beyond[0])
             col = "xyz"[int(np.argmax(a[i]))]
             out.add(f"{path}:{i + 2}", col, f"{s.data[i, 'xyz'.index(col)] / factor:.4g} {unit} is beyond the "
-                    f"sensor's range of +-{ranges[key]:g} {unit} ({how}; {beyond.size} such samples)",
+                    f"sensor's range of +-{ranges[key]:g} {unit} ({how}; {beyond.size} sample(s) beyond it)",
                     f"drop or repair the corrupt samples, or declare the sensor's real range: \"ranges\": "
                     f"{{\"{key}\": <full scale in {unit}>}}")
             del rec.streams[name]
@@ -614,11 +614,13 @@ def _overlap_check(rec: Recording, out: _Collector, checks: Checks) -> None:
 
     def report(a, b):
         (a0, a1), (b0, b1) = spans[a], spans[b]
-        out.add(rec.folder, "time_offsets_s", f"{a} ({a0:.2f} s to {a1:.2f} s) and {b} ({b0:.2f} s to {b1:.2f} s, "
-                f"after the offsets, from the first {ref_file} sample) overlap by {overlap(a, b):.2f} s, less "
-                f"than min_duration_s = {checks.min_duration_s:g} s or the shorter span",
-                "align the clocks with meta.json \"time_offsets_s\" (seconds added per stream), check "
-                "\"time_unit\", or use \"align\": \"stretch\" for streams that start and stop together")
+        ov = overlap(a, b)
+        how = "they do not overlap" if ov <= 0 else f"they overlap by only {ov:.2f} s"
+        out.add(rec.folder, "time_offsets_s", f"{a} spans {a0:.2f} s to {a1:.2f} s and {b} {b0:.2f} s to {b1:.2f} s "
+                f"(after the offsets, from the first {ref_file} sample): {how}, less than min_duration_s = "
+                f"{checks.min_duration_s:g} s", "align the clocks with meta.json \"time_offsets_s\" (seconds added "
+                "per stream), check \"time_unit\", or use \"align\": \"stretch\" for streams that start and stop "
+                "together")
 
     good = [ref_file]
     for name in spans:
@@ -641,8 +643,8 @@ def _shoulder_check(rec: Recording, side: str, meta_path: Path, out: _Collector)
     d_other = float(np.median(np.linalg.norm(elbow - rec.skeleton[f"{other}_shoulder"], axis=1)))
     if d_own <= d_other:
         return False
-    out.add(meta_path, "skeleton.joints", f"the {side} elbow sits a median {d_own:.3f} m (skeleton units as "
-            f"declared) from the joint mapped as {side}_shoulder but {d_other:.3f} m from {other}_shoulder, so "
+    out.add(meta_path, "skeleton.joints", f"the {side} elbow sits a median {d_own:.3f} m from the joint "
+            f"mapped as {side}_shoulder but {d_other:.3f} m from {other}_shoulder, so "
             "the shoulder roles are swapped", "swap the joint names of left_shoulder and right_shoulder in "
             "\"skeleton\": {\"joints\": ...}")
     return True

@@ -177,12 +177,16 @@ def test_streams_that_do_not_overlap_are_refused(tmp_path, sim_trace, capsys):
     _edit_meta(folder, time_offsets_s={"gyro": 100.0})
     errors = [p for p in _problems(folder, "error") if p.field == "time_offsets_s"]
     assert len(errors) == 1, [str(p) for p in _problems(folder)]
-    assert "accel.csv" in errors[0].problem and "gyro.csv (100.00 s to 105.00 s" in errors[0].problem
+    assert "accel.csv spans 0.00 s to 5.00 s and gyro.csv 100.00 s to 105.00 s" in errors[0].problem
+    assert "do not overlap" in errors[0].problem
     assert "time_offsets_s" in errors[0].fix and "time_unit" in errors[0].fix
     with pytest.raises(DataError, match="gyro.csv"):  # before: loaded with 0 gyro samples after the crop
         load_recording(folder)
-    _validator_lists(folder, "overlap by", capsys)
-    # a partial overlap that leaves more than min_duration_s is fine
+    _validator_lists(folder, "do not overlap", capsys)
+    # a partial overlap shorter than min_duration_s is refused; one that leaves more is fine
+    _edit_meta(folder, time_offsets_s={"skeleton": 4.0})
+    errors = [p for p in _problems(folder, "error") if p.field == "time_offsets_s"]
+    assert len(errors) == 1 and "skeleton.csv" in errors[0].problem and "overlap by only 1.00 s" in errors[0].problem
     _edit_meta(folder, time_offsets_s={"gyro": 1.0})
     assert "time_offsets_s" not in _fields(folder)
 
