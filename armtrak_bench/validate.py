@@ -55,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         for sub in skipped_folders(args.folder):
             n_warn += 1
             print(f"skipped: {sub}")
-            print(f"  {Problem(str(sub), 'meta.json', 'does not exist: not a recording, skipped', 'add meta.json if it is one (docs/recording_format.md)', 'warning')}")
+            note = Problem(str(sub), "meta.json", "does not exist: not a recording, skipped",
+                           "add meta.json if it is one (docs/recording_format.md)", "warning")
+            print(f"  {note}")
     for folder in folders:
         problems = validate_folder(folder, checks)
         errors = sum(p.severity == "error" for p in problems)

@@ -459,18 +459,19 @@ class RecordingWarning(UserWarning):
 @dataclass(frozen=True)
 class Plausibility:
     """Thresholds of the plausibility checks, chosen on real data (docs/bad_input.md, 'Plausibility
-    checks': 335 UTD-MHAD Kinect trials and the motion-capture clips raise none of them)."""
+    checks'): no error on 335 UTD-MHAD Kinect trials and 27 motion-capture clips, and only the
+    lean warning, on 4 clips whose actor really stoops."""
 
     bone_warn_ratio: float = 1.33
     """Warn when a skeleton bone and the declared arm length differ by more than this factor.
     Kinect v1 joint centres sit inside the limb: its upper arms measure 0.23-0.29 m where a tape
-    gives about 0.30-0.36 m, so a correct recording can be 25 % off; beyond that, check it."""
+    typically gives 0.30-0.36 m, so a correct recording can be 25 % off; beyond that, check it."""
     bone_error_ratio: float = 2.0
     """Refuse a factor beyond this (no skeleton is that far from the limb; a wrong joint, unit or
     user is). Factors within 2x of 10, 100 or 1000 name the skeleton unit that fits."""
     lean_warn_deg: float = 15.0
     """Warn when the median torso lean (spine vs world up) exceeds this: a tilted camera or a
-    stooping user (UTD-MHAD medians 2.5-10 deg)."""
+    stooping user (UTD-MHAD medians 2.0-11.3 deg; motion-capture clips up to 32 deg, bending)."""
     lean_error_deg: float = 45.0
     """Refuse a median lean beyond this: the declared skeleton.up_axis is not up."""
     mirror_margin: float = 0.30
@@ -483,6 +484,9 @@ class Plausibility:
     forearm rate by this much more than with the declared arm's (UTD-MHAD: at most 0.25)."""
     wrist_corr_min: float = 0.60
     """... and with the other arm at least this well."""
+    wrist_min_rate_std: float = 0.2
+    """... and the other forearm's rate varies by at least this much (std, rad/s): an arm that
+    hardly moves tells nothing about where the watch was."""
     clip_fraction: float = 0.995
     """Samples at this fraction of the sensor range or more count as clipped (saturated)."""
     clip_min_samples: int = 3
@@ -659,6 +663,8 @@ def _bone_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _Co
     scale = {"m": 1.0, "cm": 0.01, "mm": 0.001}[unit]
     bones = {"upper_arm_m": median_bone_length(sk[f"{side}_shoulder"], sk[f"{side}_elbow"])[0],
              "forearm_m": median_bone_length(sk[f"{side}_elbow"], sk[f"{side}_wrist"])[0]}
+    if not all(math.isfinite(b) and b > 0 for b in bones.values()):
+        return  # coinciding or non-finite joints: no ratio to take (the truth cannot be built either)
     arm = meta.get("arm")
     limits = {"upper_arm_m": PLAUSIBLE_UPPER_ARM_M, "forearm_m": PLAUSIBLE_FOREARM_M}
     if isinstance(arm, dict) and all(isinstance(arm.get(k), (int, float)) and math.isfinite(arm[k])
@@ -781,6 +787,8 @@ def _wrist_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _C
     streams, sk_t = aligned
     g = streams["gyro"]
     mount = meta.get("sensor_to_watch")
+    if mount is not None and not _is_matrix(mount):
+        return  # reported by inspect_recording
     w = g.data @ np.asarray(mount, float).T if mount is not None else g.data
     inside = (g.t >= sk_t[0]) & (g.t <= sk_t[-1])
     if inside.sum() < 20:
@@ -803,7 +811,8 @@ def _wrist_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _C
         spread[arm] = float(np.std(rate))
         ok = spread[arm] > 1e-6 and np.std(measured) > 1e-6
         corr[arm] = float(np.corrcoef(measured, rate)[0, 1]) if ok else 0.0
-    if spread[other] > 0.2 and corr[other] >= lim.wrist_corr_min and corr[other] - corr[side] >= lim.wrist_corr_margin:
+    if (spread[other] > lim.wrist_min_rate_std and corr[other] >= lim.wrist_corr_min
+            and corr[other] - corr[side] >= lim.wrist_corr_margin):
         out.add(meta_path, "wrist", f"is '{side}', but the gyroscope follows the {other} forearm (correlation "
                 f"{corr[other]:.2f}) rather than the {side} one ({corr[side]:.2f})",
                 f"set \"wrist\": \"{other}\" if the watch was on that arm, or check the elbow/wrist names in "
