@@ -330,3 +330,19 @@ def test_mirrored_skeleton(tmp_path, sim_trace, capsys):
     with pytest.raises(DataError, match="skeleton is mirrored"):
         load_recording(folder)
     _validator_lists(folder, "field 'skeleton.frame'", capsys)
+
+
+def test_range_of_motion_fraction_tells_a_left_arm_from_its_mirror_image(rng):
+    """Poses drawn inside the range of motion pass (with their joint angles recovered from the
+    positions alone); the same poses mirrored front to back mostly do not."""
+    from armtrak_bench.arm_model import ArmLengths, forward_kinematics, sample_in_range
+    from armtrak_bench.skeleton import in_range_of_motion_fraction
+
+    pose = forward_kinematics(sample_in_range(rng, 2000), ArmLengths(0.3, 0.25))
+    assert in_range_of_motion_fraction(pose.elbow, pose.wrist, margin_deg=1e-6) > 0.999
+    flip = np.array([-1.0, 1.0, 1.0])
+    assert in_range_of_motion_fraction(pose.elbow * flip, pose.wrist * flip) < 0.6
+    # a hanging arm with the forearm pointing backward (elbow bent the wrong way) is refused
+    elbow, wrist = np.array([[0.0, 0.0, -0.3]]), np.array([[-0.25, 0.0, -0.3]])
+    assert in_range_of_motion_fraction(elbow, wrist) == 0.0
+    assert in_range_of_motion_fraction(elbow, wrist * [-1.0, 1.0, 1.0]) == 1.0
