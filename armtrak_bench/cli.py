@@ -21,7 +21,7 @@ import textwrap
 from pathlib import Path
 from typing import Any, Sequence
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from . import registry
 from .errors import ArmtrakError, ConfigError
@@ -42,6 +42,14 @@ _PASS_THROUGH_FLAGS = {"-h", "--help", "--hydra-help", "--info", "-i", "-c", "--
                        "-cn", "--config-name", "-cp", "--config-path", "-cd", "--config-dir",
                        "--shell-completion", "-sc", "--resolve", "--experimental-rerun"}
 _GROUP_KEYS = ("estimator", "dataset", "orientation", "faults", "suite")
+APP_KEYS = {"seed": "an integer >= 0", "prior": "none or leave_one_user_out",
+            "results_dir": "a folder path", "rerun": "true or false", "progress": "true or false",
+            "memory": "rss, tracemalloc or none"}
+"""The top-level keys the app reads (besides the config groups and hydra), with what they take."""
+FAULT_KEYS = ("name", "seed", "transforms")
+"""The keys of a faults config that datasets.transformed.from_config reads."""
+SUITE_KEYS = ("estimators",)
+_MULTIRUN_FLAGS = ("-m", "--multirun")
 
 
 def _fail(exc: ArmtrakError) -> None:
@@ -62,12 +70,60 @@ def estimator_configs(cfg: DictConfig, choices: dict) -> list[tuple[str, Any]]:
     if cfg.get("estimator") is not None:
         return [(str(choices.get("estimator")), cfg.estimator)]
     suite = cfg.get("suite") or {}
+    if not isinstance(suite, DictConfig):
+        raise ConfigError("config", "suite", f"is {suite!r}, not a suite",
+                          f"choose suite=NAME (one of: {', '.join(registry.group_names('suite'))})")
     ests = suite.get("estimators") or {}
+    if not isinstance(ests, DictConfig):
+        raise ConfigError(f"suite '{choices.get('suite')}'", "estimators", f"is {ests!r}, not a mapping of estimators",
+                          "list estimators as suite.estimators.NAME (see conf/suite/default.yaml)")
     if not ests:
         raise ConfigError("config", "suite", "lists no estimators and no estimator= was given",
                           f"choose estimator=NAME (one of: {', '.join(registry.group_names('estimator'))}) "
                           "or a suite with estimators")
     return [(str(name), ests[name]) for name in ests]
+
+
+def check_app_values(cfg: DictConfig) -> None:
+    """The types of the top-level values (seed and prior are checked by build_cells): a
+    results_dir of 123 or null, a rerun of 'yes' (bool('false') is True) are refused."""
+    results_dir = cfg.get("results_dir")
+    if not isinstance(results_dir, str) or not results_dir.strip():
+        raise ConfigError("config", "results_dir", f"is {results_dir!r} ({registry._type_name(results_dir)}), "
+                          "not a folder path",
+                          "set results_dir=PATH (quote a name made of digits: results_dir=\"'123'\")")
+    for name in ("rerun", "progress"):
+        value = cfg.get(name, False)
+        if not isinstance(value, bool):
+            raise ConfigError("config", name, f"is {value!r} ({registry._type_name(value)}), not true or false",
+                              f"set {name}=true or {name}=false")
+    for name in ("prior", "memory"):
+        value = cfg.get(name, "none")
+        if not isinstance(value, str):
+            raise ConfigError("config", name, f"is {value!r} ({registry._type_name(value)}), not a name",
+                              f"set {name} to {APP_KEYS[name]}")
+
+
+def check_fault_config(fault_cfg: Any, name: str) -> None:
+    """A faults entry is {name, seed, transforms}: unknown keys and wrong types are refused here
+    rather than failing inside the fault chain."""
+    where = f"faults '{name}'"
+    if not isinstance(fault_cfg, DictConfig):
+        raise ConfigError(where, "faults", f"is {fault_cfg!r}, not a mapping",
+                          "choose faults=NAME (a file of conf/faults/)")
+    for key in fault_cfg:
+        if key not in FAULT_KEYS:
+            raise ConfigError(where, str(key), "is not a key of a faults config",
+                              f"use one of: {', '.join(FAULT_KEYS)}")
+    seed = fault_cfg.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ConfigError(where, "seed", f"is {seed!r}, not an integer >= 0", "set faults.seed=0 (or 1, 2, ...)")
+    if not isinstance(fault_cfg.get("name", ""), str):
+        raise ConfigError(where, "name", f"is {fault_cfg.get('name')!r}, not a string", "set faults.name=LABEL")
+    transforms = fault_cfg.get("transforms")
+    if transforms is not None and not isinstance(transforms, ListConfig):
+        raise ConfigError(where, "transforms", f"is {transforms!r}, not a list of faults",
+                          "give a list of {_target_: armtrak_bench.faults.NAME, ...} entries (conf/faults/)")
 
 
 def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> list:
@@ -86,6 +142,7 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
     seed = cfg.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ConfigError("config", "seed", f"{seed!r} is not an integer >= 0", "set seed=0 (or 1, 2, ...)")
+    check_app_values(cfg)
     orientation = registry.instantiate(cfg.orientation, f"orientation '{choices.get('orientation')}'",
                                        "orientation")
     ds_where = f"dataset '{choices.get('dataset')}'"
@@ -93,6 +150,8 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
     fault_name = str(choices.get("faults") or "none")
     if fault_cfg is not None:
         from .faults import chain_from_config
+
+        check_fault_config(fault_cfg, fault_name)
 
         chain_from_config(fault_cfg.get("transforms"))  # refuses unknown faults and knobs
     dataset_name = str(choices.get("dataset"))
@@ -110,6 +169,8 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
         if unknown:
             raise ConfigError(ds_where, unknown[0], f"is not a knob of {cls.__name__}",
                               f"use one of: {registry.knob_table(cls)}")
+        knobs = OmegaConf.to_container(cfg.dataset, resolve=True)
+        registry.check_knob_types(cls, {k: v for k, v in knobs.items() if k != "_target_"}, ds_where, "dataset")
         dataset = None
     cells = []
     for name, est_cfg in estimator_configs(cfg, choices):
@@ -173,6 +234,12 @@ def _explain_composition_error(exc: Exception, overrides: list[str], loader) -> 
         group, _, name = str(exc.missing_cfg_file).rpartition("/")
         if group:
             return registry.unknown_name_error(group, name, options=_options(loader, group, overrides))
+    import re
+
+    missing_key = re.search(r"Could not override '([^'.]+)'", str(exc))
+    if missing_key:
+        key = missing_key.group(1)
+        return ConfigError("command line", key, "is not a key of the config", _top_level_keys_help())
     knob_overrides = [o for o in overrides
                       if "." in o.split("=", 1)[0] and not o.lstrip("+~").startswith("hydra.")]
     for ov in knob_overrides:
@@ -198,26 +265,150 @@ def _explain_composition_error(exc: Exception, overrides: list[str], loader) -> 
 
 
 def _check_knob_overrides(overrides: list[str], cfg: DictConfig, choices: dict) -> None:
-    """Knob overrides must name fields of the estimator (or dataset/orientation) class."""
+    """Overrides inside a group must name what the group's class reads: a field of the estimator
+    (or dataset/orientation) class, a key of a faults config, suite.estimators.NAME.KNOB."""
     for ov in overrides:
         key = ov.split("=", 1)[0].lstrip("+~")
         parts = key.split(".")
-        if len(parts) == 2 and parts[0] in ("estimator", "dataset", "orientation"):
-            node, group, name, knob = cfg.get(parts[0]), parts[0], choices.get(parts[0]), parts[1]
-        elif len(parts) == 4 and parts[:2] == ["suite", "estimators"]:
+        if len(parts) < 2 or parts[0] not in _GROUP_KEYS:
+            continue
+        if parts[0] == "faults":
+            if parts[1] not in FAULT_KEYS:
+                raise ConfigError(f"faults '{choices.get('faults')}'", parts[1], "is not a key of a faults config",
+                                  f"use one of: {', '.join(FAULT_KEYS)} (the faults are the files of conf/faults/)")
+            continue
+        if parts[0] == "suite":
+            if parts[1] not in SUITE_KEYS:
+                raise ConfigError(f"suite '{choices.get('suite')}'", parts[1], "is not a key of a suite",
+                                  "set an estimator's knob with suite.estimators.NAME.KNOB=VALUE")
+            if len(parts) < 4:
+                continue
             suite_ests = OmegaConf.select(cfg, "suite.estimators") or {}
             if parts[2] not in suite_ests:
                 raise ConfigError(f"suite '{choices.get('suite')}'", parts[2], "is not in the suite",
                                   f"the suite runs: {', '.join(suite_ests) or '(nothing)'}")
             node, group, name, knob = suite_ests[parts[2]], "estimator", parts[2], parts[3]
         else:
-            continue
-        if node is None:
+            node, group, name, knob = cfg.get(parts[0]), parts[0], choices.get(parts[0]), parts[1]
+        if not isinstance(node, DictConfig):
             continue
         cls = registry.resolve_target(node.get("_target_"), f"{group} '{name}'", group)
         if knob not in registry.knob_names(cls):
             raise ConfigError(f"{group} '{name}'", knob, f"is not a knob of {cls.__name__}",
                               f"use one of: {registry.knob_table(cls)}")
+
+
+def _top_level_keys_help(cfg: DictConfig | None = None, added: str | None = None) -> str:
+    extra = sorted(k for k in (cfg or {}) if k not in APP_KEYS and k not in _GROUP_KEYS and k not in ("hydra", added))
+    keys = [f"{k} ({what})" for k, what in APP_KEYS.items()] + extra
+    return ("use one of: " + ", ".join(keys) + "; config groups: " + ", ".join(f"{g}=NAME" for g in _GROUP_KEYS)
+            + ", experiment=NAME; or hydra.* (see docs/running.md)")
+
+
+def _is_group(loader, name: str, overrides: list[str]) -> bool:
+    return name in _GROUP_KEYS or name == "experiment" or bool(_options(loader, name, overrides))
+
+
+def _check_added_keys(variant: list[str], cfg: DictConfig, loader) -> None:
+    """A '+key=value' (or '++key=value') adding a top-level key that nothing reads is refused:
+    Hydra accepts it, so a misspelt '+seeed=3' would run with the default seed."""
+    from hydra import compose
+
+    for i, ov in enumerate(variant):
+        raw, _, value = ov.partition("=")
+        if not raw.startswith("+"):
+            continue
+        key = raw.lstrip("+")
+        if "." in key or "/" in key or key == "hydra" or key in APP_KEYS or _is_group(loader, key, variant):
+            continue
+        if raw.startswith("++"):
+            # '++key' also overrides an existing key: allowed when the config defines it (an
+            # experiment's own parameter, e.g. hmm_grid_cm).
+            try:
+                without = compose(config_name="config", overrides=variant[:i] + variant[i + 1:])
+                if key in without:
+                    continue
+            except Exception:  # noqa: BLE001 - then the key is judged on its own
+                pass
+        raise ConfigError("command line", key, f"'{ov}' adds a top-level key that armtrak-bench does not read",
+                          _top_level_keys_help(cfg, key))
+
+
+def _resolve_all(cfg: DictConfig, multirun: bool) -> None:
+    """Resolve every interpolation now (they are lazy): a missing environment variable in
+    ``seed=${oc.env:UNSET}`` would otherwise fail with a traceback in the middle of a run."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    keys = [k for k in cfg if k != "hydra"]
+    nodes = [(k, lambda k=k: cfg[k]) for k in keys]
+    hydra_keys = ["hydra.sweep.dir"] if multirun else ["hydra.run.dir"]
+    if OmegaConf.select(cfg, "hydra.launcher.submitit_folder", default=None) is not None or multirun:
+        hydra_keys.append("hydra.launcher")
+    nodes += [(k, lambda k=k: OmegaConf.select(cfg, k, throw_on_missing=False)) for k in hydra_keys]
+    for key, get in nodes:
+        try:
+            value = get()
+            if isinstance(value, (DictConfig, ListConfig)):
+                OmegaConf.to_container(value, resolve=True)
+        except OmegaConfBaseException as exc:
+            raise _interpolation_error(exc, key) from None
+
+
+def _interpolation_error(exc: Exception, key: str) -> ConfigError:
+    import re
+
+    full_key = getattr(exc, "full_key", None) or key
+    text = " ".join(str(exc).split("full_key:")[0].split())
+    env = re.search(r"Environment variable '([^']+)' not found", text)
+    if env:
+        var = env.group(1)
+        return ConfigError("config", str(full_key), f"uses the environment variable '{var}', which is not set",
+                           f"export {var}=..., or give a default: ${{oc.env:{var},DEFAULT}}")
+    ref = re.search(r"Interpolation key '([^']+)' not found", text)
+    if ref:
+        return ConfigError("config", str(full_key), f"refers to '${{{ref.group(1)}}}', which is not in the config",
+                           "refer to an existing key (see docs/running.md), or give the value itself")
+    return ConfigError("config", str(full_key), f"cannot be resolved ({text})",
+                       "fix the interpolation ${...} (see docs/running.md)")
+
+
+def _trace_cache_path() -> Path:
+    """Where datasets cache traces (paths.cache_dir() without creating it)."""
+    from .paths import CACHE_ENV, RESULTS_DIR
+
+    value = os.environ.get(CACHE_ENV)
+    return Path(value).expanduser() if value else RESULTS_DIR / "cache"
+
+
+def check_output_paths(cfg: DictConfig, choices: dict, multirun: bool) -> None:
+    """Every folder the run writes to, and the dataset's input folder, BEFORE any work starts:
+    a store that cannot be written would otherwise be found only after the first cell was
+    computed (and the work lost), a run dir below a file only in a traceback from Hydra."""
+    from .paths import CACHE_ENV
+    from .results import check_input_dir, check_output_dir
+
+    check_output_dir(str(cfg.results_dir), "results_dir", "config")
+    run_key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    run_dir = OmegaConf.select(cfg, run_key)
+    check_output_dir(str(run_dir), run_key, "config")
+    submitit = OmegaConf.select(cfg, "hydra.launcher.submitit_folder", default=None)
+    if multirun and submitit:
+        check_output_dir(str(submitit), "hydra.launcher.submitit_folder", "config")
+    ds = cfg.get("dataset")
+    if isinstance(ds, DictConfig):
+        target = str(ds.get("_target_", ""))
+        if ds.get("cache") is True or target.endswith("UtdMhadDataset"):  # both write the trace cache
+            check_output_dir(_trace_cache_path(), CACHE_ENV, "environment",
+                             f"set {CACHE_ENV} to a folder that you can write (the trace cache)"
+                             + (", or dataset.cache=false" if "cache" in ds else ""))
+        for knob in ("path", "root"):
+            value = ds.get(knob)
+            if isinstance(value, str) and value:
+                check_input_dir(value, knob, f"dataset '{choices.get('dataset')}'",
+                                f"set dataset.{knob} to an existing folder of the dataset")
+            elif knob == "path" and knob in ds:
+                raise ConfigError(f"dataset '{choices.get('dataset')}'", "path", "is empty",
+                                  "set dataset.path to the folder of the recordings")
 
 
 def precheck(argv: Sequence[str]) -> None:
@@ -231,6 +422,7 @@ def precheck(argv: Sequence[str]) -> None:
     if any(a.split("=", 1)[0] in _PASS_THROUGH_FLAGS for a in argv):
         return
     overrides = [a for a in argv if not a.startswith("-")]
+    multirun = any(a in _MULTIRUN_FLAGS for a in argv)
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     try:
@@ -246,8 +438,11 @@ def precheck(argv: Sequence[str]) -> None:
             except (HydraException, OmegaConfBaseException) as exc:
                 raise _explain_composition_error(exc, variant, loader) from None
             choices = dict(cfg.hydra.runtime.choices)
+            _resolve_all(cfg, multirun)
+            _check_added_keys(variant, cfg, loader)
             _check_knob_overrides(variant, cfg, choices)
             build_cells(cfg, choices, with_dataset=False)
+            check_output_paths(cfg, choices, multirun)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -290,18 +485,26 @@ def format_table(df) -> str:
 
 
 def run_from_config(cfg: DictConfig, choices: dict, run_dir: Path) -> Any:
-    from .results import write_json_atomic
+    from .errors import DataError
+    from .results import check_output_dir, write_json_atomic
     from .runner import run_cells
 
     cells = build_cells(cfg, choices)
-    store = Path(str(cfg.results_dir)).expanduser()
+    # Checked again in the job (the pre-check ran in the launching process, maybe elsewhere):
+    # before the first cell, so that no computed cell is lost to an unwritable store.
+    store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
     docs = run_cells(cells, store_dir=store, rerun=bool(cfg.get("rerun", False)),
                      progress=bool(cfg.get("progress", True)), memory=str(cfg.get("memory", "rss")))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    for cell, (doc, _) in zip(cells, docs):
-        write_json_atomic(run_dir / "results" / cell.key().file_name, doc)
-    df = summary_frame(docs)
-    df.to_csv(run_dir / "summary.csv", index=False)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        for cell, (doc, _) in zip(cells, docs):
+            write_json_atomic(run_dir / "results" / cell.key().file_name, doc)
+        df = summary_frame(docs)
+        df.to_csv(run_dir / "summary.csv", index=False)
+    except OSError as exc:  # every cell is in the store already: only the run's copies are missing
+        raise DataError(str(exc.filename or run_dir), "file", f"cannot be written ({exc.strerror or exc})",
+                        f"the cells are stored in {store}; fix the run folder and run again "
+                        "(the cells are reused)") from None
     n_ran = sum(ran for _, ran in docs)
     print(format_table(df))
     print(f"\n{n_ran} cell(s) computed, {len(docs) - n_ran} reused from {store}; "

@@ -104,6 +104,66 @@ def knob_names(cls: type) -> list[str]:
     return [n for n in inspect.signature(cls).parameters if n != "self"]
 
 
+def _type_name(value: Any) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _expects(hint: Any) -> tuple[Any, str] | None:
+    """(a predicate, what it accepts) for the simple knob annotations; None: not checked here
+    (Any, nested dataclasses, ... are left to the class itself)."""
+    import types
+    import typing
+
+    number = (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number")
+    simple = {float: number,
+              int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+              bool: (lambda v: isinstance(v, bool), "true or false"),
+              str: (lambda v: isinstance(v, str), "a string")}
+    if hint in simple:
+        return simple[hint]
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        inner = _expects(rest[0]) if len(rest) == 1 else None
+        if inner is None:
+            return None
+        return (lambda v: v is None or inner[0](v), f"{inner[1]} or null")
+    if origin is tuple and args:
+        if len(args) == 2 and args[1] is Ellipsis:
+            item = _expects(args[0])
+            if item is None:
+                return None
+            return (lambda v: isinstance(v, (list, tuple)) and all(item[0](x) for x in v),
+                    f"a list of {item[1].split(' ', 1)[1]}s, e.g. [{'a' if args[0] is str else '1'}]")
+        items = [_expects(a) for a in args]
+        if any(i is None for i in items):
+            return None
+        return (lambda v: isinstance(v, (list, tuple)) and len(v) == len(items)
+                and all(i[0](x) for i, x in zip(items, v)), f"a list of {len(items)} values")
+    return None
+
+
+def check_knob_types(cls: type, kwargs: Mapping[str, Any], where: str, group: str | None = None) -> None:
+    """A ConfigError for the first knob whose value has the wrong type for its annotation (a
+    string for a number, 1.5 for an integer, 'yes' for a boolean, a number for a string), before
+    the class sees it: otherwise a wrong type fails deep inside a computation, or not at all."""
+    import typing
+
+    if not dataclasses.is_dataclass(cls):
+        return
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception:  # noqa: BLE001 - unresolvable annotations: leave the checks to the class
+        return
+    prefix = f"{group}." if group else ""
+    for name, value in kwargs.items():
+        rule = _expects(hints.get(name))
+        if rule is not None and not rule[0](value):
+            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+            raise ConfigError(where, name, f"is {shown} ({_type_name(value)}), not {rule[1]}",
+                              f"set {prefix}{name} to {rule[1]} (the knob is documented on {cls.__name__})")
+
+
 def _plain(cfg: Any) -> Any:
     if isinstance(cfg, (DictConfig, ListConfig)):
         return OmegaConf.to_container(cfg, resolve=True)
@@ -128,6 +188,7 @@ def instantiate(cfg: Any, where: str, group: str | None = None) -> Any:
         raise ConfigError(where, unknown[0], f"is not a knob of {cls.__name__}",
                           f"use one of: {knob_table(cls)} (e.g. {prefix}{valid[0]}=...)" if valid
                           else f"{cls.__name__} takes no knobs")
+    check_knob_types(cls, kwargs, where, group)
     for k, v in list(kwargs.items()):
         if isinstance(v, Mapping) and "_target_" in v:
             kwargs[k] = instantiate(v, f"{where}.{k}")

@@ -36,7 +36,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from .errors import DataError
+from .errors import ArmtrakError, ConfigError, DataError
 
 log = logging.getLogger(__name__)
 
@@ -207,6 +207,103 @@ def _pid_alive(pid: int) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------
+# Paths given on a command line or in a config, checked before any work starts
+
+
+def _existing_ancestor(path: Path) -> Path:
+    """The path itself or its nearest ancestor that exists (a file or a folder)."""
+    p = path
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _can_write_in(folder: Path) -> str | None:
+    """None if a file can be created in the folder, else why not. os.access alone is not enough:
+    root passes every permission check but not a read-only filesystem, so a file is really made
+    (an anonymous temporary file, gone when closed)."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return "is not writable"
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        return f"is not writable ({exc.strerror or exc})"
+    return None
+
+
+def check_output_dir(path: str | Path, key: str, where: str = "config", fix: str | None = None) -> Path:
+    """The folder ``path`` (``key`` names it in messages), after checking that it exists and is
+    writable or can be created; ConfigError naming the key, the path and the problem otherwise.
+    Nothing is created, so a refused command line leaves no trace."""
+    p = Path(path).expanduser()
+    fix = fix or f"set {key} to a folder that you can write, or remove what is in the way"
+    if os.path.lexists(p) and not p.is_dir():
+        raise ConfigError(where, key, f"'{p}' is a file, not a folder (a file is in the way)", fix)
+    base = _existing_ancestor(p)
+    if not base.is_dir():
+        raise ConfigError(where, key, f"'{p}' cannot be created: '{base}' is a file, not a folder "
+                          "(a file is in the way)", fix)
+    why = _can_write_in(base)
+    if why:
+        what = f"'{p}' {why}" if base == p else f"'{p}' cannot be created: '{base}' {why}"
+        raise ConfigError(where, key, what, fix)
+    return p
+
+
+def check_output_file(path: str | Path, key: str, where: str = "command line", fix: str | None = None) -> Path:
+    """The file ``path``, after checking that it can be written: not a folder, its folder writable
+    or creatable (see check_output_dir)."""
+    p = Path(path).expanduser()
+    fix = fix or f"give {key} a file path in a folder that you can write"
+    if p.is_dir():
+        raise ConfigError(where, key, f"'{p}' is a folder, not a file", fix)
+    base = _existing_ancestor(p.parent)
+    if not base.is_dir():
+        raise ConfigError(where, key, f"'{p}' cannot be created: '{base}' is a file, not a folder "
+                          "(a file is in the way)", fix)
+    why = _can_write_in(base)
+    if why:
+        raise ConfigError(where, key, f"'{p}' cannot be written: '{base}' {why}", fix)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ConfigError(where, key, f"'{p}' is not writable", fix)
+    return p
+
+
+def _missing(p: Path) -> str:
+    base = _existing_ancestor(p)
+    if base != p and os.path.lexists(base) and not base.is_dir():
+        return f"'{p}' does not exist: '{base}' is a file, not a folder"
+    return f"'{p}' does not exist"
+
+
+def check_input_dir(path: str | Path, key: str, where: str = "command line", fix: str | None = None) -> Path:
+    """The existing, readable folder ``path``; ConfigError naming the key otherwise."""
+    p = Path(path).expanduser()
+    fix = fix or f"give {key} an existing folder"
+    if not p.exists():
+        raise ConfigError(where, key, _missing(p), fix)
+    if not p.is_dir():
+        raise ConfigError(where, key, f"'{p}' is a file, not a folder", fix)
+    if not os.access(p, os.R_OK | os.X_OK):
+        raise ConfigError(where, key, f"'{p}' is not readable", fix)
+    return p
+
+
+def check_input_file(path: str | Path, key: str, where: str = "command line", fix: str | None = None) -> Path:
+    """The existing, readable file ``path``; ConfigError naming the key otherwise."""
+    p = Path(path).expanduser()
+    fix = fix or f"give {key} an existing file"
+    if not p.exists():
+        raise ConfigError(where, key, _missing(p), fix)
+    if p.is_dir():
+        raise ConfigError(where, key, f"'{p}' is a folder, not a file", fix)
+    if not os.access(p, os.R_OK):
+        raise ConfigError(where, key, f"'{p}' is not readable", fix)
+    return p
+
+
+# ---------------------------------------------------------------------------------------------
 # Provenance
 
 
@@ -278,6 +375,9 @@ def load_result(path: Path) -> dict:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DataError(str(path), "file", f"is not valid JSON ({exc})",
                         "delete it; the cell is recomputed on the next run") from None
+    except OSError as exc:  # a folder at the name, no permission, an I/O error
+        raise DataError(str(path), "file", f"cannot be read ({exc.strerror or exc})",
+                        "check the file; a stored cell that cannot be read is recomputed") from None
     if not isinstance(doc, dict) or "schema_version" not in doc:
         raise DataError(str(path), "schema_version", "is missing", "this is not an armtrak-bench result")
     version = doc["schema_version"]
@@ -294,24 +394,151 @@ def load_result(path: Path) -> dict:
     return doc
 
 
-def find_finished(store_dir: Path, key: CellKey) -> dict | None:
+# ---------------------------------------------------------------------------------------------
+# Reusing a stored cell: validated in full, a broken file kept aside
+
+
+BROKEN_INFIX = ".broken-"
+"""A stored cell that cannot be reused is renamed NAME.json.broken-TIMESTAMP: it no longer ends
+in .json, so no loader or glob reads it as a result, and its content stays for inspection."""
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def check_cell_document(doc: Any, key: CellKey, where: str = "result", file_name: str | None = None,
+                        trace_ids: Iterable[str] | None = None) -> None:
+    """Raise DataError unless ``doc`` is a complete result of exactly this cell: the current schema
+    version, every required key with its type, its key fields equal to ``key`` (and to the file
+    name), one trace record per trace of the dataset (``trace_ids``, when given) and the session
+    aggregates with one 'all' entry over every trace. Reusing anything less would put a partial or
+    foreign cell into the tables."""
+
+    def fail(field: str, problem: str):
+        raise DataError(where, field, problem, "the cell is recomputed when it runs again")
+
+    def typed(value: Any, types: tuple, field: str, what: str) -> None:
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            fail(field, f"is {type(value).__name__} {_short(value)}, not {what}")
+
+    def metrics(m: Any, field: str) -> None:
+        typed(m, (dict,), field, "a mapping of metric -> number")
+        for name, v in m.items():
+            if v is not None:
+                typed(v, (int, float), f"{field}.{name}", "a number or null")
+
+    typed(doc, (dict,), "document", "a JSON object")
+    if doc.get("schema_version") != SCHEMA_VERSION:
+        fail("schema_version", f"is {_short(doc.get('schema_version'))}, not {SCHEMA_VERSION}")
+    for name, types, what in (("cell_id", (str,), "a string"), ("key", (dict,), "a mapping"),
+                              ("knobs", (dict,), "a mapping"), ("config", (dict,), "a mapping"),
+                              ("traces", (list,), "a list"), ("aggregates", (list,), "a list")):
+        if name not in doc:
+            fail(name, "is missing")
+        typed(doc[name], types, name, what)
+    for name, expected in dataclasses.asdict(key).items():
+        if name not in doc["key"]:
+            fail(f"key.{name}", "is missing")
+        got = doc["key"][name]
+        if type(got) is not type(expected) or got != expected:
+            fail(f"key.{name}", f"is {_short(got)}, but the cell's is {_short(expected)}")
+    if doc["cell_id"] != key.cell_id:
+        fail("cell_id", f"is {_short(doc['cell_id'])}, but the cell's is {key.cell_id}")
+    if file_name is not None and file_name != key.file_name:
+        fail("file name", f"is {file_name}, but the key makes it {key.file_name}")
+    if not doc["traces"]:
+        fail("traces", "is empty")
+    seen = []
+    for i, tr in enumerate(doc["traces"]):
+        typed(tr, (dict,), f"traces[{i}]", "a mapping")
+        for name in ("trace_id", "metrics"):
+            if name not in tr:
+                fail(f"traces[{i}].{name}", "is missing")
+        typed(tr["trace_id"], (str,), f"traces[{i}].trace_id", "a string")
+        metrics(tr["metrics"], f"traces[{i}].metrics")
+        seen.append(tr["trace_id"])
+    if len(set(seen)) != len(seen):
+        fail("traces", "lists a trace twice")
+    if trace_ids is not None:
+        expected_ids = list(trace_ids)
+        if len(seen) != len(expected_ids) or set(seen) != set(expected_ids):
+            missing = sorted(set(expected_ids) - set(seen))
+            listed = f" (missing: {', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''})" if missing else ""
+            fail("traces", f"has {len(seen)} trace(s), the dataset {len(expected_ids)}{listed}")
+    for i, agg in enumerate(doc["aggregates"]):
+        typed(agg, (dict,), f"aggregates[{i}]", "a mapping")
+        for name in ("session", "n_traces", "metrics"):
+            if name not in agg:
+                fail(f"aggregates[{i}].{name}", "is missing")
+        typed(agg["session"], (str,), f"aggregates[{i}].session", "a string")
+        typed(agg["n_traces"], (int,), f"aggregates[{i}].n_traces", "an integer")
+        metrics(agg["metrics"], f"aggregates[{i}].metrics")
+    every = [a for a in doc["aggregates"] if a["session"] == "all"]
+    if len(every) != 1:
+        fail("aggregates", f"has {len(every)} entries for session 'all', not 1")
+    if every[0]["n_traces"] != len(seen):
+        fail("aggregates", f"session 'all' counts {every[0]['n_traces']} traces, the file holds {len(seen)}")
+
+
+def _aside_name(path: Path) -> Path:
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    aside = path.with_name(f"{path.name}{BROKEN_INFIX}{stamp}")
+    n = 1
+    while os.path.lexists(aside):  # never overwrite an earlier broken file
+        aside = path.with_name(f"{path.name}{BROKEN_INFIX}{stamp}-{n}")
+        n += 1
+    return aside
+
+
+def keep_aside(path: Path, problem: ArmtrakError, seen: os.stat_result | None = None) -> Path | None:
+    """Rename a stored cell that cannot be reused to NAME.broken-TIMESTAMP, with a warning naming
+    it, so that it is neither trusted nor silently overwritten. Returns the new name, or None when
+    another writer replaced or moved the file meanwhile (its new content is then left alone)."""
+    try:
+        now = os.stat(path)
+    except FileNotFoundError:
+        return None
+    if seen is not None and (now.st_ino, now.st_mtime_ns) != (seen.st_ino, seen.st_mtime_ns):
+        return None  # a concurrent writer stored a fresh result after we read the broken one
+    aside = _aside_name(path)
+    try:
+        os.rename(path, aside)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise DataError(str(path), problem.field, f"{problem.problem}, and it cannot be moved aside ({exc})",
+                        "move or delete it by hand; the cell is then recomputed") from None
+    log.warning("%s", DataError(str(path), problem.field,
+                                f"{problem.problem}: the stored cell is not reused; kept aside as {aside.name} "
+                                "and the cell is recomputed",
+                                f"inspect or delete {aside.name}; it is never read as a result"))
+    return aside
+
+
+def find_finished(store_dir: Path, key: CellKey, trace_ids: Iterable[str] | None = None) -> dict | None:
     """The stored result of a cell, or None if it has not finished.
 
-    A file that exists but does not load (it cannot come from this store's atomic writes, but
-    may from a copied or hand-edited file) is renamed to ``*.corrupt`` and treated as missing.
+    A stored file is reused only if it passes check_cell_document (schema version, required keys
+    and types, its key equal to the cell's, one record per trace of ``trace_ids`` when given).
+    Anything else at the cell's name (a file that does not load or does not match, a folder) is
+    renamed aside by keep_aside with a warning, and the cell is recomputed.
     """
     path = result_path(store_dir, key)
-    if not path.exists():
+    if not os.path.lexists(path):
         return None
     try:
+        seen = os.stat(path)
+    except OSError:
+        seen = None
+    try:
+        if path.is_dir():
+            raise DataError(str(path), "file", "is a folder, not a result file", "")
         doc = load_result(path)
+        check_cell_document(doc, key, str(path), path.name, trace_ids)
     except DataError as exc:
-        log.warning("%s; recomputing the cell", exc)
-        os.replace(path, path.with_suffix(".corrupt"))
-        return None
-    if doc["cell_id"] != key.cell_id:
-        log.warning("%s holds cell %s, not %s; recomputing", path, doc["cell_id"], key.cell_id)
-        os.replace(path, path.with_suffix(".corrupt"))
+        keep_aside(path, exc, seen)
         return None
     return doc
 

@@ -38,8 +38,8 @@ from .estimator import Estimator
 from .metrics import (METRICS, TraceRun, compute_metrics, error_over_time, error_quantiles, measure,
                       pooled_aggregates)
 from .orientation import OrientationSource
-from .results import (CellKey, clean_stale_temp_files, find_finished, make_document, result_path,
-                      stable_hash, to_jsonable, write_json_atomic)
+from .results import (CellKey, check_output_dir, clean_stale_temp_files, find_finished, keep_aside,
+                      make_document, result_path, stable_hash, to_jsonable, write_json_atomic)
 from .types import Estimates, TorsoView, Trace
 
 log = logging.getLogger(__name__)
@@ -272,25 +272,56 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
 
 def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, progress: bool = True,
              memory: str = "rss", views: ViewCache | None = None) -> tuple[dict, bool]:
-    """The result document of a cell and whether it was computed now (False: loaded from store)."""
+    """The result document of a cell and whether it was computed now (False: loaded from store).
+
+    A stored cell is reused only if it is complete and of exactly this cell, with one record per
+    trace of the dataset (results.find_finished); anything else there is kept aside with a
+    warning and the cell is recomputed."""
     key = cell.key()
     if store_dir is not None:
         clean_stale_temp_files(store_dir)
         if not rerun:
-            found = find_finished(store_dir, key)
+            found = find_finished(store_dir, key, cell.dataset.trace_ids())
             if found is not None:
                 log.info("cell %s already finished: %s", key.cell_id, result_path(store_dir, key).name)
                 return found, False
     doc = compute_cell(cell, progress=progress, memory=memory, views=views)
     if store_dir is not None:
-        write_json_atomic(result_path(store_dir, key), doc)
+        store(doc, result_path(store_dir, key))
     return doc, True
+
+
+def store(doc: dict, path: Path) -> Path:
+    """Write a computed result to the store. The work must not be lost if that fails (a disk
+    filled up, the folder was removed or replaced by a file meanwhile, or a folder stands at the
+    cell's name under rerun=true): the document is then saved in the temp folder and the
+    DataError names both places."""
+    try:
+        if Path(path).is_dir():  # only under rerun=true: find_finished moves it aside otherwise
+            keep_aside(path, DataError(str(path), "file", "is a folder, not a result file", ""))
+        return write_json_atomic(path, doc)
+    except (OSError, DataError) as exc:
+        import tempfile
+
+        rescue = Path(tempfile.gettempdir()) / f"armtrak-unsaved-{Path(path).name}"
+        try:
+            write_json_atomic(rescue, doc)
+            saved = f"the computed result was saved as {rescue}"
+        except OSError as exc2:
+            saved = f"the computed result could not be saved anywhere ({exc2})"
+        why = exc.problem if isinstance(exc, DataError) else (exc.strerror or str(exc))
+        raise DataError(str(path), "file", f"cannot be written ({why}); {saved}",
+                        "fix the results folder, then copy the saved file into it (it is reused "
+                        "by the next run) or run again") from None
 
 
 def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = False,
               progress: bool = True, memory: str = "rss",
               views: ViewCache | None = None) -> list[tuple[dict, bool]]:
     """Run (or load) each cell in order; each is stored as soon as it finishes."""
+    if store_dir is not None:
+        # Before any work: a store that cannot be written would lose every computed cell.
+        check_output_dir(store_dir, "store_dir", "runner")
     keys = [c.key().cell_id for c in cells]
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
