@@ -88,7 +88,9 @@ def test_corrupt_or_foreign_result_is_moved_aside_and_recomputed(tmp_path):
     path = result_path(tmp_path, key)
     path.write_text('{"schema_version": 1, "cell_id": "x"')  # truncated
     assert find_finished(tmp_path, key) is None
-    assert not path.exists() and path.with_suffix(".corrupt").exists()
+    # Kept aside under a new name (never overwriting an earlier one), no longer ending in .json.
+    (aside,) = tmp_path.glob(f"{path.name}.broken-*")
+    assert not path.exists() and aside.read_text() == '{"schema_version": 1, "cell_id": "x"'
 
 
 def test_future_and_missing_schema_versions_are_refused(tmp_path):
