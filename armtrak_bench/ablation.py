@@ -270,6 +270,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
+        if args.out:  # checked before the minutes of work, not when writing the table
+            from .results import check_output_file
+
+            check_output_file(args.out, "--out", "command line", "give --out a markdown file path that you can write")
         dataset = select_traces(_instantiate("dataset", args.dataset), args.sessions, args.max_per_session,
                                 args.max_repetition)
         if args.pf_benchmark:

@@ -454,6 +454,14 @@ def main(argv=None) -> None:
                     "results/figures)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    if args.out:  # checked before the benchmarks run, not when their results are written
+        from .errors import ArmtrakError
+        from .results import check_output_dir, command_line_error
+
+        try:
+            check_output_dir(args.out, "--out", "command line", "give --out a folder that you can write")
+        except ArmtrakError as exc:
+            raise SystemExit(command_line_error(ap.prog, exc)) from None
     if args.command == "figures":
         out = Path(args.out) if args.out else RESULTS_DIR / "figures"
         kw = dict(duration_s=20.0, n_traces=1, spacing_cm=6.0, lags=(0, 2, 5, 10),

@@ -80,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.n < 1:
             raise ConfigError("clouds_cli", "--n", f"{args.n} < 1", "sample at least one posture")
         lookups = _parse_lookup(args.lookup)
+        from .results import check_output_file
+
+        check_output_file(args.out, "--out", "command line", "give --out a PNG file path that you can write")
         grid = make_elbow_grid(spacing_deg=args.spacing_deg)
     except ArmtrakError as err:
         print(f"error: {err}", file=sys.stderr)

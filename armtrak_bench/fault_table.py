@@ -253,6 +253,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .errors import ArmtrakError
 
     try:
+        from .results import check_output_file
+
+        check_output_file(a.out, "--out", "command line", "give --out a markdown file path that you can write")
         chains = [c for c in (a.faults.split(",") if a.faults else F.chain_names()) if c and c != "none"]
         chains.sort(key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else len(CHAIN_ORDER), c))
         for c in chains:

@@ -272,6 +272,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--markdown", action="store_true", help="print the stored leaderboard as markdown and exit")
     args = p.parse_args(argv)
     try:
+        from .results import check_input_file, check_output_file
+
+        # Before compute() (minutes): a --csv that cannot be read or written is a usage error.
+        if args.update:
+            check_output_file(args.csv, "--csv", "command line", "give --csv a file path that you can write")
+        else:
+            check_input_file(args.csv, "--csv", "command line",
+                             "give --csv the leaderboard file, or create it with --update")
         if args.markdown:
             print(markdown(load(args.csv)), end="")
             return 0

@@ -91,6 +91,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--command", default="", help="the runs' commands, quoted in the header")
     p.add_argument("--out", type=Path, default=None)
     a = p.parse_args(argv)
+    from .errors import ArmtrakError
+    from .results import check_input_dir, check_output_file, command_line_error
+
+    try:
+        check_input_dir(a.results, "results", "command line", "give a results folder (a store or a run/sweep folder)")
+        if a.out:
+            check_output_file(a.out, "--out", "command line", "give --out a markdown file path that you can write")
+    except ArmtrakError as exc:
+        return command_line_error(p.prog, exc)
     df = load_results(a.results)
     parts = [f"# {a.title or 'Leaderboard: ' + a.dataset}", ""]
     if a.command:

@@ -142,13 +142,41 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_paths(args) -> None:
+    """Every path option of the command, before any work: a results folder that is missing or a
+    file, an output below a file or unwritable, a notes file that is a folder."""
+    from .results import check_input_dir, check_input_file, check_output_dir, check_output_file
+
+    cmd = args.command
+    if cmd in ("tables", "figures", "paper"):
+        check_input_dir(args.results, "RESULTS_DIR", "command line",
+                        "give a results folder: a store (results_dir) or a run/sweep folder")
+        check_output_dir(args.out, "--out", "command line", "give --out a folder that you can write")
+    if cmd == "paper" and args.notes:
+        check_input_file(args.notes, "--notes", "command line", "give --notes a markdown file")
+    if cmd == "leaderboard":
+        if args.update:
+            check_output_file(args.csv, "--csv", "command line", "give --csv a file path that you can write")
+        else:
+            check_input_file(args.csv, "--csv", "command line",
+                             "give --csv the leaderboard file, or create it with --update")
+    if cmd == "speedup":
+        check_output_file(args.out, "--out", "command line", "give --out a PNG file path that you can write")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from .results import command_line_error
+
     args = parser().parse_args(argv)
     try:
+        check_paths(args)
         return int(args.func(args) or 0)
     except ArmtrakError as exc:
-        print(f"armtrak-bench-report: error: {exc}", file=sys.stderr)
-        return 2
+        return command_line_error("armtrak-bench-report", exc)
+    except OSError as exc:  # a write that failed after the checks (disk full, removed folder)
+        return command_line_error("armtrak-bench-report", DataError(
+            str(exc.filename or "output"), "file", f"cannot be written or read ({exc.strerror or exc})",
+            "check the folder and run again"))
 
 
 

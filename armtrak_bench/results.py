@@ -270,6 +270,15 @@ def check_output_file(path: str | Path, key: str, where: str = "command line", f
     return p
 
 
+def command_line_error(prog: str, exc: ArmtrakError) -> int:
+    """Print a bad path or value of an argparse command as one paragraph on stderr; return the
+    exit code 2 (bad command-line use), the code argparse itself uses."""
+    import sys
+
+    print(f"{prog}: error: {exc}", file=sys.stderr)
+    return 2
+
+
 def _missing(p: Path) -> str:
     base = _existing_ancestor(p)
     if base != p and os.path.lexists(base) and not base.is_dir():

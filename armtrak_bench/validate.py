@@ -44,6 +44,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="warn above this interval std / median interval")
     parser.add_argument("--min-duration-s", type=float, default=Checks.min_duration_s, help="shortest recording, s")
     args = parser.parse_args(argv)
+    from .results import check_input_dir, command_line_error
+
+    try:
+        # A missing folder, a file or a path below a file is a usage error (2), not a recording
+        # that fails its checks (1): nothing was validated.
+        check_input_dir(args.folder, "folder", "command line",
+                        "give a recording folder (it holds meta.json) or a folder of recordings")
+    except ArmtrakError as exc:
+        return command_line_error(parser.prog, exc)
     checks = Checks(args.max_gap_s, args.max_jitter, args.min_duration_s)
     n_err = n_warn = 0
     folders = recording_folders(args.folder)

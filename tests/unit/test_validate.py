@@ -63,8 +63,8 @@ def test_broken_folder_reports_every_problem(tmp_path):
 
 
 def test_missing_folder_and_bad_arguments(tmp_path, capsys):
-    assert main([str(tmp_path / "nope")]) == 1
-    assert "does not exist" in capsys.readouterr().out
+    assert main([str(tmp_path / "nope")]) == 2  # bad command-line use: nothing was validated
+    assert "does not exist" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main([])
     assert exc.value.code == 2
