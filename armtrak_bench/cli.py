@@ -141,7 +141,11 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
                           f"set memory to one of: {', '.join(MEMORY_MODES)}")
     seed = cfg.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ConfigError("config", "seed", f"{seed!r} is not an integer >= 0", "set seed=0 (or 1, 2, ...)")
+        hint = ""
+        if isinstance(seed, str) and seed.strip().isdigit():
+            # ${oc.env:VAR} gives a string: the user wanted the number.
+            hint = " (a value from ${oc.env:VAR} is text: write seed=\"'${oc.decode:${oc.env:VAR}}'\")"
+        raise ConfigError("config", "seed", f"{seed!r} is not an integer >= 0", f"set seed=0 (or 1, 2, ...){hint}")
     check_app_values(cfg)
     orientation = registry.instantiate(cfg.orientation, f"orientation '{choices.get('orientation')}'",
                                        "orientation")
@@ -236,6 +240,16 @@ def _explain_composition_error(exc: Exception, overrides: list[str], loader) -> 
             return registry.unknown_name_error(group, name, options=_options(loader, group, overrides))
     import re
 
+    if isinstance(exc, ValueError) and "Config group override" in str(exc):
+        for ov in overrides:
+            key, _, value = ov.partition("=")
+            key = key.lstrip("+~")
+            if "." not in key and _is_group(loader, key, overrides):
+                from hydra.core.override_parser.overrides_parser import OverridesParser
+
+                parsed = OverridesParser.create().parse_override(ov).value()
+                if not isinstance(parsed, (str, list)):
+                    return registry.unknown_name_error(key, value, options=_options(loader, key, overrides))
     missing_key = re.search(r"Could not override '([^'.]+)'", str(exc))
     if missing_key:
         key = missing_key.group(1)
@@ -435,7 +449,8 @@ def precheck(argv: Sequence[str]) -> None:
         for variant in variants:
             try:
                 cfg = compose(config_name="config", overrides=variant, return_hydra_config=True)
-            except (HydraException, OmegaConfBaseException) as exc:
+            except (HydraException, OmegaConfBaseException, ValueError) as exc:
+                # ValueError: Hydra's own check of a group choice that is not a name (dataset=5).
                 raise _explain_composition_error(exc, variant, loader) from None
             choices = dict(cfg.hydra.runtime.choices)
             _resolve_all(cfg, multirun)
