@@ -71,11 +71,12 @@ def estimator_configs(cfg: DictConfig, choices: dict) -> list[tuple[str, Any]]:
         return [(str(choices.get("estimator")), cfg.estimator)]
     suite = cfg.get("suite") or {}
     if not isinstance(suite, DictConfig):
-        raise ConfigError("config", "suite", f"is {suite!r}, not a suite",
+        raise ConfigError("config", "suite", f"is {registry.shown(suite)}, not a suite",
                           f"choose suite=NAME (one of: {', '.join(registry.group_names('suite'))})")
     ests = suite.get("estimators") or {}
     if not isinstance(ests, DictConfig):
-        raise ConfigError(f"suite '{choices.get('suite')}'", "estimators", f"is {ests!r}, not a mapping of estimators",
+        raise ConfigError(f"suite '{choices.get('suite')}'", "estimators",
+                          f"is {registry.shown(ests)}, not a mapping of estimators",
                           "list estimators as suite.estimators.NAME (see conf/suite/default.yaml)")
     if not ests:
         raise ConfigError("config", "suite", "lists no estimators and no estimator= was given",
@@ -85,23 +86,20 @@ def estimator_configs(cfg: DictConfig, choices: dict) -> list[tuple[str, Any]]:
 
 
 def check_app_values(cfg: DictConfig) -> None:
-    """The types of the top-level values (seed and prior are checked by build_cells): a
-    results_dir of 123 or null, a rerun of 'yes' (bool('false') is True) are refused."""
+    """The types of the top-level values that build_cells does not check itself (prior, memory
+    and seed are): a results_dir of 123 or null, a rerun of 'yes' (bool('false') is True)."""
+
+    def what(value) -> str:
+        return f"is {registry.shown(value)} ({registry.type_name(value)})"
+
     results_dir = cfg.get("results_dir")
     if not isinstance(results_dir, str) or not results_dir.strip():
-        raise ConfigError("config", "results_dir", f"is {results_dir!r} ({registry._type_name(results_dir)}), "
-                          "not a folder path",
+        raise ConfigError("config", "results_dir", f"{what(results_dir)}, not a folder path",
                           "set results_dir=PATH (quote a name made of digits: results_dir=\"'123'\")")
     for name in ("rerun", "progress"):
         value = cfg.get(name, False)
         if not isinstance(value, bool):
-            raise ConfigError("config", name, f"is {value!r} ({registry._type_name(value)}), not true or false",
-                              f"set {name}=true or {name}=false")
-    for name in ("prior", "memory"):
-        value = cfg.get(name, "none")
-        if not isinstance(value, str):
-            raise ConfigError("config", name, f"is {value!r} ({registry._type_name(value)}), not a name",
-                              f"set {name} to {APP_KEYS[name]}")
+            raise ConfigError("config", name, f"{what(value)}, not true or false", f"set {name}=true or {name}=false")
 
 
 def check_fault_config(fault_cfg: Any, name: str) -> None:
@@ -109,7 +107,7 @@ def check_fault_config(fault_cfg: Any, name: str) -> None:
     rather than failing inside the fault chain."""
     where = f"faults '{name}'"
     if not isinstance(fault_cfg, DictConfig):
-        raise ConfigError(where, "faults", f"is {fault_cfg!r}, not a mapping",
+        raise ConfigError(where, "faults", f"is {registry.shown(fault_cfg)}, not a mapping",
                           "choose faults=NAME (a file of conf/faults/)")
     for key in fault_cfg:
         if key not in FAULT_KEYS:
@@ -117,12 +115,14 @@ def check_fault_config(fault_cfg: Any, name: str) -> None:
                               f"use one of: {', '.join(FAULT_KEYS)}")
     seed = fault_cfg.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ConfigError(where, "seed", f"is {seed!r}, not an integer >= 0", "set faults.seed=0 (or 1, 2, ...)")
+        raise ConfigError(where, "seed", f"is {registry.shown(seed)}, not an integer >= 0",
+                          "set faults.seed=0 (or 1, 2, ...)")
     if not isinstance(fault_cfg.get("name", ""), str):
-        raise ConfigError(where, "name", f"is {fault_cfg.get('name')!r}, not a string", "set faults.name=LABEL")
+        raise ConfigError(where, "name", f"is {registry.shown(fault_cfg.get('name'))}, not a string",
+                          "set faults.name=LABEL")
     transforms = fault_cfg.get("transforms")
     if transforms is not None and not isinstance(transforms, ListConfig):
-        raise ConfigError(where, "transforms", f"is {transforms!r}, not a list of faults",
+        raise ConfigError(where, "transforms", f"is {registry.shown(transforms)}, not a list of faults",
                           "give a list of {_target_: armtrak_bench.faults.NAME, ...} entries (conf/faults/)")
 
 
@@ -145,7 +145,8 @@ def build_cells(cfg: DictConfig, choices: dict, with_dataset: bool = True) -> li
         if isinstance(seed, str) and seed.strip().isdigit():
             # ${oc.env:VAR} gives a string: the user wanted the number.
             hint = " (a value from ${oc.env:VAR} is text: write seed=\"'${oc.decode:${oc.env:VAR}}'\")"
-        raise ConfigError("config", "seed", f"{seed!r} is not an integer >= 0", f"set seed=0 (or 1, 2, ...){hint}")
+        raise ConfigError("config", "seed", f"{registry.shown(seed)} is not an integer >= 0",
+                          f"set seed=0 (or 1, 2, ...){hint}")
     check_app_values(cfg)
     orientation = registry.instantiate(cfg.orientation, f"orientation '{choices.get('orientation')}'",
                                        "orientation")
@@ -289,7 +290,8 @@ def _check_knob_overrides(overrides: list[str], cfg: DictConfig, choices: dict) 
         if parts[0] == "faults":
             if parts[1] not in FAULT_KEYS:
                 raise ConfigError(f"faults '{choices.get('faults')}'", parts[1], "is not a key of a faults config",
-                                  f"use one of: {', '.join(FAULT_KEYS)} (the faults are the files of conf/faults/)")
+                                  f"use one of: {', '.join(FAULT_KEYS)} (the fault chains are the files "
+                                  "of conf/faults/)")
             continue
         if parts[0] == "suite":
             if parts[1] not in SUITE_KEYS:
@@ -313,7 +315,8 @@ def _check_knob_overrides(overrides: list[str], cfg: DictConfig, choices: dict) 
 
 
 def _top_level_keys_help(cfg: DictConfig | None = None, added: str | None = None) -> str:
-    extra = sorted(k for k in (cfg or {}) if k not in APP_KEYS and k not in _GROUP_KEYS and k not in ("hydra", added))
+    extra = sorted(k for k in (cfg or {})
+                   if k not in APP_KEYS and k not in _GROUP_KEYS and k not in ("hydra", added))
     keys = [f"{k} ({what})" for k, what in APP_KEYS.items()] + extra
     return ("use one of: " + ", ".join(keys) + "; config groups: " + ", ".join(f"{g}=NAME" for g in _GROUP_KEYS)
             + ", experiment=NAME; or hydra.* (see docs/running.md)")

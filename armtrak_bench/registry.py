@@ -104,8 +104,20 @@ def knob_names(cls: type) -> list[str]:
     return [n for n in inspect.signature(cls).parameters if n != "self"]
 
 
-def _type_name(value: Any) -> str:
+def type_name(value: Any) -> str:
+    if isinstance(value, ListConfig):
+        return "list"
+    if isinstance(value, DictConfig):
+        return "mapping"
     return "null" if value is None else type(value).__name__
+
+
+def shown(value: Any) -> str:
+    """A value as the user wrote it on the command line, shortened (null, not None)."""
+    if isinstance(value, (DictConfig, ListConfig)):
+        value = OmegaConf.to_container(value, resolve=False)
+    text = "null" if value is None else repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _expects(hint: Any) -> tuple[Any, str] | None:
@@ -159,8 +171,7 @@ def check_knob_types(cls: type, kwargs: Mapping[str, Any], where: str, group: st
     for name, value in kwargs.items():
         rule = _expects(hints.get(name))
         if rule is not None and not rule[0](value):
-            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
-            raise ConfigError(where, name, f"is {shown} ({_type_name(value)}), not {rule[1]}",
+            raise ConfigError(where, name, f"is {shown(value)} ({type_name(value)}), not {rule[1]}",
                               f"set {prefix}{name} to {rule[1]} (the knob is documented on {cls.__name__})")
 
 

@@ -474,7 +474,8 @@ def check_cell_document(doc: Any, key: CellKey, where: str = "result", file_name
         expected_ids = list(trace_ids)
         if len(seen) != len(expected_ids) or set(seen) != set(expected_ids):
             missing = sorted(set(expected_ids) - set(seen))
-            listed = f" (missing: {', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''})" if missing else ""
+            more = ", ..." if len(missing) > 3 else ""
+            listed = f" (missing: {', '.join(missing[:3])}{more})" if missing else ""
             fail("traces", f"has {len(seen)} trace(s), the dataset {len(expected_ids)}{listed}")
     for i, agg in enumerate(doc["aggregates"]):
         typed(agg, (dict,), f"aggregates[{i}]", "a mapping")
