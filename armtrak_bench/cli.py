@@ -9,7 +9,11 @@ See docs/running.md for the syntax, the output files and the result schema.
 Bad configuration (an unknown estimator, dataset, orientation source or knob, a knob out of
 range) is reported as one paragraph naming what is wrong and what is valid, with exit code 2 and
 no traceback; the overrides are checked (by composing the config with Hydra's compose API, each
-sweep value separately) before Hydra starts any job. HYDRA_FULL_ERROR=1 shows the traceback.
+sweep value separately) before Hydra starts any job. The same pre-check refuses wrong types of
+every top-level key and knob, keys that nothing reads (a misspelt ``+seeed=3``), interpolations
+that cannot be resolved (a missing environment variable), and output folders that cannot be
+written or created (results_dir, hydra.run.dir / hydra.sweep.dir, the trace cache), so that no
+work is lost to them. HYDRA_FULL_ERROR=1 shows the traceback.
 """
 
 from __future__ import annotations

@@ -9,7 +9,14 @@ duplicated or corrupt, because
   only then renamed onto its final name with ``os.replace`` (atomic on POSIX); the directory is
   fsynced so that the rename itself survives a power cut;
 - temporary files (``.tmp-*``) are never read as results; ones left by a dead writer are removed;
-- a final file exists only once it is complete, so "exists" means "finished".
+- a final file exists only once it is complete, so "exists" means "finished";
+- a stored file is reused only after a full check against the cell (check_cell_document: schema
+  version, required keys and types, its key, one record per trace of the dataset); one that fails
+  (copied, hand-edited, from another version) is kept aside as NAME.json.broken-TIMESTAMP with a
+  warning and the cell is recomputed: never silently trusted, never silently overwritten.
+
+The output folders of a run are checked before any work (check_output_dir and friends), so a
+store that cannot be written is refused before the first cell is computed, not after.
 
 Files are plain JSON (no pickle); non-finite numbers are stored as null. Old schema versions keep
 loading through ``_MIGRATIONS``; ``tests/golden/`` holds a committed historic file.
