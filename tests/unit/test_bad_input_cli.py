@@ -32,7 +32,7 @@ from armtrak_bench.results import (SCHEMA_VERSION, check_cell_document, find_fin
 from armtrak_bench.runner import Cell, run_cell, run_cells
 
 from runner_fakes import FakeDataset, ShoulderDown
-from test_cli import FAKES_DIR, _base, _cli
+from test_cli import _base, _cli
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
