@@ -277,3 +277,121 @@ def synthesize_imu(t: np.ndarray, wrist_ecs: np.ndarray, r_watch_ecs: np.ndarray
 
     return (SensorStream("accel", t, accel, "m/s^2"), SensorStream("gyro", t, gyro, "rad/s"),
             SensorStream("mag", t_mag, mag, "uT"))
+
+
+# ---------------------------------------------------------------------------------------------
+# The watch's own sensor fusion (Android TYPE_ROTATION_VECTOR / TYPE_GAME_ROTATION_VECTOR)
+# ---------------------------------------------------------------------------------------------
+
+FUSED_KINDS = ("none", "rotation_vector", "game_rotation_vector")
+"""What a simulated watch's OS fusion emits: nothing, Android's TYPE_ROTATION_VECTOR (earth frame
+ENU, heading referenced to the magnetometer) or TYPE_GAME_ROTATION_VECTOR (no magnetometer:
+arbitrary, slowly drifting heading)."""
+
+
+@dataclass(frozen=True)
+class FusedSpec:
+    """The error behaviour of the watch's own orientation fusion (a black box to the benchmark).
+
+    The fused rotation is R_fused(t) = Rz(h(t)) E(t) R_true(t - latency) in ENU: E(t) a small
+    rotation about a horizontal axis (tilt error, slowly varying), h(t) the heading error. For the
+    rotation vector h is a bounded, slowly varying error (the magnetometer pulls it back); for the
+    game rotation vector h starts at a uniformly drawn angle (its reference is arbitrary) and
+    random-walks (gyro drift about the vertical is never corrected). Defaults are of the order
+    that phone/watch fusion shows in practice (a few degrees of tilt, tens of ms of delay).
+    """
+
+    kind: str = "none"
+    """none | rotation_vector | game_rotation_vector (FUSED_KINDS); none emits no fused stream."""
+    rate_hz: float = 100.0
+    """Output rate of the fused stream, Hz (Android's fastest rotation-vector rate is of this order)."""
+    latency_s: float = 0.04
+    """Delay of the fused stream behind the raw sensors, s: sample t reports the motion at t - latency."""
+    tilt_error_deg: float = 2.0
+    """RMS tilt error (rotation about a horizontal axis), degrees."""
+    tilt_corr_s: float = 5.0
+    """Correlation time of the tilt error, s (first-order Gauss-Markov)."""
+    heading_error_deg: float = 4.0
+    """rotation_vector only: RMS heading error, degrees (bounded: the magnetometer corrects it)."""
+    heading_corr_s: float = 10.0
+    """rotation_vector only: correlation time of the heading error, s."""
+    heading_walk_deg_per_sqrt_s: float = 0.5
+    """game_rotation_vector only: heading random walk, deg/sqrt(s) (about 4 deg after a minute)."""
+
+    def __post_init__(self):
+        where = "fused spec"
+        if self.kind not in FUSED_KINDS:
+            raise ConfigError(where, "kind", f"{self.kind!r} is not one of {FUSED_KINDS}",
+                              "set dataset.fused.kind=none, rotation_vector or game_rotation_vector")
+        for f in fields(self):
+            if f.name == "kind":
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ConfigError(where, f.name, f"{value!r} is not a finite number >= 0",
+                                  f"set dataset.fused.{f.name} >= 0 (0 switches that error off)")
+        if not 1.0 <= self.rate_hz <= 10_000.0:
+            raise ConfigError(where, "rate_hz", f"{self.rate_hz!r} Hz is out of range",
+                              "set dataset.fused.rate_hz in [1, 10000] Hz")
+        if self.latency_s > 1.0:
+            raise ConfigError(where, "latency_s", f"{self.latency_s!r} s is out of range",
+                              "set dataset.fused.latency_s in [0, 1] s (tens of ms is typical)")
+
+    def errorless(self) -> "FusedSpec":
+        """The same kind and rate with every error (tilt, heading, latency) switched off."""
+        return replace(self, latency_s=0.0, tilt_error_deg=0.0, heading_error_deg=0.0,
+                       heading_walk_deg_per_sqrt_s=0.0)
+
+
+def gauss_markov(n: int, rate_hz: float, rms: float, corr_s: float, dims: int,
+                 rng: np.random.Generator) -> np.ndarray:
+    """(n, dims) stationary first-order Gauss-Markov process (discrete AR(1)) of the given rms.
+
+    corr_s = 0 gives white noise. No draw is made when rms is 0.
+    """
+    if rms <= 0:
+        return np.zeros((n, dims))
+    alpha = np.exp(-1.0 / (rate_hz * corr_s)) if corr_s > 0 else 0.0
+    drive = rng.normal(0.0, rms * np.sqrt(1.0 - alpha**2), size=(n, dims))
+    x = np.empty((n, dims))
+    x[0] = rng.normal(0.0, rms, size=dims)
+    for i in range(1, n):  # at most a few 1e5 short rows
+        x[i] = alpha * x[i - 1] + drive[i]
+    return x
+
+
+def synthesize_fused(t: np.ndarray, r_watch_ecs: np.ndarray, spec: FusedSpec,
+                     rng: np.random.Generator) -> SensorStream | None:
+    """The fused 'rotation_vector' stream (R_ecs_from_watch, scalar-last) of a watch, or None.
+
+    t (N,) and r_watch_ecs (N, 3, 3) are the true motion (any rate; rotations are slerped).
+    Samples at t0 + k / rate_hz; errors as documented on ``FusedSpec``, drawn in the order tilt,
+    heading. Both kinds go into the same stream name, the kind is the trace's
+    meta['rotation_vector_kind'] (as a recording's meta.json declares it).
+    """
+    if spec.kind == "none":
+        return None
+    t = np.asarray(t, dtype=float)
+    rot = np.asarray(r_watch_ecs, dtype=float)
+    _check_inputs(t, None, rot)
+    n = int(np.floor((t[-1] - t[0]) * spec.rate_hz + 1e-9)) + 1
+    tq = t[0] + np.arange(n) / spec.rate_hz
+    # The delayed truth; before t0 + latency the fusion reports the first pose (it held still).
+    r_true = Slerp(t, Rotation.from_matrix(rot))(np.clip(tq - spec.latency_s, t[0], t[-1]))
+    fs = spec.rate_hz
+    # Tilt: a rotation vector in the horizontal plane of ENU, per axis rms / sqrt(2).
+    tilt = gauss_markov(n, fs, np.radians(spec.tilt_error_deg) / np.sqrt(2.0), spec.tilt_corr_s, 2, rng)
+    err = Rotation.from_rotvec(np.column_stack([tilt, np.zeros(n)]))
+    if spec.kind == "rotation_vector":
+        heading = gauss_markov(n, fs, np.radians(spec.heading_error_deg), spec.heading_corr_s, 1, rng)[:, 0]
+    else:
+        h0 = rng.uniform(0.0, 2.0 * np.pi)
+        steps = np.zeros(n)
+        if spec.heading_walk_deg_per_sqrt_s > 0:
+            steps[1:] = rng.normal(0.0, np.radians(spec.heading_walk_deg_per_sqrt_s) / np.sqrt(fs), size=n - 1)
+        heading = h0 + np.cumsum(steps)
+    err = Rotation.from_rotvec(np.column_stack([np.zeros((n, 2)), heading])) * err
+    quat = (err * r_true).as_quat()
+    # Android reports the hemisphere with w >= 0 (w = sqrt(1 - |xyz|^2)); keep that convention.
+    quat *= np.where(quat[:, 3:] < 0, -1.0, 1.0)
+    return SensorStream("rotation_vector", tq, quat, "quat_xyzw")

@@ -537,3 +537,206 @@ def orientation_metrics(trace: Trace, result: PipelineResult) -> dict[str, float
         dt = np.diff(t, append=t[-1])
         out["facing_no_fix_s"] = float(dt[~result.facing.ok].sum())
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The watch's own fusion: Android's rotation vector / game rotation vector (orientation=fused).
+# ---------------------------------------------------------------------------------------------
+
+ROTATION_VECTOR_KINDS = ("rotation_vector", "game_rotation_vector")
+"""The kinds of a fused rotation-vector stream (meta 'rotation_vector_kind'): Android's
+TYPE_ROTATION_VECTOR (ENU, heading referenced to the magnetometer) and TYPE_GAME_ROTATION_VECTOR
+(no magnetometer: the heading's reference is arbitrary and drifts slowly)."""
+DEFAULT_ROTATION_VECTOR_KIND = "rotation_vector"
+"""A recording's rotation_vector.csv is TYPE_ROTATION_VECTOR unless its meta.json says otherwise
+(the recording format has always described that file so)."""
+
+
+def rotation_vector_kind(trace: Trace) -> str:
+    """The declared kind of the trace's fused rotation vector (DataError if it is not a kind)."""
+    kind = trace.meta.get("rotation_vector_kind", DEFAULT_ROTATION_VECTOR_KIND)
+    if kind not in ROTATION_VECTOR_KINDS:
+        raise DataError(f"trace '{trace.trace_id}'", "rotation_vector_kind",
+                        f"{kind!r} is not one of {ROTATION_VECTOR_KINDS}",
+                        "declare \"rotation_vector_kind\": \"rotation_vector\" (Android "
+                        "TYPE_ROTATION_VECTOR) or \"game_rotation_vector\" in meta.json")
+    return kind
+
+
+def body_rates_from_rotations(t: np.ndarray, rot: Rotation) -> tuple[np.ndarray, np.ndarray]:
+    """(midpoint times (N-1,), body rates (N-1, 3) rad/s) of consecutive rotations: log(R_k^T R_k+1)/dt."""
+    dt = np.diff(t)
+    return t[:-1] + 0.5 * dt, (rot[:-1].inv() * rot[1:]).as_rotvec() / dt[:, None]
+
+
+def estimate_stream_delay(t_rot: np.ndarray, rot: Rotation, t_gyro: np.ndarray, gyro: np.ndarray,
+                          max_delay_s: float, step_s: float = 0.001) -> float:
+    """Delay (s, >= 0) of a rotation stream behind the gyroscope, from their body rates.
+
+    The rate implied by consecutive rotations at time t is compared with the gyro rate at t - d
+    (linear interpolation; the gyro's sample times as given) for d on a grid of ``step_s`` in
+    [0, max_delay_s]; the d of least squared difference is refined by a parabola through its
+    neighbours. Needs motion: on a still trace every d fits and 0 is returned.
+    """
+    tm, w = body_rates_from_rotations(np.asarray(t_rot, float), rot)
+    delays = np.arange(0.0, max_delay_s + 0.5 * step_s, step_s)
+    keep = (tm - max_delay_s >= t_gyro[0]) & (tm <= t_gyro[-1])
+    if keep.sum() < 10 or np.max(np.linalg.norm(w[keep], axis=1)) < 1e-3:
+        return 0.0
+    tm, w = tm[keep], w[keep]
+    cost = np.array([np.mean(np.sum((w - resample_stream_arrays(t_gyro, gyro, tm - d)) ** 2, axis=1))
+                     for d in delays])
+    i = int(np.argmin(cost))
+    if 0 < i < len(delays) - 1:
+        c0, c1, c2 = cost[i - 1], cost[i], cost[i + 1]
+        den = c0 - 2 * c1 + c2
+        if den > 0:
+            return float(delays[i] + 0.5 * step_s * (c0 - c2) / den)
+    return float(delays[i])
+
+
+def resample_stream_arrays(t: np.ndarray, data: np.ndarray, tq: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (N, k) samples at times t onto tq (held at the ends)."""
+    return np.stack([np.interp(tq, t, data[:, j]) for j in range(data.shape[1])], axis=1)
+
+
+@dataclass(frozen=True)
+class FusedOrientation(EstimatedOrientation):
+    """The watch's own sensor fusion: the recording's fused rotation vector (Trace.fused).
+
+    The stream is R_ecs_from_watch as scalar-last quaternions (recorded.py has already applied
+    ``sensor_to_watch`` and the right-wrist mirroring, so Android's device frame is the watch
+    frame here). Its kind comes from the trace's meta 'rotation_vector_kind' (meta.json; default
+    rotation_vector). TYPE_ROTATION_VECTOR's earth frame is ENU with a magnetometer heading, so
+    ``facing='oracle'`` can use it; TYPE_GAME_ROTATION_VECTOR's heading is arbitrary and drifts,
+    so only the facing-direction module fixes the torso yaw (as for the magnetometer-free filters:
+    Rz(-psi) R_ecs does not depend on the heading offset).
+
+    The fused stream lags the raw sensors (the OS filters and buffers it): by default the delay
+    is estimated per trace from the gyroscope (``estimate_stream_delay``) and the stream is read
+    that much later, then slerped onto the accelerometer's timestamps.
+
+    Linear acceleration: R f + g from the fused orientation and the raw accelerometer, like every
+    other source, rather than the recording's linear_accel stream: the raw accelerometer is on the
+    timestamps the TorsoView uses, and R f + g is consistent with the orientation the estimators
+    get, whereas Android's linear acceleration subtracts the OS's own gravity estimate with the
+    OS's delay. (A recording with only the fused pair gets an accelerometer derived by the loader
+    as f = lin + R^T (0, 0, g), for which R f + g is the recording's linear_accel turned into the
+    earth frame.)
+    """
+
+    latency_s: float | None = None
+    """Delay of the fused stream behind the raw sensors, s; None estimates it per trace from the
+    gyroscope (the stream is then read that much later)."""
+    max_latency_s: float = 0.2
+    """Largest delay the estimate considers, s."""
+    use_heading: bool = True
+    """Trust a TYPE_ROTATION_VECTOR's magnetometer heading (needed by facing='oracle'); False
+    treats it as arbitrary, like the game rotation vector's."""
+    name: str = "fused"
+
+    def __post_init__(self):
+        self._check_common()
+        where = f"orientation '{self.name}'"
+        if self.latency_s is not None and not (isinstance(self.latency_s, (int, float))
+                                               and np.isfinite(self.latency_s) and 0 <= self.latency_s <= 1):
+            raise ConfigError(where, "latency_s", f"{self.latency_s!r} is not a delay in [0, 1] s",
+                              "set orientation.latency_s to seconds in [0, 1], or null to estimate it")
+        if not (isinstance(self.max_latency_s, (int, float)) and 0 < self.max_latency_s <= 1):
+            raise ConfigError(where, "max_latency_s", f"{self.max_latency_s!r} is out of range",
+                              "set orientation.max_latency_s in (0, 1] s")
+        if not isinstance(self.use_heading, bool):
+            raise ConfigError(where, "use_heading", f"{self.use_heading!r} is not a boolean",
+                              "set orientation.use_heading=true or false")
+
+    def _stream(self, trace: Trace):
+        rv = trace.fused.get("rotation_vector")
+        if rv is None:
+            have = ", ".join(sorted(trace.fused)) or "none"
+            raise DataError(f"trace '{trace.trace_id}'", "fused.rotation_vector",
+                            f"has no fused rotation-vector stream (fused streams: {have}), which "
+                            f"orientation '{self.name}' reads",
+                            "choose another orientation source (orientation=complementary, madgwick, "
+                            "a3, ...), or record the watch's rotation vector (rotation_vector.csv; "
+                            "simulated: dataset.fused.kind=rotation_vector)")
+        return rv, rotation_vector_kind(trace)
+
+    def delay(self, trace: Trace) -> float:
+        """The fused stream's delay used for this trace, s (the knob, or the gyro-based estimate)."""
+        if self.latency_s is not None:
+            return float(self.latency_s)
+        rv, _ = self._stream(trace)
+        gyro = np.asarray(trace.gyro.data, float)
+        t_g = np.asarray(trace.gyro.t, float)
+        if self.gyro_rule == "forward":  # sample k is the rate over [t_k, t_k+1]: its time is the midpoint
+            t_g = t_g + 0.5 * np.median(np.diff(t_g))
+        return estimate_stream_delay(rv.t, Rotation.from_quat(rv.data), t_g, gyro, self.max_latency_s)
+
+    def earth_orientation(self, trace: Trace) -> EarthOrientation:
+        from scipy.spatial.transform import Slerp
+
+        rv, kind = self._stream(trace)
+        t = np.array(trace.accel.t, dtype=float)
+        d = self.delay(trace)
+        rot = Slerp(rv.t, Rotation.from_quat(rv.data))(np.clip(t + d, rv.t[0], rv.t[-1]))
+        return EarthOrientation(t=t, r_ecs=rot.as_matrix(),
+                                heading_known=kind == "rotation_vector" and self.use_heading)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ground-truth orientation for skeleton datasets: gyro smoothness, skeleton direction.
+# ---------------------------------------------------------------------------------------------
+
+def rotation_rate_rms_deg(t: np.ndarray, quat: np.ndarray) -> float:
+    """RMS angular rate (deg/s) of a rotation sequence: |log(R_k^T R_k+1)| / dt over its intervals."""
+    _, w = body_rates_from_rotations(np.asarray(t, float), Rotation.from_quat(quat))
+    return float(np.degrees(np.sqrt(np.mean(np.sum(w**2, axis=1)))))
+
+
+def integrate_gyro(t: np.ndarray, gyro: np.ndarray, rule: str = "trapezoid") -> np.ndarray:
+    """(N, 3, 3) rotations G_k of the watch relative to its first sample (G_0 = I) from the gyro."""
+    t = np.array(t, dtype=float)
+    zeros = np.zeros(len(t))
+    dummy = np.zeros((len(t), 3))
+    return fuse_kernel(t, interval_rates(gyro, rule), dummy, dummy, np.eye(3), zeros, zeros)
+
+
+def anchored_rotations(t: np.ndarray, base: np.ndarray, forearm_world: np.ndarray, f_watch: np.ndarray,
+                       window_s: float, forearm_sigma_deg: float = 5.0,
+                       gravity_sigma_deg: float = 15.0) -> np.ndarray:
+    """R_world_from_watch = C_k base_k, with C_k a slowly varying correction fitted to anchors.
+
+    ``base`` (N, 3, 3) carries the high frequencies (integrated gyro, or a fused rotation vector);
+    the anchors carry the absolute direction: the skeleton forearm (watch x, world unit vectors
+    (N, 3)) and gravity (the specific force f_watch (N, 3): R f = a - g, whose window average is
+    nearly -g because a bounded motion's mean acceleration is small). C_k solves the weighted
+    Wahba problem over a Gaussian window of std ``window_s`` about sample k (inf: one C for the
+    whole trace), with weights 1 / sigma^2 per vector pair; the sum of the pairs' outer products
+    is low-passed and each C_k read off its SVD. Offline (the window is centred): ground truth only.
+    """
+    t = np.asarray(t, float)
+    base = np.asarray(base, float)
+    n = len(t)
+    ex = base[:, :, 0]  # base_k e_x
+    g_body = np.einsum("nij,nj->ni", base, np.asarray(f_watch, float)) / G
+    up = np.array([0.0, 0.0, 1.0])
+    a = 1.0 / np.radians(forearm_sigma_deg) ** 2
+    b = 1.0 / np.radians(gravity_sigma_deg) ** 2
+    pairs = a * np.einsum("ni,nj->nij", np.asarray(forearm_world, float), ex) \
+        + b * np.einsum("i,nj->nij", up, g_body)
+    if np.isfinite(window_s):
+        from scipy.ndimage import gaussian_filter1d
+
+        fs = (n - 1) / (t[-1] - t[0]) if n > 1 else 1.0
+        sigma = max(window_s * fs, 1e-6)
+        # mode='constant': near the ends the window is cut, not mirrored (the SVD ignores the scale).
+        acc = gaussian_filter1d(pairs.reshape(n, 9), sigma, axis=0, mode="constant", truncate=4.0).reshape(n, 3, 3)
+    else:
+        acc = np.broadcast_to(pairs.sum(axis=0), (n, 3, 3))
+    u, _, vt = np.linalg.svd(acc)
+    det = np.sign(np.linalg.det(u @ vt))
+    dmat = np.zeros((n, 3, 3))
+    dmat[:, 0, 0] = dmat[:, 1, 1] = 1.0
+    dmat[:, 2, 2] = det
+    c = u @ dmat @ vt
+    return c @ base

@@ -300,6 +300,11 @@ def inspect_recording(folder: str | Path, checks: Checks = Checks()) -> Recordin
     align = meta.get("align", "offsets")
     if align not in ("offsets", "stretch"):
         out.add(meta_path, "align", f"'{align}' is unknown", "use 'offsets' or 'stretch'")
+    rv_kind = meta.get("rotation_vector_kind", "rotation_vector")
+    if rv_kind not in ("rotation_vector", "game_rotation_vector"):
+        out.add(meta_path, "rotation_vector_kind", f"{rv_kind!r} is not a rotation-vector kind",
+                "declare \"rotation_vector\" (Android TYPE_ROTATION_VECTOR, magnetometer heading) or "
+                "\"game_rotation_vector\" (TYPE_GAME_ROTATION_VECTOR, no magnetometer), or drop the key")
 
     present = [s for s in STREAMS if (folder / f"{s}.csv").is_file()]
     raw = "accel" in present and "gyro" in present
@@ -481,8 +486,54 @@ def _from_fused(lin: SensorStream, rv: SensorStream) -> tuple[SensorStream, Sens
     return accel, gyro
 
 
+TRUTH_ORIENTATIONS = ("skeleton", "gyro_anchored", "fused")
+"""How the truth orientation is built when the skeleton has no watch quaternion (docs/recording_format.md):
+skeleton = TRIAD of the skeleton forearm and the low-passed accelerometer (jittery: it turns as
+fast as the skeleton jitters); gyro_anchored = the integrated gyroscope anchored to the skeleton
+forearm and the accelerometer's gravity over a sliding window (orientation.anchored_rotations);
+fused = the recording's rotation vector, turned once onto the skeleton forearm and gravity."""
+DEFAULT_TRUTH_ORIENTATION = "gyro_anchored"
+"""Chosen by measurement on UTD-MHAD (docs/sensor_pipeline.md, "Ground-truth orientation")."""
+TRUTH_WINDOW_S = 1.0
+"""Std of the anchoring window of gyro_anchored, s: gyro drift inside it stays small, and it
+averages about 40 Kinect frames of forearm jitter."""
+
+
+def check_truth_orientation(value: Any, where: str) -> str:
+    if value not in TRUTH_ORIENTATIONS:
+        raise ConfigError(where, "truth_orientation", f"{value!r} is not one of {TRUTH_ORIENTATIONS}",
+                          "set dataset.truth_orientation=gyro_anchored, skeleton or fused")
+    return value
+
+
+def _anchored_truth(mode: str, sk: dict, side: str, sk_t: np.ndarray, t: np.ndarray, yaw: np.ndarray,
+                    f_watch: np.ndarray, gyro: SensorStream | None, rv: SensorStream | None,
+                    where: str) -> np.ndarray:
+    """R_watch in TCS from the gyro (or the fused rotation vector) anchored to the skeleton."""
+    from ..orientation import anchored_rotations, integrate_gyro
+
+    fore = sk[f"{side}_wrist"] - sk[f"{side}_elbow"]
+    x_world = np.stack([np.interp(t, sk_t, fore[:, k]) for k in range(3)], axis=1)
+    x_world /= np.linalg.norm(x_world, axis=1, keepdims=True)
+    if mode == "gyro_anchored":
+        if gyro is None:
+            raise DataError(where, "truth_orientation", "gyro_anchored needs a gyroscope stream",
+                            "set dataset.truth_orientation=skeleton")
+        w = np.stack([np.interp(t, gyro.t, gyro.data[:, k]) for k in range(3)], axis=1)
+        base, window = integrate_gyro(t, w, rule="trapezoid"), TRUTH_WINDOW_S
+    else:
+        if rv is None:
+            raise DataError(where, "truth_orientation", "fused needs a rotation_vector stream",
+                            "set dataset.truth_orientation=gyro_anchored or skeleton")
+        base = Slerp(rv.t, Rotation.from_quat(rv.data))(np.clip(t, rv.t[0], rv.t[-1])).as_matrix()
+        window = np.inf  # one rotation from the fused earth frame to the skeleton's world
+    r_world = anchored_rotations(t, base, x_world, f_watch, window)
+    return matrix_to_quat(rot_z(-yaw) @ r_world)
+
+
 def _truth(rec: Recording, sk_t: np.ndarray, t_imu: np.ndarray, accel: SensorStream | None,
-           mirrored: bool) -> tuple[GroundTruth, dict[str, Any]]:
+           mirrored: bool, gyro: SensorStream | None = None, rv: SensorStream | None = None,
+           truth_orientation: str = DEFAULT_TRUTH_ORIENTATION) -> tuple[GroundTruth, dict[str, Any]]:
     side = "right" if mirrored else "left"
     sk = {k: v.copy() for k, v in rec.skeleton.items()}
     if mirrored:
@@ -509,6 +560,11 @@ def _truth(rec: Recording, sk_t: np.ndarray, t_imu: np.ndarray, accel: SensorStr
     else:
         quat = _triad_truth(elbow_i, wrist_i, accel, t)
         info["truth_orientation"] = "triad_skeleton_forearm_and_accel_gravity"
+        if truth_orientation != "skeleton":
+            f_watch = np.stack([np.interp(t, accel.t, accel.data[:, k]) for k in range(3)], axis=1)
+            quat = _anchored_truth(truth_orientation, sk, side, sk_t, t, np.interp(t, sk_t, tf["yaw"]),
+                                   f_watch, gyro, rv, where)
+            info["truth_orientation"] = f"{truth_orientation}_to_skeleton_forearm_and_accel_gravity"
     return GroundTruth(t=t, elbow=elbow_i, wrist=wrist_i, quat_watch=quat, yaw=yaw_i), info
 
 
@@ -545,8 +601,13 @@ def _triad_truth(elbow: np.ndarray, wrist: np.ndarray, accel: SensorStream | Non
     return matrix_to_quat(r)
 
 
-def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_truth: bool = True) -> Trace:
-    """Build the Trace of an inspected recording (raises the first error if there is one)."""
+def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_truth: bool = True,
+                         truth_orientation: str = DEFAULT_TRUTH_ORIENTATION) -> Trace:
+    """Build the Trace of an inspected recording (raises the first error if there is one).
+
+    ``truth_orientation`` (TRUTH_ORIENTATIONS) picks the truth orientation's construction when
+    the skeleton has no watch quaternion."""
+    check_truth_orientation(truth_orientation, f"recording '{rec.folder}'")
     errors = [p for p in rec.problems if p.severity == "error"]
     if errors:
         first = errors[0]
@@ -571,7 +632,8 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     mag = streams.get("mag")
     truth, info = None, {}
     if sk_t is not None and rec.skeleton:
-        truth, info = _truth(rec, sk_t, accel.t, accel, mirrored)
+        truth, info = _truth(rec, sk_t, accel.t, accel, mirrored, gyro, fused.get("rotation_vector"),
+                             truth_orientation)
         if truth.t.size < 2:
             raise DataError(str(rec.folder), "time_offsets_s", "the skeleton and the IMU do not overlap in time",
                             "fix the time offsets (or use \"align\": \"stretch\")")
@@ -592,6 +654,8 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     user_meta = dict(meta.get("meta", {}))
     user_meta.update({"wrist": meta["wrist"], "mirrored": mirrored, "arm_source": arm_source,
                       "imu_from_fused": derived, "align": meta.get("align", "offsets"), **info})
+    if "rotation_vector" in fused:  # which Android fusion it is (orientation.FusedOrientation reads it)
+        user_meta["rotation_vector_kind"] = meta.get("rotation_vector_kind", "rotation_vector")
     for key in ("user", "session", "gesture", "repetition"):
         if key in meta:
             user_meta[key] = meta[key]
@@ -604,9 +668,11 @@ def _crop(s: SensorStream, lo: float, hi: float) -> SensorStream:
     return SensorStream(s.name, s.t[keep], s.data[keep], s.unit)
 
 
-def load_recording(folder: str | Path, checks: Checks = Checks(), crop_to_truth: bool = True) -> Trace:
+def load_recording(folder: str | Path, checks: Checks = Checks(), crop_to_truth: bool = True,
+                   truth_orientation: str = DEFAULT_TRUTH_ORIENTATION) -> Trace:
     """One recording folder -> Trace; DataError (file, field, fix) on the first problem."""
-    return trace_from_recording(inspect_recording(folder, checks), crop_to_truth=crop_to_truth)
+    return trace_from_recording(inspect_recording(folder, checks), crop_to_truth=crop_to_truth,
+                                truth_orientation=truth_orientation)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -649,6 +715,8 @@ def write_recording(folder: str | Path, trace: Trace) -> Path:
         "time_offsets_s": {}, "arm": {"upper_arm_m": trace.arm.upper_arm, "forearm_m": trace.arm.forearm},
         "meta": {k: v for k, v in trace.meta.items()},
     }
+    if "rotation_vector" in trace.fused and "rotation_vector_kind" in trace.meta:
+        meta["rotation_vector_kind"] = trace.meta["rotation_vector_kind"]
     if trace.truth is not None:
         tr = trace.truth
         r_yaw = rot_z(tr.yaw)  # (M, 3, 3) world_from_tcs
@@ -700,9 +768,13 @@ class RecordedDataset(Dataset):
     """Shortest allowed recording, s."""
     crop_to_truth: bool = True
     """Cut the IMU streams to the span of the ground truth (metrics score only where truth exists)."""
+    truth_orientation: str = DEFAULT_TRUTH_ORIENTATION
+    """Truth orientation where the skeleton has no watch quaternion: gyro_anchored, skeleton
+    (the TRIAD of earlier versions) or fused (TRUTH_ORIENTATIONS)."""
 
     def __post_init__(self):
         where = "dataset 'recorded'"
+        check_truth_orientation(self.truth_orientation, where)
         if not self.path:
             raise ConfigError(where, "path", "is empty", "set dataset.path=/path/to/recordings")
         for name in ("max_gap_s", "max_jitter", "min_duration_s"):
@@ -738,6 +810,8 @@ class RecordedDataset(Dataset):
 
         stamp: list = [str(self.root.resolve()), self.max_gap_s, self.max_jitter, self.min_duration_s,
                        self.crop_to_truth]
+        if self.truth_orientation != "skeleton":  # the old construction keeps the old versions
+            stamp.append(f"truth-{self.truth_orientation}")
         if self.root.is_dir():
             for p in sorted(self.root.rglob("*")):
                 if p.is_file():
@@ -755,7 +829,8 @@ class RecordedDataset(Dataset):
             raise DataError(str(self.root), "trace_id", f"'{trace_id}' is not a recording here",
                             f"use one of: {', '.join(folders)}")
         rec = inspect_recording(folders[trace_id], self.checks)
-        trace = trace_from_recording(rec, crop_to_truth=self.crop_to_truth)
+        trace = trace_from_recording(rec, crop_to_truth=self.crop_to_truth,
+                                     truth_orientation=self.truth_orientation)
         meta = dict(trace.meta)
         if "dataset" in meta:
             meta["source_dataset"] = meta["dataset"]

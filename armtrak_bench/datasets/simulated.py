@@ -25,7 +25,7 @@ from .. import motion
 from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths, forward_kinematics
 from ..errors import ConfigError, DataError
 from ..frames import matrix_to_quat, rot_z
-from ..imu import ImuSpec, synthesize_imu
+from ..imu import FusedSpec, ImuSpec, synthesize_fused, synthesize_imu
 from ..types import GroundTruth, Trace
 from .base import Dataset
 from .cache import cache_path, cached_trace, knob_hash
@@ -109,6 +109,11 @@ class SimulatedDataset(Dataset):
     """Range of the users' upper-arm lengths, m."""
     forearm_m: tuple[float, float] = (0.22, 0.29)
     """Range of the users' forearm lengths, m."""
+    fused: FusedSpec = field(default_factory=FusedSpec)
+    """The watch's own sensor fusion (imu.FusedSpec: kind none | rotation_vector |
+    game_rotation_vector, rate, latency, tilt and heading errors); a mapping of its knobs works
+    too. The default (kind none) emits no fused stream and leaves the traces, their version and
+    their cache key as they were before this knob existed."""
     cache: bool = True
     """Cache generated traces on disk (paths.cache_dir()); does not change the traces."""
 
@@ -123,6 +128,16 @@ class SimulatedDataset(Dataset):
             object.__setattr__(self, "imu", ImuSpec(**{str(k): v for k, v in self.imu.items()}))
         if not isinstance(self.imu, ImuSpec):
             raise ConfigError(where, "imu", f"is a {type(self.imu).__name__}", "give an ImuSpec or a mapping of its knobs")
+        if not isinstance(self.fused, FusedSpec):
+            if not hasattr(self.fused, "items"):
+                raise ConfigError(where, "fused", f"is a {type(self.fused).__name__}",
+                                  "give a FusedSpec or a mapping of its knobs (kind, latency_s, ...)")
+            known = {f.name for f in fields(FusedSpec)}
+            unknown = sorted(set(map(str, self.fused.keys())) - known)
+            if unknown:
+                raise ConfigError(where, f"fused.{unknown[0]}", "is not a fused-stream knob",
+                                  f"use one of {', '.join(sorted(known))}")
+            object.__setattr__(self, "fused", FusedSpec(**{str(k): v for k, v in self.fused.items()}))
         object.__setattr__(self, "sessions", _as_tuple(self.sessions, str))
         object.__setattr__(self, "gestures", _as_tuple(self.gestures, str))
         object.__setattr__(self, "upper_arm_m", _as_tuple(self.upper_arm_m, float))
@@ -170,6 +185,8 @@ class SimulatedDataset(Dataset):
         """Every knob that shapes the traces (``cache`` does not)."""
         d = asdict(self)
         d.pop("cache")
+        if self.fused.kind == "none":
+            d.pop("fused")  # the traces do not depend on it: keep the knob hash of older versions
         return d
 
     @cached_property
@@ -284,10 +301,18 @@ class SimulatedDataset(Dataset):
         r_watch_ecs = r_ecs_tcs @ post.r_watch
         accel, gyro, mag = synthesize_imu(t, wrist_ecs, r_watch_ecs, self.imu, imu_rng)
         truth = GroundTruth(t=t, elbow=post.elbow, wrist=post.wrist, quat_watch=matrix_to_quat(post.r_watch), yaw=psi)
+        fused = {}
+        if self.fused.kind != "none":
+            # Its own child seed, spawned after the three above: the other streams stay the same.
+            fused_rng = np.random.default_rng(ss.spawn(1)[0])
+            fused["rotation_vector"] = synthesize_fused(t, r_watch_ecs, self.fused, fused_rng)
         meta = {
             "user": f"u{user:02d}", "session": session, "gesture": gesture, "repetition": rep,
             "dataset": self.name, "dataset_version": self.version, "seed": int(self.seed),
             "generator": traj.label, "facing_yaw0_deg": float(np.degrees(psi[0])),
             **{k: v for k, v in traj.info.items()},
         }
-        return Trace(trace_id=trace_id, arm=arm, accel=accel, gyro=gyro, mag=mag, truth=truth, meta=meta)
+        if fused:
+            meta["rotation_vector_kind"] = self.fused.kind
+        return Trace(trace_id=trace_id, arm=arm, accel=accel, gyro=gyro, mag=mag, truth=truth, meta=meta,
+                     fused=fused)

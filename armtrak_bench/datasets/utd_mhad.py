@@ -47,7 +47,8 @@ from ..errors import ConfigError, DataError
 from ..paths import cache_dir, shared_data_dir
 from ..types import Trace
 from .base import Dataset
-from .recorded import FORMAT, FORMAT_VERSION, Checks, inspect_recording, trace_from_recording
+from .recorded import (DEFAULT_TRUTH_ORIENTATION, FORMAT, FORMAT_VERSION, Checks, check_truth_orientation,
+                       inspect_recording, trace_from_recording)
 
 ACTIONS: dict[int, str] = {
     1: "right_arm_swipe_to_the_left",
@@ -191,9 +192,13 @@ class UtdMhadDataset(Dataset):
     """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
     flip_sensor_yz: bool = True
     """Turn the sensor axes by 180 deg about x into the watch convention (measured; module doc)."""
+    truth_orientation: str = DEFAULT_TRUTH_ORIENTATION
+    """Truth watch orientation: gyro_anchored (the gyro anchored to the skeleton forearm and
+    gravity) or skeleton (the jittery TRIAD of earlier versions); see recorded.TRUTH_ORIENTATIONS."""
 
     def __post_init__(self):
         where = "dataset 'utd_mhad'"
+        check_truth_orientation(self.truth_orientation, where)
         object.__setattr__(self, "actions", _as_ints(self.actions, "actions"))
         object.__setattr__(self, "subjects", _as_ints(self.subjects, "subjects"))
         object.__setattr__(self, "trials", _as_ints(self.trials, "trials"))
@@ -222,7 +227,8 @@ class UtdMhadDataset(Dataset):
                 files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
         stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
-        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}-{digest}"
+        truth = "" if self.truth_orientation == "skeleton" else f"-truth_{self.truth_orientation}"
+        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{truth}-rec{FORMAT_VERSION}-{digest}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
@@ -267,7 +273,7 @@ class UtdMhadDataset(Dataset):
 
     def load(self, trace_id: str) -> Trace:
         rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
-        trace = trace_from_recording(rec, trace_id=trace_id)
+        trace = trace_from_recording(rec, trace_id=trace_id, truth_orientation=self.truth_orientation)
         meta = dict(trace.meta)
         meta.update({"dataset": self.name, "dataset_version": self.version})
         from dataclasses import replace
