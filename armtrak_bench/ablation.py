@@ -14,6 +14,14 @@ are those the benchmark itself reports. Tables are written as markdown under res
 
 ``--sessions`` and ``--max-per-session`` run a documented subset of a large dataset (sim_paper):
 the subset's trace ids enter the dataset version, so results of different subsets never mix.
+
+``--fused-kinds rotation_vector game_rotation_vector`` adds the watch's own fusion
+(``orientation=fused``): the simulated dataset is generated once per kind with that fused stream
+(``dataset.fused.kind``; the raw streams do not change), the fused source enters the orientation
+table beside the others and runs the estimator arms (the game kind has no oracle-facing arm: its
+heading is arbitrary). ``--truth-table`` compares the truth-orientation constructions of a
+skeleton dataset (``truth_orientation``: rotation rate against the gyroscope's, disagreement).
+``--set KEY=VALUE`` overrides a dataset knob (e.g. ``--set subjects=[1]``).
 """
 
 from __future__ import annotations
@@ -110,10 +118,68 @@ def select_traces(dataset: Dataset, sessions: Sequence[str] | None, max_per_sess
     return SubsetDataset(dataset, keep)
 
 
-def arms(estimated: EstimatedOrientation) -> dict[str, OrientationSource]:
-    return {"oracle": OracleOrientation(),
-            "est+oracle_facing": dataclasses.replace(estimated, facing="oracle"),
-            "est+fdm": dataclasses.replace(estimated, facing="fdm")}
+def arms(estimated: EstimatedOrientation, oracle_facing: bool = True) -> dict[str, OrientationSource]:
+    """The three arms; ``oracle_facing=False`` drops (b) for sources without a known heading."""
+    out = {"oracle": OracleOrientation(),
+           "est+oracle_facing": dataclasses.replace(estimated, facing="oracle"),
+           "est+fdm": dataclasses.replace(estimated, facing="fdm")}
+    if not oracle_facing:
+        out.pop("est+oracle_facing")
+    return out
+
+
+def fused_sources(fused: EstimatedOrientation, kind: str) -> dict[str, EstimatedOrientation]:
+    """The fused source's rows for one rotation-vector kind (the game kind: FDM only)."""
+    out = {}
+    if kind == "rotation_vector":
+        out[f"fused[{kind}]+oracle_facing"] = dataclasses.replace(fused, facing="oracle")
+    out[f"fused[{kind}]+fdm"] = dataclasses.replace(fused, facing="fdm")
+    return out
+
+
+def truth_orientation_table(datasets: dict[str, Dataset]) -> tuple[list[dict], list[dict]]:
+    """Per truth construction (name -> the same dataset built with it): the truth orientation's
+    RMS rotation rate against the gyroscope's, and its disagreement with the first construction.
+
+    Returns (summary rows, per-trace rows). Rates: deg/s RMS over each trace (the truth's
+    |log(R_k^T R_k+1)| / dt; the gyro's |w|), medians over traces; disagreement: median over
+    traces of the per-trace median angle to the first construction, deg; forearm residual: angle
+    between the truth's watch x and the skeleton forearm (the truth's elbow -> wrist), deg.
+    """
+    from .frames import angle_between_rotations_deg, quat_to_matrix
+    from .orientation import rotation_rate_rms_deg
+
+    names = list(datasets)
+    ref_ds = datasets[names[0]]
+    per = []
+    for tid in ref_ds.trace_ids():
+        loaded = {n: ds.load(tid) for n, ds in datasets.items()}
+        ref = quat_to_matrix(loaded[names[0]].truth.quat_watch)
+        tr0 = loaded[names[0]]
+        row = {"trace": tid, "gyro_rate_rms_deg_s": float(np.degrees(np.sqrt(np.mean(np.sum(
+            np.asarray(tr0.gyro.data) ** 2, axis=1)))))}
+        for n, tr in loaded.items():
+            r = quat_to_matrix(tr.truth.quat_watch)
+            fore = tr.truth.wrist - tr.truth.elbow
+            fore /= np.linalg.norm(fore, axis=1, keepdims=True)
+            row[f"{n}: rate_rms_deg_s"] = rotation_rate_rms_deg(tr.truth.t, tr.truth.quat_watch)
+            row[f"{n}: vs {names[0]} deg"] = float(np.median(angle_between_rotations_deg(r, ref)))
+            row[f"{n}: forearm_residual_deg"] = float(np.median(np.degrees(np.arccos(np.clip(
+                np.einsum("ni,ni->n", r[:, :, 0], fore), -1, 1)))))
+        per.append(row)
+    summary = []
+    for n in names:
+        rate = np.array([r[f"{n}: rate_rms_deg_s"] for r in per])
+        gyro = np.array([r["gyro_rate_rms_deg_s"] for r in per])
+        summary.append({"truth_orientation": n, "traces": len(per),
+                        "truth rate RMS deg/s (median)": float(np.median(rate)),
+                        "gyro rate RMS deg/s (median)": float(np.median(gyro)),
+                        "truth / gyro rate (median)": float(np.median(rate / gyro)),
+                        f"disagreement with {names[0]}, deg (median)":
+                            float(np.median([r[f"{n}: vs {names[0]} deg"] for r in per])),
+                        "forearm residual to skeleton, deg (median)":
+                            float(np.median([r[f"{n}: forearm_residual_deg"] for r in per]))})
+    return summary, per
 
 
 def orientation_table(dataset: Dataset, sources: dict[str, EstimatedOrientation]) -> list[dict]:
@@ -266,12 +332,45 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--skip-estimators", action="store_true", help="only the orientation table")
     ap.add_argument("--pf-benchmark", action="store_true",
                     help="only the particle-filter throughput benchmark on the dataset's first trace")
+    ap.add_argument("--fused-kinds", nargs="*", default=None,
+                    help="also run orientation=fused on the dataset generated with each fused kind "
+                         "(rotation_vector, game_rotation_vector; simulated datasets)")
+    ap.add_argument("--truth-table", nargs="*", default=None, metavar="TRUTH",
+                    help="only compare truth-orientation constructions of a skeleton dataset "
+                         "(default: skeleton gyro_anchored)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="dataset_set",
+                    help="dataset knob overrides, e.g. subjects=[1] (values parsed as YAML)")
     ap.add_argument("--out", default=None, help="markdown file (default results/tables/ablation_<dataset>.md)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    command = "python -m armtrak_bench.ablation " + " ".join(argv if argv is not None else sys.argv[1:])
     try:
-        dataset = select_traces(_instantiate("dataset", args.dataset), args.sessions, args.max_per_session,
-                                args.max_repetition)
+        import yaml
+
+        sets = {}
+        for item in args.dataset_set:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise ConfigError("ablation", "--set", f"{item!r} is not KEY=VALUE", "write e.g. --set subjects=[1]")
+            sets[key] = yaml.safe_load(value)
+        if args.truth_table is not None:
+            modes = args.truth_table or ["skeleton", "gyro_anchored"]
+            variants = {m: select_traces(_instantiate("dataset", args.dataset, **sets, truth_orientation=m),
+                                         args.sessions, args.max_per_session, args.max_repetition)
+                        for m in modes}
+            summary, _ = truth_orientation_table(variants)
+            first = next(iter(variants.values()))
+            parts = [f"# Truth orientation: {args.dataset}\n",
+                     f"Command: `{command}`  \nDataset version ({modes[0]}): `{first.version}`, "
+                     f"{len(first.trace_ids())} traces.\n", markdown_table(summary)]
+            out = Path(args.out) if args.out else RESULTS_DIR / "tables" / f"truth_orientation_{args.dataset}.md"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text("\n".join(parts))
+            print("\n".join(parts))
+            print(f"written: {out}")
+            return 0
+        dataset = select_traces(_instantiate("dataset", args.dataset, **sets), args.sessions,
+                                args.max_per_session, args.max_repetition)
         if args.pf_benchmark:
             trace = dataset.load(dataset.trace_ids()[0])
             res = pf_speed(trace)
@@ -283,20 +382,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError("ablation", "orientation", f"'{args.orientation}' is not an estimated source",
                               "choose e.g. ekf, madgwick, a3, complementary")
         names = args.compare_orientations
-        if names is None:
-            names = sorted(p.stem for p in (CONF_DIR / "orientation").glob("*.yaml") if p.stem != "oracle")
+        if names is None:  # fused needs a dataset with a fused stream: only with --fused-kinds
+            names = sorted(p.stem for p in (CONF_DIR / "orientation").glob("*.yaml")
+                           if p.stem not in ("oracle", "fused"))
         compare = {}
         for n in names:
             src = _instantiate("orientation", n)
             compare[f"{n}+oracle_facing"] = dataclasses.replace(src, facing="oracle")
             compare[f"{n}+fdm"] = dataclasses.replace(src, facing="fdm")
-        command = "python -m armtrak_bench.ablation " + " ".join(argv if argv is not None else sys.argv[1:])
+        kinds = args.fused_kinds or []
+        fused = _instantiate("orientation", "fused") if kinds else None
+        by_kind = {k: select_traces(_instantiate("dataset", args.dataset, **sets, **{"fused.kind": k}),
+                                    args.sessions, args.max_per_session, args.max_repetition) for k in kinds}
+        table = orientation_table(dataset, compare)
+        for k, ds_k in by_kind.items():
+            table += orientation_table(ds_k, fused_sources(fused, k))
         parts = [f"# Sensor-pipeline ablation: {args.dataset}\n",
                  f"Command: `{command}`  \nDataset version: `{dataset.version}`, "
                  f"{len(dataset.trace_ids())} traces, seed {args.seed}.\n",
+                 *[f"With fused stream {k}: `{ds_k.version}`.\n" for k, ds_k in by_kind.items()],
                  "## Orientation (OEM) and facing (FDM) errors per trace\n",
                  "Errors in degrees against ground truth; medians over traces of each trace's median.\n",
-                 markdown_table(orientation_table(dataset, compare))]
+                 markdown_table(table)]
         if not args.skip_estimators:
             rows = run_cells(args.dataset, dataset, args.estimators, arms(estimated), args.seed)
             parts.append(f"## Estimators under the three arms (estimated source: {args.orientation})\n")
@@ -305,6 +412,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 parts.append(markdown_table(pivot_arms(rows, session, "elbow_median_cm"), ["estimator", *ARMS]))
                 parts.append(f"### Wrist median error, cm, session {session}\n")
                 parts.append(markdown_table(pivot_arms(rows, session, "wrist_median_cm"), ["estimator", *ARMS]))
+            for k, ds_k in by_kind.items():
+                rows_k = run_cells(f"{args.dataset}+fused_{k}", ds_k, args.estimators,
+                                   arms(fused, oracle_facing=k == "rotation_vector"), args.seed)
+                parts.append(f"## Estimators under the arms (estimated source: fused, kind {k})\n")
+                for session in sorted({r["session"] for r in rows_k}):
+                    parts.append(f"### Elbow median error, cm, session {session}, fused {k}\n")
+                    parts.append(markdown_table(pivot_arms(rows_k, session, "elbow_median_cm"),
+                                                ["estimator", *ARMS]))
             if args.priors:
                 sub = {k: v for k, v in arms(estimated).items() if k in ("oracle", "est+fdm")}
                 prior_rows = (run_cells(args.dataset, dataset, ["averaging"], sub, args.seed, "none")
