@@ -31,8 +31,12 @@ def trace():
 
 @pytest.fixture(scope="module")
 def kinect_folder(trace, tmp_path_factory):
+    return write_kinect(tmp_path_factory.mktemp("kinect") / "rec", trace)
+
+
+def write_kinect(folder, trace):
     """The trace as a recording whose skeleton is Kinect-like: 30 fps, jittery, no watch quaternion."""
-    folder = write_recording(tmp_path_factory.mktemp("kinect") / "rec", trace)
+    folder = write_recording(folder, trace)
     path = folder / "skeleton.csv"
     with path.open() as fh:
         rows = list(csv.reader(fh))
@@ -104,3 +108,20 @@ def test_truth_orientation_is_a_validated_knob_that_enters_the_version(kinect_fo
     assert b.load(b.trace_ids()[0]).meta["truth_orientation"].startswith("gyro_anchored")
     with pytest.raises(Exception, match="rotation_vector"):
         RecordedDataset(path=str(kinect_folder), truth_orientation="fused").load(b.trace_ids()[0])
+
+
+def test_fused_truth_is_the_rotation_vector_turned_onto_the_skeleton(tmp_path):
+    """A game rotation vector (arbitrary heading) without other errors: one alignment for the
+    whole trace, whose own error is the skeleton jitter averaged over every frame (about 5 deg
+    per frame at 1.5 cm over 430 frames: measured 0.04, 0.22, 0.63 deg at 0, 0.5, 1.5 cm), so
+    a constant offset below 1 deg against the jittery TRIAD's 8.6 deg median."""
+    from armtrak_bench.imu import FusedSpec
+
+    ds = SimulatedDataset(n_users=1, sessions=("free_form",), free_form_s=15.0, cache=False,
+                          fused=FusedSpec("game_rotation_vector", rate_hz=200.0).errorless())
+    trace = ds.load(ds.trace_ids()[0])
+    folder = write_kinect(tmp_path / "rec", trace)
+    fused = load_recording(folder, truth_orientation="fused")
+    assert fused.meta["truth_orientation"].startswith("fused")
+    assert np.median(errors_to_truth(trace, fused)) < 1.0
+    assert np.median(errors_to_truth(trace, load_recording(folder, truth_orientation="skeleton"))) > 2.0
