@@ -15,11 +15,14 @@ What the loader does with the data (docs/real_data.md has the measurements):
 - The watch is on the RIGHT wrist: the recording loader mirrors the IMU and the skeleton into a
   left arm (DESIGN.md 2).
 - Arm lengths: the median over frames of the right shoulder->elbow and elbow->wrist distances.
-- Ground-truth watch orientation: Kinect v1 has no forearm twist, so R_watch is the TRIAD of the
-  skeleton's forearm direction and the accelerometer's low-passed gravity direction (see
-  recorded._triad_truth). It is partly sensor-derived: meta['truth_orientation'] says so, and the
-  oracle orientation source on this dataset is not an independent oracle. Elbow and wrist truth
-  (what the metrics score) come from the skeleton alone.
+- Ground-truth watch orientation: Kinect v1 has no forearm twist, so R_watch is built from the
+  skeleton's forearm direction and the sensors (knob ``truth_orientation``): by default the
+  integrated gyroscope anchored to the skeleton forearm and the accelerometer's gravity
+  (gyro_anchored), or the TRIAD of forearm and low-passed gravity of earlier versions (skeleton;
+  recorded._triad_truth), which turns as fast as the skeleton jitters. It is partly
+  sensor-derived: meta['truth_orientation'] says so, and the oracle orientation source on this
+  dataset is not an independent oracle. Elbow and wrist truth (what the metrics score) come from
+  the skeleton alone.
 - Sensor mounting: the sensor's y and z axes point opposite to the watch convention of the
   right wrist (x toward the hand, z out of the back of the wrist). Measured: with the axes as
   they are, the skeleton's elbow lies inside the point cloud of the truth orientation in 3-32 %
