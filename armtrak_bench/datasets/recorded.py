@@ -510,7 +510,7 @@ def _anchored_truth(mode: str, sk: dict, side: str, sk_t: np.ndarray, t: np.ndar
                     f_watch: np.ndarray, gyro: SensorStream | None, rv: SensorStream | None,
                     where: str) -> np.ndarray:
     """R_watch in TCS from the gyro (or the fused rotation vector) anchored to the skeleton."""
-    from ..orientation import anchored_rotations, integrate_gyro
+    from ..orientation import anchored_rotations, estimate_stream_delay, integrate_gyro
 
     fore = sk[f"{side}_wrist"] - sk[f"{side}_elbow"]
     x_world = np.stack([np.interp(t, sk_t, fore[:, k]) for k in range(3)], axis=1)
@@ -525,7 +525,10 @@ def _anchored_truth(mode: str, sk: dict, side: str, sk_t: np.ndarray, t: np.ndar
         if rv is None:
             raise DataError(where, "truth_orientation", "fused needs a rotation_vector stream",
                             "set dataset.truth_orientation=gyro_anchored or skeleton")
-        base = Slerp(rv.t, Rotation.from_quat(rv.data))(np.clip(t, rv.t[0], rv.t[-1])).as_matrix()
+        rot = Rotation.from_quat(rv.data)
+        # The OS's fusion lags the raw sensors: read it later by its delay against the gyro.
+        d = 0.0 if gyro is None else estimate_stream_delay(rv.t, rot, gyro.t, gyro.data, 0.2)
+        base = Slerp(rv.t, rot)(np.clip(t + d, rv.t[0], rv.t[-1])).as_matrix()
         window = np.inf  # one rotation from the fused earth frame to the skeleton's world
     r_world = anchored_rotations(t, base, x_world, f_watch, window)
     return matrix_to_quat(rot_z(-yaw) @ r_world)

@@ -8,6 +8,7 @@ construction; the simulator's exact orientation is the reference.
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -118,7 +119,8 @@ def test_fused_truth_is_the_rotation_vector_turned_onto_the_skeleton(tmp_path):
     from armtrak_bench.imu import FusedSpec
 
     ds = SimulatedDataset(n_users=1, sessions=("free_form",), free_form_s=15.0, cache=False,
-                          fused=FusedSpec("game_rotation_vector", rate_hz=200.0).errorless())
+                          fused=replace(FusedSpec("game_rotation_vector", rate_hz=200.0).errorless(),
+                                        latency_s=0.04))  # the delay is estimated and removed
     trace = ds.load(ds.trace_ids()[0])
     folder = write_kinect(tmp_path / "rec", trace)
     fused = load_recording(folder, truth_orientation="fused")
