@@ -29,6 +29,7 @@ Pipeline per clip (docs/real_data.md says why each step is so):
 from __future__ import annotations
 
 import csv
+import hashlib
 import re
 import zlib
 from functools import cached_property
@@ -49,6 +50,7 @@ from ..skeleton import to_tcs, torso_frame, watch_rotation, world_to_ecs
 from ..types import GroundTruth, Trace
 from .base import Dataset
 from .bvh import POSITION_MODES, read_bvh, world_poses
+from .content_hash import content_digest
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 """Metres per file unit. 'cmu': CMU 3dsMax-style BVH (ASF units, 1 unit = 1/0.45 inch)."""
@@ -229,14 +231,15 @@ class MocapDataset(Dataset):
 
     @cached_property
     def version(self) -> str:
-        """Loader version plus a hash of the knobs and of the clips (names, sizes): another folder
-        or edited files never reuse stale results. Sizes, not mtimes, so that a fresh copy of the
-        same shared data keeps its results."""
+        """Loader version plus a hash of the knobs and of the bytes of the manifest and the clips
+        (datasets/content_hash.py): an edited clip, even one of the same size, or another folder
+        never reuses stale results, while a byte-identical copy of the same data keeps them."""
         knobs = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "root"}
-        files = sorted((p.name, p.stat().st_size) for p in self.folder.glob("*")
-                       if p.suffix in (".bvh", ".csv")) if self.folder.is_dir() else []
-        digest = zlib.crc32(repr((sorted(knobs.items()), files)).encode()) & 0xFFFFFFFF
-        return f"mocap-v{self.LOADER_VERSION}-{digest:08x}"
+        files = []
+        if self.folder.is_dir():
+            files = [self.folder / "manifest.csv"] + [self.folder / f for f in self._file_list()]
+        stamp = repr((sorted(knobs.items()), content_digest(self.folder, files)))
+        return f"mocap-v{self.LOADER_VERSION}-{hashlib.sha256(stamp.encode()).hexdigest()[:12]}"
 
     def trace_ids(self) -> list[str]:
         return [_safe_id(Path(f).stem) for f in self._file_list()]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from functools import cached_property
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ from ..frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y,
 from ..skeleton import median_bone_length, to_tcs, torso_frame, world_to_ecs
 from ..types import GroundTruth, SensorStream, Trace
 from .base import Dataset
+from .files import exists_somehow, file_problem, folder_problem
 
 FORMAT = "armtrak-recording"
 FORMAT_VERSION = 1
@@ -98,24 +100,54 @@ class _Collector:
         return [p for p in self.problems if p.severity == "error"]
 
 
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+"""A decimal number as the CSV streams may write it ('nan'/'inf' parse, then fail the finite check).
+Stricter than float(), which also takes '1_000', non-ASCII digits and surrounding whitespace."""
+_OTHER_SEPARATORS = (";", "\t", "|")
+
+
 def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
               checks: Checks) -> tuple[np.ndarray, np.ndarray] | None:
-    """(t seconds, values) from a CSV with header t,<want...>; problems go to ``out``."""
-    if not path.is_file():
-        out.add(path, "file", "does not exist", "write the file, or remove the stream from meta.json")
+    """(t seconds, values) from a CSV with header t,<want...>; problems go to ``out``.
+
+    Accepted as a spreadsheet writes them: a UTF-8 byte-order mark, CRLF line ends, blank lines,
+    quoted numbers, extra columns. Every problem names the file's own line number.
+    """
+    bad = file_problem(path, "write the file, or remove the stream from meta.json")
+    if bad is not None:
+        out.add(path, "file", *bad)
         return None
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        # utf-8-sig: spreadsheets write a byte-order mark, which would otherwise glue onto 't'.
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            rows = [(reader.line_num, r) for r in reader if any(c.strip() for c in r)]
+    except PermissionError:
+        out.add(path, "file", "cannot be opened (permission denied)", "make it readable (chmod u+r)")
+        return None
+    except UnicodeDecodeError as exc:
+        out.add(path, "file", f"is not UTF-8 text ({exc.reason} at byte {exc.start})",
+                "save it as a UTF-8 CSV file (spreadsheets: 'CSV UTF-8')")
+        return None
+    except (OSError, csv.Error) as exc:
         out.add(path, "file", f"cannot be read as CSV text ({exc})", "write a UTF-8 CSV file")
         return None
-    rows = [r for r in rows if any(c.strip() for c in r)]
     if not rows:
         out.add(path, "file", "is empty", "write a header line and one line per sample")
         return None
-    header = [h.strip() for h in rows[0]]
+    head_line, head = rows[0]
+    header = [h.strip() for h in head]
     columns = ["t"] + want
+    if len(header) == 1 and any(sep in header[0] for sep in _OTHER_SEPARATORS):
+        out.add(f"{path}:{head_line}", "header", f"is one field '{header[0][:60]}': the columns are not "
+                "separated by commas", "separate the columns with commas and write decimals with a point "
+                "(spreadsheets: save as 'CSV UTF-8 (comma delimited)')")
+        return None
+    twice = next((c for c in columns if header.count(c) > 1), None)
+    if twice is not None:
+        out.add(f"{path}:{head_line}", twice, f"column appears {header.count(twice)} times in the header",
+                "keep one column of each name")
+        return None
     missing = [c for c in columns if c not in header]
     if missing:
         out.add(path, missing[0], f"column missing (header: {','.join(header)})",
@@ -126,42 +158,51 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
     if len(body) < 2:
         out.add(path, "file", f"has {len(body)} samples", "record at least a few seconds of samples")
         return None
+    lines = np.array([line for line, _ in body])
     values = np.empty((len(body), len(columns)))
-    for k, row in enumerate(body, start=2):
+    for k, (line, row) in enumerate(body):
         if len(row) < len(header):
-            out.add(f"{path}:{k}", "row", f"has {len(row)} fields, the header {len(header)}",
+            out.add(f"{path}:{line}", "row", f"has {len(row)} fields, the header {len(header)}",
                     "the file is truncated or a line is broken: re-export it")
             return None
-        try:
-            values[k - 2] = [float(row[i]) for i in idx]
-        except ValueError:
-            bad = next(columns[j] for j, i in enumerate(idx) if not _is_float(row[i]))
-            out.add(f"{path}:{k}", bad, f"'{row[idx[columns.index(bad)]]}' is not a number",
-                    "write decimal numbers (use 'nan' only for truly missing samples, then interpolate)")
+        if len(row) > len(header) and any(c.strip() for c in row[len(header):]):
+            out.add(f"{path}:{line}", "row", f"has {len(row)} fields, the header {len(header)}",
+                    "write one value per column: a decimal comma (0,5) splits a value in two; write "
+                    "decimals with a point (0.5)")
             return None
+        cells = [row[i].strip() for i in idx]
+        bad_j = next((j for j, c in enumerate(cells) if not _NUMBER.fullmatch(c)), None)
+        if bad_j is not None:
+            text = cells[bad_j]
+            problem = "is empty" if not text else f"'{text[:40]}' is not a number"
+            fix = ("write decimals with a point (0.5), not a comma" if "," in text else
+                   "write decimal numbers (use 'nan' only for truly missing samples, then interpolate)")
+            out.add(f"{path}:{line}", columns[bad_j], problem, fix)
+            return None
+        values[k] = [float(c) for c in cells]
     bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad_rows.size:
         col = columns[int(np.flatnonzero(~np.isfinite(values[bad_rows[0]]))[0])]
-        out.add(f"{path}:{bad_rows[0] + 2}", col, f"NaN or inf in {bad_rows.size} rows",
+        out.add(f"{path}:{lines[bad_rows[0]]}", col, f"NaN or inf in {bad_rows.size} rows",
                 "drop or interpolate those samples before saving")
         return None
     t = values[:, 0] * time_scale
     d = np.diff(t)
     if np.any(d < 0):
         k = int(np.flatnonzero(d < 0)[0])
-        out.add(f"{path}:{k + 3}", "t", f"timestamps go backwards ({t[k + 1]:.6f} s after {t[k]:.6f} s)",
+        out.add(f"{path}:{lines[k + 1]}", "t", f"timestamps go backwards ({t[k + 1]:.6f} s after {t[k]:.6f} s)",
                 "sort the samples by time (a clock reset needs a new recording)")
         return None
     if np.any(d == 0):
         k = int(np.flatnonzero(d == 0)[0])
-        out.add(f"{path}:{k + 3}", "t", f"duplicated timestamp {t[k]:.6f} s ({int(np.sum(d == 0))} duplicates)",
+        out.add(f"{path}:{lines[k + 1]}", "t", f"duplicated timestamp {t[k]:.6f} s ({int(np.sum(d == 0))} duplicates)",
                 "drop the repeated samples (keep the first of each timestamp)")
         return None
     med = float(np.median(d))
     gap_limit = max(checks.max_gap_s, 5 * med)
     if np.any(d > gap_limit):
         k = int(np.argmax(d))
-        out.add(f"{path}:{k + 3}", "t", f"gap of {d[k]:.3f} s after t = {t[k]:.3f} s (limit {gap_limit:.3f} s)",
+        out.add(f"{path}:{lines[k + 1]}", "t", f"gap of {d[k]:.3f} s after t = {t[k]:.3f} s (limit {gap_limit:.3f} s)",
                 "split the recording at the gap, or raise the max_gap_s check")
     if np.std(d) > checks.max_jitter * med:
         out.add(path, "t", f"irregular sampling: interval std {np.std(d) * 1e3:.2f} ms vs median "
@@ -172,7 +213,21 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
 
 def _is_matrix(value) -> bool:
     return (isinstance(value, list) and len(value) == 3 and all(isinstance(r, list) and len(r) == 3 for r in value)
-            and all(isinstance(v, (int, float)) and math.isfinite(v) for r in value for v in r))
+            and all(_is_number(v) and math.isfinite(v) for r in value for v in r))
+
+
+def _present_streams(folder: Path, out: _Collector) -> list[str]:
+    """The streams whose CSV files are regular files. A directory, a link loop or a FIFO under a
+    stream's (or skeleton.csv's) name is a problem saying what it is, not a silently absent file."""
+    present = []
+    for name in (*STREAMS, "skeleton"):
+        path = folder / f"{name}.csv"
+        bad = file_problem(path, "write the file, or remove it")
+        if bad is None:
+            present.append(name)
+        elif exists_somehow(path):
+            out.add(path, "file", *bad)
+    return [n for n in present if n != "skeleton"]
 
 
 def _to_watch(s: SensorStream, m: np.ndarray) -> SensorStream:
@@ -248,60 +303,222 @@ class Recording:
     problems: list[Problem] = field(default_factory=list)
 
 
+MAX_META_BYTES = 16 * 2**20
+"""A meta.json larger than this is refused unread (a real one holds a few hundred bytes)."""
+MAX_META_DEPTH = 32
+"""Deepest nesting of lists and objects accepted in meta.json (the format needs 3 levels)."""
+MAX_OFFSET_S = 1e10
+"""Largest |time offset| accepted, s: clocks on the Unix epoch differ by up to ~2e9 s; beyond 1e10 s
+float64 times lose microseconds, and far beyond they collapse into duplicates."""
+OFFSET_KEYS = (*STREAMS, "skeleton")
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A short repr for messages (a meta.json value can be a list of a million items)."""
+    try:
+        text = json.dumps(value)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(type(value))
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _json_type(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    return "a list" if isinstance(value, list) else "an object"
+
+
+def _is_number(value: Any) -> bool:
+    """A JSON number (true and false are not numbers, though Python's bool is an int)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _depth(value: Any) -> int:
+    """Nesting depth of a parsed JSON value, without recursion."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (list, dict)):
+            deepest = max(deepest, d)
+            stack.extend((c, d + 1) for c in (v.values() if isinstance(v, dict) else v))
+    return deepest
+
+
+def _non_finite(value: Any, name: str) -> str | None:
+    """The dotted name of the first NaN or infinite number inside ``value``, else None."""
+    stack = [(value, name)]
+    while stack:
+        v, n = stack.pop()
+        if isinstance(v, float) and not math.isfinite(v):
+            return n
+        if isinstance(v, dict):
+            stack.extend((c, f"{n}.{k}") for k, c in v.items())
+        elif isinstance(v, list):
+            stack.extend((c, f"{n}[{i}]") for i, c in enumerate(v))
+    return None
+
+
+def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict:
+    keys = [k for k, _ in pairs]
+    twice = next((k for k in keys if keys.count(k) > 1), None)
+    if twice is not None:
+        raise _DuplicateKey(twice)
+    return dict(pairs)
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _read_meta(meta_path: Path, out: _Collector) -> dict | None:
+    """meta.json parsed as a JSON object; None (with the problem in ``out``) if it cannot be."""
+    bad = file_problem(meta_path, "write meta.json (docs/recording_format.md)")
+    if bad is not None:
+        out.add(meta_path, "file", *bad)
+        return None
+    try:
+        size = meta_path.stat().st_size
+        if size > MAX_META_BYTES:
+            out.add(meta_path, "file", f"holds {size} bytes", "meta.json holds a few keys (docs/recording_format.md); "
+                    "put data in the CSV streams")
+            return None
+        text = meta_path.read_bytes().decode("utf-8-sig")  # -sig: editors on Windows write a BOM
+        meta = json.loads(text, object_pairs_hook=_no_duplicate_keys)
+    except PermissionError:
+        out.add(meta_path, "file", "cannot be opened (permission denied)", "make it readable (chmod u+r)")
+        return None
+    except UnicodeDecodeError as exc:
+        out.add(meta_path, "file", f"is not UTF-8 text ({exc.reason} at byte {exc.start})", "save it as UTF-8")
+        return None
+    except _DuplicateKey as exc:
+        out.add(meta_path, str(exc), "key appears twice in one object (the last would silently win)",
+                "keep one entry per key")
+        return None
+    except json.JSONDecodeError as exc:
+        out.add(meta_path, "file", f"is not valid JSON ({exc})", "fix the JSON syntax")
+        return None
+    except RecursionError:
+        out.add(meta_path, "file", "nests lists or objects too deeply to parse",
+                f"meta.json needs at most 3 levels (docs/recording_format.md); at most {MAX_META_DEPTH} are read")
+        return None
+    except OSError as exc:
+        out.add(meta_path, "file", f"cannot be read ({exc})", "check the file")
+        return None
+    if not isinstance(meta, dict):
+        out.add(meta_path, "file", f"is {_json_type(meta)}, not a JSON object",
+                "write {\"format\": \"armtrak-recording\", ...}")
+        return None
+    if _depth(meta) > MAX_META_DEPTH:
+        key = max(meta, key=lambda k: _depth(meta[k]))
+        out.add(meta_path, key, f"nests {_depth(meta[key])} levels deep", "meta.json needs at most 3 levels "
+                f"(docs/recording_format.md); at most {MAX_META_DEPTH} are read")
+        return None
+    return meta
+
+
+def _inspect_meta(meta: dict, meta_path: Path, out: _Collector) -> tuple[str, dict]:
+    """Type and value checks of meta.json's own keys (docs/recording_format.md); returns the time
+    unit and the units object to read the streams with (defaults where they are unusable).
+
+    Every wrong JSON type (null, boolean, number, string, list, object where another is due) is a
+    problem naming the key, never an exception further down; numbers must be finite (Python's
+    json reads NaN and Infinity, which are not JSON). ``skeleton`` and ``arm`` are checked with the
+    data they describe (_inspect_skeleton, _inspect_arm).
+    """
+    def wrong(key, value, want, fix):
+        out.add(meta_path, key, f"is {_show(value)} ({_json_type(value)}), not {want}", fix)
+
+    if meta.get("format") != FORMAT:
+        out.add(meta_path, "format", f"is {_show(meta.get('format'))}", f"set \"format\": \"{FORMAT}\"")
+    version = meta.get("format_version", FORMAT_VERSION)
+    if not _is_number(version) or version != FORMAT_VERSION:
+        out.add(meta_path, "format_version", f"is {_show(version)}, this reader knows {FORMAT_VERSION}",
+                f"set \"format_version\": {FORMAT_VERSION} (or convert the recording, or upgrade armtrak-bench)")
+    if "trace_id" in meta:
+        tid = meta["trace_id"]
+        if not isinstance(tid, str) or not tid.strip() or len(tid) > 200 or not tid.isprintable():
+            wrong("trace_id", tid, "a non-empty string of printable characters (at most 200)",
+                  "write e.g. \"trace_id\": \"alice-free-01\", or drop the key (the folder name is used)")
+    if meta.get("wrist") not in ("left", "right"):
+        out.add(meta_path, "wrist", f"is {_show(meta.get('wrist'))}", "set \"wrist\": \"left\" or \"right\"")
+    time_unit = meta.get("time_unit", "s")
+    if not isinstance(time_unit, str) or time_unit not in TIME_UNITS:
+        out.add(meta_path, "time_unit", f"{_show(time_unit)} is unknown", f"use one of {', '.join(TIME_UNITS)}")
+        time_unit = "s"
+    units = meta.get("units", {})
+    if not isinstance(units, dict):
+        wrong("units", units, "an object", "write \"units\": {\"accel\": \"m/s^2\", ...}")
+        units = {}
+    for key in units:
+        if key not in UNITS:
+            out.add(meta_path, f"units.{key}", "is not a stream of the format (ignored)",
+                    f"name the streams {', '.join(STREAMS)}", severity="warning")
+    offsets = meta.get("time_offsets_s", {})
+    if not isinstance(offsets, dict):
+        wrong("time_offsets_s", offsets, "an object of numbers", "write e.g. {\"skeleton\": -0.12}")
+    else:
+        for key, value in offsets.items():
+            where = f"time_offsets_s.{key}"
+            if key not in OFFSET_KEYS:
+                out.add(meta_path, where, "is not a stream of the format",
+                        f"name one of {', '.join(OFFSET_KEYS)} (a misspelt offset would be ignored)")
+            elif not _is_number(value):
+                wrong(where, value, "a number of seconds", "write e.g. {\"skeleton\": -0.12}")
+            elif not math.isfinite(value) or abs(value) > MAX_OFFSET_S:
+                out.add(meta_path, where, f"is {value!r}, not a finite offset of at most {MAX_OFFSET_S:g} s",
+                        "write the offset in seconds (0 if the clocks agree)")
+    mount = meta.get("sensor_to_watch")
+    if mount is not None:
+        m = np.asarray(mount, dtype=float) if _is_matrix(mount) else None
+        if m is None or not np.allclose(m @ m.T, np.eye(3), atol=1e-3) or np.linalg.det(m) < 0:
+            out.add(meta_path, "sensor_to_watch", f"{_show(mount)} is not a 3x3 rotation matrix",
+                    "give rows of a proper rotation (det +1) taking sensor axes to watch axes, or drop the key")
+    align = meta.get("align", "offsets")
+    if align not in ("offsets", "stretch"):
+        out.add(meta_path, "align", f"{_show(align)} is unknown", "use 'offsets' or 'stretch'")
+    for key in ("user", "session", "gesture"):
+        if meta.get(key) is not None and not isinstance(meta[key], str):
+            wrong(key, meta[key], "a string (or null)", f"write e.g. \"{key}\": \"alice\"" if key == "user"
+                  else f"write \"{key}\" as a string, or drop it")
+    rep = meta.get("repetition")
+    if rep is not None and not (isinstance(rep, int) and not isinstance(rep, bool) and rep >= 0):
+        wrong("repetition", rep, "an integer >= 0 (or null)", "write e.g. \"repetition\": 0")
+    extras = meta.get("meta", {})
+    if not isinstance(extras, dict):
+        wrong("meta", extras, "an object", "write \"meta\": {\"watch\": \"...\"}, or drop the key")
+    else:
+        bad = _non_finite(extras, "meta")
+        if bad is not None:
+            out.add(meta_path, bad, "holds NaN or inf, which result files (strict JSON) cannot store",
+                    "write a finite number, or null")
+    return time_unit, units
+
+
 def inspect_recording(folder: str | Path, checks: Checks = Checks()) -> Recording:
     """Read a recording folder, collecting every problem instead of raising."""
     folder = Path(folder)
     out = _Collector()
     rec = Recording(folder=folder, meta={})
-    if not folder.is_dir():
-        out.add(folder, "folder", "does not exist", "give the path of a recording folder (it holds meta.json)")
+    bad = folder_problem(folder, "give the path of a recording folder (it holds meta.json)")
+    if bad is not None:
+        out.add(folder, "folder", *bad)
         rec.problems = out.problems
         return rec
     meta_path = folder / "meta.json"
-    if not meta_path.is_file():
-        out.add(meta_path, "file", "does not exist", "write meta.json (docs/recording_format.md)")
-        rec.problems = out.problems
-        return rec
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        out.add(meta_path, "file", f"is not valid JSON ({exc})", "fix the JSON syntax")
-        rec.problems = out.problems
-        return rec
-    if not isinstance(meta, dict):
-        out.add(meta_path, "file", "is not a JSON object", "write {\"format\": \"armtrak-recording\", ...}")
+    meta = _read_meta(meta_path, out)
+    if meta is None:
         rec.problems = out.problems
         return rec
     rec.meta = meta
-    if meta.get("format") != FORMAT:
-        out.add(meta_path, "format", f"is {meta.get('format')!r}", f"set \"format\": \"{FORMAT}\"")
-    if meta.get("format_version", FORMAT_VERSION) != FORMAT_VERSION:
-        out.add(meta_path, "format_version", f"is {meta.get('format_version')!r}, this reader knows {FORMAT_VERSION}",
-                "convert the recording or upgrade armtrak-bench")
-    if meta.get("wrist") not in ("left", "right"):
-        out.add(meta_path, "wrist", f"is {meta.get('wrist')!r}", "set \"wrist\": \"left\" or \"right\"")
-    time_unit = meta.get("time_unit", "s")
-    if time_unit not in TIME_UNITS:
-        out.add(meta_path, "time_unit", f"'{time_unit}' is unknown", f"use one of {', '.join(TIME_UNITS)}")
-        time_unit = "s"
-    units = meta.get("units", {})
-    if not isinstance(units, dict):
-        out.add(meta_path, "units", "is not an object", "write \"units\": {\"accel\": \"m/s^2\", ...}")
-        units = {}
-    offsets = meta.get("time_offsets_s", {})
-    if not isinstance(offsets, dict) or not all(isinstance(v, (int, float)) for v in offsets.values()):
-        out.add(meta_path, "time_offsets_s", "is not an object of numbers", "write e.g. {\"skeleton\": -0.12}")
-    mount = meta.get("sensor_to_watch")
-    if mount is not None:
-        m = np.asarray(mount, dtype=float) if _is_matrix(mount) else None
-        if m is None or m.shape != (3, 3) or not np.allclose(m @ m.T, np.eye(3), atol=1e-3) or np.linalg.det(m) < 0:
-            out.add(meta_path, "sensor_to_watch", f"{mount!r} is not a 3x3 rotation matrix",
-                    "give rows of a proper rotation (det +1) taking sensor axes to watch axes, or drop the key")
-    align = meta.get("align", "offsets")
-    if align not in ("offsets", "stretch"):
-        out.add(meta_path, "align", f"'{align}' is unknown", "use 'offsets' or 'stretch'")
+    time_unit, units = _inspect_meta(meta, meta_path, out)
 
-    present = [s for s in STREAMS if (folder / f"{s}.csv").is_file()]
+    present = _present_streams(folder, out)
     raw = "accel" in present and "gyro" in present
     fused = "linear_accel" in present and "rotation_vector" in present
     if not raw and not fused:
@@ -683,6 +900,10 @@ def _jsonable(obj):
 # ---------------------------------------------------------------------------------------------
 
 
+RECORDING_FILES = ("meta.json", *(f"{name}.csv" for name in STREAMS), "skeleton.csv")
+"""Every file the loader reads in a recording folder (their bytes make the dataset's version)."""
+
+
 @dataclass(frozen=True)
 class RecordedDataset(Dataset):
     """Every recording folder under ``path`` (or ``path`` itself if it holds meta.json)."""
@@ -720,11 +941,18 @@ class RecordedDataset(Dataset):
 
     def _folders(self) -> dict[str, Path]:
         root = self.root
-        if not root.is_dir():
-            raise DataError(str(root), "path", "folder does not exist", "set dataset.path to a recording folder")
-        if (root / "meta.json").is_file():
+        bad = folder_problem(root, "set dataset.path to a recording folder")
+        if bad is not None:
+            problem, fix = bad
+            raise DataError(str(root), "path", problem if problem != "does not exist" else "folder does not exist",
+                            fix)
+        # Anything named meta.json makes a recording folder (a directory or a link loop of that
+        # name is then reported by inspect_recording, instead of the folder being skipped).
+        # Hidden folders (.git, a converter's .tmp-*) are not recordings.
+        if exists_somehow(root / "meta.json"):
             return {root.name: root}
-        folders = {p.name: p for p in sorted(root.iterdir()) if (p / "meta.json").is_file()}
+        folders = {p.name: p for p in sorted(root.iterdir())
+                   if not p.name.startswith(".") and p.is_dir() and exists_somehow(p / "meta.json")}
         if not folders:
             raise DataError(str(root), "path", "holds no recording (no meta.json in it or its subfolders)",
                             "point dataset.path at recording folders (docs/recording_format.md)")
@@ -732,17 +960,19 @@ class RecordedDataset(Dataset):
 
     @cached_property
     def version(self) -> str:
-        """Loader and format versions plus a hash of the folder, its files (size, mtime) and the
-        knobs: results of another folder, or of edited recordings, are never reused."""
+        """Loader and format versions plus a hash of the knobs and of the bytes of every file the
+        loader reads (datasets/content_hash.py): results of edited recordings (even with the same
+        sizes and mtimes) or of another folder's are never reused; a byte-identical copy keeps them."""
         import hashlib
 
-        stamp: list = [str(self.root.resolve()), self.max_gap_s, self.max_jitter, self.min_duration_s,
-                       self.crop_to_truth]
+        from .content_hash import content_digest
+
+        files = []
         if self.root.is_dir():
-            for p in sorted(self.root.rglob("*")):
-                if p.is_file():
-                    st = p.stat()
-                    stamp.append((str(p.relative_to(self.root)), st.st_size, st.st_mtime_ns))
+            for folder in self._folders().values():
+                files += [folder / name for name in RECORDING_FILES]
+        stamp: list = [content_digest(self.root, files), self.max_gap_s, self.max_jitter, self.min_duration_s,
+                       self.crop_to_truth]
         digest = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
         return f"recorded-v{self.LOADER_VERSION}-{FORMAT_VERSION}-{digest}"
 

@@ -47,6 +47,7 @@ from ..errors import ConfigError, DataError
 from ..paths import cache_dir, shared_data_dir
 from ..types import Trace
 from .base import Dataset
+from .content_hash import content_digest
 from .recorded import FORMAT, FORMAT_VERSION, Checks, inspect_recording, trace_from_recording
 
 ACTIONS: dict[int, str] = {
@@ -212,17 +213,22 @@ class UtdMhadDataset(Dataset):
 
     @cached_property
     def version(self) -> str:
-        """Loader, rate, mounting and recording-format versions, plus a hash of the source files
-        (names and sizes) and the selection knobs."""
+        """Loader, rate, mounting and recording-format versions, plus a hash of the bytes of the
+        selected trials' files (datasets/content_hash.py) and the selection knobs."""
         flip = "-flipyz" if self.flip_sensor_yz else ""
         files = []
-        for sub in ("Inertial", "Skeleton"):
-            d = self.folder / sub
-            if d.is_dir():
-                files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
-        stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
+        if (self.folder / "Inertial").is_dir() and (self.folder / "Skeleton").is_dir():
+            for a, s, t in self._index().values():
+                files += self._sources(a, s, t)
+        stamp = json.dumps([content_digest(self.folder, files), self.actions, self.subjects, self.trials,
+                            self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}-{digest}"
+
+    def _sources(self, a: int, s: int, t: int) -> tuple[Path, Path]:
+        """The inertial and skeleton .mat files of one trial."""
+        return (self.folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat",
+                self.folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat")
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
@@ -249,15 +255,10 @@ class UtdMhadDataset(Dataset):
             raise DataError(f"dataset 'utd_mhad' ({self.folder})", "trace_id", f"'{trace_id}' is not a trial here",
                             "use an id like a03_s1_t2 (action 1-21, subject, trial) from trace_ids()")
         a, s, t = index[trace_id]
-        inertial = self.folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat"
-        skeleton = self.folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat"
-        # The cache key names the source files and their size and modification time, so that
-        # another root or an edited file never reuses a stale conversion.
-        stamp = [str(inertial.resolve()), str(skeleton.resolve())]
-        for p in (inertial, skeleton):
-            st = p.stat() if p.is_file() else None
-            stamp += [st.st_size, st.st_mtime_ns] if st else ["missing"]
-        key = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
+        inertial, skeleton = self._sources(a, s, t)
+        # The conversion is keyed by the bytes of both source files (datasets/content_hash.py), so
+        # that an edited file, even of the same size and mtime, never reuses a stale conversion.
+        key = content_digest(self.folder, [inertial, skeleton], length=12)
         conv = f"conv-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{'-flipyz' if self.flip_sensor_yz else ''}"
         folder = cache_dir() / "utd_mhad" / conv / f"{trace_id}-{key}"
         if not (folder / "meta.json").is_file():
