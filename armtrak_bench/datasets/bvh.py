@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import DataError
+from .files import file_problem
 
 POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
 ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
@@ -101,13 +102,24 @@ class BvhPoses:
         return self.names.index(name)
 
 
+MAX_CHANNELS_PER_JOINT = 6
+"""A joint has at most the three position and the three rotation channels."""
+MAX_ABS_VALUE = 1e7
+"""Largest |OFFSET| or motion value accepted, file units or degrees (1e7 cm = 100 km; 1e7 deg =
+27778 turns): beyond, double differentiation of the synthesised IMU overflows to inf."""
+PLAUSIBLE_FRAME_TIME_S = (1e-5, 60.0)
+"""Frame Time values a capture can have (100 kHz to one frame a minute)."""
+MAX_POSE_BYTES = 4e9
+"""world_poses refuses skeletons x frames whose pose arrays would exceed this."""
+
+
 class _Tokens:
     """Whitespace tokens with their line numbers, for error messages that point at the line."""
 
-    def __init__(self, path: str, lines: list[str]):
+    def __init__(self, path: str, lines: list[str], first_line: int = 1):
         self.path = path
         self.items: list[tuple[str, int]] = []
-        for number, line in enumerate(lines, start=1):
+        for number, line in enumerate(lines, start=first_line):
             for token in line.split():
                 self.items.append((token, number))
         self.pos = 0
@@ -141,67 +153,110 @@ class _Tokens:
         if not np.isfinite(value):
             raise DataError(f"{self.path}:{line}", field, f"'{token}' is not finite",
                             "write a finite decimal number")
+        if abs(value) > MAX_ABS_VALUE:
+            raise DataError(f"{self.path}:{line}", field, f"'{token}' is implausibly large (limit {MAX_ABS_VALUE:g})",
+                            "check the units and the export; an OFFSET is a bone, in cm, m or inches")
         return value
 
 
-def _parse_joint(tok: _Tokens, joints: list, parent: int, name: str, n_channels: list[int],
-                 end_site: bool) -> None:
+def _open_joint(tok: _Tokens, joints: list, seen: dict[str, int], parent: int, name: str, name_line: int,
+                n_channels: int, end_site: bool) -> BvhJoint:
+    """Read '{', OFFSET and CHANNELS of one joint (its children are read by _parse_hierarchy)."""
+    if not end_site:
+        if name in ("{", "}"):
+            raise DataError(f"{tok.path}:{name_line}", "JOINT", f"the joint has no name (found '{name}')",
+                            "write 'JOINT name' (or 'ROOT name') before the joint's '{'")
+        if name in seen:
+            raise DataError(f"{tok.path}:{name_line}", "JOINT", f"joint name '{name}' is used twice (first on "
+                            f"line {seen[name]})", "give every joint its own name (the loader finds joints by name)")
+    seen.setdefault(name, name_line)
     tok.expect("{")
     tok.expect("OFFSET")
     offset = np.array([tok.number("OFFSET") for _ in range(3)])
     channels: tuple[str, ...] = ()
-    if not end_site:
-        token, line = tok.peek()
-        if token.upper() == "CHANNELS":
-            tok.next()
-            count_tok, line = tok.next()
-            if not count_tok.isdigit():
-                raise DataError(f"{tok.path}:{line}", "CHANNELS", f"count '{count_tok}' is not an integer",
-                                "write 'CHANNELS n name1 ... namen'")
-            found = []
-            for _ in range(int(count_tok)):
-                ch, ch_line = tok.next()
-                if ch.lower() not in POSITION_CHANNELS and ch.lower() not in ROTATION_CHANNELS:
-                    raise DataError(f"{tok.path}:{ch_line}", "CHANNELS",
-                                    f"unknown channel '{ch}' on joint '{name}'",
-                                    f"use only {', '.join(KNOWN_CHANNELS)} (or convert the file)")
-                found.append(ch[0].upper() + ch[1:].lower())
-            if len(set(c.lower() for c in found)) != len(found):
-                raise DataError(f"{tok.path}:{line}", "CHANNELS", f"joint '{name}' repeats a channel",
-                                "list each channel at most once per joint")
-            channels = tuple(found)
-    index = len(joints)
-    joints.append(BvhJoint(name=name, parent=parent, offset=offset, channels=channels,
-                           first_channel=n_channels[0], end_site=end_site))
-    n_channels[0] += len(channels)
-    while True:
+    token, line = tok.peek()
+    if token.upper() == "CHANNELS":
+        if end_site:
+            raise DataError(f"{tok.path}:{line}", "CHANNELS", "an End Site has no channels",
+                            "remove the CHANNELS line from the End Site (or make it a JOINT)")
+        tok.next()
+        count_tok, line = tok.next()
+        if not (count_tok.isascii() and count_tok.isdigit()):
+            raise DataError(f"{tok.path}:{line}", "CHANNELS", f"count '{count_tok}' is not an integer",
+                            "write 'CHANNELS n name1 ... namen'")
+        if int(count_tok) > MAX_CHANNELS_PER_JOINT:
+            raise DataError(f"{tok.path}:{line}", "CHANNELS", f"count {count_tok} on joint '{name}' is more "
+                            f"than {MAX_CHANNELS_PER_JOINT}", "a joint has at most Xposition Yposition "
+                            "Zposition Xrotation Yrotation Zrotation")
+        found = []
+        for _ in range(int(count_tok)):
+            ch, ch_line = tok.next()
+            if ch.lower() not in POSITION_CHANNELS and ch.lower() not in ROTATION_CHANNELS:
+                raise DataError(f"{tok.path}:{ch_line}", "CHANNELS",
+                                f"unknown channel '{ch}' on joint '{name}'",
+                                f"use only {', '.join(KNOWN_CHANNELS)} (or convert the file)")
+            found.append(ch[0].upper() + ch[1:].lower())
+        if len(set(c.lower() for c in found)) != len(found):
+            raise DataError(f"{tok.path}:{line}", "CHANNELS", f"joint '{name}' repeats a channel",
+                            "list each channel at most once per joint")
+        channels = tuple(found)
+    return BvhJoint(name=name, parent=parent, offset=offset, channels=channels,
+                    first_channel=n_channels, end_site=end_site)
+
+
+def _parse_hierarchy(tok: _Tokens, root: str, root_line: int) -> tuple[list[BvhJoint], int]:
+    """The joints in file (depth-first) order and the channel count, with an explicit stack:
+    a chain thousands of joints deep is read like any other (recursion would overflow)."""
+    joints: list[BvhJoint] = []
+    seen: dict[str, int] = {}
+    joints.append(_open_joint(tok, joints, seen, -1, root, root_line, 0, end_site=False))
+    n_channels = len(joints[0].channels)
+    stack = [0]
+    while stack:
+        index = stack[-1]
+        joint = joints[index]
         token, line = tok.next()
         upper = token.upper()
         if upper == "}":
-            return
+            stack.pop()
+            continue
+        if joint.end_site:
+            raise DataError(f"{tok.path}:{line}", "End Site", f"unexpected '{token}' inside the End Site of "
+                            f"'{joints[joint.parent].name}'", "an End Site holds only an OFFSET and a closing '}'")
         if upper == "JOINT":
-            child, _ = tok.next()
-            _parse_joint(tok, joints, index, child, n_channels, end_site=False)
+            child, child_line = tok.next()
+            new = _open_joint(tok, joints, seen, index, child, child_line, n_channels, end_site=False)
         elif upper == "END":
             tok.expect("Site")
-            _parse_joint(tok, joints, index, f"{name}_end", n_channels, end_site=True)
+            name = f"{joint.name}_end"
+            while name in seen:  # an End Site never takes the name of a real joint
+                name += "_"
+            new = _open_joint(tok, joints, seen, index, name, line, n_channels, end_site=True)
         else:
             raise DataError(f"{tok.path}:{line}", "HIERARCHY",
-                            f"unexpected '{token}' inside joint '{name}'",
+                            f"unexpected '{token}' inside joint '{joint.name}'",
                             "a joint holds OFFSET, CHANNELS, JOINT, End Site and a closing '}'")
+        joints.append(new)
+        n_channels += len(new.channels)
+        stack.append(len(joints) - 1)
+    return joints, n_channels
 
 
 def read_bvh(path: str | Path) -> BvhFile:
     """Parse a BVH file. Raises DataError (file:line, field, fix) on anything malformed."""
     path = Path(path)
     where = str(path)
-    if not path.is_file():
-        raise DataError(where, "file", "does not exist", "check the path (and ARMTRAK_DATA for shared data)")
+    bad = file_problem(path, "check the path (and ARMTRAK_DATA for shared data)")
+    if bad is not None:
+        raise DataError(where, "file", *bad)
     try:
-        text = path.read_text(encoding="utf-8", errors="strict")
+        # utf-8-sig: a byte-order mark before HIERARCHY is dropped, not taken for text.
+        text = path.read_text(encoding="utf-8-sig", errors="strict")
     except UnicodeDecodeError as exc:
         raise DataError(where, "file", f"is not text ({exc.reason} at byte {exc.start})",
                         "give a plain-text BVH file") from None
+    except OSError as exc:
+        raise DataError(where, "file", f"cannot be read ({exc.strerror or exc})", "check the file's permissions") from None
     lines = text.splitlines()
     motion_at = next((i for i, line in enumerate(lines) if line.strip().upper() == "MOTION"), None)
     if not lines or not lines[0].strip().upper().startswith("HIERARCHY"):
@@ -210,24 +265,24 @@ def read_bvh(path: str | Path) -> BvhFile:
     if motion_at is None:
         raise DataError(where, "MOTION", "the file has no MOTION section",
                         "the file is truncated or not a BVH file: re-export it")
-    tok = _Tokens(where, lines[1:motion_at])
-    tok.items = [(t, n + 1) for t, n in tok.items]  # line numbers of the whole file
+    tok = _Tokens(where, lines[1:motion_at], first_line=2)  # line numbers of the whole file
     tok.expect("ROOT")
-    root, _ = tok.next()
-    joints: list[BvhJoint] = []
-    n_channels = [0]
-    _parse_joint(tok, joints, -1, root, n_channels, end_site=False)
+    root, root_line = tok.next()
+    joints, n_channels = _parse_hierarchy(tok, root, root_line)
     if tok.pos != len(tok.items):
         token, line = tok.items[tok.pos]
         raise DataError(f"{where}:{line}", "HIERARCHY", f"unexpected '{token}' after the root joint",
                         "one ROOT per file is supported; remove the extra text")
+    if n_channels == 0:
+        raise DataError(where, "CHANNELS", "no joint has a channel: the file holds no motion",
+                        "export the clip with its channels (CHANNELS n ... on the joints)")
     frame_time, n_frames, data_start = _motion_header(where, lines, motion_at)
-    motion = _motion_table(where, lines, data_start, n_frames, n_channels[0])
+    motion = _motion_table(where, lines, data_start, n_frames, n_channels)
     return BvhFile(path=where, joints=tuple(joints), frame_time=frame_time, motion=motion)
 
 
 def _motion_header(where: str, lines: list[str], motion_at: int) -> tuple[float, int, int]:
-    values = {}
+    values, at = {}, {}
     i = motion_at + 1
     for key in ("frames", "frame time"):
         while i < len(lines) and not lines[i].strip():
@@ -239,17 +294,24 @@ def _motion_header(where: str, lines: list[str], motion_at: int) -> tuple[float,
         try:
             values[key] = float(raw)
         except ValueError:
-            raise DataError(f"{where}:{i + 1}", key.title(), f"'{raw}' is not a number",
+            raise DataError(f"{where}:{i + 1}", key.title(), f"'{raw[:40]}' is not a number",
                             "write a number after the colon") from None
+        at[key] = i + 1
         i += 1
     n_frames = values["frames"]
-    if n_frames != int(n_frames) or n_frames < 1:
-        raise DataError(f"{where}:{motion_at + 2}", "Frames", f"{n_frames!r} is not a positive integer",
+    if not (np.isfinite(n_frames) and n_frames == int(n_frames) and n_frames >= 1):
+        raise DataError(f"{where}:{at['frames']}", "Frames", f"{n_frames!r} is not a positive integer",
                         "write the number of frames")
-    if not (np.isfinite(values["frame time"]) and values["frame time"] > 0):
-        raise DataError(f"{where}:{motion_at + 3}", "Frame Time", f"{values['frame time']!r} is not positive",
+    frame_time = values["frame time"]
+    lo, hi = PLAUSIBLE_FRAME_TIME_S
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise DataError(f"{where}:{at['frame time']}", "Frame Time", f"{frame_time!r} is not positive",
                         "write seconds per frame, e.g. 0.0083333 for 120 fps")
-    return values["frame time"], int(n_frames), i
+    if not lo <= frame_time <= hi:
+        raise DataError(f"{where}:{at['frame time']}", "Frame Time", f"{frame_time!r} s is not a capture's frame "
+                        f"time ({lo:g} s - {hi:g} s)", "write seconds per frame, e.g. 0.0083333 for 120 fps "
+                        "(not frames per second, not milliseconds)")
+    return frame_time, int(n_frames), i
 
 
 def _motion_table(where: str, lines: list[str], start: int, n_frames: int, n_channels: int) -> np.ndarray:
@@ -257,7 +319,9 @@ def _motion_table(where: str, lines: list[str], start: int, n_frames: int, n_cha
     if len(rows) < n_frames:
         raise DataError(where, "MOTION", f"has {len(rows)} frame lines, the header says Frames: {n_frames}",
                         "the file is truncated: re-export it, or correct the Frames count")
-    rows = rows[:n_frames]
+    if len(rows) > n_frames:
+        raise DataError(f"{where}:{rows[n_frames][0] + 1}", "MOTION", f"has {len(rows)} frame lines, the header "
+                        f"says Frames: {n_frames}", "correct the Frames count (or remove the text after the last frame)")
     flat = " ".join(line for _, line in rows).split()
     if len(flat) != n_frames * n_channels:
         for k, line in rows:  # find the first bad line only on the error path
@@ -279,6 +343,10 @@ def _motion_table(where: str, lines: list[str], start: int, n_frames: int, n_cha
         k = rows[int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])][0]
         raise DataError(f"{where}:{k + 1}", "MOTION", "frame line holds NaN or inf",
                         "interpolate or drop the bad frames before loading")
+    if np.any(np.abs(table) > MAX_ABS_VALUE):
+        k = rows[int(np.flatnonzero((np.abs(table) > MAX_ABS_VALUE).any(axis=1))[0])][0]
+        raise DataError(f"{where}:{k + 1}", "MOTION", f"frame line holds a value beyond {MAX_ABS_VALUE:g}",
+                        "check the export (positions in file units, angles in degrees)")
     return table
 
 
@@ -341,6 +409,11 @@ def world_poses(bvh: BvhFile, scale: float = 1.0, position_mode: str = "root_add
             while j >= 0 and j not in subset:
                 subset.add(j)
                 j = bvh.joints[j].parent
+    need = bvh.n_frames * len(bvh.joints) * 24 * 8  # local and world positions and rotations, float64
+    if need > MAX_POSE_BYTES:
+        raise DataError(bvh.path, "HIERARCHY", f"{len(bvh.joints)} joints x {bvh.n_frames} frames need "
+                        f"{need / 1e9:.1f} GB of poses (limit {MAX_POSE_BYTES / 1e9:g} GB)",
+                        "split the clip into shorter files, or remove joints the loader does not need")
     trans, rots = local_transforms(bvh, position_mode, None if subset is None else sorted(subset))
     f, n = trans.shape[:2]
     pos = np.full((f, n, 3), np.nan)
