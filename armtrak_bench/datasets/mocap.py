@@ -51,6 +51,7 @@ from ..types import GroundTruth, Trace
 from .base import Dataset
 from .bvh import POSITION_MODES, read_bvh, world_poses
 from .content_hash import content_digest
+from .files import exists_somehow, file_problem, folder_problem
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 """Metres per file unit. 'cmu': CMU 3dsMax-style BVH (ASF units, 1 unit = 1/0.45 inch)."""
@@ -105,36 +106,75 @@ class ClipInfo:
     left_arm_joints: str | None
 
 
+PLAUSIBLE_FPS = (1.0, 10000.0)
+"""Frame rates a motion capture can have, Hz (the manifest's fps, the fps knob or 1 / Frame Time)."""
+
+
 def read_manifest(path: Path) -> dict[str, ClipInfo]:
-    """manifest.csv -> {file: ClipInfo}; DataError naming the row and column on bad values."""
-    if not path.is_file():
+    """manifest.csv -> {file: ClipInfo}; DataError naming the row and column on bad values.
+
+    No manifest is an empty one; anything else in its place (a directory, a link loop) is an error.
+    """
+    if not exists_somehow(path):
         return {}
+    bad = file_problem(path, "write manifest.csv, or remove what stands in its place")
+    if bad is not None:
+        raise DataError(str(path), "file", *bad)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # -sig: spreadsheets write a BOM
+            reader = csv.DictReader(fh)
+            rows = [(reader.line_num, row) for row in reader]
+            fieldnames = [f.strip() for f in reader.fieldnames or []]
+    except UnicodeDecodeError as exc:
+        raise DataError(str(path), "file", f"is not UTF-8 text ({exc.reason} at byte {exc.start})",
+                        "save it as a UTF-8 CSV file") from None
+    except (OSError, csv.Error) as exc:
+        raise DataError(str(path), "file", f"cannot be read as CSV ({exc})", "write a UTF-8 CSV file") from None
+    need = {"file", "fps", "units"}
+    missing = need - set(fieldnames)
+    if missing:
+        raise DataError(str(path), ", ".join(sorted(missing)), f"column missing (header: {','.join(fieldnames)})",
+                        "the manifest needs at least file, fps and units columns")
     out: dict[str, ClipInfo] = {}
-    with path.open(newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        need = {"file", "fps", "units"}
-        missing = need - set(reader.fieldnames or [])
-        if missing:
-            raise DataError(str(path), ", ".join(sorted(missing)), "column missing",
-                            "the manifest needs at least file, fps and units columns")
-        for k, row in enumerate(reader, start=2):
-            try:
-                fps = float(row["fps"])
-            except ValueError:
-                raise DataError(f"{path}:{k}", "fps", f"'{row['fps']}' is not a number",
-                                "write the frame rate in Hz") from None
-            if row["units"] not in UNITS_M:
-                raise DataError(f"{path}:{k}", "units", f"'{row['units']}' is not a known unit",
-                                f"use one of {', '.join(UNITS_M)}")
-
-            def num(key):
-                value = row.get(key) or ""
-                return float(value) if value.strip() else None
-
-            out[row["file"]] = ClipInfo(row["file"], fps, row["units"], row.get("subject", "") or "",
-                                        row.get("description", "") or "", num("upper_arm_cm"),
-                                        num("forearm_cm"), row.get("left_arm_joints") or None)
+    for k, raw in rows:
+        row = {(key or "").strip(): (value if isinstance(value, str) else "").strip() for key, value in raw.items()}
+        where = f"{path}:{k}"
+        if not row["file"]:
+            raise DataError(where, "file", "is empty", "name the clip's .bvh file (or delete the row)")
+        if row["file"] in out:
+            raise DataError(where, "file", f"'{row['file']}' is listed twice", "keep one row per clip")
+        fps = _manifest_number(where, "fps", row["fps"], "write the frame rate in Hz")
+        lo, hi = PLAUSIBLE_FPS
+        if fps is None or not lo <= fps <= hi:
+            raise DataError(where, "fps", f"'{row['fps']}' is not a frame rate ({lo:g}-{hi:g} Hz)",
+                            "write the frame rate in Hz (e.g. 120)")
+        if row["units"] not in UNITS_M:
+            raise DataError(where, "units", f"'{row['units']}' is not a known unit",
+                            f"use one of {', '.join(UNITS_M)}")
+        arm = {}
+        for key in ("upper_arm_cm", "forearm_cm"):
+            value = _manifest_number(where, key, row.get(key, ""), "write the length in cm, or leave it empty")
+            if value is not None and value <= 0:
+                raise DataError(where, key, f"{value!r} is not a positive length", "write the length in cm, or "
+                                "leave it empty")
+            arm[key] = value
+        out[row["file"]] = ClipInfo(row["file"], fps, row["units"], row.get("subject", ""),
+                                    row.get("description", ""), arm["upper_arm_cm"], arm["forearm_cm"],
+                                    row.get("left_arm_joints") or None)
     return out
+
+
+def _manifest_number(where: str, key: str, text: str, fix: str) -> float | None:
+    """A finite number from a manifest cell; None for an empty cell."""
+    if not text:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise DataError(where, key, f"'{text[:40]}' is not a number", fix) from None
+    if not np.isfinite(value):
+        raise DataError(where, key, f"'{text}' is not finite", fix)
+    return value
 
 
 def _rng_for(seed: int, trace_id: str) -> np.random.Generator:
@@ -220,14 +260,23 @@ class MocapDataset(Dataset):
         return read_manifest(self.folder / "manifest.csv")
 
     def _file_list(self) -> list[str]:
-        if not self.folder.is_dir():
-            raise DataError(str(self.folder), "root", "folder does not exist",
-                            "set dataset.root, or ARMTRAK_DATA to the folder holding mocap/")
+        bad = folder_problem(self.folder, "set dataset.root, or ARMTRAK_DATA to the folder holding mocap/")
+        if bad is not None:
+            problem, fix = bad
+            raise DataError(str(self.folder), "root", problem if problem != "does not exist" else
+                            "folder does not exist", fix)
         if self.files:
-            return list(self.files)
-        manifest = self._manifest()
-        others = sorted(p.name for p in self.folder.glob("*.bvh") if p.name not in manifest)
-        return list(manifest) + others
+            files = list(self.files)
+        else:
+            manifest = self._manifest()
+            files = list(manifest) + sorted(p.name for p in self.folder.glob("*.bvh") if p.name not in manifest)
+        ids: dict[str, str] = {}
+        for f in files:
+            other = ids.setdefault(_safe_id(Path(f).stem), f)
+            if other != f:  # e.g. 'walk 1.bvh' and 'walk_1.bvh': one trace id, two clips
+                raise DataError(str(self.folder), "files", f"'{other}' and '{f}' give the same trace id "
+                                f"'{_safe_id(Path(f).stem)}'", "rename one of the files")
+        return files
 
     @cached_property
     def version(self) -> str:
@@ -296,6 +345,12 @@ class MocapDataset(Dataset):
         lf = float(np.median(np.linalg.norm(joints[:, 2] - joints[:, 1], axis=-1)))
 
         fps = info.fps
+        lo, hi = PLAUSIBLE_FPS
+        if not (np.isfinite(fps) and lo <= fps <= hi):
+            source = "the manifest" if file in self._manifest() else ("dataset.fps" if self.fps else "its Frame Time")
+            raise DataError(where, "fps", f"{fps!r} Hz (from {source}) is not a capture's frame rate "
+                            f"({lo:g}-{hi:g} Hz)", "give the clip's frame rate in Hz (manifest fps column or "
+                            "dataset.fps)")
         speed = np.linalg.norm(np.diff(joints[:, 2], axis=0), axis=-1) * fps
         lead = np.flatnonzero(speed[: int(self.lead_in_max_s * fps)] > self.lead_in_speed_mps)
         trim = int(lead[-1]) + 2 if lead.size else 0
@@ -336,6 +391,11 @@ class MocapDataset(Dataset):
         accel, gyro, mag = synthesize_imu(t, l_wr, r_watch_ecs, self.imu, rng)
         truth = GroundTruth(t=t, elbow=elbow_tcs, wrist=wrist_tcs, quat_watch=matrix_to_quat(r_watch_tcs),
                             yaw=torso["yaw"])
+        arrays = {"accel": accel.data, "gyro": gyro.data, "elbow": elbow_tcs, "wrist": wrist_tcs}
+        bad = next((k for k, v in arrays.items() if not np.all(np.isfinite(v))), None)
+        if bad is not None:  # e.g. a joint that jumps by kilometres between frames
+            raise DataError(where, "MOTION", f"the synthesised {bad} holds NaN or inf",
+                            "check the clip's units and drop frames where joints jump")
         shoulder_path = float(np.sum(np.linalg.norm(np.diff(l_sh, axis=0), axis=-1)))
         meta: dict[str, Any] = {
             "dataset": self.name, "dataset_version": self.version, "seed": self.seed,

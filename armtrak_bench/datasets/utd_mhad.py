@@ -48,6 +48,7 @@ from ..paths import cache_dir, shared_data_dir
 from ..types import Trace
 from .base import Dataset
 from .content_hash import content_digest
+from .files import file_problem
 from .recorded import FORMAT, FORMAT_VERSION, Checks, inspect_recording, trace_from_recording
 
 ACTIONS: dict[int, str] = {
@@ -92,20 +93,25 @@ _ID = re.compile(r"a(\d{2})_s(\d+)_t(\d+)")
 def _loadmat(path: Path, key: str, ndim: int) -> np.ndarray:
     import scipy.io
 
-    if not path.is_file():
-        raise DataError(str(path), "file", "does not exist",
-                        "check dataset.root (or ARMTRAK_DATA) and that the file was not removed")
+    bad = file_problem(path, "check dataset.root (or ARMTRAK_DATA) and that the file was not removed")
+    if bad is not None:
+        raise DataError(str(path), "file", *bad)
     try:
         mat = scipy.io.loadmat(str(path))
+    except NotImplementedError as exc:  # MATLAB v7.3 files are HDF5, which loadmat does not read
+        raise DataError(str(path), "file", f"cannot be read as a MATLAB file ({exc})",
+                        "restore the original UTD-MHAD file, or save it with MATLAB's save -v7") from None
     except Exception as exc:  # scipy raises ValueError/TypeError/OSError/MatReadError on bad files
         raise DataError(str(path), "file", f"cannot be read as a MATLAB file ({type(exc).__name__}: {exc})",
                         "restore the original UTD-MHAD file") from None
     if key not in mat:
-        raise DataError(str(path), key, f"variable missing (has: {', '.join(k for k in mat if not k.startswith('__'))})",
-                        "restore the original UTD-MHAD file")
+        names = ", ".join(k for k in mat if not k.startswith("__")) or "none"
+        raise DataError(str(path), key, f"variable missing (has: {names})", "restore the original UTD-MHAD file")
     arr = np.asarray(mat[key])
-    if arr.ndim != ndim or not np.issubdtype(arr.dtype, np.number):
-        raise DataError(str(path), key, f"has shape {arr.shape} and type {arr.dtype}", "restore the original file")
+    # Complex numbers are numbers to numpy, but casting them to float drops the imaginary part.
+    if arr.ndim != ndim or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise DataError(str(path), key, f"has shape {arr.shape} and type {arr.dtype}, expected {ndim} dimensions "
+                        "of real numbers", "restore the original file")
     if not np.all(np.isfinite(arr)):
         raise DataError(str(path), key, "holds NaN or inf", "restore the original file")
     return arr.astype(float)
