@@ -100,9 +100,12 @@ class _Collector:
         return [p for p in self.problems if p.severity == "error"]
 
 
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)"
+_NUMBER = re.compile(_NUM, re.IGNORECASE | re.ASCII)
 """A decimal number as the CSV streams may write it ('nan'/'inf' parse, then fail the finite check).
 Stricter than float(), which also takes '1_000', non-ASCII digits and surrounding whitespace."""
+_NUMBERS = re.compile(rf"[ \t]*(?:{_NUM})[ \t]*(?:\x00[ \t]*(?:{_NUM})[ \t]*)*", re.IGNORECASE | re.ASCII)
+"""Cells joined by NUL, each a number with optional blanks around it (as float() reads them)."""
 _OTHER_SEPARATORS = (";", "\t", "|")
 
 
@@ -121,7 +124,7 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
         # utf-8-sig: spreadsheets write a byte-order mark, which would otherwise glue onto 't'.
         with path.open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
-            rows = [(reader.line_num, r) for r in reader if any(c.strip() for c in r)]
+            rows = [(reader.line_num, r) for r in reader if "".join(r).strip()]  # ",,," is blank too
     except PermissionError:
         out.add(path, "file", "cannot be opened (permission denied)", "make it readable (chmod u+r)")
         return None
@@ -159,27 +162,35 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
         out.add(path, "file", f"has {len(body)} samples", "record at least a few seconds of samples")
         return None
     lines = np.array([line for line, _ in body])
-    values = np.empty((len(body), len(columns)))
-    for k, (line, row) in enumerate(body):
-        if len(row) < len(header):
-            out.add(f"{path}:{line}", "row", f"has {len(row)} fields, the header {len(header)}",
+    n_head = len(header)
+    for line, row in (b for b in body if len(b[1]) != n_head):
+        if len(row) < n_head:
+            out.add(f"{path}:{line}", "row", f"has {len(row)} fields, the header {n_head}",
                     "the file is truncated or a line is broken: re-export it")
             return None
-        if len(row) > len(header) and any(c.strip() for c in row[len(header):]):
-            out.add(f"{path}:{line}", "row", f"has {len(row)} fields, the header {len(header)}",
+        if any(c.strip() for c in row[n_head:]):  # trailing empty fields (a comma at the end) are fine
+            out.add(f"{path}:{line}", "row", f"has {len(row)} fields, the header {n_head}",
                     "write one value per column: a decimal comma (0,5) splits a value in two; write "
                     "decimals with a point (0.5)")
             return None
-        cells = [row[i].strip() for i in idx]
-        bad_j = next((j for j, c in enumerate(cells) if not _NUMBER.fullmatch(c)), None)
-        if bad_j is not None:
-            text = cells[bad_j]
-            problem = "is empty" if not text else f"'{text[:40]}' is not a number"
-            fix = ("write decimals with a point (0.5), not a comma" if "," in text else
-                   "write decimal numbers (use 'nan' only for truly missing samples, then interpolate)")
-            out.add(f"{path}:{line}", columns[bad_j], problem, fix)
-            return None
-        values[k] = [float(c) for c in cells]
+    # Fast path: one regex over all wanted cells at once; the slow loop below only finds the culprit.
+    cells = [row[i] for _, row in body for i in idx]
+    text = "\x00".join(cells)
+    if _NUMBERS.fullmatch(text) and text.count("\x00") == len(cells) - 1:
+        values = np.array(list(map(float, cells))).reshape(len(body), len(columns))
+    else:
+        for line, row in body:
+            stripped = [row[i].strip() for i in idx]
+            bad_j = next((j for j, c in enumerate(stripped) if not _NUMBER.fullmatch(c)), None)
+            if bad_j is not None:
+                text = stripped[bad_j]
+                problem = "is empty" if not text else f"'{text[:40]}' is not a number"
+                fix = ("write decimals with a point (0.5), not a comma" if "," in text else
+                       "write decimal numbers (use 'nan' only for truly missing samples, then interpolate)")
+                out.add(f"{path}:{line}", columns[bad_j], problem, fix)
+                return None
+        out.add(path, "file", "holds a NUL character", "re-export the file as plain text")  # only \x00 is left
+        return None
     bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad_rows.size:
         col = columns[int(np.flatnonzero(~np.isfinite(values[bad_rows[0]]))[0])]
