@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from dataclasses import replace
 
@@ -363,3 +364,168 @@ def test_misspelt_time_offset_key_is_an_error(rec):
 def test_meta_json_with_a_bom_loads(rec, clean_trace):
     (rec / "meta.json").write_bytes(b"\xef\xbb\xbf" + (rec / "meta.json").read_bytes())
     assert np.array_equal(load_recording(rec).accel.data, clean_trace.accel.data)
+
+
+# --- 3, 5, 7. stream files: every file x every malformation --------------------------------------
+
+STREAM_FILES = ("accel", "gyro", "mag", "linear_accel", "rotation_vector", "skeleton")
+
+
+def _text_edit(fn):
+    def apply(path):
+        path.write_bytes(fn(path.read_text()).encode("utf-8"))
+    return apply
+
+
+def _line_edit(k, fn):
+    """Apply ``fn`` to line ``k`` (1-based) of the file."""
+    def edit(text):
+        lines = text.split("\n")
+        lines[k - 1] = fn(lines[k - 1])
+        return "\n".join(lines)
+    return _text_edit(edit)
+
+
+def _blank_second_field(line):
+    cells = line.split(",")
+    cells[1] = ""
+    return ",".join(cells)
+
+
+def _replace_with(kind):
+    def apply(path):
+        path.unlink()
+        if kind == "dir":
+            path.mkdir()
+        elif kind == "loop":
+            os.symlink(path.name, path)  # a link to itself
+        elif kind == "broken_link":
+            os.symlink("gone.csv", path)
+        elif kind == "fifo":
+            os.mkfifo(path)
+    return apply
+
+
+# (malformation, how to apply it, None if the file still loads as the clean one, else
+# (line named or None, field: 'header' for the header's first column, 'second' for its second,
+# or a literal), a word of the problem)
+MALFORMATIONS = {
+    "bom": (_text_edit(lambda t: "\ufeff" + t), None),
+    "crlf_line_ends": (_text_edit(lambda t: t.replace("\n", "\r\n")), None),
+    "trailing_blank_lines": (_text_edit(lambda t: t + "\n\n  \n,,,\n"), None),
+    "blank_lines_inside": (_line_edit(4, lambda line: "\n\n" + line), None),
+    "extra_column": (_text_edit(lambda t: "\n".join(line + (",temp_c" if k == 0 else ",21.5") if line else line
+                                                    for k, line in enumerate(t.split("\n")))), None),
+    "trailing_comma": (_text_edit(lambda t: "\n".join(line + "," if line else line for line in t.split("\n"))),
+                       None),
+    "quoted_numbers": (_text_edit(lambda t: "\n".join(",".join(f'"{c}"' for c in line.split(",")) if line else line
+                                                      for line in t.split("\n"))), None),
+    "comma_decimal_separator": (_line_edit(6, lambda line: line.replace(".", ",")), (6, "row", "fields")),
+    "semicolons_and_decimal_commas": (_text_edit(lambda t: t.replace(",", ";").replace(".", ",")),
+                                      (1, "header", "not separated by commas")),
+    "empty_field": (_line_edit(6, _blank_second_field), (6, "second", "is empty")),
+    "text_in_a_field": (_line_edit(7, lambda line: line.replace(",", ",abc,", 1).replace(",abc,", ",abc", 1)
+                                   .split(",", 2)[0] + ",abc," + line.split(",", 2)[2]), (7, "second", "not a number")),
+    "underscore_in_a_number": (_line_edit(6, lambda line: line.split(",", 1)[0] + ",1_000," + line.split(",", 2)[2]),
+                               (6, "second", "not a number")),
+    "not_utf8": (lambda p: p.write_bytes(p.read_bytes().replace(b"t,", b"t\xe9,", 1)), (None, "file", "UTF-8")),
+    "nul_byte": (lambda p: p.write_bytes(p.read_bytes()[:200] + b"\x00" + p.read_bytes()[200:]), (None, None, "")),
+    "directory_of_that_name": (_replace_with("dir"), (None, "file", "is a directory")),
+    "symlink_loop": (_replace_with("loop"), (None, "file", "symbolic link loop")),
+    "broken_symlink": (_replace_with("broken_link"), (None, "file", "does not exist")),
+    "fifo_of_that_name": (_replace_with("fifo"), (None, "file", "not a regular file")),
+    "unreadable_file": (lambda p: p.chmod(0), (None, "file", "permission denied")),
+}
+
+
+def _same_trace(a, b):
+    for name in ("accel", "gyro", "mag"):
+        np.testing.assert_array_equal(getattr(a, name).data, getattr(b, name).data)
+        np.testing.assert_array_equal(getattr(a, name).t, getattr(b, name).t)
+    for name in a.fused:
+        np.testing.assert_array_equal(a.fused[name].data, b.fused[name].data)
+    np.testing.assert_array_equal(a.truth.elbow, b.truth.elbow)
+    np.testing.assert_array_equal(a.truth.quat_watch, b.truth.quat_watch)
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMATIONS))
+@pytest.mark.parametrize("stream", STREAM_FILES)
+def test_stream_file_malformations(rec, clean_trace, stream, case):
+    if case == "unreadable_file" and AS_ROOT:
+        pytest.skip("the tests run as root, who reads a chmod 000 file anyway")
+    path = rec / f"{stream}.csv"
+    header = path.read_text().split("\n", 1)[0].split(",")
+    apply, expected = MALFORMATIONS[case]
+    apply(path)
+    if expected is None:
+        _same_trace(load_recording(rec), clean_trace)
+        return
+    line, field, word = expected
+    err = data_error(load_recording, rec)
+    named = re.search(rf"/{stream}\.csv(?::(\d+))?$", err.where)
+    assert named, err
+    if line is not None:
+        assert named.group(1) == str(line), err
+    if field is not None:
+        assert err.field == {"header": "header", "second": header[1]}.get(field, field), err
+    assert word.lower() in err.problem.lower(), err
+    assert err.fix and f"Fix: {err.fix}" in str(err)
+
+
+def test_bom_csv_used_to_say_column_t_missing(rec, clean_trace):
+    """The report: a spreadsheet's UTF-8 BOM made 'column t missing' while the header read t,x,y,z."""
+    for stream in ("accel", "gyro"):
+        path = rec / f"{stream}.csv"
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    _same_trace(load_recording(rec), clean_trace)
+
+
+def test_line_numbers_count_blank_lines(rec):
+    """Blank lines are skipped but still counted: the message names the file's own line."""
+    path = rec / "gyro.csv"
+    lines = path.read_text().split("\n")
+    lines[7] = "0.035,zzz,0,0"
+    lines[2:2] = ["", "", ""]  # three blank lines before it: it is now line 11
+    path.write_text("\n".join(lines))
+    expect(data_error(load_recording, rec), "gyro.csv:11", "x")
+
+
+def test_a_column_named_twice_is_an_error(rec):
+    path = rec / "accel.csv"
+    path.write_text(path.read_text().replace("t,x,y,z", "t,x,x,z", 1))
+    expect(data_error(load_recording, rec), "accel.csv:1", "x")
+
+
+@pytest.mark.parametrize("what", ["meta_json_dir", "meta_json_loop", "folder_is_a_file", "folder_loop",
+                                  "dataset_path_loop", "dataset_path_is_a_file"])
+def test_not_a_file_or_not_a_folder_says_what_it_is(tmp_path, rec, what):
+    if what == "meta_json_dir":
+        (rec / "meta.json").unlink()
+        (rec / "meta.json").mkdir()
+        expect(data_error(load_recording, rec), "meta.json", "file")
+        assert "is a directory" in data_error(RecordedDataset(path=str(rec)).load, "rec").problem
+    elif what == "meta_json_loop":
+        (rec / "meta.json").unlink()
+        os.symlink("meta.json", rec / "meta.json")
+        assert "symbolic link loop" in data_error(load_recording, rec).problem
+    elif what in ("folder_is_a_file", "dataset_path_is_a_file"):
+        f = tmp_path / "notes.txt"
+        f.write_text("x")
+        err = data_error(load_recording, f) if what == "folder_is_a_file" else \
+            data_error(RecordedDataset(path=str(f)).trace_ids)
+        assert "is a file, not a folder" in err.problem and err.fix
+    else:
+        loop = tmp_path / "loop"
+        os.symlink("loop", loop)
+        err = data_error(load_recording, loop) if what == "folder_loop" else \
+            data_error(RecordedDataset(path=str(loop)).trace_ids)
+        assert "symbolic link loop" in err.problem and err.fix
+
+
+def test_a_subfolder_with_a_broken_meta_json_is_reported_not_skipped(tmp_path, base_recording):
+    shutil.copytree(base_recording, tmp_path / "root" / "good")
+    (tmp_path / "root" / "bad" / "meta.json").mkdir(parents=True)
+    (tmp_path / "root" / ".hidden").mkdir()
+    ds = RecordedDataset(path=str(tmp_path / "root"))
+    assert ds.trace_ids() == ["bad", "good"]
+    expect(data_error(ds.load, "bad"), "meta.json", "file")
