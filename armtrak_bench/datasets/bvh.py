@@ -163,11 +163,12 @@ def _open_joint(tok: _Tokens, joints: list, seen: dict[str, int], parent: int, n
                 n_channels: int, end_site: bool) -> BvhJoint:
     """Read '{', OFFSET and CHANNELS of one joint (its children are read by _parse_hierarchy)."""
     if not end_site:
+        keyword = "ROOT" if parent < 0 else "JOINT"
         if name in ("{", "}"):
-            raise DataError(f"{tok.path}:{name_line}", "JOINT", f"the joint has no name (found '{name}')",
-                            "write 'JOINT name' (or 'ROOT name') before the joint's '{'")
+            raise DataError(f"{tok.path}:{name_line}", keyword, f"the joint has no name (found '{name}')",
+                            f"write '{keyword} name' before the joint's '{{'")
         if name in seen:
-            raise DataError(f"{tok.path}:{name_line}", "JOINT", f"joint name '{name}' is used twice (first on "
+            raise DataError(f"{tok.path}:{name_line}", keyword, f"joint name '{name}' is used twice (first on "
                             f"line {seen[name]})", "give every joint its own name (the loader finds joints by name)")
     seen.setdefault(name, name_line)
     tok.expect("{")

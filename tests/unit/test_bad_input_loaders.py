@@ -529,3 +529,259 @@ def test_a_subfolder_with_a_broken_meta_json_is_reported_not_skipped(tmp_path, b
     ds = RecordedDataset(path=str(tmp_path / "root"))
     assert ds.trace_ids() == ["bad", "good"]
     expect(data_error(ds.load, "bad"), "meta.json", "file")
+
+
+# --- 6. BVH: every header field x every bad value -------------------------------------------------
+
+BVH_SKELETON = [
+    ("hips", -1, (0.0, 90.0, 0.0), ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")),
+    ("arm", 0, (15.0, 5.0, 0.0), ("Zrotation", "Xrotation", "Yrotation")),
+    ("arm_end", 1, (25.0, 0.0, 0.0), ()),
+]
+# write_bvh writes (1-based lines): 1 HIERARCHY, 2 ROOT hips, 3 {, 4 OFFSET, 5 CHANNELS 6 ...,
+# 6 JOINT arm, 7 {, 8 OFFSET 15 5 0, 9 CHANNELS 3 ..., 10 End Site, 11 {, 12 OFFSET 25 0 0, 13 },
+# 14 }, 15 }, 16 MOTION, 17 Frames: 3, 18 Frame Time: 0.01, 19-21 the frames.
+
+
+def _set(k, text):
+    def edit(lines):
+        lines[k - 1] = text
+        return lines
+    return edit
+
+
+def _insert(k, *texts):
+    """Insert lines so that the first inserted one becomes line ``k``."""
+    def edit(lines):
+        lines[k - 1:k - 1] = list(texts)
+        return lines
+    return edit
+
+
+def _delete(k):
+    def edit(lines):
+        del lines[k - 1]
+        return lines
+    return edit
+
+
+def _motion_row(k, fn):
+    def edit(lines):
+        lines[k - 1] = " ".join(fn(lines[k - 1].split()))
+        return lines
+    return edit
+
+
+# (case, edit of the lines, None if it parses as the clean file, else (line named or None, field))
+BVH_CASES = {
+    # HIERARCHY, ROOT, JOINT names
+    "hierarchy_misspelt": (_set(1, "HIERARCHIE"), (1, "HIERARCHY")),
+    "hierarchy_missing": (_delete(1), (1, "HIERARCHY")),
+    "root_keyword_missing": (_set(2, "hips"), (2, "ROOT")),
+    "root_name_missing": (_set(2, "ROOT"), (3, "ROOT")),
+    "joint_name_missing": (_set(6, "  JOINT"), (7, "JOINT")),
+    "joint_name_twice": (_set(6, "  JOINT hips"), (6, "JOINT")),
+    "two_roots": (_insert(16, "ROOT other", "{", "OFFSET 0 0 0", "}"), (16, "HIERARCHY")),
+    "unknown_keyword_in_a_joint": (_insert(9, "    SCALE 1 1 1"), (9, "HIERARCHY")),
+    # OFFSET
+    "offset_nan": (_set(8, "OFFSET nan 5 0"), (8, "OFFSET")),
+    "offset_inf": (_set(8, "OFFSET 15 inf 0"), (8, "OFFSET")),
+    "offset_text": (_set(8, "OFFSET 15 five 0"), (8, "OFFSET")),
+    "offset_two_numbers": (_set(8, "OFFSET 15 5"), (9, "OFFSET")),
+    "offset_huge": (_set(8, "OFFSET 1e300 5 0"), (8, "OFFSET")),
+    "offset_keyword_missing": (_set(8, "15 5 0"), (8, "OFFSET")),
+    # CHANNELS count and names
+    "channels_count_negative": (_set(9, "CHANNELS -3 Zrotation Xrotation Yrotation"), (9, "CHANNELS")),
+    "channels_count_fraction": (_set(9, "CHANNELS 2.5 Zrotation Xrotation Yrotation"), (9, "CHANNELS")),
+    "channels_count_text": (_set(9, "CHANNELS three Zrotation Xrotation Yrotation"), (9, "CHANNELS")),
+    "channels_count_over_six": (_set(9, "CHANNELS 7 Zrotation Xrotation Yrotation"), (9, "CHANNELS")),
+    "channels_count_huge": (_set(9, "CHANNELS 99999999999999999999 Zrotation"), (9, "CHANNELS")),
+    "channels_count_above_the_names": (_set(9, "CHANNELS 4 Zrotation Xrotation Yrotation"), (10, "CHANNELS")),
+    "channels_count_below_the_names": (_set(9, "CHANNELS 2 Zrotation Xrotation Yrotation"), (9, "HIERARCHY")),
+    "channels_count_zero": (_set(9, "CHANNELS 0"), (19, "MOTION")),  # the frames now hold 3 values too many
+    "channel_unknown": (_set(9, "CHANNELS 3 Zrotation Wrotation Yrotation"), (9, "CHANNELS")),
+    "channel_repeated": (_set(9, "CHANNELS 3 Zrotation Zrotation Yrotation"), (9, "CHANNELS")),
+    "channel_lower_case": (_set(9, "channels 3 zrotation xrotation yrotation"), None),
+    "no_channels_anywhere": (lambda l: [x for x in l[:18] if "CHANNELS" not in x] + ["", "", ""], (None, "CHANNELS")),
+    # End Site
+    "end_site_with_channels": (_insert(13, "CHANNELS 1 Xrotation"), (13, "CHANNELS")),
+    "end_site_with_a_joint": (_insert(13, "JOINT x", "{", "OFFSET 0 0 0", "}"), (13, "End Site")),
+    "end_without_site": (_set(10, "End"), (11, "Site")),
+    # braces
+    "closing_brace_missing": (_delete(15), (14, "HIERARCHY")),
+    "closing_brace_extra": (_insert(16, "}"), (16, "HIERARCHY")),
+    # MOTION
+    "motion_missing": (_delete(16), (None, "MOTION")),
+    "motion_misspelt": (_set(16, "MOTON"), (None, "MOTION")),
+    # Frames
+    "frames_inf": (_set(17, "Frames: inf"), (17, "Frames")),
+    "frames_nan": (_set(17, "Frames: nan"), (17, "Frames")),
+    "frames_negative": (_set(17, "Frames: -3"), (17, "Frames")),
+    "frames_zero": (_set(17, "Frames: 0"), (17, "Frames")),
+    "frames_fraction": (_set(17, "Frames: 2.5"), (17, "Frames")),
+    "frames_overflowing": (_set(17, "Frames: 1e999"), (17, "Frames")),
+    "frames_huge": (_set(17, "Frames: 1000000000000"), (None, "MOTION")),
+    "frames_text": (_set(17, "Frames: three"), (17, "Frames")),
+    "frames_line_missing": (_delete(17), (17, "Frames")),
+    "frames_below_the_lines": (_set(17, "Frames: 2"), (21, "MOTION")),
+    "frames_as_float_integer": (_set(17, "Frames: 3.0"), None),
+    # Frame Time
+    "frame_time_zero": (_set(18, "Frame Time: 0"), (18, "Frame Time")),
+    "frame_time_negative": (_set(18, "Frame Time: -0.01"), (18, "Frame Time")),
+    "frame_time_nan": (_set(18, "Frame Time: nan"), (18, "Frame Time")),
+    "frame_time_inf": (_set(18, "Frame Time: inf"), (18, "Frame Time")),
+    "frame_time_tiny": (_set(18, "Frame Time: 1e-300"), (18, "Frame Time")),
+    "frame_time_an_hour": (_set(18, "Frame Time: 3600"), (18, "Frame Time")),
+    "frame_time_text": (_set(18, "Frame Time: fast"), (18, "Frame Time")),
+    "frame_time_line_missing": (_delete(18), (18, "Frame Time")),
+    # frame lines
+    "frame_line_short": (_motion_row(20, lambda v: v[:-1]), (20, "MOTION")),
+    "frame_line_long": (_motion_row(20, lambda v: v + ["1"]), (20, "MOTION")),
+    "frame_value_nan": (_motion_row(20, lambda v: ["nan"] + v[1:]), (20, "MOTION")),
+    "frame_value_text": (_motion_row(20, lambda v: ["x"] + v[1:]), (20, "MOTION")),
+    "frame_value_huge": (_motion_row(20, lambda v: ["1e300"] + v[1:]), (20, "MOTION")),
+    "frame_lines_missing": (_delete(21), (None, "MOTION")),
+    "blank_lines_between_frames": (_insert(20, "", "   "), None),
+    "tabs_between_values": (_motion_row(20, lambda v: ["\t".join(v)]), None),
+}
+
+
+@pytest.fixture
+def bvh_clean(tmp_path):
+    path = tmp_path / "clean.bvh"
+    write_bvh(path, BVH_SKELETON, np.arange(27.0).reshape(3, 9), 0.01)
+    return path
+
+
+@pytest.mark.parametrize("case", sorted(BVH_CASES))
+def test_bvh_header_fields(tmp_path, bvh_clean, case):
+    edit, expected = BVH_CASES[case]
+    path = tmp_path / "bad.bvh"
+    path.write_text("\n".join(edit(bvh_clean.read_text().split("\n")[:-1])) + "\n")
+    if expected is None:
+        got, clean = read_bvh(path), read_bvh(bvh_clean)
+        assert got.names == clean.names and got.frame_time == clean.frame_time
+        np.testing.assert_array_equal(got.motion, clean.motion)
+        return
+    line, field = expected
+    err = data_error(read_bvh, path)
+    expect(err, "bad.bvh" + (f":{line}" if line else ""), field)
+    if line is None:
+        assert not re.search(r"bad\.bvh:\d", err.where), err
+
+
+@pytest.mark.parametrize("encoding", ["bom", "crlf", "trailing_blank_lines"])
+def test_bvh_text_variants_parse(tmp_path, bvh_clean, encoding):
+    raw = bvh_clean.read_bytes()
+    raw = {"bom": b"\xef\xbb\xbf" + raw, "crlf": raw.replace(b"\n", b"\r\n"),
+           "trailing_blank_lines": raw + b"\n\n  \n"}[encoding]
+    (tmp_path / "v.bvh").write_bytes(raw)
+    np.testing.assert_array_equal(read_bvh(tmp_path / "v.bvh").motion, read_bvh(bvh_clean).motion)
+
+
+@pytest.mark.parametrize("what", ["dir", "loop", "broken_link"])
+def test_bvh_path_that_is_not_a_file_says_what_it_is(tmp_path, what):
+    path = tmp_path / "clip.bvh"
+    _replace_with(what)(path.touch() or path)
+    err = data_error(read_bvh, path)
+    expect(err, "clip.bvh", "file")
+    assert {"dir": "is a directory", "loop": "symbolic link loop", "broken_link": "does not exist"}[what] in err.problem
+
+
+def _chain_text(depth: int, frames: int = 2) -> str:
+    """A chain of ``depth`` joints, each 1 unit along x from its parent, one Zrotation each."""
+    out = ["HIERARCHY"]
+    for k in range(depth):
+        out += [("ROOT" if k == 0 else "JOINT") + f" j{k}", "{", "OFFSET 1 0 0", "CHANNELS 1 Zrotation"]
+    out += ["End Site", "{", "OFFSET 1 0 0", "}"] + ["}"] * depth
+    out += ["MOTION", f"Frames: {frames}", "Frame Time: 0.01"] + [" ".join(["0"] * depth)] * frames
+    return "\n".join(out) + "\n"
+
+
+def test_bvh_joint_chain_thousands_deep_parses(tmp_path):
+    """Deeper than Python's recursion limit (the recursive parser raised RecursionError)."""
+    depth = 3000
+    (tmp_path / "deep.bvh").write_text(_chain_text(depth))
+    bvh = read_bvh(tmp_path / "deep.bvh")
+    assert len(bvh.joints) == depth + 1 and bvh.joints[-1].parent == depth - 1
+    poses = world_poses(bvh, joints=[f"j{depth - 1}"])
+    assert poses.positions[0, depth - 1, 0] == pytest.approx(depth)  # offsets summed along x
+
+
+def test_bvh_too_large_for_the_pose_arrays_is_refused(tmp_path, monkeypatch):
+    from armtrak_bench.datasets import bvh as bvh_module
+
+    (tmp_path / "c.bvh").write_text(_chain_text(50, frames=20))
+    monkeypatch.setattr(bvh_module, "MAX_POSE_BYTES", 1e5)
+    expect(data_error(world_poses, read_bvh(tmp_path / "c.bvh")), "c.bvh", "HIERARCHY")
+
+
+_HEADER_VALUE = (st.floats(allow_nan=True, allow_infinity=True).map(repr) | st.integers(-10, 10**15).map(str)
+                 | st.sampled_from(["", "1e999", "-0", "0x10", "3.0", "١", "nan", "1_0"])
+                 | st.text(max_size=8))
+
+
+@_FUZZ
+@given(frames=_HEADER_VALUE, frame_time=_HEADER_VALUE)
+def test_fuzzed_bvh_header_values_parse_or_raise_data_error(tmp_path_factory, frames, frame_time):
+    """Any text after 'Frames:' and 'Frame Time:': parses with 3 frames and a plausible frame
+    time, or a DataError naming Frames, Frame Time or MOTION; never another exception."""
+    path = tmp_path_factory.mktemp("bvh") / "h.bvh"
+    write_bvh(path, BVH_SKELETON, np.zeros((3, 9)), 0.01)
+    lines = path.read_text().split("\n")
+    lines[16], lines[17] = f"Frames: {frames}".replace("\n", " "), f"Frame Time: {frame_time}".replace("\n", " ")
+    path.write_text("\n".join(lines))
+    try:
+        bvh = read_bvh(path)
+    except DataError as exc:
+        assert exc.field in ("Frames", "Frame Time", "MOTION") and exc.fix, exc
+    else:
+        assert bvh.n_frames == 3 and 1e-5 <= bvh.frame_time <= 60.0
+
+
+@st.composite
+def _trees(draw):
+    """Parent indices of a random joint tree in depth-first order (up to a chain of 1500)."""
+    if draw(st.booleans()):
+        return list(range(-1, draw(st.integers(1, 1500)) - 1))  # a chain
+    parents = [-1]
+    for k in range(1, draw(st.integers(1, 40))):
+        parents.append(draw(st.integers(0, k - 1)))
+    # Depth-first order needs each parent to be an ancestor-or-self of the previous joint.
+    order = [0]
+    children = {}
+    for k, p in enumerate(parents[1:], start=1):
+        children.setdefault(p, []).append(k)
+    stack = list(reversed(children.get(0, [])))
+    while stack:
+        k = stack.pop()
+        order.append(k)
+        stack.extend(reversed(children.get(k, [])))
+    index = {old: new for new, old in enumerate(order)}
+    return [-1] + [index[parents[old]] for old in order[1:]]
+
+
+@settings(max_examples=30, deadline=None)
+@given(parents=_trees())
+def test_any_joint_tree_parses_to_its_parents(tmp_path_factory, parents):
+    """The non-recursive parser rebuilds any tree, whatever its depth."""
+    n = len(parents)
+    children: dict[int, list[int]] = {}
+    for k, p in enumerate(parents[1:], start=1):
+        children.setdefault(p, []).append(k)
+    out = ["HIERARCHY"]
+    stack = [("open", 0)]
+    while stack:  # the writer is iterative too (write_bvh recurses)
+        op, k = stack.pop()
+        if op == "close":
+            out.append("}")
+            continue
+        out += [("ROOT" if k == 0 else "JOINT") + f" j{k}", "{", "OFFSET 0 1 0", "CHANNELS 1 Xrotation"]
+        stack.append(("close", k))
+        stack.extend(("open", c) for c in reversed(children.get(k, [])))
+    out += ["MOTION", "Frames: 1", "Frame Time: 0.01", " ".join(["0"] * n)]
+    path = tmp_path_factory.mktemp("tree") / "t.bvh"
+    path.write_text("\n".join(out) + "\n")
+    bvh = read_bvh(path)
+    assert [j.parent for j in bvh.joints] == parents
+    assert [j.name for j in bvh.joints] == [f"j{k}" for k in range(n)]
