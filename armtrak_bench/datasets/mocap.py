@@ -317,6 +317,13 @@ class MocapDataset(Dataset):
         bvh = read_bvh(path)
         info = self._info(file, bvh.frame_time)
         where = str(path)
+        fps = info.fps
+        lo, hi = PLAUSIBLE_FPS
+        if not (np.isfinite(fps) and lo <= fps <= hi):
+            source = "the manifest" if file in self._manifest() else ("dataset.fps" if self.fps else "its Frame Time")
+            raise DataError(where, "fps", f"{fps!r} Hz (from {source}) is not a capture's frame rate "
+                            f"({lo:g}-{hi:g} Hz)", "give the clip's frame rate in Hz (manifest fps column or "
+                            "dataset.fps)")
         rig = self._rig(bvh.names, info, where)
         side = self.arm
         if side == "auto":
@@ -344,13 +351,6 @@ class MocapDataset(Dataset):
         lu = float(np.median(np.linalg.norm(joints[:, 1] - joints[:, 0], axis=-1)))
         lf = float(np.median(np.linalg.norm(joints[:, 2] - joints[:, 1], axis=-1)))
 
-        fps = info.fps
-        lo, hi = PLAUSIBLE_FPS
-        if not (np.isfinite(fps) and lo <= fps <= hi):
-            source = "the manifest" if file in self._manifest() else ("dataset.fps" if self.fps else "its Frame Time")
-            raise DataError(where, "fps", f"{fps!r} Hz (from {source}) is not a capture's frame rate "
-                            f"({lo:g}-{hi:g} Hz)", "give the clip's frame rate in Hz (manifest fps column or "
-                            "dataset.fps)")
         speed = np.linalg.norm(np.diff(joints[:, 2], axis=0), axis=-1) * fps
         lead = np.flatnonzero(speed[: int(self.lead_in_max_s * fps)] > self.lead_in_speed_mps)
         trim = int(lead[-1]) + 2 if lead.size else 0

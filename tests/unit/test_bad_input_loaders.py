@@ -785,3 +785,139 @@ def test_any_joint_tree_parses_to_its_parents(tmp_path_factory, parents):
     bvh = read_bvh(path)
     assert [j.parent for j in bvh.joints] == parents
     assert [j.name for j in bvh.joints] == [f"j{k}" for k in range(n)]
+
+
+# --- 8. UTD-MHAD .mat files: wrong variable names, shapes, types, values --------------------------
+
+def _v73_header() -> bytes:
+    """The 128-byte header of a MATLAB v7.3 (HDF5) file, which scipy.io.loadmat does not read."""
+    text = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Mon Jan  1 00:00:00 2024 HDF5 schema 1.00 ."
+    return text.ljust(116, b" ") + b"\x00" * 8 + b"\x00\x02" + b"IM"
+
+
+_RNG = np.random.default_rng(1)
+_INER = _RNG.normal(size=(120, 6))
+_SKEL = _RNG.normal(size=(20, 3, 40))
+
+# (case, which file is broken, how: a dict for savemat or bytes, the field named)
+UTD_CASES = {
+    "inertial_variable_misnamed": ("inertial", {"d_inertial": _INER}, "d_iner"),
+    "skeleton_variable_misnamed": ("skeleton", {"skel": _SKEL}, "d_skel"),
+    "inertial_no_variables": ("inertial", {}, "d_iner"),
+    "inertial_five_columns": ("inertial", {"d_iner": _INER[:, :5]}, "d_iner"),
+    "inertial_transposed": ("inertial", {"d_iner": _INER.T}, "d_iner"),
+    "inertial_one_dimensional": ("inertial", {"d_iner": _INER[:, 0]}, "d_iner"),
+    "inertial_three_dimensional": ("inertial", {"d_iner": _INER[None]}, "d_iner"),
+    "inertial_one_sample": ("inertial", {"d_iner": _INER[:1]}, "d_iner"),
+    "inertial_empty": ("inertial", {"d_iner": np.zeros((0, 6))}, "d_iner"),
+    "skeleton_axes_swapped": ("skeleton", {"d_skel": np.transpose(_SKEL, (1, 0, 2))}, "d_skel"),
+    "skeleton_two_dimensional": ("skeleton", {"d_skel": _SKEL[:, :, 0]}, "d_skel"),
+    "skeleton_nineteen_joints": ("skeleton", {"d_skel": _SKEL[:19]}, "d_skel"),
+    "skeleton_one_frame": ("skeleton", {"d_skel": _SKEL[:, :, :1]}, "d_skel"),
+    "inertial_nan": ("inertial", {"d_iner": np.where(np.arange(720).reshape(120, 6) == 77, np.nan, _INER)}, "d_iner"),
+    "skeleton_inf": ("skeleton", {"d_skel": np.where(_SKEL > 2.5, np.inf, _SKEL)}, "d_skel"),
+    "inertial_complex": ("inertial", {"d_iner": _INER + 1j}, "d_iner"),
+    "inertial_text": ("inertial", {"d_iner": "accelerometer"}, "d_iner"),
+    "inertial_cell_array": ("inertial", {"d_iner": np.array([_INER, _INER[:3]], dtype=object)}, "d_iner"),
+    "inertial_struct": ("inertial", {"d_iner": {"accel": _INER[:, :3], "gyro": _INER[:, 3:]}}, "d_iner"),
+    "inertial_zero_bytes": ("inertial", b"", "file"),
+    "inertial_truncated": ("inertial", "truncate", "file"),
+    "inertial_matlab_v73": ("inertial", _v73_header() + b"\x89HDF\r\n\x1a\n" + b"\x00" * 64, "file"),
+    "inertial_is_a_directory": ("inertial", "dir", "file"),
+    "skeleton_missing": ("skeleton", "missing", "file"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(UTD_CASES))
+def test_utd_mhad_bad_mat_files(tmp_path, case):
+    which, content, field = UTD_CASES[case]
+    inertial, skeleton = tmp_path / "a1_s1_t1_inertial.mat", tmp_path / "a1_s1_t1_skeleton.mat"
+    scipy.io.savemat(inertial, {"d_iner": _INER})
+    scipy.io.savemat(skeleton, {"d_skel": _SKEL})
+    path = inertial if which == "inertial" else skeleton
+    if isinstance(content, dict):
+        scipy.io.savemat(path, content)
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content == "truncate":
+        path.write_bytes(path.read_bytes()[:300])
+    elif content == "dir":
+        path.unlink()
+        path.mkdir()
+    else:
+        path.unlink()
+    err = data_error(convert, inertial, skeleton, tmp_path / "out", 1, 1, 1)
+    expect(err, path.name, field)
+    assert not (tmp_path / "out").exists()  # nothing half-converted is left behind
+    if content == "dir":
+        assert "is a directory" in err.problem
+
+
+def test_utd_mhad_clean_files_convert(tmp_path):
+    """The fixture files of the battery above convert: each case breaks exactly one thing."""
+    inertial, skeleton = tmp_path / "a1_s1_t1_inertial.mat", tmp_path / "a1_s1_t1_skeleton.mat"
+    scipy.io.savemat(inertial, {"d_iner": _INER})
+    scipy.io.savemat(skeleton, {"d_skel": _SKEL})
+    folder = convert(inertial, skeleton, tmp_path / "out", 1, 1, 1)
+    assert inspect_recording(folder).meta["meta"]["imu_samples"] == 120
+
+
+# --- mocap manifest --------------------------------------------------------------------------------
+
+MANIFEST_CASES = {
+    "fps_nan": ("file,fps,units\nclip.bvh,nan,cm\n", "manifest.csv:2", "fps"),
+    "fps_zero": ("file,fps,units\nclip.bvh,0,cm\n", "manifest.csv:2", "fps"),
+    "fps_text": ("file,fps,units\nclip.bvh,fast,cm\n", "manifest.csv:2", "fps"),
+    "fps_empty": ("file,fps,units\nclip.bvh,,cm\n", "manifest.csv:2", "fps"),
+    "units_unknown": ("file,fps,units\nclip.bvh,100,furlong\n", "manifest.csv:2", "units"),
+    "arm_length_text": ("file,fps,units,upper_arm_cm\nclip.bvh,100,cm,long\n", "manifest.csv:2", "upper_arm_cm"),
+    "arm_length_inf": ("file,fps,units,forearm_cm\nclip.bvh,100,cm,inf\n", "manifest.csv:2", "forearm_cm"),
+    "arm_length_negative": ("file,fps,units,forearm_cm\nclip.bvh,100,cm,-25\n", "manifest.csv:2", "forearm_cm"),
+    "row_short": ("file,fps,units\nclip.bvh,100\n", "manifest.csv:2", "units"),
+    "row_file_empty": ("file,fps,units\n,100,cm\n", "manifest.csv:2", "file"),
+    "file_listed_twice": ("file,fps,units\nclip.bvh,100,cm\nclip.bvh,120,cm\n", "manifest.csv:3", "file"),
+    "column_missing": ("file,units\nclip.bvh,cm\n", "manifest.csv", "fps"),
+    "semicolons": ("file;fps;units\nclip.bvh;100;cm\n", "manifest.csv", "file, fps, units"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MANIFEST_CASES))
+def test_mocap_bad_manifest(tmp_path, case):
+    text, where, field = MANIFEST_CASES[case]
+    (tmp_path / "manifest.csv").write_text(text)
+    expect(data_error(read_manifest, tmp_path / "manifest.csv"), where, field)
+
+
+def test_mocap_manifest_with_a_bom_crlf_and_spaces_loads(tmp_path):
+    (tmp_path / "manifest.csv").write_bytes(b"\xef\xbb\xbffile, fps ,units\r\nclip.bvh, 100 ,cm\r\n")
+    info = read_manifest(tmp_path / "manifest.csv")["clip.bvh"]
+    assert (info.fps, info.units) == (100.0, "cm")
+
+
+@pytest.mark.parametrize("what", ["dir", "not_utf8"])
+def test_mocap_manifest_that_is_not_a_csv_file(tmp_path, what):
+    path = tmp_path / "manifest.csv"
+    if what == "dir":
+        path.mkdir()
+    else:
+        path.write_bytes(b"file,fps,units\nclip\xe9.bvh,100,cm\n")
+    err = data_error(MocapDataset(root=str(tmp_path)).trace_ids)
+    expect(err, "manifest.csv", "file")
+
+
+def test_mocap_root_and_clip_ids(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("")
+    expect(data_error(MocapDataset(root=str(f)).trace_ids), "file", "root")
+    root, _ = _mocap_root(tmp_path / "m")
+    shutil.copy(root / "clip.bvh", root / "clip 1.bvh")
+    shutil.copy(root / "clip.bvh", root / "clip_1.bvh")
+    expect(data_error(MocapDataset(root=str(root), units="cm").trace_ids), "m", "files")
+
+
+def test_mocap_frame_rate_outside_a_captures_is_refused(tmp_path):
+    root, _ = _mocap_root(tmp_path / "m")
+    (root / "manifest.csv").unlink()
+    write_bvh(root / "clip.bvh", BVH_SKELETON, np.zeros((5, 9)), 30.0)  # 30 s per frame: 0.033 Hz
+    err = data_error(MocapDataset(root=str(root), units="cm").load, "clip")
+    expect(err, "clip.bvh", "fps")
