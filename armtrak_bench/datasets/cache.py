@@ -152,11 +152,21 @@ def cached_trace(path: Path, key: str, make: Callable[[], Trace], enabled: bool 
     """
     if not enabled:
         return make()
+    if os.path.lexists(path) and not path.is_file():
+        # A directory, link loop or FIFO where the file belongs: os.replace cannot put the file
+        # there, so the trace is made and used, but not stored.
+        warnings.warn(f"not caching the trace: {path} is not a regular file; delete it to cache again",
+                      RuntimeWarning, stacklevel=2)
+        return make()
     if path.exists():
         try:
             return load_trace(path, key=key)
         except DataError as exc:
             warnings.warn(f"regenerating cached trace: {exc}", RuntimeWarning, stacklevel=2)
     trace = make()
-    save_trace(path, trace, key=key)
+    try:
+        save_trace(path, trace, key=key)
+    except OSError as exc:  # a full disk or a read-only cache costs time, not the run
+        warnings.warn(f"could not cache the trace at {path} ({exc}); it is regenerated next time",
+                      RuntimeWarning, stacklevel=2)
     return trace

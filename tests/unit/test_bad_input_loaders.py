@@ -921,3 +921,19 @@ def test_mocap_frame_rate_outside_a_captures_is_refused(tmp_path):
     write_bvh(root / "clip.bvh", BVH_SKELETON, np.zeros((5, 9)), 30.0)  # 30 s per frame: 0.033 Hz
     err = data_error(MocapDataset(root=str(root), units="cm").load, "clip")
     expect(err, "clip.bvh", "fps")
+
+
+# --- the trace cache -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("what", ["dir", "loop"])
+def test_a_directory_in_place_of_a_cached_trace_is_worked_around(tmp_path, what):
+    """The trace is made and returned with a warning (os.replace cannot put a file there)."""
+    from armtrak_bench.datasets.cache import cached_trace
+
+    ds = SimulatedDataset(name="cache_dir_case", n_users=1, sessions=("free_form",), free_form_s=5.0, cache=False)
+    trace = ds.load(ds.trace_ids()[0])
+    path = tmp_path / "t.npz"
+    path.mkdir() if what == "dir" else os.symlink("t.npz", path)
+    with pytest.warns(RuntimeWarning, match="not a regular file"):
+        got = cached_trace(path, "k", lambda: trace)
+    assert got is trace
