@@ -306,7 +306,7 @@ def _motion_header(where: str, lines: list[str], motion_at: int) -> tuple[float,
     frame_time = values["frame time"]
     lo, hi = PLAUSIBLE_FRAME_TIME_S
     if not (np.isfinite(frame_time) and frame_time > 0):
-        raise DataError(f"{where}:{at['frame time']}", "Frame Time", f"{frame_time!r} is not positive",
+        raise DataError(f"{where}:{at['frame time']}", "Frame Time", f"{frame_time!r} is not a positive finite number",
                         "write seconds per frame, e.g. 0.0083333 for 120 fps")
     if not lo <= frame_time <= hi:
         raise DataError(f"{where}:{at['frame time']}", "Frame Time", f"{frame_time!r} s is not a capture's frame "

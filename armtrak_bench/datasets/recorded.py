@@ -184,7 +184,7 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
             bad_j = next((j for j, c in enumerate(stripped) if not _NUMBER.fullmatch(c)), None)
             if bad_j is not None:
                 text = stripped[bad_j]
-                problem = "is empty" if not text else f"'{text[:40]}' is not a number"
+                problem = "is empty" if not text else f"{text[:40]!r} is not a number"
                 fix = ("write decimals with a point (0.5), not a comma" if "," in text else
                        "write decimal numbers (use 'nan' only for truly missing samples, then interpolate)")
                 out.add(f"{path}:{line}", columns[bad_j], problem, fix)
@@ -988,7 +988,24 @@ class RecordedDataset(Dataset):
         return f"recorded-v{self.LOADER_VERSION}-{FORMAT_VERSION}-{digest}"
 
     def trace_ids(self) -> list[str]:
-        return list(self._folders())
+        """The recording folders' names. Two folders whose traces would carry one id (meta.json
+        'trace_id', else the folder name) are refused: their results would mix under that id."""
+        folders = self._folders()
+        seen: dict[str, str] = {}
+        for name, folder in folders.items():
+            tid = name
+            try:
+                declared = json.loads((folder / "meta.json").read_bytes().decode("utf-8-sig")).get("trace_id")
+                if isinstance(declared, str) and declared.strip():
+                    tid = declared
+            except (OSError, ValueError, RecursionError, AttributeError):
+                pass  # a broken meta.json is reported when that recording is loaded
+            if tid in seen:
+                raise DataError(str(folder / "meta.json"), "trace_id", f"'{tid}' is also the trace id of "
+                                f"'{seen[tid]}'", "give every recording its own trace_id (or drop the key: "
+                                "the folder name is used)")
+            seen[tid] = name
+        return list(folders)
 
     def load(self, trace_id: str) -> Trace:
         folders = self._folders()

@@ -937,3 +937,36 @@ def test_a_directory_in_place_of_a_cached_trace_is_worked_around(tmp_path, what)
     with pytest.warns(RuntimeWarning, match="not a regular file"):
         got = cached_trace(path, "k", lambda: trace)
     assert got is trace
+
+
+# --- fuzzing meta.json: any JSON value under any key ---------------------------------------------
+
+_JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**20, 10**20)
+                     | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12),
+                     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+                     max_leaves=12)
+
+
+@settings(_FUZZ, max_examples=20)
+@given(key=st.sampled_from(sorted(META_FIELDS) + list(META_FIELDS_WITH_DATA)), value=_JSON)
+def test_fuzzed_meta_json_values_load_or_raise_data_error(tmp_path_factory, base_recording, key, value):
+    """Any JSON value (NaN and Infinity included) under any key of meta.json: the recording loads
+    with finite data, or DataError with a field and a fix; never another exception."""
+    folder = shutil.copytree(base_recording, tmp_path_factory.mktemp("meta") / "rec")
+    _set_meta(folder, key, value)
+    try:
+        trace = load_recording(folder)
+    except DataError as exc:
+        assert exc.field and exc.fix and "Fix:" in str(exc)
+    else:
+        assert np.all(np.isfinite(trace.accel.data)) and np.all(np.isfinite(trace.truth.elbow))
+        json.dumps(dict(trace.meta), allow_nan=False)  # result files are strict JSON
+
+
+def test_two_recordings_with_one_trace_id_are_refused(tmp_path, base_recording):
+    for name in ("a", "b"):
+        shutil.copytree(base_recording, tmp_path / "root" / name)
+        _set_meta(tmp_path / "root" / name, "trace_id", "same")
+    expect(data_error(RecordedDataset(path=str(tmp_path / "root")).trace_ids), "meta.json", "trace_id")
+    _set_meta(tmp_path / "root" / "b", "trace_id", "other")
+    assert RecordedDataset(path=str(tmp_path / "root")).trace_ids() == ["a", "b"]
