@@ -51,17 +51,18 @@ def data_error(fn, *args, **kwargs) -> DataError:
 
 @pytest.fixture(scope="module")
 def base_recording(tmp_path_factory):
-    """2.5 s at 200 Hz with accel, gyro, mag, skeleton, and the two fused Android streams."""
+    """2.5 s at 50 Hz with accel, gyro, mag, skeleton, and the two fused Android streams (every
+    4th sample of the simulator's 200 Hz: small files, so that hundreds of cases load in seconds)."""
     ds = SimulatedDataset(name="bad_input_loaders", n_users=1, sessions=("free_form",), free_form_s=5.0,
                           turn_rate_per_min=20.0, cache=False)
     trace = ds.load(ds.trace_ids()[0])
 
     def cut(s):
-        keep = s.t <= 2.5
+        keep = np.flatnonzero(s.t <= 2.5)[::4]
         return SensorStream(s.name, s.t[keep], s.data[keep], s.unit)
 
     tr = trace.truth
-    keep = tr.t <= 2.5
+    keep = np.flatnonzero(tr.t <= 2.5)[::4]
     accel = cut(trace.accel)
     rng = np.random.default_rng(3)
     q = rng.normal(size=(accel.t.size, 4))
