@@ -178,8 +178,9 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
     text = "\x00".join(cells)
     if _NUMBERS.fullmatch(text) and text.count("\x00") == len(cells) - 1:
         values = np.array(list(map(float, cells))).reshape(len(body), len(columns))
-    else:
-        for line, row in body:
+    else:  # other blanks around a number (float() takes them), or the culprit to report
+        values = np.empty((len(body), len(columns)))
+        for k, (line, row) in enumerate(body):
             stripped = [row[i].strip() for i in idx]
             bad_j = next((j for j, c in enumerate(stripped) if not _NUMBER.fullmatch(c)), None)
             if bad_j is not None:
@@ -189,8 +190,7 @@ def _read_csv(path: Path, want: list[str], out: _Collector, time_scale: float,
                        "write decimal numbers (use 'nan' only for truly missing samples, then interpolate)")
                 out.add(f"{path}:{line}", columns[bad_j], problem, fix)
                 return None
-        out.add(path, "file", "holds a NUL character", "re-export the file as plain text")  # only \x00 is left
-        return None
+            values[k] = [float(c) for c in stripped]
     bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad_rows.size:
         col = columns[int(np.flatnonzero(~np.isfinite(values[bad_rows[0]]))[0])]
@@ -979,9 +979,12 @@ class RecordedDataset(Dataset):
         from .content_hash import content_digest
 
         files = []
-        if self.root.is_dir():
-            for folder in self._folders().values():
-                files += [folder / name for name in RECORDING_FILES]
+        try:
+            folders = self._folders()
+        except DataError:
+            folders = {}  # reported by trace_ids() and load(); the version only needs the files
+        for folder in folders.values():
+            files += [folder / name for name in RECORDING_FILES]
         stamp: list = [content_digest(self.root, files), self.max_gap_s, self.max_jitter, self.min_duration_s,
                        self.crop_to_truth]
         digest = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]

@@ -971,3 +971,12 @@ def test_two_recordings_with_one_trace_id_are_refused(tmp_path, base_recording):
     expect(data_error(RecordedDataset(path=str(tmp_path / "root")).trace_ids), "meta.json", "trace_id")
     _set_meta(tmp_path / "root" / "b", "trace_id", "other")
     assert RecordedDataset(path=str(tmp_path / "root")).trace_ids() == ["a", "b"]
+
+
+def test_non_breaking_spaces_around_numbers_load(rec, clean_trace):
+    """float() takes any blank around a number; the strict fast path falls back to it."""
+    path = rec / "gyro.csv"
+    lines = path.read_text().split("\n")
+    lines[5] = ",".join("\u00a0" + c + " " for c in lines[5].split(","))
+    path.write_text("\n".join(lines))
+    _same_trace(load_recording(rec), clean_trace)
