@@ -3,13 +3,14 @@
 ``Path.is_file()`` is False for a missing file, a directory, a broken symlink, a symlink loop and
 a FIFO alike, and the loaders used to call all of them "does not exist", which sends the user
 looking for a file that is there. :func:`file_problem` and :func:`folder_problem` name what is
-there instead, with the fix to go with it.
+there instead, with the fix to go with it. And what text the CSV readers take for a number.
 """
 
 from __future__ import annotations
 
 import errno
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -81,3 +82,11 @@ def folder_problem(path: Path | str, fix_missing: str) -> tuple[str, str] | None
 def exists_somehow(path: Path | str) -> bool:
     """True if anything at all sits at ``path`` (a file, a folder, even a dangling or looping link)."""
     return os.path.lexists(path)
+
+
+_NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)"
+NUMBER = re.compile(_NUM, re.IGNORECASE | re.ASCII)
+"""A decimal number as a CSV cell may hold it ('nan'/'inf' parse, then fail the finite checks).
+Stricter than float(), which also takes '1_000', non-ASCII digits and surrounding whitespace."""
+NUMBERS = re.compile(rf"[ \t]*(?:{_NUM})[ \t]*(?:\x00[ \t]*(?:{_NUM})[ \t]*)*", re.IGNORECASE | re.ASCII)
+"""Cells joined by NUL, each a number with optional blanks around it: one match checks a whole file."""

@@ -19,7 +19,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import re
 from functools import cached_property
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,7 +34,7 @@ from ..frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y,
 from ..skeleton import median_bone_length, to_tcs, torso_frame, world_to_ecs
 from ..types import GroundTruth, SensorStream, Trace
 from .base import Dataset
-from .files import exists_somehow, file_problem, folder_problem
+from .files import NUMBER as _NUMBER, NUMBERS as _NUMBERS, exists_somehow, file_problem, folder_problem
 
 FORMAT = "armtrak-recording"
 FORMAT_VERSION = 1
@@ -100,12 +99,6 @@ class _Collector:
         return [p for p in self.problems if p.severity == "error"]
 
 
-_NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)"
-_NUMBER = re.compile(_NUM, re.IGNORECASE | re.ASCII)
-"""A decimal number as the CSV streams may write it ('nan'/'inf' parse, then fail the finite check).
-Stricter than float(), which also takes '1_000', non-ASCII digits and surrounding whitespace."""
-_NUMBERS = re.compile(rf"[ \t]*(?:{_NUM})[ \t]*(?:\x00[ \t]*(?:{_NUM})[ \t]*)*", re.IGNORECASE | re.ASCII)
-"""Cells joined by NUL, each a number with optional blanks around it (as float() reads them)."""
 _OTHER_SEPARATORS = (";", "\t", "|")
 
 
@@ -911,16 +904,14 @@ def _jsonable(obj):
 # ---------------------------------------------------------------------------------------------
 
 
-RECORDING_FILES = ("meta.json", *(f"{name}.csv" for name in STREAMS), "skeleton.csv")
-"""Every file the loader reads in a recording folder (their bytes make the dataset's version)."""
-
-
 @dataclass(frozen=True)
 class RecordedDataset(Dataset):
     """Every recording folder under ``path`` (or ``path`` itself if it holds meta.json)."""
 
     name: ClassVar[str] = "recorded"
     LOADER_VERSION: ClassVar[str] = "1"
+    FILES: ClassVar[tuple[str, ...]] = ("meta.json", *(f"{n}.csv" for n in STREAMS), "skeleton.csv")
+    """Every file the loader reads in a recording folder (their bytes make the dataset's version)."""
 
     path: str = ""
     """A recording folder, or a folder of recording folders."""
@@ -984,7 +975,7 @@ class RecordedDataset(Dataset):
         except DataError:
             folders = {}  # reported by trace_ids() and load(); the version only needs the files
         for folder in folders.values():
-            files += [folder / name for name in RECORDING_FILES]
+            files += [folder / name for name in self.FILES]
         stamp: list = [content_digest(self.root, files), self.max_gap_s, self.max_jitter, self.min_duration_s,
                        self.crop_to_truth]
         digest = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
