@@ -10,7 +10,7 @@ file's path relative to the dataset root, so that
   its results: the traces are a function of the bytes and the knobs only).
 
 Hashing every file on every ``version`` call would re-read the whole dataset, so digests are
-cached in ``cache_dir()/content_hashes.json`` keyed by the file's resolved absolute path and
+cached in ``cache_dir()/content_hashes.json`` keyed by the file's absolute path and
 trusted only while its (size, mtime_ns, ctime_ns, inode, device) are unchanged. ``os.utime`` can
 put an edited file's mtime back, but any write and any ``utime`` set the ctime to the current
 time, which user code cannot set back, so an edit in place with the size and mtime restored is
@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import tempfile
 import time
 from pathlib import Path
@@ -70,12 +71,15 @@ class DigestCache:
 
     def digest(self, path: Path | str) -> str:
         """The digest of the file's bytes; 'missing:<what>' if it is not a readable regular file."""
-        real = os.path.realpath(path)
+        # The absolute path, not the resolved one: the stamp holds the inode and device of the file
+        # os.stat reaches, so a re-pointed symlink or a replaced file never matches an old entry
+        # (and resolving every path component costs more than hashing a small file).
+        real = os.path.abspath(path)
         try:
             st = os.stat(real)
         except OSError as exc:
             return f"missing:{exc.errno}"
-        if not os.path.isfile(real):
+        if not stat.S_ISREG(st.st_mode):
             return "missing:not-a-file"
         stamp = _stamp(st)
         entry = self.entries.get(real)

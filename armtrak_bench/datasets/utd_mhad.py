@@ -222,19 +222,20 @@ class UtdMhadDataset(Dataset):
         """Loader, rate, mounting and recording-format versions, plus a hash of the bytes of the
         selected trials' files (datasets/content_hash.py) and the selection knobs."""
         flip = "-flipyz" if self.flip_sensor_yz else ""
-        files = []
-        if (self.folder / "Inertial").is_dir() and (self.folder / "Skeleton").is_dir():
+        files, folder = [], self.folder
+        if (folder / "Inertial").is_dir() and (folder / "Skeleton").is_dir():
             for a, s, t in self._index().values():
-                files += self._sources(a, s, t)
-        stamp = json.dumps([content_digest(self.folder, files), self.actions, self.subjects, self.trials,
+                files += self._sources(a, s, t, folder)
+        stamp = json.dumps([content_digest(folder, files), self.actions, self.subjects, self.trials,
                             self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}-{digest}"
 
-    def _sources(self, a: int, s: int, t: int) -> tuple[Path, Path]:
-        """The inertial and skeleton .mat files of one trial."""
-        return (self.folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat",
-                self.folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat")
+    def _sources(self, a: int, s: int, t: int, folder: Path | None = None) -> tuple[Path, Path]:
+        """The inertial and skeleton .mat files of one trial (``folder``: self.folder, resolved once)."""
+        folder = self.folder if folder is None else folder
+        return (folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat",
+                folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat")
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"

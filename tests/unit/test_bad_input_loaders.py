@@ -159,7 +159,7 @@ def test_version_changes_when_a_byte_is_edited_in_place(tmp_path, base_recording
     root, victim = _make_root(kind, tmp_path / "data", base_recording)
     before = _dataset(kind, root).version
     cache = json.loads((content_hash.cache_dir() / content_hash.CACHE_NAME).read_text())
-    assert os.path.realpath(victim) in cache["entries"]  # it was cached
+    assert os.path.abspath(victim) in cache["entries"]  # it was cached
     _edit_byte_in_place(victim)
     assert _dataset(kind, root).version != before
 
