@@ -48,7 +48,7 @@ from ..paths import cache_dir, shared_data_dir
 from ..types import Trace
 from .base import Dataset
 from .content_hash import content_digest
-from .files import file_problem
+from .files import exists_somehow, file_problem, folder_problem
 from .recorded import FORMAT, FORMAT_VERSION, Checks, inspect_recording, trace_from_recording
 
 ACTIONS: dict[int, str] = {
@@ -239,9 +239,13 @@ class UtdMhadDataset(Dataset):
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
+        fix = "set dataset.root, or ARMTRAK_DATA to the folder holding utd_mhad/"
+        for path, field in ((self.folder, "root"), (inertial, "Inertial"), (self.folder / "Skeleton", "Skeleton")):
+            bad = folder_problem(path, fix)
+            if bad is not None and exists_somehow(path):  # a file or a link loop: say what it is
+                raise DataError(str(path), field, *bad)
         if not inertial.is_dir() or not (self.folder / "Skeleton").is_dir():
-            raise DataError(str(self.folder), "root", "has no Inertial/ and Skeleton/ folders",
-                            "set dataset.root, or ARMTRAK_DATA to the folder holding utd_mhad/")
+            raise DataError(str(self.folder), "root", "has no Inertial/ and Skeleton/ folders", fix)
         found = {}
         for p in inertial.glob("a*_s*_t*_inertial.mat"):
             m = re.fullmatch(r"a(\d+)_s(\d+)_t(\d+)_inertial\.mat", p.name)

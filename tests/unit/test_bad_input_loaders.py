@@ -980,3 +980,24 @@ def test_non_breaking_spaces_around_numbers_load(rec, clean_trace):
     lines[5] = ",".join("\u00a0" + c + " " for c in lines[5].split(","))
     path.write_text("\n".join(lines))
     _same_trace(load_recording(rec), clean_trace)
+
+
+@pytest.mark.parametrize("what", ["Inertial_is_a_file", "Skeleton_loop", "root_is_a_file"])
+def test_utd_mhad_folders_that_are_not_folders_say_what_they_are(tmp_path, what):
+    root, _ = _utd_root(tmp_path / "utd")
+    if what == "Inertial_is_a_file":
+        shutil.rmtree(root / "Inertial")
+        (root / "Inertial").write_text("")
+        expect(data_error(UtdMhadDataset(root=str(root)).trace_ids), "Inertial", "Inertial")
+    elif what == "Skeleton_loop":
+        shutil.rmtree(root / "Skeleton")
+        os.symlink("Skeleton", root / "Skeleton")
+        err = data_error(UtdMhadDataset(root=str(root)).trace_ids)
+        expect(err, "Skeleton", "Skeleton")
+        assert "symbolic link loop" in err.problem
+    else:
+        f = tmp_path / "f"
+        f.write_text("")
+        err = data_error(UtdMhadDataset(root=str(f)).trace_ids)
+        expect(err, "f", "root")
+        assert "is a file, not a folder" in err.problem
