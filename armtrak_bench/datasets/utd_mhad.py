@@ -50,6 +50,8 @@ from ..errors import ConfigError, DataError
 from ..paths import cache_dir, shared_data_dir
 from ..types import Trace
 from .base import Dataset
+from .content_hash import content_digest
+from .files import exists_somehow, file_problem, folder_problem
 from .recorded import (DEFAULT_TRUTH_ORIENTATION, FORMAT, FORMAT_VERSION, Checks, check_truth_orientation,
                        inspect_recording, trace_from_recording)
 
@@ -95,20 +97,25 @@ _ID = re.compile(r"a(\d{2})_s(\d+)_t(\d+)")
 def _loadmat(path: Path, key: str, ndim: int) -> np.ndarray:
     import scipy.io
 
-    if not path.is_file():
-        raise DataError(str(path), "file", "does not exist",
-                        "check dataset.root (or ARMTRAK_DATA) and that the file was not removed")
+    bad = file_problem(path, "check dataset.root (or ARMTRAK_DATA) and that the file was not removed")
+    if bad is not None:
+        raise DataError(str(path), "file", *bad)
     try:
         mat = scipy.io.loadmat(str(path))
+    except NotImplementedError as exc:  # MATLAB v7.3 files are HDF5, which loadmat does not read
+        raise DataError(str(path), "file", f"cannot be read as a MATLAB file ({exc})",
+                        "restore the original UTD-MHAD file, or save it with MATLAB's save -v7") from None
     except Exception as exc:  # scipy raises ValueError/TypeError/OSError/MatReadError on bad files
         raise DataError(str(path), "file", f"cannot be read as a MATLAB file ({type(exc).__name__}: {exc})",
                         "restore the original UTD-MHAD file") from None
     if key not in mat:
-        raise DataError(str(path), key, f"variable missing (has: {', '.join(k for k in mat if not k.startswith('__'))})",
-                        "restore the original UTD-MHAD file")
+        names = ", ".join(k for k in mat if not k.startswith("__")) or "none"
+        raise DataError(str(path), key, f"variable missing (has: {names})", "restore the original UTD-MHAD file")
     arr = np.asarray(mat[key])
-    if arr.ndim != ndim or not np.issubdtype(arr.dtype, np.number):
-        raise DataError(str(path), key, f"has shape {arr.shape} and type {arr.dtype}", "restore the original file")
+    # Complex numbers are numbers to numpy, but casting them to float drops the imaginary part.
+    if arr.ndim != ndim or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise DataError(str(path), key, f"has shape {arr.shape} and type {arr.dtype}, expected {ndim} dimensions "
+                        "of real numbers", "restore the original file")
     if not np.all(np.isfinite(arr)):
         raise DataError(str(path), key, "holds NaN or inf", "restore the original file")
     return arr.astype(float)
@@ -220,24 +227,34 @@ class UtdMhadDataset(Dataset):
 
     @cached_property
     def version(self) -> str:
-        """Loader, rate, mounting and recording-format versions, plus a hash of the source files
-        (names and sizes) and the selection knobs."""
+        """Loader, rate, mounting and recording-format versions, plus a hash of the bytes of the
+        selected trials' files (datasets/content_hash.py) and the selection knobs."""
         flip = "-flipyz" if self.flip_sensor_yz else ""
-        files = []
-        for sub in ("Inertial", "Skeleton"):
-            d = self.folder / sub
-            if d.is_dir():
-                files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
-        stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
+        files, folder = [], self.folder
+        if (folder / "Inertial").is_dir() and (folder / "Skeleton").is_dir():
+            for a, s, t in self._index().values():
+                files += self._sources(a, s, t, folder)
+        stamp = json.dumps([content_digest(folder, files), self.actions, self.subjects, self.trials,
+                            self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
         truth = "" if self.truth_orientation == "skeleton" else f"-truth_{self.truth_orientation}"
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{truth}-rec{FORMAT_VERSION}-{digest}"
 
+    def _sources(self, a: int, s: int, t: int, folder: Path | None = None) -> tuple[Path, Path]:
+        """The inertial and skeleton .mat files of one trial (``folder``: self.folder, resolved once)."""
+        folder = self.folder if folder is None else folder
+        return (folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat",
+                folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat")
+
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
+        fix = "set dataset.root, or ARMTRAK_DATA to the folder holding utd_mhad/"
+        for path, field in ((self.folder, "root"), (inertial, "Inertial"), (self.folder / "Skeleton", "Skeleton")):
+            bad = folder_problem(path, fix)
+            if bad is not None and exists_somehow(path):  # a file or a link loop: say what it is
+                raise DataError(str(path), field, *bad)
         if not inertial.is_dir() or not (self.folder / "Skeleton").is_dir():
-            raise DataError(str(self.folder), "root", "has no Inertial/ and Skeleton/ folders",
-                            "set dataset.root, or ARMTRAK_DATA to the folder holding utd_mhad/")
+            raise DataError(str(self.folder), "root", "has no Inertial/ and Skeleton/ folders", fix)
         found = {}
         for p in inertial.glob("a*_s*_t*_inertial.mat"):
             m = re.fullmatch(r"a(\d+)_s(\d+)_t(\d+)_inertial\.mat", p.name)
@@ -258,15 +275,10 @@ class UtdMhadDataset(Dataset):
             raise DataError(f"dataset 'utd_mhad' ({self.folder})", "trace_id", f"'{trace_id}' is not a trial here",
                             "use an id like a03_s1_t2 (action 1-21, subject, trial) from trace_ids()")
         a, s, t = index[trace_id]
-        inertial = self.folder / "Inertial" / f"a{a}_s{s}_t{t}_inertial.mat"
-        skeleton = self.folder / "Skeleton" / f"a{a}_s{s}_t{t}_skeleton.mat"
-        # The cache key names the source files and their size and modification time, so that
-        # another root or an edited file never reuses a stale conversion.
-        stamp = [str(inertial.resolve()), str(skeleton.resolve())]
-        for p in (inertial, skeleton):
-            st = p.stat() if p.is_file() else None
-            stamp += [st.st_size, st.st_mtime_ns] if st else ["missing"]
-        key = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
+        inertial, skeleton = self._sources(a, s, t)
+        # The conversion is keyed by the bytes of both source files (datasets/content_hash.py), so
+        # that an edited file, even of the same size and mtime, never reuses a stale conversion.
+        key = content_digest(self.folder, [inertial, skeleton], length=12)
         conv = f"conv-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{'-flipyz' if self.flip_sensor_yz else ''}"
         folder = cache_dir() / "utd_mhad" / conv / f"{trace_id}-{key}"
         if not (folder / "meta.json").is_file():
