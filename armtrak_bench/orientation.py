@@ -87,8 +87,15 @@ class OracleOrientation(OrientationSource):
             raise DataError(f"trace '{trace.trace_id}'", "truth",
                             "has no ground-truth orientation, which the oracle source needs",
                             "choose an estimated orientation source (orientation=...) for this dataset")
-        t = trace.accel.t
         truth = trace.truth
+        # The oracle exists only where the truth does: a recording longer than its truth
+        # (crop_to_truth=false) gets a view of the truth's span, never a clamped, frozen orientation.
+        keep = (trace.accel.t >= truth.t[0]) & (trace.accel.t <= truth.t[-1])
+        if keep.sum() < 2:
+            raise DataError(f"trace '{trace.trace_id}'", "truth",
+                            "does not overlap the accelerometer's samples, so the oracle has no orientation",
+                            "check the recording's time offsets or sync")
+        t = trace.accel.t[keep]
         # Truth may sit on its own time base: interpolate orientations by slerp.
         from scipy.spatial.transform import Slerp
 
@@ -98,7 +105,7 @@ class OracleOrientation(OrientationSource):
             fs = trace.accel.rate_hz
             rot = rot * smooth_rotation_noise(len(t), fs, self.noise_deg, self.corr_time_s, rng)
         quat = rot.as_quat()
-        return TorsoView(t=t, quat_watch=quat, accel=linear_accel_tcs(quat, trace.accel.data),
+        return TorsoView(t=t, quat_watch=quat, accel=linear_accel_tcs(quat, trace.accel.data[keep]),
                          source="oracle" if self.noise_deg == 0 else f"oracle+{self.noise_deg:g}deg")
 
 
