@@ -382,8 +382,8 @@ class MocapDataset(Dataset):
         wrist_tcs = to_tcs(l_wr, l_sh, r_tcs)
         r_watch_tcs = np.einsum("fji,fjk->fik", r_tcs, r_watch_ecs)
 
-        self._check_arm(where, "upper_arm", lu, info.upper_arm_cm, side)
-        self._check_arm(where, "forearm", lf, info.forearm_cm, side)
+        self._check_arm(where, "upper_arm", lu, info.upper_arm_cm, side, info)
+        self._check_arm(where, "forearm", lf, info.forearm_cm, side, info)
         arm = ArmLengths(upper_arm=lu, forearm=lf)
 
         trace_id = _safe_id(Path(file).stem)
@@ -418,11 +418,30 @@ class MocapDataset(Dataset):
                         f"({', '.join(RIGS)})", "add the skeleton's joint names to mocap.RIGS "
                         "(shoulder, elbow, wrist per side, two spine joints, the hand's dorsal axis)")
 
-    def _check_arm(self, where: str, name: str, measured_m: float, manifest_cm: float | None, side: str) -> None:
+    def _check_arm(self, where: str, name: str, measured_m: float, manifest_cm: float | None, side: str,
+                   info: ClipInfo | None = None) -> None:
         # The manifest lists the left arm; a mirrored clip uses the right, which a symmetric rig
-        # makes equal (checked on the shared rigs), so it is held to the same numbers.
-        if manifest_cm is None:
+        # makes equal (checked on the shared rigs), so it is held to the same numbers. Without
+        # manifest lengths the bone is held to a plausible adult length, so that a wrong unit is
+        # named (with the unit that would fit) instead of being scored at 100x.
+        from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M
+
+        unit = info.units if info is not None else self.units
+        source = ("manifest.csv 'units' column of this clip" if info is not None and not self.units
+                  else "dataset.units")
+        lo, hi = PLAUSIBLE_UPPER_ARM_M if name == "upper_arm" else PLAUSIBLE_FOREARM_M
+        target_m = manifest_cm / 100 if manifest_cm is not None else None
+        plausible = (abs(measured_m * 100 - manifest_cm) <= self.arm_tolerance_cm if target_m is not None
+                     else lo <= measured_m <= hi)
+        if plausible:
             return
-        if abs(measured_m * 100 - manifest_cm) > self.arm_tolerance_cm:
-            raise DataError(where, name, f"skeleton gives {measured_m * 100:.2f} cm ({side} arm), the manifest "
-                            f"{manifest_cm:.2f} cm", "check the units (manifest 'units' column) or the joints")
+        fits = [u for u, m in UNITS_M.items() if u != unit and measured_m > 0
+                and (abs(measured_m / UNITS_M[unit] * m - target_m) * 100 <= self.arm_tolerance_cm
+                     if target_m is not None else lo <= measured_m / UNITS_M[unit] * m <= hi)]
+        hint = f"; with units '{fits[0]}' it would be {measured_m / UNITS_M[unit] * UNITS_M[fits[0]] * 100:.1f} cm" if fits else ""
+        expected = (f"the manifest {manifest_cm:.2f} cm" if manifest_cm is not None
+                    else f"a plausible adult length is {lo * 100:.0f}-{hi * 100:.0f} cm")
+        raise DataError(where, "units" if fits else name,
+                        f"the {name.replace('_', ' ')} measures {measured_m * 100:.2f} cm ({side} arm) "
+                        f"with units '{unit}', {expected}{hint}",
+                        f"correct the {source}" + (f" to '{fits[0]}'" if fits else " or the joints"))

@@ -210,3 +210,31 @@ def test_shared_clips_load_with_manifest_arms(shared_data):
         assert 8.5 < np.median(np.linalg.norm(trace.accel.data, axis=1)) < 14.0
     assert ds.load("bn2_wave-right-hand_normal_001").meta["mirrored"]
     assert ds.load("cmu_daz_02_01").meta["trimmed_frames"] > 0
+
+
+@pytest.mark.parametrize("with_lengths", [True, False])
+def test_wrong_units_in_the_manifest_name_the_clip_and_the_fitting_unit(shared_data, tmp_path, with_lengths):
+    """A clip in cm declared as mm: refused naming the clip file, the manifest's 'units' field and
+    the unit that fits, whether or not the manifest lists the arm lengths."""
+    import csv
+    import shutil
+
+    from armtrak_bench.datasets.mocap import MocapDataset
+    from armtrak_bench.errors import DataError
+
+    clip = "bn2_run_normal_001.bvh"
+    shutil.copy(shared_data / "mocap" / clip, tmp_path / clip)
+    with open(shared_data / "mocap" / "manifest.csv", newline="", encoding="utf-8-sig") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["file"] == clip]
+    assert rows[0]["units"] == "cm"
+    rows[0]["units"] = "mm"
+    if not with_lengths:
+        rows[0]["upper_arm_cm"] = rows[0]["forearm_cm"] = ""
+    with open(tmp_path / "manifest.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    ds = MocapDataset(root=str(tmp_path))
+    with pytest.raises(DataError, match=r"field 'units'.*with units 'mm'.*with units 'cm' it would be 24\.3 cm") as err:
+        ds.load(ds.trace_ids()[0])
+    assert clip in str(err.value) and "manifest.csv 'units' column" in str(err.value)
