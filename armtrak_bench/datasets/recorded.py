@@ -436,8 +436,12 @@ def _inspect_arm(rec: Recording, meta: dict, meta_path: Path, out: _Collector) -
 # ---------------------------------------------------------------------------------------------
 
 
-def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None]:
-    """Apply the time offsets or the start/end stretch; times from the IMU reference start."""
+def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None, dict[str, Any]]:
+    """Apply the time offsets or the start/end stretch; times from the IMU reference start.
+
+    meta.json "sync" (armtrak_bench/sync.py) maps the skeleton's clock instead: "auto" estimates
+    the mapping from the motion, {"offset_s": .., "rate": ..} gives it; the third value is what
+    goes into trace.meta about it."""
     meta = rec.meta
     offsets = meta.get("time_offsets_s", {})
     ref_name = "accel" if "accel" in rec.streams else "linear_accel"
@@ -453,7 +457,14 @@ def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None]:
 
     streams = {n: SensorStream(s.name, shift(n, s.t) - t_ref0, s.data, s.unit) for n, s in rec.streams.items()}
     sk_t = None if rec.skeleton_t is None else shift("skeleton", rec.skeleton_t) - t_ref0
-    return streams, sk_t
+    sync_info: dict[str, Any] = {}
+    if meta.get("sync") is not None and rec.skeleton_t is not None:
+        from ..sync import resolve_for_recording, trace_meta
+
+        mapping = resolve_for_recording(rec, streams)
+        sk_t = mapping.to_watch(rec.skeleton_t - rec.skeleton_t[0])
+        sync_info = trace_meta(mapping)
+    return streams, sk_t, sync_info
 
 
 def _mirror_stream(s: SensorStream) -> SensorStream:
@@ -554,7 +565,7 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
         raise DataError(first.where, first.field, first.problem + more, first.fix)
     meta = rec.meta
     mirrored = meta["wrist"] == "right"
-    streams, sk_t = _align(rec)
+    streams, sk_t, sync_info = _align(rec)
     if meta.get("sensor_to_watch") is not None:
         # Mounting first, in the worn wrist's own watch convention; mirroring after.
         m = np.asarray(meta["sensor_to_watch"], dtype=float)
@@ -595,6 +606,7 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     for key in ("user", "session", "gesture", "repetition"):
         if key in meta:
             user_meta[key] = meta[key]
+    user_meta.update(sync_info)
     tid = trace_id or meta.get("trace_id") or rec.folder.name
     return Trace(trace_id=tid, arm=arm, accel=accel, gyro=gyro, mag=mag, truth=truth, meta=user_meta, fused=fused)
 

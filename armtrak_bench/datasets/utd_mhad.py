@@ -191,6 +191,9 @@ class UtdMhadDataset(Dataset):
     """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
     flip_sensor_yz: bool = True
     """Turn the sensor axes by 180 deg about x into the watch convention (measured; module doc)."""
+    sync: str = "stretch"
+    """Skeleton -> IMU clock: 'stretch' (first..last frame onto the IMU span) or 'auto' (estimated
+    from the motion by armtrak_bench.sync; docs/sync_and_calibration.md compares the two)."""
 
     def __post_init__(self):
         where = "dataset 'utd_mhad'"
@@ -205,6 +208,8 @@ class UtdMhadDataset(Dataset):
             raise ConfigError(where, "imu_rate_hz", f"{self.imu_rate_hz!r} is out of range", "set 50 (UTD-MHAD's rate)")
         if not (isinstance(self.min_duration_s, (int, float)) and self.min_duration_s > 0):
             raise ConfigError(where, "min_duration_s", f"{self.min_duration_s!r} is not positive", "set a duration > 0 s")
+        if self.sync not in ("stretch", "auto"):
+            raise ConfigError(where, "sync", f"{self.sync!r} is unknown", "set dataset.sync=stretch or auto")
 
     @property
     def folder(self) -> Path:
@@ -222,7 +227,8 @@ class UtdMhadDataset(Dataset):
                 files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
         stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
-        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}-rec{FORMAT_VERSION}-{digest}"
+        extra = "" if self.sync == "stretch" else f"-sync{self.sync}"
+        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{extra}-rec{FORMAT_VERSION}-{digest}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
         inertial = self.folder / "Inertial"
@@ -267,6 +273,8 @@ class UtdMhadDataset(Dataset):
 
     def load(self, trace_id: str) -> Trace:
         rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
+        if self.sync == "auto":
+            rec.meta["sync"] = "auto"  # searched around the stretch (sync.STRETCH_OPTIONS)
         trace = trace_from_recording(rec, trace_id=trace_id)
         meta = dict(trace.meta)
         meta.update({"dataset": self.name, "dataset_version": self.version})
