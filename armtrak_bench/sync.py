@@ -795,7 +795,7 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
             refused.append((tid, exc.problem))
             continue
         rows.append({"start": r.offset_s, "end": r.offset_s + r.rate * span_s - span_w,
-                     "rate_ratio": r.rate / (span_w / span_s), "rate_hz": span_s * NOMINAL_KINECT_HZ / span_w * r.rate,
+                     "rate_ratio": r.rate / (span_w / span_s), "rate_hz": NOMINAL_KINECT_HZ / r.rate,
                      "corr": r.correlation, "sd": r.offset_sd_s,
                      **{f"corr_{k}": v for k, v in r.channel_correlations}})
     est_s = time.perf_counter() - t0

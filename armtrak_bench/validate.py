@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .datasets.recorded import Checks, Problem, inspect_recording, trace_from_recording
 from .errors import ArmtrakError
+from .sync import check_recording
 
 
 def validate_folder(folder: str | Path, checks: Checks = Checks()) -> list[Problem]:
@@ -24,6 +25,8 @@ def validate_folder(folder: str | Path, checks: Checks = Checks()) -> list[Probl
             trace_from_recording(rec)
         except ArmtrakError as exc:
             problems.append(Problem(exc.where, exc.field, exc.problem, exc.fix))
+        else:
+            problems.extend(check_recording(rec))  # the estimated clock mapping (info) and its warnings
     return problems
 
 
@@ -50,10 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     for folder in folders:
         problems = validate_folder(folder, checks)
         errors = sum(p.severity == "error" for p in problems)
+        warnings = sum(p.severity == "warning" for p in problems)  # 'info' lines are neither
         n_err += errors
-        n_warn += len(problems) - errors
+        n_warn += warnings
         status = "FAIL" if errors else "ok"
-        print(f"{status}: {folder} ({errors} errors, {len(problems) - errors} warnings)")
+        print(f"{status}: {folder} ({errors} errors, {warnings} warnings)")
         for p in problems:
             print(f"  {p}")
     print(f"{len(folders)} recording(s): {n_err} errors, {n_warn} warnings")
