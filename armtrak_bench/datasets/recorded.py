@@ -566,6 +566,11 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     meta = rec.meta
     mirrored = meta["wrist"] == "right"
     streams, sk_t, sync_info = _align(rec)
+    if meta.get("calibrate"):
+        from ..calibration import calibrate_streams  # accel scale/bias, gyro bias from still windows
+
+        streams, calib_info = calibrate_streams(streams, meta["calibrate"], str(rec.folder / "meta.json"))
+        sync_info = {**sync_info, **calib_info}
     if meta.get("sensor_to_watch") is not None:
         # Mounting first, in the worn wrist's own watch convention; mirroring after.
         m = np.asarray(meta["sensor_to_watch"], dtype=float)

@@ -191,6 +191,9 @@ class UtdMhadDataset(Dataset):
     """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
     flip_sensor_yz: bool = True
     """Turn the sensor axes by 180 deg about x into the watch convention (measured; module doc)."""
+    calibrate: bool = False
+    """Estimate the accelerometer's scale and bias and the gyro's bias from each trial's still and
+    slow windows and correct them (armtrak_bench.calibration; docs/sync_and_calibration.md)."""
     sync: str = "stretch"
     """Skeleton -> IMU clock: 'stretch' (first..last frame onto the IMU span) or 'auto' (estimated
     from the motion by armtrak_bench.sync; docs/sync_and_calibration.md compares the two)."""
@@ -227,7 +230,7 @@ class UtdMhadDataset(Dataset):
                 files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
         stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
-        extra = "" if self.sync == "stretch" else f"-sync{self.sync}"
+        extra = ("" if self.sync == "stretch" else f"-sync{self.sync}") + ("-cal" if self.calibrate else "")
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{extra}-rec{FORMAT_VERSION}-{digest}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
@@ -275,6 +278,8 @@ class UtdMhadDataset(Dataset):
         rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
         if self.sync == "auto":
             rec.meta["sync"] = "auto"  # searched around the stretch (sync.STRETCH_OPTIONS)
+        if self.calibrate:
+            rec.meta["calibrate"] = True
         trace = trace_from_recording(rec, trace_id=trace_id)
         meta = dict(trace.meta)
         meta.update({"dataset": self.name, "dataset_version": self.version})
