@@ -818,12 +818,12 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
     errs: dict[tuple[str, str], list[np.ndarray]] = {}
     t0 = time.perf_counter()
     for v in variants:
-        ds = UtdMhadDataset(sync=v)
+        ds = UtdMhadDataset(**variant_knobs(v))
         for tid in subset:
             try:
                 trace = ds.load(tid)
-            except ArmtrakError:
-                trace = UtdMhadDataset().load(tid)  # refused: the loader would need the stretch
+            except ArmtrakError:  # sync refused: the loader would need the stretch
+                trace = UtdMhadDataset(**{**variant_knobs(v), "sync": "stretch"}).load(tid)
             for name, est in ests.items():
                 cell = Cell(name, est, "utd_mhad", ds, orient)
                 _, run = run_trace(cell, est, trace)
@@ -849,6 +849,14 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
                 better.append(f"{int(np.sum(med < med0))}/{len(med)}")
         out(f"| {name} | " + " | ".join(cells) + " | " + " | ".join(better) + " |")
     return summary
+
+
+def variant_knobs(name: str) -> dict[str, Any]:
+    """UtdMhadDataset knobs of a report variant: 'stretch', 'auto', and '+cal' for calibrate=True."""
+    sync_name, _, extra = name.partition("+")
+    if sync_name not in ("stretch", "auto") or extra not in ("", "cal"):
+        raise ConfigError("armtrak-sync --variants", name, "is not a variant", "use stretch, auto, stretch+cal or auto+cal")
+    return {"sync": sync_name, "calibrate": extra == "cal"}
 
 
 NOMINAL_KINECT_HZ = 30.0
