@@ -38,14 +38,15 @@ from .types import SensorStream
 class CalibrationOptions:
     """Knobs of the self-calibration (meta.json ``"calibrate": {<knob>: value}``)."""
 
-    window_s: float = 0.4
+    window_s: float = 0.3
     """Length of the windows the stillness tests look at, s."""
-    max_accel_std: float = 0.25
-    """A window is slow when every accelerometer axis has a std below this, m/s^2."""
-    max_slow_rate: float = 0.6
+    max_accel_std: float = 0.5
+    """A window is slow when every accelerometer axis has a std below this, m/s^2 (UTD-MHAD's
+    accelerometer at rest: about 0.3-0.4 m/s^2 per sample, so tighter values find no window)."""
+    max_slow_rate: float = 0.8
     """... and its mean |gyro| is below this, rad/s (the centripetal and tangential acceleration
     of a slowly turning forearm stay below a few 0.1 m/s^2)."""
-    max_gyro_std: float = 0.05
+    max_gyro_std: float = 0.1
     """A slow window is still when every gyro axis has a std below this, rad/s."""
     model: str = "scalar"
     """'scalar' (one scale and a bias vector: 4 unknowns) or 'per_axis' (three scales: 6)."""
@@ -53,7 +54,7 @@ class CalibrationOptions:
     """Prior std of each accelerometer bias component, m/s^2."""
     scale_prior: float = 0.1
     """Prior std of the accelerometer scale about 1."""
-    window_noise: float = 0.05
+    window_noise: float = 0.1
     """Assumed std of one slow window's |m| about its model value, m/s^2 (weighs the prior)."""
     min_windows: int = 3
     """Fewer slow windows than this: no accelerometer estimate (the trace is left as it is)."""

@@ -47,6 +47,8 @@ from .errors import ArmtrakError, ConfigError, DataError
 from .frames import G
 
 CHANNELS = ("forearm_force", "turn_rate", "force_magnitude")
+SYNC_VERSION = "1"
+"""Bump when the estimate changes: cached estimates (UTD-MHAD's) are keyed by it."""
 
 
 @dataclass(frozen=True)
@@ -205,7 +207,8 @@ class SyncResult:
             raise DataError(where, "sync.knots", "must be two or more finite pairs increasing in both times",
                             "write [[t_skeleton, t_watch], ...] with both columns strictly increasing, or drop the key")
         return cls(offset_s=float(off), rate=float(rate), knots_skeleton_s=tuple(k[:, 0]),
-                   knots_watch_s=tuple(k[:, 1]), source="given",
+                   knots_watch_s=tuple(k[:, 1]),
+                   source=value["source"] if isinstance(value.get("source"), str) else "given",
                    **{key: float(value[key]) for key in ("correlation", "residual", "offset_sd_s", "overlap_s")
                       if isinstance(value.get(key), (int, float))})
 

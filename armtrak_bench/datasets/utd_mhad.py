@@ -155,6 +155,29 @@ def convert(inertial: Path, skeleton: Path, folder: Path, action: int, subject: 
     return folder
 
 
+def _cached_sync(rec) -> dict:
+    """The estimated skeleton -> IMU mapping of a converted trial (searched around the stretch:
+    sync.STRETCH_OPTIONS), kept beside the conversion: estimating costs about a second a trial,
+    and every cell of a suite loads every trial again. A trial the estimator refuses (no shared
+    motion) gets {"refused": why}: it keeps the stretch."""
+    from ..sync import SYNC_VERSION, STRETCH_OPTIONS, estimate_for_recording
+    from .recorded import _align
+
+    key = hashlib.sha256(f"{SYNC_VERSION}{STRETCH_OPTIONS!r}".encode()).hexdigest()[:10]
+    path = rec.folder / f"sync-{key}.json"
+    if path.is_file():
+        return json.loads(path.read_text(encoding="utf-8"))
+    streams, _, _ = _align(rec)
+    try:
+        value = estimate_for_recording(rec, streams, STRETCH_OPTIONS).as_meta()
+    except DataError as exc:
+        value = {"refused": exc.problem}
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(value), encoding="utf-8")
+    os.replace(tmp, path)  # atomic: parallel workers write the same content
+    return value
+
+
 def _write(path: Path, header: list[str], rows: np.ndarray) -> None:
     lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in rows]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -276,13 +299,19 @@ class UtdMhadDataset(Dataset):
 
     def load(self, trace_id: str) -> Trace:
         rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
+        refused = None
         if self.sync == "auto":
-            rec.meta["sync"] = "auto"  # searched around the stretch (sync.STRETCH_OPTIONS)
+            found = _cached_sync(rec)
+            refused = found.get("refused")
+            if refused is None:
+                rec.meta["sync"] = found
         if self.calibrate:
             rec.meta["calibrate"] = True
         trace = trace_from_recording(rec, trace_id=trace_id)
         meta = dict(trace.meta)
         meta.update({"dataset": self.name, "dataset_version": self.version})
+        if refused is not None:
+            meta["sync_refused"] = refused  # this trial kept the stretch
         from dataclasses import replace
 
         return replace(trace, meta=meta)

@@ -189,7 +189,7 @@ def test_armtrak_sync_prints_and_writes_the_mapping(tmp_path, sim, capsys):
     meta = json.loads((folder / "meta.json").read_text())
     assert meta["user"] == "alice" and meta["sync"]["source"] == "armtrak-sync"
     assert abs(meta["sync"]["offset_s"]) < 0.005
-    assert load_recording(folder).meta["sync_source"] == "given"
+    assert load_recording(folder).meta["sync_source"] == "armtrak-sync"
     assert sync.main([str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
@@ -219,3 +219,23 @@ def test_sync_result_round_trips_through_meta():
     np.testing.assert_allclose(r.to_watch(t), [0.5, 1.5, 2.5, 4.55, 6.65])
     with pytest.raises(DataError, match="knots"):
         sync.SyncResult.from_meta({"offset_s": 0, "knots": [[0, 1], [1, 0.5]]}, "meta.json")
+
+
+def test_utd_mhad_auto_sync_is_estimated_once_and_kept_beside_the_conversion(tmp_path, sim):
+    from armtrak_bench.datasets.utd_mhad import UtdMhadDataset
+    from tests.unit.test_utd_mhad import _write_trial
+
+    tr = sim[0]
+    _write_trial(tmp_path, tr)  # skeleton at every other IMU sample, over the same span
+    ds = UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0, sync="auto")
+    assert ds.version != UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0).version
+    trace = ds.load("a03_s2_t1")
+    assert trace.meta["sync_source"] == "estimated" and trace.meta["sync_correlation"] > 0.95
+    # the stretch is exact here; the estimate must agree with it to well within one IMU sample
+    assert abs(trace.meta["sync_offset_s"]) < 0.003
+    np.testing.assert_allclose(trace.truth.elbow, tr.truth.elbow[: len(trace.truth.t)], atol=0.005)
+    cached = list(ds.recording_folder("a03_s2_t1").glob("sync-*.json"))
+    assert len(cached) == 1
+    assert ds.load("a03_s2_t1").meta["sync_offset_s"] == trace.meta["sync_offset_s"]
+    with pytest.raises(ConfigError, match="sync"):
+        UtdMhadDataset(root=str(tmp_path), sync="warp")
