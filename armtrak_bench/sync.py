@@ -209,6 +209,8 @@ class SyncResult:
         return cls(offset_s=float(off), rate=float(rate), knots_skeleton_s=tuple(k[:, 0]),
                    knots_watch_s=tuple(k[:, 1]),
                    source=value["source"] if isinstance(value.get("source"), str) else "given",
+                   channel_correlations=tuple((str(c), float(v)) for c, v in value.get("channels", {}).items()
+                                              if isinstance(v, (int, float))) if isinstance(value.get("channels"), dict) else (),
                    **{key: float(value[key]) for key in ("correlation", "residual", "offset_sd_s", "overlap_s")
                       if isinstance(value.get(key), (int, float))})
 
@@ -778,7 +780,7 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
     from omegaconf import OmegaConf
 
     from .datasets.recorded import _align, inspect_recording
-    from .datasets.utd_mhad import UtdMhadDataset
+    from .datasets.utd_mhad import UtdMhadDataset, _cached_sync
     from .paths import CONF_DIR
     from .registry import instantiate
     from .runner import Cell, run_trace
@@ -792,11 +794,11 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
         streams, _, _ = _align(rec)
         span_w = float(streams["accel"].t[-1])
         span_s = float(rec.skeleton_t[-1] - rec.skeleton_t[0])
-        try:
-            r = estimate_for_recording(rec, streams)
-        except ArmtrakError as exc:
-            refused.append((tid, exc.problem))
+        found = _cached_sync(rec)  # the loader's estimate (kept beside the conversion)
+        if "refused" in found:
+            refused.append((tid, found["refused"]))
             continue
+        r = SyncResult.from_meta(found, tid)
         rows.append({"start": r.offset_s, "end": r.offset_s + r.rate * span_s - span_w,
                      "rate_ratio": r.rate / (span_w / span_s), "rate_hz": NOMINAL_KINECT_HZ / r.rate,
                      "corr": r.correlation, "sd": r.offset_sd_s,
@@ -836,10 +838,13 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
         f"{run_s:.0f} s)\n")
     out("pooled: median over every step of every trial; per-trial: median of the per-trial medians; "
         "better: trials whose median error is lower than with the stretch.\n")
+    out(f"better: trials whose median error is lower than with {variants[0]}; sign test p (two-sided); "
+        "mean difference of the per-trial medians with a 95 % bootstrap interval (negative: lower error).\n")
     out("| estimator | " + " | ".join(f"{v} pooled / per-trial (cm)" for v in variants)
-        + " | " + " | ".join(f"{v} better" for v in variants[1:]) + " |")
+        + " | " + " | ".join(f"{v}: better, p, mean diff (cm)" for v in variants[1:]) + " |")
     out("|---" * (1 + 2 * len(variants) - 1) + "|")
     summary: dict[str, Any] = {"mappings": rows, "refused": refused}
+    rng = np.random.default_rng(0)
     for name in estimators:
         cells, better = [], []
         med0 = np.array([np.median(e) for e in errs[(variants[0], name)]])
@@ -849,9 +854,21 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, 
             cells.append(f"{np.median(np.concatenate(e)):.1f} / {np.median(med):.1f}")
             summary[f"{v}/{name}"] = float(np.median(np.concatenate(e)))
             if v != variants[0]:
-                better.append(f"{int(np.sum(med < med0))}/{len(med)}")
+                d = med - med0
+                boot = [np.mean(rng.choice(d, d.size)) for _ in range(2000)]
+                better.append(f"{int(np.sum(d < 0))}/{d.size}, p {_sign_test(int(np.sum(d < 0)), int(np.sum(d != 0))):.2f}, "
+                              f"{np.mean(d):+.2f} [{np.percentile(boot, 2.5):+.2f}, {np.percentile(boot, 97.5):+.2f}]")
         out(f"| {name} | " + " | ".join(cells) + " | " + " | ".join(better) + " |")
     return summary
+
+
+def _sign_test(k: int, n: int) -> float:
+    """Two-sided binomial sign test of k successes in n (p = 1/2)."""
+    if n == 0:
+        return 1.0
+    from scipy.stats import binomtest
+
+    return float(binomtest(k, n, 0.5).pvalue)
 
 
 def variant_knobs(name: str) -> dict[str, Any]:

@@ -217,9 +217,10 @@ class UtdMhadDataset(Dataset):
     calibrate: bool = False
     """Estimate the accelerometer's scale and bias and the gyro's bias from each trial's still and
     slow windows and correct them (armtrak_bench.calibration; docs/sync_and_calibration.md)."""
-    sync: str = "stretch"
-    """Skeleton -> IMU clock: 'stretch' (first..last frame onto the IMU span) or 'auto' (estimated
-    from the motion by armtrak_bench.sync; docs/sync_and_calibration.md compares the two)."""
+    sync: str = "auto"
+    """Skeleton -> IMU clock: 'auto' (estimated from the motion by armtrak_bench.sync, searched
+    around the stretch) or 'stretch' (first..last frame onto the IMU span). docs/sync_and_calibration.md
+    compares the two: the estimate lowers the HMM family's errors, the centroid's are unchanged."""
 
     def __post_init__(self):
         where = "dataset 'utd_mhad'"
@@ -253,6 +254,7 @@ class UtdMhadDataset(Dataset):
                 files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
         stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
+        # the stretch keeps the version of the loader before sync existed (its traces are the same)
         extra = ("" if self.sync == "stretch" else f"-sync{self.sync}") + ("-cal" if self.calibrate else "")
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{extra}-rec{FORMAT_VERSION}-{digest}"
 

@@ -9,5 +9,7 @@ root: ""                          # "": <ARMTRAK_DATA>/utd_mhad
 actions: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21]
 subjects: []                      # []: all (1-4)
 trials: []                        # []: all (1-4)
-imu_rate_hz: 50.0                 # the IMU's rate is the time base; the skeleton is stretched onto it
+imu_rate_hz: 50.0                 # the IMU's rate is the time base; the skeleton is mapped onto it
 min_duration_s: 2.0
+sync: auto                        # skeleton clock: auto (estimated from the motion) | stretch (docs/sync_and_calibration.md)
+calibrate: false                  # accelerometer scale/bias and gyro bias from still windows (measured: no gain)

@@ -54,7 +54,7 @@ def _write_trial(root, trace, action=3, subject=2, trial=1):
 
 def test_synthetic_trial_loads_back_as_the_left_arm(tmp_path, left_trace):
     _write_trial(tmp_path, left_trace)
-    ds = UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0)
+    ds = UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0, sync="stretch")
     assert ds.trace_ids() == ["a03_s2_t1"]
     trace = ds.load("a03_s2_t1")
     assert trace.meta["gesture"] == ACTIONS[3] == "right_hand_wave"
@@ -81,7 +81,7 @@ def test_triad_truth_is_good_where_defined_and_poor_with_the_forearm_vertical(tm
     """The TRIAD twist comes from the low-passed accelerometer: a few degrees off when the forearm
     is away from vertical and moving slowly; about the vertical, gravity cannot fix the twist."""
     _write_trial(tmp_path, left_trace)
-    trace = UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0).load("a03_s2_t1")
+    trace = UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0, sync="stretch").load("a03_s2_t1")
     r_got = quat_to_matrix(trace.truth.quat_watch)
     r_ref = quat_to_matrix(left_trace.truth.quat_watch)
     rel = np.einsum("nji,njk->nik", r_got, r_ref)
