@@ -124,7 +124,8 @@ class SyncOptions:
         known = {f for f in cls.__dataclass_fields__}
         unknown = sorted(set(value) - known)
         if unknown:
-            raise ConfigError(where, f"sync.auto.{unknown[0]}", "is not a sync knob", f"use one of {', '.join(sorted(known))}")
+            raise ConfigError(where, f"sync.auto.{unknown[0]}", "is not a sync knob",
+                              f"use one of {', '.join(sorted(known))}")
         kw = dict(value)
         if "channels" in kw:
             kw["channels"] = tuple(kw["channels"])
@@ -197,7 +198,8 @@ class SyncResult:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise DataError(where, f"sync.{name}", f"{v!r} is not a number", fix)
         if not rate > 0:
-            raise DataError(where, "sync.rate", f"{rate!r} is not positive", "give watch seconds per skeleton second (> 0)")
+            raise DataError(where, "sync.rate", f"{rate!r} is not positive",
+                            "give watch seconds per skeleton second (> 0)")
         knots = value.get("knots", [])
         try:
             k = np.asarray(knots, float).reshape(-1, 2) if len(knots) else np.zeros((0, 2))
@@ -206,11 +208,12 @@ class SyncResult:
         if len(k) == 1 or (len(k) and (not np.all(np.isfinite(k)) or np.any(np.diff(k, axis=0) <= 0))):
             raise DataError(where, "sync.knots", "must be two or more finite pairs increasing in both times",
                             "write [[t_skeleton, t_watch], ...] with both columns strictly increasing, or drop the key")
+        channels = value.get("channels") if isinstance(value.get("channels"), dict) else {}
         return cls(offset_s=float(off), rate=float(rate), knots_skeleton_s=tuple(k[:, 0]),
                    knots_watch_s=tuple(k[:, 1]),
                    source=value["source"] if isinstance(value.get("source"), str) else "given",
-                   channel_correlations=tuple((str(c), float(v)) for c, v in value.get("channels", {}).items()
-                                              if isinstance(v, (int, float))) if isinstance(value.get("channels"), dict) else (),
+                   channel_correlations=tuple((str(c), float(v)) for c, v in channels.items()
+                                              if isinstance(v, (int, float))),
                    **{key: float(value[key]) for key in ("correlation", "residual", "offset_sd_s", "overlap_s")
                       if isinstance(value.get(key), (int, float))})
 
@@ -702,7 +705,8 @@ def check_recording(rec) -> list:
         return out
     else:
         try:
-            declared = SyncResult.from_meta(value, str(rec.folder / "meta.json")).to_watch(rec.skeleton_t - rec.skeleton_t[0])
+            given = SyncResult.from_meta(value, str(rec.folder / "meta.json"))
+            declared = given.to_watch(rec.skeleton_t - rec.skeleton_t[0])
         except ArmtrakError:
             return out  # the loader reports the malformed key
         label = "the mapping given in meta.json \"sync\""
@@ -743,7 +747,8 @@ def sync_folder(folder: Path, options: Mapping[str, Any], write: bool) -> tuple[
     rec = inspect_recording(folder)
     errors = [p for p in rec.problems if p.severity == "error"]
     if errors:
-        return False, f"FAIL: {folder}: {errors[0].where}: field '{errors[0].field}': {errors[0].problem}. Fix: {errors[0].fix}"
+        e = errors[0]
+        return False, f"FAIL: {folder}: {e.where}: field '{e.field}': {e.problem}. Fix: {e.fix}"
     try:
         opt = options_for(rec.meta, str(folder / "meta.json"))
         if options:
@@ -769,7 +774,8 @@ def _pct(x, qs=(5, 25, 50, 75, 95)) -> str:
     return " / ".join(f"{v:.3f}" for v in np.percentile(x, qs)) if x.size else "-"
 
 
-def report_utd_mhad(every: int = 1, eval_every: int = 4, estimators: tuple[str, ...] = ("averaging", "viterbi", "smoother"),
+def report_utd_mhad(every: int = 1, eval_every: int = 4,
+                    estimators: tuple[str, ...] = ("averaging", "viterbi", "smoother"),
                     orientation: str = "oracle", variants: tuple[str, ...] = ("stretch", "auto"),
                     out=print) -> dict[str, Any]:
     """Stretch against the estimated sync on UTD-MHAD: the distribution of the estimated mappings

@@ -10,7 +10,9 @@ What the loader does with the data (docs/real_data.md has the measurements):
 
 - Time base: the inertial sensor at its nominal 50 Hz. The skeleton stream spans the same
   interval but holds fewer frames than 30 fps would give (median 1.56x fewer: about 19 fps
-  effective), so it is stretched onto the IMU span ("align": "stretch").
+  effective). The converted recording declares the start/end stretch ("align": "stretch"); by
+  default (knob ``sync='auto'``) the loader replaces it with the mapping armtrak_bench.sync
+  estimates from the motion, searched around the stretch (docs/sync_and_calibration.md).
 - Torso frame from the Kinect shoulders (yaw) and hip centre -> shoulder centre (lean).
 - The watch is on the RIGHT wrist: the recording loader mirrors the IMU and the skeleton into a
   left arm (DESIGN.md 2).
@@ -209,7 +211,7 @@ class UtdMhadDataset(Dataset):
     trials: tuple[int, ...] = ()
     """Trials to load (() = every trial with files)."""
     imu_rate_hz: float = 50.0
-    """The inertial sensor's rate, the traces' time base (the skeleton is stretched onto it)."""
+    """The inertial sensor's rate, the traces' time base (the skeleton is mapped onto it)."""
     min_duration_s: float = 2.0
     """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
     flip_sensor_yz: bool = True
