@@ -633,6 +633,19 @@ def estimate_for_recording(rec, streams, options: SyncOptions | None = None) -> 
                          rec.skeleton[f"{side}_wrist"], opt, where)
 
 
+def correlation_at(rec, streams, mapping: SyncResult, options: SyncOptions | None = None) -> float:
+    """The mean correlation of the channels under a given mapping (e.g. the stretch), on the
+    same signals and overlap rules as the estimate: how well that mapping lines the streams up."""
+    side = "right" if rec.meta.get("wrist") == "right" else "left"
+    t_a, f, t_g, w = _watch_streams(rec, streams)
+    opt = options if options is not None else options_for(rec.meta, str(rec.folder / "meta.json"))
+    watch = _watch_signals(np.asarray(t_a), f, None if t_g is None else np.asarray(t_g), w, opt)
+    ts = rec.skeleton_t - rec.skeleton_t[0]
+    skel = _Skel(ts, rec.skeleton[f"{side}_elbow"], rec.skeleton[f"{side}_wrist"])
+    r = _Problem(watch, skel, opt, str(rec.folder)).score(mapping.to_watch)[0]
+    return r if r > -2.0 else float("nan")  # -2: the mapping leaves too little overlap
+
+
 def resolve_for_recording(rec, streams) -> SyncResult | None:
     """The mapping meta.json's "sync" asks for: None without the key, estimated for "auto" (or
     {"auto": {knobs}}), else the mapping written there."""
@@ -771,6 +784,7 @@ def sync_folder(folder: Path, options: Mapping[str, Any], write: bool) -> tuple[
 
 def _pct(x, qs=(5, 25, 50, 75, 95)) -> str:
     x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
     return " / ".join(f"{v:.3f}" for v in np.percentile(x, qs)) if x.size else "-"
 
 
@@ -805,7 +819,11 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
             refused.append((tid, found["refused"]))
             continue
         r = SyncResult.from_meta(found, tid)
-        rows.append({"start": r.offset_s, "end": r.offset_s + r.rate * span_s - span_w,
+        try:
+            r_stretch = correlation_at(rec, streams, SyncResult(0.0, span_w / span_s))
+        except ArmtrakError:
+            r_stretch = float("nan")
+        rows.append({"corr_stretch": r_stretch, "start": r.offset_s, "end": r.offset_s + r.rate * span_s - span_w,
                      "rate_ratio": r.rate / (span_w / span_s), "rate_hz": NOMINAL_KINECT_HZ / r.rate,
                      "corr": r.correlation, "sd": r.offset_sd_s,
                      **{f"corr_{k}": v for k, v in r.channel_correlations}})
@@ -817,8 +835,9 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
     out("| quantity | 5 / 25 / 50 / 75 / 95 % |\n|---|---|")
     labels = {"start": "shift of the first frame vs stretch, s", "end": "shift of the last frame vs stretch, s",
               "rate_ratio": "rate / stretch rate", "rate_hz": "implied skeleton frame rate, fps (IMU at 50 Hz)",
-              "corr": "mean correlation", "sd": "offset sd (bootstrap), s"}
-    for k in list(labels) + sorted({k for r in rows for k in r if k.startswith("corr_")}):
+              "corr": "mean correlation", "corr_stretch": "mean correlation at the stretch",
+              "sd": "offset sd (bootstrap), s"}
+    for k in list(labels) + sorted({k for r in rows for k in r if k.startswith("corr_") and k not in labels}):
         out(f"| {labels.get(k, k.replace('corr_', 'correlation, '))} | {_pct([r[k] for r in rows if k in r])} |")
     for tid, why in refused[:10]:
         out(f"\nrefused: {tid}: {why}")
