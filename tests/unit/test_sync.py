@@ -228,7 +228,8 @@ def test_utd_mhad_auto_sync_is_estimated_once_and_kept_beside_the_conversion(tmp
     tr = sim[0]
     _write_trial(tmp_path, tr)  # skeleton at every other IMU sample, over the same span
     ds = UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0, sync="auto")
-    assert ds.version != UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0).version
+    assert UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0).sync == "auto"  # the default (measured)
+    assert ds.version != UtdMhadDataset(root=str(tmp_path), imu_rate_hz=200.0, sync="stretch").version
     trace = ds.load("a03_s2_t1")
     assert trace.meta["sync_source"] == "estimated" and trace.meta["sync_correlation"] > 0.95
     # the stretch is exact here; the estimate must agree with it to well within one IMU sample
