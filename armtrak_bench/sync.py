@@ -861,8 +861,7 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
     run_s = time.perf_counter() - t0
     out(f"\n## Elbow error by alignment ({len(subset)} trials: every {eval_every}th; orientation={orientation}; "
         f"{run_s:.0f} s)\n")
-    out("pooled: median over every step of every trial; per-trial: median of the per-trial medians; "
-        "better: trials whose median error is lower than with the stretch.\n")
+    out("pooled: median over every step of every trial; per-trial: median of the per-trial medians.\n")
     out(f"better: trials whose median error is lower than with {variants[0]}; sign test p (two-sided); "
         "mean difference of the per-trial medians with a 95 % bootstrap interval (negative: lower error).\n")
     out("| estimator | " + " | ".join(f"{v} pooled / per-trial (cm)" for v in variants)
