@@ -109,10 +109,23 @@ class SyncOptions:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 < v < 1):
                 raise ConfigError(where, name, f"{v!r} is not in (0, 1)", f"set {name} between 0 and 1")
-        if self.rate_guess is not None and not (isinstance(self.rate_guess, (int, float)) and self.rate_guess > 0):
+        if self.rate_guess is not None and (isinstance(self.rate_guess, bool)
+                                            or not (isinstance(self.rate_guess, (int, float)) and self.rate_guess > 0)):
             raise ConfigError(where, "rate_guess", f"{self.rate_guess!r} is not positive", "set a rate > 0 or null")
-        if self.warp_knot_s is not None and not self.warp_knot_s > 0:
-            raise ConfigError(where, "warp_knot_s", f"{self.warp_knot_s!r} is not positive", "set > 0 s or null")
+        for name in ("warp_knot_s", "max_offset_s"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
+                raise ConfigError(where, name, f"{v!r} is not a positive number", "set > 0 s or null")
+        if self.offset_guess_s is not None and (isinstance(self.offset_guess_s, bool)
+                                                or not isinstance(self.offset_guess_s, (int, float))
+                                                or not math.isfinite(self.offset_guess_s)):
+            raise ConfigError(where, "offset_guess_s", f"{self.offset_guess_s!r} is not a number", "set seconds or null")
+        for name in ("min_motion", "warp_smoothness"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(where, name, f"{v!r} is not a positive number", f"set {name} > 0")
+        if isinstance(self.bootstrap, bool) or not isinstance(self.bootstrap, int) or self.bootstrap < 0:
+            raise ConfigError(where, "bootstrap", f"{self.bootstrap!r} is not an integer >= 0", "set e.g. 200 (0: none)")
 
     @classmethod
     def from_meta(cls, value: Any, where: str) -> "SyncOptions":
@@ -128,11 +141,17 @@ class SyncOptions:
                               f"use one of {', '.join(sorted(known))}")
         kw = dict(value)
         if "channels" in kw:
+            if not isinstance(kw["channels"], (list, tuple)) or not all(isinstance(c, str) for c in kw["channels"]):
+                raise ConfigError(where, "sync.auto.channels", f"{kw['channels']!r} is not a list of channel names",
+                                  f"choose among {', '.join(CHANNELS)}")
             kw["channels"] = tuple(kw["channels"])
         try:
             return cls(**kw)
         except ConfigError as exc:
             raise ConfigError(where, f"sync.auto.{exc.field}", exc.problem, exc.fix) from None
+        except TypeError as exc:  # a value of the wrong type where a comparison needs a number
+            raise ConfigError(where, "sync.auto", f"has a value of the wrong type ({exc})",
+                              "give numbers for the numeric knobs") from None
 
 
 @dataclass(frozen=True)

@@ -304,8 +304,8 @@ class UtdMhadDataset(Dataset):
     def load(self, trace_id: str) -> Trace:
         rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
         refused = None
-        if self.sync == "auto":
-            found = _cached_sync(rec)
+        if self.sync == "auto" and not any(p.severity == "error" for p in rec.problems):
+            found = _cached_sync(rec)  # (a trial with errors is refused below, by trace_from_recording)
             refused = found.get("refused")
             if refused is None:
                 rec.meta["sync"] = found
