@@ -240,3 +240,15 @@ def test_utd_mhad_auto_sync_is_estimated_once_and_kept_beside_the_conversion(tmp
     assert ds.load("a03_s2_t1").meta["sync_offset_s"] == trace.meta["sync_offset_s"]
     with pytest.raises(ConfigError, match="sync"):
         UtdMhadDataset(root=str(tmp_path), sync="warp")
+
+
+def test_correlation_at_scores_a_given_mapping(tmp_path, sim):
+    """The report's 'correlation at the stretch' row: the true mapping scores near 1, one 0.37 s
+    off scores lower, on the same signals."""
+    from armtrak_bench.datasets.recorded import _align
+
+    rec = inspect_recording(_late_recording(tmp_path, sim[0]))
+    streams, _, _ = _align(rec)
+    good = sync.correlation_at(rec, streams, sync.SyncResult(0.0, 1.0))
+    off = sync.correlation_at(rec, streams, sync.SyncResult(0.37, 1.0))
+    assert good > 0.99 and off < good - 0.1
