@@ -256,8 +256,11 @@ class UtdMhadDataset(Dataset):
                 files += sorted((f"{sub}/{p.name}", p.stat().st_size) for p in d.glob("*.mat"))
         stamp = json.dumps([files, self.actions, self.subjects, self.trials, self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
-        # the stretch keeps the version of the loader before sync existed (its traces are the same)
-        extra = ("" if self.sync == "stretch" else f"-sync{self.sync}") + ("-cal" if self.calibrate else "")
+        from ..sync import SYNC_VERSION
+
+        # the stretch keeps the version of the loader before sync existed (its traces are the same);
+        # the estimate's carries the estimator's version (its results change when it does)
+        extra = ("" if self.sync == "stretch" else f"-sync{self.sync}{SYNC_VERSION}") + ("-cal" if self.calibrate else "")
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{extra}-rec{FORMAT_VERSION}-{digest}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
