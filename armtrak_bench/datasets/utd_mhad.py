@@ -221,8 +221,9 @@ class UtdMhadDataset(Dataset):
     slow windows and correct them (armtrak_bench.calibration; docs/sync_and_calibration.md)."""
     sync: str = "auto"
     """Skeleton -> IMU clock: 'auto' (estimated from the motion by armtrak_bench.sync, searched
-    around the stretch) or 'stretch' (first..last frame onto the IMU span). docs/sync_and_calibration.md
-    compares the two: the estimate lowers the HMM family's errors, the centroid's are unchanged."""
+    around the stretch) or 'stretch' (first..last frame onto the IMU span).
+    docs/sync_and_calibration.md compares the two: the estimate lowers the HMM family's errors,
+    the centroid's are unchanged."""
 
     def __post_init__(self):
         where = "dataset 'utd_mhad'"
@@ -260,7 +261,8 @@ class UtdMhadDataset(Dataset):
 
         # the stretch keeps the version of the loader before sync existed (its traces are the same);
         # the estimate's carries the estimator's version (its results change when it does)
-        extra = ("" if self.sync == "stretch" else f"-sync{self.sync}{SYNC_VERSION}") + ("-cal" if self.calibrate else "")
+        extra = "" if self.sync == "stretch" else f"-sync{self.sync}{SYNC_VERSION}"
+        extra += "-cal" if self.calibrate else ""
         return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{extra}-rec{FORMAT_VERSION}-{digest}"
 
     def _index(self) -> dict[str, tuple[int, int, int]]:
