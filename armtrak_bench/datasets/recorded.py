@@ -1050,8 +1050,12 @@ def _wrist_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _C
 # ---------------------------------------------------------------------------------------------
 
 
-def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None]:
-    """Apply the time offsets or the start/end stretch; times from the IMU reference start."""
+def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None, dict[str, Any]]:
+    """Apply the time offsets or the start/end stretch; times from the IMU reference start.
+
+    meta.json "sync" (armtrak_bench/sync.py) maps the skeleton's clock instead: "auto" estimates
+    the mapping from the motion, {"offset_s": .., "rate": ..} gives it; the third value is what
+    goes into trace.meta about it."""
     meta = rec.meta
     offsets = meta.get("time_offsets_s", {})
     ref_name = "accel" if "accel" in rec.streams else "linear_accel"
@@ -1067,7 +1071,14 @@ def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None]:
 
     streams = {n: SensorStream(s.name, shift(n, s.t) - t_ref0, s.data, s.unit) for n, s in rec.streams.items()}
     sk_t = None if rec.skeleton_t is None else shift("skeleton", rec.skeleton_t) - t_ref0
-    return streams, sk_t
+    sync_info: dict[str, Any] = {}
+    if meta.get("sync") is not None and rec.skeleton_t is not None:
+        from ..sync import resolve_for_recording, trace_meta
+
+        mapping = resolve_for_recording(rec, streams)
+        sk_t = mapping.to_watch(rec.skeleton_t - rec.skeleton_t[0])
+        sync_info = trace_meta(mapping)
+    return streams, sk_t, sync_info
 
 
 def _mirror_stream(s: SensorStream) -> SensorStream:
@@ -1230,7 +1241,12 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
             warnings.warn(str(p), RecordingWarning, stacklevel=2)
     meta = rec.meta
     mirrored = meta["wrist"] == "right"
-    streams, sk_t = _align(rec)
+    streams, sk_t, sync_info = _align(rec)
+    if meta.get("calibrate"):
+        from ..calibration import calibrate_streams  # accel scale/bias, gyro bias from still windows
+
+        streams, calib_info = calibrate_streams(streams, meta["calibrate"], str(rec.folder / "meta.json"))
+        sync_info = {**sync_info, **calib_info}
     if meta.get("sensor_to_watch") is not None:
         # Mounting first, in the worn wrist's own watch convention; mirroring after.
         m = np.asarray(meta["sensor_to_watch"], dtype=float)
@@ -1274,6 +1290,7 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     for key in ("user", "session", "gesture", "repetition"):
         if key in meta:
             user_meta[key] = meta[key]
+    user_meta.update(sync_info)
     tid = trace_id or meta.get("trace_id") or rec.folder.name
     return Trace(trace_id=tid, arm=arm, accel=accel, gyro=gyro, mag=mag, truth=truth, meta=user_meta, fused=fused)
 

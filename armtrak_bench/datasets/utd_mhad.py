@@ -10,7 +10,9 @@ What the loader does with the data (docs/real_data.md has the measurements):
 
 - Time base: the inertial sensor at its nominal 50 Hz. The skeleton stream spans the same
   interval but holds fewer frames than 30 fps would give (median 1.56x fewer: about 19 fps
-  effective), so it is stretched onto the IMU span ("align": "stretch").
+  effective). The converted recording declares the start/end stretch ("align": "stretch"); by
+  default (knob ``sync='auto'``) the loader replaces it with the mapping armtrak_bench.sync
+  estimates from the motion, searched around the stretch (docs/sync_and_calibration.md).
 - Torso frame from the Kinect shoulders (yaw) and hip centre -> shoulder centre (lean).
 - The watch is on the RIGHT wrist: the recording loader mirrors the IMU and the skeleton into a
   left arm (DESIGN.md 2).
@@ -166,6 +168,29 @@ def convert(inertial: Path, skeleton: Path, folder: Path, action: int, subject: 
     return folder
 
 
+def _cached_sync(rec) -> dict:
+    """The estimated skeleton -> IMU mapping of a converted trial (searched around the stretch:
+    sync.STRETCH_OPTIONS), kept beside the conversion: estimating costs about a second a trial,
+    and every cell of a suite loads every trial again. A trial the estimator refuses (no shared
+    motion) gets {"refused": why}: it keeps the stretch."""
+    from ..sync import SYNC_VERSION, STRETCH_OPTIONS, estimate_for_recording
+    from .recorded import _align
+
+    key = hashlib.sha256(f"{SYNC_VERSION}{STRETCH_OPTIONS!r}".encode()).hexdigest()[:10]
+    path = rec.folder / f"sync-{key}.json"
+    if path.is_file():
+        return json.loads(path.read_text(encoding="utf-8"))
+    streams, _, _ = _align(rec)
+    try:
+        value = estimate_for_recording(rec, streams, STRETCH_OPTIONS).as_meta()
+    except DataError as exc:
+        value = {"refused": exc.problem}
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(value), encoding="utf-8")
+    os.replace(tmp, path)  # atomic: parallel workers write the same content
+    return value
+
+
 def _write(path: Path, header: list[str], rows: np.ndarray) -> None:
     lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in rows]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -197,7 +222,7 @@ class UtdMhadDataset(Dataset):
     trials: tuple[int, ...] = ()
     """Trials to load (() = every trial with files)."""
     imu_rate_hz: float = 50.0
-    """The inertial sensor's rate, the traces' time base (the skeleton is stretched onto it)."""
+    """The inertial sensor's rate, the traces' time base (the skeleton is mapped onto it)."""
     min_duration_s: float = 2.0
     """Shortest trial accepted (the shortest UTD-MHAD arm trial lasts 2.14 s)."""
     flip_sensor_yz: bool = True
@@ -205,6 +230,14 @@ class UtdMhadDataset(Dataset):
     truth_orientation: str = DEFAULT_TRUTH_ORIENTATION
     """Truth watch orientation: gyro_anchored (the gyro anchored to the skeleton forearm and
     gravity) or skeleton (the jittery TRIAD of earlier versions); see recorded.TRUTH_ORIENTATIONS."""
+    calibrate: bool = False
+    """Estimate the accelerometer's scale and bias and the gyro's bias from each trial's still and
+    slow windows and correct them (armtrak_bench.calibration; docs/sync_and_calibration.md)."""
+    sync: str = "auto"
+    """Skeleton -> IMU clock: 'auto' (estimated from the motion by armtrak_bench.sync, searched
+    around the stretch) or 'stretch' (first..last frame onto the IMU span).
+    docs/sync_and_calibration.md compares the two: the estimate lowers the HMM family's errors,
+    the centroid's are unchanged."""
 
     def __post_init__(self):
         where = "dataset 'utd_mhad'"
@@ -220,6 +253,8 @@ class UtdMhadDataset(Dataset):
             raise ConfigError(where, "imu_rate_hz", f"{self.imu_rate_hz!r} is out of range", "set 50 (UTD-MHAD's rate)")
         if not (isinstance(self.min_duration_s, (int, float)) and self.min_duration_s > 0):
             raise ConfigError(where, "min_duration_s", f"{self.min_duration_s!r} is not positive", "set a duration > 0 s")
+        if self.sync not in ("stretch", "auto"):
+            raise ConfigError(where, "sync", f"{self.sync!r} is unknown", "set dataset.sync=stretch or auto")
 
     @property
     def folder(self) -> Path:
@@ -237,8 +272,14 @@ class UtdMhadDataset(Dataset):
         stamp = json.dumps([content_digest(folder, files), self.actions, self.subjects, self.trials,
                             self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
-        truth = "" if self.truth_orientation == "skeleton" else f"-truth_{self.truth_orientation}"
-        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{truth}-rec{FORMAT_VERSION}-{digest}"
+        from ..sync import SYNC_VERSION
+
+        # the stretch keeps the version of the loader before sync existed (its traces are the same);
+        # the estimate's carries the estimator's version (its results change when it does)
+        extra = "" if self.truth_orientation == "skeleton" else f"-truth_{self.truth_orientation}"
+        extra += "" if self.sync == "stretch" else f"-sync{self.sync}{SYNC_VERSION}"
+        extra += "-cal" if self.calibrate else ""
+        return f"utd_mhad-v{self.LOADER_VERSION}-imu{self.imu_rate_hz:g}{flip}{extra}-rec{FORMAT_VERSION}-{digest}"
 
     def _sources(self, a: int, s: int, t: int, folder: Path | None = None) -> tuple[Path, Path]:
         """The inertial and skeleton .mat files of one trial (``folder``: self.folder, resolved once)."""
@@ -288,9 +329,19 @@ class UtdMhadDataset(Dataset):
 
     def load(self, trace_id: str) -> Trace:
         rec = inspect_recording(self.recording_folder(trace_id), Checks(min_duration_s=self.min_duration_s))
+        refused = None
+        if self.sync == "auto" and not any(p.severity == "error" for p in rec.problems):
+            found = _cached_sync(rec)  # (a trial with errors is refused below, by trace_from_recording)
+            refused = found.get("refused")
+            if refused is None:
+                rec.meta["sync"] = found
+        if self.calibrate:
+            rec.meta["calibrate"] = True
         trace = trace_from_recording(rec, trace_id=trace_id, truth_orientation=self.truth_orientation)
         meta = dict(trace.meta)
         meta.update({"dataset": self.name, "dataset_version": self.version})
+        if refused is not None:
+            meta["sync_refused"] = refused  # this trial kept the stretch
         from dataclasses import replace
 
         return replace(trace, meta=meta)
