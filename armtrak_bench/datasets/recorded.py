@@ -16,6 +16,8 @@ stopping at the first; the validator prints them and ``load_recording`` raises t
 
 from __future__ import annotations
 
+import dataclasses
+
 import csv
 import json
 import math
@@ -808,14 +810,22 @@ def _range_check(rec: Recording, meta: dict, meta_path: Path, out: _Collector, l
 
 
 def _aligned(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None] | None:
-    """_align's result, or None where it is undefined (no reference stream, offsets not numbers:
-    inspect_recording reports those)."""
+    """_align's streams and skeleton times, or None where they are undefined (no reference stream,
+    offsets not numbers, a sync that cannot be estimated: the loader reports those)."""
     if "accel" not in rec.streams and "linear_accel" not in rec.streams:
         return None
     offsets = rec.meta.get("time_offsets_s", {})
     if not isinstance(offsets, dict) or not all(isinstance(v, (int, float)) for v in offsets.values()):
         return None
-    return _align(rec)
+    if rec.meta.get("sync") == "auto" or isinstance(rec.meta.get("sync"), dict) and "auto" in rec.meta["sync"]:
+        # The estimate costs seconds and is made by the loader; the checks use the declared
+        # alignment, which is what a sync search starts from.
+        rec = dataclasses.replace(rec, meta={k: v for k, v in rec.meta.items() if k != "sync"})
+    try:
+        streams, sk_t, _ = _align(rec)
+    except DataError:
+        return None
+    return streams, sk_t
 
 
 def _overlap_check(rec: Recording, out: _Collector, checks: Checks) -> None:

@@ -86,11 +86,12 @@ def test_real_recordings_raise_no_plausibility_problem(shared_data, tmp_path):
     # cross arms (both arms alike), bowling (swing behind the body, 45 deg lean peaks), tennis
     # serve (fast), knock on door (one arm)
     for tid in ("a06_s2_t1", "a12_s2_t1", "a17_s1_t4", "a19_s2_t4"):
-        problems = validate_folder(utd.recording_folder(tid))
+        # (the validator's clock-sync report, field 'sync', is another check: test_sync.py)
+        problems = [p for p in validate_folder(utd.recording_folder(tid)) if p.field != "sync"]
         assert [p.field for p in problems] == ["mag.csv"], [str(p) for p in problems]
     mocap = MocapDataset(root=str(shared_data / "mocap"))
     folder = write_recording(tmp_path / "mocap", mocap.load("cmu_cc_06_08"))  # dribbling, hand behind
-    assert [str(p) for p in validate_folder(folder)] == []
+    assert [str(p) for p in validate_folder(folder) if p.field != "sync"] == []
 
 
 # --- 1. skeleton unit and bone lengths -------------------------------------------------------------
@@ -249,7 +250,8 @@ def test_subfolders_without_meta_are_named(tmp_path, sim_trace, capsys):
     assert main([str(tmp_path / "root")]) == 0
     out = capsys.readouterr().out
     assert "skipped:" in out and "notes: field 'meta.json'" in out and ".hidden" not in out
-    assert "1 recording(s): 0 errors, 1 warnings" in out
+    # The other warning is the sync report: a still arm shares no motion with its skeleton.
+    assert "1 recording(s): 0 errors, 2 warnings" in out and "field 'sync'" in out
 
 
 # --- 6. careless conversions: swapped shoulders, wrong wrist, mirrored skeleton ----------------------
