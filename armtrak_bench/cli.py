@@ -418,6 +418,10 @@ def check_output_paths(cfg: DictConfig, choices: dict, multirun: bool) -> None:
     ds = cfg.get("dataset")
     if isinstance(ds, DictConfig):
         target = str(ds.get("_target_", ""))
+        ds_cls = _class_of(ds, "dataset", "dataset")
+        # the knobs the yaml leaves out take the class defaults (e.g. recorded's path "")
+        ds = {**(registry.class_defaults(ds_cls) if ds_cls is not None else {}),
+              **OmegaConf.to_container(ds, resolve=True)}
         if ds.get("cache") is True or target.endswith("UtdMhadDataset"):  # both write the trace cache
             check_output_dir(_trace_cache_path(), CACHE_ENV, "environment",
                              f"set {CACHE_ENV} to a folder that you can write (the trace cache)"
@@ -432,16 +436,81 @@ def check_output_paths(cfg: DictConfig, choices: dict, multirun: bool) -> None:
                                   "set dataset.path to the folder of the recordings")
 
 
-def precheck(argv: Sequence[str]) -> None:
+_ABSENT = object()
+
+
+def _class_of(node: Any, where: str, group: str) -> type | None:
+    if not isinstance(node, DictConfig) or not isinstance(node.get("_target_"), str):
+        return None
+    try:
+        return registry.resolve_target(node.get("_target_"), where, group)
+    except ArmtrakError:
+        return None  # the checks after composition say what is wrong with it
+
+
+def _is_class_knob(cfg: DictConfig, key: str) -> bool:
+    """True if ``key`` (estimator.lookup_shoulder, orientation.fdm.window_s, dataset.imu.X,
+    suite.estimators.NAME.KNOB, faults.transforms.I.KNOB) names a field of the class that the
+    group's ``_target_`` (or a nested node's) names."""
+    parts = key.split(".")
+    if parts[0] in ("estimator", "dataset", "orientation") and len(parts) >= 2:
+        node, path, group = cfg.get(parts[0]), parts[1:], parts[0]
+    elif parts[0] == "suite" and len(parts) >= 4 and parts[1] == "estimators":
+        node, path, group = OmegaConf.select(cfg, f"suite.estimators.{parts[2]}"), parts[3:], "estimator"
+    elif parts[0] == "faults" and len(parts) >= 4 and parts[1] == "transforms" and parts[2].isdigit():
+        node, path, group = OmegaConf.select(cfg, ".".join(parts[:3])), parts[3:], None
+    else:
+        return False
+    while True:
+        cls = _class_of(node, key, group)
+        if cls is None:
+            return False
+        if registry.is_knob_path(cls, path):
+            return True
+        # a nested node that names its own class (an older config's fdm: {_target_: ...})
+        if len(path) < 2 or path[0] not in registry.knob_names(cls) or not isinstance(node.get(path[0]), DictConfig):
+            return False
+        node, path, group = node.get(path[0]), path[1:], None
+
+
+def _force_class_knobs(variant: list[str]) -> set[str]:
+    """The keys of plain ``group.knob=value`` overrides that the composed config lacks but the
+    group's class has: a config carries only the values that differ from the class (the class
+    is the one source of truth), so every other knob must be added with '++' for Hydra's struct
+    mode to accept it. Unknown knobs are left alone: the checks after composition list the
+    valid ones."""
+    from hydra import compose
+
+    candidates = [ov for ov in variant
+                  if not ov.startswith(("+", "~")) and "=" in ov and "." in ov.split("=", 1)[0]
+                  and ov.split("=", 1)[0].split(".", 1)[0] in _GROUP_KEYS]
+    if not candidates:
+        return set()
+    try:
+        base = compose(config_name="config", overrides=[o for o in variant if o not in candidates])
+    except Exception:  # noqa: BLE001 - the full composition reports the error
+        return set()
+    forced = set()
+    for ov in candidates:
+        key = ov.split("=", 1)[0]
+        if OmegaConf.select(base, key, default=_ABSENT) is _ABSENT and _is_class_knob(base, key):
+            forced.add(key)
+    return forced
+
+
+def precheck(argv: Sequence[str]) -> list[str]:
     """Compose the config for the command line (every sweep value) and build every object
-    except the dataset's traces; raise ConfigError on anything invalid."""
+    except the dataset's traces; raise ConfigError on anything invalid.
+
+    Returns the command line for Hydra: ``group.knob=value`` overrides of class knobs that the
+    composed yaml leaves out become ``++group.knob=value`` (see _force_class_knobs)."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
     if any(a.split("=", 1)[0] in _PASS_THROUGH_FLAGS for a in argv):
-        return
+        return list(argv)
     overrides = [a for a in argv if not a.startswith("-")]
     multirun = any(a in _MULTIRUN_FLAGS for a in argv)
     if GlobalHydra.instance().is_initialized():
@@ -453,7 +522,11 @@ def precheck(argv: Sequence[str]) -> None:
                           "write overrides as key=value (see docs/running.md)") from None
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="armtrak_bench"):
         loader = GlobalHydra.instance().config_loader()
+        forced: set[str] = set()
         for variant in variants:
+            force = _force_class_knobs(variant)
+            forced |= force
+            variant = [f"++{ov}" if ov.split("=", 1)[0] in force else ov for ov in variant]
             try:
                 cfg = compose(config_name="config", overrides=variant, return_hydra_config=True)
             except (HydraException, OmegaConfBaseException, ValueError) as exc:
@@ -465,6 +538,8 @@ def precheck(argv: Sequence[str]) -> None:
             _check_knob_overrides(variant, cfg, choices)
             build_cells(cfg, choices, with_dataset=False)
             check_output_paths(cfg, choices, multirun)
+    return [f"++{a}" if not a.startswith(("-", "+", "~")) and a.split("=", 1)[0] in forced else a
+            for a in argv]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -554,7 +629,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if argv is not None:
         sys.argv = [sys.argv[0] if sys.argv else "armtrak-bench", *argv]
     try:
-        precheck(sys.argv[1:])
+        sys.argv = [sys.argv[0], *precheck(sys.argv[1:])]
     except ArmtrakError as exc:
         _fail(exc)
     _hydra_app()()

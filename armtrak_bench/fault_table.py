@@ -210,9 +210,11 @@ def load_estimators(names: Sequence[str] | None, grid_cm: float,
         if name not in registry.group_names("estimator"):
             raise registry.unknown_name_error("estimator", name)
         cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
+        # the yaml carries only knobs that differ from the class: ask the class which it has
+        knobs = registry.knob_names(registry.resolve_target(cfg.get("_target_"), f"estimator '{name}'", "estimator"))
         for knob, value in {"grid_spacing_cm": float(grid_cm), "start_spacing_cm": float(grid_cm),
                             **dict(overrides or {})}.items():
-            if knob in cfg:
+            if knob in knobs:
                 cfg[knob] = value
         out[name] = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
     return out

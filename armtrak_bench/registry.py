@@ -17,7 +17,7 @@ import importlib
 import inspect
 import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -102,6 +102,51 @@ def knob_names(cls: type) -> list[str]:
     if dataclasses.is_dataclass(cls):
         return [f.name for f in dataclasses.fields(cls) if f.init]
     return [n for n in inspect.signature(cls).parameters if n != "self"]
+
+
+def knob_default(cls: type, name: str) -> Any:
+    """The class default of knob ``name`` (dataclasses.MISSING when it has none): the value the
+    knob takes when a config leaves it out (configs carry only what deliberately differs)."""
+    if not dataclasses.is_dataclass(cls):
+        param = inspect.signature(cls).parameters.get(name)
+        return dataclasses.MISSING if param is None or param.default is inspect.Parameter.empty else param.default
+    for f in dataclasses.fields(cls):
+        if f.name == name and f.init:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+    return dataclasses.MISSING
+
+
+def class_defaults(cls: type) -> dict[str, Any]:
+    """{knob: class default} for every knob that has one."""
+    out = {}
+    for name in knob_names(cls):
+        value = knob_default(cls, name)
+        if value is not dataclasses.MISSING:
+            out[name] = value
+    return out
+
+
+def nested_class(cls: type, name: str) -> type | None:
+    """The dataclass of a knob whose default is a dataclass instance (orientation's fdm, a
+    dataset's imu), else None: such a knob is set knob by knob (orientation.fdm.window_s=1)."""
+    default = knob_default(cls, name)
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        return type(default)
+    return None
+
+
+def is_knob_path(cls: type, path: Sequence[str]) -> bool:
+    """True if ``path`` (['fdm', 'window_s'], ['sigma_accel']) names a knob of ``cls``, through
+    knobs whose defaults are dataclasses."""
+    if not path or path[0] not in knob_names(cls):
+        return False
+    if len(path) == 1:
+        return True
+    inner = nested_class(cls, path[0])
+    return inner is not None and is_knob_path(inner, path[1:])
 
 
 def type_name(value: Any) -> str:
@@ -203,6 +248,8 @@ def instantiate(cfg: Any, where: str, group: str | None = None) -> Any:
     for k, v in list(kwargs.items()):
         if isinstance(v, Mapping) and "_target_" in v:
             kwargs[k] = instantiate(v, f"{where}.{k}")
+        elif isinstance(v, Mapping) and nested_class(cls, k) is not None:
+            kwargs[k] = _nested(cls, k, v, where, group)
     try:
         return cls(**kwargs)
     except ArmtrakError:
@@ -210,6 +257,34 @@ def instantiate(cfg: Any, where: str, group: str | None = None) -> Any:
     except (TypeError, ValueError) as exc:
         raise ConfigError(where, "knobs", f"{cls.__name__} refused them ({exc})",
                           f"knobs are: {knob_table(cls)}") from None
+
+
+def _nested(cls: type, name: str, values: Mapping[str, Any], where: str, group: str | None) -> Any:
+    """A knob whose default is a dataclass, given as a mapping of some of its knobs (a config
+    that leaves the node out, plus orientation.fdm.window_s=1 on the command line): the class
+    default with those knobs replaced, so that the unset ones keep the class's values."""
+    default = knob_default(cls, name)
+    inner = type(default)
+    valid = knob_names(inner)
+    unknown = [str(k) for k in values if k not in valid]
+    if unknown:
+        prefix = f"{group}.{name}." if group else f"{name}."
+        raise ConfigError(where, f"{name}.{unknown[0]}", f"is not a knob of {inner.__name__}",
+                          f"use one of: {knob_table(inner)} (e.g. {prefix}{valid[0]}=...)")
+    check_knob_types(inner, values, where, f"{group}.{name}" if group else name)
+    kwargs = {str(k): v for k, v in values.items()}
+    for k, v in list(kwargs.items()):
+        if isinstance(v, Mapping) and "_target_" in v:
+            kwargs[k] = instantiate(v, f"{where}.{name}.{k}")
+        elif isinstance(v, Mapping) and nested_class(inner, k) is not None:
+            kwargs[k] = _nested(inner, k, v, where, f"{group}.{name}" if group else name)
+    try:
+        return dataclasses.replace(default, **kwargs)
+    except ArmtrakError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(where, name, f"{inner.__name__} refused {dict(values)!r} ({exc})",
+                          f"knobs are: {knob_table(inner)}") from None
 
 
 def unknown_name_error(group: str, name: str, conf_dir: Path = CONF_DIR,

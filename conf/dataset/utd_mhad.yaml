@@ -4,10 +4,5 @@
 # documented on armtrak_bench.datasets.utd_mhad.UtdMhadDataset; see docs/real_data.md.
 #   armtrak-bench dataset=utd_mhad orientation=...     (no magnetometer: a gyro/accel-only source)
 #   armtrak-bench dataset=utd_mhad dataset.actions=[3,9,10] dataset.subjects=[1]
+# Knobs left out take the class defaults; this file sets only what deliberately differs (# differs: why).
 _target_: armtrak_bench.datasets.utd_mhad.UtdMhadDataset
-root: ""                          # "": <ARMTRAK_DATA>/utd_mhad
-actions: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21]
-subjects: []                      # []: all (1-4)
-trials: []                        # []: all (1-4)
-imu_rate_hz: 50.0                 # the IMU's rate is the time base; the skeleton is stretched onto it
-min_duration_s: 2.0

@@ -1,16 +1,5 @@
 # Fixed-lag pair-state Viterbi (online): at step k emit step k - L; latency L * dt_s.
 # L = 0 is the paper's Fig. 13 instantaneous traceback; L >= trace steps is full Viterbi.
+# The knobs and their defaults are the fields of estimators.fixed_lag_viterbi.FixedLagViterbi (docs/estimators.md);
+# this file sets only what deliberately differs (# differs: why).
 _target_: estimators.fixed_lag_viterbi.FixedLagViterbi
-lag_steps: 10               # L, steps (10 steps = 2 s at dt 0.2)
-lag_s: null                 # lag in seconds; overrides lag_steps when set
-grid_spacing_cm: 4.0        # elbow grid spacing on the upper-arm sphere, cm
-dt_s: 0.2                   # HMM step, s (the paper's 5 Hz)
-v_max: 2.0                  # largest elbow speed, m/s
-sigma_accel: 1.0            # elbow-acceleration residual std, m/s^2
-cloud_method: exact         # exact | lookup
-cloud_tolerance_deg: 0.0    # widen clouds for orientation error, degrees
-lookup_angle_step_deg: 10.0 # lookup only: Algorithm 1 angle grid step
-lookup_quant_deg: 10.0      # lookup only: orientation cell size
-prior: null                 # posture prior object (issue 4)
-prior_weight: 0.0           # weight of the prior's log density
-memory_budget_gb: 4.0       # refuse larger lattices before allocating

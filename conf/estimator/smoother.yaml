@@ -1,16 +1,4 @@
 # Forward-backward smoothing over the pair-state lattice (beyond the paper): posterior-mean elbow.
+# The knobs and their defaults are the fields of estimators.smoother.Smoother (docs/estimators.md);
+# this file sets only what deliberately differs (# differs: why).
 _target_: estimators.smoother.Smoother
-lag_steps: null             # null: offline; L: fixed-lag, emit step k - L at step k
-output: mean                # mean (posterior mean elbow) | map (marginal MAP grid point)
-project_to_sphere: true     # mean only: scale the mean onto the upper-arm sphere
-grid_spacing_cm: 4.0        # elbow grid spacing on the upper-arm sphere, cm
-dt_s: 0.2                   # HMM step, s (the paper's 5 Hz)
-v_max: 2.0                  # largest elbow speed, m/s
-sigma_accel: 1.0            # elbow-acceleration residual std, m/s^2 (sets the posterior's width)
-cloud_method: exact         # exact | lookup
-cloud_tolerance_deg: 0.0    # widen clouds for orientation error, degrees
-lookup_angle_step_deg: 10.0 # lookup only: Algorithm 1 angle grid step
-lookup_quant_deg: 10.0      # lookup only: orientation cell size
-prior: null                 # posture prior object (issue 4)
-prior_weight: 0.0           # weight of the prior's log density
-memory_budget_gb: 4.0       # refuse larger lattices before allocating

@@ -8,8 +8,12 @@ defaults:
   - override /estimator: viterbi
   - _self_
 
+# The sweep below sets grid_spacing_cm in every job. The key is named here (at the class default)
+# only so that the sweeper's plain estimator.grid_spacing_cm override finds it: estimator yamls
+# carry only what differs from the class. (Viterbi's decoder is fast by default; a decoder key
+# here would be refused by averaging, which has none.)
 estimator:
-  decoder: fast
+  grid_spacing_cm: 4.0
 
 hydra:
   sweeper:

@@ -7,7 +7,7 @@ name: saturation
 seed: 0
 transforms:
   - _target_: armtrak_bench.faults.Saturation
-    start_s: 4.0
-    duration_s: 3.0
-    accel_limit_g: 2.0
-    gyro_limit_dps: 125.0
+    start_s: 4.0            # differs: the fault window starts 4 s in
+    duration_s: 3.0         # differs: and lasts 3 s
+    accel_limit_g: 2.0      # differs: a watch-class IMU's lowest range (see above)
+    gyro_limit_dps: 125.0   # differs: a watch-class IMU's lowest range (see above)

@@ -1,19 +1,5 @@
 # A3-style fusion: gyro first; accelerometer/magnetometer corrections only when trustworthy.
+# Every knob is a field of armtrak_bench.orientation.A3Orientation, with its docstring;
+# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.facing.FacingDetector).
+# This file sets only what deliberately differs from the class (# differs: why).
 _target_: armtrak_bench.orientation.A3Orientation
-facing: fdm
-use_mag: true
-tau_acc_s: 0.5
-tau_mag_s: 1.0
-acc_tol: 0.3         # | |f| - g | for a trusted accelerometer sample, m/s^2
-gyro_tol_rad_s: 1.0
-mag_tol_uT: 3.0
-dip_tol_deg: 5.0
-init_s: 0.25
-gyro_rule: forward
-fdm:
-  _target_: armtrak_bench.facing.FacingDetector
-  hang_tol_deg: 15.0
-  swing_tol_rad_s: 0.6
-  accel_tol: 0.5
-  redetect: false     # true: later hangs update the yaw (turning users)
-  window_s: 0.5

@@ -1,15 +1,5 @@
 # Gyro integration pulled toward accelerometer tilt and magnetometer heading at every sample.
+# Every knob is a field of armtrak_bench.orientation.ComplementaryOrientation, with its docstring;
+# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.facing.FacingDetector).
+# This file sets only what deliberately differs from the class (# differs: why).
 _target_: armtrak_bench.orientation.ComplementaryOrientation
-facing: fdm
-use_mag: true
-tau_acc_s: 2.0       # tilt-correction time constant, s
-tau_mag_s: 5.0       # heading-correction time constant, s
-init_s: 0.25
-gyro_rule: forward
-fdm:
-  _target_: armtrak_bench.facing.FacingDetector
-  hang_tol_deg: 15.0
-  swing_tol_rad_s: 0.6
-  accel_tol: 0.5
-  redetect: false     # true: later hangs update the yaw (turning users)
-  window_s: 0.5

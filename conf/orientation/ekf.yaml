@@ -1,15 +1,5 @@
 # ahrs.filters.EKF in its ENU mode with a data-estimated field direction; needs a magnetometer.
+# Every knob is a field of armtrak_bench.ahrs_adapter.EkfOrientation, with its docstring;
+# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.facing.FacingDetector).
+# This file sets only what deliberately differs from the class (# differs: why).
 _target_: armtrak_bench.ahrs_adapter.EkfOrientation
-facing: fdm
-gyro_noise: 0.3      # rad/s
-acc_noise: 0.5       # on the unit vector
-mag_noise: 0.8       # on the unit vector
-init_s: 0.25
-gyro_rule: forward
-fdm:
-  _target_: armtrak_bench.facing.FacingDetector
-  hang_tol_deg: 15.0
-  swing_tol_rad_s: 0.6
-  accel_tol: 0.5
-  redetect: false     # true: later hangs update the yaw (turning users)
-  window_s: 0.5

@@ -1,13 +1,5 @@
 # Plain gyro integration from a TRIAD start (drifts with the gyro bias), then the facing step.
+# Every knob is a field of armtrak_bench.orientation.GyroOrientation, with its docstring;
+# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.facing.FacingDetector).
+# This file sets only what deliberately differs from the class (# differs: why).
 _target_: armtrak_bench.orientation.GyroOrientation
-facing: fdm          # fdm (facing-direction module) | oracle (true torso yaw; needs use_mag)
-use_mag: true        # magnetometer for the initial heading, if the trace has one
-init_s: 0.25
-gyro_rule: forward   # forward (simulator convention) | trapezoid (instantaneous-rate gyros)
-fdm:
-  _target_: armtrak_bench.facing.FacingDetector
-  hang_tol_deg: 15.0
-  swing_tol_rad_s: 0.6
-  accel_tol: 0.5
-  redetect: false     # true: later hangs update the yaw (turning users)
-  window_s: 0.5

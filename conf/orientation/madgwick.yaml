@@ -1,14 +1,5 @@
 # ahrs.filters.Madgwick through armtrak_bench.ahrs_adapter (NWU -> ENU, scalar-first -> last).
+# Every knob is a field of armtrak_bench.ahrs_adapter.MadgwickOrientation, with its docstring;
+# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.facing.FacingDetector).
+# This file sets only what deliberately differs from the class (# differs: why).
 _target_: armtrak_bench.ahrs_adapter.MadgwickOrientation
-facing: fdm
-gain: 0.033
-use_mag: true        # false: IMU mode (arbitrary heading; facing must be fdm)
-init_s: 0.25
-gyro_rule: forward
-fdm:
-  _target_: armtrak_bench.facing.FacingDetector
-  hang_tol_deg: 15.0
-  swing_tol_rad_s: 0.6
-  accel_tol: 0.5
-  redetect: false     # true: later hangs update the yaw (turning users)
-  window_s: 0.5
