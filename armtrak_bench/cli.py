@@ -316,6 +316,17 @@ def _check_knob_overrides(overrides: list[str], cfg: DictConfig, choices: dict) 
         if knob not in registry.knob_names(cls):
             raise ConfigError(f"{group} '{name}'", knob, f"is not a knob of {cls.__name__}",
                               f"use one of: {registry.knob_table(cls)}")
+        # a knob inside a dataclass-valued knob (orientation.fdm.window_s, dataset.imu.X)
+        start = 4 if parts[0] == "suite" else 2
+        path, inner = [knob], registry.nested_class(cls, knob)
+        for part in parts[start:]:
+            if inner is None:
+                break
+            if part not in registry.knob_names(inner):
+                raise ConfigError(f"{group} '{name}'", ".".join([*path, part]), f"is not a knob of {inner.__name__}",
+                                  f"use one of: {registry.knob_table(inner)}")
+            path.append(part)
+            inner = registry.nested_class(inner, part)
 
 
 def _top_level_keys_help(cfg: DictConfig | None = None, added: str | None = None) -> str:

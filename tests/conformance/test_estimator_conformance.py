@@ -44,7 +44,9 @@ def tiny():
 
 def _build(name: str) -> Estimator:
     cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
-    cfg.update({k: v for k, v in CHEAP.items() if k in cfg})
+    # the yaml carries only what differs from the class: ask the class which knobs it has
+    knobs = registry.knob_names(registry.resolve_target(cfg["_target_"], name, "estimator"))
+    cfg.update({k: v for k, v in CHEAP.items() if k in knobs})
     return registry.instantiate(cfg, f"estimator '{name}'", "estimator")
 
 
