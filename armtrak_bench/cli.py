@@ -509,12 +509,13 @@ def _force_class_knobs(variant: list[str]) -> set[str]:
     return forced
 
 
-def precheck(argv: Sequence[str]) -> list[str]:
+def precheck(argv: Sequence[str], composed: list | None = None) -> list[str]:
     """Compose the config for the command line (every sweep value) and build every object
     except the dataset's traces; raise ConfigError on anything invalid.
 
     Returns the command line for Hydra: ``group.knob=value`` overrides of class knobs that the
-    composed yaml leaves out become ``++group.knob=value`` (see _force_class_knobs)."""
+    composed yaml leaves out become ``++group.knob=value`` (see _force_class_knobs). ``composed``,
+    if given, receives each variant's composed config (for tests)."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
@@ -544,6 +545,8 @@ def precheck(argv: Sequence[str]) -> list[str]:
                 # ValueError: Hydra's own check of a group choice that is not a name (dataset=5).
                 raise _explain_composition_error(exc, variant, loader) from None
             choices = dict(cfg.hydra.runtime.choices)
+            if composed is not None:
+                composed.append(cfg)
             _resolve_all(cfg, multirun)
             _check_added_keys(variant, cfg, loader)
             _check_knob_overrides(variant, cfg, choices)

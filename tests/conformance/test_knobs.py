@@ -181,7 +181,7 @@ def _nodes(cfg) -> list[tuple[str, object]]:
     else:
         for name, node in (OmegaConf.select(cfg, "suite.estimators") or {}).items():
             out.append((f"suite.estimators.{name}", node))
-    out += [("dataset", cfg.dataset), ("orientation", cfg.orientation)]
+    out += [(k, cfg.get(k)) for k in ("dataset", "orientation") if cfg.get(k) is not None]
     for i, node in enumerate(OmegaConf.select(cfg, "faults.transforms") or []):
         out.append((f"faults.transforms.{i}", node))
     return out
@@ -203,8 +203,14 @@ def test_every_knob_of_every_config_is_overridable_without_plus(choice, tmp_path
     if choice == ["dataset=recorded"]:  # its path must name a folder (the test sets it plainly below)
         (tmp_path / "rec").mkdir()
         path = [f"++dataset.path={tmp_path / 'rec'}"]
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="knobs"):
-        base = compose("config", overrides=choice + extra + path)
+    if group in KNOB_GROUPS:  # the file itself (a suite or experiment needs Hydra's defaults lists)
+        node = OmegaConf.load(CONF_DIR / group / f"{choice[0].split('=', 1)[1]}.yaml")
+        base = OmegaConf.create({"dataset": None, "orientation": None, group: node})
+        if path:
+            base.dataset.path = path[0].split("=", 1)[1]
+    else:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="knobs"):
+            base = compose("config", overrides=choice + extra + path)
     # the knobs of the chosen group's objects only (a suite or experiment: its estimators)
     keep = {"estimator": ("estimator",), "dataset": ("dataset",), "orientation": ("orientation",),
             "faults": ("faults.",), "suite": ("suite.", "estimator"), "experiment": ("suite.", "estimator")}[group]
@@ -218,9 +224,9 @@ def test_every_knob_of_every_config_is_overridable_without_plus(choice, tmp_path
     assert knobs, f"{choice}: no knobs found"
     argv = choice + extra + [f"{k}={hydra_value(v)}" for k, v in knobs.items()]
     assert not any(a.startswith("+") for a in argv)
-    rewritten = cli.precheck(argv)  # ConfigError if any knob is refused
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="knobs"):
-        cfg = compose("config", overrides=[a for a in rewritten if not a.startswith("-")])
+    composed = []
+    rewritten = cli.precheck(argv, composed)  # ConfigError if any knob is refused
+    [cfg] = composed  # what Hydra composes from the rewritten command line
     for key, value in knobs.items():
         got = OmegaConf.select(cfg, key, default="<absent>")
         got = OmegaConf.to_container(got, resolve=True) if isinstance(got, (DictConfig, ListConfig)) else got
