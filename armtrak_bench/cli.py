@@ -14,6 +14,11 @@ every top-level key and knob, keys that nothing reads (a misspelt ``+seeed=3``),
 that cannot be resolved (a missing environment variable), and output folders that cannot be
 written or created (results_dir, hydra.run.dir / hydra.sweep.dir, the trace cache), so that no
 work is lost to them. HYDRA_FULL_ERROR=1 shows the traceback.
+
+Configs carry only the knobs that differ from their class (the dataclass is the one source of
+truth), so the pre-check also hands Hydra ``++group.knob=value`` for a plain ``group.knob=value``
+whose knob the class has but the composed yaml leaves out (docs/running.md, "Knobs and
+overrides"): every knob is set without '+'.
 """
 
 from __future__ import annotations
