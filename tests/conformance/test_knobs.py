@@ -279,6 +279,12 @@ def test_a_sweep_of_an_absent_knob_over_estimators_runs_each_value(captured):
     got = sorted((c["estimator"], cfg.estimator.lookup_shoulder) for cfg, c in jobs)
     assert got == [("fixed_lag_viterbi", "angles"), ("fixed_lag_viterbi", "grid"),
                    ("smoother", "angles"), ("smoother", "grid")]
+    # a plain knob next to a sweep of the group itself (Hydra first composes without the group)
+    jobs = captured("-m", "estimator=viterbi,fixed_lag_viterbi", "estimator.sigma_accel=0.7,1.0",
+                    "estimator.grid_spacing_cm=6")
+    got = sorted((c["estimator"], cfg.estimator.sigma_accel, cfg.estimator.grid_spacing_cm) for cfg, c in jobs)
+    assert got == [("fixed_lag_viterbi", 0.7, 6), ("fixed_lag_viterbi", 1.0, 6), ("viterbi", 0.7, 6),
+                   ("viterbi", 1.0, 6)]
 
 
 def test_an_unknown_knob_is_still_refused_with_the_valid_ones(captured, capsys):
