@@ -665,7 +665,7 @@ class FusedOrientation(EstimatedOrientation):
                             f"orientation '{self.name}' reads",
                             "choose another orientation source (orientation=complementary, madgwick, "
                             "a3, ...), or record the watch's rotation vector (rotation_vector.csv; "
-                            "simulated: +dataset.fused.kind=rotation_vector)")
+                            "simulated: dataset.fused.kind=rotation_vector)")
         return rv, rotation_vector_kind(trace)
 
     def delay(self, trace: Trace) -> float:
