@@ -244,6 +244,11 @@ def instantiate(cfg: Any, where: str, group: str | None = None) -> Any:
         raise ConfigError(where, unknown[0], f"is not a knob of {cls.__name__}",
                           f"use one of: {knob_table(cls)} (e.g. {prefix}{valid[0]}=...)" if valid
                           else f"{cls.__name__} takes no knobs")
+    # Nested targets are resolved (refused unless allowed) before any type check, so that a
+    # hostile _target_ is always reported as such, whatever knob it hides in.
+    for k, v in kwargs.items():
+        if isinstance(v, Mapping) and "_target_" in v:
+            resolve_target(v["_target_"], f"{where}.{k}")
     check_knob_types(cls, kwargs, where, group)
     for k, v in list(kwargs.items()):
         if isinstance(v, Mapping) and "_target_" in v:
