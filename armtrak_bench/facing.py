@@ -17,6 +17,18 @@ magnetometer have an arbitrary (and drifting) heading, but the torso-frame orien
 Rz(-psi) R_ecs does not depend on that offset, which is why the FDM also makes magnetometer-free
 pipelines usable.
 
+Recordings that start moving (mocap clips, UTD-MHAD trials) and have no magnetometer never show
+a still hang. ``mode='motion'`` then reads the torso yaw from where the forearm points: arms work
+in front of the body, so the heading of the forearm's horizontal direction (watch x), averaged
+over the trace with its horizontal length as the weight (a vertical forearm has no heading), is
+taken as the torso's forward direction (minus ``motion_offset_deg``). With ``motion_feasibility``
+that heading is then kept inside the yaws under which the most orientations are feasible for the
+arm model (a non-empty exact point cloud, point_cloud.exact_cloud): a forearm pointing backwards
+with the palm up is impossible, so gross errors are cut off, but the feasible yaws span 200+
+degrees, so feasibility alone does not fix the yaw. One yaw for the whole trace (offline: the
+average sees the future; ``ok`` is True everywhere). ``mode='hang_then_motion'`` uses the hang
+detector where it makes a fix and the motion estimate only for traces without any hang.
+
 Limitation (shared with the paper): a hang with the palm facing forward (theta5 = 0) also has
 watch x down, and its -y points to the user's left; the detector cannot tell the two apart.
 """
@@ -54,7 +66,15 @@ class FacingTrack:
     ok: np.ndarray
     """(N,) bool: a fix had been made at or before this sample (causal)."""
     fixes: np.ndarray
-    """(M,) sample indices at which a fix was made."""
+    """(M,) sample indices at which a hang fix was made (empty for a motion estimate)."""
+    mode: str = "hang"
+    """Which estimate produced the yaw: 'hang' (the hang detector) or 'motion' (forearm heading)."""
+
+
+FDM_MODES = ("hang", "motion", "hang_then_motion")
+"""'hang': the relaxed-hang detector only (before the first fix the yaw is back-filled, with no
+fix at all it is 0); 'motion': the forearm-heading estimate only; 'hang_then_motion': the hang
+detector, and the motion estimate for a trace where it never makes a fix."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +96,24 @@ class FacingDetector:
     misleads it: on sim_quick, resting moments of gestures with the arm down but the palm not
     toward the thigh gave a median facing error of 5.6 deg against 4.7 deg without); False:
     keep the first hang's yaw for the whole trace."""
+    mode: str = "hang_then_motion"
+    """One of FDM_MODES: 'hang' (detector only), 'motion' (forearm heading only) or
+    'hang_then_motion' (the detector; the forearm heading for traces without a hang). Chosen by
+    measurement, docs/sensor_pipeline.md: it leaves every trace with a hang as 'hang' had it."""
+    motion_offset_deg: float = 0.0
+    """Heading of the forearm's mean horizontal direction in the torso frame, deg (positive to
+    the left): the motion estimate is that heading minus this. 0: straight ahead. Measured, the
+    forearm points 4-28 deg to the right (toward the body's midline) on average, depending on
+    the activity (docs/sensor_pipeline.md); the default does not tune to one data set."""
+    motion_feasibility: bool = True
+    """Keep the motion estimate inside the yaws under which the largest share of the trace's
+    orientations has a non-empty exact point cloud (the nearest such yaw if it is outside)."""
+    motion_rate_hz: float = 5.0
+    """Orientations per second tested for feasibility (a subsample: clouds cost time)."""
+    motion_yaw_step_deg: float = 10.0
+    """Spacing of the yaw grid over the full circle tested for feasibility, deg."""
+    motion_grid_deg: float = 10.0
+    """Spacing of the elbow-direction grid of the feasibility clouds, deg."""
 
     def __post_init__(self):
         where = "facing detector"
@@ -94,6 +132,27 @@ class FacingDetector:
         if not (np.isfinite(self.window_s) and self.window_s > 0):
             raise ConfigError(where, "window_s", f"{self.window_s!r} is not positive",
                               "set orientation.fdm.window_s > 0 seconds")
+        if self.mode not in FDM_MODES:
+            raise ConfigError(where, "mode", f"{self.mode!r} is not one of {FDM_MODES}",
+                              "set orientation.fdm.mode=hang, motion or hang_then_motion")
+        if not (isinstance(self.motion_offset_deg, (int, float))
+                and np.isfinite(self.motion_offset_deg) and abs(self.motion_offset_deg) <= 180):
+            raise ConfigError(where, "motion_offset_deg", f"{self.motion_offset_deg!r} is out of range",
+                              "set orientation.fdm.motion_offset_deg in [-180, 180] degrees")
+        if not isinstance(self.motion_feasibility, bool):
+            raise ConfigError(where, "motion_feasibility", f"{self.motion_feasibility!r} is not a boolean",
+                              "set orientation.fdm.motion_feasibility=true or false")
+        if not (np.isfinite(self.motion_rate_hz) and self.motion_rate_hz > 0):
+            raise ConfigError(where, "motion_rate_hz", f"{self.motion_rate_hz!r} is not positive",
+                              "set orientation.fdm.motion_rate_hz > 0 Hz")
+        if not (np.isfinite(self.motion_yaw_step_deg) and 0 < self.motion_yaw_step_deg <= 90):
+            raise ConfigError(where, "motion_yaw_step_deg", f"{self.motion_yaw_step_deg!r} is out of range",
+                              "set orientation.fdm.motion_yaw_step_deg in (0, 90] degrees")
+        from .sphere_grid import MAX_SPACING_DEG, MIN_SPACING_DEG
+
+        if not (np.isfinite(self.motion_grid_deg) and MIN_SPACING_DEG <= self.motion_grid_deg <= MAX_SPACING_DEG):
+            raise ConfigError(where, "motion_grid_deg", f"{self.motion_grid_deg!r} is out of range",
+                              f"set orientation.fdm.motion_grid_deg in [{MIN_SPACING_DEG}, {MAX_SPACING_DEG}] degrees")
 
     def hanging(self, r_ecs: np.ndarray, gyro: np.ndarray,
                 specific_force: np.ndarray | None = None) -> np.ndarray:
@@ -108,13 +167,62 @@ class FacingDetector:
     def track(self, t: np.ndarray, r_ecs: np.ndarray, gyro: np.ndarray,
               specific_force: np.ndarray | None = None) -> FacingTrack:
         """Torso yaw at every sample from earth-frame watch rotations (N, 3, 3), gyro (N, 3) and
-        optionally the accelerometer (N, 3)."""
+        optionally the accelerometer (N, 3), by ``mode``."""
         t = np.asarray(t, dtype=float)
         n = t.shape[0]
         if r_ecs.shape != (n, 3, 3) or gyro.shape != (n, 3):
             raise DataError("facing detector", "r_ecs/gyro",
                             f"shapes {r_ecs.shape} and {gyro.shape} do not match {n} timestamps",
                             "give one rotation and one gyro sample per timestamp")
+        if self.mode == "motion":
+            return self.motion_track(t, r_ecs)
+        hang = self.hang_track(t, r_ecs, gyro, specific_force)
+        if self.mode == "hang_then_motion" and hang.fixes.size == 0 and n > 0:
+            return self.motion_track(t, r_ecs)
+        return hang
+
+    def motion_track(self, t: np.ndarray, r_ecs: np.ndarray) -> FacingTrack:
+        """The motion estimate held over the whole trace (``ok`` True everywhere)."""
+        n = np.asarray(t).shape[0]
+        yaw = self.motion_yaw(t, r_ecs) if n else 0.0
+        return FacingTrack(yaw=np.full(n, yaw), ok=np.ones(n, dtype=bool),
+                           fixes=np.zeros(0, dtype=int), mode="motion")
+
+    def motion_yaw(self, t: np.ndarray, r_ecs: np.ndarray) -> float:
+        """Torso yaw (rad, the filter's earth frame) from the forearm's heading over the trace."""
+        r = np.asarray(r_ecs, dtype=float)
+        # Vector sum of the forearm's horizontal parts: each sample weighs by its horizontal
+        # length, so near-vertical forearms (heading undefined, noisy) count little.
+        fx, fy = r[:, 0, 0].sum(), r[:, 1, 0].sum()
+        if np.hypot(fx, fy) < 1e-9 * max(1, len(r)):
+            return 0.0  # the forearm never leaves the vertical: no heading to read
+        psi = float(wrap_angle(np.arctan2(fy, fx) - np.radians(self.motion_offset_deg)))
+        if not self.motion_feasibility:
+            return psi
+        return self._feasible_yaw(np.asarray(t, dtype=float), r, psi)
+
+    def _feasible_yaw(self, t: np.ndarray, r: np.ndarray, psi: float) -> float:
+        """psi if it is among the yaws with the largest feasible share, else the nearest of them."""
+        from .frames import rot_z
+        from .point_cloud import exact_cloud
+        from .sphere_grid import make_elbow_grid
+
+        fs = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+        sub = r[:: max(1, int(round(fs / self.motion_rate_hz)))]
+        grid = make_elbow_grid(spacing_deg=self.motion_grid_deg)
+        yaws = np.concatenate([[psi], np.radians(np.arange(-180.0, 180.0, self.motion_yaw_step_deg))])
+        share = np.array([exact_cloud(grid, rot_z(-y) @ sub).any(axis=1).mean() for y in yaws])
+        best = share >= share.max()
+        if best[0]:
+            return psi
+        cand = yaws[best]
+        return float(cand[np.argmin(np.abs(wrap_angle(cand - psi)))])
+
+    def hang_track(self, t: np.ndarray, r_ecs: np.ndarray, gyro: np.ndarray,
+                   specific_force: np.ndarray | None = None) -> FacingTrack:
+        """The relaxed-hang detector (mode 'hang'): fixes at hangs, held between them."""
+        t = np.asarray(t, dtype=float)
+        n = t.shape[0]
         # The median interval, not the mean over the trace: a later gap in the samples must not
         # change the window (and so the fixes) before it (causality).
         fs = 1.0 / float(np.median(np.diff(t))) if n > 1 else 1.0

@@ -12,3 +12,6 @@ fdm:
   accel_tol: 0.5
   redetect: false     # true: later hangs update the yaw (turning users)
   window_s: 0.5
+  mode: hang_then_motion   # hang | motion (forearm heading) | hang_then_motion (motion where no hang)
+  motion_offset_deg: 0.0   # forearm's mean heading in the torso frame (0: straight ahead)
+  motion_feasibility: true # keep the motion yaw among those with the most feasible clouds

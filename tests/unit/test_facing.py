@@ -74,7 +74,7 @@ def test_detects_hang_and_redetects_after_a_turn():
 def test_swinging_or_tilted_arm_is_not_a_hang():
     tilted = rot_x(np.radians(30.0)) @ HANG  # arm 30 deg out to the side
     t, r, _, gyro = segments((2.0, HANG, 0.0, 1.5), (2.0, tilted, 0.0, 0.0))
-    tr = FacingDetector(hang_tol_deg=15.0, swing_tol_rad_s=0.5).track(t, r, gyro)
+    tr = FacingDetector(hang_tol_deg=15.0, swing_tol_rad_s=0.5, mode="hang").track(t, r, gyro)
     # A still, hanging watch that accelerates (e.g. the user walks briskly) is no hang either.
     t2, r2, _, g2 = segments((2.0, HANG, 0.0, 0.0))
     f2 = np.tile([9.80665 + 1.0, 0.0, 0.0], (len(t2), 1))
