@@ -94,5 +94,7 @@ class OnlineEstimator(Estimator):
         missing = np.flatnonzero(np.isnan(emitted))
         if missing.size:
             raise RuntimeError(f"{self.name}: steps {missing[:5].tolist()} were never emitted")
+        # A state may offer a posterior (types.Posterior, docs/scoring.md) once the trace is done.
+        posterior = state.posterior() if hasattr(state, "posterior") else None
         return Estimates(t=times, elbow=elbow, wrist=wrist, emitted_at=emitted,
-                         info=getattr(state, "info", {}))
+                         info=getattr(state, "info", {}), posterior=posterior)

@@ -189,6 +189,9 @@ class Estimates:
     """(K,) trace time at which the estimate of t[k] became available; latency = emitted_at - t."""
     info: Mapping[str, Any] = field(default_factory=dict)
     """Diagnostics (JSON-able), e.g. {'lattice_resets': 0}."""
+    posterior: "Posterior | None" = None
+    """Optional per-step weighted support of the elbow/wrist posterior (docs/scoring.md); None
+    for estimators that give a point estimate only."""
 
     def __post_init__(self):
         owner = "estimates"
@@ -203,3 +206,167 @@ class Estimates:
         emitted = _frozen("emitted_at", owner, np.broadcast_to(self.emitted_at, (n,)), 1)
         object.__setattr__(self, "emitted_at", emitted)
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
+        if self.posterior is not None and self.posterior.n_steps != n:
+            raise DataError(owner, "posterior", f"has {self.posterior.n_steps} steps for {n} times",
+                            "give one posterior row per output time")
+
+
+POSTERIOR_KINDS = ("marginal", "fixed_lag_marginal", "particles", "cloud", "beam")
+"""What a posterior's support points are (docs/scoring.md): the smoother's grid marginals (offline
+or fixed-lag), a particle filter's weighted particles, averaging's prior-weighted cloud, beam
+search's beam with normalised scores (a filtering distribution: step k given data up to k)."""
+
+
+@dataclass(frozen=True)
+class Posterior:
+    """Per-step weighted support points of the elbow (and wrist) posterior, padded to S per step.
+
+    Row k holds the points of output step k; padding rows have weight 0 (and position 0). The
+    wrist support is ``elbow + forearm[k]`` (the estimator's forearm vector of the step) unless
+    the estimator gives each point its own wrist (the joint-angle filter). float32 positions keep
+    a 3-minute trace at 5 Hz with S = 256 under 4 MB.
+    """
+
+    elbow: np.ndarray
+    """(K, S, 3) float32 support points, TCS, m."""
+    weight: np.ndarray
+    """(K, S) float32, non-negative, each row summing to 1 (to float32 round-off)."""
+    kind: str
+    """One of POSTERIOR_KINDS."""
+    bandwidth_m: float
+    """Std of the Gaussian kernel of the posterior's stated density (log score), m."""
+    forearm: np.ndarray | None = None
+    """(K, 3) forearm vector per step, m: wrist support = elbow support + forearm."""
+    wrist_points: np.ndarray | None = None
+    """(K, S, 3) float32 wrist of each support point, when not elbow + forearm."""
+
+    def __post_init__(self):
+        owner = "posterior"
+        e = np.asarray(self.elbow, dtype=np.float32)
+        w = np.asarray(self.weight, dtype=np.float32)
+        if e.ndim != 3 or e.shape[2] != 3 or w.shape != e.shape[:2]:
+            raise DataError(owner, "elbow", f"has shape {e.shape} with weights {w.shape}",
+                            "give elbow (K, S, 3) and weight (K, S)")
+        if not (np.all(np.isfinite(e)) and np.all(np.isfinite(w)) and np.all(w >= 0)):
+            raise DataError(owner, "weight", "has NaN, inf or negative values",
+                            "give finite points and non-negative weights")
+        sums = w.sum(axis=1, dtype=np.float64)
+        if w.shape[0] and np.max(np.abs(sums - 1.0)) > 1e-4:
+            k = int(np.argmax(np.abs(sums - 1.0)))
+            raise DataError(owner, "weight", f"row {k} sums to {sums[k]:.6f}, not 1",
+                            "normalise each step's weights")
+        if self.kind not in POSTERIOR_KINDS:
+            raise DataError(owner, "kind", f"{self.kind!r} is unknown", f"use one of {POSTERIOR_KINDS}")
+        if not (np.isfinite(self.bandwidth_m) and self.bandwidth_m > 0):
+            raise DataError(owner, "bandwidth_m", f"{self.bandwidth_m!r} is not > 0", "give the kernel std in m")
+        if (self.forearm is None) == (self.wrist_points is None):
+            raise DataError(owner, "forearm", "exactly one of forearm and wrist_points must be given",
+                            "pass the per-step forearm vectors, or one wrist per support point")
+        if self.forearm is not None:
+            object.__setattr__(self, "forearm", _frozen("forearm", owner, self.forearm, 2, 3))
+        else:
+            wp = np.asarray(self.wrist_points, dtype=np.float32)
+            if wp.shape != e.shape or not np.all(np.isfinite(wp)):
+                raise DataError(owner, "wrist_points", f"has shape {wp.shape}, expected {e.shape}",
+                                "give one finite wrist per support point")
+            wp.flags.writeable = False
+            object.__setattr__(self, "wrist_points", wp)
+        e.flags.writeable = False
+        w.flags.writeable = False
+        object.__setattr__(self, "elbow", e)
+        object.__setattr__(self, "weight", w)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.weight.shape[0])
+
+    def wrist(self) -> np.ndarray:
+        """(K, S, 3) wrist support points (float32)."""
+        if self.wrist_points is not None:
+            return self.wrist_points
+        return self.elbow + self.forearm.astype(np.float32)[:, None, :]
+
+    def nbytes(self) -> int:
+        extra = 0 if self.wrist_points is None else self.wrist_points.nbytes
+        return int(self.elbow.nbytes + self.weight.nbytes + extra)
+
+
+def thin_support(points: np.ndarray, weights: np.ndarray, cap: int, mode: str = "top"
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At most ``cap`` of the weighted points (n, 3), renormalised: (points, weights, source index).
+
+    mode 'top' keeps the largest weights (grid marginals: smooth, the tail beyond cap points
+    holds little mass); 'systematic' takes cap evenly spaced quantiles of the cumulative weight
+    (offset 1/2, so no random draw: the estimators' rng streams stay untouched) and merges
+    repeats -- for particles, whose equal weights after resampling make 'top' an arbitrary, and
+    after systematic resampling spatially biased, subset.
+    """
+    w = np.asarray(weights, dtype=float)
+    total = w.sum()
+    if not (total > 0):
+        raise ValueError("weights sum to zero")
+    w = w / total
+    nz = np.flatnonzero(w > 0)
+    if nz.size <= cap:
+        return points[nz], w[nz], nz
+    if mode == "top":
+        # kind='stable' on -w: among equal weights the lowest index wins, reproducibly.
+        keep = np.sort(np.argsort(-w, kind="stable")[:cap])
+        kw = w[keep]
+        return points[keep], kw / kw.sum(), keep
+    if mode == "systematic":
+        cs = np.cumsum(w)
+        pos = (np.arange(cap) + 0.5) / cap
+        idx = np.minimum(np.searchsorted(cs, pos, side="right"), w.size - 1)
+        uniq, counts = np.unique(idx, return_counts=True)
+        return points[uniq], counts / float(cap), uniq
+    raise ValueError(f"unknown thinning mode {mode!r}")
+
+
+class PosteriorBuilder:
+    """Collects the support of each step into padded (K, S, 3) / (K, S) arrays."""
+
+    def __init__(self, n_steps: int, cap: int, mode: str = "top", wrist: bool = False):
+        self.cap, self.mode = int(cap), mode
+        self.elbow = np.zeros((n_steps, self.cap, 3), dtype=np.float32)
+        self.weight = np.zeros((n_steps, self.cap), dtype=np.float32)
+        self.wrist = np.zeros((n_steps, self.cap, 3), dtype=np.float32) if wrist else None
+        self.filled = np.zeros(n_steps, dtype=bool)
+
+    def set(self, k: int, points: np.ndarray, weights: np.ndarray,
+            wrist_points: np.ndarray | None = None) -> None:
+        p, w, src = thin_support(np.asarray(points), weights, self.cap, self.mode)
+        n = len(w)
+        self.elbow[k, :n] = p
+        self.elbow[k, n:] = 0.0
+        self.weight[k, :n] = w
+        self.weight[k, n:] = 0.0
+        if self.wrist is not None:
+            self.wrist[k, :n] = np.asarray(wrist_points)[src]
+            self.wrist[k, n:] = 0.0
+        # float32 weights: renormalise after the cast so rows sum to 1 to float32 precision.
+        self.weight[k, :n] /= self.weight[k, :n].sum(dtype=np.float64)
+        self.filled[k] = True
+
+    def copy_row(self, k: int, src: int) -> None:
+        self.elbow[k], self.weight[k] = self.elbow[src], self.weight[src]
+        if self.wrist is not None:
+            self.wrist[k] = self.wrist[src]
+        self.filled[k] = True
+
+    def build(self, kind: str, bandwidth_m: float, forearm: np.ndarray | None = None) -> Posterior:
+        if not self.filled.all():
+            missing = np.flatnonzero(~self.filled)[:5].tolist()
+            raise RuntimeError(f"posterior rows {missing} were never set")
+        # Trim padding columns that no step uses.
+        s = max(1, int((self.weight > 0).sum(axis=1).max())) if len(self.weight) else 1
+        return Posterior(elbow=self.elbow[:, :s], weight=self.weight[:, :s], kind=kind,
+                         bandwidth_m=float(bandwidth_m), forearm=forearm,
+                         wrist_points=None if self.wrist is None else self.wrist[:, :s])
+
+
+def check_support_knob(est, knob: str = "posterior_support") -> None:
+    """Validate an estimator's support-cap knob (0 disables the posterior)."""
+    v = getattr(est, knob)
+    est._require(knob, isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 100_000,
+                 "an integer in [0, 100000] (0: no posterior)")

@@ -16,6 +16,10 @@ Online, zero latency: the estimate of step k uses only the orientation at step k
 cloud is empty (an orientation outside the range of motion, e.g. from orientation error) repeats
 the previous estimate's elbow (the centroid of the whole grid at the first step); such steps are
 counted in ``info['empty_steps']``.
+
+Posterior (docs/scoring.md, kind 'cloud'): the step's cloud points with the eq. 22 weights (thinned
+systematically to ``posterior_support`` points; an empty step repeats the previous step's support, the
+whole weighted grid at the first step), the distribution whose mean eq. 22 is.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm_pipeline import CloudKnobs
 from armtrak_bench.observation import step_times
-from armtrak_bench.types import Trace
+from armtrak_bench.types import PosteriorBuilder, Trace, check_support_knob
 
 
 def weighted_centroids(points: np.ndarray, masks: np.ndarray, weights: np.ndarray | None = None
@@ -43,14 +47,36 @@ def weighted_centroids(points: np.ndarray, masks: np.ndarray, weights: np.ndarra
 
 class _AveragingState(OnlineState):
     def __init__(self, elbow_raw: np.ndarray, fallback: np.ndarray, forearm: np.ndarray,
-                 radius: float, project: bool):
+                 radius: float, project: bool, support=None):
         self.elbow_raw, self.forearm = elbow_raw, forearm
         self.radius, self.project = radius, project
         self.last = fallback
         self.info = {"empty_steps": 0}
+        # support: (points, masks, weights or None, cap, bandwidth_m), or None for no posterior.
+        self.support = support
+        self.post = PosteriorBuilder(len(forearm), support[3], "systematic") if support else None
+
+    def _posterior_row(self, k: int, empty: bool) -> None:
+        points, masks, weights, _, _ = self.support
+        if empty and k > 0:
+            self.post.copy_row(k, k - 1)
+            return
+        sel = masks[k] if not empty else np.ones(points.shape[0], bool)
+        w = np.ones(int(sel.sum())) if weights is None else weights[sel]
+        if not (w.sum() > 0):  # eq. 22 fell back too (zero prior mass): the whole grid
+            sel = np.ones(points.shape[0], bool)
+            w = np.ones(points.shape[0]) if weights is None else weights
+        self.post.set(k, points[sel], w)
+
+    def posterior(self):
+        if self.post is None:
+            return None
+        return self.post.build("cloud", self.support[4], forearm=self.forearm)
 
     def step(self, k):
         e = self.elbow_raw[k]
+        if self.post is not None:
+            self._posterior_row(k, bool(np.isnan(e).any()))
         if np.isnan(e).any():
             self.info["empty_steps"] += 1
             e = self.last
@@ -72,10 +98,14 @@ class Averaging(CloudKnobs, OnlineEstimator):
 
     project_to_sphere: bool = False
     """Scale each mean onto the upper-arm sphere (False: the plain mean of eq. 22)."""
+    posterior_support: int = 256
+    """Cloud points kept per step in the posterior (systematic thinning: a cloud of equal weights
+    keeps evenly spaced points, not its first ones); 0: none."""
 
     def __post_init__(self):
         CloudKnobs.__post_init__(self)
         self._require("project_to_sphere", isinstance(self.project_to_sphere, bool), "true or false")
+        check_support_knob(self)
 
     def output_times(self, trace: Trace) -> np.ndarray:
         # The same step times as observation.step_observations.
@@ -91,5 +121,7 @@ class Averaging(CloudKnobs, OnlineEstimator):
         points = grid.points(trace.arm.upper_arm)
         elbow = weighted_centroids(points, masks, weights)
         fallback = weighted_centroids(points, np.ones((1, grid.n), bool), weights)[0]
+        support = ((points, masks, weights, self.posterior_support, self.grid_spacing_cm / 100.0)
+                   if self.posterior_support else None)
         return _AveragingState(elbow, fallback, obs.forearm, trace.arm.upper_arm,
-                               self.project_to_sphere)
+                               self.project_to_sphere, support)

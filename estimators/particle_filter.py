@@ -26,6 +26,10 @@ come from the rng passed to ``estimate``; tests/unit/test_particle_filter.py che
 index that they equal filterpy's functions fed the same draws (by seeding the global state and
 drawing the same uniforms). The vectorised forms are also faster than filterpy's Python loops.
 
+Posterior (docs/scoring.md): the weighted particles of each step (before resampling), thinned to
+``posterior_support`` points by deterministic systematic sampling (no draw from the rng, so the
+point estimates are those of a run without a posterior).
+
 Online and causal: step k uses a_obs[k-1] (which needs data up to t_k) and the cloud at t_k.
 """
 
@@ -42,7 +46,7 @@ from numba import njit
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm_pipeline import CloudKnobs
 from armtrak_bench.observation import step_times
-from armtrak_bench.types import Trace
+from armtrak_bench.types import PosteriorBuilder, Trace, check_support_knob
 
 RESAMPLING_SCHEMES = ("systematic", "stratified", "residual", "multinomial")
 
@@ -224,6 +228,9 @@ class PfKnobs:
     """Std of the acceleration likelihood, m/s^2 (the HMM's default, see hmm_pipeline)."""
     v_max: float = 4.0
     """Largest elbow speed, m/s; faster particles are slowed to it."""
+    posterior_support: int = 256
+    """Particles kept per step in the posterior (systematic thinning of the weighted cloud); 0:
+    none. 256 float32 points cost 4 kB per step, under 4 MB for a 3-minute trace at 5 Hz."""
 
     def _check_pf(self) -> None:
         self._require("particles", isinstance(self.particles, int) and 10 <= self.particles <= 10**6,
@@ -233,6 +240,7 @@ class PfKnobs:
         self._require("ess_threshold", 0.0 < self.ess_threshold <= 1.0, "a number in (0, 1]")
         self._require("sigma_accel", np.isfinite(self.sigma_accel) and self.sigma_accel > 0, "> 0 m/s^2")
         self._require("v_max", np.isfinite(self.v_max) and self.v_max > 0, "> 0 m/s")
+        check_support_knob(self)
 
 
 class _SpherePfState(OnlineState):
@@ -250,6 +258,9 @@ class _SpherePfState(OnlineState):
         self.log_out = np.log(est.outside_weight)
         self.info = {"resamples": 0, "empty_steps": 0, "min_ess": float(est.particles)}
         self.ess = []
+        self.post = (PosteriorBuilder(len(obs.forearm), est.posterior_support, "systematic")
+                     if est.posterior_support else None)
+        self.bandwidth_m = est.grid_spacing_cm / 100.0
 
     def _membership(self, p: np.ndarray, k: int) -> np.ndarray:
         mask = self.masks[k]
@@ -296,6 +307,8 @@ class _SpherePfState(OnlineState):
             self.logw += self._membership(self.p, 0)
         w = normalise_log_weights(self.logw)
         elbow = w @ self.p
+        if self.post is not None:
+            self.post.set(k, self.p, w)
         ess = effective_sample_size(w)
         self.info["min_ess"] = min(self.info["min_ess"], ess)
         self.ess.append(ess)
@@ -311,6 +324,11 @@ class _SpherePfState(OnlineState):
     def flush(self):
         self.info["mean_ess"] = float(np.mean(self.ess)) if self.ess else float("nan")
         return []
+
+    def posterior(self):
+        if self.post is None:
+            return None
+        return self.post.build("particles", self.bandwidth_m, forearm=self.obs.forearm)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,9 @@ State per particle: theta (5 angles, rad) and theta_dot (rad/s). One step k-1 ->
 4. resample (filterpy's schemes through particle_filter.resample, all draws from the rng) when
    the ESS falls below the threshold.
 
+Posterior (docs/scoring.md): the weighted particles' elbows and their own wrists (forward
+kinematics, not elbow + the observed forearm), thinned as in the sphere filter.
+
 Initialisation (knob ``init``): 'uniform' draws the angles uniformly inside the range of motion
 (the naive formulation); 'cloud' draws elbow directions from step 0's point cloud and inverts
 them with the observed orientation (point_cloud.inverse_postures), so that every particle starts
@@ -32,7 +35,7 @@ from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.frames import angle_between_rotations_deg
 from armtrak_bench.hmm_pipeline import CloudKnobs
 from armtrak_bench.observation import step_times
-from armtrak_bench.types import Trace
+from armtrak_bench.types import PosteriorBuilder, Trace
 
 from .particle_filter import PfKnobs, effective_sample_size, normalise_log_weights, resample
 
@@ -57,6 +60,9 @@ class _JointPfState(OnlineState):
         self.grid = est.grid_for(trace) if est.init == "cloud" else None
         self.info = {"resamples": 0, "min_ess": float(est.particles)}
         self.ess, self.best_err = [], []
+        self.post = (PosteriorBuilder(len(self.obs.forearm), est.posterior_support, "systematic",
+                                      wrist=True) if est.posterior_support else None)
+        self.bandwidth_m = est.grid_spacing_cm / 100.0
 
     def _fk(self, theta):
         post = forward_kinematics(np.degrees(theta), self.arm)
@@ -105,6 +111,8 @@ class _JointPfState(OnlineState):
             self.e_prev, self.e_cur, self.w_cur = self.e_cur, e_new, w_new
         w = normalise_log_weights(self.logw)
         elbow, wrist = w @ self.e_cur, w @ self.w_cur
+        if self.post is not None:
+            self.post.set(k, self.e_cur, w, self.w_cur)
         best = int(np.argmax(w))
         r_best = forward_kinematics(np.degrees(self.theta[best]), self.arm).r_watch
         self.best_err.append(float(angle_between_rotations_deg(r_best, self.obs.r_watch[k])))
@@ -125,6 +133,9 @@ class _JointPfState(OnlineState):
         self.info["mean_ess"] = float(np.mean(self.ess)) if self.ess else float("nan")
         self.info["best_orient_err_deg_median"] = float(np.median(self.best_err)) if self.best_err else float("nan")
         return []
+
+    def posterior(self):
+        return None if self.post is None else self.post.build("particles", self.bandwidth_m)
 
 
 @dataclass(frozen=True)

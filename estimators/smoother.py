@@ -9,6 +9,11 @@ Unlike Viterbi, the answer depends on sigma_accel even with a flat prior (it set
 the posterior is). Cost: each forward or backward step is one sparse-by-dense matrix product
 (``hmm_family._lse_forward``; about the cost of a Viterbi step); a fixed lag L repeats L backward
 steps at every step.
+
+Posterior (docs/scoring.md): the marginals themselves, over the step's cloud points, offline or
+fixed-lag (kind 'marginal' / 'fixed_lag_marginal'), the ``posterior_support`` heaviest points per
+step kept. ``posterior_temperature`` T > 1 flattens each reported marginal to m^(1/T) (a
+calibration knob fitted on training users; the point estimate always uses the untempered m).
 """
 
 from __future__ import annotations
@@ -22,16 +27,28 @@ from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm_family import OnlineSmoother
 from armtrak_bench.hmm_pipeline import HmmKnobs
 from armtrak_bench.observation import step_times
-from armtrak_bench.types import Trace
+from armtrak_bench.types import PosteriorBuilder, Trace, check_support_knob
 
 OUTPUTS = ("mean", "map")
 BYTES_PER_STATE = 16
 """float64 forward and backward messages per pair state."""
 
 
+def _temper(marg: np.ndarray, temperature: float) -> np.ndarray:
+    """marg^(1/T), normalised, computed in log space (tiny marginals would underflow)."""
+    with np.errstate(divide="ignore"):
+        lg = np.log(marg) / temperature
+    m = np.exp(lg - lg.max())
+    return m / m.sum()
+
+
 class _SmootherState(OnlineState):
-    def __init__(self, problem, obs, points, lag, output, project, radius):
+    def __init__(self, problem, obs, points, lag, output, project, radius, support=0,
+                 temperature=1.0, bandwidth_m=0.04):
         self.sm = OnlineSmoother(problem, lag)
+        self.post = PosteriorBuilder(problem.n_steps, support, "top") if support else None
+        self.temperature, self.bandwidth_m = float(temperature), float(bandwidth_m)
+        self.kind = "marginal" if lag >= problem.n_steps else "fixed_lag_marginal"
         self.points, self.forearm = points, obs.forearm
         self.output, self.project, self.radius = output, project, radius
         self.info = {"lag_steps": lag, "latency_s": lag * float(problem.dt), "output": output,
@@ -48,8 +65,16 @@ class _SmootherState(OnlineState):
                 if self.project:
                     e = e * (self.radius / max(np.linalg.norm(e), 1e-12))
             out.append((s, e, e + self.forearm[s]))
+            if self.post is not None:
+                m = marg if self.temperature == 1.0 else _temper(marg, self.temperature)
+                self.post.set(s, pts, m)
         self.info["segments"] = len(self.sm.starts)
         return out
+
+    def posterior(self):
+        if self.post is None:
+            return None
+        return self.post.build(self.kind, self.bandwidth_m, forearm=self.forearm)
 
     def step(self, k):
         return self._out(self.sm.step(k))
@@ -71,6 +96,12 @@ class Smoother(HmmKnobs, OnlineEstimator):
     project_to_sphere: bool = True
     """output='mean' only: scale the mean back onto the upper-arm sphere (the mean of points on
     a sphere lies inside it)."""
+    posterior_support: int = 256
+    """Support points kept per step in the posterior (the heaviest of the marginal); 0: none.
+    256 float32 points cost 4 kB per step, under 4 MB for a 3-minute trace at 5 Hz."""
+    posterior_temperature: float = 1.0
+    """T: the reported posterior is the marginal^(1/T), renormalised (1: the marginal itself;
+    > 1 inflates an over-confident posterior). Never changes the point estimate."""
 
     def __post_init__(self):
         HmmKnobs.__post_init__(self)
@@ -80,6 +111,10 @@ class Smoother(HmmKnobs, OnlineEstimator):
                           "an integer >= 0, or null (offline)")
         self._require("output", self.output in OUTPUTS, f"one of {', '.join(OUTPUTS)}")
         self._require("project_to_sphere", isinstance(self.project_to_sphere, bool), "true or false")
+        check_support_knob(self)
+        self._require("posterior_temperature", isinstance(self.posterior_temperature, (int, float))
+                      and np.isfinite(self.posterior_temperature)
+                      and 0.05 <= self.posterior_temperature <= 1000, "a number in [0.05, 1000]")
 
     def output_times(self, trace: Trace) -> np.ndarray:
         t = trace.torso.t if trace.torso is not None else trace.accel.t
@@ -89,4 +124,5 @@ class Smoother(HmmKnobs, OnlineEstimator):
         problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
         lag = 10**9 if self.lag_steps is None else int(self.lag_steps)
         return _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
-                              self.project_to_sphere, trace.arm.upper_arm)
+                              self.project_to_sphere, trace.arm.upper_arm, self.posterior_support,
+                              self.posterior_temperature, self.grid_spacing_cm / 100.0)
