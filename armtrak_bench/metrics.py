@@ -12,6 +12,10 @@ slowed, and it sees every allocator (numpy, numba, C libraries). ``memory='trace
 the exact Python-heap peak in a second, untimed call. See :func:`measure` for the trade-offs and
 the measured overhead that ruled out timing under tracemalloc. ``rss_delta_mb`` is the rise of
 the process's maximum RSS during the call (0 when an earlier call already reached higher).
+
+Probabilistic scores (issue 17, ``scoring.py``, docs/scoring.md): for an estimator whose
+Estimates carry a posterior, the energy score, log score, 50%/90% coverage, credible radii,
+spread and calibration ratio of the elbow and wrist, per trace and pooled; NaN otherwise.
 """
 
 from __future__ import annotations
@@ -127,6 +131,7 @@ class TraceRun:
     rss_delta_mb: float = float("nan")
     """Rise of the process's max RSS during the call, MB."""
     _errors: list = field(default_factory=list, repr=False, compare=False)
+    _scores: list = field(default_factory=list, repr=False, compare=False)
 
     @property
     def errors(self) -> StepErrors:
@@ -137,6 +142,29 @@ class TraceRun:
                                 "score only traces with ground truth")
             self._errors.append(step_errors(self.estimates, self.trace.truth, self.trace.accel.t))
         return self._errors[0]
+
+    @property
+    def scores(self):
+        """Per-step probabilistic scores {'elbow', 'wrist'} (scoring.StepScores) at the steps the
+        errors use, computed once; NaN arrays when the estimates carry no posterior."""
+        if not self._scores:
+            from .scoring import score_posterior, summarise
+
+            truth, est = self.trace.truth, self.estimates
+            if truth is None:
+                raise DataError(f"trace '{self.trace.trace_id}'", "truth", "is missing",
+                                "score only traces with ground truth")
+            keep = scored_mask(truth, est.t)
+            elbow, wrist = truth_at(truth, est.t[keep])
+            sc = score_posterior(est.posterior, est.elbow[keep], est.wrist[keep], elbow, wrist, keep)
+            self._scores.extend([sc, summarise(sc)])
+        return self._scores[0]
+
+    @property
+    def score_summary(self) -> dict[str, float]:
+        """The trace's scores pooled over its steps (scoring.summarise)."""
+        self.scores
+        return self._scores[1]
 
 
 @dataclass(frozen=True)
@@ -160,6 +188,25 @@ def _mean(joint: str) -> Callable[[TraceRun], float]:
 
 def _slope(joint: str) -> Callable[[TraceRun], float]:
     return lambda run: slope_per_minute(run.errors.t, getattr(run.errors, f"{joint}_cm"))
+
+
+SCORE_METRICS = (
+    ("energy_cm", "cm", False, "mean energy score (multivariate CRPS) of the posterior"),
+    ("logscore", "nats", False, "mean negative log density of the truth under the posterior's "
+                                "Gaussian kernel density (cm^-3, bandwidth = grid spacing)"),
+    ("cov50", "1", False, "coverage of the 50% credible ball around the estimate (calibrated: 0.5)"),
+    ("cov90", "1", False, "coverage of the 90% credible ball around the estimate (calibrated: 0.9)"),
+    ("radius50_cm", "cm", False, "mean radius of the 50% credible ball (sharpness)"),
+    ("radius90_cm", "cm", False, "mean radius of the 90% credible ball (sharpness)"),
+    ("spread_cm", "cm", False, "mean posterior-predicted distance of the truth from the estimate"),
+    ("calib_ratio", "1", False, "mean error / mean spread (1: calibrated, > 1: over-confident)"),
+)
+"""Probabilistic scores (scoring.py): (suffix, unit, higher_is_better, doc), per joint; NaN for
+estimators without a posterior. Coverage is best at its nominal level, not high or low."""
+
+
+def _score(name: str) -> Callable[[TraceRun], float]:
+    return lambda run: float(run.score_summary[name])
 
 
 def latency_s(estimates: Estimates) -> float:
@@ -188,6 +235,8 @@ METRICS: tuple[Metric, ...] = tuple(
         Metric("rss_delta_mb", "MB", False, lambda run: float(run.rss_delta_mb),
                "rise of the process max RSS during estimate()"),
     ]
+    + [Metric(f"{j}_{name}", unit, hib, _score(f"{j}_{name}"), f"{j}: {doc}")
+       for j in ("elbow", "wrist") for name, unit, hib, doc in SCORE_METRICS]
 )
 """The default metric set, in table order."""
 
@@ -310,6 +359,10 @@ def pooled_aggregates(runs: list[TraceRun]) -> dict[str, float]:
     out["rss_delta_mb"] = float(np.max([r.rss_delta_mb for r in runs]))
     out["duration_s"] = duration
     out["n_steps"] = float(len(t_all))
+    from .scoring import COVERAGE_LEVELS, concat, summarise
+
+    # Pooled over every scored step, with the coverage curve at COVERAGE_LEVELS (calibration plot).
+    out.update(summarise(concat([r.scores for r in runs]), COVERAGE_LEVELS))
     return out
 
 

@@ -332,6 +332,7 @@ class PosteriorBuilder:
         self.weight = np.zeros((n_steps, self.cap), dtype=np.float32)
         self.wrist = np.zeros((n_steps, self.cap, 3), dtype=np.float32) if wrist else None
         self.filled = np.zeros(n_steps, dtype=bool)
+        self.count = np.zeros(n_steps, dtype=np.int64)  # support points used per row
 
     def set(self, k: int, points: np.ndarray, weights: np.ndarray,
             wrist_points: np.ndarray | None = None) -> None:
@@ -347,19 +348,21 @@ class PosteriorBuilder:
         # float32 weights: renormalise after the cast so rows sum to 1 to float32 precision.
         self.weight[k, :n] /= self.weight[k, :n].sum(dtype=np.float64)
         self.filled[k] = True
+        self.count[k] = n
 
     def copy_row(self, k: int, src: int) -> None:
         self.elbow[k], self.weight[k] = self.elbow[src], self.weight[src]
         if self.wrist is not None:
             self.wrist[k] = self.wrist[src]
         self.filled[k] = True
+        self.count[k] = self.count[src]
 
     def build(self, kind: str, bandwidth_m: float, forearm: np.ndarray | None = None) -> Posterior:
         if not self.filled.all():
             missing = np.flatnonzero(~self.filled)[:5].tolist()
             raise RuntimeError(f"posterior rows {missing} were never set")
-        # Trim padding columns that no step uses.
-        s = max(1, int((self.weight > 0).sum(axis=1).max())) if len(self.weight) else 1
+        # Trim padding columns that no step uses (by count: a tiny weight may be 0 in float32).
+        s = max(1, int(self.count.max())) if len(self.count) else 1
         return Posterior(elbow=self.elbow[:, :s], weight=self.weight[:, :s], kind=kind,
                          bandwidth_m=float(bandwidth_m), forearm=forearm,
                          wrist_points=None if self.wrist is None else self.wrist[:, :s])
