@@ -36,6 +36,7 @@ log = logging.getLogger("armtrak_bench.cli")
 SUMMARY_COLUMNS = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm", "wrist_median_cm",
                    "elbow_p90_cm", "wrist_p90_cm", "runtime_s", "rtf", "latency_s", "peak_mem_mb",
                    "elbow_mean_cm", "wrist_mean_cm", "elbow_slope_cm_per_min", "wrist_slope_cm_per_min",
+                   "elbow_energy_cm", "wrist_energy_cm", "elbow_logscore", "wrist_logscore", "elbow_cov50", "elbow_cov90", "wrist_cov50", "wrist_cov90", "elbow_radius90_cm", "wrist_radius90_cm", "elbow_calib_ratio", "wrist_calib_ratio",
                    "orientation", "seed", "prior", "knob_hash", "dataset_version", "cell_id", "status"]
 TABLE_COLUMNS = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm", "wrist_median_cm",
                  "elbow_p90_cm", "wrist_p90_cm", "runtime_s", "rtf", "latency_s", "peak_mem_mb", "status"]
