@@ -190,6 +190,9 @@ def concat(parts: list[dict[str, StepScores]]) -> dict[str, StepScores]:
 def _cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientation: str,
                 max_traces: int | None, seed: int = 0):
     """{estimator: [TraceRun]} over the first ``max_traces`` traces of the dataset."""
+    import dataclasses
+    import importlib
+
     from omegaconf import OmegaConf
 
     from . import registry
@@ -208,7 +211,11 @@ def _cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientati
     out = {}
     for name in estimators:
         cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
-        cfg.update({k: v for k, v in knobs.items() if k in cfg or k in ("posterior_support",)})
+        # A knob applies to the estimators that have it (posterior_temperature: the smoother only).
+        module, _, cls_name = cfg["_target_"].rpartition(".")
+        cls = getattr(importlib.import_module(module), cls_name)
+        have = {f.name for f in dataclasses.fields(cls)}
+        cfg.update({k: v for k, v in knobs.items() if k in have})
         est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
         cell = Cell(estimator_name=name, estimator=est, dataset_name=dataset_name, dataset=dataset,
                     orientation=orient, seed=seed)
