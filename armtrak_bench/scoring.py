@@ -290,6 +290,39 @@ def fit_temperature(runs_by_t: dict, users: list, train: set, level_weight=(0.5,
             "test_users": sorted(map(str, test)), "table": table}
 
 
+def overhead(dataset_name: str, estimators: list[str]) -> dict:
+    """Wall seconds of each estimator's whole cell (runner.compute_cell: warm-up, estimates,
+    metrics) with its yaml knobs and, where it has a posterior, with posterior_support=0."""
+    import dataclasses
+    import time
+
+    from omegaconf import OmegaConf
+
+    from . import registry
+    from .orientation import OracleOrientation
+    from .paths import CONF_DIR
+    from .runner import Cell, compute_cell
+
+    ds_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "dataset" / f"{dataset_name}.yaml"), resolve=True)
+    dataset = registry.instantiate(ds_cfg, f"dataset '{dataset_name}'", "dataset")
+    out: dict = {}
+    for name in estimators:
+        cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
+        est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+        variants = [("with", est)]
+        if hasattr(est, "posterior_support"):
+            variants.append(("without", dataclasses.replace(est, posterior_support=0)))
+        for label, e in variants:
+            cell = Cell(estimator_name=name, estimator=e, dataset_name=dataset_name, dataset=dataset,
+                        orientation=OracleOrientation(), seed=0)
+            t0 = time.perf_counter()
+            compute_cell(cell, progress=False, memory="none")
+            out[f"{name}/{label}"] = time.perf_counter() - t0
+    out["total_with"] = sum(v for k, v in out.items() if k.endswith("/with"))
+    out["total_without"] = sum(out.get(f"{n}/without", out[f"{n}/with"]) for n in estimators)
+    return out
+
+
 def main(argv=None) -> int:
     import argparse
     import json
@@ -306,7 +339,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="results/figures")
     p.add_argument("--fit-temperature", nargs="*", type=float, default=None,
                    help="smoother temperatures to try; train on the first half of the users, test on the rest")
+    p.add_argument("--overhead", action="store_true",
+                   help="time the default suite's cells with and without posteriors instead")
     a = p.parse_args(argv)
+    if a.overhead:
+        suite = ["double_integration", "averaging", "viterbi", "fixed_lag_viterbi", "beam_search",
+                 "smoother", "particle_filter"]
+        print(json.dumps(overhead(a.dataset, suite), indent=1))
+        return 0
     knobs = {}
     for kv in a.knob:
         k, _, v = kv.partition("=")
