@@ -318,7 +318,10 @@ def thin_support(points: np.ndarray, weights: np.ndarray, cap: int, mode: str = 
         cs = np.cumsum(w)
         pos = (np.arange(cap) + 0.5) / cap
         idx = np.minimum(np.searchsorted(cs, pos, side="right"), w.size - 1)
-        uniq, counts = np.unique(idx, return_counts=True)
+        # idx is sorted (positions increase): runs of repeats, cheaper than np.unique's sort.
+        first = np.flatnonzero(np.concatenate(([True], idx[1:] != idx[:-1])))
+        counts = np.diff(np.append(first, cap))
+        uniq = idx[first]
         return points[uniq], counts / float(cap), uniq
     raise ValueError(f"unknown thinning mode {mode!r}")
 
