@@ -339,6 +339,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="results/figures")
     p.add_argument("--fit-temperature", nargs="*", type=float, default=None,
                    help="smoother temperatures to try; train on the first half of the users, test on the rest")
+    p.add_argument("--tag", default="", help="appended to the output file names")
     p.add_argument("--overhead", action="store_true",
                    help="time the default suite's cells with and without posteriors instead")
     a = p.parse_args(argv)
@@ -352,7 +353,7 @@ def main(argv=None) -> int:
         k, _, v = kv.partition("=")
         knobs[k] = json.loads(v)
     t0 = time.perf_counter()
-    stem = f"{a.dataset}_{a.orientation}"
+    stem = f"{a.dataset}_{a.orientation}" + (f"_{a.tag}" if a.tag else "")
     if a.fit_temperature is not None:
         runs_by_t = {}
         for temp in a.fit_temperature:
