@@ -232,3 +232,23 @@ def test_estimator_without_posterior_scores_nan_and_keeps_point_metrics(blind_an
     agg = pooled_aggregates([run])
     assert math.isnan(agg["elbow_cov10"]) and math.isnan(agg["wrist_energy_cm"])
     assert agg["elbow_median_cm"] == m["elbow_median_cm"]
+
+
+def test_fit_temperature_picks_the_train_users_best_and_reports_held_out():
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(6)
+
+    def run(cover_p):
+        # u uniform on [0, 1] is calibrated; u scaled up is over-confident.
+        u = np.clip(rng.random(2000) * cover_p, 0, 1)
+        sc = S.StepScores(*(np.ones(2000) for _ in range(6)), error_cm=np.ones(2000))
+        sc = dataclasses.replace(sc, u=u)
+        return SimpleNamespace(scores={"elbow": sc, "wrist": sc})
+
+    users = ["a", "b", "c", "d"]
+    runs_by_t = {1.0: [run(2.0) for _ in users], 3.0: [run(1.0) for _ in users], 9.0: [run(0.5) for _ in users]}
+    res = S.fit_temperature(runs_by_t, users, {"a", "b"})
+    assert res["best_temperature"] == 3.0
+    assert res["test_users"] == ["c", "d"]
+    assert res["table"][3.0]["test"]["elbow_cov90"] == pytest.approx(0.9, abs=0.03)
