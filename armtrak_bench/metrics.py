@@ -15,7 +15,8 @@ the process's maximum RSS during the call (0 when an earlier call already reache
 
 Probabilistic scores (issue 17, ``scoring.py``, docs/scoring.md): for an estimator whose
 Estimates carry a posterior, the energy score, log score, 50%/90% coverage, credible radii,
-spread and calibration ratio of the elbow and wrist, per trace and pooled; NaN otherwise.
+spread and calibration ratio of the elbow and wrist, per trace and pooled; left out of the
+result documents of estimators without one (NaN in summary.csv and the tables).
 """
 
 from __future__ import annotations
@@ -176,6 +177,10 @@ class Metric:
     higher_is_better: bool
     compute: Callable[[TraceRun], float]
     doc: str = ""
+    needs_posterior: bool = False
+    """Only for estimates with a posterior: compute_metrics leaves it out otherwise (absent from
+    the result document, NaN in summary.csv and the tables; a NaN would not survive the JSON
+    round trip, which stores it as null)."""
 
 
 def _quantile(joint: str, q: float) -> Callable[[TraceRun], float]:
@@ -235,7 +240,7 @@ METRICS: tuple[Metric, ...] = tuple(
         Metric("rss_delta_mb", "MB", False, lambda run: float(run.rss_delta_mb),
                "rise of the process max RSS during estimate()"),
     ]
-    + [Metric(f"{j}_{name}", unit, hib, _score(f"{j}_{name}"), f"{j}: {doc}")
+    + [Metric(f"{j}_{name}", unit, hib, _score(f"{j}_{name}"), f"{j}: {doc}", needs_posterior=True)
        for j in ("elbow", "wrist") for name, unit, hib, doc in SCORE_METRICS]
 )
 """The default metric set, in table order."""
@@ -244,7 +249,8 @@ METRIC_BY_NAME = {m.name: m for m in METRICS}
 
 
 def compute_metrics(run: TraceRun, metrics: tuple[Metric, ...] = METRICS) -> dict[str, float]:
-    return {m.name: m.compute(run) for m in metrics}
+    has_posterior = run.estimates.posterior is not None
+    return {m.name: m.compute(run) for m in metrics if has_posterior or not m.needs_posterior}
 
 
 def _max_rss_mb() -> float:
@@ -361,8 +367,11 @@ def pooled_aggregates(runs: list[TraceRun]) -> dict[str, float]:
     out["n_steps"] = float(len(t_all))
     from .scoring import COVERAGE_LEVELS, concat, summarise
 
-    # Pooled over every scored step, with the coverage curve at COVERAGE_LEVELS (calibration plot).
-    out.update(summarise(concat([r.scores for r in runs]), COVERAGE_LEVELS))
+    # Pooled over every scored step of the runs with a posterior, with the coverage curve at
+    # COVERAGE_LEVELS (calibration plot); absent when no run has one (see Metric.needs_posterior).
+    scored = [r for r in runs if r.estimates.posterior is not None]
+    if scored:
+        out.update(summarise(concat([r.scores for r in scored]), COVERAGE_LEVELS))
     return out
 
 

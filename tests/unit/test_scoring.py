@@ -227,11 +227,26 @@ def test_estimator_without_posterior_scores_nan_and_keeps_point_metrics(blind_an
     run = TraceRun(trace=trace, estimates=out, runtime_s=1.0)
     m = compute_metrics(run, METRICS)
     assert np.isfinite(m["elbow_median_cm"])
-    for name in ("elbow_energy_cm", "wrist_logscore", "elbow_cov50", "wrist_cov90", "elbow_calib_ratio"):
-        assert math.isnan(m[name])
+    scores = [x for x in METRICS if x.needs_posterior]
+    assert len(scores) == 16
+    for metric in scores:
+        assert metric.name not in m  # left out of the result document ...
+        assert math.isnan(metric.compute(run))  # ... and NaN, never 0, if asked for
     agg = pooled_aggregates([run])
-    assert math.isnan(agg["elbow_cov10"]) and math.isnan(agg["wrist_energy_cm"])
+    assert "elbow_cov10" not in agg and "wrist_energy_cm" not in agg
     assert agg["elbow_median_cm"] == m["elbow_median_cm"]
+
+
+def test_summary_table_has_nan_scores_for_estimators_without_posterior():
+    from armtrak_bench.cli import SUMMARY_COLUMNS, summary_frame
+
+    doc = {"key": {"estimator": "viterbi", "dataset": "d", "orientation": "oracle", "seed": 0, "prior": "none",
+                   "knob_hash": "h", "dataset_version": "v"}, "cell_id": "c",
+           "aggregates": [{"session": "all", "n_traces": 1, "metrics": {"elbow_median_cm": 3.0}}]}
+    df = summary_frame([(doc, True)])
+    assert list(df.columns) == SUMMARY_COLUMNS
+    assert df["elbow_median_cm"].iloc[0] == 3.0
+    assert math.isnan(df["elbow_energy_cm"].iloc[0]) and math.isnan(df["wrist_cov90"].iloc[0])
 
 
 def test_fit_temperature_picks_the_train_users_best_and_reports_held_out():
