@@ -12,6 +12,11 @@ slowed, and it sees every allocator (numpy, numba, C libraries). ``memory='trace
 the exact Python-heap peak in a second, untimed call. See :func:`measure` for the trade-offs and
 the measured overhead that ruled out timing under tracemalloc. ``rss_delta_mb`` is the rise of
 the process's maximum RSS during the call (0 when an earlier call already reached higher).
+
+Probabilistic scores (issue 17, ``scoring.py``, docs/scoring.md): for an estimator whose
+Estimates carry a posterior, the energy score, log score, 50%/90% coverage, credible radii,
+spread and calibration ratio of the elbow and wrist, per trace and pooled; left out of the
+result documents of estimators without one (NaN in summary.csv and the tables).
 """
 
 from __future__ import annotations
@@ -127,6 +132,7 @@ class TraceRun:
     rss_delta_mb: float = float("nan")
     """Rise of the process's max RSS during the call, MB."""
     _errors: list = field(default_factory=list, repr=False, compare=False)
+    _scores: list = field(default_factory=list, repr=False, compare=False)
 
     @property
     def errors(self) -> StepErrors:
@@ -138,6 +144,29 @@ class TraceRun:
             self._errors.append(step_errors(self.estimates, self.trace.truth, self.trace.accel.t))
         return self._errors[0]
 
+    @property
+    def scores(self):
+        """Per-step probabilistic scores {'elbow', 'wrist'} (scoring.StepScores) at the steps the
+        errors use, computed once; NaN arrays when the estimates carry no posterior."""
+        if not self._scores:
+            from .scoring import score_posterior, summarise
+
+            truth, est = self.trace.truth, self.estimates
+            if truth is None:
+                raise DataError(f"trace '{self.trace.trace_id}'", "truth", "is missing",
+                                "score only traces with ground truth")
+            keep = scored_mask(truth, est.t)
+            elbow, wrist = truth_at(truth, est.t[keep])
+            sc = score_posterior(est.posterior, est.elbow[keep], est.wrist[keep], elbow, wrist, keep)
+            self._scores.extend([sc, summarise(sc)])
+        return self._scores[0]
+
+    @property
+    def score_summary(self) -> dict[str, float]:
+        """The trace's scores pooled over its steps (scoring.summarise)."""
+        self.scores
+        return self._scores[1]
+
 
 @dataclass(frozen=True)
 class Metric:
@@ -148,6 +177,10 @@ class Metric:
     higher_is_better: bool
     compute: Callable[[TraceRun], float]
     doc: str = ""
+    needs_posterior: bool = False
+    """Only for estimates with a posterior: compute_metrics leaves it out otherwise (absent from
+    the result document, NaN in summary.csv and the tables; a NaN would not survive the JSON
+    round trip, which stores it as null)."""
 
 
 def _quantile(joint: str, q: float) -> Callable[[TraceRun], float]:
@@ -160,6 +193,25 @@ def _mean(joint: str) -> Callable[[TraceRun], float]:
 
 def _slope(joint: str) -> Callable[[TraceRun], float]:
     return lambda run: slope_per_minute(run.errors.t, getattr(run.errors, f"{joint}_cm"))
+
+
+SCORE_METRICS = (
+    ("energy_cm", "cm", False, "mean energy score (multivariate CRPS) of the posterior"),
+    ("logscore", "nats", False, "mean negative log density of the truth under the posterior's "
+                                "Gaussian kernel density (cm^-3, bandwidth = grid spacing)"),
+    ("cov50", "1", False, "coverage of the 50% credible ball around the estimate (calibrated: 0.5)"),
+    ("cov90", "1", False, "coverage of the 90% credible ball around the estimate (calibrated: 0.9)"),
+    ("radius50_cm", "cm", False, "mean radius of the 50% credible ball (sharpness)"),
+    ("radius90_cm", "cm", False, "mean radius of the 90% credible ball (sharpness)"),
+    ("spread_cm", "cm", False, "mean posterior-predicted distance of the truth from the estimate"),
+    ("calib_ratio", "1", False, "mean error / mean spread (1: calibrated, > 1: over-confident)"),
+)
+"""Probabilistic scores (scoring.py): (suffix, unit, higher_is_better, doc), per joint; NaN for
+estimators without a posterior. Coverage is best at its nominal level, not high or low."""
+
+
+def _score(name: str) -> Callable[[TraceRun], float]:
+    return lambda run: float(run.score_summary[name])
 
 
 def latency_s(estimates: Estimates) -> float:
@@ -188,6 +240,8 @@ METRICS: tuple[Metric, ...] = tuple(
         Metric("rss_delta_mb", "MB", False, lambda run: float(run.rss_delta_mb),
                "rise of the process max RSS during estimate()"),
     ]
+    + [Metric(f"{j}_{name}", unit, hib, _score(f"{j}_{name}"), f"{j}: {doc}", needs_posterior=True)
+       for j in ("elbow", "wrist") for name, unit, hib, doc in SCORE_METRICS]
 )
 """The default metric set, in table order."""
 
@@ -195,7 +249,8 @@ METRIC_BY_NAME = {m.name: m for m in METRICS}
 
 
 def compute_metrics(run: TraceRun, metrics: tuple[Metric, ...] = METRICS) -> dict[str, float]:
-    return {m.name: m.compute(run) for m in metrics}
+    has_posterior = run.estimates.posterior is not None
+    return {m.name: m.compute(run) for m in metrics if has_posterior or not m.needs_posterior}
 
 
 def _max_rss_mb() -> float:
@@ -310,6 +365,13 @@ def pooled_aggregates(runs: list[TraceRun]) -> dict[str, float]:
     out["rss_delta_mb"] = float(np.max([r.rss_delta_mb for r in runs]))
     out["duration_s"] = duration
     out["n_steps"] = float(len(t_all))
+    from .scoring import COVERAGE_LEVELS, concat, summarise
+
+    # Pooled over every scored step of the runs with a posterior, with the coverage curve at
+    # COVERAGE_LEVELS (calibration plot); absent when no run has one (see Metric.needs_posterior).
+    scored = [r for r in runs if r.estimates.posterior is not None]
+    if scored:
+        out.update(summarise(concat([r.scores for r in scored]), COVERAGE_LEVELS))
     return out
 
 
