@@ -64,8 +64,14 @@ ENV_PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "pandas", "hydra-core", "
 """Libraries whose versions are recorded with the leaderboard (they can move a score)."""
 STOCHASTIC_REL_TOL = 0.08
 STOCHASTIC_ABS_TOL_CM = 0.5
-METRICS = ("elbow_median_cm", "wrist_median_cm", "wrist_p90_cm")
-"""Scores on the leaderboard (all in cm, lower is better)."""
+METRICS = ("elbow_median_cm", "wrist_median_cm", "wrist_p90_cm", "elbow_energy_cm", "elbow_logscore",
+           "elbow_cov90")
+"""Scores on the leaderboard: point errors (cm, lower is better) and, for the estimators with a
+posterior (missing, NaN, for the others), its energy score (cm), log score (nats) and 90 % coverage
+(a fraction, best at 0.9: any change of it fails the check, whichever way it moves)."""
+FRACTION_TOL = 1e-3
+"""Precision of a deterministic score that is not in cm (coverage, log score): coverage counts
+steps, and one step of the suite's few hundred moves it by about 3e-3."""
 SEED = 0
 COLUMNS = ["estimator", "dataset", "session", "metric", "value", "tolerance", "stochastic",
            "higher_is_better", "unit", "knob_hash", "dataset_version", "seed"]
@@ -156,16 +162,27 @@ def compute(names: Sequence[str] | None = None,
         doc = compute_cell(cell, progress=False, memory="none")
         for agg in doc["aggregates"]:
             for metric in METRICS:
-                value = float(agg["metrics"][metric])
+                value = agg["metrics"].get(metric)
+                value = float("nan") if value is None else float(value)
+                unit = METRIC_UNITS.get(metric, "cm")
                 rows.append({"estimator": entry.name, "dataset": DATASET_KNOBS["name"],
                              "session": agg["session"], "metric": metric, "value": value,
-                             "tolerance": tolerance(value, entry.stochastic),
-                             "stochastic": entry.stochastic, "higher_is_better": False, "unit": "cm",
+                             "tolerance": tolerance(value, entry.stochastic, unit),
+                             "stochastic": entry.stochastic, "higher_is_better": False, "unit": unit,
                              "knob_hash": knob_hash(est), "dataset_version": str(ds.version), "seed": SEED})
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def tolerance(value: float, stochastic: bool) -> float:
+METRIC_UNITS = {"elbow_logscore": "nats", "elbow_cov90": "1"}
+"""Units of the leaderboard's scores that are not in cm."""
+
+
+def tolerance(value: float, stochastic: bool, unit: str = "cm") -> float:
+    """The stated precision of a score (module doc); NaN scores (no posterior) get 0."""
+    if not np.isfinite(value):
+        return 0.0
+    if unit != "cm":
+        return float(STOCHASTIC_REL_TOL * abs(value) if stochastic else FRACTION_TOL)
     if not stochastic:
         return float(max(DETERMINISTIC_TOL_CM, DETERMINISTIC_REL_TOL * abs(value)))
     return float(max(STOCHASTIC_REL_TOL * abs(value), STOCHASTIC_ABS_TOL_CM))

@@ -70,10 +70,15 @@ def test_better_missing_and_new_entries_fail():
 
 def test_tolerances_deterministic_exact_stochastic_stated():
     stored = _stored_copy()
-    det = stored[~stored["stochastic"].astype(bool)]
-    sto = stored[stored["stochastic"].astype(bool)]
+    cm = (stored["unit"] == "cm") & stored["value"].notna()
+    det = stored[~stored["stochastic"].astype(bool) & cm]
+    sto = stored[stored["stochastic"].astype(bool) & cm]
     assert np.allclose(det["tolerance"], np.maximum(L.DETERMINISTIC_TOL_CM, L.DETERMINISTIC_REL_TOL * det["value"].abs()))
     assert (det["tolerance"] == L.DETERMINISTIC_TOL_CM).sum() > len(det) / 2
+    # Scores that are not in cm (coverage, log score) have their own precision; missing ones none.
+    frac = stored[~stored["stochastic"].astype(bool) & (stored["unit"] != "cm") & stored["value"].notna()]
+    assert len(frac) and np.all(frac["tolerance"] == L.FRACTION_TOL)
+    assert np.all(stored.loc[stored["value"].isna(), "tolerance"] == 0)
     assert set(sto["estimator"]) == {"particle_filter"}
     assert np.allclose(sto["tolerance"], np.maximum(L.STOCHASTIC_REL_TOL * sto["value"].abs(), L.STOCHASTIC_ABS_TOL_CM))
     # Within tolerance passes, beyond it fails (both for the stochastic entry).
@@ -96,7 +101,7 @@ def test_precision_passes_round_off_and_fails_a_real_change():
     """A library-sized difference (measured: at most about 2e-4 cm) passes in both directions;
     twice the stated precision fails, as worse and as better."""
     stored = _stored_copy()
-    det = stored.index[~stored["stochastic"].astype(bool) & (stored["value"] < 100)]
+    det = stored.index[~stored["stochastic"].astype(bool) & (stored["value"] < 100) & (stored["unit"] == "cm")]
     for delta in (2e-4, -2e-4):
         cur = stored.copy()
         cur.loc[det, "value"] += delta
@@ -105,6 +110,19 @@ def test_precision_passes_round_off_and_fails_a_real_change():
         cur = stored.copy()
         cur.loc[det[0], "value"] += delta
         assert [f.kind for f in L.compare(cur, stored)] == [kind]
+
+
+def test_posterior_scores_are_guarded_and_missing_where_there_is_no_posterior():
+    """The probabilistic scores are on the leaderboard for the estimators that return a posterior,
+    NaN (missing, not zero) for the others, and a changed coverage fails the check."""
+    stored = _stored_copy()
+    cov = stored[(stored["metric"] == "elbow_cov90") & (stored["session"] == "all")].set_index("estimator")["value"]
+    assert cov[["viterbi", "viterbi_fast", "fixed_lag_viterbi", "double_integration"]].isna().all()
+    assert cov[["smoother", "averaging", "beam_search", "particle_filter"]].between(0, 1).all()
+    cur = stored.copy()
+    i = cur.index[(cur["estimator"] == "smoother") & (cur["metric"] == "elbow_cov90") & (cur["session"] == "all")][0]
+    cur.loc[i, "value"] += 2 * L.FRACTION_TOL
+    assert [(f.kind, f.metric) for f in L.compare(cur, stored)] == [("worse", "elbow_cov90")]
 
 
 def test_environment_is_recorded_with_the_leaderboard(tmp_path):
