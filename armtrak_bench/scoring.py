@@ -191,7 +191,6 @@ def _cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientati
                 max_traces: int | None, seed: int = 0):
     """{estimator: [TraceRun]} over the first ``max_traces`` traces of the dataset."""
     import dataclasses
-    import importlib
 
     from omegaconf import OmegaConf
 
@@ -212,8 +211,7 @@ def _cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientati
     for name in estimators:
         cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
         # A knob applies to the estimators that have it (posterior_temperature: the smoother only).
-        module, _, cls_name = cfg["_target_"].rpartition(".")
-        cls = getattr(importlib.import_module(module), cls_name)
+        cls = registry.resolve_target(cfg["_target_"], f"estimator '{name}'", "estimator")
         have = {f.name for f in dataclasses.fields(cls)}
         cfg.update({k: v for k, v in knobs.items() if k in have})
         est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
