@@ -271,16 +271,11 @@ def env_path(csv: Path) -> Path:
 def current_env() -> dict[str, Any]:
     """Python, machine and the versions of the libraries that can move a score."""
     import platform
-    from importlib import metadata
 
-    versions: dict[str, str | None] = {}
-    for name in ENV_PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = None
+    from .results import package_versions
+
     return {"python": platform.python_version(), "machine": platform.machine(),
-            "system": platform.system(), "cpu": _host_cpu(), "packages": versions}
+            "system": platform.system(), "cpu": _host_cpu(), "packages": package_versions(ENV_PACKAGES)}
 
 
 def _host_cpu() -> str | None:
