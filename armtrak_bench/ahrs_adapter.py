@@ -4,7 +4,7 @@ The filters are the library's; this module only converts conventions, checked by
 tests/unit/test_orientation.py with known rotations:
 
 - ahrs quaternions are scalar-first (w, x, y, z) and give R_frame_from_sensor; the project's are
-  scalar-last (DESIGN.md 2).
+  scalar-last (docs/conventions.md sec. 2).
 - Madgwick's earth frame is x toward magnetic north (horizontal), z up, i.e. North-West-Up; we
   convert with R_enu = A^T R_nwu, A = R_nwu_from_enu = [[0, 1, 0], [-1, 0, 0], [0, 0, 1]].
 - Mahony's magnetometer reference is (0, |h_xy|, h_z): north on y, z up, i.e. ENU already.

@@ -1,4 +1,4 @@
-"""The five-angle arm model (DESIGN.md section 3; binding).
+"""The five-angle arm model (docs/conventions.md sec. 3; binding).
 
 All zero is the left arm hanging straight down, palm facing forward. Angles in degrees at the
 API; the kernels take radians.

@@ -1,4 +1,4 @@
-"""The estimator contract (DESIGN.md 5).
+"""The estimator contract (docs/conventions.md sec. 6.2).
 
 An estimator is a frozen dataclass whose fields are its knobs (typed, defaulted, documented by a
 docstring under each field). It is built once from config and never mutated; all randomness

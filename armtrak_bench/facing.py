@@ -1,7 +1,7 @@
 """Facing-direction module (FDM, the paper's Fig. 6): earth-frame watch orientation -> torso yaw.
 
-The torso's facing yaw psi (R_ecs_from_tcs = Rz(psi), DESIGN.md 2) is not observable from one
-watch in general. The paper's trick: in the relaxed hang (theta = 0, 0, 0, 0, 90; DESIGN.md 3) the
+The torso's facing yaw psi (R_ecs_from_tcs = Rz(psi), docs/conventions.md sec. 2) is not observable from one
+watch in general. The paper's trick: in the relaxed hang (theta = 0, 0, 0, 0, 90; docs/conventions.md sec. 3) the
 watch x axis points down and watch -y points forward, i.e. along the torso's x axis. So whenever
 the watch is seen hanging still, the horizontal heading of -y is the torso yaw.
 

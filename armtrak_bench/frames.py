@@ -1,4 +1,4 @@
-"""Frames and elementary rotations (DESIGN.md section 2; binding).
+"""Frames and elementary rotations (docs/conventions.md sec. 2; binding).
 
 - TCS (torso): origin at the left shoulder, x forward, y left, z up.
 - ECS (earth): East-North-Up. R_ecs_from_tcs = Rz(psi), psi the torso's facing yaw.
@@ -20,7 +20,7 @@ G = 9.80665
 GRAVITY = np.array([0.0, 0.0, -G])
 """Gravity vector in TCS and ECS (both have z up)."""
 
-# Columns are the watch x, y, z axes expressed in the forearm frame (DESIGN.md 3).
+# Columns are the watch x, y, z axes expressed in the forearm frame (docs/conventions.md sec. 3).
 # C is symmetric and its own inverse.
 WATCH_FROM_FOREARM = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
 

@@ -1,4 +1,4 @@
-"""The pair-state HMM of the paper's section 4.1 (DESIGN.md 4; binding), and its reference decoder.
+"""The pair-state HMM of the paper's section 4.1 (docs/conventions.md sec. 5; binding), and its reference decoder.
 
 States. Elbow positions are points of a grid on the sphere. The state at step k is the pair
 (x[k-1], x[k]) of grid indices; a pair is allowed when both points are in their step's point

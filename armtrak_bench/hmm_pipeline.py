@@ -141,7 +141,7 @@ class CloudKnobs:
 
 @dataclass(frozen=True)
 class HmmKnobs(CloudKnobs):
-    """CloudKnobs plus the pair-state HMM's motion model (DESIGN.md 4)."""
+    """CloudKnobs plus the pair-state HMM's motion model (docs/conventions.md sec. 5)."""
 
     v_max: float = 2.0
     """Largest elbow speed, m/s: consecutive elbow points farther apart than v_max * dt_s are

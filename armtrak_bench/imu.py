@@ -1,6 +1,6 @@
 """IMU synthesis: world-frame positions and rotations -> accelerometer, gyroscope, magnetometer.
 
-Frames follow DESIGN.md 2 (ECS = East-North-Up; watch x along the forearm):
+Frames follow docs/conventions.md sec. 2 (ECS = East-North-Up; watch x along the forearm):
 
 - accelerometer: specific force in the watch frame, f = R^T (a - g), g = (0, 0, -9.80665) m/s^2,
   so a watch at rest reads +9.81 m/s^2 along whichever of its axes points up;

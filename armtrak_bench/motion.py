@@ -53,7 +53,7 @@ BELOW_SHOULDER_BOUNDS_DEG[1, 1] = 80.0
 _MARGIN_FRACTION = 0.005  # knots stay this fraction of each range away from its ends
 
 HANG_DEG = np.array([0.0, 5.0, 0.0, 5.0, 90.0])
-"""The relaxed hang every trace starts in (arm down, palm toward the thigh; DESIGN.md 3)."""
+"""The relaxed hang every trace starts in (arm down, palm toward the thigh; docs/conventions.md sec. 3)."""
 
 GESTURES = ("eating", "drinking", "boxing", "basketball", "weight_lifting", "circle", "triangle",
             "square", "digits")
@@ -421,7 +421,7 @@ _EX, _EY, _EZ = _skew(np.array([1.0, 0, 0])), _skew(np.array([0, 1.0, 0])), _ske
 
 
 def wrist_jacobian(theta_deg: np.ndarray, arm: ArmLengths) -> np.ndarray:
-    """d wrist / d theta (K, 3, 5), m per degree, in closed form (DESIGN.md 3 chain).
+    """d wrist / d theta (K, 3, 5), m per degree, in closed form (docs/conventions.md sec. 3 chain).
 
     wrist = R_upper (v), v = (0, 0, -l_u) + Ry(-t4) (0, 0, -l_f); pronation (t5) does not move the
     wrist. d Ra(a)/da = Ra(a) [e_a]x gives each column.

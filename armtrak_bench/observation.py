@@ -1,4 +1,4 @@
-"""HMM-rate observations (DESIGN.md 4, paper eq. 13): what the HMM family sees at each step.
+"""HMM-rate observations (docs/conventions.md sec. 5, paper eq. 13): what the HMM family sees at each step.
 
 The elbow is e(t) = w(t) - F(t), with w the wrist and F(t) = R_watch(t) (l_f, 0, 0) the forearm
 vector (eq. 7). The HMM scores the second difference of elbow positions at spacing dt,

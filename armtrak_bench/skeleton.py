@@ -1,7 +1,7 @@
 """From skeleton joints (mocap, Kinect, any camera) to the torso frame and the arm in TCS.
 
 Shared by the motion-capture, recorded and UTD-MHAD loaders. The torso frame is binding
-(DESIGN.md 2): origin at the left shoulder, x forward, y left, z up, and the torso is taken as
+(docs/conventions.md sec. 2): origin at the left shoulder, x forward, y left, z up, and the torso is taken as
 upright, so TCS differs from the world frame by the facing yaw alone. Real torsos lean; the lean
 is reported (``torso_lean_deg``) but, by the contract, not rotated away: ground truth in TCS then
 carries the lean, exactly as a watch-only estimator sees it.

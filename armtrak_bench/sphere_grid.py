@@ -1,4 +1,4 @@
-"""The elbow grid: quasi-uniform directions on the sphere the elbow can reach (DESIGN.md 3-4).
+"""The elbow grid: quasi-uniform directions on the sphere the elbow can reach (docs/conventions.md sec. 4).
 
 Construction. A Fibonacci (golden-angle) lattice of ``n_sphere`` points covers the whole unit
 sphere almost uniformly. A hexagonal lattice of spacing d has (sqrt(3)/2) d^2 of area per point;

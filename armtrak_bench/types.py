@@ -1,4 +1,4 @@
-"""Data types shared by every dataset, estimator and metric (DESIGN.md section 5).
+"""Data types shared by every dataset, estimator and metric (docs/conventions.md sec. 6.1).
 
 All are frozen dataclasses; their arrays are stored as read-only views so that nothing downstream
 can change a trace in place. Positions are metres in TCS, times seconds from the trace start,

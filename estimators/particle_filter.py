@@ -3,7 +3,7 @@ particle filtering as the alternative it tried).
 
 State per particle: elbow position p (TCS, m, on the sphere of radius l_u) and velocity v, kept
 in the discrete form v_k = (p_k - p_{k-1}) / dt so that the acceleration the filter scores is the
-same second difference the HMM scores (DESIGN.md 4). One step k-1 -> k:
+same second difference the HMM scores (docs/conventions.md sec. 5). One step k-1 -> k:
 
 1. propagate by the observed elbow acceleration (eq. 13) plus process noise,
    p' = p + v dt + (a_obs[k-1] + eps) dt^2,  eps ~ N(0, process_noise^2 I);

@@ -1,4 +1,4 @@
-"""Full pair-state Viterbi, the paper's offline estimator (section 4.1; DESIGN.md 4).
+"""Full pair-state Viterbi, the paper's offline estimator (section 4.1; docs/conventions.md sec. 5).
 
 The HMM is built by ``armtrak_bench.hmm_pipeline`` (grid, eq. 13 observations, point clouds,
 memory check) and decoded exactly by the selected decoder:

@@ -6,7 +6,7 @@ Pipeline per clip (docs/real_data.md says why each step is so):
    knob for files the manifest does not list), and turn the file's y-up world into a z-up frame
    (a proper rotation; the heading of a mocap world is arbitrary, so this is ECS up to a yaw).
 2. Right-arm clips are mirrored (every position ``S p``, every rotation ``S R S``, S = diag(1, -1, 1)),
-   after which the right arm is a left arm of a mirrored body (DESIGN.md 2: the loader mirrors).
+   after which the right arm is a left arm of a mirrored body (docs/conventions.md sec. 2: the loader mirrors).
 3. Resample the joints to the IMU rate: cubic splines through the joint positions and the hand's
    dorsal direction. A spline's second derivative is piecewise linear between frames, so the
    synthesised acceleration holds no content above the source's Nyquist frequency (15 Hz at

@@ -15,7 +15,7 @@ What the loader does with the data (docs/real_data.md has the measurements):
   estimates from the motion, searched around the stretch (docs/sync_and_calibration.md).
 - Torso frame from the Kinect shoulders (yaw) and hip centre -> shoulder centre (lean).
 - The watch is on the RIGHT wrist: the recording loader mirrors the IMU and the skeleton into a
-  left arm (DESIGN.md 2).
+  left arm (docs/conventions.md sec. 2).
 - Arm lengths: the median over frames of the right shoulder->elbow and elbow->wrist distances.
 - Ground-truth watch orientation: Kinect v1 has no forearm twist, so R_watch is built from the
   skeleton's forearm direction and the sensors (knob ``truth_orientation``): by default the

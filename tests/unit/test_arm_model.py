@@ -1,4 +1,4 @@
-"""The five-angle arm model against closed forms and invariants (DESIGN.md 3)."""
+"""The five-angle arm model against closed forms and invariants (docs/conventions.md sec. 3)."""
 
 from __future__ import annotations
 

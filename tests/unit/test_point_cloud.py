@@ -68,7 +68,7 @@ def test_inverse_postures_reproduce_fk_and_contain_the_truth(theta):
 
 
 def test_decomposition_signs_follow_the_fk():
-    # R12^T R_forearm must be Rz(-t3) Ry(-t4) Rz(-t5) (the binding FK), not DESIGN's prose form.
+    # R12^T R_forearm must be Rz(-t3) Ry(-t4) Rz(-t5) (the binding FK), as docs/conventions.md sec. 4 writes it.
     theta = np.array([35.0, 20.0, 50.0, 70.0, 40.0])
     t = np.radians(theta)
     u, r = _posture(theta)
