@@ -307,8 +307,8 @@ def _traced_peak_mb(fn: Callable[[], Any]) -> float:
 def measure(fn: Callable[[], Estimates], memory: str = "rss") -> tuple[Estimates, float, float, float]:
     """Call fn; return (its result, wall seconds, peak memory MB, max-RSS rise MB).
 
-    The timed call never runs under tracemalloc (measured here: tracemalloc made the
-    Python-loop-heavy double_integration 5x and viterbi 1.2x slower). Peak memory by ``memory``:
+    The timed call never runs under tracemalloc (tracemalloc slows Python-loop-heavy
+    estimators several-fold; measured in docs/running.md, *Metrics*). Peak memory by ``memory``:
 
     - 'rss': the peak resident set size sampled every 5 ms during the timed call, minus the RSS at
       its start. Covers every allocator (numpy, numba, C libraries) at negligible cost; it is a

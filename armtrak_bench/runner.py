@@ -160,8 +160,8 @@ class _PriorCache:
 class ViewCache:
     """TorsoViews shared by the cells of a suite that differ only in the estimator.
 
-    An estimated orientation source can cost seconds per trace (A3: about 10 s for a 60-s trace
-    on this machine), and its view depends only on (source and knobs, dataset and version, trace,
+    An estimated orientation source can cost seconds per trace (docs/sensor_pipeline.md measures
+    each source's runtime, with its command), and its view depends only on (source and knobs, dataset and version, trace,
     seed), so recomputing it for every estimator is waste. Least recently used views are dropped
     beyond ``max_mb``.
     """

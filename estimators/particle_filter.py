@@ -113,9 +113,9 @@ def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Nearest grid point of many directions, fast: a KD-tree query of 1000 points took ~2.6 ms per
-# step (most of the filter's time); a polar/azimuth raster of the nearest grid index answers it
-# in tens of microseconds. The raster cell's centre stands for every direction in the cell, so
+# Nearest grid point of many directions, fast: a KD-tree query of every particle each step was
+# most of the filter's time; a polar/azimuth raster of the nearest grid index answers it several
+# times faster (measured in docs/estimators.md, *Particle filter*). The raster cell's centre stands for every direction in the cell, so
 # a direction within half a cell (RASTER_DEG / 2) of a Voronoi boundary may get the neighbouring
 # grid point: negligible against grid spacings of several degrees.
 

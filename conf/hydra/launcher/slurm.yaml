@@ -5,7 +5,7 @@
 defaults:
   - submitit_slurm
 
-timeout_min: 120            # per job; a full-Viterbi sim_paper suite job needs about 1 h at 4 cm
+timeout_min: 120            # per job; how long a suite job takes: docs/experiments.md
 cpus_per_task: 1            # the decoders are single-threaded
 mem_gb: 8                   # the HMM refuses lattices over estimator.memory_budget_gb (4 GB)
 tasks_per_node: 1
