@@ -274,15 +274,10 @@ def pf_speed(trace, particles: int = 1000, repeats: int = 3) -> dict[str, float]
         for r in range(repeats):
             rng = np.random.default_rng(r)
             t0 = time.perf_counter()
-            state = est.start(x, rng)
+            state = est.start(x, rng, resampler=resampler)
             t1, c1 = time.perf_counter(), time.process_time()
-            saved = pfm.resample
-            pfm.resample = resampler
-            try:
-                for k in range(len(est.output_times(x))):
-                    state.step(k)
-            finally:
-                pfm.resample = saved
+            for k in range(len(est.output_times(x))):
+                state.step(k)
             t2, c2 = time.perf_counter(), time.process_time()
             best_pre, best_loop = min(best_pre, t1 - t0), min(best_loop, t2 - t1)
             best_cpu = min(best_cpu, c2 - c1)

@@ -29,6 +29,9 @@ class Estimator(abc.ABC):
     name: ClassVar[str] = "estimator"
     online: ClassVar[bool] = False
     """True if estimates are emitted while the trace streams in (latency < trace length)."""
+    test_settings: ClassVar[dict[str, Any]] = {}
+    """Knob values that make the estimator cheap enough for the conformance test (a coarse grid),
+    set on each class by its author: framework code never names an estimator's knobs."""
 
     @abc.abstractmethod
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:

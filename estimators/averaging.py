@@ -95,6 +95,7 @@ class Averaging(CloudKnobs, OnlineEstimator):
     """Weighted mean of each step's point cloud; wrist by the static forearm shift (eq. 22-23)."""
 
     name: ClassVar[str] = "averaging"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     project_to_sphere: bool = False
     """Scale each mean onto the upper-arm sphere (False: the plain mean of eq. 22)."""

@@ -94,6 +94,7 @@ class DoubleIntegration(OnlineEstimator):
     """Gyro-integrated orientation, gravity removed, acceleration integrated twice (diverges)."""
 
     name: ClassVar[str] = "double_integration"
+    test_settings: ClassVar[dict] = {"start_spacing_cm": 8.0}  # cheap: conformance test
 
     output_dt_s: float = 0.2
     """Seconds between output estimates (integration itself runs at the IMU rate); 0.2 matches

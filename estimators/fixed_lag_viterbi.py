@@ -52,6 +52,7 @@ class FixedLagViterbi(HmmKnobs, OnlineEstimator):
     """Online Viterbi that emits step k - L at step k (latency L * dt_s)."""
 
     name: ClassVar[str] = "fixed_lag_viterbi"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     lag_steps: int = 10
     """L, steps of look-ahead before a step's elbow is emitted (0: instantaneous traceback)."""

@@ -244,8 +244,9 @@ class PfKnobs:
 
 
 class _SpherePfState(OnlineState):
-    def __init__(self, est: "ParticleFilter", trace: Trace, rng: np.random.Generator):
+    def __init__(self, est: "ParticleFilter", trace: Trace, rng: np.random.Generator, resampler=None):
         self.est, self.rng = est, rng
+        self.resample = resample if resampler is None else resampler  # (scheme, weights, rng) -> indices
         grid = est.grid_for(trace)
         obs = est.observations(trace)
         self.grid, self.obs = grid, obs
@@ -313,7 +314,7 @@ class _SpherePfState(OnlineState):
         self.info["min_ess"] = min(self.info["min_ess"], ess)
         self.ess.append(ess)
         if ess < est.ess_threshold * est.particles:
-            idx = resample(est.resampling, w, self.rng)
+            idx = self.resample(est.resampling, w, self.rng)
             self.p, self.v = self.p[idx], self.v[idx]
             self.logw = np.zeros(est.particles)
             self.info["resamples"] += 1
@@ -336,6 +337,7 @@ class ParticleFilter(PfKnobs, CloudKnobs, OnlineEstimator):
     """Elbow-on-the-sphere particle filter (position and velocity), zero latency."""
 
     name: ClassVar[str] = "particle_filter"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     process_noise: float = 1.0
     """Std of the acceleration noise added in the propagation, m/s^2 per axis."""
@@ -354,5 +356,6 @@ class ParticleFilter(PfKnobs, CloudKnobs, OnlineEstimator):
         t = trace.torso.t if trace.torso is not None else trace.accel.t
         return np.minimum(step_times(float(t[0]), float(t[-1]), self.dt_s), t[-1])
 
-    def start(self, trace: Trace, rng: np.random.Generator) -> _SpherePfState:
-        return _SpherePfState(self, trace, rng)
+    def start(self, trace: Trace, rng: np.random.Generator, resampler=None) -> _SpherePfState:
+        """``resampler(scheme, weights, rng) -> indices`` replaces ``resample`` (benchmarks only)."""
+        return _SpherePfState(self, trace, rng, resampler)

@@ -143,6 +143,7 @@ class JointParticleFilter(PfKnobs, CloudKnobs, OnlineEstimator):
     """Particle filter over (theta1..theta5, rates); zero latency."""
 
     name: ClassVar[str] = "particle_filter_joint"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     rate_noise: float = 3.0
     """Random-walk intensity of the joint rates, rad/s per sqrt(s)."""

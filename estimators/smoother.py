@@ -88,6 +88,7 @@ class Smoother(HmmKnobs, OnlineEstimator):
     """Posterior-mean (or marginal-MAP) elbow of the pair-state HMM, offline or fixed-lag."""
 
     name: ClassVar[str] = "smoother"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     lag_steps: int | None = None
     """None: offline smoothing over the whole trace; L: emit step k - L at step k."""

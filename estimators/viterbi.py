@@ -57,6 +57,7 @@ class Viterbi(HmmKnobs, Estimator):
     """Exact MAP elbow path of the pair-state HMM over the whole trace."""
 
     name: ClassVar[str] = "viterbi"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     decoder: str = "fast"
     """'fast' (hmm_fast.viterbi_fast: compiled, exact, same path as the reference) or

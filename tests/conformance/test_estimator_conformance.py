@@ -7,8 +7,9 @@ than the time they refer to; the same seed gives the same estimates even when th
 renamed (so nothing is looked up by trace id, e.g. ground truth from a cache); and its knobs hash
 stably for the results store.
 
-Grid-based estimators run at an 8 cm grid (20-degree lookup step) so that the whole file takes
-seconds; every other knob is the shipped default.
+Each estimator runs with the cheap knob values its class declares in ``test_settings`` (an 8 cm
+grid, a 20-degree lookup step for the grid-based ones), so that the whole file takes seconds;
+every other knob is the shipped default. The test knows no estimator's knob names.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from armtrak_bench.runner import knob_hash, trace_rngs
 from armtrak_bench.types import Estimates
 
 NAMES = registry.group_names("estimator")
-CHEAP = {"grid_spacing_cm": 8.0, "start_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}
 
 
 @pytest.fixture(scope="module")
@@ -42,12 +42,17 @@ def tiny():
     return trace, trace.without_truth().with_torso(view)
 
 
+def build_cheap(cfg: dict, where: str) -> Estimator:
+    """The estimator of a config, with its class's ``test_settings`` laid over it."""
+    cls = registry.resolve_target(cfg["_target_"], where, "estimator")
+    unknown = sorted(set(cls.test_settings) - set(registry.knob_names(cls)))
+    assert not unknown, f"{cls.__name__}.test_settings names {unknown}, which are not knobs"
+    return registry.instantiate({**cfg, **cls.test_settings}, where, "estimator")
+
+
 def _build(name: str) -> Estimator:
     cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
-    # the yaml carries only what differs from the class: ask the class which knobs it has
-    knobs = registry.knob_names(registry.resolve_target(cfg["_target_"], name, "estimator"))
-    cfg.update({k: v for k, v in CHEAP.items() if k in knobs})
-    return registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+    return build_cheap(cfg, f"estimator '{name}'")
 
 
 def test_there_are_registered_estimators():
@@ -56,9 +61,13 @@ def test_there_are_registered_estimators():
 
 @pytest.mark.parametrize("name", NAMES)
 def test_estimator_contract(name, tiny):
+    check_estimator_contract(_build(name), _build(name), tiny)
+
+
+def check_estimator_contract(est: Estimator, twin: Estimator, tiny) -> None:
+    """The contract checks on one estimator (``twin``: an equal one built separately)."""
     trace, blind = tiny
     assert blind.truth is None and blind.torso is not None
-    est = _build(name)
     assert isinstance(est, Estimator)
     out = est.estimate(blind, np.random.default_rng([0, 1]))
     assert isinstance(out, Estimates)
@@ -84,4 +93,4 @@ def test_estimator_contract(name, tiny):
     np.testing.assert_array_equal(again.emitted_at, out.emitted_at)
 
     # Knobs are JSON-able and hash the same for an equal estimator.
-    assert knob_hash(est) == knob_hash(_build(name))
+    assert knob_hash(est) == knob_hash(twin)
