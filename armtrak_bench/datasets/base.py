@@ -16,6 +16,9 @@ class Dataset(abc.ABC):
     """
 
     name: ClassVar[str] = "dataset"
+    test_settings: ClassVar[dict] = {}
+    """Knob values that make the dataset cheap for the conformance test (a subset), set on each
+    class by its author: framework code never names a dataset's knobs."""
 
     @property
     @abc.abstractmethod

@@ -211,6 +211,7 @@ class UtdMhadDataset(Dataset):
     """UTD-MHAD arm actions 1-21: one trace per (action, subject, trial), right wrist mirrored."""
 
     name: ClassVar[str] = "utd_mhad"
+    test_settings: ClassVar[dict] = {"subjects": [1], "actions": [1]}  # cheap: conformance test
     LOADER_VERSION: ClassVar[str] = "1"
 
     root: str = ""
