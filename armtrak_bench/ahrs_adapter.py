@@ -24,6 +24,7 @@ the heading is arbitrary (``heading_known=False``); the EKF needs the magnetomet
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -64,6 +65,8 @@ def _rate(t: np.ndarray) -> float:
 class MadgwickOrientation(EstimatedOrientation):
     """ahrs.filters.Madgwick (gradient descent on the gravity and field directions)."""
 
+    causal: ClassVar[bool] = True
+
     gain: float = 0.033
     """Madgwick's beta (rad/s of gyro-error correction); the library's IMU/MARG defaults are 0.033/0.041."""
     use_mag: bool = True
@@ -91,6 +94,8 @@ class MadgwickOrientation(EstimatedOrientation):
 @dataclass(frozen=True)
 class MahonyOrientation(EstimatedOrientation):
     """ahrs.filters.Mahony (explicit complementary filter with gyro-bias integral term)."""
+
+    causal: ClassVar[bool] = True
 
     k_p: float = 1.0
     """Proportional gain (rad/s per unit vector error)."""

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
@@ -58,6 +59,11 @@ class OrientationSource(abc.ABC):
     """Raw trace -> TorsoView."""
 
     name: str = "orientation"
+    causal: ClassVar[bool] = False
+    """True: at every sample where the view's ``facing_ok`` holds (everywhere when it is None),
+    the view depends only on the samples up to that one (the orientation conformance test checks
+    it on a truncated trace). The FDM back-fills the yaw before its first fix, so the claim starts
+    there."""
 
     @abc.abstractmethod
     def torso_view(self, trace: Trace, rng: np.random.Generator) -> TorsoView:
@@ -375,6 +381,8 @@ def _gain(dt: float, tau: float) -> float:
 class GyroOrientation(EstimatedOrientation):
     """Plain gyro integration from a TRIAD start: drifts with the gyro bias, never corrected."""
 
+    causal: ClassVar[bool] = True
+
     use_mag: bool = True
     """Use the magnetometer for the initial heading (if the trace has one)."""
     name: str = "gyro"
@@ -395,6 +403,7 @@ class ComplementaryOrientation(EstimatedOrientation):
     of the wrist leaks into the tilt in proportion to 1 / tau_acc.
     """
 
+    causal: ClassVar[bool] = True
     tau_acc_s: float = 2.0
     """Time constant of the tilt correction, seconds (larger: trust the gyro longer)."""
     tau_mag_s: float = 5.0
@@ -437,6 +446,7 @@ class A3Orientation(ComplementaryOrientation):
     tolerances, which rejects magnetic disturbances. Corrections use the short time constants.
     """
 
+    causal: ClassVar[bool] = False  # the field reference is a median over the whole trace
     tau_acc_s: float = 0.5
     """Time constant of the tilt correction at trusted samples, seconds."""
     tau_mag_s: float = 1.0
