@@ -138,7 +138,12 @@ def _same(a: Trace, b: Trace) -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_dataset_contract(name, tmp_path, monkeypatch):
-    ds = _dataset(name, tmp_path)
+    check_dataset_contract(lambda: _dataset(name, tmp_path), tmp_path, monkeypatch)
+
+
+def check_dataset_contract(make, tmp_path, monkeypatch) -> None:
+    """The contract checks on the dataset ``make()`` builds (called twice: determinism)."""
+    ds = make()
     assert isinstance(ds, Dataset)
     assert isinstance(ds.version, str) and ds.version
     ids = ds.trace_ids()
@@ -152,7 +157,7 @@ def test_dataset_contract(name, tmp_path, monkeypatch):
 
     # Deterministic: another instance, generating (or converting) into an empty cache.
     monkeypatch.setenv("ARMTRAK_CACHE", str(tmp_path / "fresh-cache"))
-    again = _dataset(name, tmp_path)
+    again = make()
     assert again.version == ds.version and again.trace_ids() == ids
     for trace in loaded:
         _same(trace, again.load(trace.trace_id))

@@ -99,14 +99,18 @@ def test_every_orientation_config_is_covered():
 
 @pytest.mark.parametrize("name", NAMES)
 def test_orientation_contract(name, trace, views):
-    view = views[name]
+    check_source_contract(views[name], lambda: build(name), trace)
+
+
+def check_source_contract(view: TorsoView, make, trace: Trace) -> None:
+    """The contract checks on ``view``, the seed-0 view of the source ``make()`` builds."""
     check_view(view, trace)
     watch_x = Rotation.from_quat(view.quat_watch).apply([1.0, 0.0, 0.0])
     truth_x = Rotation.from_quat(trace.truth.quat_watch).apply([1.0, 0.0, 0.0])
     err = np.degrees(np.arccos(np.clip(np.sum(watch_x * truth_x, axis=1), -1, 1)))
-    assert np.median(err) < MAX_FOREARM_ERR_DEG, f"{name}: forearm {np.median(err):.1f} deg off the truth"
+    assert np.median(err) < MAX_FOREARM_ERR_DEG, f"forearm {np.median(err):.1f} deg off the truth"
 
-    again = build(name).torso_view(trace, np.random.default_rng(0))
+    again = make().torso_view(trace, np.random.default_rng(0))
     np.testing.assert_array_equal(again.t, view.t)
     np.testing.assert_array_equal(again.quat_watch, view.quat_watch)
     np.testing.assert_array_equal(again.accel, view.accel)
@@ -117,7 +121,11 @@ def test_causal_where_claimed(name, trace, views):
     src = build(name)
     if not type(src).causal:
         pytest.skip(f"{type(src).__name__} does not claim to be causal")
-    full = views[name]
+    check_causal(src, views[name], trace)
+
+
+def check_causal(src: OrientationSource, full: TorsoView, trace: Trace) -> None:
+    """A causal source's view of a truncated trace is the full view's prefix (from its first fix)."""
     short = src.torso_view(truncated(trace, CUT_S), np.random.default_rng(0))
     n = len(short.t)
     assert 0 < n < len(full.t)
