@@ -158,7 +158,7 @@ class Config:
                         (1800.0, 2.0, 2**30))
     """(duration s, spacing cm, backpointer budget bytes) of the memory runs: 30 min at 4 cm, 3 min
     at 2 cm forced to checkpoint by a small budget, 30 min at 2 cm with the default 1 GiB budget
-    (about 3.5 CPU minutes here)."""
+    (the longest; its measured cost is in docs/hmm_performance.md, with the command)."""
     seed: int = 0
     repeats: int = 5
     """Timed runs per decode in the viterbi and fixed_lag sections: the machine is shared, so
