@@ -12,7 +12,7 @@ with R12 = Ry(-t1) Rx(t2), the rest is a ZYZ Euler decomposition
 
     M = R12^T R_forearm = Rz(a) Ry(b) Rz(c),   a = -t3, b = -t4, c = -t5.
 
-(The mirrored chain writes Rz(t3) Ry(-t4) Rz(t5); the FK above is binding, and a test checks the
+(An earlier statement wrote Rz(t3) Ry(-t4) Rz(t5); the FK above is binding, and a test checks the
 decomposition against it.) Since R12 e_z = -u, M22 = -u . f_z where f_z = R_forearm e_z, so
 t4 = arccos(M22) is the angle between the upper arm and the forearm and does not depend on the
 shoulder branch. ZYZ branch 1 has t4 in [0, 180] and
