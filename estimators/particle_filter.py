@@ -3,7 +3,7 @@ particle filtering as the alternative it tried).
 
 State per particle: elbow position p (TCS, m, on the sphere of radius l_u) and velocity v, kept
 in the discrete form v_k = (p_k - p_{k-1}) / dt so that the acceleration the filter scores is the
-same second difference the HMM scores (DESIGN.md 4). One step k-1 -> k:
+same second difference the HMM scores (docs/conventions.md sec. 5). One step k-1 -> k:
 
 1. propagate by the observed elbow acceleration (eq. 13) plus process noise,
    p' = p + v dt + (a_obs[k-1] + eps) dt^2,  eps ~ N(0, process_noise^2 I);
@@ -113,9 +113,9 @@ def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Nearest grid point of many directions, fast: a KD-tree query of 1000 points took ~2.6 ms per
-# step (most of the filter's time); a polar/azimuth raster of the nearest grid index answers it
-# in tens of microseconds. The raster cell's centre stands for every direction in the cell, so
+# Nearest grid point of many directions, fast: a KD-tree query of every particle each step was
+# most of the filter's time; a polar/azimuth raster of the nearest grid index answers it several
+# times faster (measured in docs/estimators.md, *Particle filter*). The raster cell's centre stands for every direction in the cell, so
 # a direction within half a cell (RASTER_DEG / 2) of a Voronoi boundary may get the neighbouring
 # grid point: negligible against grid spacings of several degrees.
 
@@ -244,8 +244,9 @@ class PfKnobs:
 
 
 class _SpherePfState(OnlineState):
-    def __init__(self, est: "ParticleFilter", trace: Trace, rng: np.random.Generator):
+    def __init__(self, est: "ParticleFilter", trace: Trace, rng: np.random.Generator, resampler=None):
         self.est, self.rng = est, rng
+        self.resample = resample if resampler is None else resampler  # (scheme, weights, rng) -> indices
         grid = est.grid_for(trace)
         obs = est.observations(trace)
         self.grid, self.obs = grid, obs
@@ -313,7 +314,7 @@ class _SpherePfState(OnlineState):
         self.info["min_ess"] = min(self.info["min_ess"], ess)
         self.ess.append(ess)
         if ess < est.ess_threshold * est.particles:
-            idx = resample(est.resampling, w, self.rng)
+            idx = self.resample(est.resampling, w, self.rng)
             self.p, self.v = self.p[idx], self.v[idx]
             self.logw = np.zeros(est.particles)
             self.info["resamples"] += 1
@@ -336,6 +337,7 @@ class ParticleFilter(PfKnobs, CloudKnobs, OnlineEstimator):
     """Elbow-on-the-sphere particle filter (position and velocity), zero latency."""
 
     name: ClassVar[str] = "particle_filter"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     process_noise: float = 1.0
     """Std of the acceleration noise added in the propagation, m/s^2 per axis."""
@@ -354,5 +356,6 @@ class ParticleFilter(PfKnobs, CloudKnobs, OnlineEstimator):
         t = trace.torso.t if trace.torso is not None else trace.accel.t
         return np.minimum(step_times(float(t[0]), float(t[-1]), self.dt_s), t[-1])
 
-    def start(self, trace: Trace, rng: np.random.Generator) -> _SpherePfState:
-        return _SpherePfState(self, trace, rng)
+    def start(self, trace: Trace, rng: np.random.Generator, resampler=None) -> _SpherePfState:
+        """``resampler(scheme, weights, rng) -> indices`` replaces ``resample`` (benchmarks only)."""
+        return _SpherePfState(self, trace, rng, resampler)

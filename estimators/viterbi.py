@@ -1,4 +1,4 @@
-"""Full pair-state Viterbi, the paper's offline estimator (section 4.1; DESIGN.md 4).
+"""Full pair-state Viterbi, the paper's offline estimator (section 4.1; docs/conventions.md sec. 5).
 
 The HMM is built by ``armtrak_bench.hmm_pipeline`` (grid, eq. 13 observations, point clouds,
 memory check) and decoded exactly by the selected decoder:
@@ -57,6 +57,7 @@ class Viterbi(HmmKnobs, Estimator):
     """Exact MAP elbow path of the pair-state HMM over the whole trace."""
 
     name: ClassVar[str] = "viterbi"
+    test_settings: ClassVar[dict] = {"grid_spacing_cm": 8.0, "lookup_angle_step_deg": 20.0}  # cheap: conformance test
 
     decoder: str = "fast"
     """'fast' (hmm_fast.viterbi_fast: compiled, exact, same path as the reference) or
