@@ -9,8 +9,13 @@ terms, so they do not change the argmax):
 
     sum_{k=1}^{T-2} -|| (p[x[k+1]] - 2 p[x[k]] + p[x[k-1]]) / dt^2 - accel[k] ||^2 / (2 sigma^2)
   + prior_weight * sum_{k=0}^{T-1} log_prior[x[k]]
+  + sum_{k=0}^{T-1} step_log_weight[k, x[k]]
 
-where accel[k] is the observed elbow acceleration at step k (eq. 13, triangular-filtered).
+where accel[k] is the observed elbow acceleration at step k (eq. 13, triangular-filtered) and
+step_log_weight the optional per-step log weight of each point (a soft point cloud's membership,
+point_cloud.soft_cloud; 0 on the hard cloud). Both point terms enter as one per-step vector
+(``HmmProblem.step_log_priors``), added to a state's score after the maximum (or log-sum) over its
+predecessors, so a decoder's pruning over predecessors never sees them.
 
 Lattice death. If no allowed transition reaches step k+1 (the clouds moved farther than
 v_max * dt allows, e.g. after an orientation glitch), the decoder starts a new segment at step
@@ -54,6 +59,9 @@ class HmmProblem:
     """(N,) log prior over grid points (PPM), or None for a flat prior."""
     prior_weight: float = 1.0
     """Multiplies log_prior."""
+    step_log_weight: np.ndarray | None = None
+    """(T, N) log weight of point n at step k, added to the score unscaled (the soft cloud's
+    membership; finite wherever ``allowed``, 0 on steps made the whole grid), or None (0)."""
     empty_steps: tuple[int, ...] = field(default=())
     """Steps whose cloud was empty and replaced by the whole grid (filled by ``make_problem``)."""
 
@@ -74,14 +82,31 @@ class HmmProblem:
         return np.flatnonzero(self.allowed[k])
 
     def point_log_prior(self) -> np.ndarray:
+        """(N,) the time-invariant point term, prior_weight * log_prior. A problem with per-step
+        weights has no such vector: use ``step_log_priors`` (refused here, so that no decoder
+        silently drops the weights)."""
+        if self.step_log_weight is not None:
+            raise ValueError("this problem has per-step log weights: use step_log_priors()")
         if self.log_prior is None:
             return np.zeros(self.n_points)
         return self.prior_weight * np.asarray(self.log_prior, dtype=float)
 
+    def step_log_priors(self) -> np.ndarray:
+        """(T, N) the point term of each step: prior_weight * log_prior + step_log_weight (a
+        read-only broadcast of the (N,) prior when there are no per-step weights)."""
+        if self.log_prior is None:
+            base = np.zeros(self.n_points)
+        else:
+            base = self.prior_weight * np.asarray(self.log_prior, dtype=float)
+        if self.step_log_weight is None:
+            return np.broadcast_to(base, (self.n_steps, self.n_points))
+        return base[None, :] + self.step_log_weight
+
 
 def make_problem(points, allowed, accel, dt, v_max, sigma_accel, log_prior=None,
-                 prior_weight=1.0) -> HmmProblem:
-    """Validate inputs and build an HmmProblem; empty clouds become the whole grid."""
+                 prior_weight=1.0, step_log_weight=None) -> HmmProblem:
+    """Validate inputs and build an HmmProblem; empty clouds become the whole grid (with per-step
+    weight 0 there: a step with no cloud says nothing about where the elbow is)."""
     points = np.ascontiguousarray(points, dtype=float)
     allowed = np.array(allowed, dtype=bool, copy=True)
     accel = np.ascontiguousarray(accel, dtype=float)
@@ -98,11 +123,22 @@ def make_problem(points, allowed, accel, dt, v_max, sigma_accel, log_prior=None,
                           "use a longer trace or a smaller dt (the HMM needs at least 3 steps)")
     empty = np.flatnonzero(~allowed.any(axis=1))
     allowed[empty] = True
+    if step_log_weight is not None:
+        step_log_weight = np.array(step_log_weight, dtype=float, copy=True)
+        if step_log_weight.shape != allowed.shape:
+            raise ValueError(f"step_log_weight has shape {step_log_weight.shape}, expected "
+                             f"{allowed.shape}")
+        step_log_weight[empty] = 0.0
+        if np.isnan(step_log_weight).any() or np.isposinf(step_log_weight).any():
+            raise ValueError("step_log_weight has NaN or +inf")
+        if not np.all(np.isfinite(step_log_weight[allowed])):
+            raise ValueError("step_log_weight is -inf at allowed points (leave them out of allowed)")
     if not np.all(np.isfinite(accel[1:-1])):
         raise ValueError("accel has NaN or inf at interior steps")
     return HmmProblem(points=points, allowed=allowed, accel=accel, dt=float(dt), v_max=float(v_max),
                       sigma_accel=float(sigma_accel), log_prior=log_prior,
-                      prior_weight=float(prior_weight), empty_steps=tuple(int(k) for k in empty))
+                      prior_weight=float(prior_weight), step_log_weight=step_log_weight,
+                      empty_steps=tuple(int(k) for k in empty))
 
 
 @dataclass(frozen=True)
@@ -121,14 +157,15 @@ def path_score(problem: HmmProblem, path: np.ndarray) -> float:
     """Score of a given path under the module's objective (-inf if it breaks a constraint,
     counting segment restarts at ``resets`` as allowed breaks is up to the caller)."""
     p = problem.points[path]
-    lp = problem.point_log_prior()
+    lps = problem.step_log_priors()
     if not np.all(problem.allowed[np.arange(problem.n_steps), path]):
         return -np.inf
     step = np.linalg.norm(np.diff(p, axis=0), axis=1)
     if np.any(step > problem.radius):
         return -np.inf
     second = (p[2:] - 2 * p[1:-1] + p[:-2]) / problem.dt**2 - problem.accel[1:-1]
-    return float(-np.sum(second**2) / (2 * problem.sigma_accel**2) + lp[path].sum())
+    return float(-np.sum(second**2) / (2 * problem.sigma_accel**2)
+                 + lps[np.arange(problem.n_steps), path].sum())
 
 
 def pair_states_per_step(problem: HmmProblem) -> np.ndarray:
@@ -186,7 +223,7 @@ def viterbi_reference(problem: HmmProblem) -> Decoded:
     """
     pts, dt, sig = problem.points, problem.dt, problem.sigma_accel
     r2 = problem.radius**2
-    lp = problem.point_log_prior()
+    lps = problem.step_log_priors()  # (T, N): added after the max over predecessors
     t_steps = problem.n_steps
     idx = [problem.step_indices(k) for k in range(t_steps)]
 
@@ -196,7 +233,7 @@ def viterbi_reference(problem: HmmProblem) -> Decoded:
 
     def fresh(k):
         """Scores of a segment starting with the pair (x[k-1], x[k])."""
-        s = lp[idx[k - 1]][:, None] + lp[idx[k]][None, :]
+        s = lps[k - 1, idx[k - 1]][:, None] + lps[k, idx[k]][None, :]
         return np.where(pair_mask(idx[k - 1], idx[k]), s, -np.inf)
 
     delta = fresh(1)  # delta[i, j]: best score ending with (idx[0][i], idx[1][j])
@@ -216,7 +253,7 @@ def viterbi_reference(problem: HmmProblem) -> Decoded:
                 continue
             cand = col[:, None] + _transition_scores(pts[ia], pts[b], pts[ic], problem.accel[k], dt, sig)
             best = np.argmax(cand, axis=0)  # the lowest predecessor index wins ties
-            new[j] = cand[best, np.arange(len(ic))] + lp[ic]
+            new[j] = cand[best, np.arange(len(ic))] + lps[k + 1, ic]
             bp[j] = best
         new[~pair_mask(ib, ic)] = -np.inf
         if not np.isfinite(new).any():

@@ -780,7 +780,9 @@ def truncated(problem: HmmProblem, k: int) -> HmmProblem:
     """The problem of steps 0..k only: what a causal decoder may know at step k."""
     p = problem
     return make_problem(p.points, p.allowed[:k + 1], p.accel[:k + 1], p.dt, p.v_max,
-                        p.sigma_accel, log_prior=p.log_prior, prior_weight=p.prior_weight)
+                        p.sigma_accel, log_prior=p.log_prior, prior_weight=p.prior_weight,
+                        step_log_weight=None if p.step_log_weight is None
+                        else p.step_log_weight[:k + 1])
 
 
 def fibonacci_sphere(n: int, radius: float = 0.3) -> np.ndarray:

@@ -779,8 +779,10 @@ class Steps:
         self.problem = problem
         self.idx = [problem.step_indices(k) for k in range(problem.n_steps)]
         self.pts = [np.ascontiguousarray(problem.points[i]) for i in self.idx]
-        self.lp = problem.point_log_prior()
-        self.lps = [np.ascontiguousarray(self.lp[i]) for i in self.idx]
+        # Per step: the prior plus the soft cloud's weight; the kernels add lps[k + 1] after the
+        # max over predecessors, so their pruning (which compares predecessors) is unaffected.
+        lps = problem.step_log_priors()
+        self.lps = [np.ascontiguousarray(lps[k, i]) for k, i in enumerate(self.idx)]
         self.r2 = problem.radius ** 2
         self.dt2 = problem.dt ** 2
         self.denom = 2.0 * problem.sigma_accel ** 2

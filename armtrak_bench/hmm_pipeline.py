@@ -74,6 +74,16 @@ class CloudKnobs:
     cloud_tolerance_deg: float = 0.0
     """Widens each cloud by this orientation error, degrees (0: the cloud of the orientation as
     given). Raise it with the orientation error of the source."""
+    cloud_softness_deg: float = 0.0
+    """Soft point clouds (docs/point_clouds.md, "Soft clouds"): the width w, degrees, of the
+    membership likelihood exp(-0.5 (e / w)^2) of an elbow direction, e the geodesic angle by
+    which its nearest in-range posture misses the observed watch orientation beyond
+    cloud_tolerance_deg. Set it to the orientation source's expected error (about its per-axis
+    standard deviation, degrees). 0: the hard cloud (today's behaviour). 'exact' clouds only."""
+    cloud_softness_cutoff: float = 3.0
+    """Soft clouds only: directions farther than this many widths beyond the tolerance are out
+    (their weight would be below exp(-cutoff^2 / 2), 1.1% at 3); the support is the cloud
+    widened by cloud_tolerance_deg + cutoff * cloud_softness_deg."""
     lookup_angle_step_deg: float = 10.0
     """cloud_method='lookup' only: step of Algorithm 1's five-angle enumeration, degrees."""
     lookup_quant_deg: float = 10.0
@@ -93,6 +103,17 @@ class CloudKnobs:
             raise ConfigError(_where(self), "cloud_method", f"{self.cloud_method!r} is unknown",
                               f"set estimator.cloud_method to one of {', '.join(CLOUD_METHODS)}")
         _positive(self, "cloud_tolerance_deg", 0.0, 90.0, zero_ok=True)
+        _positive(self, "cloud_softness_deg", 0.0, 60.0, zero_ok=True)
+        _positive(self, "cloud_softness_cutoff", 0.5, 10.0)
+        if self.cloud_softness_deg > 0 and self.cloud_method != "exact":
+            raise ConfigError(_where(self), "cloud_softness_deg", "soft clouds need the distance "
+                              "from feasibility, which only the exact cloud computes",
+                              "set estimator.cloud_method=exact or estimator.cloud_softness_deg=0")
+        reach = self.cloud_tolerance_deg + self.cloud_softness_cutoff * self.cloud_softness_deg
+        if reach > 180.0:
+            raise ConfigError(_where(self), "cloud_softness_deg", f"the support reaches {reach:g} "
+                              "degrees, beyond 180", "lower cloud_softness_deg, "
+                              "cloud_softness_cutoff or cloud_tolerance_deg")
         _positive(self, "lookup_angle_step_deg", 1.0, 60.0)
         _positive(self, "lookup_quant_deg", 2.0, 90.0)  # the orientation quantiser needs >= 2
         if self.lookup_shoulder not in ("angles", "grid"):
@@ -127,6 +148,18 @@ class CloudKnobs:
                                      shoulder=self.lookup_shoulder)
         return cloud_masks(grid, obs.r_watch, method=self.cloud_method,
                            tolerance_deg=self.cloud_tolerance_deg, table=table)
+
+    def soft_clouds(self, grid: ElbowGrid, obs: StepObservations
+                    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(T, N) support masks and (T, N) log membership (-inf off the support), or None for
+        the log membership of a hard cloud (cloud_softness_deg = 0: exactly ``clouds``)."""
+        if self.cloud_softness_deg == 0:
+            return self.clouds(grid, obs), None
+        from .point_cloud import soft_cloud
+
+        soft = soft_cloud(grid, obs.r_watch, self.cloud_softness_deg, self.cloud_tolerance_deg,
+                          self.cloud_softness_cutoff)
+        return soft.mask, soft.log_weight
 
     def log_prior(self, grid: ElbowGrid) -> np.ndarray | None:
         """(N,) log prior over the grid, or None for a flat prior."""
@@ -188,11 +221,13 @@ class HmmKnobs(CloudKnobs):
                               "per user), or set prior_weight=0")
         lp = self.log_prior(grid) if self.prior_weight > 0 else None
 
-        def pack(mask: np.ndarray) -> HmmProblem:
-            return make_problem(points, mask, obs.elbow_accel, self.dt_s, self.v_max, self.sigma_accel,
-                                log_prior=lp, prior_weight=self.prior_weight)
+        clouds, soft = self.soft_clouds(grid, obs)
 
-        clouds = self.clouds(grid, obs)
+        def pack(mask: np.ndarray) -> HmmProblem:
+            lw = None if soft is None else np.where(mask, soft, 0.0)  # 0 where the grid stands in
+            return make_problem(points, mask, obs.elbow_accel, self.dt_s, self.v_max, self.sigma_accel,
+                                log_prior=lp, prior_weight=self.prior_weight, step_log_weight=lw)
+
         self._check_memory(pack(clouds), bytes_per_state, memory_need)
         problem = pack(unlink_inconsistent_clouds(clouds, points, self.v_max * self.dt_s))
         self._check_memory(problem, bytes_per_state, memory_need)

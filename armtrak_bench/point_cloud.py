@@ -248,9 +248,10 @@ def _ascend(m: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, sweeps: 
             - m20 * sb * cc + m21 * sb * sc + m22 * cb)
 
 
-def _widened_block(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, tol_rad: float,
-                   sweeps: int) -> np.ndarray:
-    """(T, N) mask: exact, or some in-range posture along u within tol of r_fo (see module doc)."""
+def _best_traces(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, tol_rad: float,
+                 sweeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (ti, ni) outside the exact cloud that the cheap bounds leave within tol_rad of r_fo,
+    and for each the largest tr(M^T K) over in-range K found (see module doc)."""
     m22 = -(r_fo[:, :, 2] @ sb.u.T)
     m21 = -(r_fo[:, :, 1] @ sb.u.T)
     # Cheap lower bounds on the geodesic angle to any in-range K prune the search: it is at
@@ -260,12 +261,10 @@ def _widened_block(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, t
     cand = ~exact & (np.arccos(np.clip(m22, -1, 1)) <= _HI[3] + tol_rad) & sb.ok.any(axis=1)[None]
     if tol_rad < np.pi / 2:
         cand &= m21 >= -math.sin(tol_rad)
-    out = exact.copy()
     ti, ni = np.nonzero(cand)
-    if ti.size == 0:
-        return out
-    cos_tol = 1.0 + 2.0 * math.cos(tol_rad)  # trace of a rotation by exactly tol
     best = np.full(ti.size, -np.inf)
+    if ti.size == 0:
+        return ti, ni, best
     for branch in (0, 1):
         live = sb.ok[ni, branch]
         m = np.swapaxes(sb.r12[ni[live], branch], -1, -2) @ r_fo[ti[live]]
@@ -278,7 +277,35 @@ def _widened_block(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, t
                         _clamp_circular(c0, -_HI[4], -_LO[4]), sweeps)
             sub = best[live]
             best[live] = np.maximum(sub, f)
-    out[ti, ni] = best >= cos_tol - 1e-12
+    return ti, ni, best
+
+
+def _within(best: np.ndarray, tol_rad: float) -> np.ndarray:
+    """Trace test of a rotation angle <= tol_rad: trace = 1 + 2 cos(angle), with 1e-12 of slack."""
+    return best >= 1.0 + 2.0 * math.cos(tol_rad) - 1e-12
+
+
+def _widened_block(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, tol_rad: float,
+                   sweeps: int) -> np.ndarray:
+    """(T, N) mask: exact, or some in-range posture along u within tol of r_fo (see module doc)."""
+    out = exact.copy()
+    ti, ni, best = _best_traces(sb, r_fo, exact, tol_rad, sweeps)
+    out[ti, ni] = _within(best, tol_rad)
+    return out
+
+
+def _distance_block(sb: _ShoulderBranches, r_fo: np.ndarray, exact: np.ndarray, max_rad: float,
+                    sweeps: int) -> np.ndarray:
+    """(T, N) geodesic distance (radians) from r_fo to the best in-range posture found along u:
+    0 on the exact cloud, inf where it is farther than max_rad. Finite exactly on the mask of
+    ``_widened_block`` at max_rad (the same candidates, traces and test)."""
+    out = np.where(exact, 0.0, np.inf)
+    ti, ni, best = _best_traces(sb, r_fo, exact, max_rad, sweeps)
+    near = _within(best, max_rad)
+    # Inside the test's 1e-12 slack the angle may exceed max_rad by ~1e-6 rad: clamp, so that
+    # the support is exactly {d <= max_rad}.
+    ang = np.arccos(np.clip((best[near] - 1.0) / 2.0, -1.0, 1.0))
+    out[ti[near], ni[near]] = np.minimum(ang, max_rad)
     return out
 
 
@@ -303,6 +330,82 @@ def exact_cloud(directions, r_watch, tolerance_deg: float = 0.0) -> np.ndarray:
             block = _widened_block(sb, r_fo[s:s + step], block, math.radians(tol), TOLERANCE_SWEEPS)
         out[s:s + step] = block
     return out.reshape(lead + (u.shape[0],))
+
+
+
+def cloud_distance_deg(directions, r_watch, max_deg: float) -> np.ndarray:
+    """Angular distance from feasibility, degrees, (..., N) for r_watch (..., 3, 3): for each
+    direction u, the geodesic angle between the observed watch orientation and the nearest
+    in-range posture with its elbow along u that the tolerance search finds (0 on the exact
+    cloud; an upper bound of the true distance elsewhere, see module doc), inf where it is
+    farther than ``max_deg`` (not searched beyond). ``d <= t`` holds exactly on
+    ``exact_cloud(directions, r_watch, t)`` for t = max_deg."""
+    u = _directions_of(directions)
+    r, lead = _rotations_of(r_watch)
+    top = _check_tolerance(max_deg, "cloud_distance_deg")
+    out = np.full((r.shape[0], u.shape[0]), np.inf)
+    if out.size == 0:
+        return out.reshape(lead + (u.shape[0],))
+    sb = _shoulder_branches(u)
+    r_fo = r @ WATCH_FROM_FOREARM
+    step = max(1, _CHUNK_PAIRS // max(1, u.shape[0]) // (8 if top > 0 else 1))  # as exact_cloud
+    for s in range(0, r.shape[0], step):
+        block = _exact_block(sb, r_fo[s:s + step])
+        if top > 0:
+            out[s:s + step] = np.degrees(_distance_block(sb, r_fo[s:s + step], block,
+                                                         math.radians(top), TOLERANCE_SWEEPS))
+        else:
+            out[s:s + step] = np.where(block, 0.0, np.inf)
+    return out.reshape(lead + (u.shape[0],))
+
+
+def soft_log_weight(distance_deg: np.ndarray, width_deg: float, tolerance_deg: float = 0.0,
+                    cutoff_widths: float = 3.0) -> np.ndarray:
+    """Log membership of a soft cloud: -0.5 ((d - tolerance) / width)^2 for d beyond the
+    tolerance, 0 within it, -inf beyond tolerance + cutoff_widths * width (and everywhere
+    outside the tolerance cloud at width 0, the hard cloud)."""
+    d = np.asarray(distance_deg, dtype=float)
+    excess = np.maximum(d - tolerance_deg, 0.0)
+    if width_deg == 0:
+        return np.where(excess == 0.0, 0.0, -np.inf)
+    lw = -0.5 * np.square(excess / width_deg)
+    return np.where(d <= tolerance_deg + cutoff_widths * width_deg, lw, -np.inf)
+
+
+@dataclass(frozen=True)
+class SoftCloud:
+    """A soft point cloud per step: its support and the log membership on it."""
+
+    mask: np.ndarray
+    """(..., N) bool: the support (the cloud widened by tolerance + cutoff * width)."""
+    log_weight: np.ndarray
+    """(..., N) log membership, 0 within the tolerance, -inf exactly outside ``mask``."""
+
+
+def soft_cloud(directions, r_watch, width_deg: float, tolerance_deg: float = 0.0,
+               cutoff_widths: float = 3.0) -> SoftCloud:
+    """Soft cloud: membership exp(-0.5 ((d - tolerance) / width)^2), d the angular distance from
+    feasibility (``cloud_distance_deg``), truncated at tolerance + cutoff_widths * width.
+
+    width_deg = 0 is the hard cloud: ``mask`` is ``exact_cloud(directions, r_watch,
+    tolerance_deg)`` and the weight is 0 on it. For width_deg > 0 the mask equals
+    ``exact_cloud(directions, r_watch, tolerance_deg + cutoff_widths * width_deg)``.
+    """
+    w = float(width_deg)
+    if not (np.isfinite(w) and w >= 0):
+        raise ConfigError("soft_cloud", "width_deg", f"{width_deg!r} is not >= 0",
+                          "give the orientation source's expected error, degrees (0 = hard cloud)")
+    c = float(cutoff_widths)
+    if not (np.isfinite(c) and c > 0):
+        raise ConfigError("soft_cloud", "cutoff_widths", f"{cutoff_widths!r} is not > 0",
+                          "truncate the membership a few widths out (3 keeps weights >= 1.1%)")
+    tol = _check_tolerance(tolerance_deg, "soft_cloud")
+    if w == 0:
+        mask = exact_cloud(directions, r_watch, tol)
+        return SoftCloud(mask=mask, log_weight=np.where(mask, 0.0, -np.inf))
+    d = cloud_distance_deg(directions, r_watch, _check_tolerance(tol + c * w, "soft_cloud"))
+    lw = soft_log_weight(d, w, tol, c)
+    return SoftCloud(mask=np.isfinite(d), log_weight=np.where(np.isfinite(d), lw, -np.inf))
 
 
 # ---------------------------------------------------------------------------------------------

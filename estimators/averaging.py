@@ -7,7 +7,9 @@ cloud C_k,
     wrist_k = elbow_k + R_watch,k (l_f, 0, 0)                        (eq. 23, the static shift)
 
 with uniform weights (the cloud's centroid) unless a posture prior is set, whose density gives
-the weights w_n = exp(log_prior_n) (issue 4). The mean of points on a sphere lies inside it;
+the weights w_n = exp(log_prior_n) (issue 4), and with a soft cloud (``cloud_softness_deg`` > 0,
+docs/point_clouds.md) C_k is the soft cloud's support and the weights are also multiplied by its
+membership, w_kn = exp(log_prior_n + log_membership_kn). The mean of points on a sphere lies inside it;
 eq. 22 keeps it there, and so do we by default: the mean is the estimate that minimises the
 expected squared error under a posterior spread over the cloud, and projecting it onto the sphere
 (knob ``project_to_sphere``) trades that for a consistent upper-arm length.
@@ -37,9 +39,9 @@ from armtrak_bench.types import PosteriorBuilder, Trace, check_support_knob
 
 def weighted_centroids(points: np.ndarray, masks: np.ndarray, weights: np.ndarray | None = None
                        ) -> np.ndarray:
-    """(T, 3) weighted means of points (N, 3) over each mask (T, N); NaN rows for empty masks
-    (or masks whose weights are all zero)."""
-    w = masks.astype(float) if weights is None else masks * np.asarray(weights, dtype=float)[None, :]
+    """(T, 3) weighted means of points (N, 3) over each mask (T, N), weights (N,) or per step
+    (T, N); NaN rows for empty masks (or masks whose weights are all zero)."""
+    w = masks.astype(float) if weights is None else masks * np.asarray(weights, dtype=float)
     total = w.sum(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         return (w @ points) / total
@@ -52,20 +54,23 @@ class _AveragingState(OnlineState):
         self.radius, self.project = radius, project
         self.last = fallback
         self.info = {"empty_steps": 0}
-        # support: (points, masks, weights or None, cap, bandwidth_m), or None for no posterior.
+        # support: (points, masks, weights or None, cap, bandwidth_m, prior weights or None), or
+        # None for no posterior; weights are (N,) or, with a soft cloud, per step (T, N).
         self.support = support
         self.post = PosteriorBuilder(len(forearm), support[3], "systematic") if support else None
 
     def _posterior_row(self, k: int, empty: bool) -> None:
-        points, masks, weights, _, _ = self.support
+        points, masks, weights, _, _, prior = self.support
         if empty and k > 0:
             self.post.copy_row(k, k - 1)
             return
         sel = masks[k] if not empty else np.ones(points.shape[0], bool)
-        w = np.ones(int(sel.sum())) if weights is None else weights[sel]
+        # An empty step falls back to the whole grid under the prior alone (as eq. 22 does).
+        row = prior if weights is None or empty else (weights[k] if weights.ndim == 2 else weights)
+        w = np.ones(int(sel.sum())) if row is None else row[sel]
         if not (w.sum() > 0):  # eq. 22 fell back too (zero prior mass): the whole grid
             sel = np.ones(points.shape[0], bool)
-            w = np.ones(points.shape[0]) if weights is None else weights
+            w = np.ones(points.shape[0]) if prior is None else prior
         self.post.set(k, points[sel], w)
 
     def posterior(self):
@@ -115,13 +120,18 @@ class Averaging(CloudKnobs, OnlineEstimator):
     def start(self, trace: Trace, rng: np.random.Generator) -> _AveragingState:
         grid = self.grid_for(trace)
         obs = self.observations(trace)
-        masks = self.clouds(grid, obs)  # step k's mask depends on the orientation at t_k only
+        # step k's mask (and soft membership) depends on the orientation at t_k only
+        masks, soft = self.soft_clouds(grid, obs)
         lp = self.log_prior(grid)
         weights = None if lp is None else np.exp(lp - np.max(lp[np.isfinite(lp)], initial=0.0))
         points = grid.points(trace.arm.upper_arm)
-        elbow = weighted_centroids(points, masks, weights)
         fallback = weighted_centroids(points, np.ones((1, grid.n), bool), weights)[0]
-        support = ((points, masks, weights, self.posterior_support, self.grid_spacing_cm / 100.0)
-                   if self.posterior_support else None)
+        prior_weights = weights
+        if soft is not None:  # membership in (0, 1] on the support, 0 off it
+            member = np.exp(soft)
+            weights = member if weights is None else member * weights[None, :]
+        elbow = weighted_centroids(points, masks, weights)
+        support = ((points, masks, weights, self.posterior_support, self.grid_spacing_cm / 100.0,
+                    prior_weights) if self.posterior_support else None)
         return _AveragingState(elbow, fallback, obs.forearm, trace.arm.upper_arm,
                                self.project_to_sphere, support)

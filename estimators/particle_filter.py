@@ -11,7 +11,9 @@ same second difference the HMM scores (DESIGN.md 4). One step k-1 -> k:
 3. weight by the acceleration likelihood of the realised (projected) second difference,
    N((p' - 2 p + p_prev) / dt^2 ; a_obs[k-1], sigma_accel^2), and by soft point-cloud membership:
    1 if the particle's nearest grid point (found on a fine raster, see direction_raster) is in step k's cloud (the shared exact/lookup clouds of
-   hmm_pipeline.CloudKnobs, with their tolerance), ``outside_weight`` otherwise;
+   hmm_pipeline.CloudKnobs, with their tolerance), ``outside_weight`` otherwise; with a soft
+   cloud (``cloud_softness_deg`` > 0) the cloud is its support and a particle inside it takes
+   the membership of its grid point instead of 1 (point_cloud.soft_cloud);
 4. estimate = the weighted mean of the particles (the elbow; wrist = elbow + forearm vector);
 5. resample when the effective sample size falls below ``ess_threshold`` * particles.
 
@@ -152,8 +154,11 @@ def raster_lookup(raster: tuple[np.ndarray, np.ndarray], u: np.ndarray) -> tuple
 # a compiled twin (tests check they agree); the noise eps is drawn by the caller from the rng.
 
 def propagate_weigh_numpy(p, v, a, have_a, eps, dt, radius, v_max, sigma, r_idx, r_dist, mask,
-                          use_mask, max_chord, log_out):
-    """(p', v', dlogw) for particles p, v (P, 3), observed accel a (3,), noise eps (P, 3)."""
+                          use_mask, max_chord, log_out, log_in=None):
+    """(p', v', dlogw) for particles p, v (P, 3), observed accel a (3,), noise eps (P, 3).
+
+    ``log_in`` (N,): the log weight of a particle whose grid point n is in the mask (a soft
+    cloud's membership), or None for 0."""
     p_new = p + v * dt + (a + eps) * dt**2
     p_new = p_new * (radius / np.linalg.norm(p_new, axis=1, keepdims=True))
     realised = (p_new - p - v * dt) / dt**2  # = (p' - 2 p + p_prev) / dt^2
@@ -166,13 +171,14 @@ def propagate_weigh_numpy(p, v, a, have_a, eps, dt, radius, v_max, sigma, r_idx,
         dlogw -= np.einsum("ij,ij->i", r, r) / (2 * sigma**2)
     if use_mask:
         idx, dist = raster_lookup((r_idx, r_dist), p_new / radius)
-        dlogw += np.where(mask[idx] & (dist <= max_chord), 0.0, log_out)
+        dlogw += np.where(mask[idx] & (dist <= max_chord), 0.0 if log_in is None else log_in[idx],
+                          log_out)
     return p_new, v_new, dlogw
 
 
 @njit(cache=True)
 def propagate_weigh_numba(p, v, a, have_a, eps, dt, radius, v_max, sigma, r_idx, r_dist, mask,
-                          use_mask, max_chord, log_out):
+                          use_mask, max_chord, log_out, log_in=None):
     """Compiled twin of propagate_weigh_numpy (same arguments, same results)."""
     n = p.shape[0]
     n_pol, n_az = r_idx.shape
@@ -209,6 +215,8 @@ def propagate_weigh_numba(p, v, a, have_a, eps, dt, radius, v_max, sigma, r_idx,
             g = r_idx[ii, jj]
             if not (mask[g] and r_dist[ii, jj] <= max_chord):
                 dlogw[i] += log_out
+            elif log_in is not None:
+                dlogw[i] += log_in[g]
     return p_new, v_new, dlogw
 
 
@@ -249,7 +257,7 @@ class _SpherePfState(OnlineState):
         grid = est.grid_for(trace)
         obs = est.observations(trace)
         self.grid, self.obs = grid, obs
-        self.masks = est.clouds(grid, obs)
+        self.masks, self.soft = est.soft_clouds(grid, obs)  # soft: (T, N) log membership or None
         self.raster = direction_raster(grid)
         self.radius = trace.arm.upper_arm
         self.dt = obs.dt
@@ -269,7 +277,7 @@ class _SpherePfState(OnlineState):
             return np.zeros(p.shape[0])
         idx, dist = raster_lookup(self.raster, p / self.radius)
         inside = mask[idx] & (dist <= self.max_chord)
-        return np.where(inside, 0.0, self.log_out)
+        return np.where(inside, 0.0 if self.soft is None else self.soft[k][idx], self.log_out)
 
     def _init(self):
         est, rng = self.est, self.rng
@@ -301,7 +309,8 @@ class _SpherePfState(OnlineState):
                 self.info["empty_steps"] += 1
             self.p, self.v, dlogw = propagate_weigh_numba(
                 self.p, self.v, a, have_a, eps, self.dt, self.radius, est.v_max, est.sigma_accel,
-                self.raster[0], self.raster[1], mask, use_mask, self.max_chord, self.log_out)
+                self.raster[0], self.raster[1], mask, use_mask, self.max_chord, self.log_out,
+                None if self.soft is None else self.soft[k])
             self.logw += dlogw
         if k == 0:
             self.logw += self._membership(self.p, 0)

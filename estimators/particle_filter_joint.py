@@ -19,7 +19,11 @@ kinematics, not elbow + the observed forearm), thinned as in the sphere filter.
 Initialisation (knob ``init``): 'uniform' draws the angles uniformly inside the range of motion
 (the naive formulation); 'cloud' draws elbow directions from step 0's point cloud and inverts
 them with the observed orientation (point_cloud.inverse_postures), so that every particle starts
-consistent with the first orientation. Diagnostics in ``info``: resamples, the mean and minimum
+consistent with the first orientation. The orientation likelihood is this filter's own soft cloud
+(in posture space); with ``cloud_softness_deg`` > 0 'cloud' draws from the soft cloud's support
+instead, and a direction without an in-range inverse posture takes its inverse postures moved to
+the nearest end of each violated range (``clamp_into_range``), which the orientation likelihood then weighs.
+Diagnostics in ``info``: resamples, the mean and minimum
 ESS, and the median orientation error of the weighted-best particle (does the filter lock on?).
 """
 
@@ -53,6 +57,14 @@ def reflect_into_range(theta: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray,
     return theta, np.where(flipped, -rate, rate)
 
 
+def clamp_into_range(theta_deg: np.ndarray) -> np.ndarray:
+    """Angles (..., 5), degrees, each moved to the nearer end (on the circle) of its range when
+    outside it."""
+    lo, hi = RANGE_OF_MOTION_DEG[:, 0], RANGE_OF_MOTION_DEG[:, 1]
+    x = lo + np.mod(theta_deg - lo, 360.0)
+    return np.where(x > hi, np.where(x - hi <= lo + 360.0 - x, hi, lo), x)
+
+
 class _JointPfState(OnlineState):
     def __init__(self, est: "JointParticleFilter", trace: Trace, rng: np.random.Generator):
         self.est, self.rng, self.arm = est, rng, trace.arm
@@ -74,9 +86,12 @@ class _JointPfState(OnlineState):
         if est.init == "cloud":
             from armtrak_bench.point_cloud import inverse_postures
 
-            mask = est.clouds(self.grid, self.obs)[0]
+            mask = est.soft_clouds(self.grid, self.obs)[0][0]
             if mask.any():
-                cand = inverse_postures(self.grid.directions[mask], self.obs.r_watch[0])
+                cand = inverse_postures(self.grid.directions[mask], self.obs.r_watch[0])  # (M, 4, 5)
+                if est.cloud_softness_deg > 0:  # support directions with no in-range preimage
+                    none = ~in_range_of_motion(cand).any(axis=1)
+                    cand[none] = clamp_into_range(cand[none])
                 cand = cand.reshape(-1, 5)
                 cand = cand[in_range_of_motion(cand)]
                 if len(cand):
