@@ -39,6 +39,14 @@ exact widened set (a local optimum can miss a far-away better posture, and the e
 freedom at the shoulder pole is not used); the tests compare it with a brute-force search. The widened cloud grows monotonically with the tolerance and equals
 the exact cloud at 0.
 
+**Soft clouds** (``soft_cloud``): membership as a likelihood instead of a set. The distance of u
+from feasibility, ``cloud_distance_deg``, is the geodesic angle between the observed orientation
+and the nearest in-range posture along u that the tolerance search finds (0 on the exact cloud;
+the same candidates, traces and acceptance test as the tolerance widening, so d <= t holds
+exactly on the cloud widened by t). The log membership is -0.5 ((d - tolerance) / width)^2 beyond
+the tolerance, 0 within it, and the support is cut at tolerance + cutoff * width (the mask, equal
+to ``exact_cloud(.., tolerance + cutoff * width)``). Width 0 is the hard cloud.
+
 **Lookup table** (``CloudLookupTable``): the paper's Algorithm 1. Enumerate the five-angle grid
 (``angle_step_deg``), run the FK, snap each elbow direction to the nearest grid direction and
 bin the posture by its quantised watch orientation; a query returns the union of elbow indices

@@ -24,6 +24,7 @@ from armtrak_bench.frames import WATCH_FROM_FOREARM, angle_between_rotations_deg
 from armtrak_bench.point_cloud import (
     CloudLookupTable,
     angle_grid,
+    cloud_distance_deg,
     cloud_masks,
     exact_cloud,
     inverse_postures,
@@ -225,6 +226,23 @@ def test_exact_and_widened_clouds_agree_with_brute_force():
             assert np.all(d[wide] <= tol + slack)  # nothing farther than tol is let in
             assert np.all(wide[d <= tol])  # everything the brute force finds within tol is in
             assert np.all(wide[exact])
+
+
+def test_distance_from_feasibility_agrees_with_brute_force():
+    # The soft cloud's distance is the tolerance search's best posture, so it is an upper bound
+    # of the true distance, and the brute force overestimates that by at most its grid step.
+    rng = np.random.default_rng(11)
+    g = make_elbow_grid(spacing_deg=15.0)
+    _, r = _posture(sample_in_range(rng, 2))
+    for rw in _random_rotations(rng, 2, 10.0) @ r:
+        bf = np.array([_brute_force_distance_deg(u, rw) for u in g.directions])
+        d = cloud_distance_deg(g, rw, 40.0)
+        near = bf <= 40.0 - _BF_STEP
+        assert np.all(np.isfinite(d[near]))  # everything within reach is found
+        fin = np.isfinite(d)
+        assert np.all(d[fin] >= bf[fin] - _BF_STEP - 1e-9)  # never closer than possible
+        assert np.all(d[fin] <= bf[fin] + 1e-6)  # and as close as the brute force finds
+        assert (d[fin] > 0).sum() >= 5
 
 
 # --- tolerance -----------------------------------------------------------------------------
