@@ -12,7 +12,11 @@ elbow error, per estimator.
 
 A setting is ``hard`` (today's defaults), ``tX`` (cloud_tolerance_deg = X), ``wX``
 (cloud_softness_deg = X) or ``tX_wY`` (both). ``--set KEY=VALUE`` overrides a knob of every
-estimator (e.g. ``--set grid_spacing_cm=4``).
+estimator (e.g. ``--set grid_spacing_cm=4``). The summary of docs/point_clouds.md (hard, best
+tolerance and best soft setting per estimator, chosen on the training users):
+
+    python -m armtrak_bench.soft_sweep --dataset results/tables/soft_clouds_utd_mhad_oracle.json \
+        results/tables/soft_clouds_utd_mhad_complementary.json ...
 """
 
 from __future__ import annotations
@@ -139,18 +143,56 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def family(setting: str) -> str:
+    """'hard', 'tolerance' (tX) or 'soft' (wX, tX_wY)."""
+    knobs = setting_knobs(setting)
+    return "soft" if "cloud_softness_deg" in knobs else ("tolerance" if knobs else "hard")
+
+
+def summary_table(tables: dict[str, list[dict]]) -> str:
+    """Per (table, estimator): the hard cloud, and the tolerance and soft settings chosen on the
+    training users (lowest training median elbow error), with their held-out numbers."""
+    lines = ["| data | estimator | hard | best tolerance (train) | best soft (train) |",
+             "|---|---|---|---|---|"]
+
+    def cell(r):
+        return (f"{r['test_elbow_median']:.1f} / {r['test_elbow_p90']:.1f}, "
+                f"{r['test_wrist_median']:.1f} / {r['test_wrist_p90']:.1f}")
+
+    for label, rows in tables.items():
+        for name in dict.fromkeys(r["estimator"] for r in rows):
+            mine = [r for r in rows if r["estimator"] == name]
+            pick = {}
+            for fam in ("hard", "tolerance", "soft"):
+                cand = [r for r in mine if family(r["setting"]) == fam]
+                pick[fam] = min(cand, key=lambda r: r["train_elbow_median"]) if cand else None
+            out = [f"{cell(pick['hard'])}" if pick["hard"] else "-"]
+            for fam in ("tolerance", "soft"):
+                r = pick[fam]
+                out.append(f"{r['setting']}: {cell(r)}" if r else "-")
+            lines.append(f"| {label} | {name} | " + " | ".join(out) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m armtrak_bench.soft_sweep", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dataset", required=True)
+    p.add_argument("--dataset", required=True,
+                   help="a dataset config name, or stored sweeps (.json, more as positional "
+                        "arguments) to summarise")
+    p.add_argument("more", nargs="*", help="further stored sweeps to summarise")
     p.add_argument("--orientation", default="oracle")
     p.add_argument("--estimators", nargs="+", default=["averaging", "viterbi", "smoother"])
     p.add_argument("--settings", nargs="+", default=["hard", "t15", "t25", "w3", "w6", "w10", "w15"])
-    p.add_argument("--train", nargs="+", required=True, help="training users (the rest are held out)")
+    p.add_argument("--train", nargs="+", default=[], help="training users (the rest are held out)")
     p.add_argument("--max-per-user", type=int, default=None)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default=None, help="markdown table (and a .json beside it)")
     a = p.parse_args(argv)
+    if a.dataset.endswith(".json"):  # summarise stored sweeps: --dataset A.json B.json ...
+        print(summary_table({Path(f).stem.removeprefix("soft_clouds_"): json.loads(Path(f).read_text())
+                             for f in [a.dataset, *a.more]}))
+        return 0
     overrides = {}
     for kv in a.set:
         k, v = kv.split("=", 1)
