@@ -364,3 +364,25 @@ def test_soft_estimators_use_the_membership(noisy_view):
     for e in _estimators():
         out = replace(e, cloud_softness_deg=5.0).estimate(view, np.random.default_rng(0))
         assert np.all(np.isfinite(out.elbow)), e.name
+
+
+def test_sweep_settings_parse_and_the_summary_picks_on_training_users():
+    from armtrak_bench.soft_sweep import family, setting_knobs, summary_table
+
+    assert setting_knobs("hard") == {}
+    assert setting_knobs("t25") == {"cloud_tolerance_deg": 25.0}
+    assert setting_knobs("w6") == {"cloud_softness_deg": 6.0}
+    assert setting_knobs("t10_w5") == {"cloud_tolerance_deg": 10.0, "cloud_softness_deg": 5.0}
+    assert [family(s) for s in ("hard", "t3", "w3", "t1_w2")] == ["hard", "tolerance", "soft", "soft"]
+    with pytest.raises(ConfigError, match="settings"):
+        setting_knobs("soft")
+
+    def row(setting, train, test):
+        return {"estimator": "e", "setting": setting, "train_elbow_median": train,
+                **{f"test_{j}_{q}": test for j in ("elbow", "wrist") for q in ("median", "p90")}}
+
+    # The held-out numbers never decide: w6 is better held out, w3 on training.
+    table = summary_table({"d": [row("hard", 5.0, 9.0), row("t10", 6.0, 1.0), row("w3", 4.0, 8.0),
+                                 row("w6", 4.5, 2.0)]})
+    line = table.splitlines()[-1]
+    assert "t10: 1.0" in line and "w3: 8.0" in line and "w6" not in line
