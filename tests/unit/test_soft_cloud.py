@@ -156,7 +156,7 @@ def test_distance_is_zero_on_the_cloud_and_bounds_a_perturbed_truth():
             assert (d > 0).any()
 
 
-def test_distance_grows_with_the_orientation_error_on_average():
+def test_distance_is_finite_exactly_on_the_widened_cloud():
     g = make_elbow_grid(spacing_deg=10.0)
     _, r = _postures(6, 20)
     d = cloud_distance_deg(g, r, 90.0)
@@ -349,7 +349,7 @@ def test_soft_estimators_use_the_membership(noisy_view):
     soft = soft_cloud(grid, obs.r_watch, 5.0)
     ok = ~np.isin(np.arange(problem.n_steps), problem.empty_steps)
     np.testing.assert_array_equal(problem.allowed[ok], soft.mask[ok])
-    np.testing.assert_array_equal(problem.step_log_weight[ok & True][soft.mask[ok]],
+    np.testing.assert_array_equal(problem.step_log_weight[ok][soft.mask[ok]],
                                   soft.log_weight[ok][soft.mask[ok]])
     assert (problem.step_log_weight < 0).any()
     # Averaging: the membership-weighted centroid of the support, step by step.
@@ -361,9 +361,13 @@ def test_soft_estimators_use_the_membership(noisy_view):
     k = np.flatnonzero(soft.mask.any(axis=1))[:5]
     np.testing.assert_allclose(est.elbow[k], (w[k] @ pts) / w[k].sum(axis=1, keepdims=True),
                                atol=1e-12)
+    changed = set()
     for e in _estimators():
         out = replace(e, cloud_softness_deg=5.0).estimate(view, np.random.default_rng(0))
         assert np.all(np.isfinite(out.elbow)), e.name
+        if not np.array_equal(out.elbow, e.estimate(view, np.random.default_rng(0)).elbow):
+            changed.add(e.name)
+    assert {"averaging", "smoother", "particle_filter"} <= changed, changed
 
 
 def test_sweep_settings_parse_and_the_summary_picks_on_training_users():
