@@ -110,19 +110,23 @@ def run(dataset_name: str, orientation: str, estimators: Sequence[str], settings
                         dataset=dataset, orientation=orient, seed=seed)
             errs = {("train", j): [] for j in ("elbow", "wrist")}
             errs.update({("test", j): [] for j in ("elbow", "wrist")})
+            per_trace = []
             t0 = time.perf_counter()
             for tr in traces:
                 _, r = run_trace(cell, est, tr, memory="none", blind=blind_trace(cell, tr, views))
                 part = "train" if str(tr.meta.get("user")) in train else "test"
                 errs[(part, "elbow")].append(r.errors.elbow_cm)
                 errs[(part, "wrist")].append(r.errors.wrist_cm)
+                per_trace.append({"trace_id": tr.trace_id, "part": part,
+                                  "elbow_cm": np.round(r.errors.elbow_cm, 3).tolist(),
+                                  "wrist_cm": np.round(r.errors.wrist_cm, 3).tolist()})
             row = {"estimator": name, "setting": setting, "seconds": time.perf_counter() - t0}
             for (part, joint), e in errs.items():
                 s = summary(e)
                 row[f"{part}_{joint}_median"] = s["median"]
                 row[f"{part}_{joint}_p90"] = s["p90"]
-            rows.append(row)
             print(json.dumps(row), flush=True)
+            rows.append({**row, "traces": per_trace})
     return rows
 
 
@@ -174,6 +178,30 @@ def summary_table(tables: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_bootstrap(rows: list[dict], estimator: str, a: str, b: str, joint: str = "elbow",
+                     n_boot: int = 2000, seed: int = 0) -> dict:
+    """Held-out pooled median error of setting b minus that of a, with a 95% interval from
+    resampling the held-out traces (the same draw for both settings: a paired comparison)."""
+    pick = {r["setting"]: r for r in rows if r["estimator"] == estimator}
+    ta = [t for t in pick[a]["traces"] if t["part"] == "test"]
+    tb = [t for t in pick[b]["traces"] if t["part"] == "test"]
+    if [t["trace_id"] for t in ta] != [t["trace_id"] for t in tb]:
+        raise ValueError("the two settings were run on different traces")
+    ea = [np.asarray(t[f"{joint}_cm"]) for t in ta]
+    eb = [np.asarray(t[f"{joint}_cm"]) for t in tb]
+    rng = np.random.default_rng(seed)
+    diffs = np.empty(n_boot)
+    for i in range(n_boot):
+        k = rng.integers(0, len(ea), len(ea))
+        diffs[i] = (np.median(np.concatenate([eb[j] for j in k]))
+                    - np.median(np.concatenate([ea[j] for j in k])))
+    point = float(np.median(np.concatenate(eb)) - np.median(np.concatenate(ea)))
+    better = float(np.mean([np.median(y) < np.median(x) for x, y in zip(ea, eb)]))
+    return {"estimator": estimator, "a": a, "b": b, "joint": joint, "diff_cm": point,
+            "ci95_cm": [float(np.quantile(diffs, 0.025)), float(np.quantile(diffs, 0.975))],
+            "traces": len(ea), "share_b_better": better}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m armtrak_bench.soft_sweep", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -188,7 +216,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--max-per-user", type=int, default=None)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default=None, help="markdown table (and a .json beside it)")
+    p.add_argument("--compare", nargs=3, metavar=("ESTIMATOR", "A", "B"), default=None,
+                   help="with a stored sweep (.json): held-out median of B minus A, paired "
+                        "bootstrap over the held-out traces")
     a = p.parse_args(argv)
+    if a.dataset.endswith(".json") and a.compare:  # --compare ESTIMATOR A B on a stored sweep
+        rows = json.loads(Path(a.dataset).read_text())
+        for joint in ("elbow", "wrist"):
+            print(json.dumps(paired_bootstrap(rows, *a.compare, joint=joint)))
+        return 0
     if a.dataset.endswith(".json"):  # summarise stored sweeps: --dataset A.json B.json ...
         print(summary_table({Path(f).stem.removeprefix("soft_clouds_"): json.loads(Path(f).read_text())
                              for f in [a.dataset, *a.more]}))

@@ -390,3 +390,25 @@ def test_sweep_settings_parse_and_the_summary_picks_on_training_users():
                                  row("w6", 4.5, 2.0)]})
     line = table.splitlines()[-1]
     assert "t10: 1.0" in line and "w3: 8.0" in line and "w6" not in line
+
+
+def test_paired_bootstrap_of_two_settings():
+    from armtrak_bench.soft_sweep import paired_bootstrap
+
+    rng = np.random.default_rng(0)
+    base = [rng.uniform(5, 20, 12) for _ in range(30)]
+
+    def rows(shift):
+        return {"estimator": "e", "setting": f"s{shift}",
+                "traces": [{"trace_id": str(i), "part": "test", "elbow_cm": list(e),
+                            "wrist_cm": list(e + shift)} for i, e in enumerate(base)]
+                + [{"trace_id": "x", "part": "train", "elbow_cm": [99.0], "wrist_cm": [99.0]}]}
+
+    a, b = rows(0), rows(2)
+    b["traces"] = [{**t, "elbow_cm": [v - 1.0 for v in t["elbow_cm"]]} for t in b["traces"]]
+    out = paired_bootstrap([a, b], "e", "s0", "s2", joint="elbow", n_boot=300)
+    # Every held-out step is 1 cm lower: the difference is exactly -1 in every resample.
+    assert out["diff_cm"] == pytest.approx(-1.0) and out["ci95_cm"] == pytest.approx([-1.0, -1.0])
+    assert out["traces"] == 30 and out["share_b_better"] == 1.0
+    out = paired_bootstrap([a, b], "e", "s0", "s2", joint="wrist", n_boot=300)
+    assert out["diff_cm"] == pytest.approx(2.0)
