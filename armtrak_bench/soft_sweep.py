@@ -240,7 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = Path(a.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(table)
-        out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
+        out.with_suffix(".json").write_text(json.dumps(rows, separators=(",", ":")) + "\n")
     return 0
 
 
