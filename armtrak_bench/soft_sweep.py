@@ -6,7 +6,7 @@ errors (cm, pooled over the steps of the traces) separately for training and hel
 The width is chosen on the training users only: the setting with the lowest training median
 elbow error, per estimator.
 
-    python -m armtrak_bench.soft_sweep --dataset utd_mhad --orientation oracle \\
+    python -m armtrak_bench.soft_sweep_cli --dataset utd_mhad --orientation oracle \\
         --estimators averaging viterbi smoother --train 1 2 \\
         --settings hard t15 t25 w3 w6 w10 w15 --max-per-user 10 --out results/tables/soft_utd_oracle.md
 
@@ -15,13 +15,12 @@ A setting is ``hard`` (today's defaults), ``tX`` (cloud_tolerance_deg = X), ``wX
 estimator (e.g. ``--set grid_spacing_cm=4``). The summary of docs/point_clouds.md (hard, best
 tolerance and best soft setting per estimator, chosen on the training users):
 
-    python -m armtrak_bench.soft_sweep --dataset results/tables/soft_clouds_utd_mhad_oracle.json \
+    python -m armtrak_bench.soft_sweep_cli --dataset results/tables/soft_clouds_utd_mhad_oracle.json \
         results/tables/soft_clouds_utd_mhad_complementary.json ...
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import re
@@ -200,49 +199,3 @@ def paired_bootstrap(rows: list[dict], estimator: str, a: str, b: str, joint: st
     return {"estimator": estimator, "a": a, "b": b, "joint": joint, "diff_cm": point,
             "ci95_cm": [float(np.quantile(diffs, 0.025)), float(np.quantile(diffs, 0.975))],
             "traces": len(ea), "share_b_better": better}
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m armtrak_bench.soft_sweep", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dataset", required=True,
-                   help="a dataset config name, or stored sweeps (.json, more as positional "
-                        "arguments) to summarise")
-    p.add_argument("more", nargs="*", help="further stored sweeps to summarise")
-    p.add_argument("--orientation", default="oracle")
-    p.add_argument("--estimators", nargs="+", default=["averaging", "viterbi", "smoother"])
-    p.add_argument("--settings", nargs="+", default=["hard", "t15", "t25", "w3", "w6", "w10", "w15"])
-    p.add_argument("--train", nargs="+", default=[], help="training users (the rest are held out)")
-    p.add_argument("--max-per-user", type=int, default=None)
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", default=None, help="markdown table (and a .json beside it)")
-    p.add_argument("--compare", nargs=3, metavar=("ESTIMATOR", "A", "B"), default=None,
-                   help="with a stored sweep (.json): held-out median of B minus A, paired "
-                        "bootstrap over the held-out traces")
-    a = p.parse_args(argv)
-    if a.dataset.endswith(".json") and a.compare:  # --compare ESTIMATOR A B on a stored sweep
-        rows = json.loads(Path(a.dataset).read_text())
-        for joint in ("elbow", "wrist"):
-            print(json.dumps(paired_bootstrap(rows, *a.compare, joint=joint)))
-        return 0
-    if a.dataset.endswith(".json"):  # summarise stored sweeps: --dataset A.json B.json ...
-        print(summary_table({Path(f).stem.removeprefix("soft_clouds_"): json.loads(Path(f).read_text())
-                             for f in [a.dataset, *a.more]}))
-        return 0
-    overrides = {}
-    for kv in a.set:
-        k, v = kv.split("=", 1)
-        overrides[k] = json.loads(v)
-    rows = run(a.dataset, a.orientation, a.estimators, a.settings, a.train, a.max_per_user, overrides)
-    table = markdown(rows)
-    print(table)
-    if a.out:
-        out = Path(a.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(table)
-        out.with_suffix(".json").write_text(json.dumps(rows, separators=(",", ":")) + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
