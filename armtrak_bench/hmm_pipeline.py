@@ -39,6 +39,7 @@ from .errors import ConfigError, DataError, MemoryBudgetError
 from .hmm import HmmProblem, check_memory, format_bytes, make_problem
 from .observation import StepObservations, step_observations
 from .sphere_grid import ElbowGrid, make_elbow_grid
+from .torso_accel import TORSO_MODES, TorsoPrior
 from .types import Estimates, Trace
 
 CLOUD_METHODS = ("exact", "lookup")
@@ -153,6 +154,20 @@ class HmmKnobs(CloudKnobs):
     """Multiplies the prior's log density in the path score (0: the prior is ignored)."""
     memory_budget_gb: float = 4.0
     """A decode whose lattice (backpointers) would need more is refused before allocating."""
+    torso_accel_sigma: float = 0.0
+    """Torso-aware observation (docs/torso_model.md): per-axis spread of the shoulder's own
+    acceleration, a latent AR(1) process subtracted from eq. 13's observation, m/s^2. 0: off
+    (today's model exactly). Only the offline viterbi and smoother use it."""
+    torso_time_s: float = 0.5
+    """Correlation time of the torso acceleration's AR(1) prior, s (phi = exp(-dt_s / tau))."""
+    torso_iterations: int = 4
+    """Most s-updates: joint-MAP alternation (viterbi) or EM steps (smoother); stops earlier at
+    a fixed point."""
+    torso_mode: str = "joint"
+    """'joint': block-coordinate ascent from zero torso acceleration (viterbi) / EM (smoother);
+    'em': the torso acceleration by EM with the path marginalised, then the ascent (viterbi; the
+    smoother's 'joint' is already EM); 'highpass': band separation, the torso acceleration
+    estimated from the observation alone, one decode."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -160,6 +175,26 @@ class HmmKnobs(CloudKnobs):
         _positive(self, "sigma_accel", 1e-3, 1e3)
         _positive(self, "prior_weight", 0.0, 1e3, zero_ok=True)
         _positive(self, "memory_budget_gb", 1e-3, 1e4)
+        _positive(self, "torso_accel_sigma", 0.0, 100.0, zero_ok=True)
+        _positive(self, "torso_time_s", 0.01, 1e3)
+        if not (isinstance(self.torso_iterations, int) and not isinstance(self.torso_iterations, bool)
+                and 0 <= self.torso_iterations <= 100):
+            raise ConfigError(_where(self), "torso_iterations", f"value {self.torso_iterations!r} is "
+                              "out of range", "set estimator.torso_iterations to an integer in [0, 100]")
+        if self.torso_mode not in TORSO_MODES:
+            raise ConfigError(_where(self), "torso_mode", f"{self.torso_mode!r} is unknown",
+                              f"set estimator.torso_mode to one of {', '.join(TORSO_MODES)}")
+        if self.torso_accel_sigma > 0 and not getattr(self, "torso_model_supported", False):
+            raise ConfigError(_where(self), "torso_accel_sigma", "the torso-aware observation is "
+                              "only wired into the offline viterbi and smoother",
+                              "set estimator.torso_accel_sigma=0 or use one of those estimators")
+
+    def torso_prior(self) -> TorsoPrior | None:
+        """The torso acceleration's AR(1) prior at the HMM rate, or None when the model is off."""
+        if self.torso_accel_sigma == 0:
+            return None
+        return TorsoPrior(sigma=float(self.torso_accel_sigma), time_s=float(self.torso_time_s),
+                          dt=float(self.dt_s))
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
                       memory_need: Callable[[HmmProblem, int], int] | None = None,

@@ -23,6 +23,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from armtrak_bench import torso_accel
+from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm_family import OnlineSmoother
 from armtrak_bench.hmm_pipeline import HmmKnobs
@@ -88,6 +90,7 @@ class Smoother(HmmKnobs, OnlineEstimator):
     """Posterior-mean (or marginal-MAP) elbow of the pair-state HMM, offline or fixed-lag."""
 
     name: ClassVar[str] = "smoother"
+    torso_model_supported: ClassVar[bool] = True
 
     lag_steps: int | None = None
     """None: offline smoothing over the whole trace; L: emit step k - L at step k."""
@@ -115,6 +118,10 @@ class Smoother(HmmKnobs, OnlineEstimator):
         self._require("posterior_temperature", isinstance(self.posterior_temperature, (int, float))
                       and np.isfinite(self.posterior_temperature)
                       and 0.05 <= self.posterior_temperature <= 1000, "a number in [0.05, 1000]")
+        if self.torso_accel_sigma > 0 and self.lag_steps is not None:
+            raise ConfigError(f"estimator '{self.name}'", "torso_accel_sigma", "the torso model's "
+                              "EM needs the whole trace (offline smoothing)",
+                              "set estimator.lag_steps=null or estimator.torso_accel_sigma=0")
 
     def output_times(self, trace: Trace) -> np.ndarray:
         t = trace.torso.t if trace.torso is not None else trace.accel.t
@@ -123,6 +130,23 @@ class Smoother(HmmKnobs, OnlineEstimator):
     def start(self, trace: Trace, rng: np.random.Generator) -> _SmootherState:
         problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
         lag = 10**9 if self.lag_steps is None else int(self.lag_steps)
-        return _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
-                              self.project_to_sphere, trace.arm.upper_arm, self.posterior_support,
-                              self.posterior_temperature, self.grid_spacing_cm / 100.0)
+        prior = self.torso_prior()
+        torso_info = {}
+        if prior is not None:
+            # docs/torso_model.md: EM on the shoulder's acceleration, then smooth given it. The
+            # EM runs before the first step: allowed because the torso model is offline only.
+            if self.torso_mode in ("joint", "em"):  # for the posterior mean both are EM
+                fit = torso_accel.em_smoother(problem, torso_accel.smoother_posterior_means, prior,
+                                              self.torso_iterations)
+                torso_info = {"torso_iterations": fit.iterations, "torso_objective": list(fit.objective)}
+                problem = fit.problem
+            else:
+                s = torso_accel.highpass_torso(problem, prior)
+                problem = torso_accel.with_torso(problem, s)
+                fit = torso_accel.TorsoFit(s=s, problem=problem)
+            torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
+        state = _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
+                               self.project_to_sphere, trace.arm.upper_arm, self.posterior_support,
+                               self.posterior_temperature, self.grid_spacing_cm / 100.0)
+        state.info.update(torso_info)
+        return state

@@ -18,9 +18,10 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
+from armtrak_bench import torso_accel
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import Estimator
-from armtrak_bench.hmm import Decoded, HmmProblem, viterbi_reference
+from armtrak_bench.hmm import Decoded, HmmProblem, check_memory, viterbi_reference
 from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates
 from armtrak_bench.types import Estimates, Trace
 
@@ -57,6 +58,7 @@ class Viterbi(HmmKnobs, Estimator):
     """Exact MAP elbow path of the pair-state HMM over the whole trace."""
 
     name: ClassVar[str] = "viterbi"
+    torso_model_supported: ClassVar[bool] = True
 
     decoder: str = "fast"
     """'fast' (hmm_fast.viterbi_fast: compiled, exact, same path as the reference) or
@@ -75,15 +77,35 @@ class Viterbi(HmmKnobs, Estimator):
 
             problem, obs, grid = self.build_problem(trace, bytes_per_state=0,
                                                     memory_need=hmm_fast.decode_memory_bytes)
-            decoded = decode(problem, memory_budget_bytes=budget)
+            run = lambda p: decode(p, memory_budget_bytes=budget)  # noqa: E731
         else:
             problem, obs, grid = self.build_problem(trace, bytes_per_state)
-            decoded = decode(problem)
+            run = decode
+        torso_info = {}
+        prior = self.torso_prior()
+        if prior is None:
+            decoded = run(problem)
+        else:
+            # docs/torso_model.md: the shoulder's acceleration as a latent AR(1) process.
+            if self.torso_mode in ("joint", "em"):
+                if self.torso_mode == "joint":
+                    fit = torso_accel.alternate_viterbi(problem, run, prior, self.torso_iterations)
+                else:  # the E-steps keep forward and backward messages: 16 bytes per pair state
+                    check_memory(problem, 16, budget, what=self.name)
+                    fit = torso_accel.em_then_viterbi(problem, run, prior, self.torso_iterations)
+                decoded = fit.decoded
+                torso_info = {"torso_iterations": fit.iterations, "torso_objective": list(fit.objective)}
+            else:
+                s = torso_accel.highpass_torso(problem, prior)
+                problem = torso_accel.with_torso(problem, s)
+                decoded = run(problem)
+                fit = torso_accel.TorsoFit(s=s, problem=problem, decoded=decoded)
+            torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
         # empty_clouds: steps whose cloud was empty or unreachable from the previous one
         # (hmm_pipeline.unlink_inconsistent_clouds), decoded over the whole grid.
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,
                 "lattice_resets": len(decoded.resets), "empty_clouds": len(problem.empty_steps),
-                "score": float(decoded.score)}
+                "score": float(decoded.score), **torso_info}
         # Offline: nothing is known before the whole trace has been seen.
         return path_to_estimates(decoded.path, obs, grid, trace,
                                  emitted_at=float(trace.torso.t[-1]), info=info)

@@ -1,0 +1,209 @@
+"""Measurements of the torso-aware observation model (docs/torso_model.md), bounded and offline.
+
+    python -m armtrak_bench.torso_experiment --dataset mocap --orientation oracle \
+        --variants viterbi,viterbi_t1 --out results/torso/mocap_oracle.csv
+
+One row per (trace, variant): per-trace median elbow / wrist error and the step errors' pooled
+quantiles are computed by ``summarise``. Variants are named in ``VARIANTS`` (estimator, knobs);
+``*_truth`` variants run the default model on the observation with the TRUE shoulder acceleration
+subtracted (mocap only: the upper bound), ``viterbi_student_t*`` the Student-t ablation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from . import torso_accel
+from .metrics import step_errors
+from .runner import trace_rngs
+
+MOVING_SHOULDER_MPS = 0.3
+"""docs/real_data.md: a mocap clip is 'moving' when its shoulder travels faster than this."""
+
+
+def _variants() -> dict:
+    v = {"viterbi": ("viterbi", {}), "smoother": ("smoother", {}),
+         "viterbi_truth": ("viterbi", {}), "smoother_truth": ("smoother", {})}
+    for est in ("viterbi", "smoother"):
+        for sig in (0.5, 1.0, 2.0, 4.0):
+            for tau in (0.2, 0.5, 1.0, 2.0):
+                v[f"{est}_s{sig:g}_t{tau:g}"] = (est, {"torso_accel_sigma": sig, "torso_time_s": tau})
+                v[f"{est}_em_s{sig:g}_t{tau:g}"] = (est, {"torso_accel_sigma": sig, "torso_time_s": tau,
+                                                         "torso_mode": "em"})
+                v[f"{est}_hp_s{sig:g}_t{tau:g}"] = (est, {"torso_accel_sigma": sig, "torso_time_s": tau,
+                                                         "torso_mode": "highpass"})
+    for nu in (1.0, 3.0, 10.0):
+        v[f"viterbi_student_t{nu:g}"] = ("student_t", {"nu": nu})
+    return v
+
+
+VARIANTS = _variants()
+
+
+def _estimator(kind: str, knobs: dict, extra: dict):
+    from estimators.smoother import Smoother
+    from estimators.viterbi import Viterbi
+
+    if kind == "viterbi":
+        return Viterbi(**{**extra, **knobs})
+    if kind == "smoother":
+        return Smoother(**{**extra, **knobs})
+    raise ValueError(kind)
+
+
+def load_mocap_with_shoulder():
+    """Mocap traces with the true shoulder acceleration in TCS at the accelerometer's times.
+
+    The dataset does not keep the shoulder's world track, so ``torso_frame`` is wrapped while
+    loading to catch the (resampled) left shoulder and R_world_from_tcs it is called with."""
+    from .datasets import mocap
+
+    ds = mocap.MocapDataset()
+    caught = {}
+    original = mocap.torso_frame
+
+    def catching(l_sh, r_sh, s_lo, s_hi, where="skeleton"):
+        out = original(l_sh, r_sh, s_lo, s_hi, where)
+        caught["l_sh"], caught["r"] = np.array(l_sh), np.array(out["r_world_from_tcs"])
+        return out
+
+    mocap.torso_frame = catching
+    try:
+        for tid in ds.trace_ids():
+            trace = ds.load(tid)
+            t = trace.truth.t
+            a_world = CubicSpline(t, caught["l_sh"], axis=0)(trace.accel.t, 2)
+            i = np.clip(np.searchsorted(t, trace.accel.t), 0, len(t) - 1)
+            shoulder_tcs = np.einsum("nji,nj->ni", caught["r"][i], a_world)
+            yield trace, shoulder_tcs
+    finally:
+        mocap.torso_frame = original
+
+
+def load_utd(users):
+    from .datasets.utd_mhad import UtdMhadDataset
+
+    ds = UtdMhadDataset()
+    for trace in ds.traces():
+        if users is None or int(trace.meta["user"]) in users:
+            yield trace, None
+
+
+def run(dataset: str, orientation: str, variants: list[str], out: Path, users=None,
+        grid_spacing_cm: float = 4.0, limit: int | None = None) -> None:
+    from .orientation import ComplementaryOrientation, OracleOrientation
+
+    source = OracleOrientation() if orientation == "oracle" else ComplementaryOrientation()
+    traces = load_mocap_with_shoulder() if dataset == "mocap" else load_utd(users)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    extra = {"grid_spacing_cm": grid_spacing_cm}
+    with out.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trace", "user", "moving", "variant", "elbow_median_cm", "wrist_median_cm",
+                    "runtime_s", "iterations", "elbow_cm", "wrist_cm"])
+        for n, (trace, shoulder) in enumerate(traces):
+            if limit is not None and n >= limit:
+                break
+            est_rng, orient_rng = trace_rngs(0, trace.trace_id)
+            view = source.torso_view(trace, orient_rng)
+            blind = trace.without_truth().with_torso(view)
+            speed = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9)
+            for name in variants:
+                kind, knobs = VARIANTS[name]
+                b = blind
+                if name.endswith("_truth"):
+                    if shoulder is None:
+                        continue
+                    b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - shoulder))
+                t0 = time.perf_counter()
+                if kind == "student_t":
+                    from estimators.viterbi import Viterbi
+                    from .hmm_pipeline import path_to_estimates
+
+                    v = Viterbi(decoder="reference", **extra)
+                    problem, obs, grid = v.build_problem(b, 8)
+                    dec = torso_accel.viterbi_student_t(problem, knobs["nu"])
+                    est = path_to_estimates(dec.path, obs, grid, b, emitted_at=0.0)
+                else:
+                    est = _estimator(kind, knobs, extra).estimate(b, trace_rngs(0, trace.trace_id)[0])
+                rt = time.perf_counter() - t0
+                e = step_errors(est, trace.truth)
+                w.writerow([trace.trace_id, trace.meta.get("user"), int(speed > MOVING_SHOULDER_MPS), name,
+                            f"{np.median(e.elbow_cm):.3f}", f"{np.median(e.wrist_cm):.3f}", f"{rt:.2f}",
+                            est.info.get("torso_iterations", ""),
+                            " ".join(f"{x:.2f}" for x in e.elbow_cm), " ".join(f"{x:.2f}" for x in e.wrist_cm)])
+                fh.flush()
+                print(f"{trace.trace_id} {name}: elbow {np.median(e.elbow_cm):.1f} wrist "
+                      f"{np.median(e.wrist_cm):.1f} cm ({rt:.1f} s)", flush=True)
+
+
+def summarise(paths: list[Path], group: str = "all", users=None) -> list[dict]:
+    """Per variant: median over traces of the per-trace median, and the pooled step errors'
+    median and p90 (elbow, wrist), for group 'all', 'moving' or 'still', optionally some users."""
+    rows = []
+    for p in paths:
+        with Path(p).open() as fh:
+            rows += list(csv.DictReader(fh))
+    if group != "all":
+        rows = [r for r in rows if int(r["moving"]) == (group == "moving")]
+    if users is not None:
+        rows = [r for r in rows if int(r["user"]) in users]
+    # Only the traces every variant has (a run still in progress, or *_truth rows on mocap only).
+    names = list(dict.fromkeys(r["variant"] for r in rows))
+    have = {n: {r["trace"] for r in rows if r["variant"] == n} for n in names}
+    common = set.intersection(*have.values()) if have else set()
+    rows = [r for r in rows if r["trace"] in common]
+    out = []
+    for name in names:
+        sel = [r for r in rows if r["variant"] == name]
+        el = np.concatenate([np.array(r["elbow_cm"].split(), float) for r in sel])
+        wr = np.concatenate([np.array(r["wrist_cm"].split(), float) for r in sel])
+        out.append({"variant": name, "n": len(sel),
+                    "trace_median_elbow": float(np.median([float(r["elbow_median_cm"]) for r in sel])),
+                    "trace_median_wrist": float(np.median([float(r["wrist_median_cm"]) for r in sel])),
+                    "elbow_median": float(np.median(el)), "elbow_p90": float(np.percentile(el, 90)),
+                    "wrist_median": float(np.median(wr)), "wrist_p90": float(np.percentile(wr, 90)),
+                    "runtime_s": float(sum(float(r["runtime_s"]) for r in sel))})
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--dataset", choices=("mocap", "utd_mhad"), required=True)
+    r.add_argument("--orientation", choices=("oracle", "complementary"), default="oracle")
+    r.add_argument("--variants", required=True, help="comma-separated names of VARIANTS")
+    r.add_argument("--users", default=None, help="UTD-MHAD subjects, e.g. 1,2")
+    r.add_argument("--limit", type=int, default=None, help="first N traces only")
+    r.add_argument("--out", type=Path, required=True)
+    s = sub.add_parser("summary")
+    s.add_argument("csv", nargs="+", type=Path)
+    s.add_argument("--group", choices=("all", "moving", "still"), default="all")
+    s.add_argument("--users", default=None)
+    a = ap.parse_args(argv)
+    users = None if a.users is None else {int(u) for u in a.users.split(",")}
+    if a.cmd == "run":
+        names = a.variants.split(",")
+        unknown = [n for n in names if n not in VARIANTS]
+        if unknown:
+            ap.error(f"unknown variants {unknown}; known: {', '.join(VARIANTS)}")
+        run(a.dataset, a.orientation, names, a.out, users, limit=a.limit)
+    else:
+        print(f"{'variant':28s} {'n':>4s} {'trace-med el/wr':>16s} {'pooled med el/wr':>17s} "
+              f"{'p90 el/wr':>12s} {'time s':>7s}")
+        for row in summarise(a.csv, a.group, users):
+            print(f"{row['variant']:28s} {row['n']:4d} {row['trace_median_elbow']:7.1f} "
+                  f"{row['trace_median_wrist']:7.1f}  {row['elbow_median']:7.1f} {row['wrist_median']:7.1f}  "
+                  f"{row['elbow_p90']:5.1f} {row['wrist_p90']:5.1f} {row['runtime_s']:7.0f}")
+
+
+if __name__ == "__main__":
+    main()
