@@ -158,8 +158,10 @@ class HmmKnobs(CloudKnobs):
     """Torso-aware observation (docs/torso_model.md): per-axis spread of the shoulder's own
     acceleration, a latent AR(1) process subtracted from eq. 13's observation, m/s^2. 0: off
     (today's model exactly). Only the offline viterbi and smoother use it."""
-    torso_time_s: float = 0.5
-    """Correlation time of the torso acceleration's AR(1) prior, s (phi = exp(-dt_s / tau))."""
+    torso_step_corr: float = 0.67
+    """Correlation phi of the torso acceleration between consecutive HMM steps (its AR(1)
+    prior), in [-0.99, 0.99]: > 0 low-frequency (time scale -dt_s / ln(phi); 0.67 is 0.5 s at
+    dt_s = 0.2), < 0 alternating near the HMM's Nyquist rate, as a walking gait does at 5 Hz."""
     torso_iterations: int = 4
     """Most s-updates: joint-MAP alternation (viterbi) or EM steps (smoother); stops earlier at
     a fixed point."""
@@ -176,7 +178,10 @@ class HmmKnobs(CloudKnobs):
         _positive(self, "prior_weight", 0.0, 1e3, zero_ok=True)
         _positive(self, "memory_budget_gb", 1e-3, 1e4)
         _positive(self, "torso_accel_sigma", 0.0, 100.0, zero_ok=True)
-        _positive(self, "torso_time_s", 0.01, 1e3)
+        corr = self.torso_step_corr
+        if not (isinstance(corr, (int, float)) and not isinstance(corr, bool) and -0.99 <= corr <= 0.99):
+            raise ConfigError(_where(self), "torso_step_corr", f"value {corr!r} is out of range",
+                              "set estimator.torso_step_corr to a number in [-0.99, 0.99]")
         if not (isinstance(self.torso_iterations, int) and not isinstance(self.torso_iterations, bool)
                 and 0 <= self.torso_iterations <= 100):
             raise ConfigError(_where(self), "torso_iterations", f"value {self.torso_iterations!r} is "
@@ -193,8 +198,7 @@ class HmmKnobs(CloudKnobs):
         """The torso acceleration's AR(1) prior at the HMM rate, or None when the model is off."""
         if self.torso_accel_sigma == 0:
             return None
-        return TorsoPrior(sigma=float(self.torso_accel_sigma), time_s=float(self.torso_time_s),
-                          dt=float(self.dt_s))
+        return TorsoPrior(sigma=float(self.torso_accel_sigma), phi=float(self.torso_step_corr))
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
                       memory_need: Callable[[HmmProblem, int], int] | None = None,

@@ -10,7 +10,9 @@ and s[k] the shoulder's acceleration, a latent stationary AR(1) process per axis
 steps k = 1..T-2:
 
     s[1] ~ N(0, sigma_s^2),   s[k+1] = phi s[k] + sqrt(1 - phi^2) sigma_s eps[k],
-    phi = exp(-dt / tau)      (tau the torso's correlation time, sigma_s its per-axis spread).
+    (sigma_s its per-axis spread, phi in (-1, 1) the correlation between consecutive steps: phi > 0
+    a low-frequency process of time scale -dt / ln(phi), phi < 0 one that alternates near the
+    HMM's Nyquist rate, as a 1.5-2.5 Hz gait does at 5 Hz; docs/torso_model.md measures it).
 
 Its negative log density is s^T Q s / 2 per axis with Q tridiagonal (``ar1_precision_banded``).
 
@@ -57,14 +59,8 @@ class TorsoPrior:
 
     sigma: float
     """Stationary per-axis standard deviation of s, m/s^2 (> 0)."""
-    time_s: float
-    """Correlation time tau, s: phi = exp(-dt / tau)."""
-    dt: float
-    """Seconds between HMM steps."""
-
-    @property
-    def phi(self) -> float:
-        return float(np.exp(-self.dt / self.time_s))
+    phi: float
+    """Correlation of s between consecutive HMM steps, in (-1, 1)."""
 
 
 def ar1_precision_banded(n: int, sigma: float, phi: float) -> np.ndarray:

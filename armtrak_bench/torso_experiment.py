@@ -31,14 +31,16 @@ MOVING_SHOULDER_MPS = 0.3
 def _variants() -> dict:
     v = {"viterbi": ("viterbi", {}), "smoother": ("smoother", {}),
          "viterbi_truth": ("viterbi", {}), "smoother_truth": ("smoother", {})}
+    # _t<tau>: time scale tau at dt = 0.2 s (phi = exp(-0.2 / tau)); _c<phi>: phi itself.
+    phis = {f"t{tau:g}": float(np.exp(-0.2 / tau)) for tau in (0.2, 0.5, 1.0, 2.0)}
+    phis.update({f"c{c:g}": c for c in (-0.6, -0.3, 0.0, 0.3)})
     for est in ("viterbi", "smoother"):
         for sig in (0.5, 1.0, 2.0, 4.0):
-            for tau in (0.2, 0.5, 1.0, 2.0):
-                v[f"{est}_s{sig:g}_t{tau:g}"] = (est, {"torso_accel_sigma": sig, "torso_time_s": tau})
-                v[f"{est}_em_s{sig:g}_t{tau:g}"] = (est, {"torso_accel_sigma": sig, "torso_time_s": tau,
-                                                         "torso_mode": "em"})
-                v[f"{est}_hp_s{sig:g}_t{tau:g}"] = (est, {"torso_accel_sigma": sig, "torso_time_s": tau,
-                                                         "torso_mode": "highpass"})
+            for tag, phi in phis.items():
+                knobs = {"torso_accel_sigma": sig, "torso_step_corr": round(phi, 6)}
+                v[f"{est}_s{sig:g}_{tag}"] = (est, knobs)
+                v[f"{est}_em_s{sig:g}_{tag}"] = (est, {**knobs, "torso_mode": "em"})
+                v[f"{est}_hp_s{sig:g}_{tag}"] = (est, {**knobs, "torso_mode": "highpass"})
     for nu in (1.0, 3.0, 10.0):
         v[f"viterbi_student_t{nu:g}"] = ("student_t", {"nu": nu})
     return v
@@ -91,13 +93,14 @@ def load_utd(users):
     from .datasets.utd_mhad import UtdMhadDataset
 
     ds = UtdMhadDataset()
-    for trace in ds.traces():
-        if users is None or int(trace.meta["user"]) in users:
-            yield trace, None
+    for tid in ds.trace_ids():
+        if users is None or tid.split("_")[1] in users:  # ids are a<action>_s<subject>_t<trial>
+            yield ds.load(tid), None
 
 
 def run(dataset: str, orientation: str, variants: list[str], out: Path, users=None,
-        grid_spacing_cm: float = 4.0, limit: int | None = None) -> None:
+        grid_spacing_cm: float = 4.0, limit: int | None = None, start: int = 0, stride: int = 1,
+        only_moving: bool = False) -> None:
     from .orientation import ComplementaryOrientation, OracleOrientation
 
     source = OracleOrientation() if orientation == "oracle" else ComplementaryOrientation()
@@ -111,10 +114,14 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
         for n, (trace, shoulder) in enumerate(traces):
             if limit is not None and n >= limit:
                 break
-            est_rng, orient_rng = trace_rngs(0, trace.trace_id)
+            if n < start or (n - start) % stride:
+                continue
+            speed = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9)
+            if only_moving and not speed > MOVING_SHOULDER_MPS:
+                continue
+            _, orient_rng = trace_rngs(0, trace.trace_id)
             view = source.torso_view(trace, orient_rng)
             blind = trace.without_truth().with_torso(view)
-            speed = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9)
             for name in variants:
                 kind, knobs = VARIANTS[name]
                 b = blind
@@ -144,7 +151,7 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                       f"{np.median(e.wrist_cm):.1f} cm ({rt:.1f} s)", flush=True)
 
 
-def summarise(paths: list[Path], group: str = "all", users=None) -> list[dict]:
+def summarise(paths: list[Path], group: str = "all", users=None, variants=None) -> list[dict]:
     """Per variant: median over traces of the per-trace median, and the pooled step errors'
     median and p90 (elbow, wrist), for group 'all', 'moving' or 'still', optionally some users."""
     rows = []
@@ -154,7 +161,9 @@ def summarise(paths: list[Path], group: str = "all", users=None) -> list[dict]:
     if group != "all":
         rows = [r for r in rows if int(r["moving"]) == (group == "moving")]
     if users is not None:
-        rows = [r for r in rows if int(r["user"]) in users]
+        rows = [r for r in rows if str(r["user"]) in users]
+    if variants is not None:
+        rows = [r for r in rows if r["variant"] in variants]
     # Only the traces every variant has (a run still in progress, or *_truth rows on mocap only).
     names = list(dict.fromkeys(r["variant"] for r in rows))
     have = {n: {r["trace"] for r in rows if r["variant"] == n} for n in names}
@@ -181,25 +190,30 @@ def main(argv=None):
     r.add_argument("--dataset", choices=("mocap", "utd_mhad"), required=True)
     r.add_argument("--orientation", choices=("oracle", "complementary"), default="oracle")
     r.add_argument("--variants", required=True, help="comma-separated names of VARIANTS")
-    r.add_argument("--users", default=None, help="UTD-MHAD subjects, e.g. 1,2")
+    r.add_argument("--users", default=None, help="UTD-MHAD subjects, e.g. s1,s2")
     r.add_argument("--limit", type=int, default=None, help="first N traces only")
+    r.add_argument("--start", type=int, default=0, help="skip the first N traces")
+    r.add_argument("--stride", type=int, default=1, help="then every Nth trace (split a run)")
+    r.add_argument("--only-moving", action="store_true", help="mocap: the moving clips only")
     r.add_argument("--out", type=Path, required=True)
     s = sub.add_parser("summary")
     s.add_argument("csv", nargs="+", type=Path)
     s.add_argument("--group", choices=("all", "moving", "still"), default="all")
-    s.add_argument("--users", default=None)
+    s.add_argument("--users", default=None, help="e.g. s3,s4")
+    s.add_argument("--variants", default=None, help="comma-separated: only these (and the traces they share)")
     a = ap.parse_args(argv)
-    users = None if a.users is None else {int(u) for u in a.users.split(",")}
+    users = None if a.users is None else set(a.users.split(","))
     if a.cmd == "run":
         names = a.variants.split(",")
         unknown = [n for n in names if n not in VARIANTS]
         if unknown:
             ap.error(f"unknown variants {unknown}; known: {', '.join(VARIANTS)}")
-        run(a.dataset, a.orientation, names, a.out, users, limit=a.limit)
+        run(a.dataset, a.orientation, names, a.out, users, limit=a.limit, start=a.start, stride=a.stride,
+            only_moving=a.only_moving)
     else:
         print(f"{'variant':28s} {'n':>4s} {'trace-med el/wr':>16s} {'pooled med el/wr':>17s} "
               f"{'p90 el/wr':>12s} {'time s':>7s}")
-        for row in summarise(a.csv, a.group, users):
+        for row in summarise(a.csv, a.group, users, None if a.variants is None else a.variants.split(",")):
             print(f"{row['variant']:28s} {row['n']:4d} {row['trace_median_elbow']:7.1f} "
                   f"{row['trace_median_wrist']:7.1f}  {row['elbow_median']:7.1f} {row['wrist_median']:7.1f}  "
                   f"{row['elbow_p90']:5.1f} {row['wrist_p90']:5.1f} {row['runtime_s']:7.0f}")

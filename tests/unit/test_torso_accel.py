@@ -20,7 +20,8 @@ from armtrak_bench.hmm_fast import viterbi_fast
 
 
 def _prior(sigma=1.0, tau=0.5, dt=0.2):
-    return ta.TorsoPrior(sigma=sigma, time_s=tau, dt=dt)
+    """The prior with time scale tau at step dt: phi = exp(-dt / tau)."""
+    return ta.TorsoPrior(sigma=sigma, phi=float(np.exp(-dt / tau)))
 
 
 def _tiny(seed, n_points=10, n_steps=5, prior=True):
@@ -46,10 +47,10 @@ def _all_paths(p):
 
 # -- the prior and the s-step ----------------------------------------------------------------
 
-@pytest.mark.parametrize("n", [1, 2, 7])
-def test_ar1_precision_inverts_the_ar1_covariance(n):
+@pytest.mark.parametrize("n,phi", [(1, 0.6), (2, 0.6), (7, 0.6), (7, -0.5), (5, 0.0)])
+def test_ar1_precision_inverts_the_ar1_covariance(n, phi):
     # Closed form of a stationary AR(1): Cov[s_i, s_j] = sigma^2 phi^|i-j|.
-    sigma, phi = 1.3, 0.6
+    sigma = 1.3
     cov = sigma**2 * phi ** np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
     np.testing.assert_allclose(ta.ar1_precision_dense(n, sigma, phi) @ cov, np.eye(n), atol=1e-12)
 
@@ -66,7 +67,7 @@ def test_torso_log_prior_is_the_quadratic_form():
 def test_s_step_is_the_least_squares_solution(seed):
     rng = np.random.default_rng(seed)
     n, sig = 12, 0.7
-    prior = _prior(sigma=rng.uniform(0.3, 3), tau=rng.uniform(0.1, 3))
+    prior = ta.TorsoPrior(sigma=rng.uniform(0.3, 3), phi=rng.uniform(-0.9, 0.95))
     r = rng.normal(size=(n, 3)) * 2
     s = ta.solve_torso(r, sig, prior)
     # Independent: stack |(r - s) / sig|^2 + |L^T s|^2 with Q = L L^T and solve with lstsq.
@@ -107,7 +108,8 @@ def test_profiled_objective_is_the_marginal_model(seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_joint_objective_never_decreases(seed):
     p = synthetic_problem(np.random.default_rng(seed), n_points=60, n_steps=14, accel_scale=3.0)
-    fit = ta.alternate_viterbi(p, viterbi_reference, _prior(2.0, 0.6), iterations=8)
+    prior = _prior(2.0, 0.6) if seed % 2 else ta.TorsoPrior(sigma=2.0, phi=-0.5)
+    fit = ta.alternate_viterbi(p, viterbi_reference, prior, iterations=8)
     h = np.array([x for x in fit.objective if np.isfinite(x)])
     if not viterbi_reference(p).resets:
         assert len(h) == len(fit.objective)
@@ -136,7 +138,7 @@ def test_a_vanishing_torso_prior_gives_todays_path(seed):
 @pytest.mark.parametrize("seed", range(8))
 def test_alternation_against_brute_force_over_every_path(seed):
     p = _tiny(seed, n_points=9, n_steps=5)
-    prior = _prior(1.5, 0.5)
+    prior = _prior(1.5, 0.5) if seed % 2 else ta.TorsoPrior(sigma=1.5, phi=-0.6)
     fit = ta.alternate_viterbi(p, viterbi_reference, prior, iterations=20)
     ours = ta.joint_objective(p, fit.decoded.path, fit.s, prior)
     paths = list(_all_paths(p))
@@ -161,8 +163,8 @@ def test_alternation_finds_the_global_optimum_when_the_torso_is_weak():
         today = np.sort([path_score(p, q) for q in paths])
         rmax = max(np.sum((p.accel[1:-1] - ta.path_accel(p.points, q, p.dt)) ** 2) for q in paths)
         # Largest s-gain of any path: |r|^2 lambda_max(Q^-1) / (2 sigma^4), lambda_max of the
-        # AR(1) covariance <= sigma_s^2 (1 + phi) / (1 - phi).
-        bound = prior.sigma**2 * (1 + prior.phi) / (1 - prior.phi) * rmax / (2 * p.sigma_accel**4)
+        # AR(1) covariance <= sigma_s^2 (1 + |phi|) / (1 - |phi|).
+        bound = prior.sigma**2 * (1 + abs(prior.phi)) / (1 - abs(prior.phi)) * rmax / (2 * p.sigma_accel**4)
         if len(today) > 1 and today[-1] - today[-2] <= bound:
             continue
         fit = ta.alternate_viterbi(p, viterbi_reference, prior, iterations=20)
@@ -234,7 +236,7 @@ def test_e_step_against_brute_force(seed):
 @pytest.mark.parametrize("seed", range(4))
 def test_em_never_decreases_the_marginal_posterior_of_s(seed):
     p = _tiny(seed, n_points=10, n_steps=6)
-    prior = _prior(2.0, 0.6)
+    prior = _prior(2.0, 0.6) if seed % 2 else ta.TorsoPrior(sigma=2.0, phi=-0.5)
     fit = ta.em_smoother(p, _brute_posterior, prior, iterations=10)
     h = np.array(fit.objective)
     assert np.all(np.diff(h) >= -1e-9 * np.abs(h).max()), h
@@ -269,7 +271,7 @@ def test_off_is_exactly_today(views):
     _, view = views
     for cls in (Viterbi, Smoother):
         a = cls().estimate(view, np.random.default_rng(0))
-        b = cls(torso_accel_sigma=0.0, torso_time_s=3.0, torso_iterations=9).estimate(view, np.random.default_rng(0))
+        b = cls(torso_accel_sigma=0.0, torso_step_corr=-0.5, torso_iterations=9).estimate(view, np.random.default_rng(0))
         np.testing.assert_array_equal(a.elbow, b.elbow)
         np.testing.assert_array_equal(a.wrist, b.wrist)
 
@@ -302,7 +304,7 @@ def test_knobs_are_validated():
     from estimators.smoother import Smoother
     from estimators.viterbi import Viterbi
 
-    for bad in ({"torso_accel_sigma": -1.0}, {"torso_time_s": 0.0}, {"torso_iterations": -1},
+    for bad in ({"torso_accel_sigma": -1.0}, {"torso_step_corr": 1.0}, {"torso_step_corr": -2.0}, {"torso_iterations": -1},
                 {"torso_iterations": 1.5}, {"torso_mode": "magic"}):
         with pytest.raises(ConfigError):
             Viterbi(**bad)
