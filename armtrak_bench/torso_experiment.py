@@ -41,6 +41,11 @@ def _variants() -> dict:
                 v[f"{est}_s{sig:g}_{tag}"] = (est, knobs)
                 v[f"{est}_em_s{sig:g}_{tag}"] = (est, {**knobs, "torso_mode": "em"})
                 v[f"{est}_hp_s{sig:g}_{tag}"] = (est, {**knobs, "torso_mode": "highpass"})
+    # Controls: white torso noise (phi = 0) only adds sigma_s^2 to the residual variance, which
+    # for the smoother is the same as raising sigma_accel to sqrt(0.7^2 + sigma_s^2).
+    for sig in (0.5, 1.0, 2.0):
+        sa = float(np.hypot(0.7, sig))
+        v[f"smoother_sa{sa:.2f}"] = ("smoother", {"sigma_accel": round(sa, 4)})
     for nu in (1.0, 3.0, 10.0):
         v[f"viterbi_student_t{nu:g}"] = ("student_t", {"nu": nu})
     return v
@@ -183,6 +188,28 @@ def summarise(paths: list[Path], group: str = "all", users=None, variants=None) 
     return out
 
 
+def shoulder_stats(dt: float = 0.2) -> None:
+    """Per mocap clip: the true shoulder acceleration in TCS at the HMM rate (triangular-filtered
+    as eq. 13 filters the wrist's), its per-axis rms and lag-1 correlation between steps."""
+    from .observation import step_times, triangular_filter
+
+    table = []
+    for trace, shoulder in load_mocap_with_shoulder():
+        t = trace.accel.t
+        s = triangular_filter(t, shoulder, step_times(t[0], t[-1], dt), dt)[1:-1]
+        moving = trace.meta["shoulder_path_m"] / trace.duration > MOVING_SHOULDER_MPS
+        rms = np.sqrt(np.mean(s**2, axis=0))
+        r1 = np.array([np.corrcoef(s[:-1, i], s[1:, i])[0, 1] for i in range(3)])
+        table.append((moving, rms, r1))
+        print(f"{trace.trace_id:40s} moving={int(moving)} {trace.duration:5.1f} s  rms x y z "
+              f"{np.round(rms, 2)}  lag-1 corr {np.round(r1, 2)}", flush=True)
+    for moving in (True, False):
+        sel = [x for x in table if x[0] == moving]
+        print(f"{'moving' if moving else 'still'} ({len(sel)} clips): median rms x y z "
+              f"{np.round(np.median([x[1] for x in sel], axis=0), 2)}, median lag-1 corr "
+              f"{np.round(np.median([x[2] for x in sel], axis=0), 2)}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -201,7 +228,11 @@ def main(argv=None):
     s.add_argument("--group", choices=("all", "moving", "still"), default="all")
     s.add_argument("--users", default=None, help="e.g. s3,s4")
     s.add_argument("--variants", default=None, help="comma-separated: only these (and the traces they share)")
+    sub.add_parser("shoulder-stats")
     a = ap.parse_args(argv)
+    if a.cmd == "shoulder-stats":
+        shoulder_stats()
+        return
     users = None if a.users is None else set(a.users.split(","))
     if a.cmd == "run":
         names = a.variants.split(",")
