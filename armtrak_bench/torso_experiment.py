@@ -46,6 +46,11 @@ def _variants() -> dict:
     for sig in (0.5, 1.0, 2.0):
         sa = float(np.hypot(0.7, sig))
         v[f"smoother_sa{sa:.2f}"] = ("smoother", {"sigma_accel": round(sa, 4)})
+        # The torso model on top of the widened residual: does it add anything there?
+        for tag, phi in (("t2", float(np.exp(-0.1))), ("c-0.3", -0.3)):
+            v[f"smoother_sa{sa:.2f}_s1_{tag}"] = ("smoother", {"sigma_accel": round(sa, 4),
+                                                             "torso_accel_sigma": 1.0,
+                                                             "torso_step_corr": round(phi, 6)})
     for nu in (1.0, 3.0, 10.0):
         v[f"viterbi_student_t{nu:g}"] = ("student_t", {"nu": nu})
     return v

@@ -15,7 +15,7 @@ from scipy.optimize import minimize
 from armtrak_bench import torso_accel as ta
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm import path_score, viterbi_reference
-from armtrak_bench.hmm_family import smooth, synthetic_problem
+from armtrak_bench.hmm_family import synthetic_problem
 from armtrak_bench.hmm_fast import viterbi_fast
 
 
