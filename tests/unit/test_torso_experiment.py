@@ -1,0 +1,52 @@
+"""The torso measurements' summary (armtrak_bench.torso_experiment.summarise): groups, users and
+the traces shared by every variant."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from armtrak_bench.torso_experiment import VARIANTS, summarise
+
+
+def _write(path, rows):
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trace", "user", "moving", "variant", "elbow_median_cm", "wrist_median_cm",
+                    "runtime_s", "iterations", "elbow_cm", "wrist_cm"])
+        for trace, user, moving, variant, el, wr in rows:
+            w.writerow([trace, user, moving, variant, np.median(el), np.median(wr), 1.0, "",
+                        " ".join(map(str, el)), " ".join(map(str, wr))])
+
+
+def test_summary_pools_steps_and_keeps_shared_traces(tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    _write(a, [("t1", "s1", 1, "viterbi", [1, 2, 3], [2, 2, 2]),
+               ("t2", "s3", 0, "viterbi", [10, 20], [5, 5]),
+               ("t3", "s3", 0, "viterbi", [7], [7])])
+    _write(b, [("t1", "s1", 1, "smoother", [4, 5, 6], [1, 1, 1]),
+               ("t2", "s3", 0, "smoother", [30, 40], [6, 6])])
+    out = {r["variant"]: r for r in summarise([a, b])}
+    assert out["viterbi"]["n"] == 2  # t3 has no smoother row: left out of both
+    assert out["viterbi"]["elbow_median"] == pytest.approx(np.median([1, 2, 3, 10, 20]))
+    assert out["viterbi"]["elbow_p90"] == pytest.approx(np.percentile([1, 2, 3, 10, 20], 90))
+    assert out["viterbi"]["trace_median_elbow"] == pytest.approx(np.median([2, 15]))
+    moving = {r["variant"]: r for r in summarise([a, b], group="moving")}
+    assert moving["smoother"]["n"] == 1 and moving["smoother"]["wrist_median"] == 1.0
+    users = {r["variant"]: r for r in summarise([a, b], users={"s3"}, variants=["viterbi"])}
+    assert users["viterbi"]["n"] == 2 and users["viterbi"]["elbow_median"] == pytest.approx(10.0)
+
+
+def test_variants_are_valid_estimator_knobs():
+    from estimators.smoother import Smoother
+    from estimators.viterbi import Viterbi
+
+    for name, (kind, knobs) in VARIANTS.items():
+        if kind == "viterbi":
+            Viterbi(**knobs)
+        elif kind == "smoother":
+            Smoother(**knobs)
+        else:
+            assert kind == "student_t" and knobs["nu"] > 0, name
