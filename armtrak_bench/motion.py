@@ -218,8 +218,8 @@ def _spline_trajectory(knot_t: np.ndarray, knot_theta: np.ndarray, bounds: np.nd
 
 
 def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, rate_hz: float = 200.0,
-              below_shoulder: bool = False, hang_s: float = 1.5, style: Style | None = None
-              ) -> JointTrajectory:
+              below_shoulder: bool = False, hang_s: float = 1.5, style: Style | None = None,
+              free_form_steps: bool = False) -> JointTrajectory:
     """Smooth random arm movement for duration_s seconds, starting from a relaxed hang.
 
     Knots every 0.5-1.4 s (times the style's tempo) step from the previous posture by a normal
@@ -227,6 +227,12 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     returns to the relaxed hang and holds it, as people let the arm drop now and then (which is
     also what the facing-direction module waits for). ``below_shoulder`` restricts theta1 and
     theta2 to <= 80 deg, which keeps the elbow below the shoulder.
+
+    ``free_form_steps`` (below-shoulder only) draws the knot steps from a quarter of the FULL
+    range of motion, as free-form does, instead of a quarter of the halved below-shoulder range
+    of theta1 and theta2: the knots then move as far (and the arm as fast) as in free-form,
+    reflected inside the below-shoulder bounds (issue 14: 0.52 against 0.87 m/s^2 of elbow
+    acceleration otherwise). Off, the draws are those of before, bit for bit.
     """
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("motion free_form", "duration_s", f"{duration_s!r} is not positive",
@@ -234,7 +240,8 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     style = style or Style()
     bounds = BELOW_SHOULDER_BOUNDS_DEG if below_shoulder else FULL_BOUNDS_DEG
     lo, hi = bounds[:, 0], bounds[:, 1]
-    step_std = 0.25 * (hi - lo)
+    step_bounds = FULL_BOUNDS_DEG if (below_shoulder and free_form_steps) else bounds
+    step_std = 0.25 * (step_bounds[:, 1] - step_bounds[:, 0])
     hang = _hang_posture(rng, bounds)
     times, postures = [0.0, max(hang_s, 0.2)], [hang, hang]
     while times[-1] < duration_s + 2.0:
@@ -252,9 +259,13 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
 
 
 def below_shoulder(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, rate_hz: float = 200.0,
-                   hang_s: float = 1.5, style: Style | None = None) -> JointTrajectory:
-    """Free-form movement with the elbow kept below the shoulder (elbow z < 0 throughout)."""
-    return free_form(duration_s, arm, rng, rate_hz=rate_hz, below_shoulder=True, hang_s=hang_s, style=style)
+                   hang_s: float = 1.5, style: Style | None = None, free_form_steps: bool = False
+                   ) -> JointTrajectory:
+    """Free-form movement with the elbow kept below the shoulder (elbow z < 0 throughout).
+
+    ``free_form_steps``: knot steps as large as free-form's (see ``free_form``)."""
+    return free_form(duration_s, arm, rng, rate_hz=rate_hz, below_shoulder=True, hang_s=hang_s, style=style,
+                     free_form_steps=free_form_steps)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,6 +9,8 @@ carries the lean, exactly as a watch-only estimator sees it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
 from .arm_model import RANGE_OF_MOTION_DEG, shoulder_angles_from_direction, wrap_into_range
@@ -137,3 +139,131 @@ def axis_name(v: np.ndarray) -> str:
     """The signed file axis ('x', '-y', ...) closest to the direction v (3,)."""
     k = int(np.argmax(np.abs(v)))
     return ("-" if v[k] < 0 else "") + "xyz"[k]
+
+
+# ---------------------------------------------------------------------------------------------
+# A Kinect-like ground truth for the simulator (sim_real): noisy joints, their own clock
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SkeletonTruthSpec:
+    """How a simulated trace's ground truth is measured: by a camera skeleton (Kinect-like) with
+    its own clock, instead of exactly (every default 0: exact truth at the IMU rate, as today).
+
+    The truth is derived from the noisy joints exactly as the UTD-MHAD loader derives it: the
+    torso frame from the two shoulders (yaw only), elbow and wrist in it from the left shoulder,
+    and the watch orientation turned (by the smallest rotation) so that its x axis follows the
+    noisy forearm (UTD-MHAD's truth orientation is anchored to the skeleton forearm).
+    """
+
+    joint_noise_m: float = 0.0
+    """White per-frame noise of every joint, m rms per axis (UTD-MHAD's Kinect v1: 7 mm)."""
+    joint_slow_error_m: float = 0.0
+    """Slowly varying error of every joint (joints sliding inside the body), m rms per axis."""
+    slow_error_hz: float = 1.0
+    """Bandwidth of the slow error, Hz (its low-pass corner)."""
+    rate_hz: float = 0.0
+    """Frame rate of the truth, Hz (0: the IMU's rate, no resampling; UTD-MHAD's Kinect: 19)."""
+    clock_offset_sd_s: float = 0.0
+    """Constant per-trace offset of the truth's clock against the IMU's, s (normal, this std):
+    truth frame k reports the pose of time t_k - offset."""
+    clock_jitter_s: float = 0.0
+    """Per-frame timing jitter of the truth, s rms (a frame's pose is that of a slightly different
+    instant than its timestamp says)."""
+    shoulder_width_m: float = 0.36
+    """Distance between the two shoulders (the torso frame's yaw comes from their line), m."""
+
+    def __post_init__(self):
+        from .errors import ConfigError
+
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise ConfigError("truth skeleton spec", f.name, f"{v!r} is not a finite number >= 0",
+                                  f"set dataset.truth_skeleton.{f.name} >= 0 (0 switches it off)")
+        for name, hi in (("joint_noise_m", 0.2), ("joint_slow_error_m", 0.2), ("clock_offset_sd_s", 1.0),
+                         ("clock_jitter_s", 0.1), ("rate_hz", 1000.0), ("shoulder_width_m", 1.0)):
+            if getattr(self, name) > hi:
+                raise ConfigError("truth skeleton spec", name, f"{getattr(self, name)!r} is out of range",
+                                  f"set dataset.truth_skeleton.{name} in [0, {hi}]")
+        if not 0.05 <= self.slow_error_hz <= 20.0:
+            raise ConfigError("truth skeleton spec", "slow_error_hz", f"{self.slow_error_hz!r} is out of range",
+                              "set dataset.truth_skeleton.slow_error_hz in [0.05, 20] Hz")
+        if 0 < self.rate_hz < 2.0:
+            raise ConfigError("truth skeleton spec", "rate_hz", f"{self.rate_hz!r} Hz is too slow to score against",
+                              "set dataset.truth_skeleton.rate_hz >= 2 Hz, or 0 for the IMU's rate")
+
+    @property
+    def active(self) -> bool:
+        """False when the truth is exact and on the IMU's clock (today's simulator)."""
+        return any(getattr(self, n) > 0 for n in ("joint_noise_m", "joint_slow_error_m", "rate_hz",
+                                                   "clock_offset_sd_s", "clock_jitter_s"))
+
+
+def _lowpass_noise(n: int, rate_hz: float, rms: float, corner_hz: float, rng: np.random.Generator,
+                   dims: int) -> np.ndarray:
+    """(n, dims) Gaussian noise low-passed at corner_hz (4th-order Butterworth magnitude, FFT), scaled
+    to rms per column. No draw when rms is 0."""
+    if rms <= 0:
+        return np.zeros((n, dims))
+    m = 2 * n
+    f = np.fft.rfftfreq(m, 1.0 / rate_hz)
+    spec = np.fft.rfft(rng.normal(size=(m, dims)), axis=0) / np.sqrt(1.0 + (f / corner_hz) ** 8)[:, None]
+    x = np.fft.irfft(spec, m, axis=0)[:n]
+    x = x - x.mean(axis=0)
+    sd = x.std(axis=0)
+    return x * np.where(sd > 0, rms / np.where(sd > 0, sd, 1.0), 0.0)
+
+
+def _align_x(r: np.ndarray, x_new: np.ndarray) -> np.ndarray:
+    """Rotations r (F, 3, 3) turned by the smallest rotation that takes their x axis onto x_new (F, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    x_old = r[:, :, 0]
+    x_new = x_new / np.linalg.norm(x_new, axis=1, keepdims=True)
+    axis = np.cross(x_old, x_new)
+    s = np.linalg.norm(axis, axis=1)
+    c = np.einsum("ni,ni->n", x_old, x_new)
+    angle = np.arctan2(s, c)
+    rv = np.where(s[:, None] > 1e-12, axis / np.maximum(s, 1e-12)[:, None] * angle[:, None], 0.0)
+    return Rotation.from_rotvec(rv).as_matrix() @ r
+
+
+def skeleton_truth(t: np.ndarray, joints_world: dict[str, np.ndarray], r_watch_world: np.ndarray,
+                   spec: SkeletonTruthSpec, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Ground truth as a camera skeleton measures it, from the exact world motion on the IMU grid t.
+
+    joints_world: left_shoulder, right_shoulder, left_elbow, left_wrist (N, 3) each, z up;
+    r_watch_world (N, 3, 3) the arm's watch frame in the world. Returns t (the truth's own
+    timestamps), elbow, wrist, r_watch (TCS) and yaw. Draws in the order: clock offset, jitter,
+    slow error, white noise.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    t = np.asarray(t, float)
+    if spec.rate_hz > 0:
+        n = int(np.floor((t[-1] - t[0]) * spec.rate_hz + 1e-9)) + 1
+        t_lab = t[0] + np.arange(n) / spec.rate_hz
+    else:
+        t_lab = t.copy()
+    n = t_lab.shape[0]
+    offset = rng.normal(0.0, spec.clock_offset_sd_s) if spec.clock_offset_sd_s > 0 else 0.0
+    jitter = rng.normal(0.0, spec.clock_jitter_s, n) if spec.clock_jitter_s > 0 else np.zeros(n)
+    tau = np.clip(t_lab - offset + jitter, t[0], t[-1])  # the instant whose pose frame k holds
+    names = ("left_shoulder", "right_shoulder", "left_elbow", "left_wrist")
+    pos = {k: np.column_stack([np.interp(tau, t, joints_world[k][:, i]) for i in range(3)]) for k in names}
+    rate = spec.rate_hz if spec.rate_hz > 0 else (len(t) - 1) / (t[-1] - t[0])
+    for k in names:
+        pos[k] = pos[k] + _lowpass_noise(n, rate, spec.joint_slow_error_m, spec.slow_error_hz, rng, 3)
+    for k in names:
+        if spec.joint_noise_m > 0:
+            pos[k] = pos[k] + rng.normal(0.0, spec.joint_noise_m, (n, 3))
+    mid = 0.5 * (pos["left_shoulder"] + pos["right_shoulder"])
+    tf = torso_frame(pos["left_shoulder"], pos["right_shoulder"], mid - [0.0, 0.0, 0.45], mid, "simulated skeleton")
+    r_tcs = tf["r_world_from_tcs"]
+    elbow = to_tcs(pos["left_elbow"], pos["left_shoulder"], r_tcs)
+    wrist = to_tcs(pos["left_wrist"], pos["left_shoulder"], r_tcs)
+    r_world = Slerp(t, Rotation.from_matrix(r_watch_world))(tau).as_matrix()
+    r_watch_tcs = np.einsum("nji,njk->nik", r_tcs, r_world)
+    r_watch_tcs = _align_x(r_watch_tcs, wrist - elbow)
+    return {"t": t_lab, "elbow": elbow, "wrist": wrist, "r_watch": r_watch_tcs, "yaw": tf["yaw"]}

@@ -26,6 +26,8 @@ from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths, 
 from ..errors import ConfigError, DataError
 from ..frames import matrix_to_quat, rot_z
 from ..imu import FusedSpec, ImuSpec, synthesize_fused, synthesize_imu
+from ..skeleton import SkeletonTruthSpec, skeleton_truth
+from ..torso_motion import TorsoSpec, apply_torso, torso_track
 from ..types import GroundTruth, Trace
 from .base import Dataset
 from .cache import cache_path, cached_trace, knob_hash
@@ -45,7 +47,8 @@ def _generator_fingerprint() -> str:
 
     here = Path(__file__).resolve().parent
     sources = [here / "simulated.py", here.parent / "motion.py", here.parent / "imu.py",
-               here.parent / "arm_model.py", here.parent / "frames.py"]
+               here.parent / "arm_model.py", here.parent / "frames.py", here.parent / "torso_motion.py",
+               here.parent / "skeleton.py"]
     h = hashlib.sha256()
     for path in sources:
         h.update(path.read_bytes())
@@ -114,6 +117,25 @@ class SimulatedDataset(Dataset):
     game_rotation_vector, rate, latency, tilt and heading errors); a mapping of its knobs works
     too. The default (kind none) emits no fused stream and leaves the traces, their version and
     their cache key as they were before this knob existed."""
+    below_shoulder_free_form_steps: bool = False
+    """Below-shoulder knots step as far as free-form's (a quarter of the full range of motion,
+    reflected inside the below-shoulder bounds) instead of a quarter of the halved range: the
+    free-form tempo (issue 14). Off: today's below-shoulder traces."""
+    start_in_motion: bool = False
+    """Start every trace in motion, as the real recordings do: the first ``hang_s`` plus a random
+    0-3 s (free-form, below-shoulder) or 0-0.3 s (gestures) of the generated motion are cut
+    away, so no trace begins with the still hang the facing-direction module looks for."""
+    torso: TorsoSpec = field(default_factory=TorsoSpec)
+    """Torso motion (walking bounce and sway, wander, lean, turning; torso_motion.TorsoSpec); a
+    mapping of its knobs works too. The default moves nothing."""
+    mounting_error_deg: float = 0.0
+    """The watch's mounting error, degrees rms per axis: the sensor sits turned by a constant
+    random rotation (per trace) from the forearm frame the ground truth reports, so the oracle
+    orientation (which reads the truth) is off by it, as on UTD-MHAD, where the truth orientation
+    is anchored to the skeleton's forearm. 0: the sensor is the truth's frame."""
+    truth_skeleton: SkeletonTruthSpec = field(default_factory=SkeletonTruthSpec)
+    """How the ground truth is measured (skeleton.SkeletonTruthSpec: Kinect-like joint noise, its
+    frame rate, clock offset and jitter against the IMU); a mapping works too. Default: exact."""
     cache: bool = True
     """Cache generated traces on disk (paths.cache_dir()); does not change the traces."""
 
@@ -138,6 +160,26 @@ class SimulatedDataset(Dataset):
                 raise ConfigError(where, f"fused.{unknown[0]}", "is not a fused-stream knob",
                                   f"use one of {', '.join(sorted(known))}")
             object.__setattr__(self, "fused", FusedSpec(**{str(k): v for k, v in self.fused.items()}))
+        for knob, cls in (("torso", TorsoSpec), ("truth_skeleton", SkeletonTruthSpec)):
+            value = getattr(self, knob)
+            if not isinstance(value, cls):
+                if not hasattr(value, "items"):
+                    raise ConfigError(where, knob, f"is a {type(value).__name__}",
+                                      f"give a {cls.__name__} or a mapping of its knobs")
+                known = {f.name for f in fields(cls)}
+                unknown = sorted(set(map(str, value.keys())) - known)
+                if unknown:
+                    raise ConfigError(where, f"{knob}.{unknown[0]}", f"is not a {knob} knob",
+                                      f"use one of {', '.join(sorted(known))}")
+                object.__setattr__(self, knob, cls(**{str(k): v for k, v in value.items()}))
+        for knob in ("below_shoulder_free_form_steps", "start_in_motion"):
+            if not isinstance(getattr(self, knob), (bool, np.bool_)):
+                raise ConfigError(where, knob, f"{getattr(self, knob)!r} is not a boolean",
+                                  f"set dataset.{knob}=true or false")
+        if not (isinstance(self.mounting_error_deg, (int, float)) and not isinstance(self.mounting_error_deg, bool)
+                and 0.0 <= self.mounting_error_deg <= 45.0):
+            raise ConfigError(where, "mounting_error_deg", f"{self.mounting_error_deg!r} is out of range",
+                              "set dataset.mounting_error_deg in [0, 45] degrees (0: none)")
         object.__setattr__(self, "sessions", _as_tuple(self.sessions, str))
         object.__setattr__(self, "gestures", _as_tuple(self.gestures, str))
         object.__setattr__(self, "upper_arm_m", _as_tuple(self.upper_arm_m, float))
@@ -187,6 +229,16 @@ class SimulatedDataset(Dataset):
         d.pop("cache")
         if self.fused.kind == "none":
             d.pop("fused")  # the traces do not depend on it: keep the knob hash of older versions
+        # The sim_real knobs, at their defaults, keep the knob hash of the versions before them.
+        defaults = {"below_shoulder_free_form_steps": False, "start_in_motion": False,
+                    "mounting_error_deg": 0.0}
+        for name, off in defaults.items():
+            if d[name] == off:
+                d.pop(name)
+        if self.torso == TorsoSpec():
+            d.pop("torso")
+        if self.truth_skeleton == SkeletonTruthSpec():
+            d.pop("truth_skeleton")
         return d
 
     @cached_property
@@ -274,6 +326,19 @@ class SimulatedDataset(Dataset):
                 start += self.turn_duration_s
         return psi
 
+    @property
+    def _real_effects(self) -> bool:
+        """True when any sim_real knob changes the traces (they then draw from their own seeds)."""
+        return bool(self.start_in_motion or self.torso.active or self.mounting_error_deg > 0
+                    or self.truth_skeleton.active)
+
+    def _lead_s(self, session: str, rng: np.random.Generator) -> float:
+        """Seconds cut from the start of a trace that starts in motion (0 when it does not)."""
+        if not self.start_in_motion:
+            return 0.0
+        extra = 0.3 if session == "gestures" else 3.0
+        return float(self.hang_s + rng.uniform(0.0, extra))
+
     def generate(self, trace_id: str) -> Trace:
         """Generate one trace from scratch (``load`` adds the cache)."""
         user, session, gesture, rep = self._parse(trace_id)
@@ -281,37 +346,86 @@ class SimulatedDataset(Dataset):
         gesture_idx = motion.GESTURES.index(gesture) + 1 if gesture else 0
         ss = np.random.SeedSequence([self.seed, 1, user, session_idx, gesture_idx, rep])
         motion_rng, yaw_rng, imu_rng = (np.random.default_rng(s) for s in ss.spawn(3))
+        # The sim_real effects draw from a sequence of their own, so that switching them on or off
+        # never changes what the other generators draw.
+        real = np.random.SeedSequence([self.seed, 2, user, session_idx, gesture_idx, rep])
+        start_rng, torso_rng, mount_rng, truth_rng = (np.random.default_rng(s) for s in real.spawn(4))
+        lead = self._lead_s(session, start_rng)
         arm = self.user_arm(user)
         style = self.user_style(user)
         fs = self.imu.imu_rate_hz
         if session == "free_form":
-            traj = motion.free_form(self.free_form_s, arm, motion_rng, rate_hz=fs, hang_s=self.hang_s, style=style)
+            traj = motion.free_form(self.free_form_s + lead, arm, motion_rng, rate_hz=fs, hang_s=self.hang_s,
+                                    style=style)
         elif session == "below_shoulder":
-            traj = motion.below_shoulder(self.below_shoulder_s, arm, motion_rng, rate_hz=fs, hang_s=self.hang_s,
-                                         style=style)
+            traj = motion.below_shoulder(self.below_shoulder_s + lead, arm, motion_rng, rate_hz=fs,
+                                         hang_s=self.hang_s, style=style,
+                                         free_form_steps=self.below_shoulder_free_form_steps)
         else:
             rep_style = motion.repetition_style(style, motion_rng)
             traj = motion.gesture(gesture, arm, motion_rng, style=rep_style, repetition=rep, rate_hz=fs,
                                   hang_s=self.hang_s)
-        t = traj.t
-        post = forward_kinematics(traj.theta_deg, arm)
+        theta = traj.theta_deg
+        if lead > 0:
+            i0 = min(int(round(lead * fs)), len(traj.t) - int(2 * fs))  # keep at least 2 s
+            theta = theta[max(i0, 0):]
+            t = np.arange(theta.shape[0]) / fs
+        else:
+            t = traj.t
+        post = forward_kinematics(theta, arm)
         psi = self.yaw_track(t, yaw_rng)
+        elbow_tcs, wrist_tcs, r_watch_tcs = post.elbow, post.wrist, post.r_watch
+        shoulder_ecs = np.zeros((len(t), 3))
+        r_lean = None
+        if self.torso.active:
+            track = torso_track(t, self.torso, torso_rng)
+            psi = psi + track.yaw_extra
+            moved = apply_torso(track, psi, self.torso, post.elbow, post.wrist, post.r_watch)
+            elbow_tcs, wrist_tcs, r_watch_tcs = moved["elbow_tcs"], moved["wrist_tcs"], moved["r_watch_tcs"]
+            shoulder_ecs, r_lean = moved["shoulder_ecs"], track.r_lean
         r_ecs_tcs = rot_z(psi)
-        wrist_ecs = np.einsum("nij,nj->ni", r_ecs_tcs, post.wrist)  # shoulder at the ECS origin
-        r_watch_ecs = r_ecs_tcs @ post.r_watch
-        accel, gyro, mag = synthesize_imu(t, wrist_ecs, r_watch_ecs, self.imu, imu_rng)
-        truth = GroundTruth(t=t, elbow=post.elbow, wrist=post.wrist, quat_watch=matrix_to_quat(post.r_watch), yaw=psi)
+        wrist_ecs = np.einsum("nij,nj->ni", r_ecs_tcs, wrist_tcs)  # shoulder at the ECS origin ...
+        if self.torso.active:
+            wrist_ecs = shoulder_ecs + wrist_ecs  # ... unless the torso carries it
+        r_watch_ecs = r_ecs_tcs @ r_watch_tcs
+        r_sensor_ecs = r_watch_ecs
+        if self.mounting_error_deg > 0:
+            from scipy.spatial.transform import Rotation
+
+            mount = Rotation.from_rotvec(mount_rng.normal(0.0, np.radians(self.mounting_error_deg), 3)).as_matrix()
+            r_sensor_ecs = r_watch_ecs @ mount  # the sensor's axes, turned in the watch's own frame
+        accel, gyro, mag = synthesize_imu(t, wrist_ecs, r_sensor_ecs, self.imu, imu_rng)
+        if self.truth_skeleton.active:
+            right = np.array([0.0, -self.truth_skeleton.shoulder_width_m, 0.0])
+            right_tcs = np.broadcast_to(right, (len(t), 3)) if r_lean is None else r_lean @ right
+            joints = {"left_shoulder": shoulder_ecs,
+                      "right_shoulder": shoulder_ecs + np.einsum("nij,nj->ni", r_ecs_tcs, right_tcs),
+                      "left_elbow": shoulder_ecs + np.einsum("nij,nj->ni", r_ecs_tcs, elbow_tcs),
+                      "left_wrist": wrist_ecs}
+            sk = skeleton_truth(t, joints, r_watch_ecs, self.truth_skeleton, truth_rng)
+            truth = GroundTruth(t=sk["t"], elbow=sk["elbow"], wrist=sk["wrist"], quat_watch=matrix_to_quat(sk["r_watch"]),
+                                yaw=sk["yaw"])
+        else:
+            truth = GroundTruth(t=t, elbow=elbow_tcs, wrist=wrist_tcs, quat_watch=matrix_to_quat(r_watch_tcs), yaw=psi)
         fused = {}
         if self.fused.kind != "none":
             # Its own child seed, spawned after the three above: the other streams stay the same.
             fused_rng = np.random.default_rng(ss.spawn(1)[0])
-            fused["rotation_vector"] = synthesize_fused(t, r_watch_ecs, self.fused, fused_rng)
+            fused["rotation_vector"] = synthesize_fused(t, r_sensor_ecs, self.fused, fused_rng)
         meta = {
             "user": f"u{user:02d}", "session": session, "gesture": gesture, "repetition": rep,
             "dataset": self.name, "dataset_version": self.version, "seed": int(self.seed),
             "generator": traj.label, "facing_yaw0_deg": float(np.degrees(psi[0])),
             **{k: v for k, v in traj.info.items()},
         }
+        if self._real_effects:
+            meta["start_cut_s"] = float(lead)
+            if self.torso.active:
+                meta["torso_walking"] = bool(track.walking)
+        if lead > 0:
+            for k in ("draw_start_s", "draw_end_s"):
+                if k in meta:
+                    meta[k] = float(meta[k] - lead)
         if fused:
             meta["rotation_vector_kind"] = self.fused.kind
         return Trace(trace_id=trace_id, arm=arm, accel=accel, gyro=gyro, mag=mag, truth=truth, meta=meta,
