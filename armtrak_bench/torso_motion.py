@@ -369,7 +369,7 @@ def measure_utd_mhad(ds=None) -> dict:
     from .datasets.utd_mhad import UtdMhadDataset
 
     ds = ds or UtdMhadDataset()
-    sig_fast, sig_slow, offsets_sd, rates, mount = [], [], [], [], []
+    sig_fast, sig_slow, offsets_sd, rates, mount, hang = [], [], [], [], [], []
     for tid in ds.trace_ids():
         folder = ds.recording_folder(tid)
         meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
@@ -398,6 +398,7 @@ def measure_utd_mhad(ds=None) -> dict:
         # (f_x = g cos(angle of x from up)), and the sensor's x runs along the forearm
         fore_angle = np.degrees(np.arccos(np.clip(fore[1] / np.linalg.norm(fore), -1, 1)))
         mount.append(abs(sens_angle - fore_angle))
+        hang.append(180.0 - fore_angle)  # the forearm's angle from straight down
     out = {
         "n_trials": len(rates),
         "joint_noise_m": float(np.median(sig_fast)),
@@ -409,10 +410,42 @@ def measure_utd_mhad(ds=None) -> dict:
         "mounting_abs_tilt_diff_deg_median": float(np.median(mount)),
         "mounting_abs_tilt_diff_deg_p90": float(np.percentile(mount, 90)),
     }
-    # A rotation error with independent N(0, s) components tilts the x axis by a normal amount of
-    # std s in the vertical plane through x: median |difference| = 0.674 s.
-    out["mounting_error_deg"] = out["mounting_abs_tilt_diff_deg_median"] / 0.6745
+    # The skeleton's own forearm-direction error over those frames (the slow joint error of both
+    # joints, across a forearm of the trial's length): degrees per component.
+    sk_deg = float(np.degrees(np.sqrt(2.0) * out["joint_slow_error_m"] / 0.23))
+    out["skeleton_forearm_error_deg"] = sk_deg
+    out["mounting_error_deg"] = mounting_sigma_from_tilt(np.asarray(hang), float(np.median(mount)), sk_deg)
     return out
+
+
+def mounting_sigma_from_tilt(hang_deg: np.ndarray, median_abs_diff_deg: float, skeleton_deg: float,
+                             n_draws: int = 200, seed: int = 0) -> float:
+    """Per-axis rms s of a mounting rotation that explains a measured median |tilt difference|.
+
+    A rotation with N(0, s) components about the two axes across the forearm moves the sensor's
+    x axis by a 2-D normal vector d; with the forearm at hang angle e0 from straight down (a 2-D
+    vector of that length), the tilt seen is |e0 + d| against |e0| (+ the skeleton's own error,
+    a 2-D normal of skeleton_deg). For a forearm far from vertical this is |N(0, s)| (median
+    0.674 s); for a hanging one |d| (Rayleigh, median 1.177 s): so s is solved (bisection) by
+    Monte Carlo over the trials' own hang angles, with a fixed seed.
+    """
+    rng = np.random.default_rng(seed)
+    e0 = np.repeat(np.asarray(hang_deg, float), n_draws)
+    u = rng.normal(size=(e0.size, 2))
+    v = rng.normal(size=(e0.size, 2))
+
+    def median_for(s: float) -> float:
+        d = s * u + skeleton_deg * v
+        return float(np.median(np.abs(np.hypot(e0 + d[:, 0], d[:, 1]) - e0)))
+
+    lo, hi = 0.0, 60.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if median_for(mid) < median_abs_diff_deg:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def main(argv: list[str] | None = None) -> int:

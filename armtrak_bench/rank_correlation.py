@@ -1,0 +1,157 @@
+"""Does the simulator rank the estimators as real data does? Spearman rank correlations from stored cells.
+
+For every simulated preset (default sim_real, sim_quick) and every real dataset (mocap,
+utd_mhad), with the same orientation source on both sides (oracle, complementary), the
+estimators' median elbow (and wrist) errors pooled over all traces (session 'all') are read from
+the results store and correlated with ``scipy.stats.spearmanr``: +1 when the simulator orders the
+estimators exactly as the real data, -1 when it orders them backwards. Nothing is run here; the
+cells come from e.g.
+
+    armtrak-bench suite=real dataset=sim_real orientation=oracle results_dir=results/runs/sim
+    armtrak-bench suite=real dataset=mocap orientation=oracle results_dir=results/runs/real_v2
+
+    python -m armtrak_bench.rank_correlation results/runs/sim results/runs/real_v2 \\
+        --out results/tables/rank_correlation.md
+
+Where a store holds several cells of one (estimator, dataset, orientation) (other knobs, older
+dataset versions), the newest one counts, and the table says which cells were used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ArmtrakError, DataError
+from .results import command_line_error, load_results
+
+SUITE_REAL = ("averaging", "viterbi", "fixed_lag_viterbi", "beam_search", "smoother", "particle_filter")
+"""The estimators of conf/suite/real.yaml."""
+METRICS = ("elbow_median_cm", "wrist_median_cm")
+
+
+def error_table(stores: Sequence[Path], estimators: Sequence[str] = SUITE_REAL):
+    """(dataset, orientation, metric) x estimator errors, newest cell per key, pooled session 'all'.
+
+    Returns the wide DataFrame (index dataset, orientation, metric; one column per estimator) and
+    the cells used (estimator, dataset, orientation, cell_id, dataset_version, created_utc).
+    """
+    import pandas as pd
+
+    df = load_results(list(Path(p) for p in _files(stores)))
+    if df.empty:
+        raise DataError("rank correlation", "stores", "hold no result cells",
+                        "run armtrak-bench suite=real ... results_dir=<store> first")
+    sub = df[(df["level"] == "session") & (df["session"] == "all") & df["metric"].isin(METRICS)
+             & df["estimator"].isin(estimators)]
+    newest = (sub.sort_values("created_utc").groupby(["estimator", "dataset", "orientation"]).tail(1)
+              [["estimator", "dataset", "orientation", "cell_id", "dataset_version", "created_utc"]])
+    sub = sub[sub["cell_id"].isin(newest["cell_id"])]
+    wide = sub.pivot_table(index=["dataset", "orientation", "metric"], columns="estimator", values="value")
+    wide = wide.reindex(columns=[e for e in estimators if e in wide.columns])
+    return wide, newest.sort_values(["dataset", "orientation", "estimator"]).reset_index(drop=True)
+
+
+def _files(stores: Sequence[Path]) -> list[Path]:
+    from .results import result_files
+
+    files: list[Path] = []
+    for s in stores:
+        p = Path(s)
+        if not p.is_dir():
+            raise DataError("rank correlation", str(p), "is not a folder", "give result store folders")
+        files += result_files(p)
+    return files
+
+
+def correlations(wide, simulated: Sequence[str], real: Sequence[str],
+                 orientations: Sequence[str] = ("oracle", "complementary")) -> list[dict]:
+    """Spearman rho (and p-value, n) per (simulated, real, orientation, metric), over the
+    estimators present on both sides."""
+    from scipy.stats import spearmanr
+
+    rows = []
+    for sim in simulated:
+        for rd in real:
+            for o in orientations:
+                for m in METRICS:
+                    try:
+                        a, b = wide.loc[(sim, o, m)], wide.loc[(rd, o, m)]
+                    except KeyError:
+                        continue
+                    both = a.notna() & b.notna()
+                    n = int(both.sum())
+                    if n < 3:
+                        continue
+                    rho, p = spearmanr(a[both].to_numpy(), b[both].to_numpy())
+                    rows.append({"simulated": sim, "real": rd, "orientation": o, "metric": m,
+                                 "rho": float(rho), "p": float(p), "n": n})
+    return rows
+
+
+def markdown(wide, rows: list[dict], used, command: str) -> str:
+    lines = ["# Rank correlation of the estimators: simulated presets against real data", "",
+             f"Made by `{command}`", "",
+             "Spearman rho of the estimators' errors (median over all steps of all traces, cm) between a "
+             "simulated preset and a real dataset, the same orientation source on both sides. "
+             "+1: the simulator orders the estimators as the real data; -1: backwards.", "",
+             "| simulated | real | orientation | rho elbow | rho wrist | n |", "|---|---|---|---|---|---|"]
+    keyed = {(r["simulated"], r["real"], r["orientation"], r["metric"]): r for r in rows}
+    seen = []
+    for r in rows:
+        k = (r["simulated"], r["real"], r["orientation"])
+        if k in seen:
+            continue
+        seen.append(k)
+        e = keyed.get((*k, "elbow_median_cm"))
+        w = keyed.get((*k, "wrist_median_cm"))
+        fmt = lambda x: f"{x['rho']:+.2f}" if x else "-"  # noqa: E731
+        lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {fmt(e)} | {fmt(w)} | {(e or w)['n']} |")
+    lines += ["", "Errors used (cm):", "", "| dataset | orientation | metric | " + " | ".join(wide.columns) + " |",
+              "|---|---|---|" + "---|" * len(wide.columns)]
+    for (d, o, m), vals in wide.iterrows():
+        lines.append(f"| {d} | {o} | {m} | " + " | ".join(f"{v:.2f}" if np.isfinite(v) else "-" for v in vals) + " |")
+    lines += ["", "Cells (newest per estimator, dataset and orientation):", "",
+              "| dataset | orientation | estimator | cell | dataset version | created |", "|---|---|---|---|---|---|"]
+    for _, c in used.iterrows():
+        lines.append(f"| {c['dataset']} | {c['orientation']} | {c['estimator']} | {c['cell_id']} | "
+                     f"{c['dataset_version']} | {c['created_utc']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m armtrak_bench.rank_correlation", description=__doc__.split("\n")[0])
+    p.add_argument("stores", nargs="+", help="result store folders (searched recursively for cells)")
+    p.add_argument("--simulated", nargs="+", default=["sim_real", "sim_quick"])
+    p.add_argument("--real", nargs="+", default=["mocap", "utd_mhad"])
+    p.add_argument("--orientation", nargs="+", default=["oracle", "complementary"])
+    p.add_argument("--estimator", nargs="+", default=list(SUITE_REAL))
+    p.add_argument("--out", help="write the markdown table here")
+    args = p.parse_args(argv)
+    try:
+        wide, used = error_table([Path(s) for s in args.stores], args.estimator)
+        rows = correlations(wide, args.simulated, args.real, args.orientation)
+    except ArmtrakError as exc:
+        return command_line_error(p.prog, exc)
+    print(f"{'simulated':10s} {'real':9s} {'orientation':13s} {'rho elbow':>9s} {'rho wrist':>9s} {'n':>2s}")
+    by = {}
+    for r in rows:
+        by.setdefault((r["simulated"], r["real"], r["orientation"]), {})[r["metric"]] = r
+    for k, v in by.items():
+        e, w = v.get("elbow_median_cm"), v.get("wrist_median_cm")
+        print(f"{k[0]:10s} {k[1]:9s} {k[2]:13s} {e['rho'] if e else float('nan'):+9.2f} "
+              f"{w['rho'] if w else float('nan'):+9.2f} {(e or w)['n']:2d}")
+    if args.out:
+        cmd = "python -m armtrak_bench.rank_correlation " + " ".join(argv if argv is not None else sys.argv[1:])
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(markdown(wide, rows, used, cmd), encoding="utf-8")
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
