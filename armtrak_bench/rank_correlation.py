@@ -93,9 +93,9 @@ def correlations(wide, simulated: Sequence[str], real: Sequence[str],
     return rows
 
 
-def markdown(wide, rows: list[dict], used, command: str) -> str:
-    lines = ["# Rank correlation of the estimators: simulated presets against real data", "",
-             f"Made by `{command}`", "",
+def markdown(wide, rows: list[dict], used, command: str,
+             heading: str = "# Rank correlation of the estimators: simulated presets against real data") -> str:
+    lines = [heading, "", f"Made by `{command}`", "",
              "Spearman rho of the estimators' errors (median over all steps of all traces, cm) between a "
              "simulated preset and a real dataset, the same orientation source on both sides. "
              "+1: the simulator orders the estimators as the real data; -1: backwards.", "",
@@ -131,6 +131,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--orientation", nargs="+", default=["oracle", "complementary"])
     p.add_argument("--estimator", nargs="+", default=list(SUITE_REAL))
     p.add_argument("--out", help="write the markdown table here")
+    p.add_argument("--append", action="store_true", help="append to --out instead of replacing it")
+    p.add_argument("--heading", default="# Rank correlation of the estimators: simulated presets against real data",
+                   help="the markdown section's heading line")
     args = p.parse_args(argv)
     try:
         wide, used = error_table([Path(s) for s in args.stores], args.estimator)
@@ -146,9 +149,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{k[0]:10s} {k[1]:9s} {k[2]:13s} {e['rho'] if e else float('nan'):+9.2f} "
               f"{w['rho'] if w else float('nan'):+9.2f} {(e or w)['n']:2d}")
     if args.out:
-        cmd = "python -m armtrak_bench.rank_correlation " + " ".join(argv if argv is not None else sys.argv[1:])
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(markdown(wide, rows, used, cmd), encoding="utf-8")
+        import shlex
+
+        cmd = "python -m armtrak_bench.rank_correlation " + shlex.join(argv if argv is not None else sys.argv[1:])
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        text = markdown(wide, rows, used, cmd, args.heading)
+        if args.append and out.is_file():
+            text = out.read_text(encoding="utf-8") + "\n" + text
+        out.write_text(text, encoding="utf-8")
         print(f"wrote {args.out}")
     return 0
 

@@ -285,3 +285,26 @@ def test_sim_real_preset_loads_and_runs_a_short_trace_end_to_end():
     est = Averaging().estimate(tr.without_truth().with_torso(view), np.random.default_rng(0))
     err = step_errors(est, tr.truth)
     assert np.all(np.isfinite(err.elbow_cm)) and 1.0 < np.median(err.elbow_cm) < 60.0
+
+
+# --- rank correlation -------------------------------------------------------------------------
+
+def test_rank_correlation_is_spearman_of_the_stored_errors():
+    import pandas as pd
+
+    from armtrak_bench.rank_correlation import METRICS, correlations
+
+    est = ["a", "b", "c", "d", "e"]
+    sim = [10.0, 12.0, 11.0, 15.0, 14.0]
+    real = [20.0, 21.0, 25.0, 24.0, 23.0]
+    rows = {("sim_x", "oracle", m): sim for m in METRICS}
+    rows.update({("real_y", "oracle", m): real for m in METRICS})
+    wide = pd.DataFrame.from_dict(rows, orient="index", columns=est)
+    wide.index = pd.MultiIndex.from_tuples(wide.index, names=["dataset", "orientation", "metric"])
+    out = correlations(wide, ["sim_x"], ["real_y"], ["oracle"])
+    # by hand: ranks sim 1 3 2 5 4, real 1 2 5 4 3; d^2 = 0 1 9 1 1 = 12; rho = 1 - 6 * 12 / (5 * 24)
+    assert len(out) == 2 and all(r["n"] == 5 for r in out)
+    assert out[0]["rho"] == pytest.approx(1 - 6 * 12 / 120)
+    backwards = correlations(wide.assign(**{e: -wide[e] for e in est}).loc[["sim_x"]].pipe(
+        lambda w: pd.concat([w, wide.loc[["real_y"]]])), ["sim_x"], ["real_y"], ["oracle"])
+    assert backwards[0]["rho"] == pytest.approx(-out[0]["rho"])
