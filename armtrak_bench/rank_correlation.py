@@ -123,9 +123,52 @@ def markdown(wide, rows: list[dict], used, command: str,
     return "\n".join(lines) + "\n"
 
 
+ABLATION_TRACES = ("u01-free_form-r00", "u02-free_form-r00", "u01-gestures-eating-r00", "u02-gestures-boxing-r00")
+"""The few sim_real traces the knob ablation runs on (two free-form, two gestures)."""
+
+
+def knob_ablation(estimators: Sequence[str] = ("averaging", "viterbi", "particle_filter"),
+                  trace_ids: Sequence[str] = ABLATION_TRACES) -> dict[str, dict[str, float]]:
+    """Median elbow error (cm, oracle orientation, pooled steps) of a few estimators on a few
+    sim_real traces, with the whole preset and with each of its effects switched off in turn:
+    which effect moves which estimator."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from . import paths, registry
+    from .metrics import step_errors
+    from .orientation import OracleOrientation
+    from .skeleton import SkeletonTruthSpec
+    from .torso_motion import TorsoSpec
+
+    base = registry.instantiate(OmegaConf.load(paths.CONF_DIR / "dataset" / "sim_real.yaml"), "sim_real", "dataset")
+    base = dataclasses.replace(base, cache=False)
+    variants = {"sim_real": base, "start_in_motion off": dataclasses.replace(base, start_in_motion=False),
+                "torso off": dataclasses.replace(base, torso=TorsoSpec()),
+                "mounting off": dataclasses.replace(base, mounting_error_deg=0.0),
+                "skeleton truth off": dataclasses.replace(base, truth_skeleton=SkeletonTruthSpec())}
+    ests = {n: registry.instantiate(OmegaConf.load(paths.CONF_DIR / "estimator" / f"{n}.yaml"), n, "estimator")
+            for n in estimators}
+    out = {}
+    for name, ds in variants.items():
+        errs: dict[str, list] = {n: [] for n in ests}
+        for tid in trace_ids:
+            tr = ds.generate(tid)
+            view = OracleOrientation().torso_view(tr, np.random.default_rng(0))
+            for n, est in ests.items():
+                e = est.estimate(tr.without_truth().with_torso(view), np.random.default_rng(0))
+                errs[n].append(step_errors(e, tr.truth).elbow_cm)
+        out[name] = {n: float(np.median(np.concatenate(v))) for n, v in errs.items()}
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m armtrak_bench.rank_correlation", description=__doc__.split("\n")[0])
-    p.add_argument("stores", nargs="+", help="result store folders (searched recursively for cells)")
+    p.add_argument("stores", nargs="*", help="result store folders (searched recursively for cells)")
+    p.add_argument("--knob-ablation", action="store_true",
+                   help="instead: run averaging, viterbi and the particle filter on four sim_real traces with "
+                        "each of the preset's effects switched off in turn (oracle; a few minutes)")
     p.add_argument("--simulated", nargs="+", default=["sim_real", "sim_quick"])
     p.add_argument("--real", nargs="+", default=["mocap", "utd_mhad"])
     p.add_argument("--orientation", nargs="+", default=["oracle", "complementary"])
@@ -135,6 +178,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--heading", default="# Rank correlation of the estimators: simulated presets against real data",
                    help="the markdown section's heading line")
     args = p.parse_args(argv)
+    if args.knob_ablation:
+        res = knob_ablation()
+        names = list(next(iter(res.values())))
+        print(f"{'sim_real variant':22s} " + " ".join(f"{n:>16s}" for n in names) + "   (median elbow error, cm)")
+        for v, row in res.items():
+            print(f"{v:22s} " + " ".join(f"{row[n]:16.2f}" for n in names))
+        return 0
+    if not args.stores:
+        p.error("give at least one result store folder")
     try:
         wide, used = error_table([Path(s) for s in args.stores], args.estimator)
         rows = correlations(wide, args.simulated, args.real, args.orientation)
