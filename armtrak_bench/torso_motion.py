@@ -448,13 +448,59 @@ def mounting_sigma_from_tilt(hang_deg: np.ndarray, median_abs_diff_deg: float, s
     return 0.5 * (lo + hi)
 
 
+def shoulder_accel_check(spec: TorsoSpec, band_hz: float = 2.5, n_draws: int = 30, seed: int = 0,
+                         ds=None) -> dict[str, list[float]]:
+    """The left shoulder's acceleration rms (forward, left, up; heading frame, m/s^2), full band and
+    below ``band_hz`` (the observation's band at 0.2-s steps), of the torso model (median of
+    n_draws 60-s draws) and of the motion-capture clips (median over clips): the model's check."""
+    from scipy.signal import butter, sosfiltfilt
+
+    from .datasets.mocap import MocapDataset
+    from .imu import second_difference
+    from .skeleton import torso_frame
+
+    fs = 200.0
+    sos = butter(4, band_hz, fs=fs, output="sos")
+    full, low = [], []
+    t = np.arange(int(60 * fs)) / fs
+    rng = np.random.default_rng(seed)
+    zero, eye = np.zeros((len(t), 3)), np.broadcast_to(np.eye(3), (len(t), 3, 3))
+    for _ in range(n_draws):
+        tr = torso_track(t, spec, rng)
+        m = apply_torso(tr, tr.yaw_extra, spec, zero, zero, eye)
+        a = np.einsum("nji,nj->ni", rot_z(tr.yaw_extra), second_difference(t, m["shoulder_ecs"]))
+        full.append(np.sqrt(np.mean(a ** 2, axis=0)))
+        low.append(np.sqrt(np.mean(sosfiltfilt(sos, a, axis=0) ** 2, axis=0)))
+    ds = ds or MocapDataset()
+    cfull, clow = [], []
+    for file in ds._file_list():
+        j = mocap_torso_joints(ds, file)
+        tf = torso_frame(j["left_shoulder"], j["right_shoulder"], j["spine_low"], j["spine_high"])
+        a = np.einsum("nji,nj->ni", tf["r_world_from_tcs"], second_difference(j["t"], j["left_shoulder"]))
+        cfull.append(np.sqrt(np.mean(a ** 2, axis=0)))
+        clow.append(np.sqrt(np.mean(sosfiltfilt(sos, a, axis=0, padlen=min(27, len(a) - 1)) ** 2, axis=0)))
+    med = lambda x: [float(v) for v in np.median(np.asarray(x), axis=0)]  # noqa: E731
+    return {"model_full": med(full), "model_low": med(low), "clips_full": med(cfull), "clips_low": med(clow)}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m armtrak_bench.torso_motion",
                                 description="Measure the torso, skeleton, clock and mounting numbers of "
                                             "the real data that conf/dataset/sim_real.yaml uses.")
     p.add_argument("--what", choices=["mocap", "utd_mhad", "all"], default="all")
     p.add_argument("--per-clip", action="store_true", help="print every mocap clip's numbers too")
+    p.add_argument("--check", metavar="SIM_YAML", help="instead: compare the torso model of this dataset yaml "
+                   "(e.g. conf/dataset/sim_real.yaml) with the clips: shoulder acceleration rms, full band and < 2.5 Hz")
     args = p.parse_args(argv)
+    if args.check:
+        from omegaconf import OmegaConf
+
+        spec = TorsoSpec(**OmegaConf.to_container(OmegaConf.load(args.check)).get("torso", {}))
+        r = shoulder_accel_check(spec)
+        print("left-shoulder acceleration rms (forward, left, up), m/s^2:")
+        for k, v in r.items():
+            print(f"  {k:11s} " + ", ".join(f"{x:.2f}" for x in v))
+        return 0
     if args.what in ("mocap", "all"):
         m = measure_mocap()
         if args.per_clip:
