@@ -208,7 +208,7 @@ def test_truth_rate_and_jitter():
 
 
 def test_measured_joint_noise_comes_back_from_the_simulated_skeleton():
-    # The measurement of torso_motion.measure_utd_mhad (bone-length jitter / sqrt 2) applied to
+    # The measurement of torso_measurements.measure_utd_mhad (bone-length jitter / sqrt 2) applied to
     # the simulated truth returns the knob: the round trip of the preset's number.
     t, joints, post = _static_world(n=8000)
     sigma = 0.007
