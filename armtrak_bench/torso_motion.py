@@ -20,7 +20,7 @@ on a circle around the spine). The arm hangs from the shoulder in the leaned fra
     wrist_world    = shoulder_world + Rz(psi) R_lean wrist_arm
     R_watch_world  = Rz(psi) R_lean R_watch_arm
 
-and ground truth in TCS (origin at the left shoulder, the upright yaw-only frame of DESIGN.md 2)
+and ground truth in TCS (origin at the left shoulder, the upright yaw-only frame of docs/conventions.md sec. 2)
 carries the lean, exactly as the motion-capture loader's truth does: elbow_tcs = R_lean elbow_arm.
 
 Every default is 0 (off): ``TorsoSpec()`` leaves the simulator's traces as they were.
