@@ -59,6 +59,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -197,9 +198,61 @@ def _exact_scores(n, cmx, cmy, cmz, ax, ay, az, d, accx, accy, accz, dt2, denom,
         out[u] = d[u] + (-((rx * rx + rz * rz) + ry * ry) * inv_denom)
 
 
+# Scratch of the step kernel, allocated once per decode (``step_scratch``) for the largest
+# clouds of the problem. Per worker thread (first axis): rows of the grouped arrays below.
+F32_W, F32_VX, F32_VY, F32_VZ, F32_CEN, F32_W1, F32_VX1, F32_VY1, F32_VZ1 = range(9)
+"""Rows of the per-predecessor float32 scratch: the affine terms of the reachable predecessors
+(w, v), the pruning's centre values, and the block survivors' copies (w1, v1)."""
+I64_IA, I64_IA1 = range(2)
+"""Rows of the per-predecessor int64 scratch: positions in pa of the reachable predecessors and
+of the block's survivors."""
+F64_DA, F64_D1, F64_CEN = range(3)
+"""Rows of the per-predecessor float64 scratch: the scores of the reachable predecessors and of
+the block's survivors, and the near-tie rescan's affine scores."""
+I32_SEL, I32_KEEP = range(2)
+"""Rows of the per-predecessor int32 scratch: survivors of the block test (into the reachable
+predecessors) and of the sub-block test (into the block's survivors)."""
+SQ_X, SQ_Y, SQ_Z, SQ_B1, SQ_B2 = range(5)
+"""Rows of the per-sub-block float32 scratch: the sub-block's q padded to SUB, best and
+second-best float32 score per successor."""
+G_X, G_Y, G_Z, G_D, G_S = range(5)
+"""Rows of the per-sub-block float64 scratch: the winners' coordinates and scores gathered, and
+their exact new scores."""
+
+
+def step_scratch(n_threads: int, n_prev: int, n_next: int, n_leaves: int) -> tuple:
+    """Every scratch array ``_step_kernel`` needs for clouds of at most n_prev (previous step)
+    and n_next points (middle and next step) and at most n_leaves k-d leaves, for n_threads
+    workers: the kernel allocates nothing per step. Per worker (first axis, the worker's
+    ``numba.get_thread_id()``) and shared by the workers of one step (the last five)."""
+    p = n_prev + 8  # room for the compaction's overshoot of a last, partial word of eight
+    n_tiles = (n_next + TILE - 1) // TILE
+    block = SUBS_PER_BLOCK * SUB
+    return (np.empty((n_threads, 9, p), dtype=np.float32),  # F32_* rows
+            np.empty((n_threads, 2, p), dtype=np.int64),  # I64_* rows
+            np.empty((n_threads, 3, p), dtype=np.float64),  # F64_* rows
+            np.empty((n_threads, 2, p), dtype=np.int32),  # I32_* rows
+            np.zeros((n_threads, p // 8 + 1), dtype=np.uint64),  # the pruning's verdicts
+            np.empty((n_threads, max(n_next, 1)), dtype=np.int64),  # allowed successors of b
+            np.empty((n_threads, n_leaves + 2), dtype=np.int64),  # their sub-block offsets
+            np.empty((n_threads, TILE, max(n_next, 1))),  # a tile of middle points' new rows
+            np.empty((n_threads, 3, block), dtype=np.float32),  # q of a block
+            np.empty((n_threads, 3, block)),  # c - 2b of a block
+            np.empty((n_threads, 5, SUB)),  # G_* rows
+            np.empty((n_threads, 5, SUB), dtype=np.float32),  # SQ_* rows
+            np.empty((n_threads, SUB), dtype=np.uint32),  # the float32 winners
+            # shared by the workers of a step (written before they start)
+            np.empty((3, max(n_next, 1))),  # the next cloud in spatial order, by axis
+            np.empty((n_leaves + 1, 6)),  # the leaves' boxes
+            np.empty((3, p), dtype=np.float32),  # v_a = -2K a per predecessor
+            np.empty(p),  # K |a|^2 per predecessor
+            np.empty((n_tiles + 1, 3)),  # best pair per tile of middle points
+            np.zeros((n_tiles + 1, 5), dtype=np.int64))  # statistics per tile
+
+
 @njit(cache=True)
 def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2, denom,
-                 out, out_bp, top_pair, stats, l2_min):
+                 out, out_bp, top_pair, stats, l2_min, prune, scratch):
     """One Viterbi step on dense score matrices: the pairs (b, c) from the pairs (a, b).
 
     ``delta[b, a]`` is the score of the pair (pa[a], pb[b]), -inf when the pair is not allowed
@@ -211,72 +264,51 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     [transitions, exact rescans, (b, c) pairs, transitions evaluated after pruning, sub-block
     tests run]. ``order_c`` and ``leaf_off`` are pc's ``spatial_leaves``; sub-blocks hold at
     most ``leaf_cap`` <= SUB successors; the sub-block test runs when more than ``l2_min``
-    predecessors survive the block's."""
-    block = SUBS_PER_BLOCK * SUB
+    predecessors survive the block's. ``prune`` False evaluates every allowed transition (the
+    benchmark's unpruned baseline: same arithmetic, same answer). ``scratch`` is
+    ``step_scratch(...)`` for clouds at least this large: nothing is allocated here.
+
+    Phases: the step's shared terms (``_step_setup``); per tile of TILE middle points
+    (``_tile``), each middle point (``_middle_point``: its reachable predecessors, allowed
+    successors and affine terms, then per block of successors ``_block``: q, the block's
+    pruning, and per sub-block the second pruning, the float32 loop, the winners and their exact
+    scores); the tiles' best pairs and statistics reduced in tile order (``_reduce_tiles``).
+    """
+    (f32, i64, f64, i32, kept8, sl, sb, tiles, q, cm, g, sq, arg,
+     o, box, cv, ck, tile_best, tile_stats) = scratch
     kk = 1.0 / (dt2 * dt2 * denom)
-    npa, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
-    w = np.empty(npa, dtype=np.float32)
-    vx = np.empty(npa, dtype=np.float32)
-    vy = np.empty(npa, dtype=np.float32)
-    vz = np.empty(npa, dtype=np.float32)
-    ia = np.empty(npa, dtype=np.int64)  # predecessor position in pa
-    da = np.empty(npa, dtype=np.float64)  # its score
-    cen = np.empty(npa, dtype=np.float32)  # scratch of the pruning
-    kept = np.zeros((npa + 7) // 8 * 8, dtype=np.uint8)  # the pruning's verdicts, and as
-    kept8 = kept.view(np.uint64)  # words of eight (whole words of drops are skipped)
-    sel = np.empty(npa + 8, dtype=np.int32)
-    cen64 = np.empty(npa, dtype=np.float64)  # scratch of the near-tie rescans
-    w1 = np.empty(npa, dtype=np.float32)  # survivors of the block's pruning
-    vx1 = np.empty(npa, dtype=np.float32)
-    vy1 = np.empty(npa, dtype=np.float32)
-    vz1 = np.empty(npa, dtype=np.float32)
-    ia1 = np.empty(npa, dtype=np.int64)
-    d1 = np.empty(npa, dtype=np.float64)
-    keep = np.empty(npa + 8, dtype=np.int32)  # survivors of the sub-block's pruning (into w1..)
-    sl = np.empty(nc, dtype=np.int64)  # allowed successors of b, positions in spatial order
-    n_leaves = leaf_off.shape[0] - 1
-    sb = np.empty(n_leaves + 1, dtype=np.int64)  # sub-block s of b: sl[sb[s]:sb[s + 1]]
-    qx = np.empty(block, dtype=np.float32)
-    qy = np.empty(block, dtype=np.float32)
-    qz = np.empty(block, dtype=np.float32)
-    cmx = np.empty(block, dtype=np.float64)  # c - 2b
-    cmy = np.empty(block, dtype=np.float64)
-    cmz = np.empty(block, dtype=np.float64)
-    gx = np.empty(SUB, dtype=np.float64)  # the winners' coordinates and scores, gathered
-    gy = np.empty(SUB, dtype=np.float64)
-    gz = np.empty(SUB, dtype=np.float64)
-    gd = np.empty(SUB, dtype=np.float64)
-    gs = np.empty(SUB, dtype=np.float64)  # the winners' exact new scores
-    sqx = np.empty(SUB, dtype=np.float32)
-    sqy = np.empty(SUB, dtype=np.float32)
-    sqz = np.empty(SUB, dtype=np.float32)
-    b1 = np.empty(SUB, dtype=np.float32)
-    b2 = np.empty(SUB, dtype=np.float32)
-    arg = np.empty(SUB, dtype=np.uint32)  # unsigned: indexing by it needs no wraparound
-    # The successor cloud in spatial order, as structure of arrays: the allowed-pair test over
-    # it is one contiguous, vectorisable loop (same operations as _d2, hence the same pairs).
-    ox = np.empty(nc)
-    oy = np.empty(nc)
-    oz = np.empty(nc)
+    nb = pb.shape[0]
+    mvx, mvy, mvz, mpa = _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck)
+    n_tiles = (nb + TILE - 1) // TILE
+    for tl in range(n_tiles):
+        th = 0
+        _tile(tl * TILE, min(nb, tl * TILE + TILE), pa, pb, pc, order_c, leaf_off, leaf_cap,
+              delta, r2, lp_c, acc, dt2, denom, kk, mvx, mvy, mvz, mpa, l2_min, prune,
+              out, out_bp, f32[th], i64[th], f64[th], i32[th], kept8[th], sl[th], sb[th],
+              tiles[th], q[th], cm[th], g[th], sq[th], arg[th], o, box, cv, ck,
+              tile_best[tl], tile_stats[tl])
+    _reduce_tiles(n_tiles, tile_best, tile_stats, top_pair, stats)
+
+
+@njit(cache=True)
+def _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck):
+    """The step's terms shared by every middle point: the successor cloud in spatial order by
+    axis (``o``: the allowed-pair test over it is one contiguous, vectorisable loop, with the
+    operations of _d2, hence the same pairs), each leaf's bounding box (``box``: the test of a
+    whole leaf at once), and the predecessor-only parts of the affine form (``cv``: v_a = -2K a
+    in float32, ``ck``: K|a|^2). Returns the cloud-wide maxima of |v| per axis and of |a|_1 for
+    the error bound (upper bounds of the per-b maxima, so E stays valid, slightly looser)."""
+    npa, nc = pa.shape[0], pc.shape[0]
     for jj in range(nc):
         c = order_c[jj]
-        ox[jj] = pc[c, 0]
-        oy[jj] = pc[c, 1]
-        oz[jj] = pc[c, 2]
-    # Each leaf's bounding box, for the allowed-successor test of a whole leaf at once.
-    box = np.empty((n_leaves, 6))
-    for leaf in range(n_leaves):
+        o[0, jj] = pc[c, 0]
+        o[1, jj] = pc[c, 1]
+        o[2, jj] = pc[c, 2]
+    for leaf in range(leaf_off.shape[0] - 1):
         s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
-        box[leaf, 0], box[leaf, 1] = np.min(ox[s0:s1]), np.max(ox[s0:s1])
-        box[leaf, 2], box[leaf, 3] = np.min(oy[s0:s1]), np.max(oy[s0:s1])
-        box[leaf, 4], box[leaf, 5] = np.min(oz[s0:s1]), np.max(oz[s0:s1])
-    # The predecessor-only parts of the affine form, once per step instead of once per (a, b):
-    # v_a = -2K a in float32 and K|a|^2, and cloud-wide maxima of |v| and |a|_1 for the error
-    # bound (an upper bound of the per-b maxima, so E stays a valid, slightly looser, bound).
-    cvx = np.empty(npa, dtype=np.float32)
-    cvy = np.empty(npa, dtype=np.float32)
-    cvz = np.empty(npa, dtype=np.float32)
-    ck = np.empty(npa, dtype=np.float64)
+        box[leaf, 0], box[leaf, 1] = np.min(o[0, s0:s1]), np.max(o[0, s0:s1])
+        box[leaf, 2], box[leaf, 3] = np.min(o[1, s0:s1]), np.max(o[1, s0:s1])
+        box[leaf, 4], box[leaf, 5] = np.min(o[2, s0:s1]), np.max(o[2, s0:s1])
     mvx = 0.0
     mvy = 0.0
     mvz = 0.0
@@ -284,120 +316,77 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     for i in range(npa):
         px, py, pz = pa[i, 0], pa[i, 1], pa[i, 2]
         ck[i] = kk * (px * px + py * py + pz * pz)
-        cvx[i] = np.float32(-2.0 * kk * px)
-        cvy[i] = np.float32(-2.0 * kk * py)
-        cvz[i] = np.float32(-2.0 * kk * pz)
+        cv[0, i] = np.float32(-2.0 * kk * px)
+        cv[1, i] = np.float32(-2.0 * kk * py)
+        cv[2, i] = np.float32(-2.0 * kk * pz)
         mvx = max(mvx, abs(2.0 * kk * px))
         mvy = max(mvy, abs(2.0 * kk * py))
         mvz = max(mvz, abs(2.0 * kk * pz))
         mpa = max(mpa, abs(px) + abs(py) + abs(pz))
-    adx, ady, adz = acc[0] * dt2, acc[1] * dt2, acc[2] * dt2
-    # The rows of TILE middle points are written into a scratch tile, then transposed into
-    # out[:, b0:b0 + TILE] (contiguous runs in every row of out instead of one scattered
-    # write per row and middle point).
-    tile = np.empty((TILE, nc))
+    return mvx, mvy, mvz, mpa
+
+
+@njit(cache=True)
+def _tile(j0, j1, pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2, denom,
+          kk, mvx, mvy, mvz, mpa, l2_min, prune, out, out_bp, f32, i64, f64, i32, kept8, sl,
+          sb, tile, q, cm, g, sq, arg, o, box, cv, ck, best, st):
+    """The middle points j0 <= j < j1 (one tile): their rows of new scores go to ``tile``, then
+    transposed into out[:, j0:j1] (contiguous runs in every row of out instead of one scattered
+    write per row and middle point). Writes the tile's best pair (b, c, score; the first best
+    over b, then the lowest c) into ``best`` and its statistics into ``st``.
+
+    The scratch rows are taken apart here, once per tile: a view costs an atomic reference
+    count update, too much to pay per block or sub-block."""
+    w, vx, vy, vz = f32[F32_W], f32[F32_VX], f32[F32_VY], f32[F32_VZ]
+    w1, vx1, vy1, vz1 = f32[F32_W1], f32[F32_VX1], f32[F32_VY1], f32[F32_VZ1]
+    cen = f32[F32_CEN]
+    ia, ia1 = i64[I64_IA], i64[I64_IA1]
+    da, d1, cen64 = f64[F64_DA], f64[F64_D1], f64[F64_CEN]
+    sel, keep = i32[I32_SEL], i32[I32_KEEP]
+    kept = kept8.view(np.uint8)
+    qx, qy, qz = q[0], q[1], q[2]
+    cmx, cmy, cmz = cm[0], cm[1], cm[2]
+    gx, gy, gz, gd, gs = g[G_X], g[G_Y], g[G_Z], g[G_D], g[G_S]
+    sqx, sqy, sqz, b1, b2 = sq[SQ_X], sq[SQ_Y], sq[SQ_Z], sq[SQ_B1], sq[SQ_B2]
+    ox, oy, oz = o[0], o[1], o[2]
+    cvx, cvy, cvz = cv[0], cv[1], cv[2]
+    for k in range(5):
+        st[k] = 0
     best_b = -1
     best_c = -1
     best_v = -np.inf
-    for j in range(nb):
-        if j % TILE == 0 and j > 0:  # the tile of rows j - TILE .. j - 1 is complete
-            _flush_tile(tile, TILE, out, j - TILE)
-        orow = tile[j % TILE]
-        for c in range(nc):
+    for j in range(j0, j1):
+        orow = tile[j - j0]
+        for c in range(pc.shape[0]):
             orow[c] = -np.inf
-        # Reachable predecessors of b, in increasing position (the tie-break order).
-        drow = delta[j]
-        m = -np.inf
-        dmax = 0.0
-        na = 0
-        for i in range(npa):
-            d = drow[i]
-            ia[na] = i  # branch-free: write every position, advance past the reachable ones
-            da[na] = d
-            na += 1 if d > -np.inf else 0
+        # Reachable predecessors of b, then its allowed successors, then the affine terms.
+        na, m, dmax = _reachable_predecessors(delta[j], ia, da)
         if na == 0:
             continue
-        for t in range(na):
-            d = da[t]
-            m = d if d > m else m
-            dmax = max(dmax, abs(d))
-        # Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it), in spatial order:
-        # whole leaves at once where the leaf's box is entirely inside or outside the ball.
-        # Sub-blocks as they come: runs of consecutive leaves' allowed successors, merged
-        # greedily while they fit in leaf_cap (a leaf cut by the ball around b leaves a small
-        # run); blocks: SUBS_PER_BLOCK consecutive sub-blocks.
         bx, by, bz = pb[j, 0], pb[j, 1], pb[j, 2]
-        ns = 0
-        nsb = 0
-        sb[0] = 0
-        run = 0
-        for leaf in range(n_leaves):
-            start = ns
-            s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
-            inside = _box_test(bx, by, bz, box[leaf], r2)
-            if inside == 1:
-                for jj in range(s0, s1):
-                    sl[ns + jj - s0] = jj
-                ns += s1 - s0
-            elif inside == 0:
-                for jj in range(s0, s1):
-                    dx = bx - ox[jj]
-                    dy = by - oy[jj]
-                    dz = bz - oz[jj]
-                    sl[ns] = jj
-                    ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
-            if run + ns - start > leaf_cap:  # this leaf's run starts a new sub-block
-                nsb += 1
-                sb[nsb] = start
-                run = 0
-            run += ns - start
-        if run > 0:
-            nsb += 1
-            sb[nsb] = ns
+        ns, nsb = _allowed_successors(bx, by, bz, ox, oy, oz, box, leaf_off, r2, leaf_cap,
+                                      sl, sb)
         if ns == 0:
             continue
-        mw = 0.0
-        for t in range(na):
-            i = np.uintp(ia[t])
-            ww = (da[t] - m) - ck[i]
-            w[t] = np.float32(ww)
-            vx[t] = cvx[i]
-            vy[t] = cvy[i]
-            vz[t] = cvz[i]
-            mw = max(mw, abs(ww))
-        bx2, by2, bz2 = 2.0 * bx, 2.0 * by, 2.0 * bz
-        stats[0] += na * ns
-        stats[2] += ns
+        mw = _affine_terms(na, ia, da, m, ck, cvx, cvy, cvz, w, vx, vy, vz)
+        st[0] += na * ns
+        st[2] += ns
+        row_v = -np.inf
+        row_c = -1
+        brow = out_bp[j]
         for s0 in range(0, nsb, SUBS_PER_BLOCK):
+            # One block: q, the block's pruning, then per sub-block the second pruning, the
+            # float32 loop, the winners and their exact scores, written into the row of b.
+            # (Inline, not a function: array arguments of a call, or arrays taken out of a
+            # tuple, cost atomic reference count updates, too much per block: +26% at 4 cm.)
             s1 = min(s0 + SUBS_PER_BLOCK, nsb)
             c0, c1 = sb[s0], sb[s1]
             nblk = c1 - c0
-            # q = (c - 2b) - acc dt^2 per successor, with max |q| per axis and of |q|_1 (for E)
-            mqx = 0.0
-            mqy = 0.0
-            mqz = 0.0
-            mq1 = 0.0
-            for t in range(nblk):
-                jj = np.uintp(sl[c0 + t])
-                mx = ox[jj] - bx2  # c - 2b: also the first operation of _trans_exact
-                my = oy[jj] - by2
-                mz = oz[jj] - bz2
-                cmx[t] = mx
-                cmy[t] = my
-                cmz[t] = mz
-                qxx = mx - adx
-                qyy = my - ady
-                qzz = mz - adz
-                qx[t] = np.float32(qxx)
-                qy[t] = np.float32(qyy)
-                qz[t] = np.float32(qzz)
-                ax_, ay_, az_ = abs(qxx), abs(qyy), abs(qzz)
-                mqx = max(mqx, ax_)
-                mqy = max(mqy, ay_)
-                mqz = max(mqz, az_)
-                mq1 = max(mq1, ax_ + ay_ + az_)
+            mqx, mqy, mqz, mq1 = _block_q(c0, nblk, sl, ox, oy, oz, 2.0 * bx, 2.0 * by,
+                                          2.0 * bz, acc[0] * dt2, acc[1] * dt2, acc[2] * dt2,
+                                          qx, qy, qz, cmx, cmy, cmz)
             mvq = mvx * mqx + mvy * mqy + mvz * mqz
-            tmax = kk * (mq1 + mpa) * (mq1 + mpa)  # bounds |T| over the block (float64 term of E)
+            tmax = kk * (mq1 + mpa) * (mq1 + mpa)  # bounds |T| over the block (E's float64 term)
             err = _error_bound(mw, mvq, dmax, tmax)
             # Exact dominance pruning (a sub-block's successors lie in one k-d leaf, or a few
             # neighbouring cut ones, so its q lie in a small box): a predecessor that some other
@@ -409,21 +398,19 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
             # 12 EPS32 (|w| + |v||q|) + 1.5 EPS32 margin, see _prune) is covered by adding
             # 40 EPS32 (|w| + |v||q|) to the 4E it must establish.
             margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
-            n1 = _prune(na, w, vx, vy, vz, 0, nblk, qx, qy, qz, margin, cen, kept, kept8, sel)
-            mw1 = 0.0
-            for k in range(n1):  # the block's survivors, contiguous, with what the exact
-                t = np.uintp(sel[k])  # rescoring of a winner needs
-                w1[k] = w[t]
-                vx1[k] = vx[t]
-                vy1[k] = vy[t]
-                vz1[k] = vz[t]
-                ia1[k] = ia[t]
-                d1[k] = da[t]
-                mw1 = max(mw1, abs(np.float64(w[t])))
-            for sub in range(s0, s1):
-                u0, u1 = sb[sub] - c0, sb[sub + 1] - c0
-                if s1 - s0 > 1 and n1 > l2_min:  # (a single sub-block's box is the block's)
-                    stats[4] += 1
+            if prune:
+                n1 = _prune(na, w, vx, vy, vz, 0, nblk, qx, qy, qz, margin, cen, kept, kept8,
+                            sel)
+            else:  # the unpruned baseline: every reachable predecessor survives
+                n1 = na
+                for k in range(na):
+                    sel[k] = k
+            mw1 = _copy_survivors(n1, sel, w, vx, vy, vz, ia, da, w1, vx1, vy1, vz1, ia1, d1)
+            for si in range(s0, s1):
+                u0, u1 = sb[si] - c0, sb[si + 1] - c0
+                # (a single sub-block's box is the block's)
+                if prune and s1 - s0 > 1 and n1 > l2_min:
+                    st[4] += 1
                     n2 = _prune(n1, w1, vx1, vy1, vz1, u0, u1, qx, qy, qz, margin, cen, kept,
                                 kept8, keep)
                     mw2 = 0.0
@@ -434,84 +421,248 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
                     for k in range(n1):
                         keep[k] = k
                     mw2 = mw1
-                stats[3] += n2 * (u1 - u0)
+                st[3] += n2 * (u1 - u0)
                 # The near-tie test only concerns the kept predecessors (every dropped one is
                 # more than 2E below the best), so their own, smaller, error bound suffices
                 # there (|w| over the kept ones; |v| over the whole cloud bounds theirs).
                 err2 = _error_bound(mw2 * (1.0 + 2.0 * EPS32_) + mw * 4.0 * EPS64_,
                                     mvq * (1.0 + 4.0 * EPS32_), dmax, tmax)
-                # Hot loop over exactly SUB successors (finite dummy q past the block's end,
-                # results ignored): a constant trip count that LLVM vectorises without remainder.
-                for u in range(SUB):
-                    if u0 + u < nblk:
-                        sqx[u] = qx[u0 + u]
-                        sqy[u] = qy[u0 + u]
-                        sqz[u] = qz[u0 + u]
-                    else:
-                        sqx[u] = 0.0
-                        sqy[u] = 0.0
-                        sqz[u] = 0.0
+                _pad_sub(u0, nblk, qx, qy, qz, sqx, sqy, sqz)
                 _hot_loop(n2, keep, w1, vx1, vy1, vz1, sqx, sqy, sqz, b1, b2, arg)
-                # The winner of each successor: from the float32 arg, or for a near-tie in
-                # float32 by an exact rescan of the kept predecessors whose affine score
-                # (recomputed in float64 from the same rounded inputs, so within err2 of the
-                # reference too) is within 2 err2 of the best, in increasing order so that the
-                # lowest index wins exact ties.
                 nu = u1 - u0
-                for u in range(nu):
-                    if b2[u] >= b1[u] - 2.0 * err2:
-                        stats[1] += 1
-                        cl = order_c[sl[c0 + u0 + u]]
-                        qxu = np.float64(sqx[u])
-                        qyu = np.float64(sqy[u])
-                        qzu = np.float64(sqz[u])
-                        top = -np.inf
-                        for k in range(n2):
-                            t1 = keep[k]
-                            cen64[k] = np.float64(w1[t1]) + np.float64(vx1[t1]) * qxu \
-                                + np.float64(vy1[t1]) * qyu + np.float64(vz1[t1]) * qzu
-                            if cen64[k] > top:
-                                top = cen64[k]
-                        best = -np.inf
-                        bt = -1
-                        for k in range(n2):
-                            if cen64[k] >= top - 2.0 * err2:
-                                tt = keep[k]
-                                sc64 = d1[tt] + _trans_exact(pa, ia1[tt], pb, j, pc, cl, acc,
-                                                             dt2, denom)
-                                if sc64 > best:
-                                    best = sc64
-                                    bt = tt
-                        arg[u] = bt
-                    p = arg[u]  # gather the winner's inputs: the next loop is then contiguous
-                    i = np.uintp(ia1[p])
-                    gx[u] = pa[i, 0]
-                    gy[u] = pa[i, 1]
-                    gz[u] = pa[i, 2]
-                    gd[u] = d1[p]
+                st[1] += _winners(nu, n2, err2, c0 + u0, j, pa, pb, pc, order_c, sl, acc, dt2,
+                                  denom, w1, vx1, vy1, vz1, ia1, d1, cen64, keep, sqx, sqy, sqz,
+                                  b1, b2, arg, g)
                 # The winners' scores exactly as the reference computes them (_trans_exact's
                 # operations in its order, vectorised over the sub-block), then the writes
                 # (within the row of b).
                 _exact_scores(nu, cmx[u0:], cmy[u0:], cmz[u0:], gx, gy, gz, gd, acc[0], acc[1],
                               acc[2], dt2, denom, gs)
-                brow = out_bp[j]
-                for u in range(nu):
-                    cl = np.uintp(order_c[np.uintp(sl[c0 + u0 + u])])
-                    v = gs[u] + lp_c[cl]
-                    orow[cl] = v
-                    brow[cl] = ia1[arg[u]]
-                    # the best pair: middle points come in increasing order, so only a
-                    # strictly better score moves it to a later b; within b, the lowest c
-                    if v > best_v or (v == best_v and j == best_b and cl < best_c):
-                        best_v = v
-                        best_b = j
-                        best_c = cl
-    if nb > 0:  # the last tile, complete or not
-        j0 = (nb - 1) // TILE * TILE
-        _flush_tile(tile, nb - j0, out, j0)
+                row_v, row_c = _write_winners(nu, c0 + u0, sl, order_c, gs, lp_c, ia1, arg, orow,
+                                              brow, row_v, row_c)
+        if row_v > best_v:  # middle points in increasing order: only a strictly better one
+            best_v = row_v  # moves the best pair to a later b
+            best_b = j
+            best_c = row_c
+    _flush_tile(tile, j1 - j0, out, j0)
+    best[0] = best_b
+    best[1] = best_c
+    best[2] = best_v
+
+
+@njit(cache=True)
+def _reduce_tiles(n_tiles, tile_best, tile_stats, top_pair, stats):
+    """The step's best pair from the tiles' (in tile order, so a later tile wins only with a
+    strictly better score: the lowest (prev, cur) among equals), and its statistics."""
+    best_b = -1.0
+    best_c = -1.0
+    best_v = -np.inf
+    for tl in range(n_tiles):
+        if tile_best[tl, 2] > best_v:
+            best_b = tile_best[tl, 0]
+            best_c = tile_best[tl, 1]
+            best_v = tile_best[tl, 2]
+        for k in range(5):
+            stats[k] += tile_stats[tl, k]
     top_pair[0] = best_b
     top_pair[1] = best_c
     top_pair[2] = best_v
+
+
+@njit(cache=True, inline="always")
+def _reachable_predecessors(drow, ia, da):
+    """Positions (ia) and scores (da) of the reachable predecessors (finite drow), in increasing
+    position (the tie-break order); returns their number, max score and max |score|."""
+    na = 0
+    for i in range(drow.shape[0]):
+        d = drow[i]
+        ia[na] = i  # branch-free: write every position, advance past the reachable ones
+        da[na] = d
+        na += 1 if d > -np.inf else 0
+    m = -np.inf
+    dmax = 0.0
+    for t in range(na):
+        d = da[t]
+        m = d if d > m else m
+        dmax = max(dmax, abs(d))
+    return na, m, dmax
+
+
+@njit(cache=True, inline="always")
+def _allowed_successors(bx, by, bz, ox, oy, oz, box, leaf_off, r2, leaf_cap, sl, sb):
+    """Allowed successors of b (|b - c|^2 <= r^2 as _d2 computes it) into sl, positions in
+    spatial order: whole leaves at once where the leaf's box is entirely inside or outside the
+    ball. Sub-blocks as they come: runs of consecutive leaves' allowed successors, merged
+    greedily while they fit in leaf_cap (a leaf cut by the ball around b leaves a small run);
+    sub-block s is sl[sb[s]:sb[s + 1]]. Returns (successors, sub-blocks)."""
+    ns = 0
+    nsb = 0
+    sb[0] = 0
+    run = 0
+    for leaf in range(leaf_off.shape[0] - 1):
+        start = ns
+        s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
+        inside = _box_test(bx, by, bz, box[leaf], r2)
+        if inside == 1:
+            for jj in range(s0, s1):
+                sl[ns + jj - s0] = jj
+            ns += s1 - s0
+        elif inside == 0:
+            for jj in range(s0, s1):
+                dx = bx - ox[jj]
+                dy = by - oy[jj]
+                dz = bz - oz[jj]
+                sl[ns] = jj
+                ns += 1 if dx * dx + dy * dy + dz * dz <= r2 else 0
+        if run + ns - start > leaf_cap:  # this leaf's run starts a new sub-block
+            nsb += 1
+            sb[nsb] = start
+            run = 0
+        run += ns - start
+    if run > 0:
+        nsb += 1
+        sb[nsb] = ns
+    return ns, nsb
+
+
+@njit(cache=True, inline="always")
+def _affine_terms(na, ia, da, m, ck, cvx, cvy, cvz, w, vx, vy, vz):
+    """w_a = delta - max delta - K|a|^2 (float32) and v_a of the reachable predecessors;
+    returns max |w| (float64, before rounding)."""
+    mw = 0.0
+    for t in range(na):
+        i = np.uintp(ia[t])
+        ww = (da[t] - m) - ck[i]
+        w[t] = np.float32(ww)
+        vx[t] = cvx[i]
+        vy[t] = cvy[i]
+        vz[t] = cvz[i]
+        mw = max(mw, abs(ww))
+    return mw
+
+
+@njit(cache=True, inline="always")
+def _block_q(c0, nblk, sl, ox, oy, oz, bx2, by2, bz2, adx, ady, adz, qx, qy, qz, cmx, cmy,
+             cmz):
+    """q = (c - 2b) - acc dt^2 (float32) and c - 2b (float64, also the first operation of
+    _trans_exact) of the block's successors sl[c0:c0 + nblk]; returns max |q| per axis and of
+    |q|_1 (for E)."""
+    mqx = 0.0
+    mqy = 0.0
+    mqz = 0.0
+    mq1 = 0.0
+    for t in range(nblk):
+        jj = np.uintp(sl[c0 + t])
+        mx = ox[jj] - bx2
+        my = oy[jj] - by2
+        mz = oz[jj] - bz2
+        cmx[t] = mx
+        cmy[t] = my
+        cmz[t] = mz
+        qxx = mx - adx
+        qyy = my - ady
+        qzz = mz - adz
+        qx[t] = np.float32(qxx)
+        qy[t] = np.float32(qyy)
+        qz[t] = np.float32(qzz)
+        ax_, ay_, az_ = abs(qxx), abs(qyy), abs(qzz)
+        mqx = max(mqx, ax_)
+        mqy = max(mqy, ay_)
+        mqz = max(mqz, az_)
+        mq1 = max(mq1, ax_ + ay_ + az_)
+    return mqx, mqy, mqz, mq1
+
+
+@njit(cache=True, inline="always")
+def _copy_survivors(n1, sel, w, vx, vy, vz, ia, da, w1, vx1, vy1, vz1, ia1, d1):
+    """The block's survivors, contiguous, with what the exact rescoring of a winner needs;
+    returns their max |w|."""
+    mw1 = 0.0
+    for k in range(n1):
+        t = np.uintp(sel[k])
+        w1[k] = w[t]
+        vx1[k] = vx[t]
+        vy1[k] = vy[t]
+        vz1[k] = vz[t]
+        ia1[k] = ia[t]
+        d1[k] = da[t]
+        mw1 = max(mw1, abs(np.float64(w[t])))
+    return mw1
+
+
+@njit(cache=True, inline="always")
+def _pad_sub(u0, nblk, qx, qy, qz, sqx, sqy, sqz):
+    """The sub-block's q from position u0 of the block, padded to exactly SUB successors with
+    finite dummies (results ignored): the float32 loop then has a constant trip count that LLVM
+    vectorises without remainder."""
+    for u in range(SUB):
+        if u0 + u < nblk:
+            sqx[u] = qx[u0 + u]
+            sqy[u] = qy[u0 + u]
+            sqz[u] = qz[u0 + u]
+        else:
+            sqx[u] = 0.0
+            sqy[u] = 0.0
+            sqz[u] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _winners(nu, n2, err2, cs, j, pa, pb, pc, order_c, sl, acc, dt2, denom, w1, vx1, vy1, vz1,
+             ia1, d1, cen64, keep, sqx, sqy, sqz, b1, b2, arg, g):
+    """The winner of each of the sub-block's nu successors (sl[cs + u]) into arg: from the
+    float32 arg, or for a near-tie in float32 by an exact rescan of the kept predecessors whose
+    affine score (recomputed in float64 from the same rounded inputs, so within err2 of the
+    reference too) is within 2 err2 of the best, in increasing order so that the lowest index
+    wins exact ties. Then the winners' inputs gathered (gx.., gd: the exact rescoring's loop is
+    then contiguous), into the G_* rows of g. Returns the number of rescans."""
+    rescans = 0
+    for u in range(nu):
+        if b2[u] >= b1[u] - 2.0 * err2:
+            rescans += 1
+            cl = order_c[sl[cs + u]]
+            qxu = np.float64(sqx[u])
+            qyu = np.float64(sqy[u])
+            qzu = np.float64(sqz[u])
+            top = -np.inf
+            for k in range(n2):
+                t1 = keep[k]
+                cen64[k] = np.float64(w1[t1]) + np.float64(vx1[t1]) * qxu \
+                    + np.float64(vy1[t1]) * qyu + np.float64(vz1[t1]) * qzu
+                if cen64[k] > top:
+                    top = cen64[k]
+            best = -np.inf
+            bt = -1
+            for k in range(n2):
+                if cen64[k] >= top - 2.0 * err2:
+                    tt = keep[k]
+                    sc64 = d1[tt] + _trans_exact(pa, ia1[tt], pb, j, pc, cl, acc, dt2, denom)
+                    if sc64 > best:
+                        best = sc64
+                        bt = tt
+            arg[u] = bt
+        p = arg[u]
+        i = np.uintp(ia1[p])
+        g[G_X, u] = pa[i, 0]
+        g[G_Y, u] = pa[i, 1]
+        g[G_Z, u] = pa[i, 2]
+        g[G_D, u] = d1[p]
+    return rescans
+
+
+@njit(cache=True, inline="always")
+def _write_winners(nu, cs, sl, order_c, gs, lp_c, ia1, arg, orow, brow, row_v, row_c):
+    """New scores (exact score + prior of c) and backpointers of the sub-block's successors
+    sl[cs + u]; returns the row's running best (score, c), the lowest c among equals."""
+    for u in range(nu):
+        cl = np.uintp(order_c[np.uintp(sl[cs + u])])
+        v = gs[u] + lp_c[cl]
+        orow[cl] = v
+        brow[cl] = ia1[arg[u]]
+        ci = np.int64(cl)
+        if v > row_v or (v == row_v and row_c >= 0 and ci < row_c):
+            row_v = v
+            row_c = ci
+    return row_v, row_c
 
 
 @njit(cache=True)
@@ -540,8 +691,9 @@ def _box_test(bx, by, bz, box, r2):
 
 @njit(cache=True)
 def _flush_tile(tile, rows, out, j0):
-    """out[c, j0 + r] = tile[r, c] for r < rows: a tile of middle points' rows, transposed."""
-    for c in range(tile.shape[1]):
+    """out[c, j0 + r] = tile[r, c] for r < rows: a tile of middle points' rows, transposed
+    (the tile may be wider than out has rows: scratch for the largest cloud)."""
+    for c in range(out.shape[0]):
         for r in range(rows):
             out[c, j0 + r] = tile[r, c]
 
@@ -837,9 +989,14 @@ class DenseLattice(Steps):
     ``bp[prev, cur]``.
     """
 
-    def __init__(self, problem: HmmProblem):
+    def __init__(self, problem: HmmProblem, prune: bool = True):
         super().__init__(problem)
         self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
+        # False: every allowed transition evaluated (the benchmark's unpruned baseline).
+        self.prune = bool(prune)
+        n_max = max(len(p) for p in self.pts)
+        self.scratch = step_scratch(numba.config.NUMBA_NUM_THREADS, n_max, n_max,
+                                    max(len(off) - 1 for _, off in self.leaves))
         self.stats = np.zeros(5, dtype=np.int64)
         self.dense_pairs = 0  # entries of the score matrices computed by advance()
         # Read at run time (not a numba global), as LEAF is in Steps, so that tests can
@@ -874,7 +1031,7 @@ class DenseLattice(Steps):
         best = np.empty(3)
         _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off, self.leaf,
                      delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2, self.denom, nxt,
-                     bp, best, self.stats, self.l2_min)
+                     bp, best, self.stats, self.l2_min, self.prune, self.scratch)
         link = None
         if best[2] == -np.inf:  # no finite score: the lattice died
             i, j, score = self.best_final(delta)
