@@ -30,6 +30,9 @@ import numpy as np
 
 from .paths import RESULTS_DIR
 
+VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
+"""Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
+grid spacing (cm)."""
 SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long")
 
 
@@ -188,6 +191,18 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
             walls.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)
         wall, cpu = min(walls), min(cpus)
+        # Same run, same problem: the unpruned baseline (every allowed transition evaluated,
+        # same float32/float64 arithmetic; one run, it is slow) and the decoder on 2 threads
+        # (wall time: CPU time counts both threads).
+        c0 = time.process_time()
+        base = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, prune=False)[0]
+        cpu_unpruned = time.process_time() - c0
+        walls2 = []
+        for _ in range(max(1, cfg.repeats)):
+            t0 = time.perf_counter()
+            dec2 = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, threads=2)[0]
+            walls2.append(time.perf_counter() - t0)
+        same = all(np.array_equal(d.path, dec.path) and d.score == dec.score for d in (base, dec2))
         e, w = wrist_error_cm(trace, obs, problem.points[dec.path])
         rows.append(dict(spacing_cm=s, n_points=problem.n_points,
                          mean_cloud=float(problem.allowed.sum(1).mean()), steps=problem.n_steps,
@@ -197,7 +212,11 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
                          throughput_cpu_per_s=info["transitions"] / cpu,
                          evaluated_fraction=info["evaluated_fraction"],
                          rescan_fraction=info["rescan_fraction"],
-                         median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets)))
+                         median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets),
+                         unpruned_cpu_s=cpu_unpruned, unpruned_over_pruned=cpu_unpruned / cpu,
+                         unpruned_target=VS_UNPRUNED_TARGET.get(s), wall_s_2_threads=min(walls2),
+                         speedup_2_threads=wall / min(walls2),
+                         same_path_and_score_unpruned_2_threads=same))
         print(f"  viterbi {s} cm: {cpu:.2f} s cpu, {wall:.2f} s wall", flush=True)
     return rows
 

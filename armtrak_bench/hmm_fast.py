@@ -57,6 +57,8 @@ while backtracking (about twice the work, memory O(T/S + S) steps).
 from __future__ import annotations
 
 import math
+import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numba
@@ -250,7 +252,7 @@ def step_scratch(n_threads: int, n_prev: int, n_next: int, n_leaves: int) -> tup
             np.zeros((n_tiles + 1, 5), dtype=np.int64))  # statistics per tile
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2, denom,
                  out, out_bp, top_pair, stats, l2_min, prune, scratch):
     """One Viterbi step on dense score matrices: the pairs (b, c) from the pairs (a, b).
@@ -280,8 +282,13 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
     nb = pb.shape[0]
     mvx, mvy, mvz, mpa = _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck)
     n_tiles = (nb + TILE - 1) // TILE
-    for tl in range(n_tiles):
-        th = 0
+    # Tiles in parallel. Every
+    # tile writes only its own columns of out, its own rows of out_bp and its own entries of
+    # tile_best and tile_stats, with its thread's scratch, and computes the same numbers
+    # whichever thread runs it: the step's result does not depend on the thread count.
+    # (viterbi_fast_info sets numba's chunk size to 1 tile: their costs differ.)
+    for tl in numba.prange(n_tiles):
+        th = numba.get_thread_id()
         _tile(tl * TILE, min(nb, tl * TILE + TILE), pa, pb, pc, order_c, leaf_off, leaf_cap,
               delta, r2, lp_c, acc, dt2, denom, kk, mvx, mvy, mvz, mpa, l2_min, prune,
               out, out_bp, f32[th], i64[th], f64[th], i32[th], kept8[th], sl[th], sb[th],
@@ -989,8 +996,9 @@ class DenseLattice(Steps):
     ``bp[prev, cur]``.
     """
 
-    def __init__(self, problem: HmmProblem, prune: bool = True):
+    def __init__(self, problem: HmmProblem, prune: bool = True, threads: int = 1):
         super().__init__(problem)
+        self.threads = decode_threads(threads)  # of the step kernel (1: the calling thread)
         self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
         # False: every allowed transition evaluated (the benchmark's unpruned baseline).
         self.prune = bool(prune)
@@ -1029,9 +1037,11 @@ class DenseLattice(Steps):
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
         order, leaf_off = self.leaves[k + 1]
         best = np.empty(3)
-        _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off, self.leaf,
-                     delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2, self.denom, nxt,
-                     bp, best, self.stats, self.l2_min, self.prune, self.scratch)
+        with decode_threads_set(self.threads):
+            _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off,
+                         self.leaf, delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2,
+                         self.denom, nxt, bp, best, self.stats, self.l2_min, self.prune,
+                         self.scratch)
         link = None
         if best[2] == -np.inf:  # no finite score: the lattice died
             i, j, score = self.best_final(delta)
@@ -1182,16 +1192,29 @@ def decode_memory_bytes(problem: HmmProblem, memory_budget_bytes: int = 1024**3)
 
 
 def viterbi_fast(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
-                 checkpoint_every: int | None = None) -> Decoded:
+                 checkpoint_every: int | None = None, threads: int = 1,
+                 prune: bool = True) -> Decoded:
     """Exact pair-state Viterbi, compiled; same path and score as ``hmm.viterbi_reference``.
 
     See ``viterbi_fast_info`` for the parameters; this drops the info dict.
     """
-    return viterbi_fast_info(problem, memory_budget_bytes, checkpoint_every)[0]
+    return viterbi_fast_info(problem, memory_budget_bytes, checkpoint_every, threads, prune)[0]
+
+
+def decode_threads(threads: int = 0, workers: int = 1) -> int:
+    """Threads a decode uses: ``threads`` if positive, else the machine's cores shared among
+    ``workers`` parallel decoding processes (so that workers x threads <= cores), at least 1
+    and at most numba's thread pool (NUMBA_NUM_THREADS)."""
+    if threads < 0 or workers < 1:
+        raise ValueError(f"threads must be >= 0 and workers >= 1, got {threads}, {workers}")
+    if threads == 0:
+        threads = max(1, (os.cpu_count() or 1) // workers)
+    return int(min(threads, numba.config.NUMBA_NUM_THREADS))
 
 
 def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
-                      checkpoint_every: int | None = None) -> tuple[Decoded, dict]:
+                      checkpoint_every: int | None = None, threads: int = 1,
+                      prune: bool = True) -> tuple[Decoded, dict]:
     """Exact pair-state Viterbi with decoder statistics (transitions, rescan fraction).
 
     Parameters
@@ -1200,8 +1223,31 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
         Above this estimated backpointer memory the decoder checkpoints (see module docstring).
     checkpoint_every:
         Force checkpointing with this many steps per segment (tests); None decides by budget.
+    threads:
+        Threads of the step kernel (``decode_threads``: 0 means every core; 1, the default,
+        is the single-threaded decoder of earlier rounds); the path and score do not depend
+        on it (tested for 1 and 2).
+    prune:
+        False evaluates every allowed transition (the benchmark's unpruned baseline).
     """
-    lat = DenseLattice(problem)
+    return _viterbi_fast_info(problem, memory_budget_bytes, checkpoint_every, prune, threads)
+
+
+@contextmanager
+def decode_threads_set(threads: int = 1):
+    """Within: the step kernel runs on ``decode_threads(threads)`` threads, one tile of middle
+    points at a time per thread (numba's chunk size 1: tiles differ in cost)."""
+    previous = numba.get_num_threads()
+    numba.set_num_threads(decode_threads(threads))
+    try:
+        with numba.parallel_chunksize(1):
+            yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _viterbi_fast_info(problem, memory_budget_bytes, checkpoint_every, prune, threads):
+    lat = DenseLattice(problem, prune=prune, threads=threads)
     t_steps = problem.n_steps
     if checkpoint_every is None and backpointer_bytes(problem) > memory_budget_bytes:
         checkpoint_every = max(2, int(math.sqrt(t_steps)))

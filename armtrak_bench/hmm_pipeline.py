@@ -153,6 +153,10 @@ class HmmKnobs(CloudKnobs):
     """Multiplies the prior's log density in the path score (0: the prior is ignored)."""
     memory_budget_gb: float = 4.0
     """A decode whose lattice (backpointers) would need more is refused before allocating."""
+    threads: int = 1
+    """Threads of the compiled exact Viterbi's step kernel (``hmm_fast.decode_threads``): 1, one
+    core as before; 0, the machine's cores shared among parallel workers; n > 0, n threads
+    (at most numba's pool). The path and score do not depend on it."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -160,6 +164,9 @@ class HmmKnobs(CloudKnobs):
         _positive(self, "sigma_accel", 1e-3, 1e3)
         _positive(self, "prior_weight", 0.0, 1e3, zero_ok=True)
         _positive(self, "memory_budget_gb", 1e-3, 1e4)
+        if not isinstance(self.threads, int) or isinstance(self.threads, bool) or self.threads < 0:
+            raise ConfigError(_where(self), "threads", f"value {self.threads!r} is not an integer "
+                              ">= 0", "set estimator.threads to 0 (every core) or a thread count")
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
                       memory_need: Callable[[HmmProblem, int], int] | None = None,

@@ -75,7 +75,7 @@ class Viterbi(HmmKnobs, Estimator):
 
             problem, obs, grid = self.build_problem(trace, bytes_per_state=0,
                                                     memory_need=hmm_fast.decode_memory_bytes)
-            decoded = decode(problem, memory_budget_bytes=budget)
+            decoded = decode(problem, memory_budget_bytes=budget, threads=self.threads)
         else:
             problem, obs, grid = self.build_problem(trace, bytes_per_state)
             decoded = decode(problem)

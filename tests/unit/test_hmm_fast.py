@@ -3,6 +3,7 @@ restarts), including near-ties, exact ties, lattice deaths, empty clouds and che
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -275,3 +276,47 @@ def test_the_kernels_best_pair_is_the_scan_of_the_scores():
             if link is None:
                 tied += int(np.sum(delta == delta.max()) > 1)
     assert tied > 0  # some steps had several best pairs
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs numba's pool of 2 threads")
+def test_the_thread_count_changes_neither_path_nor_score_nor_statistics():
+    # Clouds of 40-120 points: several tiles of TILE middle points per step, so two threads
+    # really split a step. Each thread count is compared with the reference, bit for bit.
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(12):
+        p = synthetic_problem(rng, n_points=int(rng.integers(60, 160)),
+                              n_steps=int(rng.integers(4, 10)), cap=float(rng.uniform(0.4, 0.8)),
+                              empty_prob=0.05, jump_prob=0.1, prior=bool(rng.random() < 0.5))
+        try:
+            ref = viterbi_reference(p)
+        except ValueError:
+            continue
+        one, info1 = viterbi_fast_info(p, threads=1)
+        two, info2 = viterbi_fast_info(p, threads=2)
+        _same(ref, one)
+        _same(ref, two)
+        assert info1 == info2  # the per-tile statistics are summed alike
+        checked += 1
+    assert checked >= 8
+    assert max(p.allowed.sum(axis=1)) > 2 * hmm_fast.TILE
+
+
+def test_the_unpruned_baseline_is_exact_and_evaluates_every_transition():
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        p = synthetic_problem(rng, n_points=80, n_steps=6, cap=0.6)
+        ref = viterbi_reference(p)
+        dec, info = viterbi_fast_info(p, prune=False)
+        _same(ref, dec)
+        assert info["evaluated_fraction"] == 1.0 and info["sub_block_tests"] == 0
+
+
+def test_decode_threads_shares_the_cores_among_workers():
+    n = numba.config.NUMBA_NUM_THREADS
+    assert hmm_fast.decode_threads(1) == 1
+    assert hmm_fast.decode_threads(0, workers=10**6) == 1  # never zero threads
+    assert 1 <= hmm_fast.decode_threads(0) <= n
+    assert hmm_fast.decode_threads(10**6) == n  # at most numba's pool
+    with pytest.raises(ValueError):
+        hmm_fast.decode_threads(-1)
