@@ -21,4 +21,7 @@ def test_quick_bench_sections_run_and_write_results(tmp_path):
         assert (tmp_path / f"{name}.csv").read_text().count("\n") >= 2
     row = report["sections"]["viterbi"][0]
     assert row["transitions"] > 0 and row["median_wrist_cm"] > 0
+    # the unpruned baseline and the 2-thread decode ran on the same problem, same answer
+    assert row["same_path_and_score_unpruned_2_threads"] is True
+    assert row["unpruned_cpu_s"] > 0 and row["wall_s_2_threads"] > 0
     assert json.loads((tmp_path / "bench.json").read_text())["sections"].keys() >= {"viterbi", "beam"}
