@@ -10,7 +10,9 @@ benchmark measures the decoders, not the orientation filter). Every speed figure
 this run on this machine, as CPU time of the (single-threaded) process, because the
 machine is shared and wall time includes waiting for a core (wall time is shown too where it is
 measured); the fast/reference ratio times both decoders on the same problem in
-the same process and checks that the paths are identical. Peak memory is measured in a fresh
+the same process and checks that the paths are identical. The viterbi section also times, on
+the same problems in the same run, the unpruned baseline (``prune=False``, one run, CPU time)
+and the decoder on 2 threads (wall time, since CPU time counts both threads). Peak memory is measured in a fresh
 process per decode (sections scaling and long): the rise of the peak resident set size over
 everything allocated before the decode, which also counts what numba allocates outside Python's
 allocator.

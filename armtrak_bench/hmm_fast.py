@@ -52,6 +52,16 @@ clouds have fewer than 65536 points (2 bytes per pair), else int32. When the bac
 the whole trace would exceed ``memory_budget_bytes`` the decoder checkpoints: it keeps the
 float64 scores of every S-th step only and recomputes the backpointers segment by segment
 while backtracking (about twice the work, memory O(T/S + S) steps).
+
+Phases, scratch and threads
+---------------------------
+``_step_kernel`` is its phases (its docstring lists them); its scratch is ``step_scratch``,
+allocated once per decode by ``DenseLattice`` for the problem's largest cloud. Its tiles of
+TILE middle points run on ``threads`` numba threads (``decode_threads``; 1 by default): every
+tile writes disjoint parts of the outputs with its thread's scratch and the tiles' best pairs
+and statistics are reduced in tile order, so path, score and statistics do not depend on the
+thread count (tested for 1 and 2). ``prune=False`` switches the dominance tests off: the
+benchmark's unpruned baseline, same arithmetic and same answer.
 """
 
 from __future__ import annotations
