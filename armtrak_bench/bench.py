@@ -10,7 +10,9 @@ benchmark measures the decoders, not the orientation filter). Every speed figure
 this run on this machine, as CPU time of the (single-threaded) process, because the
 machine is shared and wall time includes waiting for a core (wall time is shown too where it is
 measured); the fast/reference ratio times both decoders on the same problem in
-the same process and checks that the paths are identical. Peak memory is measured in a fresh
+the same process and checks that the paths are identical. The viterbi section also times, on
+the same problems in the same run, the unpruned baseline (``prune=False``, one run, CPU time)
+and the decoder on 2 threads (wall time, since CPU time counts both threads). Peak memory is measured in a fresh
 process per decode (sections scaling and long): the rise of the peak resident set size over
 everything allocated before the decode, which also counts what numba allocates outside Python's
 allocator.
@@ -30,6 +32,9 @@ import numpy as np
 
 from .paths import RESULTS_DIR
 
+VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
+"""Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
+grid spacing (cm)."""
 SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long")
 
 
@@ -188,6 +193,18 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
             walls.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)
         wall, cpu = min(walls), min(cpus)
+        # Same run, same problem: the unpruned baseline (every allowed transition evaluated,
+        # same float32/float64 arithmetic; one run, it is slow) and the decoder on 2 threads
+        # (wall time: CPU time counts both threads).
+        c0 = time.process_time()
+        base = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, prune=False)[0]
+        cpu_unpruned = time.process_time() - c0
+        walls2 = []
+        for _ in range(max(1, cfg.repeats)):
+            t0 = time.perf_counter()
+            dec2 = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, threads=2)[0]
+            walls2.append(time.perf_counter() - t0)
+        same = all(np.array_equal(d.path, dec.path) and d.score == dec.score for d in (base, dec2))
         e, w = wrist_error_cm(trace, obs, problem.points[dec.path])
         rows.append(dict(spacing_cm=s, n_points=problem.n_points,
                          mean_cloud=float(problem.allowed.sum(1).mean()), steps=problem.n_steps,
@@ -197,7 +214,11 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
                          throughput_cpu_per_s=info["transitions"] / cpu,
                          evaluated_fraction=info["evaluated_fraction"],
                          rescan_fraction=info["rescan_fraction"],
-                         median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets)))
+                         median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets),
+                         unpruned_cpu_s=cpu_unpruned, unpruned_over_pruned=cpu_unpruned / cpu,
+                         unpruned_target=VS_UNPRUNED_TARGET.get(s), wall_s_2_threads=min(walls2),
+                         speedup_2_threads=wall / min(walls2),
+                         same_path_and_score_unpruned_2_threads=same))
         print(f"  viterbi {s} cm: {cpu:.2f} s cpu, {wall:.2f} s wall", flush=True)
     return rows
 

@@ -78,7 +78,7 @@ class Viterbi(HmmKnobs, Estimator):
 
             problem, obs, grid = self.build_problem(trace, bytes_per_state=0,
                                                     memory_need=hmm_fast.decode_memory_bytes)
-            run = lambda p: decode(p, memory_budget_bytes=budget)  # noqa: E731
+            run = lambda p: decode(p, memory_budget_bytes=budget, threads=self.threads)  # noqa: E731
         else:
             problem, obs, grid = self.build_problem(trace, bytes_per_state)
             run = decode
