@@ -1,0 +1,5 @@
+# Tuning grid of fixed-lag Viterbi (docs/tuning.md); sigma_accel left out as for viterbi.
+estimator: fixed_lag_viterbi
+grid:
+  cloud_tolerance_deg: [0.0, 15.0, 25.0]
+  v_max: [2.0, 3.0]
