@@ -634,6 +634,24 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
                    ran=ran, reused=reused)
 
 
+def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneProtocol) -> str:
+    """What a run would do: per estimator, its settings and how many of their cells are stored."""
+    from .results import find_finished
+
+    check_overrides(overrides)
+    plans = [plan(g, overrides, protocol) for g in grids]
+    users = dataset_users(plans[0].cells[0])
+    folds = make_folds(users, protocol.folds, f"dataset '{plans[0].cells[0].dataset_name}'")
+    cfg, _ = _compose([*overrides, f"estimator={grids[0].estimator}"])
+    lines = [f"{len(set(users))} users, {len(users)} traces, {len(folds)} folds"]
+    for p in plans:
+        stored = sum(find_finished(Path(str(cfg.results_dir)), c.key(), c.dataset.trace_ids()) is not None
+                     for c in p.cells) if Path(str(cfg.results_dir)).is_dir() else 0
+        lines.append(f"{p.grid.label}: {len(p.cells)} settings, {stored} stored, {len(p.cells) - stored} to run")
+        lines += [f"  {knobs_text(s)}" for s in p.settings]
+    return "\n".join(lines)
+
+
 def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, tables_dir: Path,
                   configs_dir: Path | None) -> list[Path]:
     import pandas as pd
@@ -683,6 +701,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--configs-dir", default=str(TUNED_DIR))
     parser.add_argument("--no-configs", action="store_true", help="do not write the tuned configs")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="check everything and print the cells to run and to reuse, run nothing")
     args = parser.parse_args(argv)
     from .results import check_output_dir, command_line_error
 
@@ -696,6 +716,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError("command line", "--grid", f"names '{label}', which is not tuned in this run",
                                   f"use one of: {', '.join(grids)}")
             grids[label] = grids[label].with_axis(knob, values)
+        if args.dry_run:
+            print(dry_run(list(grids.values()), args.overrides, protocol))
+            return 0
         # Before any work: outputs that cannot be written would lose the run's tables.
         check_output_dir(args.tables_dir, "--tables-dir", "command line")
         if not args.no_configs:

@@ -2,4 +2,3 @@
 estimator: fixed_lag_viterbi
 grid:
   cloud_tolerance_deg: [0.0, 15.0, 25.0]
-  v_max: [2.0, 3.0]

@@ -245,6 +245,8 @@ def test_tuning_resumes_and_reuses_every_stored_cell(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         tuning.tune([grid], overrides, progress=False)
     assert len(computed) == 2  # defaults + one setting stored before the kill
+    report = tuning.dry_run([grid], overrides, tuning.TuneProtocol())
+    assert "averaging: 3 settings, 2 stored, 1 to run" in report and "2 users" in report
 
     def counting(cell, *a, **k):
         computed.append(cell.key().cell_id)
