@@ -66,6 +66,8 @@ TUNED_DIR = CONF_DIR / "estimator" / "tuned"
 GRID_KEYS = ("estimator", "grid", "settings")
 """The keys a grid file may have."""
 
+CENTROID = "averaging"
+"""The baseline label the table compares every tuned estimator with (the cloud centroid)."""
 JOINTS = ("elbow", "wrist")
 STATS = ("median", "p90")
 QUANTILE_OF = {"median": 0.5, "p90": 0.9}
@@ -513,22 +515,37 @@ def markdown(outcomes: Sequence[TuneOutcome], title: str, command: str, n_users:
              "held it out), beside the defaults on the same users. Pooled from the stored per-trace "
              "quantiles (docs/tuning.md).", "",
              "| estimator | settings | default elbow median / p90 | default wrist median / p90 | "
-             "tuned elbow median / p90 (held out) | tuned wrist median / p90 (held out) | chosen on all users |",
-             "|---|---:|---|---|---|---|---|"]
+             "tuned elbow median / p90 (held out) | tuned wrist median / p90 (held out) | "
+             "tuned vs tuned centroid (elbow median, p90; wrist median, p90) | chosen on all users |",
+             "|---|---:|---|---|---|---|---|---|"]
+    centroid = next((o for o in outcomes if o.label == CENTROID), None)
+
+    def versus(o: TuneOutcome) -> str:
+        if centroid is None or o is centroid:
+            return "-"
+        parts = []
+        for joint in JOINTS:
+            parts.append(", ".join(f"{100 * (o.held_out[f'{joint}_{st}_cm'] / centroid.held_out[f'{joint}_{st}_cm'] - 1):+.0f}%"
+                                   for st in STATS))
+        return "; ".join(parts)
+
     for o in sorted(outcomes, key=lambda o: criterion_value(o.held_out, o.criterion)):
         d, h = o.default, o.held_out
         lines.append(f"| {o.label} | {len(o.settings)} | {_fmt(d['elbow_median_cm'])} / {_fmt(d['elbow_p90_cm'])} | "
                      f"{_fmt(d['wrist_median_cm'])} / {_fmt(d['wrist_p90_cm'])} | "
                      f"**{_fmt(h['elbow_median_cm'])}** / {_fmt(h['elbow_p90_cm'])} | "
-                     f"**{_fmt(h['wrist_median_cm'])}** / {_fmt(h['wrist_p90_cm'])} | "
+                     f"**{_fmt(h['wrist_median_cm'])}** / {_fmt(h['wrist_p90_cm'])} | {versus(o)} | "
                      f"{knobs_text(o.settings[o.chosen_all])} |")
-    lines += ["", "Chosen per fold (held-out users: setting; criterion on the training users, chosen / defaults):", "",
-              "| estimator | " + " | ".join(f"fold {i}" for i in range(n_folds)) + " |",
-              "|---|" + "---|" * n_folds]
+    lines += ["", "The setting each fold chose on its training users, the training criterion at it and at "
+              "the defaults, and the held-out users' errors at it:", "",
+              "| estimator | held-out users | chosen | training criterion, chosen / defaults | "
+              "held-out elbow median / p90 | held-out wrist median / p90 |", "|---|---|---|---|---|---|"]
     for o in outcomes:
-        cells = [f"{' '.join(map(str, f.test_users))}: {knobs_text(o.settings[f.setting])} "
-                 f"({_fmt(f.train_criterion)} / {_fmt(f.default_train_criterion)})" for f in o.folds]
-        lines.append(f"| {o.label} | " + " | ".join(cells) + " |")
+        for f in o.folds:
+            lines.append(f"| {o.label} | {' '.join(map(str, f.test_users))} | {knobs_text(o.settings[f.setting])} | "
+                         f"{_fmt(f.train_criterion)} / {_fmt(f.default_train_criterion)} | "
+                         f"{_fmt(f.test['elbow_median_cm'])} / {_fmt(f.test['elbow_p90_cm'])} | "
+                         f"{_fmt(f.test['wrist_median_cm'])} / {_fmt(f.test['wrist_p90_cm'])} |")
     lines += ["", "Every setting over all users (pooled; elbow / wrist median, then the criterion):", "",
               "| estimator | setting | elbow median / p90 | wrist median / p90 | criterion |", "|---|---|---|---|---:|"]
     for o in outcomes:

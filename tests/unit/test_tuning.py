@@ -364,6 +364,9 @@ def test_committed_tuned_configs_compose_as_estimator_configs(path):
     for knob, value in raw.items():
         if knob != "_target_":
             assert getattr(est, knob) == value
+    from armtrak_bench import cli
+
+    cli.precheck([f"estimator={name}"])  # armtrak-bench accepts it as it accepts any estimator config
     text = path.read_text()
     assert "python -m armtrak_bench.tuning" in text
     for line in text.splitlines():
