@@ -7,3 +7,6 @@ grid:
   cloud_tolerance_deg: [0.0, 15.0, 25.0]
 settings:
   - {sigma_accel: 4.0, cloud_tolerance_deg: 25.0, project_to_sphere: false}
+  # Beyond the product's edge (sigma_accel 4 and the 25-degree cloud won on UTD-MHAD):
+  - {sigma_accel: 8.0, cloud_tolerance_deg: 25.0}
+  - {sigma_accel: 4.0, cloud_tolerance_deg: 35.0}

@@ -1,5 +1,5 @@
 # smoother tuned on mocap with orientation=oracle: the setting of conf/tune/smoother.yaml
-# (7 settings, from conf/estimator/smoother.yaml) with the lowest mean_median
+# (9 settings, from conf/estimator/smoother.yaml) with the lowest mean_median
 # (mean of the median elbow and median wrist error) over all 9 users' pooled steps: elbow median 11.95 / p90 34.50 cm, wrist median 11.95 / p90 34.50 cm (in-sample).
 # The cross-validated (held-out users) errors: results/tables/tune_mocap_oracle.md
 # Made by (docs/tuning.md):

@@ -1,6 +1,6 @@
 # smoother tuned on utd_mhad with orientation=complementary: the setting of conf/tune/smoother.yaml
-# (4 settings, from conf/estimator/smoother.yaml) with the lowest mean_median
-# (mean of the median elbow and median wrist error) over all 4 users' pooled steps: elbow median 8.88 / p90 19.20 cm, wrist median 11.94 / p90 26.41 cm (in-sample).
+# (6 settings, from conf/estimator/smoother.yaml) with the lowest mean_median
+# (mean of the median elbow and median wrist error) over all 4 users' pooled steps: elbow median 8.44 / p90 19.24 cm, wrist median 11.79 / p90 26.01 cm (in-sample).
 # The cross-validated (held-out users) errors: results/tables/tune_utd_mhad_complementary.md
 # Made by (docs/tuning.md):
 #   python -m armtrak_bench.tuning dataset=utd_mhad orientation=complementary --estimators averaging smoother --grid smoother.sigma_accel=4.0 --grid smoother.cloud_tolerance_deg=15.0,25.0
@@ -8,4 +8,4 @@
 #   armtrak-bench estimator=tuned/utd_mhad_complementary/smoother dataset=utd_mhad orientation=complementary
 _target_: estimators.smoother.Smoother
 sigma_accel: 4.0   # differs: tuned on utd_mhad/complementary
-cloud_tolerance_deg: 25.0   # differs: tuned on utd_mhad/complementary
+cloud_tolerance_deg: 35.0   # differs: tuned on utd_mhad/complementary
