@@ -10,7 +10,7 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from armtrak_bench import registry, runner, tuning
+from armtrak_bench import registry, runner, tuning, tuning_cli
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR
 
@@ -243,9 +243,9 @@ def test_tuning_resumes_and_reuses_every_stored_cell(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "compute_cell", dies_after_two)
     with pytest.raises(KeyboardInterrupt):
-        tuning.tune([grid], overrides, progress=False)
+        tuning_cli.tune([grid], overrides, progress=False)
     assert len(computed) == 2  # defaults + one setting stored before the kill
-    report = tuning.dry_run([grid], overrides, tuning.TuneProtocol())
+    report = tuning_cli.dry_run([grid], overrides, tuning.TuneProtocol())
     assert "averaging: 3 settings, 2 stored, 1 to run" in report and "2 users" in report
 
     def counting(cell, *a, **k):
@@ -253,21 +253,21 @@ def test_tuning_resumes_and_reuses_every_stored_cell(tmp_path, monkeypatch):
         return real(cell, *a, **k)
 
     monkeypatch.setattr(runner, "compute_cell", counting)
-    run = tuning.tune([grid], overrides, progress=False)
+    run = tuning_cli.tune([grid], overrides, progress=False)
     assert len(computed) == 3 and run.ran == 1 and run.reused == 2  # only the missing cell ran
     assert len(set(computed)) == 3
-    again = tuning.tune([grid], overrides, progress=False)
+    again = tuning_cli.tune([grid], overrides, progress=False)
     assert again.ran == 0 and again.reused == 3 and len(computed) == 3
     # The same numbers either way.
     assert again.outcomes[0].held_out == run.outcomes[0].held_out
 
     # The tuned config fitted on all users loads as an ordinary estimator config with its knobs.
-    written = tuning.write_outputs(run, "sim_quick", "oracle", "python -m armtrak_bench.tuning ...",
+    written = tuning_cli.write_outputs(run, "sim_quick", "oracle", "python -m armtrak_bench.tuning_cli ...",
                                    tmp_path / "tables", tmp_path / "conf")
     [cfg_path] = [p for p in written if p.suffix == ".yaml"]
     assert cfg_path.parent.name == "sim_quick_oracle" and cfg_path.name == "averaging.yaml"
     text = cfg_path.read_text()
-    assert "# Made by" in text and "python -m armtrak_bench.tuning" in text
+    assert "# Made by" in text and "python -m armtrak_bench.tuning_cli" in text
     out = run.outcomes[0]
     est = registry.instantiate(OmegaConf.to_container(OmegaConf.load(cfg_path)), "tuned", "estimator")
     chosen = run.plans[0].cells[out.chosen_all].estimator
@@ -289,27 +289,27 @@ def test_tuning_resumes_and_reuses_every_stored_cell(tmp_path, monkeypatch):
 def test_plan_refuses_a_knob_the_estimator_does_not_have(tmp_path):
     grid = _grid(sigma_acel=(1.0, 2.0))
     with pytest.raises(ConfigError, match="grid.sigma_acel.*not a tunable knob of Averaging.*cloud_tolerance_deg"):
-        tuning.plan(grid, [*TINY, f"results_dir={tmp_path}"], tuning.TuneProtocol())
+        tuning_cli.plan(grid, [*TINY, f"results_dir={tmp_path}"], tuning.TuneProtocol())
 
 
 def test_plan_refuses_a_grid_too_large_with_the_count_and_the_fix(tmp_path):
     grid = _grid(cloud_tolerance_deg=tuple(float(x) for x in range(0, 40, 2)))
     with pytest.raises(ConfigError) as err:
-        tuning.plan(grid, [*TINY, f"results_dir={tmp_path}"], tuning.TuneProtocol(max_settings=8))
+        tuning_cli.plan(grid, [*TINY, f"results_dir={tmp_path}"], tuning.TuneProtocol(max_settings=8))
     assert "has 21 settings" in str(err.value) and "max_settings=8" in str(err.value)
     assert "--max-settings to 21" in err.value.fix
 
 
 def test_plan_refuses_an_out_of_range_value(tmp_path):
     with pytest.raises(ConfigError, match="cloud_tolerance_deg"):
-        tuning.plan(_grid(cloud_tolerance_deg=(500.0,)), [*TINY, f"results_dir={tmp_path}"], tuning.TuneProtocol())
+        tuning_cli.plan(_grid(cloud_tolerance_deg=(500.0,)), [*TINY, f"results_dir={tmp_path}"], tuning.TuneProtocol())
 
 
 def test_a_single_user_dataset_is_refused_before_any_cell_runs(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "compute_cell", lambda *a, **k: pytest.fail("a cell ran"))
     overrides = [*TINY[:1], "dataset.n_users=1", *TINY[2:], f"results_dir={tmp_path}"]
     with pytest.raises(DataError, match="1 user"):
-        tuning.tune([_grid()], overrides, progress=False)
+        tuning_cli.tune([_grid()], overrides, progress=False)
 
 
 def test_a_dataset_without_user_ids_is_refused(monkeypatch):
@@ -328,21 +328,21 @@ def test_a_dataset_without_user_ids_is_refused(monkeypatch):
                 return T()
 
     with pytest.raises(DataError, match="trace 't0' meta.user.*missing"):
-        tuning.dataset_users(NoUsers)
+        tuning_cli.dataset_users(NoUsers)
 
 
 def test_estimator_overrides_are_refused():
     for ov in ("estimator=viterbi", "estimator.sigma_accel=2", "suite=real", "experiment=grid"):
         with pytest.raises(ConfigError, match="cannot be set for a tuning run"):
-            tuning.check_overrides([ov])
+            tuning_cli.check_overrides([ov])
 
 
 def test_main_prints_one_paragraph_and_exits_2(capsys):
-    assert tuning.main(["--estimators", "no_such_grid"]) == 2
+    assert tuning_cli.main(["--estimators", "no_such_grid"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("armtrak-tuning: error: tune grid 'no_such_grid'") and "Traceback" not in err
-    assert tuning.main(["--folds", "1"]) == 2
-    assert tuning.main(["estimator=viterbi"]) == 2
+    assert tuning_cli.main(["--folds", "1"]) == 2
+    assert tuning_cli.main(["estimator=viterbi"]) == 2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -368,7 +368,7 @@ def test_committed_tuned_configs_compose_as_estimator_configs(path):
 
     cli.precheck([f"estimator={name}"])  # armtrak-bench accepts it as it accepts any estimator config
     text = path.read_text()
-    assert "python -m armtrak_bench.tuning" in text
+    assert "python -m armtrak_bench.tuning_cli" in text
     for line in text.splitlines():
         if not line.startswith(("#", "_target_")):
             assert "# differs:" in line
