@@ -18,8 +18,8 @@ from typing import Any, ClassVar, Iterable
 
 import numpy as np
 
-from .errors import ConfigError
-from .types import Estimates, Trace
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.types import Estimates, Trace
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,8 @@ from typing import Any, Mapping, Sequence
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from .errors import ArmtrakError, ConfigError
-from .paths import CONF_DIR, PROJECT_ROOT
+from armtrak_bench.errors import ArmtrakError, ConfigError
+from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
 
 ALLOWED_PREFIXES = ("estimators.", "armtrak_bench.")
 EXTRA_TARGETS_ENV = "ARMTRAK_EXTRA_TARGETS"
@@ -44,9 +44,9 @@ def group_names(group: str, conf_dir: Path = CONF_DIR) -> list[str]:
 
 
 def _base_for(group: str):
-    from .datasets.base import Dataset
-    from .estimator import Estimator
-    from .orientation import OrientationSource
+    from armtrak_bench.datasets.base import Dataset
+    from armtrak_bench.estimator import Estimator
+    from armtrak_bench.orientation.sources import OrientationSource
 
     return {"estimator": Estimator, "dataset": Dataset, "orientation": OrientationSource}.get(group)
 
@@ -54,7 +54,7 @@ def _base_for(group: str):
 def resolve_target(target: Any, where: str, group: str | None = None) -> type:
     """The class a ``_target_`` names, after checking that it is allowed."""
     if not isinstance(target, str) or not target:
-        raise ConfigError(where, "_target_", f"is {target!r}", "name a class, e.g. estimators.viterbi.Viterbi")
+        raise ConfigError(where, "_target_", f"is {target!r}", "name a class, e.g. armtrak_bench.estimators.viterbi.Viterbi")
     prefixes = allowed_prefixes()
     if not target.startswith(prefixes):
         raise ConfigError(where, "_target_", f"'{target}' is not a documented target",

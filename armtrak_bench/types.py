@@ -13,8 +13,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .arm_model import ArmLengths
-from .errors import DataError
+from armtrak_bench.arm.model import ArmLengths
+from armtrak_bench.errors import DataError
 
 
 def _frozen(name: str, owner: str, value: Any, ndim: int, width: int | None = None) -> np.ndarray:

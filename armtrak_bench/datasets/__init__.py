@@ -1,5 +1,5 @@
 """Datasets: simulated and recorded data behind one reader interface (``Dataset.traces()``)."""
 
-from .base import Dataset
+from armtrak_bench.datasets.base import Dataset
 
 __all__ = ["Dataset"]

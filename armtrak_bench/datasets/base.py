@@ -5,7 +5,7 @@ from __future__ import annotations
 import abc
 from typing import ClassVar, Iterator
 
-from ..types import Trace
+from armtrak_bench.types import Trace
 
 
 class Dataset(abc.ABC):

@@ -20,10 +20,10 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..arm_model import ArmLengths
-from ..errors import DataError
-from ..paths import cache_dir
-from ..types import GroundTruth, SensorStream, Trace
+from armtrak_bench.arm.model import ArmLengths
+from armtrak_bench.errors import DataError
+from armtrak_bench.paths import cache_dir
+from armtrak_bench.types import GroundTruth, SensorStream, Trace
 
 CACHE_FORMAT = 1
 """Layout of the .npz files written by ``save_trace``; bump it if the layout changes."""

@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Iterable
 
-from ..paths import cache_dir
+from armtrak_bench.paths import cache_dir
 
 CACHE_NAME = "content_hashes.json"
 CACHE_FORMAT = 1

@@ -13,13 +13,13 @@ Pipeline per clip (docs/real_data.md says why each step is so):
    30 fps) and is a linear interpolation of the frame-rate acceleration in between; clips below
    ``min_fps`` are flagged ``meta['low_fps']``. ``lowpass_hz`` optionally filters the joints
    first (zero-phase), which removes marker jitter that double differentiation would amplify.
-4. Torso frame per sample from the shoulders and the spine (:func:`armtrak_bench.skeleton.torso_frame`).
+4. Torso frame per sample from the shoulders and the spine (:func:`armtrak_bench.datasets.skeleton.torso_frame`).
 5. Watch orientation: x along elbow->wrist; z is the hand joint's dorsal direction, made orthogonal
    to x. Skeletons keep the forearm's twist in the hand joint; its dorsal axis in the hand's local
    frame is a per-rig constant (``RIGS``), calibrated on every hanging-arm frame of the shared
    clips under the relaxed-hang assumption (arm down, palm toward the thigh: dorsal points
    outward), and overridable with the ``dorsal_axis`` knob.
-6. IMU synthesised with :func:`armtrak_bench.imu.synthesize_imu` from the wrist's WORLD position and
+6. IMU synthesised with :func:`armtrak_bench.simulation.imu.synthesize_imu` from the wrist's WORLD position and
    the watch's WORLD orientation: torso motion (walking, turning, leaning) moves the shoulder and
    stays in the accelerometer and gyroscope, as a real watch would feel it.
 7. Ground truth: elbow and wrist in TCS (origin left shoulder, yaw-only torso frame), R_watch in
@@ -41,17 +41,17 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.signal import butter, sosfiltfilt
 
-from ..arm_model import ArmLengths
-from ..errors import ConfigError, DataError
-from ..frames import matrix_to_quat
-from ..imu import ImuSpec, synthesize_imu
-from ..paths import shared_data_dir
-from ..skeleton import to_tcs, torso_frame, watch_rotation, world_to_ecs
-from ..types import GroundTruth, Trace
-from .base import Dataset
-from .bvh import POSITION_MODES, read_bvh, world_poses
-from .content_hash import content_digest
-from .files import exists_somehow, file_problem, folder_problem
+from armtrak_bench.arm.model import ArmLengths
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.arm.frames import matrix_to_quat
+from armtrak_bench.simulation.imu import ImuSpec, synthesize_imu
+from armtrak_bench.paths import shared_data_dir
+from armtrak_bench.datasets.skeleton import to_tcs, torso_frame, watch_rotation, world_to_ecs
+from armtrak_bench.types import GroundTruth, Trace
+from armtrak_bench.datasets.base import Dataset
+from armtrak_bench.datasets.bvh import POSITION_MODES, read_bvh, world_poses
+from armtrak_bench.datasets.content_hash import content_digest
+from armtrak_bench.datasets.files import exists_somehow, file_problem, folder_problem
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 """Metres per file unit. 'cmu': CMU 3dsMax-style BVH (ASF units, 1 unit = 1/0.45 inch)."""
@@ -424,7 +424,7 @@ class MocapDataset(Dataset):
         # makes equal (checked on the shared rigs), so it is held to the same numbers. Without
         # manifest lengths the bone is held to a plausible adult length, so that a wrong unit is
         # named (with the unit that would fit) instead of being scored at 100x.
-        from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M
+        from armtrak_bench.arm.model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M
 
         unit = info.units if info is not None else self.units
         source = ("manifest.csv 'units' column of this clip" if info is not None and not self.units

@@ -30,14 +30,14 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths
-from ..errors import ConfigError, DataError
-from ..frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y, mirror_specific_force,
+from armtrak_bench.arm.model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.arm.frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y, mirror_specific_force,
                       quat_to_matrix, rot_z)
-from ..skeleton import axis_name, in_range_of_motion_fraction, median_bone_length, to_tcs, torso_frame, world_to_ecs
-from ..types import GroundTruth, SensorStream, Trace
-from .base import Dataset
-from .files import NUMBER as _NUMBER, NUMBERS as _NUMBERS, exists_somehow, file_problem, folder_problem
+from armtrak_bench.datasets.skeleton import axis_name, in_range_of_motion_fraction, median_bone_length, to_tcs, torso_frame, world_to_ecs
+from armtrak_bench.types import GroundTruth, SensorStream, Trace
+from armtrak_bench.datasets.base import Dataset
+from armtrak_bench.datasets.files import NUMBER as _NUMBER, NUMBERS as _NUMBERS, exists_somehow, file_problem, folder_problem
 
 FORMAT = "armtrak-recording"
 FORMAT_VERSION = 1
@@ -1063,7 +1063,7 @@ def _wrist_check(rec: Recording, meta: dict, side: str, meta_path: Path, out: _C
 def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None, dict[str, Any]]:
     """Apply the time offsets or the start/end stretch; times from the IMU reference start.
 
-    meta.json "sync" (armtrak_bench/sync.py) maps the skeleton's clock instead: "auto" estimates
+    meta.json "sync" (armtrak_bench/datasets/sync.py) maps the skeleton's clock instead: "auto" estimates
     the mapping from the motion, {"offset_s": .., "rate": ..} gives it; the third value is what
     goes into trace.meta about it."""
     meta = rec.meta
@@ -1083,7 +1083,7 @@ def _align(rec: Recording) -> tuple[dict[str, SensorStream], np.ndarray | None, 
     sk_t = None if rec.skeleton_t is None else shift("skeleton", rec.skeleton_t) - t_ref0
     sync_info: dict[str, Any] = {}
     if meta.get("sync") is not None and rec.skeleton_t is not None:
-        from ..sync import resolve_for_recording, trace_meta
+        from armtrak_bench.datasets.sync import resolve_for_recording, trace_meta
 
         mapping = resolve_for_recording(rec, streams)
         sk_t = mapping.to_watch(rec.skeleton_t - rec.skeleton_t[0])
@@ -1140,7 +1140,7 @@ def _anchored_truth(mode: str, sk: dict, side: str, sk_t: np.ndarray, t: np.ndar
                     f_watch: np.ndarray, gyro: SensorStream | None, rv: SensorStream | None,
                     where: str) -> np.ndarray:
     """R_watch in TCS from the gyro (or the fused rotation vector) anchored to the skeleton."""
-    from ..orientation import anchored_rotations, estimate_stream_delay, integrate_gyro
+    from armtrak_bench.orientation.sources import anchored_rotations, estimate_stream_delay, integrate_gyro
 
     fore = sk[f"{side}_wrist"] - sk[f"{side}_elbow"]
     x_world = np.stack([np.interp(t, sk_t, fore[:, k]) for k in range(3)], axis=1)
@@ -1244,7 +1244,7 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     errors = [p for p in rec.problems if p.severity == "error"]
     if errors:
         first = errors[0]
-        more = f" ({len(errors) - 1} more; run python -m armtrak_bench.validate on the folder)" if len(errors) > 1 else ""
+        more = f" ({len(errors) - 1} more; run python -m armtrak_bench.datasets.validate on the folder)" if len(errors) > 1 else ""
         raise DataError(first.where, first.field, first.problem + more, first.fix)
     for p in rec.problems:
         if p.loud and p.severity == "warning":
@@ -1253,7 +1253,7 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     mirrored = meta["wrist"] == "right"
     streams, sk_t, sync_info = _align(rec)
     if meta.get("calibrate"):
-        from ..calibration import calibrate_streams  # accel scale/bias, gyro bias from still windows
+        from armtrak_bench.datasets.calibration import calibrate_streams  # accel scale/bias, gyro bias from still windows
 
         streams, calib_info = calibrate_streams(streams, meta["calibrate"], str(rec.folder / "meta.json"))
         sync_info = {**sync_info, **calib_info}
@@ -1483,7 +1483,7 @@ class RecordedDataset(Dataset):
         sizes and mtimes) or of another folder's are never reused; a byte-identical copy keeps them."""
         import hashlib
 
-        from .content_hash import content_digest
+        from armtrak_bench.datasets.content_hash import content_digest
 
         files = []
         try:

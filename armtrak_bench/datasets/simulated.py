@@ -5,7 +5,7 @@ trace is generated on demand from its own seed (``SeedSequence([seed, 1, user, s
 repetition])``), so loading one trace never generates the others and the same seed always gives
 the same traces. The shoulder is fixed in the world; the torso faces a yaw psi (random per trace
 by default), and can optionally turn during a trace (yaw steps at random times and a slow drift),
-rotating about the vertical through the shoulder. The IMU is synthesised by ``armtrak_bench.imu``
+rotating about the vertical through the shoulder. The IMU is synthesised by ``armtrak_bench.simulation.imu``
 from the wrist position and watch orientation in ECS. Ground truth is at the IMU rate, in TCS.
 
 Presets are Hydra configs: conf/dataset/sim_quick.yaml (the default) and sim_paper.yaml.
@@ -21,16 +21,16 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .. import motion
-from ..arm_model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths, forward_kinematics
-from ..errors import ConfigError, DataError
-from ..frames import matrix_to_quat, rot_z
-from ..imu import FusedSpec, ImuSpec, synthesize_fused, synthesize_imu
-from ..skeleton import SkeletonTruthSpec, skeleton_truth
-from ..torso_motion import TorsoSpec, apply_torso, torso_track
-from ..types import GroundTruth, Trace
-from .base import Dataset
-from .cache import cache_path, cached_trace, knob_hash
+from armtrak_bench.simulation import motion
+from armtrak_bench.arm.model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths, forward_kinematics
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.arm.frames import matrix_to_quat, rot_z
+from armtrak_bench.simulation.imu import FusedSpec, ImuSpec, synthesize_fused, synthesize_imu
+from armtrak_bench.datasets.skeleton import SkeletonTruthSpec, skeleton_truth
+from armtrak_bench.simulation.torso_motion import TorsoSpec, apply_torso, torso_track
+from armtrak_bench.types import GroundTruth, Trace
+from armtrak_bench.datasets.base import Dataset
+from armtrak_bench.datasets.cache import cache_path, cached_trace, knob_hash
 
 SIM_VERSION = "1"
 

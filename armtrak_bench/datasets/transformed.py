@@ -18,10 +18,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..faults import Fault, apply_chain
-from ..types import Trace
-from .base import Dataset
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.datasets.faults import Fault, apply_chain
+from armtrak_bench.types import Trace
+from armtrak_bench.datasets.base import Dataset
 
 
 def _stable_int(text: str) -> int:
@@ -91,7 +91,7 @@ def from_config(base: Dataset, cfg) -> Dataset:
 
     Returns ``base`` itself for an empty chain, so that the clean run keeps its keys.
     """
-    from ..faults import chain_from_config
+    from armtrak_bench.datasets.faults import chain_from_config
 
     from omegaconf import DictConfig, OmegaConf
 

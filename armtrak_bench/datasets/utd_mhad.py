@@ -4,14 +4,14 @@ Each (action, subject, trial) becomes a trace by way of the project's recording 
 .mat files (read with scipy.io.loadmat, which never unpickles) are converted into a recording
 folder under the trace cache (accel in g, gyro in deg/s, the 20 Kinect joints in the camera
 frame, y up, metres), and that folder is loaded by :mod:`.recorded` with all its checks. So the
-converted recordings can also be inspected with ``python -m armtrak_bench.validate``.
+converted recordings can also be inspected with ``python -m armtrak_bench.datasets.validate``.
 
 What the loader does with the data (docs/real_data.md has the measurements):
 
 - Time base: the inertial sensor at its nominal 50 Hz. The skeleton stream spans the same
   interval but holds fewer frames than 30 fps would give (median 1.56x fewer: about 19 fps
   effective). The converted recording declares the start/end stretch ("align": "stretch"); by
-  default (knob ``sync='auto'``) the loader replaces it with the mapping armtrak_bench.sync
+  default (knob ``sync='auto'``) the loader replaces it with the mapping armtrak_bench.datasets.sync
   estimates from the motion, searched around the stretch (docs/sync_and_calibration.md).
 - Torso frame from the Kinect shoulders (yaw) and hip centre -> shoulder centre (lean).
 - The watch is on the RIGHT wrist: the recording loader mirrors the IMU and the skeleton into a
@@ -48,13 +48,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import ConfigError, DataError
-from ..paths import cache_dir, shared_data_dir
-from ..types import Trace
-from .base import Dataset
-from .content_hash import content_digest
-from .files import exists_somehow, file_problem, folder_problem
-from .recorded import (DEFAULT_TRUTH_ORIENTATION, FORMAT, FORMAT_VERSION, Checks, check_truth_orientation,
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.paths import cache_dir, shared_data_dir
+from armtrak_bench.types import Trace
+from armtrak_bench.datasets.base import Dataset
+from armtrak_bench.datasets.content_hash import content_digest
+from armtrak_bench.datasets.files import exists_somehow, file_problem, folder_problem
+from armtrak_bench.datasets.recorded import (DEFAULT_TRUTH_ORIENTATION, FORMAT, FORMAT_VERSION, Checks, check_truth_orientation,
                        inspect_recording, trace_from_recording)
 
 ACTIONS: dict[int, str] = {
@@ -173,8 +173,8 @@ def _cached_sync(rec) -> dict:
     sync.STRETCH_OPTIONS), kept beside the conversion: estimating costs about a second a trial,
     and every cell of a suite loads every trial again. A trial the estimator refuses (no shared
     motion) gets {"refused": why}: it keeps the stretch."""
-    from ..sync import SYNC_VERSION, STRETCH_OPTIONS, estimate_for_recording
-    from .recorded import _align
+    from armtrak_bench.datasets.sync import SYNC_VERSION, STRETCH_OPTIONS, estimate_for_recording
+    from armtrak_bench.datasets.recorded import _align
 
     key = hashlib.sha256(f"{SYNC_VERSION}{STRETCH_OPTIONS!r}".encode()).hexdigest()[:10]
     path = rec.folder / f"sync-{key}.json"
@@ -233,9 +233,9 @@ class UtdMhadDataset(Dataset):
     gravity) or skeleton (the jittery TRIAD of earlier versions); see recorded.TRUTH_ORIENTATIONS."""
     calibrate: bool = False
     """Estimate the accelerometer's scale and bias and the gyro's bias from each trial's still and
-    slow windows and correct them (armtrak_bench.calibration; docs/sync_and_calibration.md)."""
+    slow windows and correct them (armtrak_bench.datasets.calibration; docs/sync_and_calibration.md)."""
     sync: str = "auto"
-    """Skeleton -> IMU clock: 'auto' (estimated from the motion by armtrak_bench.sync, searched
+    """Skeleton -> IMU clock: 'auto' (estimated from the motion by armtrak_bench.datasets.sync, searched
     around the stretch) or 'stretch' (first..last frame onto the IMU span).
     docs/sync_and_calibration.md compares the two: the estimate lowers the HMM family's errors,
     the centroid's are unchanged."""
@@ -273,7 +273,7 @@ class UtdMhadDataset(Dataset):
         stamp = json.dumps([content_digest(folder, files), self.actions, self.subjects, self.trials,
                             self.min_duration_s])
         digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
-        from ..sync import SYNC_VERSION
+        from armtrak_bench.datasets.sync import SYNC_VERSION
 
         # the stretch keeps the version of the loader before sync existed (its traces are the same);
         # the estimate's carries the estimator's version (its results change when it does)

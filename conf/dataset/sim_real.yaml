@@ -2,10 +2,10 @@
 # sessions, with torso motion, a mis-mounted watch, a Kinect-like ground truth on its own clock,
 # recordings that start in motion, and the below-shoulder session at the free-form tempo.
 # Every number below is MEASURED from the real data, none was tuned on estimator errors:
-#   python -m armtrak_bench.torso_motion_cli            (reads $ARMTRAK_DATA/mocap and utd_mhad)
+#   python -m armtrak_bench.commands.torso_motion            (reads $ARMTRAK_DATA/mocap and utd_mhad)
 # prints them (torso: the 27 motion-capture clips; truth, clock, mounting: the 335 UTD-MHAD trials).
 # Every knob is documented on armtrak_bench.datasets.simulated.SimulatedDataset (torso:
-# armtrak_bench.torso_motion.TorsoSpec, truth_skeleton: armtrak_bench.skeleton.SkeletonTruthSpec);
+# armtrak_bench.simulation.torso_motion.TorsoSpec, truth_skeleton: armtrak_bench.datasets.skeleton.SkeletonTruthSpec);
 # see docs/simulator.md, section "sim_real".
 # Knobs left out take the class defaults; this file sets only what deliberately differs (# differs: why).
 _target_: armtrak_bench.datasets.simulated.SimulatedDataset

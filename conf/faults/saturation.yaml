@@ -6,7 +6,7 @@
 name: saturation
 seed: 0
 transforms:
-  - _target_: armtrak_bench.faults.Saturation
+  - _target_: armtrak_bench.datasets.faults.Saturation
     start_s: 4.0            # differs: the fault window starts 4 s in
     duration_s: 3.0         # differs: and lasts 3 s
     accel_limit_g: 2.0      # differs: a watch-class IMU's lowest range (see above)

@@ -1,5 +1,5 @@
-# ahrs.filters.Madgwick through armtrak_bench.ahrs_adapter (NWU -> ENU, scalar-first -> last).
-# Every knob is a field of armtrak_bench.ahrs_adapter.MadgwickOrientation, with its docstring;
-# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.facing.FacingDetector).
+# ahrs.filters.Madgwick through armtrak_bench.orientation.ahrs_adapter (NWU -> ENU, scalar-first -> last).
+# Every knob is a field of armtrak_bench.orientation.ahrs_adapter.MadgwickOrientation, with its docstring;
+# orientation.fdm.KNOB sets those of the facing detector (armtrak_bench.orientation.facing.FacingDetector).
 # This file sets only what deliberately differs from the class (# differs: why).
-_target_: armtrak_bench.ahrs_adapter.MadgwickOrientation
+_target_: armtrak_bench.orientation.ahrs_adapter.MadgwickOrientation

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
-from armtrak_bench.bench import QUICK, run
+from armtrak_bench.reporting.bench import QUICK, run
 
 
 def test_quick_bench_sections_run_and_write_results(tmp_path):

@@ -25,7 +25,7 @@ import armtrak_bench
 import armtrak_bench.datasets
 import estimators
 from armtrak_bench import registry
-from armtrak_bench.metrics import METRIC_BY_NAME, METRICS, Metric, TraceRun, compute_metrics
+from armtrak_bench.evaluation.metrics import METRIC_BY_NAME, METRICS, Metric, TraceRun, compute_metrics
 from armtrak_bench.paths import PROJECT_ROOT
 from test_dataset_conformance import build_cheap as build_cheap_dataset
 from test_dataset_conformance import check_dataset_contract
@@ -104,7 +104,7 @@ def _load_metric_template():
 @pytest.fixture(scope="module")
 def run(tiny):  # noqa: F811
     """One real TraceRun: the averaging estimator on the tiny trace, scored against its truth."""
-    from estimators.averaging import Averaging
+    from armtrak_bench.estimators.averaging import Averaging
 
     trace, blind = tiny
     est = Averaging(**Averaging.test_settings)

@@ -22,9 +22,9 @@ from omegaconf import OmegaConf
 
 from armtrak_bench import registry
 from armtrak_bench.estimator import Estimator
-from armtrak_bench.orientation import OracleOrientation
+from armtrak_bench.orientation.sources import OracleOrientation
 from armtrak_bench.paths import CONF_DIR
-from armtrak_bench.runner import knob_hash, trace_rngs
+from armtrak_bench.evaluation.runner import knob_hash, trace_rngs
 from armtrak_bench.types import Estimates
 
 NAMES = registry.group_names("estimator")

@@ -20,7 +20,9 @@ import yaml
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from armtrak_bench import cli, registry
+from armtrak_bench import registry
+
+from armtrak_bench.commands import cli
 from armtrak_bench.paths import CONF_DIR
 
 MARKER = "# differs:"
@@ -110,7 +112,7 @@ def test_yaml_sets_only_what_differs_from_the_class_with_a_reason(group, name):
 def test_the_yaml_check_catches_each_kind_of_disagreement():
     """The check above is not vacuous: a silent difference, a restated default and an unknown
     key are each reported; a marked difference, also on a parent key, passes."""
-    head = "_target_: estimators.smoother.Smoother\n"
+    head = "_target_: armtrak_bench.estimators.smoother.Smoother\n"
     assert yaml_problems(head, "t", "estimator") == []
     assert yaml_problems(head + "lag_steps: 5   # differs: online\n", "t", "estimator") == []
     [silent] = yaml_problems(head + "sigma_accel: 1.3\n", "t", "estimator")
@@ -123,7 +125,7 @@ def test_the_yaml_check_catches_each_kind_of_disagreement():
     assert yaml_problems(sim + "imu:   # differs: quiet\n  accel_noise_ug: 0.0\n", "t", "dataset") == []
     [nested] = yaml_problems(sim + "imu:\n  accel_noise_ug: 0.0\n", "t", "dataset")
     assert "accel_noise_ug" in nested
-    faults = ("transforms:\n  - _target_: armtrak_bench.faults.ClockJitter\n    start_s: 4.0\n"
+    faults = ("transforms:\n  - _target_: armtrak_bench.datasets.faults.ClockJitter\n    start_s: 4.0\n"
               "    sigma_ms: 2.0\n")
     assert len(yaml_problems(faults, "t", "faults")) == 2
 

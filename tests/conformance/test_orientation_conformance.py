@@ -21,8 +21,8 @@ from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
 from armtrak_bench import registry
-from armtrak_bench.frames import GRAVITY
-from armtrak_bench.orientation import OracleOrientation, OrientationSource
+from armtrak_bench.arm.frames import GRAVITY
+from armtrak_bench.orientation.sources import OracleOrientation, OrientationSource
 from armtrak_bench.paths import CONF_DIR
 from armtrak_bench.types import TorsoView, Trace
 

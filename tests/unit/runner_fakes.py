@@ -12,10 +12,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.estimator import Estimator
-from armtrak_bench.frames import GRAVITY, matrix_to_quat
+from armtrak_bench.arm.frames import GRAVITY, matrix_to_quat
 from armtrak_bench.types import Estimates, GroundTruth, SensorStream, Trace
 
 SESSIONS = ("free_form", "gestures")

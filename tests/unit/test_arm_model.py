@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.arm_model import (
+from armtrak_bench.arm.model import (
     RANGE_OF_MOTION_DEG,
     RELAXED_HANG_DEG,
     ArmLengths,
@@ -20,7 +20,7 @@ from armtrak_bench.arm_model import (
     wrap_into_range,
 )
 from armtrak_bench.errors import DataError
-from armtrak_bench.frames import WATCH_FROM_FOREARM
+from armtrak_bench.arm.frames import WATCH_FROM_FOREARM
 
 ARM = ArmLengths(upper_arm=0.31, forearm=0.26)
 

@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.point_cloud import exact_cloud
-from armtrak_bench.sphere_grid import make_elbow_grid
-from estimators.averaging import Averaging, weighted_centroids
+from armtrak_bench.arm.point_cloud import exact_cloud
+from armtrak_bench.arm.sphere_grid import make_elbow_grid
+from armtrak_bench.estimators.averaging import Averaging, weighted_centroids
 from test_observation import analytic_trace, with_oracle
 
 

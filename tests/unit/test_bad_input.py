@@ -14,7 +14,7 @@ import pytest
 
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ArmtrakError, DataError, MemoryBudgetError
-from armtrak_bench.orientation import OracleOrientation
+from armtrak_bench.orientation.sources import OracleOrientation
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def test_grid_too_fine_is_refused_before_allocating(sim_trace, decoder):
     """0.3 cm grid at the default 4 GB budget: the lattice would need tens of GB. Refused with the
     estimate in the message, after allocating far less than the budget (before the fix, the cloud
     unlinking first asked numpy for an (n, n, 3) array of several GB)."""
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     rng = np.random.default_rng(0)
     trace = sim_trace.without_truth().with_torso(OracleOrientation().torso_view(sim_trace, rng))
@@ -209,7 +209,7 @@ def test_irregular_sampling_is_a_warning_and_loads(tmp_path, sim_trace):
 def test_missing_magnetometer_warns_then_the_source_that_needs_it_refuses(tmp_path, sim_trace):
     """No mag.csv: a warning at load; orientation 'ekf' (needs a field reference) refuses the
     trace; the mag-optional filters run gyro + accel only (their use_mag is a preference)."""
-    from armtrak_bench.ahrs_adapter import EkfOrientation, MadgwickOrientation
+    from armtrak_bench.orientation.ahrs_adapter import EkfOrientation, MadgwickOrientation
     from armtrak_bench.datasets.recorded import inspect_recording, load_recording
     from armtrak_bench.errors import DataError
 
@@ -237,7 +237,7 @@ def test_arm_lengths_from_the_skeleton_when_meta_has_none(tmp_path, sim_trace):
 
 
 def test_implausible_arm_lengths_in_code():
-    from armtrak_bench.arm_model import ArmLengths
+    from armtrak_bench.arm.model import ArmLengths
     from armtrak_bench.errors import DataError
 
     with pytest.raises(DataError) as info:
@@ -262,7 +262,7 @@ def test_trace_too_short_for_the_hmm_rate(sim_trace):
 
     from armtrak_bench.errors import DataError
     from armtrak_bench.types import SensorStream
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     def cut(s):
         keep = s.t <= 0.3
@@ -396,7 +396,7 @@ CLI_CASES = {
 @pytest.mark.parametrize("case", sorted(CLI_CASES))
 def test_bad_command_line(case, monkeypatch, capsys, tmp_path):
     """cli.main as the console script calls it: exit code 2, one paragraph, no traceback, nothing run."""
-    from armtrak_bench import cli
+    from armtrak_bench.commands import cli
 
     overrides, where, field, fix = CLI_CASES[case]
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
@@ -542,7 +542,7 @@ def fuzz_base(tmp_path_factory, sim_trace):
 def test_grid_too_fine_through_the_cli(monkeypatch, capsys, tmp_path):
     """An allowed grid that is too fine for the budget stops the run at its first cell: exit 2,
     the estimate in the message, no traceback, no result written (fake dataset of test_cli)."""
-    from armtrak_bench import cli
+    from armtrak_bench.commands import cli
     from test_cli import FAKES_DIR, _base
 
     conf = tmp_path / "conf"

@@ -24,12 +24,14 @@ from pathlib import Path
 
 import pytest
 
-from armtrak_bench import cli, results
+from armtrak_bench.commands import cli
+
+from armtrak_bench.evaluation import results
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.orientation import OracleOrientation
-from armtrak_bench.results import (SCHEMA_VERSION, check_cell_document, find_finished, keep_aside,
+from armtrak_bench.orientation.sources import OracleOrientation
+from armtrak_bench.evaluation.results import (SCHEMA_VERSION, check_cell_document, find_finished, keep_aside,
                                    load_result, result_path, write_json_atomic)
-from armtrak_bench.runner import Cell, run_cell, run_cells
+from armtrak_bench.evaluation.runner import Cell, run_cell, run_cells
 
 from runner_fakes import FakeDataset, ShoulderDown
 from test_cli import _base, _cli
@@ -196,7 +198,7 @@ def test_bad_config_value(case, monkeypatch, capsys, tmp_path, blocker):
     overrides, where, field, fix = CONFIG_CASES[case]
     monkeypatch.delenv("ARMTRAK_TEST_UNSET_VAR", raising=False)
     monkeypatch.setenv("ARMTRAK_TEST_SET_VAR", "4")
-    monkeypatch.setattr("armtrak_bench.runner.run_cells", _work_started)
+    monkeypatch.setattr("armtrak_bench.evaluation.runner.run_cells", _work_started)
     defaults = [f"results_dir={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'run'}",
                 f"hydra.sweep.dir={tmp_path / 'sweep'}"]
     argv = _fill(overrides, tmp_path, blocker)
@@ -218,7 +220,7 @@ def _work_started(*args, **kwargs):
 def test_trace_cache_below_a_file_is_refused_before_any_work(monkeypatch, capsys, tmp_path, blocker):
     """The trace cache (ARMTRAK_CACHE) is written by the cached datasets: checked like the others."""
     monkeypatch.setenv("ARMTRAK_CACHE", str(blocker / "cache"))
-    monkeypatch.setattr("armtrak_bench.runner.run_cells", _work_started)
+    monkeypatch.setattr("armtrak_bench.evaluation.runner.run_cells", _work_started)
     code, out, err = _main_exit([f"results_dir={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'run'}"],
                                 monkeypatch, capsys)
     _assert_one_error(code, out, err, "armtrak-bench", "environment", "ARMTRAK_CACHE", "dataset.cache=false")
@@ -352,7 +354,7 @@ def test_broken_stored_cell_is_kept_aside_and_recomputed(case, stored, tmp_path,
     cell = _cell()
     path = result_path(tmp_path, cell.key())
     path.write_bytes(broken)
-    with caplog.at_level(logging.WARNING, logger="armtrak_bench.results"):
+    with caplog.at_level(logging.WARNING, logger="armtrak_bench.evaluation.results"):
         new, ran = run_cell(cell, tmp_path, progress=False)
     assert ran, "a broken stored cell was reused"
     (aside,) = tmp_path.glob(f"{path.name}{results.BROKEN_INFIX}*")
@@ -397,7 +399,7 @@ def test_a_folder_at_the_cell_name_is_moved_aside_with_its_content(tmp_path, cap
     path = result_path(tmp_path, cell.key())
     path.mkdir()
     (path / "inside.txt").write_text("keep me")
-    with caplog.at_level(logging.WARNING, logger="armtrak_bench.results"):
+    with caplog.at_level(logging.WARNING, logger="armtrak_bench.evaluation.results"):
         doc, ran = run_cell(cell, tmp_path, progress=False)
     assert ran and path.is_file() and load_result(path)["cell_id"] == cell.key().cell_id
     (aside,) = tmp_path.glob(f"{path.name}{results.BROKEN_INFIX}*")
@@ -440,7 +442,7 @@ def test_a_file_replaced_by_a_concurrent_writer_is_not_moved_aside(stored, tmp_p
 
 
 def test_an_unwritable_store_is_refused_before_any_cell_is_computed(tmp_path, blocker, monkeypatch):
-    monkeypatch.setattr("armtrak_bench.runner.compute_cell", _work_started)
+    monkeypatch.setattr("armtrak_bench.evaluation.runner.compute_cell", _work_started)
     with pytest.raises(ConfigError) as info:
         run_cells([_cell()], store_dir=blocker / "store", progress=False)
     assert info.value.field == "store_dir" and "a file is in the way" in str(info.value)
@@ -451,7 +453,7 @@ def test_a_failed_store_write_after_computing_keeps_the_result(tmp_path, monkeyp
     error names it, so the work is not lost; the saved file is reused once copied back."""
     import tempfile
 
-    from armtrak_bench import runner
+    from armtrak_bench.evaluation import runner
 
     store, rescue_dir = tmp_path / "store", tmp_path / "tmp"
     store.mkdir()
@@ -521,57 +523,57 @@ def _commands():
                                report_cli, validate)
 
     return {
-        "validate_folder": ("python -m armtrak_bench.validate", validate.main,
-                            ["armtrak_bench.validate.validate_folder"], {
+        "validate_folder": ("python -m armtrak_bench.datasets.validate", validate.main,
+                            ["armtrak_bench.datasets.validate.validate_folder"], {
                                 "missing": (["{d}/nope"], "folder", "recording folder"),
                                 "file_for_folder": (["{f}"], "folder", "recording folder"),
                                 "below_a_file": (["{f}/rec"], "folder", "recording folder")}),
-        "report_tables_results": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.report_cli.cmd_tables"], {
+        "report_tables_results": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.commands.report.cmd_tables"], {
             "missing": (["tables", "{d}/nope", "--out", "{d}/out"], "RESULTS_DIR", "results folder"),
             "file_for_folder": (["tables", "{f}", "--out", "{d}/out"], "RESULTS_DIR", "results folder"),
             "below_a_file": (["tables", "{f}/x", "--out", "{d}/out"], "RESULTS_DIR", "results folder")}),
-        "report_tables_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.report_cli.cmd_tables"], {
+        "report_tables_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.commands.report.cmd_tables"], {
             "file_for_folder": (["tables", "{d}", "--out", "{f}"], "--out", "folder"),
             "below_a_file": (["tables", "{d}", "--out", "{f}/tables"], "--out", "folder")}),
-        "report_figures_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.report_cli.cmd_figures"], {
+        "report_figures_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.commands.report.cmd_figures"], {
             "missing": (["figures", "{d}/nope", "--out", "{d}/out"], "RESULTS_DIR", "results folder"),
             "file_for_folder": (["figures", "{d}", "--out", "{f}"], "--out", "folder"),
             "below_a_file": (["figures", "{d}", "--out", "{f}/figs"], "--out", "folder")}),
-        "report_paper": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.report_cli.cmd_paper"], {
+        "report_paper": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.commands.report.cmd_paper"], {
             "missing": (["paper", "{d}", "--out", "{d}/out", "--notes", "{d}/notes.md"], "--notes", "markdown"),
             "folder_for_file": (["paper", "{d}", "--out", "{d}/out", "--notes", "{d}"], "--notes", "markdown"),
             "below_a_file": (["paper", "{d}", "--out", "{f}/paper"], "--out", "folder")}),
         "report_leaderboard_csv": ("armtrak-bench-report", report_cli.main,
-                                   ["armtrak_bench.leaderboard.compute"], {
+                                   ["armtrak_bench.evaluation.leaderboard.compute"], {
             "missing": (["leaderboard", "--csv", "{d}/none.csv"], "--csv", "--update"),
             "folder_for_file": (["leaderboard", "--csv", "{d}"], "--csv", "--update"),
             "below_a_file": (["leaderboard", "--update", "--csv", "{f}/lb.csv"], "--csv", "file path")}),
-        "report_speedup_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.report_cli.run_speedup"], {
+        "report_speedup_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.commands.report.run_speedup"], {
             "folder_for_file": (["speedup", "--out", "{d}"], "--out", "PNG"),
             "below_a_file": (["speedup", "--out", "{f}/s.png"], "--out", "PNG")}),
-        "leaderboard_csv": ("leaderboard", leaderboard.main, ["armtrak_bench.leaderboard.compute"], {
+        "leaderboard_csv": ("leaderboard", leaderboard.main, ["armtrak_bench.evaluation.leaderboard.compute"], {
             "missing": (["--csv", "{d}/none.csv"], "--csv", "--update"),
             "folder_for_file": (["--csv", "{d}"], "--csv", "--update"),
             "below_a_file": (["--csv", "{f}/lb.csv"], "--csv", "--update")}),
-        "leaderboard_csv_update": ("leaderboard", leaderboard.main, ["armtrak_bench.leaderboard.compute"], {
+        "leaderboard_csv_update": ("leaderboard", leaderboard.main, ["armtrak_bench.evaluation.leaderboard.compute"], {
             "folder_for_file": (["--update", "--csv", "{d}"], "--csv", "file path"),
             "below_a_file": (["--update", "--csv", "{f}/lb.csv"], "--csv", "file path")}),
-        "leaderboard_real": ("python -m armtrak_bench.leaderboard_real", leaderboard_real.main,
-                             ["armtrak_bench.leaderboard_real.load_results"], {
+        "leaderboard_real": ("python -m armtrak_bench.evaluation.leaderboard_real", leaderboard_real.main,
+                             ["armtrak_bench.evaluation.leaderboard_real.load_results"], {
             "missing": (["{d}/nope", "--dataset", "x"], "results", "results folder"),
             "file_for_folder": (["{f}", "--dataset", "x"], "results", "results folder"),
             "folder_for_file": (["{d}", "--dataset", "x", "--out", "{d}"], "--out", "markdown"),
             "below_a_file": (["{d}", "--dataset", "x", "--out", "{f}/lb.md"], "--out", "markdown")}),
-        "bench_out": ("python -m armtrak_bench.bench", bench.main, ["armtrak_bench.bench.run", "armtrak_bench.bench.figures"], {
+        "bench_out": ("python -m armtrak_bench.reporting.bench", bench.main, ["armtrak_bench.reporting.bench.run", "armtrak_bench.reporting.bench.figures"], {
             "file_for_folder": (["--out", "{f}"], "--out", "folder"),
             "below_a_file": (["figures", "--out", "{f}/figs"], "--out", "folder")}),
-        "ablation_out": ("", ablation.main, ["armtrak_bench.ablation.select_traces"], {
+        "ablation_out": ("", ablation.main, ["armtrak_bench.reporting.ablation.select_traces"], {
             "folder_for_file": (["--out", "{d}"], "--out", "markdown"),
             "below_a_file": (["--out", "{f}/a.md"], "--out", "markdown")}),
-        "clouds_out": ("", clouds_cli.main, ["armtrak_bench.clouds_cli.make_elbow_grid"], {
+        "clouds_out": ("", clouds_cli.main, ["armtrak_bench.commands.clouds.make_elbow_grid"], {
             "folder_for_file": (["--out", "{d}"], "--out", "PNG"),
             "below_a_file": (["--out", "{f}/c.png"], "--out", "PNG")}),
-        "fault_table_out": ("fault_table", fault_table.main, ["armtrak_bench.fault_table.fault_set"], {
+        "fault_table_out": ("fault_table", fault_table.main, ["armtrak_bench.reporting.fault_table.fault_set"], {
             "folder_for_file": (["--out", "{d}"], "--out", "markdown"),
             "below_a_file": (["--out", "{f}/f.md"], "--out", "markdown")}),
     }
@@ -603,7 +605,8 @@ def test_bad_path_option(command, kind, tmp_path, blocker, monkeypatch, capsys):
 
 @pytest.mark.skipif(IS_ROOT, reason="root reads and writes regardless of permission bits")
 def test_unreadable_and_unwritable_paths_by_permission(tmp_path, capsys):
-    from armtrak_bench import report_cli, validate
+    from armtrak_bench.commands import report as report_cli
+    from armtrak_bench.datasets import validate
 
     locked = tmp_path / "locked"
     locked.mkdir()

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.hmm import pair_states_per_step, path_score, viterbi_reference
-from armtrak_bench.hmm_family import beam_search, decode_online, prune_to_beam, synthetic_problem
-from estimators.beam_search import BeamSearch
+from armtrak_bench.hmm.problem import pair_states_per_step, path_score, viterbi_reference
+from armtrak_bench.hmm.family import beam_search, decode_online, prune_to_beam, synthetic_problem
+from armtrak_bench.estimators.beam_search import BeamSearch
 
 
 def _problems(seed, n=10, **kw):

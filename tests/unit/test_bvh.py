@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from armtrak_bench.datasets.bvh import read_bvh, world_poses, write_bvh
 from armtrak_bench.errors import DataError
-from armtrak_bench.frames import rot_x, rot_y, rot_z
+from armtrak_bench.arm.frames import rot_x, rot_y, rot_z
 
 AXIS_ROT = {"X": rot_x, "Y": rot_y, "Z": rot_z}
 

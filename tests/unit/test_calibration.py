@@ -1,4 +1,4 @@
-"""Self-calibration (armtrak_bench/calibration.py): known accelerometer scale and bias and gyro bias
+"""Self-calibration (armtrak_bench/datasets/calibration.py): known accelerometer scale and bias and gyro bias
 recovered from simulated sensors that hold still in several poses; the loader step."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from armtrak_bench import calibration as cal
-from armtrak_bench.arm_model import ArmLengths
+from armtrak_bench.datasets import calibration as cal
+from armtrak_bench.arm.model import ArmLengths
 from armtrak_bench.datasets.recorded import load_recording, write_recording
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import G
+from armtrak_bench.arm.frames import G
 from armtrak_bench.types import SensorStream, Trace
 
 RATE = 100.0

@@ -17,10 +17,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from armtrak_bench import registry
-from armtrak_bench.cli import SUMMARY_COLUMNS, precheck
+from armtrak_bench.commands.cli import SUMMARY_COLUMNS, precheck
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
-from armtrak_bench.results import load_results
+from armtrak_bench.evaluation.results import load_results
 
 FAKES_DIR = Path(__file__).resolve().parent
 REQUIRED = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm", "wrist_median_cm",
@@ -51,7 +51,7 @@ def _cli(args, cwd, env_extra=None):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(FAKES_DIR), str(PROJECT_ROOT)]),
            registry.EXTRA_TARGETS_ENV: "runner_fakes", **(env_extra or {})}
     env.pop("HYDRA_FULL_ERROR", None)
-    return subprocess.run([sys.executable, "-m", "armtrak_bench.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "armtrak_bench.commands.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -143,7 +143,7 @@ def test_only_documented_targets_are_instantiated(monkeypatch):
         registry.instantiate({"_target_": "runner_fakes.ShoulderDown"}, "estimator 'x'", "estimator")
     # An allowed module, but not an estimator.
     with pytest.raises(ConfigError, match="is not an Estimator"):
-        registry.instantiate({"_target_": "armtrak_bench.orientation.OracleOrientation"},
+        registry.instantiate({"_target_": "armtrak_bench.orientation.sources.OracleOrientation"},
                              "estimator 'x'", "estimator")
     # A class an allowed module merely imports is not documented (pathlib.Path via paths.py).
     with pytest.raises(ConfigError, match="not in a documented package"):
@@ -158,7 +158,7 @@ def test_only_documented_targets_are_instantiated(monkeypatch):
 
 
 def test_a_fault_chain_wraps_the_dataset_and_names_it(fake_conf, tmp_path):
-    from armtrak_bench.cli import build_cells
+    from armtrak_bench.commands.cli import build_cells
     from armtrak_bench.datasets.transformed import TransformedDataset
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -178,7 +178,7 @@ def test_a_sigkilled_cli_sweep_resumes_without_losing_or_duplicating_cells(fake_
     import signal
     import time
 
-    from armtrak_bench.results import TEMP_PREFIX, load_result
+    from armtrak_bench.evaluation.results import TEMP_PREFIX, load_result
 
     (fake_conf / "estimator" / "slow.yaml").write_text("_target_: runner_fakes.Slow\nsleep_s: 0.05\n")
     store = tmp_path / "store"
@@ -189,7 +189,7 @@ def test_a_sigkilled_cli_sweep_resumes_without_losing_or_duplicating_cells(fake_
     def finals():
         return [p for p in store.glob("*.json") if not p.name.startswith(TEMP_PREFIX)] if store.is_dir() else []
 
-    proc = subprocess.Popen([sys.executable, "-m", "armtrak_bench.cli", *args, f"hydra.sweep.dir={tmp_path / 's1'}"],
+    proc = subprocess.Popen([sys.executable, "-m", "armtrak_bench.commands.cli", *args, f"hydra.sweep.dir={tmp_path / 's1'}"],
                             cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and len(finals()) < 2:

@@ -8,9 +8,9 @@ import pytest
 
 from armtrak_bench.datasets.recorded import RecordedDataset, write_recording
 from armtrak_bench.datasets.simulated import SimulatedDataset
-from armtrak_bench.orientation import ComplementaryOrientation, OracleOrientation
-from armtrak_bench.runner import Cell, compute_cell
-from estimators.averaging import Averaging
+from armtrak_bench.orientation.sources import ComplementaryOrientation, OracleOrientation
+from armtrak_bench.evaluation.runner import Cell, compute_cell
+from armtrak_bench.estimators.averaging import Averaging
 
 LATE_S = 3.0
 """The camera starts this many seconds after the watch."""

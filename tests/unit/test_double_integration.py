@@ -9,9 +9,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.frames import GRAVITY
+from armtrak_bench.arm.frames import GRAVITY
 from armtrak_bench.types import SensorStream
-from estimators.double_integration import DoubleIntegration, integrate_gyro, integrate_position
+from armtrak_bench.estimators.double_integration import DoubleIntegration, integrate_gyro, integrate_position
 from test_observation import analytic_trace, with_oracle
 
 

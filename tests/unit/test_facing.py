@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from armtrak_bench.arm_model import ArmLengths, RELAXED_HANG_DEG, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, RELAXED_HANG_DEG, forward_kinematics
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.facing import FacingDetector, facing_metrics, hang_heading, wrap_angle
-from armtrak_bench.frames import rot_x, rot_z
+from armtrak_bench.orientation.facing import FacingDetector, facing_metrics, hang_heading, wrap_angle
+from armtrak_bench.arm.frames import rot_x, rot_z
 
 ARM = ArmLengths(0.28, 0.25)
 FS = 100.0
@@ -87,7 +87,7 @@ def test_swinging_or_tilted_arm_is_not_a_hang():
 def test_small_pendulum_swing_still_fixes_with_the_mean_heading():
     """A hang swinging +-8 deg forward-back and twisting +-6 deg about the vertical: single
     samples are up to 6 deg off, the window's circular mean is not."""
-    from armtrak_bench.frames import rot_y
+    from armtrak_bench.arm.frames import rot_y
 
     n = int(3 * FS)
     phase = 2 * np.pi * 1.0 * np.arange(n) / FS  # a 0.75 s window spans 3/4 of a period...

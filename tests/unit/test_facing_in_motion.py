@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from armtrak_bench.arm_model import ArmLengths, RELAXED_HANG_DEG, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, RELAXED_HANG_DEG, forward_kinematics
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.facing import FacingDetector, cut_start, filter_frame_yaw, wrap_angle
-from armtrak_bench.frames import rot_z
-from armtrak_bench.orientation import ComplementaryOrientation
+from armtrak_bench.orientation.facing import FacingDetector, cut_start, filter_frame_yaw, wrap_angle
+from armtrak_bench.arm.frames import rot_z
+from armtrak_bench.orientation.sources import ComplementaryOrientation
 
 ARM = ArmLengths(0.28, 0.25)
 FS = 100.0
@@ -101,8 +101,8 @@ def test_offset_turns_the_estimate_and_feasibility_pulls_back_an_impossible_yaw(
     y_back = back.track(t, r, gyro).yaw[0]
     y_kept = kept.track(t, r, gyro).yaw[0]
     assert abs(wrap_angle(y_back - np.radians(140.0))) < 1e-9
-    from armtrak_bench.point_cloud import exact_cloud
-    from armtrak_bench.sphere_grid import make_elbow_grid
+    from armtrak_bench.arm.point_cloud import exact_cloud
+    from armtrak_bench.arm.sphere_grid import make_elbow_grid
 
     grid = make_elbow_grid(spacing_deg=10.0)
     assert not exact_cloud(grid, rot_z(-y_back) @ r[:1]).any()

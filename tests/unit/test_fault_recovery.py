@@ -7,7 +7,7 @@ estimators' own recovery is measured (a filter's recovery, e.g. the complementar
 a magnetic disturbance, is in the fault table, docs/faults.md).
 
 Recovery bounds, from each estimator's design (then measured; ``python -m
-armtrak_bench.fault_table`` prints the measured times):
+armtrak_bench.reporting.fault_table`` prints the measured times):
 
 - averaging (and any memoryless per-step estimator): the estimate of a step depends on that
   step's orientation only, so every estimate after the fault ends is exactly the clean one: 0 s.
@@ -42,13 +42,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from armtrak_bench import faults as F
+from armtrak_bench.datasets import faults as F
 from armtrak_bench import registry
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.datasets.transformed import from_config
-from armtrak_bench.fault_table import (SLOW_CONFIGS, estimate_with_faults, load_estimators,
+from armtrak_bench.reporting.fault_table import (SLOW_CONFIGS, estimate_with_faults, load_estimators,
                                        load_orientation, recovery_time, run_one)
-from armtrak_bench.orientation import OracleOrientation
+from armtrak_bench.orientation.sources import OracleOrientation
 
 GRID_CM = 12.0
 DURATION_S = 15.0
@@ -179,7 +179,7 @@ def test_error_returns_to_the_no_fault_level_within_the_stated_time(name, chain,
         pytest.skip(f"{name}: no recovery claimed ({NO_RECOVERY[name]})")
     if name not in RECOVERY_BOUND_S:
         pytest.skip(f"{name}: no recovery bound stated yet; measure it with "
-                    "`python -m armtrak_bench.fault_table` and add it to RECOVERY_BOUND_S")
+                    "`python -m armtrak_bench.reporting.fault_table` and add it to RECOVERY_BOUND_S")
     bound = RECOVERY_BOUND_S[name]
     ids = dataset.trace_ids()
     faulty = [runs(name, chain, t) for t in ids]
@@ -216,7 +216,7 @@ def test_a_dead_lattice_restarts_and_recovers(name, dataset):
 
 def test_the_runner_applies_the_torso_view_faults(dataset):
     """The benchmark's own path must see the orientation faults, as fault_table does."""
-    from armtrak_bench.runner import Cell, run_trace
+    from armtrak_bench.evaluation.runner import Cell, run_trace
 
     est = load_estimators(["averaging"], GRID_CM)["averaging"]
     faulty = from_config(dataset, F.load_chain_config("cloud_miss"))
@@ -234,7 +234,7 @@ def test_sensor_faults_reach_a_causal_source_only_from_their_window(chain, datas
     bit-identical before the window, and differs inside it: the fault reaches the estimators."""
     from scipy.spatial.transform import Rotation
 
-    from armtrak_bench.runner import trace_rngs
+    from armtrak_bench.evaluation.runner import trace_rngs
 
     source = load_orientation("complementary")
     tid = dataset.trace_ids()[0]

@@ -16,13 +16,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench import faults as F
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics, sample_in_range
+from armtrak_bench.datasets import faults as F
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics, sample_in_range
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.datasets.transformed import TransformedDataset, from_config
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import GRAVITY, G
-from armtrak_bench.orientation import OracleOrientation
+from armtrak_bench.arm.frames import GRAVITY, G
+from armtrak_bench.orientation.sources import OracleOrientation
 from armtrak_bench.types import GroundTruth, SensorStream, Trace
 
 ARM = ArmLengths(upper_arm=0.30, forearm=0.25)
@@ -230,9 +230,9 @@ def test_torso_drift_ramps_inside_and_resets_after(trace):
 
 
 def test_cloud_miss_rotates_the_view_and_the_cloud_misses_the_elbow(trace):
-    from armtrak_bench.point_cloud import exact_cloud
+    from armtrak_bench.arm.point_cloud import exact_cloud
 
-    from armtrak_bench.sphere_grid import fibonacci_sphere
+    from armtrak_bench.arm.sphere_grid import fibonacci_sphere
 
     out = F.CloudMiss(start_s=2.0, duration_s=3.0).apply(trace, np.random.default_rng(0))
     clean = oracle_view(out)
@@ -274,8 +274,8 @@ def test_unreachable_orientation_is_far_from_every_sampled_posture():
 
 
 def test_empty_cloud_reports_the_unreachable_orientation_and_its_cloud_is_empty(trace):
-    from armtrak_bench.point_cloud import exact_cloud
-    from armtrak_bench.sphere_grid import fibonacci_sphere
+    from armtrak_bench.arm.point_cloud import exact_cloud
+    from armtrak_bench.arm.sphere_grid import fibonacci_sphere
 
     out = F.EmptyCloud(start_s=2.0, duration_s=1.0).apply(trace, np.random.default_rng(0))
     clean = oracle_view(out)
@@ -432,9 +432,9 @@ def test_chains_load_through_hydra_compose():
 
 @pytest.mark.parametrize("spec, field", [
     ({"_target_": "os.system", "command": "true"}, "_target_"),
-    ({"_target_": "armtrak_bench.faults.rotate_view"}, "_target_"),
+    ({"_target_": "armtrak_bench.datasets.faults.rotate_view"}, "_target_"),
     ({}, "_target_"),
-    ({"_target_": "armtrak_bench.faults.Saturation", "acel_limit_g": 2.0}, "acel_limit_g"),
+    ({"_target_": "armtrak_bench.datasets.faults.Saturation", "acel_limit_g": 2.0}, "acel_limit_g"),
 ])
 def test_fault_configs_instantiate_only_documented_targets(spec, field):
     with pytest.raises(ConfigError) as err:
@@ -545,7 +545,7 @@ def test_a_drop_at_the_start_does_not_shift_later_windows(trace):
 
 
 def test_fault_table_command_writes_a_table(tmp_path):
-    from armtrak_bench import fault_table
+    from armtrak_bench.reporting import fault_table
 
     out = tmp_path / "faults.md"
     rc = fault_table.main(["--users", "1", "--duration-s", "12", "--grid-cm", "12", "--estimators",

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.hmm import make_problem, viterbi_reference
-from armtrak_bench.hmm_family import OnlineViterbi, decode_online, synthetic_problem, truncated
-from estimators.fixed_lag_viterbi import FixedLagViterbi
+from armtrak_bench.hmm.problem import make_problem, viterbi_reference
+from armtrak_bench.hmm.family import OnlineViterbi, decode_online, synthetic_problem, truncated
+from armtrak_bench.estimators.fixed_lag_viterbi import FixedLagViterbi
 
 
 def _problems(seed, n=12, **kw):
@@ -100,7 +100,7 @@ def view():
 
 
 def test_estimator_latency_and_equality_with_viterbi(view):
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     trace, v = view
     rng = np.random.default_rng(0)

@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation, Slerp
 from armtrak_bench.datasets.recorded import inspect_recording, load_recording, write_recording
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.facing import FacingDetector, facing_metrics
-from armtrak_bench.frames import angle_between_rotations_deg, rot_z
-from armtrak_bench.imu import FusedSpec
-from armtrak_bench.orientation import FusedOrientation, OracleOrientation, orientation_metrics
+from armtrak_bench.orientation.facing import FacingDetector, facing_metrics
+from armtrak_bench.arm.frames import angle_between_rotations_deg, rot_z
+from armtrak_bench.simulation.imu import FusedSpec
+from armtrak_bench.orientation.sources import FusedOrientation, OracleOrientation, orientation_metrics
 from armtrak_bench.types import SensorStream
 
 RNG = np.random.default_rng(0)

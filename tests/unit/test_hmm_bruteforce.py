@@ -8,9 +8,9 @@ import itertools
 import numpy as np
 import pytest
 
-from armtrak_bench.hmm import path_score, viterbi_reference
-from armtrak_bench.hmm_family import beam_search, decode_online, smooth, synthetic_problem
-from armtrak_bench.hmm_fast import viterbi_fast
+from armtrak_bench.hmm.problem import path_score, viterbi_reference
+from armtrak_bench.hmm.family import beam_search, decode_online, smooth, synthetic_problem
+from armtrak_bench.hmm.compiled import viterbi_fast
 
 hmmc = pytest.importorskip("hmmlearn._hmmc")
 

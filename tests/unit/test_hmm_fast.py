@@ -7,11 +7,11 @@ import numba
 import numpy as np
 import pytest
 
-from armtrak_bench import hmm_fast
-from armtrak_bench.hmm import _transition_scores, make_problem, viterbi_reference
-from armtrak_bench.hmm_fast import (BYTES_PER_STATE, backpointer_bytes, viterbi_fast,
+from armtrak_bench.hmm import compiled as hmm_fast
+from armtrak_bench.hmm.problem import _transition_scores, make_problem, viterbi_reference
+from armtrak_bench.hmm.compiled import (BYTES_PER_STATE, backpointer_bytes, viterbi_fast,
                                     viterbi_fast_info, _trans_exact)
-from armtrak_bench.hmm_family import fibonacci_sphere, synthetic_problem
+from armtrak_bench.hmm.family import fibonacci_sphere, synthetic_problem
 
 
 def _same(ref, fast):

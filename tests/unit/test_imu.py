@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, RotationSpline
 
-from armtrak_bench.arm_model import RELAXED_HANG_DEG, ArmLengths, forward_kinematics
+from armtrak_bench.arm.model import RELAXED_HANG_DEG, ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.frames import G, rot_x, rot_z
-from armtrak_bench.imu import (MG, ImuSpec, ideal_angular_rate, ideal_magnetic, ideal_specific_force,
+from armtrak_bench.arm.frames import G, rot_x, rot_z
+from armtrak_bench.simulation.imu import (MG, ImuSpec, ideal_angular_rate, ideal_magnetic, ideal_specific_force,
                                second_difference, sensor_errors, synthesize_imu)
 
 FS = 200.0

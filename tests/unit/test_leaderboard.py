@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from armtrak_bench import leaderboard as L
+from armtrak_bench.evaluation import leaderboard as L
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +19,7 @@ def current():
 
 def test_committed_leaderboard_matches_recomputed_suite(current):
     findings = L.check(L.LEADERBOARD_CSV, current=current)
-    assert findings == [], "\n".join(map(str, findings)) + "\nintended? python -m armtrak_bench.leaderboard --update"
+    assert findings == [], "\n".join(map(str, findings)) + "\nintended? python -m armtrak_bench.evaluation.leaderboard --update"
 
 
 def test_every_suite_entry_is_on_the_leaderboard(current):
@@ -127,7 +127,7 @@ def test_posterior_scores_are_guarded_and_missing_where_there_is_no_posterior():
 
 def test_environment_is_recorded_with_the_leaderboard(tmp_path):
     env = L.stored_env()
-    assert env is not None, "results/leaderboard_env.json is missing: python -m armtrak_bench.leaderboard --update"
+    assert env is not None, "results/leaderboard_env.json is missing: python -m armtrak_bench.evaluation.leaderboard --update"
     assert set(L.ENV_PACKAGES) <= set(env["packages"])
     assert env["packages"]["numpy"] and env["python"]
     now = L.current_env()

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from armtrak_bench.errors import DataError
-from armtrak_bench.leaderboard_real import leaderboard, markdown
+from armtrak_bench.evaluation.leaderboard_real import leaderboard, markdown
 
 
 def _frame(rng, skip=()):

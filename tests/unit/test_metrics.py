@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.metrics import (METRIC_BY_NAME, TraceRun, compute_metrics, error_over_time,
+from armtrak_bench.evaluation.metrics import (METRIC_BY_NAME, TraceRun, compute_metrics, error_over_time,
                                    latency_s, measure, pooled_aggregates, slope_per_minute,
                                    step_errors, truth_at)
 from armtrak_bench.types import Estimates, GroundTruth

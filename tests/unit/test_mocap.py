@@ -9,8 +9,8 @@ from scipy.spatial.transform import Rotation
 from armtrak_bench.datasets.bvh import write_bvh
 from armtrak_bench.datasets.mocap import MocapDataset
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import GRAVITY, quat_to_matrix
-from armtrak_bench.imu import ImuSpec
+from armtrak_bench.arm.frames import GRAVITY, quat_to_matrix
+from armtrak_bench.simulation.imu import ImuSpec
 
 ROT = ("Zrotation", "Xrotation", "Yrotation")
 # A small skeleton with the joint names of the CMU 3dsMax rig (mocap.RIGS['LeftShoulder']);

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from armtrak_bench import motion
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics, in_range_of_motion
+from armtrak_bench.simulation import motion
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics, in_range_of_motion
 from armtrak_bench.errors import ConfigError
 
 ARMS = (ArmLengths(0.26, 0.22), ArmLengths(0.34, 0.29))  # the extremes of the simulated users

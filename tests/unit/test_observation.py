@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.arm_model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics
+from armtrak_bench.arm.model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import GRAVITY, matrix_to_quat
-from armtrak_bench.observation import step_observations, step_times, triangular_filter
-from armtrak_bench.orientation import OracleOrientation
+from armtrak_bench.arm.frames import GRAVITY, matrix_to_quat
+from armtrak_bench.hmm.observation import step_observations, step_times, triangular_filter
+from armtrak_bench.orientation.sources import OracleOrientation
 from armtrak_bench.types import GroundTruth, SensorStream, Trace
 
 ARM = ArmLengths(upper_arm=0.30, forearm=0.25)
@@ -48,7 +48,7 @@ def analytic_trace(duration_s: float = 6.0, rate_hz: float = 200.0, seed: int = 
     h = 1e-3  # 5-point second difference: truncation ~h^4, rounding ~1e-16/h^2
     w = [forward_kinematics(theta(t + j * h), ARM).wrist for j in (-2, -1, 1, 2)]
     accel = (-w[0] + 16 * w[1] - 30 * pose.wrist + 16 * w[2] - w[3]) / (12 * h**2)
-    # Gyro convention of armtrak_bench.imu: sample k is the constant body rate over
+    # Gyro convention of armtrak_bench.simulation.imu: sample k is the constant body rate over
     # [t_k, t_{k+1}], so that R_{k+1} = R_k exp(w_k dt) exactly; the last sample repeats.
     rots = Rotation.from_matrix(pose.r_watch)
     gyro = (rots[:-1].inv() * rots[1:]).as_rotvec() * rate_hz

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.ahrs_adapter import (EkfOrientation, MadgwickOrientation, MahonyOrientation,
+from armtrak_bench.orientation.ahrs_adapter import (EkfOrientation, MadgwickOrientation, MahonyOrientation,
                                         wxyz_to_xyzw, xyzw_to_wxyz)
-from armtrak_bench.arm_model import ArmLengths, RELAXED_HANG_DEG, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, RELAXED_HANG_DEG, forward_kinematics
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import G, GRAVITY, rot_z
-from armtrak_bench.orientation import (A3Orientation, ComplementaryOrientation, GyroOrientation,
+from armtrak_bench.arm.frames import G, GRAVITY, rot_z
+from armtrak_bench.orientation.sources import (A3Orientation, ComplementaryOrientation, GyroOrientation,
                                        OracleOrientation, estimate_field_reference, fuse_kernel,
                                        orientation_metrics, triad_ecs)
 from armtrak_bench.types import GroundTruth, SensorStream, Trace

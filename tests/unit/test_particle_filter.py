@@ -10,14 +10,14 @@ from filterpy.monte_carlo import (multinomial_resample, residual_resample, strat
 from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.types import SensorStream, TorsoView, Trace
-from estimators.particle_filter import (ParticleFilter, direction_raster, effective_sample_size,
+from armtrak_bench.estimators.particle_filter import (ParticleFilter, direction_raster, effective_sample_size,
                                         propagate_weigh_numba, propagate_weigh_numpy, raster_lookup,
                                         resample, resample_indices, resampling_draws)
-from armtrak_bench.sphere_grid import make_elbow_grid
-from estimators.particle_filter_joint import JointParticleFilter, reflect_into_range
+from armtrak_bench.arm.sphere_grid import make_elbow_grid
+from armtrak_bench.estimators.particle_filter_joint import JointParticleFilter, reflect_into_range
 
 FILTERPY = {"systematic": systematic_resample, "stratified": stratified_resample,
             "residual": residual_resample, "multinomial": multinomial_resample}
@@ -127,7 +127,7 @@ def test_particle_filter_is_causal(small_trace):
 def test_particle_filter_is_no_worse_than_the_centroid_on_a_noiseless_arm(small_trace):
     """On exact data the truth is always in its cloud; a filter that lost the cloud (frame or
     indexing error) would be far worse than the centroid baseline."""
-    from estimators.averaging import Averaging
+    from armtrak_bench.estimators.averaging import Averaging
 
     trace, elbow = small_trace
     pf = ParticleFilter(particles=500, grid_spacing_cm=4.0).estimate(trace, np.random.default_rng(0))

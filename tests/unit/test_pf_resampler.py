@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from armtrak_bench.datasets.simulated import SimulatedDataset
-from armtrak_bench.orientation import OracleOrientation
-from estimators import particle_filter as pfm
+from armtrak_bench.orientation.sources import OracleOrientation
+from armtrak_bench.estimators import particle_filter as pfm
 
 
 def _blind():

@@ -18,8 +18,8 @@ from armtrak_bench.datasets.recorded import (RecordedDataset, RecordingWarning, 
                                              load_recording, write_recording)
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import DataError
-from armtrak_bench.frames import G, rot_x, rot_z
-from armtrak_bench.validate import main, validate_folder
+from armtrak_bench.arm.frames import G, rot_x, rot_z
+from armtrak_bench.datasets.validate import main, validate_folder
 
 
 @pytest.fixture(scope="module")
@@ -337,8 +337,8 @@ def test_mirrored_skeleton(tmp_path, sim_trace, capsys):
 def test_range_of_motion_fraction_tells_a_left_arm_from_its_mirror_image(rng):
     """Poses drawn inside the range of motion pass (with their joint angles recovered from the
     positions alone); the same poses mirrored front to back mostly do not."""
-    from armtrak_bench.arm_model import ArmLengths, forward_kinematics, sample_in_range
-    from armtrak_bench.skeleton import in_range_of_motion_fraction
+    from armtrak_bench.arm.model import ArmLengths, forward_kinematics, sample_in_range
+    from armtrak_bench.datasets.skeleton import in_range_of_motion_fraction
 
     pose = forward_kinematics(sample_in_range(rng, 2000), ArmLengths(0.3, 0.25))
     assert in_range_of_motion_fraction(pose.elbow, pose.wrist, margin_deg=1e-6) > 0.999

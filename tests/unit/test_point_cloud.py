@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.arm_model import (
+from armtrak_bench.arm.model import (
     RANGE_OF_MOTION_DEG,
     ArmLengths,
     forward_kinematics,
@@ -20,8 +20,8 @@ from armtrak_bench.arm_model import (
     wrap_into_range,
 )
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.frames import WATCH_FROM_FOREARM, angle_between_rotations_deg, rot_x, rot_y, rot_z
-from armtrak_bench.point_cloud import (
+from armtrak_bench.arm.frames import WATCH_FROM_FOREARM, angle_between_rotations_deg, rot_x, rot_y, rot_z
+from armtrak_bench.arm.point_cloud import (
     CloudLookupTable,
     angle_grid,
     cloud_distance_deg,
@@ -29,7 +29,7 @@ from armtrak_bench.point_cloud import (
     exact_cloud,
     inverse_postures,
 )
-from armtrak_bench.sphere_grid import make_elbow_grid
+from armtrak_bench.arm.sphere_grid import make_elbow_grid
 
 ARM = ArmLengths(upper_arm=0.30, forearm=0.25)
 
@@ -382,7 +382,7 @@ def test_lookup_neighbours_and_tolerance_only_add(small_table):
 
 
 def test_clouds_cli_prints_and_plots(tmp_path, capsys):
-    from armtrak_bench.clouds_cli import main, summarise
+    from armtrak_bench.commands.clouds import main, summarise
 
     out = tmp_path / "cdf.png"
     assert main(["--n", "40", "--spacing-deg", "12", "--lookup", "30:30,30:30:grid",

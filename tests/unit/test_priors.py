@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.arm_model import ArmLengths
+from armtrak_bench.arm.model import ArmLengths
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.priors import fit_loo_priors, fit_prior, leave_one_user_out, vmf_log_norm
-from armtrak_bench.sphere_grid import fibonacci_sphere
+from armtrak_bench.arm.priors import fit_loo_priors, fit_prior, leave_one_user_out, vmf_log_norm
+from armtrak_bench.arm.sphere_grid import fibonacci_sphere
 from armtrak_bench.types import GroundTruth, SensorStream, Trace
 
 ARM = ArmLengths(0.28, 0.25)

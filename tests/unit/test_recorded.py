@@ -13,7 +13,7 @@ from armtrak_bench.datasets.recorded import (RecordedDataset, inspect_recording,
                                              write_recording)
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
-from armtrak_bench.frames import G, mirror_angular_rate, mirror_specific_force, quat_to_matrix
+from armtrak_bench.arm.frames import G, mirror_angular_rate, mirror_specific_force, quat_to_matrix
 
 
 @pytest.fixture(scope="module")

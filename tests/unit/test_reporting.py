@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armtrak_bench import reporting as R
-from armtrak_bench.metrics import error_quantiles
-from armtrak_bench.results import CellKey, frame_from_documents, make_document, write_json_atomic
+from armtrak_bench.reporting import paper as R
+from armtrak_bench.evaluation.metrics import error_quantiles
+from armtrak_bench.evaluation.results import CellKey, frame_from_documents, make_document, write_json_atomic
 
 SESSIONS = {"u01-free_form-r00": ("u01", "free_form", None), "u02-free_form-r00": ("u02", "free_form", None),
             "u01-gestures-circle-00": ("u01", "gestures", "circle"),
@@ -168,10 +168,10 @@ def test_pareto_mask_against_brute_force():
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    from armtrak_bench.leaderboard import build_estimator, Entry
+    from armtrak_bench.evaluation.leaderboard import build_estimator, Entry
     from armtrak_bench.datasets.simulated import SimulatedDataset
-    from armtrak_bench.orientation import OracleOrientation
-    from armtrak_bench.runner import Cell, run_cells
+    from armtrak_bench.orientation.sources import OracleOrientation
+    from armtrak_bench.evaluation.runner import Cell, run_cells
 
     store = tmp_path_factory.mktemp("store")
     ds_cfg = {"_target_": "armtrak_bench.datasets.simulated.SimulatedDataset", "name": "sim_rep", "n_users": 2,
@@ -182,7 +182,7 @@ def tiny_run(tmp_path_factory):
                         ("fixed_lag_viterbi", {"grid_spacing_cm": 12.0, "lag_steps": 2})):
         est = build_estimator(Entry(name, name, knobs))
         cfg = {"estimator": {"_target_": f"{type(est).__module__}.{type(est).__qualname__}", **est.knobs()},
-               "dataset": ds_cfg, "orientation": {"_target_": "armtrak_bench.orientation.OracleOrientation"},
+               "dataset": ds_cfg, "orientation": {"_target_": "armtrak_bench.orientation.sources.OracleOrientation"},
                "faults": "none"}
         for seed in (0, 1):
             cells.append(Cell(name, est, "sim_rep", ds, OracleOrientation(), seed=seed, config=cfg))
@@ -210,7 +210,7 @@ def test_recomputed_trajectory_reproduces_the_stored_metric(tiny_run, tmp_path):
 
 
 def test_report_cli_tables(tiny_run, tmp_path, capsys):
-    from armtrak_bench.report_cli import main
+    from armtrak_bench.commands.report import main
 
     assert main(["tables", str(tiny_run), "--out", str(tmp_path), "--name", "tiny", "--n-boot", "200"]) == 0
     out = capsys.readouterr().out

@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armtrak_bench import results
+from armtrak_bench.evaluation import results
 from armtrak_bench.errors import DataError
-from armtrak_bench.results import (SCHEMA_VERSION, TEMP_PREFIX, CellKey, canonical_json,
+from armtrak_bench.evaluation.results import (SCHEMA_VERSION, TEMP_PREFIX, CellKey, canonical_json,
                                    clean_stale_temp_files, find_finished, load_result, load_results,
                                    result_path, summary_table, to_jsonable, write_json_atomic)
-from armtrak_bench.orientation import OracleOrientation
-from armtrak_bench.runner import Cell, compute_cell
+from armtrak_bench.orientation.sources import OracleOrientation
+from armtrak_bench.evaluation.runner import Cell, compute_cell
 
 from runner_fakes import FakeDataset, ShoulderDown
 
@@ -158,9 +158,9 @@ _DRIVER = r'''
 import os, signal, sys
 sys.path[:0] = [{fakes!r}, {root!r}]
 from runner_fakes import FakeDataset, Slow
-from armtrak_bench.orientation import OracleOrientation
-from armtrak_bench import results
-from armtrak_bench.runner import Cell, run_cell
+from armtrak_bench.orientation.sources import OracleOrientation
+from armtrak_bench.evaluation import results
+from armtrak_bench.evaluation.runner import Cell, run_cell
 
 store, kill_on_replace = sys.argv[1], int(sys.argv[2])
 if kill_on_replace:

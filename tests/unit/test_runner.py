@@ -8,10 +8,10 @@ import types
 import numpy as np
 import pytest
 
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.orientation import OracleOrientation
-from armtrak_bench.runner import Cell, compute_cell, run_cell, run_cells, trace_hash, trace_rngs
+from armtrak_bench.orientation.sources import OracleOrientation
+from armtrak_bench.evaluation.runner import Cell, compute_cell, run_cell, run_cells, trace_hash, trace_rngs
 
 from runner_fakes import FakeDataset, Jittery, ShoulderDown, Spy, WithPrior
 
@@ -120,7 +120,7 @@ def test_leave_one_user_out_prior(monkeypatch):
         seen.append(users)
         return f"prior-from-{users}"
 
-    monkeypatch.setitem(sys.modules, "armtrak_bench.priors", types.SimpleNamespace(fit_prior=fit_prior))
+    monkeypatch.setitem(sys.modules, "armtrak_bench.arm.priors", types.SimpleNamespace(fit_prior=fit_prior))
     doc = compute_cell(_cell(WithPrior(), prior="leave_one_user_out", dataset=FakeDataset(n_users=3)),
                        progress=False)
     assert sorted(seen) == [[0, 1], [0, 2], [1, 2]]  # fitted once per held-out user
@@ -153,7 +153,7 @@ def test_suite_estimators_share_orientation_views_with_identical_results(tmp_pat
     from runner_fakes import ViewEcho
 
     cells = [_cell(Spy(), orientation=Counting()), _cell(ViewEcho(dt=0.25), orientation=Counting())]
-    from armtrak_bench.runner import ViewCache
+    from armtrak_bench.evaluation.runner import ViewCache
 
     shared = [doc for doc, _ in run_cells(cells, progress=False, views=ViewCache())]
     assert len(calls) == 4  # one view per trace, not per (estimator, trace)

@@ -25,7 +25,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from armtrak_bench.arm_model import ArmLengths
+from armtrak_bench.arm.model import ArmLengths
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
 from armtrak_bench.types import SensorStream, Trace
@@ -149,7 +149,7 @@ def test_the_checker_flags_each_unsafe_pattern(snippet):
     "ast.literal_eval(text)",
     "model.eval()",
     "subprocess.run(['git', 'rev-parse', 'HEAD'], shell=False)",
-    "importlib.import_module('armtrak_bench.hmm_fast')",
+    "importlib.import_module('armtrak_bench.hmm.compiled')",
     '"""Files are plain JSON (no pickle), never eval()."""',
     "# import pickle",
 ])
@@ -161,7 +161,7 @@ def test_package_has_no_unsafe_loading():
     files = package_sources()
     names = {p.relative_to(PROJECT_ROOT).as_posix() for p in files}
     # The audit must actually see the package (a wrong root would pass vacuously).
-    assert {"armtrak_bench/types.py", "armtrak_bench/registry.py", "armtrak_bench/faults.py"} <= names
+    assert {"armtrak_bench/types.py", "armtrak_bench/registry.py", "armtrak_bench/datasets/faults.py"} <= names
     problems = []
     for path in files:
         rel = path.relative_to(PROJECT_ROOT).as_posix()
@@ -276,15 +276,15 @@ def test_registry_refuses_the_wrong_kind_for_a_group():
     from armtrak_bench import registry
 
     with pytest.raises(ConfigError, match="is not a Estimator|is not an Estimator"):
-        registry.resolve_target("armtrak_bench.orientation.OracleOrientation", "test", "estimator")
+        registry.resolve_target("armtrak_bench.orientation.sources.OracleOrientation", "test", "estimator")
     with pytest.raises(ConfigError):
-        registry.resolve_target("armtrak_bench.faults.rotate_view", "test", None)  # a function
+        registry.resolve_target("armtrak_bench.datasets.faults.rotate_view", "test", None)  # a function
 
 
 def test_registry_refuses_a_hostile_nested_target():
     from armtrak_bench import registry
 
-    cfg = {"_target_": "armtrak_bench.orientation.OracleOrientation",
+    cfg = {"_target_": "armtrak_bench.orientation.sources.OracleOrientation",
            "noise_deg": {"_target_": "os.system", "command": "touch pwned"}}
     with pytest.raises(ConfigError) as err:
         registry.instantiate(cfg, "orientation 'x'", "orientation")
@@ -314,7 +314,9 @@ def test_every_shipped_config_target_is_a_documented_class():
 
     from omegaconf import OmegaConf
 
-    from armtrak_bench import faults, registry
+    from armtrak_bench import registry
+
+    from armtrak_bench.datasets import faults
 
     seen = 0
     for path in sorted(CONF_DIR.rglob("*.yaml")):
@@ -342,7 +344,7 @@ def test_cli_refuses_an_undocumented_target_before_running(tmp_path, override):
     env.pop("HYDRA_FULL_ERROR", None)
     marker = tmp_path / "pwned"
     proc = subprocess.run(
-        [sys.executable, "-m", "armtrak_bench.cli", "estimator=averaging",
+        [sys.executable, "-m", "armtrak_bench.commands.cli", "estimator=averaging",
          override.replace("MARKER", str(marker)),
          f"results_dir={tmp_path / 'runs'}", f"hydra.run.dir={tmp_path / 'hydra'}"],
         capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from armtrak_bench import scoring as S
+from armtrak_bench.evaluation import scoring as S
 from armtrak_bench.errors import DataError
-from armtrak_bench.metrics import METRICS, TraceRun, compute_metrics, pooled_aggregates
+from armtrak_bench.evaluation.metrics import METRICS, TraceRun, compute_metrics, pooled_aggregates
 from armtrak_bench.types import Estimates, Posterior, PosteriorBuilder, thin_support
 
 
@@ -155,7 +155,7 @@ def test_builder_trims_padding_and_copies_rows():
 @pytest.fixture(scope="module")
 def blind_and_truth():
     from armtrak_bench.datasets.simulated import SimulatedDataset
-    from armtrak_bench.orientation import OracleOrientation
+    from armtrak_bench.orientation.sources import OracleOrientation
 
     ds = SimulatedDataset(name="t_scoring", n_users=1, sessions=("free_form",), free_form_s=8.0, seed=3,
                           cache=False)
@@ -165,11 +165,11 @@ def blind_and_truth():
 
 
 def _posterior_estimators():
-    from estimators.averaging import Averaging
-    from estimators.beam_search import BeamSearch
-    from estimators.particle_filter import ParticleFilter
-    from estimators.particle_filter_joint import JointParticleFilter
-    from estimators.smoother import Smoother
+    from armtrak_bench.estimators.averaging import Averaging
+    from armtrak_bench.estimators.beam_search import BeamSearch
+    from armtrak_bench.estimators.particle_filter import ParticleFilter
+    from armtrak_bench.estimators.particle_filter_joint import JointParticleFilter
+    from armtrak_bench.estimators.smoother import Smoother
 
     coarse = {"grid_spacing_cm": 10.0}
     return [Averaging(**coarse), ParticleFilter(particles=200, **coarse), JointParticleFilter(particles=200, **coarse),
@@ -178,7 +178,7 @@ def _posterior_estimators():
 
 @pytest.mark.parametrize("est", _posterior_estimators(), ids=lambda e: f"{e.name}-{getattr(e, 'lag_steps', '')}")
 def test_every_declared_posterior_is_normalised_finite_on_the_sphere(est, blind_and_truth):
-    from armtrak_bench.sphere_grid import make_elbow_grid
+    from armtrak_bench.arm.sphere_grid import make_elbow_grid
 
     trace, blind = blind_and_truth
     out = est.estimate(blind, np.random.default_rng(7))
@@ -207,7 +207,7 @@ def test_every_declared_posterior_is_normalised_finite_on_the_sphere(est, blind_
 
 
 def test_smoother_temperature_widens_the_posterior_only(blind_and_truth):
-    from estimators.smoother import Smoother
+    from armtrak_bench.estimators.smoother import Smoother
 
     trace, blind = blind_and_truth
     base = Smoother(grid_spacing_cm=10.0).estimate(blind, np.random.default_rng(0))
@@ -219,7 +219,7 @@ def test_smoother_temperature_widens_the_posterior_only(blind_and_truth):
 
 
 def test_estimator_without_posterior_scores_nan_and_keeps_point_metrics(blind_and_truth):
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     trace, blind = blind_and_truth
     out = Viterbi(grid_spacing_cm=10.0, decoder="reference").estimate(blind, np.random.default_rng(0))
@@ -238,7 +238,7 @@ def test_estimator_without_posterior_scores_nan_and_keeps_point_metrics(blind_an
 
 
 def test_summary_table_has_nan_scores_for_estimators_without_posterior():
-    from armtrak_bench.cli import SUMMARY_COLUMNS, summary_frame
+    from armtrak_bench.commands.cli import SUMMARY_COLUMNS, summary_frame
 
     doc = {"key": {"estimator": "viterbi", "dataset": "d", "orientation": "oracle", "seed": 0, "prior": "none",
                    "knob_hash": "h", "dataset_version": "v"}, "cell_id": "c",

@@ -14,13 +14,15 @@ from omegaconf import OmegaConf
 from scipy.signal import welch
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench import motion, paths
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics
+from armtrak_bench import paths
+
+from armtrak_bench.simulation import motion
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.imu import ImuSpec, second_difference
-from armtrak_bench.skeleton import SkeletonTruthSpec, skeleton_truth
-from armtrak_bench.torso_motion import TorsoSpec, apply_torso, band_limited_noise, torso_track
+from armtrak_bench.simulation.imu import ImuSpec, second_difference
+from armtrak_bench.datasets.skeleton import SkeletonTruthSpec, skeleton_truth
+from armtrak_bench.simulation.torso_motion import TorsoSpec, apply_torso, band_limited_noise, torso_track
 
 # sha256 (first 16 hex digits) of the streams and ground truth of three sim_quick traces, made by
 # the generator as it was before the sim_real knobs existed (commit 99a483a) with the digest below.
@@ -271,9 +273,9 @@ def test_below_shoulder_free_form_steps_bring_the_free_form_tempo():
 
 def test_sim_real_preset_loads_and_runs_a_short_trace_end_to_end():
     from armtrak_bench import registry
-    from armtrak_bench.metrics import step_errors
-    from armtrak_bench.orientation import OracleOrientation
-    from estimators.averaging import Averaging
+    from armtrak_bench.evaluation.metrics import step_errors
+    from armtrak_bench.orientation.sources import OracleOrientation
+    from armtrak_bench.estimators.averaging import Averaging
 
     cfg = OmegaConf.load(paths.CONF_DIR / "dataset" / "sim_real.yaml")
     ds = registry.instantiate(cfg, "sim_real", "dataset")
@@ -292,7 +294,7 @@ def test_sim_real_preset_loads_and_runs_a_short_trace_end_to_end():
 def test_rank_correlation_is_spearman_of_the_stored_errors():
     import pandas as pd
 
-    from armtrak_bench.rank_correlation import METRICS, correlations
+    from armtrak_bench.reporting.rank_correlation import METRICS, correlations
 
     est = ["a", "b", "c", "d", "e"]
     sim = [10.0, 12.0, 11.0, 15.0, 14.0]

@@ -11,15 +11,15 @@ from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
 from armtrak_bench import paths
-from armtrak_bench.arm_model import forward_kinematics
+from armtrak_bench.arm.model import forward_kinematics
 from armtrak_bench.datasets import cache as cache_mod
 from armtrak_bench.datasets import simulated
 from armtrak_bench.datasets.cache import cache_path, load_trace, save_trace
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import G, quat_to_matrix, rot_z
-from armtrak_bench.imu import ImuSpec, second_difference
-from armtrak_bench.orientation import linear_accel_tcs
+from armtrak_bench.arm.frames import G, quat_to_matrix, rot_z
+from armtrak_bench.simulation.imu import ImuSpec, second_difference
+from armtrak_bench.orientation.sources import linear_accel_tcs
 from armtrak_bench.types import SensorStream
 
 NOISELESS = ImuSpec().noiseless()

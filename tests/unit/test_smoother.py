@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.hmm import make_problem, path_score, viterbi_reference
-from armtrak_bench.hmm_family import (GEMM_MAX_EXPONENT, OnlineSmoother, _exp_nonpos, _gemm_range,
+from armtrak_bench.hmm.problem import make_problem, path_score, viterbi_reference
+from armtrak_bench.hmm.family import (GEMM_MAX_EXPONENT, OnlineSmoother, _exp_nonpos, _gemm_range,
                                       smooth, smooth_online, synthetic_problem, truncated)
-from armtrak_bench.hmm_fast import Lattice
-from estimators.smoother import Smoother
+from armtrak_bench.hmm.compiled import Lattice
+from armtrak_bench.estimators.smoother import Smoother
 
 
 def _problems(seed, n=6, **kw):

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from armtrak_bench import hmm_fast
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics, sample_in_range
+from armtrak_bench.hmm import compiled as hmm_fast
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics, sample_in_range
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.hmm import HmmProblem, make_problem, path_score, viterbi_reference
-from armtrak_bench.hmm_family import (
+from armtrak_bench.hmm.problem import HmmProblem, make_problem, path_score, viterbi_reference
+from armtrak_bench.hmm.family import (
     beam_search,
     decode_online,
     smooth,
@@ -21,15 +21,15 @@ from armtrak_bench.hmm_family import (
     synthetic_problem,
     truncated,
 )
-from armtrak_bench.hmm_fast import viterbi_fast
-from armtrak_bench.hmm_pipeline import HmmKnobs
-from armtrak_bench.point_cloud import (
+from armtrak_bench.hmm.compiled import viterbi_fast
+from armtrak_bench.hmm.pipeline import HmmKnobs
+from armtrak_bench.arm.point_cloud import (
     cloud_distance_deg,
     exact_cloud,
     soft_cloud,
     soft_log_weight,
 )
-from armtrak_bench.sphere_grid import make_elbow_grid
+from armtrak_bench.arm.sphere_grid import make_elbow_grid
 
 ARM = ArmLengths(upper_arm=0.30, forearm=0.25)
 TINY_WIDTH = 1e-9  # degrees: far below any grid point's distance from a cloud's boundary
@@ -300,13 +300,13 @@ def noisy_view():
 
 
 def _estimators():
-    from estimators.averaging import Averaging
-    from estimators.beam_search import BeamSearch
-    from estimators.fixed_lag_viterbi import FixedLagViterbi
-    from estimators.particle_filter import ParticleFilter
-    from estimators.particle_filter_joint import JointParticleFilter
-    from estimators.smoother import Smoother
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.averaging import Averaging
+    from armtrak_bench.estimators.beam_search import BeamSearch
+    from armtrak_bench.estimators.fixed_lag_viterbi import FixedLagViterbi
+    from armtrak_bench.estimators.particle_filter import ParticleFilter
+    from armtrak_bench.estimators.particle_filter_joint import JointParticleFilter
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     kw = {"grid_spacing_cm": 6.0}
     return [Averaging(**kw), Viterbi(**kw), FixedLagViterbi(**kw), BeamSearch(**kw), Smoother(**kw),
@@ -353,7 +353,7 @@ def test_soft_estimators_use_the_membership(noisy_view):
                                   soft.log_weight[ok][soft.mask[ok]])
     assert (problem.step_log_weight < 0).any()
     # Averaging: the membership-weighted centroid of the support, step by step.
-    from estimators.averaging import Averaging
+    from armtrak_bench.estimators.averaging import Averaging
 
     est = Averaging(grid_spacing_cm=6.0, cloud_softness_deg=5.0).estimate(view, np.random.default_rng(0))
     pts = grid.points(trace.arm.upper_arm)
@@ -371,7 +371,7 @@ def test_soft_estimators_use_the_membership(noisy_view):
 
 
 def test_sweep_settings_parse_and_the_summary_picks_on_training_users():
-    from armtrak_bench.soft_sweep import family, setting_knobs, summary_table
+    from armtrak_bench.reporting.soft_sweep import family, setting_knobs, summary_table
 
     assert setting_knobs("hard") == {}
     assert setting_knobs("t25") == {"cloud_tolerance_deg": 25.0}
@@ -393,7 +393,7 @@ def test_sweep_settings_parse_and_the_summary_picks_on_training_users():
 
 
 def test_paired_bootstrap_of_two_settings():
-    from armtrak_bench.soft_sweep import paired_bootstrap
+    from armtrak_bench.reporting.soft_sweep import paired_bootstrap
 
     rng = np.random.default_rng(0)
     base = [rng.uniform(5, 20, 12) for _ in range(30)]

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics, sample_in_range
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics, sample_in_range
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.sphere_grid import (
+from armtrak_bench.arm.sphere_grid import (
     fibonacci_sphere,
     make_elbow_grid,
     reachable,

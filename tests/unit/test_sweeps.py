@@ -90,7 +90,7 @@ def test_launcher_configs_compose(overrides, target, field, value):
 
 
 def test_cli_precheck_accepts_experiments_and_sweeps():
-    from armtrak_bench.cli import precheck
+    from armtrak_bench.commands.cli import precheck
 
     precheck(["-m", "experiment=paper,paper_priors", "dataset.n_users=3"])
     precheck(["-m", "experiment=hmm_latency", "hmm_grid_cm=8", "seed=0,1"])
@@ -106,7 +106,7 @@ TINY = ["estimator=averaging", "estimator.grid_spacing_cm=10,14", "dataset.free_
                          ids=["submitit_local", "joblib"])
 def test_tiny_sweep_runs_under_launcher(launcher, tmp_path):
     env = dict(os.environ, HYDRA_FULL_ERROR="1")
-    cmd = [sys.executable, "-m", "armtrak_bench.cli", "-m", *TINY, *launcher,
+    cmd = [sys.executable, "-m", "armtrak_bench.commands.cli", "-m", *TINY, *launcher,
            f"results_dir={tmp_path}/cells", f"hydra.sweep.dir={tmp_path}/sweep"]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=PROJECT_ROOT, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]

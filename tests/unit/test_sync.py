@@ -1,4 +1,4 @@
-"""Clock synchronisation (armtrak_bench/sync.py): known mappings recovered from synthetic streams,
+"""Clock synchronisation (armtrak_bench/datasets/sync.py): known mappings recovered from synthetic streams,
 streams without shared motion refused, meta.json "sync", the armtrak-sync command, the validator."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import re
 import numpy as np
 import pytest
 
-from armtrak_bench import sync
+from armtrak_bench.datasets import sync
 from armtrak_bench.datasets.recorded import inspect_recording, load_recording, write_recording
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import rot_z
+from armtrak_bench.arm.frames import rot_z
 
 
 @pytest.fixture(scope="module")
@@ -198,7 +198,7 @@ def test_armtrak_sync_prints_and_writes_the_mapping(tmp_path, sim, capsys):
 
 
 def test_validator_reports_the_mapping_and_warns_on_a_wrong_offset(tmp_path, sim):
-    from armtrak_bench.validate import validate_folder
+    from armtrak_bench.datasets.validate import validate_folder
 
     folder = _late_recording(tmp_path, sim[0])
     problems = validate_folder(folder)

@@ -1,4 +1,4 @@
-"""The torso-aware observation model (armtrak_bench.torso_accel; docs/torso_model.md): the s-step
+"""The torso-aware observation model (armtrak_bench.hmm.torso_accel; docs/torso_model.md): the s-step
 against least squares and a generic optimiser, the AR(1) precision against its closed-form
 covariance, monotone ascent, the off switch, brute force over every path on tiny problems,
 recovery of a known torso acceleration, and the Student-t ablation against brute force."""
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from armtrak_bench import torso_accel as ta
+from armtrak_bench.hmm import torso_accel as ta
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.hmm import path_score, viterbi_reference
-from armtrak_bench.hmm_family import synthetic_problem
-from armtrak_bench.hmm_fast import viterbi_fast
+from armtrak_bench.hmm.problem import path_score, viterbi_reference
+from armtrak_bench.hmm.family import synthetic_problem
+from armtrak_bench.hmm.compiled import viterbi_fast
 
 
 def _prior(sigma=1.0, tau=0.5, dt=0.2):
@@ -265,8 +265,8 @@ def views():
 
 
 def test_off_is_exactly_today(views):
-    from estimators.smoother import Smoother
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     _, view = views
     for cls in (Viterbi, Smoother):
@@ -278,8 +278,8 @@ def test_off_is_exactly_today(views):
 
 @pytest.mark.parametrize("mode", ["joint", "highpass"])
 def test_estimators_run_the_model(views, mode):
-    from estimators.smoother import Smoother
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     trace, view = views
     for cls in (Viterbi, Smoother):
@@ -291,7 +291,7 @@ def test_estimators_run_the_model(views, mode):
 
 
 def test_viterbi_estimator_reference_and_fast_agree_with_the_torso_model(views):
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     _, view = views
     a = Viterbi(decoder="reference", torso_accel_sigma=1.0).estimate(view, np.random.default_rng(0))
@@ -300,9 +300,9 @@ def test_viterbi_estimator_reference_and_fast_agree_with_the_torso_model(views):
 
 
 def test_knobs_are_validated():
-    from estimators.fixed_lag_viterbi import FixedLagViterbi
-    from estimators.smoother import Smoother
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.fixed_lag_viterbi import FixedLagViterbi
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     for bad in ({"torso_accel_sigma": -1.0}, {"torso_step_corr": 1.0}, {"torso_step_corr": -2.0}, {"torso_iterations": -1},
                 {"torso_iterations": 1.5}, {"torso_mode": "magic"}):

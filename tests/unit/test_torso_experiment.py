@@ -1,4 +1,4 @@
-"""The torso measurements' summary (armtrak_bench.torso_experiment.summarise): groups, users and
+"""The torso measurements' summary (armtrak_bench.reporting.torso_experiment.summarise): groups, users and
 the traces shared by every variant."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import csv
 import numpy as np
 import pytest
 
-from armtrak_bench.torso_experiment import VARIANTS, summarise
+from armtrak_bench.reporting.torso_experiment import VARIANTS, summarise
 
 
 def _write(path, rows):
@@ -40,8 +40,8 @@ def test_summary_pools_steps_and_keeps_shared_traces(tmp_path):
 
 
 def test_variants_are_valid_estimator_knobs():
-    from estimators.smoother import Smoother
-    from estimators.viterbi import Viterbi
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
 
     for name, (kind, knobs) in VARIANTS.items():
         if kind == "viterbi":

@@ -17,8 +17,8 @@ from scipy.spatial.transform import Rotation, Slerp
 from armtrak_bench.datasets.recorded import RecordedDataset, load_recording, write_recording
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.frames import angle_between_rotations_deg
-from armtrak_bench.orientation import anchored_rotations, integrate_gyro, rotation_rate_rms_deg
+from armtrak_bench.arm.frames import angle_between_rotations_deg
+from armtrak_bench.orientation.sources import anchored_rotations, integrate_gyro, rotation_rate_rms_deg
 
 JITTER_M = 0.015
 """Per-joint, per-axis jitter std, m (Kinect v1 joints jitter by of the order of 1-2 cm)."""
@@ -87,7 +87,7 @@ def test_anchoring_recovers_a_constant_offset_and_a_gyro_bias(trace):
     r_true = Rotation.from_quat(trace.truth.quat_watch).as_matrix()  # yaw-free world = TCS here
     yaw = np.unwrap(trace.truth.yaw)
     assert np.ptp(yaw) < 1e-12  # no turning: TCS is an inertial frame up to a constant yaw
-    from armtrak_bench.frames import rot_z
+    from armtrak_bench.arm.frames import rot_z
 
     r_world = rot_z(yaw[0]) @ r_true
     gyro = np.asarray(trace.gyro.data) + np.radians(1.0) * np.array([0.6, -0.8, 0.0])
@@ -116,7 +116,7 @@ def test_fused_truth_is_the_rotation_vector_turned_onto_the_skeleton(tmp_path):
     whole trace, whose own error is the skeleton jitter averaged over every frame (about 5 deg
     per frame at 1.5 cm over 430 frames: measured 0.04, 0.22, 0.63 deg at 0, 0.5, 1.5 cm), so
     a constant offset below 1 deg against the jittery TRIAD's 8.6 deg median."""
-    from armtrak_bench.imu import FusedSpec
+    from armtrak_bench.simulation.imu import FusedSpec
 
     ds = SimulatedDataset(n_users=1, sessions=("free_form",), free_form_s=15.0, cache=False,
                           fused=replace(FusedSpec("game_rotation_vector", rate_hz=200.0).errorless(),

@@ -1,4 +1,4 @@
-"""Cross-validated tuning (armtrak_bench.tuning, docs/tuning.md): folds over users, pooled errors
+"""Cross-validated tuning (armtrak_bench.evaluation.tuning, docs/tuning.md): folds over users, pooled errors
 from stored quantiles, the selection on a fake store, resumption, the written configs, errors."""
 
 from __future__ import annotations
@@ -10,7 +10,13 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from armtrak_bench import registry, runner, tuning, tuning_cli
+from armtrak_bench import registry
+
+from armtrak_bench.evaluation import runner
+
+from armtrak_bench.evaluation import tuning
+
+from armtrak_bench.commands import tuning as tuning_cli
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR
 
@@ -92,7 +98,7 @@ def test_pooled_quantiles_closed_forms():
 
 
 def _records(raw):
-    from armtrak_bench.metrics import error_quantiles
+    from armtrak_bench.evaluation.metrics import error_quantiles
 
     return [{"trace_id": f"t{i}", "user": "u", "n_scored": e.size,
              "error_quantiles": {"q": Q, "elbow_cm": error_quantiles(e), "wrist_cm": error_quantiles(e)}}
@@ -262,12 +268,12 @@ def test_tuning_resumes_and_reuses_every_stored_cell(tmp_path, monkeypatch):
     assert again.outcomes[0].held_out == run.outcomes[0].held_out
 
     # The tuned config fitted on all users loads as an ordinary estimator config with its knobs.
-    written = tuning_cli.write_outputs(run, "sim_quick", "oracle", "python -m armtrak_bench.tuning_cli ...",
+    written = tuning_cli.write_outputs(run, "sim_quick", "oracle", "python -m armtrak_bench.commands.tuning ...",
                                    tmp_path / "tables", tmp_path / "conf")
     [cfg_path] = [p for p in written if p.suffix == ".yaml"]
     assert cfg_path.parent.name == "sim_quick_oracle" and cfg_path.name == "averaging.yaml"
     text = cfg_path.read_text()
-    assert "# Made by" in text and "python -m armtrak_bench.tuning_cli" in text
+    assert "# Made by" in text and "python -m armtrak_bench.commands.tuning" in text
     out = run.outcomes[0]
     est = registry.instantiate(OmegaConf.to_container(OmegaConf.load(cfg_path)), "tuned", "estimator")
     chosen = run.plans[0].cells[out.chosen_all].estimator
@@ -364,11 +370,11 @@ def test_committed_tuned_configs_compose_as_estimator_configs(path):
     for knob, value in raw.items():
         if knob != "_target_":
             assert getattr(est, knob) == value
-    from armtrak_bench import cli
+    from armtrak_bench.commands import cli
 
     cli.precheck([f"estimator={name}"])  # armtrak-bench accepts it as it accepts any estimator config
     text = path.read_text()
-    assert "python -m armtrak_bench.tuning_cli" in text
+    assert "python -m armtrak_bench.commands.tuning" in text
     for line in text.splitlines():
         if not line.startswith(("#", "_target_")):
             assert "# differs:" in line

@@ -9,7 +9,7 @@ import scipy.io
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.datasets.utd_mhad import ACTIONS, KINECT_JOINTS, UtdMhadDataset
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.frames import G, GRAVITY, mirror_angular_rate, mirror_specific_force, quat_to_matrix, rot_z
+from armtrak_bench.arm.frames import G, GRAVITY, mirror_angular_rate, mirror_specific_force, quat_to_matrix, rot_z
 
 S = np.diag([1.0, -1.0, 1.0])
 
@@ -145,7 +145,7 @@ def test_shared_utd_mhad(shared_data):
 def test_shared_utd_mhad_sensor_mounting(shared_data):
     """The measured mounting: the skeleton's elbow is feasible for the truth orientation only with
     the sensor's y and z reversed (docs/real_data.md)."""
-    from armtrak_bench.point_cloud import exact_cloud
+    from armtrak_bench.arm.point_cloud import exact_cloud
 
     def inside(ds, tid):
         t = ds.load(tid).truth

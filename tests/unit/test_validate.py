@@ -8,11 +8,11 @@ import sys
 import numpy as np
 import pytest
 
-from armtrak_bench.arm_model import ArmLengths
+from armtrak_bench.arm.model import ArmLengths
 from armtrak_bench.datasets.recorded import write_recording
-from armtrak_bench.frames import GRAVITY, matrix_to_quat
+from armtrak_bench.arm.frames import GRAVITY, matrix_to_quat
 from armtrak_bench.types import GroundTruth, SensorStream, Trace
-from armtrak_bench.validate import main, validate_folder
+from armtrak_bench.datasets.validate import main, validate_folder
 
 
 def _trace():
@@ -30,7 +30,7 @@ def _trace():
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "armtrak_bench.validate", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "armtrak_bench.datasets.validate", *map(str, args)],
                           capture_output=True, text=True, timeout=120)
 
 

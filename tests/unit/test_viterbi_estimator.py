@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from armtrak_bench.errors import ConfigError, DataError, MemoryBudgetError
-from armtrak_bench.hmm import path_score
-from armtrak_bench.hmm_pipeline import HmmKnobs, path_to_estimates, unlink_inconsistent_clouds
-from estimators.averaging import Averaging
-from estimators.viterbi import Viterbi
+from armtrak_bench.hmm.problem import path_score
+from armtrak_bench.hmm.pipeline import HmmKnobs, path_to_estimates, unlink_inconsistent_clouds
+from armtrak_bench.estimators.averaging import Averaging
+from armtrak_bench.estimators.viterbi import Viterbi
 from test_observation import analytic_trace, with_oracle
 
 
@@ -126,7 +126,7 @@ def test_a_trace_without_a_torso_view_is_refused(free_form):
 
 def test_fast_decoder_is_refused_clearly_until_it_exists():
     try:
-        from armtrak_bench.hmm_fast import viterbi_fast  # noqa: F401
+        from armtrak_bench.hmm.compiled import viterbi_fast  # noqa: F401
     except ImportError:
         with pytest.raises(ConfigError, match="decoder.*hmm_fast"):
             Viterbi(decoder="fast")

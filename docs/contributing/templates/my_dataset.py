@@ -14,11 +14,11 @@ from typing import ClassVar
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from armtrak_bench.arm_model import ArmLengths, forward_kinematics
+from armtrak_bench.arm.model import ArmLengths, forward_kinematics
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.datasets.cache import knob_hash
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.imu import ImuSpec, synthesize_imu
+from armtrak_bench.simulation.imu import ImuSpec, synthesize_imu
 from armtrak_bench.types import GroundTruth, Trace
 
 MEAN_DEG = np.array([40.0, 20.0, 30.0, 60.0, 90.0])

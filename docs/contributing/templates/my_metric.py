@@ -1,7 +1,7 @@
 """My metric: the 95th percentile of the per-step wrist error, cm.
 
 A template (docs/contributing/metric.md): define the Metric here, then add it to the tuple
-``armtrak_bench.metrics.METRICS`` (the metrics every run computes, in table order). A metric
+``armtrak_bench.evaluation.metrics.METRICS`` (the metrics every run computes, in table order). A metric
 is one number per trace run: ``compute(run)`` sees the estimator's output, the trace WITH its
 truth (``run.errors`` holds the per-step errors against it, in cm) and the run's cost.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrak_bench.metrics import Metric, TraceRun
+from armtrak_bench.evaluation.metrics import Metric, TraceRun
 
 
 def wrist_p95_cm(run: TraceRun) -> float:

@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.orientation import EarthOrientation, EstimatedOrientation, fuse_kernel
+from armtrak_bench.orientation.sources import EarthOrientation, EstimatedOrientation, fuse_kernel
 from armtrak_bench.types import Trace
 
 

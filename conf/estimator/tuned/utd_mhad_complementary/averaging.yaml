@@ -3,8 +3,8 @@
 # (mean of the median elbow and median wrist error) over all 4 users' pooled steps: elbow median 12.72 / p90 21.65 cm, wrist median 14.67 / p90 27.37 cm (in-sample).
 # The cross-validated (held-out users) errors: results/tables/tune_utd_mhad_complementary.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.tuning_cli dataset=utd_mhad orientation=complementary --estimators averaging smoother --grid smoother.sigma_accel=4.0 --grid smoother.cloud_tolerance_deg=15.0,25.0
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=complementary --estimators averaging smoother --grid smoother.sigma_accel=4.0 --grid smoother.cloud_tolerance_deg=15.0,25.0
 # Use:
 #   armtrak-bench estimator=tuned/utd_mhad_complementary/averaging dataset=utd_mhad orientation=complementary
-_target_: estimators.averaging.Averaging
+_target_: armtrak_bench.estimators.averaging.Averaging
 cloud_tolerance_deg: 20.0   # differs: tuned on utd_mhad/complementary

@@ -3,8 +3,8 @@
 # (mean of the median elbow and median wrist error) over all 4 users' pooled steps: elbow median 12.68 / p90 21.25 cm, wrist median 12.92 / p90 22.56 cm (in-sample).
 # The cross-validated (held-out users) errors: results/tables/tune_utd_mhad_oracle.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.tuning_cli dataset=utd_mhad orientation=oracle --estimators averaging smoother viterbi particle_filter
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle --estimators averaging smoother viterbi particle_filter
 # Use:
 #   armtrak-bench estimator=tuned/utd_mhad_oracle/averaging dataset=utd_mhad orientation=oracle
-_target_: estimators.averaging.Averaging
+_target_: armtrak_bench.estimators.averaging.Averaging
 cloud_tolerance_deg: 20.0   # differs: tuned on utd_mhad/oracle

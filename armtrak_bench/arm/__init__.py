@@ -1,0 +1,1 @@
+"""The arm model: frames, the five-angle model, the elbow grid, point clouds, posture priors."""

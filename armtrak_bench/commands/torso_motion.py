@@ -1,0 +1,58 @@
+"""The command line of ``armtrak_bench.simulation.torso_motion`` (whose docstring is the help).
+
+    python -m armtrak_bench.commands.torso_motion --help
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from armtrak_bench.simulation.torso_motion import TorsoSpec
+from armtrak_bench.reporting.torso_measurements import WALKING_SPEED_MPS, measure_mocap, measure_utd_mhad, shoulder_accel_check
+import armtrak_bench.reporting.torso_measurements as _lib
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m armtrak_bench.commands.torso_motion",
+                                description="Measure the torso, skeleton, clock and mounting numbers of "
+                                            "the real data that conf/dataset/sim_real.yaml uses.")
+    p.add_argument("--what", choices=["mocap", "utd_mhad", "all"], default="all")
+    p.add_argument("--per-clip", action="store_true", help="print every mocap clip's numbers too")
+    p.add_argument("--check", metavar="SIM_YAML", help="instead: compare the torso model of this dataset yaml "
+                   "(e.g. conf/dataset/sim_real.yaml) with the clips: shoulder acceleration rms, full band and < 2.5 Hz")
+    args = p.parse_args(argv)
+    if args.check:
+        from omegaconf import OmegaConf
+
+        spec = TorsoSpec(**OmegaConf.to_container(OmegaConf.load(args.check)).get("torso", {}))
+        r = shoulder_accel_check(spec)
+        print("left-shoulder acceleration rms (forward, left, up), m/s^2:")
+        for k, v in r.items():
+            print(f"  {k:11s} " + ", ".join(f"{x:.2f}" for x in v))
+        return 0
+    if args.what in ("mocap", "all"):
+        m = measure_mocap()
+        if args.per_clip:
+            print(f"{'clip':40s} {'speed':>6s} {'f_b':>5s} {'bounce':>7s} {'sway':>6s} {'lean':>5s} {'yawrate':>7s} {'wander':>6s}")
+            for name, c in m["clips"].items():
+                print(f"{name:40s} {c['hip_speed_mps']:6.2f} {c['bounce_hz']:5.2f} {c['bounce_m']:7.4f} "
+                      f"{c['sway_m']:6.4f} {c['lean_rms_deg']:5.1f} {c['yaw_rate_rms_dps']:7.1f} {c['wander_rms_m']:6.3f}")
+        print(f"mocap: {m['n_walking']} walking clips (hip speed > {WALKING_SPEED_MPS} m/s), "
+              f"{m['n_standing']} standing")
+        print("mocap: left-shoulder acceleration rms (forward, left, up), median over clips, m/s^2: "
+              + ", ".join(f"{v:.3f}" for v in m["shoulder_accel_rms_median"]))
+        print("sim_real torso knobs (dataset.torso.*):")
+        for k, v in m["preset"].items():
+            print(f"  {k}: {v:.4g}")
+    if args.what in ("utd_mhad", "all"):
+        u = measure_utd_mhad()
+        print(f"UTD-MHAD ({u['n_trials']} trials, {u['n_sync_estimates']} sync estimates):")
+        for k, v in u.items():
+            if k not in ("n_trials", "n_sync_estimates"):
+                print(f"  {k}: {v:.4g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

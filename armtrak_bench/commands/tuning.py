@@ -1,0 +1,257 @@
+"""The tuning command: cross-validated knobs per estimator over users (docs/tuning.md).
+
+    python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle --estimators averaging smoother
+
+It composes the run's configuration like ``armtrak-bench`` (the same pre-check and cell builder),
+runs every setting of every grid once over all users as ordinary stored cells (a killed run
+resumes), and hands the stored per-trace records to ``armtrak_bench.evaluation.tuning`` for the folds, the
+selection and the tables; then writes the tables and the tuned configs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shlex
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+import logging
+
+from armtrak_bench.errors import ArmtrakError, ConfigError
+from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
+from armtrak_bench.evaluation.tuning import (CRITERIA, TUNED_DIR, KnobGrid, TuneProtocol, _slug, cross_validate,
+                                  fold_rows, grid_labels, knobs_text, load_grid, make_folds, markdown,
+                                  outcome_rows, parse_axis, tuned_config_text, user_of)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Plan:
+    """One estimator's settings as runner cells (index 0: the defaults)."""
+
+    grid: KnobGrid
+    settings: list
+    cells: list
+    estimator_config: dict
+    """The defaults' estimator config (conf/estimator/NAME.yaml composed, with _target_)."""
+
+
+def _compose(overrides: Sequence[str]):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from armtrak_bench.commands import cli
+
+    argv = cli.precheck(list(overrides))  # the armtrak-bench pre-check: one paragraph per bad value
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="armtrak_tuning"):
+        cfg = compose(config_name="config", overrides=argv, return_hydra_config=True)
+    return cfg, dict(cfg.hydra.runtime.choices)
+
+
+def check_overrides(overrides: Sequence[str]) -> None:
+    for ov in overrides:
+        key = ov.split("=", 1)[0].lstrip("+~")
+        if key.startswith("-"):
+            raise ConfigError("command line", key, "is not an option of the tuning command",
+                              "see python -m armtrak_bench.commands.tuning --help")
+        if key.split(".", 1)[0] in ("estimator", "suite", "experiment", "hydra") or key == "rerun":
+            raise ConfigError("command line", key, "cannot be set for a tuning run (the estimators and "
+                              "their knobs come from the grids)",
+                              "choose estimators with --estimators and knobs with conf/tune/LABEL.yaml "
+                              "or --grid LABEL.KNOB=V1,V2")
+
+
+def plan(grid: KnobGrid, overrides: Sequence[str], protocol: TuneProtocol) -> Plan:
+    """The cells of one estimator's settings, each validated before any work."""
+    from omegaconf import OmegaConf
+
+    from armtrak_bench import registry
+
+    from armtrak_bench.commands import cli
+
+    cfg, choices = _compose([*overrides, f"estimator={grid.estimator}"])
+    [base] = cli.build_cells(cfg, choices)
+    base_cfg = OmegaConf.to_container(cfg.estimator, resolve=True)
+    cls = registry.resolve_target(base_cfg["_target_"], grid.source, "estimator")
+    valid = registry.knob_names(cls)
+    for s in grid.expand():
+        for knob in s:
+            if knob not in valid or knob == "prior":
+                raise ConfigError(grid.source, f"grid.{knob}", f"is not a tunable knob of {cls.__name__}",
+                                  f"use one of: {registry.knob_table(cls)}")
+    expanded = grid.expand()
+    n = len(expanded) + 1
+    if n > protocol.max_settings:
+        sizes = " x ".join(f"{len(v)} ({k})" for k, v in grid.grid.items()) or "0"
+        extra = f" + {len(grid.settings)} explicit" if grid.settings else ""
+        raise ConfigError(grid.source, "grid", f"has {n} settings ({sizes}{extra} + the defaults), more "
+                          f"than max_settings={protocol.max_settings}: each is one pass over the dataset",
+                          f"shorten the value lists (or split them into separate runs), or raise "
+                          f"--max-settings to {n} if that many passes are intended")
+    settings, cells, seen = [{}], [base], {base.key().cell_id}
+    for i, s in enumerate(expanded):
+        est_cfg = {**base_cfg, **s}
+        est = registry.instantiate(est_cfg, f"{grid.source} setting {i + 1} {s}", "estimator")
+        cell = dataclasses.replace(base, estimator=est, config={**base.config, "estimator": est_cfg})
+        if cell.key().cell_id in seen:
+            continue  # the same knobs as an earlier setting (often: the defaults)
+        seen.add(cell.key().cell_id)
+        settings.append(dict(s))
+        cells.append(cell)
+    return Plan(grid=grid, settings=settings, cells=cells, estimator_config=base_cfg)
+
+
+def dataset_users(cell) -> list:
+    """The user of every trace of a cell's dataset, refused (DataError) where one is missing."""
+    out = []
+    for tid in cell.dataset.trace_ids():
+        meta = dict(cell.dataset.load(tid).meta)
+        out.append(user_of({"trace_id": tid, "user": meta.get("user")}, f"dataset '{cell.dataset_name}'"))
+    return out
+
+
+@dataclass
+class TuneRun:
+    outcomes: list
+    plans: list
+    folds: list
+    users: list
+    ran: int
+    reused: int
+
+
+def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: TuneProtocol = TuneProtocol(),
+         progress: bool = True) -> TuneRun:
+    """Plan every estimator's cells (all checks first), run or reuse them, cross-validate."""
+    from armtrak_bench.evaluation.results import check_output_dir
+    from armtrak_bench.evaluation.runner import run_cells
+
+    check_overrides(overrides)
+    if not grids:
+        raise ConfigError("command line", "--estimators", "names no estimator",
+                          f"choose some of: {', '.join(grid_labels())}")
+    plans = [plan(g, overrides, protocol) for g in grids]
+    first = plans[0].cells[0]
+    users = dataset_users(first)
+    folds = make_folds(users, protocol.folds, f"dataset '{first.dataset_name}'")
+    cfg, _ = _compose([*overrides, f"estimator={grids[0].estimator}"])
+    store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
+    outcomes, ran, reused = [], 0, 0
+    for p in plans:
+        docs = run_cells(p.cells, store_dir=store, progress=progress, memory=str(cfg.get("memory", "rss")))
+        ran += sum(r for _, r in docs)
+        reused += sum(not r for _, r in docs)
+        outcomes.append(cross_validate(p.grid.label, p.settings, [d for d, _ in docs], folds, protocol.criterion))
+        log.info("%s: %d settings done", p.grid.label, len(p.cells))
+    return TuneRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
+                   ran=ran, reused=reused)
+
+
+def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneProtocol) -> str:
+    """What a run would do: per estimator, its settings and how many of their cells are stored."""
+    from armtrak_bench.evaluation.results import find_finished
+
+    check_overrides(overrides)
+    plans = [plan(g, overrides, protocol) for g in grids]
+    users = dataset_users(plans[0].cells[0])
+    folds = make_folds(users, protocol.folds, f"dataset '{plans[0].cells[0].dataset_name}'")
+    cfg, _ = _compose([*overrides, f"estimator={grids[0].estimator}"])
+    lines = [f"{len(set(users))} users, {len(users)} traces, {len(folds)} folds"]
+    for p in plans:
+        stored = sum(find_finished(Path(str(cfg.results_dir)), c.key(), c.dataset.trace_ids()) is not None
+                     for c in p.cells) if Path(str(cfg.results_dir)).is_dir() else 0
+        lines.append(f"{p.grid.label}: {len(p.cells)} settings, {stored} stored, {len(p.cells) - stored} to run")
+        lines += [f"  {knobs_text(s)}" for s in p.settings]
+    return "\n".join(lines)
+
+
+def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, tables_dir: Path,
+                  configs_dir: Path | None) -> list[Path]:
+    import pandas as pd
+
+    from armtrak_bench.evaluation.results import check_output_dir
+
+    stem = f"tune_{_slug(dataset)}_{_slug(orientation)}"
+    tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
+    tables_dir.mkdir(parents=True, exist_ok=True)
+    md = tables_dir / f"{stem}.md"
+    md.write_text(markdown(run.outcomes, f"Cross-validated tuning: {dataset}, orientation={orientation}",
+                           command, len(run.users), len(run.folds)))
+    out = [md]
+    pd.DataFrame(outcome_rows(run.outcomes)).to_csv(tables_dir / f"{stem}.csv", index=False)
+    pd.DataFrame(fold_rows(run.outcomes)).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
+    out += [tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
+    if configs_dir is not None:
+        folder = check_output_dir(Path(configs_dir) / f"{_slug(dataset)}_{_slug(orientation)}", "--configs-dir",
+                                  "command line")
+        folder.mkdir(parents=True, exist_ok=True)
+        for o, p in zip(run.outcomes, run.plans):
+            text = tuned_config_text(p.estimator_config, o.settings[o.chosen_all], o.label, dataset, orientation,
+                                     command, o.all_users[o.chosen_all], o.criterion, len(run.users),
+                                     len(o.settings), p.grid.estimator)
+            path = folder / f"{o.label}.yaml"
+            path.write_text(text)
+            out.append(path)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m armtrak_bench.commands.tuning",
+        description="Cross-validated tuning over users: every estimator at its own best setting "
+                    "(docs/tuning.md). Positional arguments are armtrak-bench overrides of the "
+                    "dataset, orientation, faults, seed and store (e.g. dataset=utd_mhad orientation=oracle).")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides (dataset=..., orientation=..., results_dir=...)")
+    parser.add_argument("--estimators", nargs="+", default=None,
+                        help=f"grid labels of conf/tune/ (default: all: {', '.join(grid_labels())})")
+    parser.add_argument("--grid", action="append", default=[], metavar="LABEL.KNOB=V1,V2",
+                        help="replace or add one knob's values in a grid (repeatable)")
+    defaults = TuneProtocol()
+    parser.add_argument("--folds", type=int, default=defaults.folds, help="folds over users (0: one per user)")
+    parser.add_argument("--criterion", default=defaults.criterion, help=f"one of: {', '.join(CRITERIA)}")
+    parser.add_argument("--max-settings", type=int, default=defaults.max_settings)
+    parser.add_argument("--tables-dir", default=str(RESULTS_DIR / "tables"))
+    parser.add_argument("--configs-dir", default=str(TUNED_DIR))
+    parser.add_argument("--no-configs", action="store_true", help="do not write the tuned configs")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="check everything and print the cells to run and to reuse, run nothing")
+    args = parser.parse_args(argv)
+    from armtrak_bench.evaluation.results import check_output_dir, command_line_error
+
+    try:
+        protocol = TuneProtocol(folds=args.folds, criterion=args.criterion, max_settings=args.max_settings)
+        labels = args.estimators or grid_labels()
+        grids = {label: load_grid(label) for label in labels}
+        for text in args.grid:
+            label, knob, values = parse_axis(text)
+            if label not in grids:
+                raise ConfigError("command line", "--grid", f"names '{label}', which is not tuned in this run",
+                                  f"use one of: {', '.join(grids)}")
+            grids[label] = grids[label].with_axis(knob, values)
+        if args.dry_run:
+            print(dry_run(list(grids.values()), args.overrides, protocol))
+            return 0
+        # Before any work: outputs that cannot be written would lose the run's tables.
+        check_output_dir(args.tables_dir, "--tables-dir", "command line")
+        if not args.no_configs:
+            check_output_dir(args.configs_dir, "--configs-dir", "command line")
+        run = tune(list(grids.values()), args.overrides, protocol, progress=not args.no_progress)
+        first = run.plans[0].cells[0]
+        command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
+        written = write_outputs(run, first.dataset_name, first.orientation_name, command, Path(args.tables_dir),
+                                None if args.no_configs else Path(args.configs_dir))
+    except ArmtrakError as exc:
+        return command_line_error("armtrak-tuning", exc)
+    print(Path(written[0]).read_text())
+    print(f"{run.ran} cell(s) computed, {run.reused} reused; wrote {', '.join(str(p) for p in written)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Running cells, metrics and probabilistic scores, the results store, leaderboards, tuning."""

@@ -1,0 +1,382 @@
+"""Probabilistic scores of an estimator's posterior (issue 17; docs/scoring.md).
+
+An estimator that returns a :class:`~armtrak_bench.types.Posterior` (weighted support points x_i,
+weights w_i per output step) is scored per step against the true elbow and wrist y, and around
+its own point estimate c (the elbow or wrist it reports):
+
+- energy score (multivariate CRPS), cm, lower is better:
+  ES = sum_i w_i |x_i - y| - 1/2 sum_ij w_i w_j |x_i - x_j|;
+- log score, nats, lower is better: -log of the Gaussian kernel density
+  p(y) = sum_i w_i N(y; x_i, h^2 I_3), positions in cm, h = the posterior's ``bandwidth_m``
+  (the estimator's grid spacing: the support is a grid, or particles on the grid's scale);
+- coverage of the alpha credible region, the ball around c holding mass alpha of the support:
+  radius r_alpha = min {r : sum_i w_i [|x_i - c| <= r] >= alpha}; the step is covered when
+  |y - c| <= r_alpha, i.e. when u = sum_i w_i [|x_i - c| < |y - c|] < alpha, so u per step gives
+  the coverage at every level at once (a calibrated posterior has coverage = alpha);
+- sharpness: r_50 and r_90, cm;
+- spread: the posterior's predicted distance of the truth from c, sum_i w_i |x_i - c|, cm, and
+  the calibration ratio (mean error) / (mean spread): 1 calibrated, > 1 over-confident.
+
+Estimators without a posterior get NaN for every score (never 0). ``python -m
+armtrak_bench.evaluation.scoring`` runs estimators on a dataset and draws the calibration and spread-vs-error
+figures; ``--fit-temperature`` fits the smoother's posterior_temperature on training users and
+checks it on held-out users.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from armtrak_bench.types import Posterior
+
+CM_PER_M = 100.0
+COVERAGE_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+"""Nominal levels of the pooled coverage curve (the calibration figure)."""
+JOINTS = ("elbow", "wrist")
+
+
+@njit(cache=True)
+def _energy_terms(x, w, y):
+    """(E|X - y|, E|X - X'|) per step for support x (K, S, 3), weights w (K, S), truth y (K, 3).
+    Zero-weight (padding) points are skipped; the pair sum uses symmetry (i < j, doubled)."""
+    k_steps, s = w.shape
+    e1 = np.zeros(k_steps)
+    e2 = np.zeros(k_steps)
+    for k in range(k_steps):
+        a = 0.0
+        b = 0.0
+        for i in range(s):
+            wi = w[k, i]
+            if wi == 0.0:
+                continue
+            dx = x[k, i, 0] - y[k, 0]
+            dy = x[k, i, 1] - y[k, 1]
+            dz = x[k, i, 2] - y[k, 2]
+            a += wi * math.sqrt(dx * dx + dy * dy + dz * dz)
+            for j in range(i + 1, s):
+                wj = w[k, j]
+                if wj == 0.0:
+                    continue
+                dx = x[k, i, 0] - x[k, j, 0]
+                dy = x[k, i, 1] - x[k, j, 1]
+                dz = x[k, i, 2] - x[k, j, 2]
+                b += 2.0 * wi * wj * math.sqrt(dx * dx + dy * dy + dz * dz)
+        e1[k] = a
+        e2[k] = b
+    return e1, e2
+
+
+def energy_score(points: np.ndarray, weights: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(K,) energy score of weighted support (K, S, d<=3) against truth (K, 3), in the points' unit."""
+    x = np.ascontiguousarray(points, dtype=np.float64)
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    e1, e2 = _energy_terms(x, w, np.ascontiguousarray(truth, dtype=np.float64))
+    return e1 - 0.5 * e2
+
+
+def log_score(points: np.ndarray, weights: np.ndarray, truth: np.ndarray, bandwidth: float) -> np.ndarray:
+    """(K,) -log sum_i w_i N(y; x_i, h^2 I_3): negative log density of the Gaussian KDE at the
+    truth, in nats per cubic unit of the points (cm^3 when the points are in cm)."""
+    d2 = np.sum((np.asarray(points, float) - np.asarray(truth, float)[:, None, :]) ** 2, axis=2)
+    with np.errstate(divide="ignore"):
+        lw = np.log(np.asarray(weights, float))
+    z = lw - d2 / (2.0 * bandwidth**2)
+    m = np.max(z, axis=1, keepdims=True)
+    lse = m[:, 0] + np.log(np.sum(np.exp(z - m), axis=1))
+    return -(lse - 1.5 * np.log(2.0 * np.pi * bandwidth**2))
+
+
+def mass_inside(dist: np.ndarray, weights: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """(K,) support mass strictly closer to the centre than radius (K,): u of the module doc."""
+    return np.sum(np.where(dist < radius[:, None], weights, 0.0), axis=1)
+
+
+def credible_radius(dist: np.ndarray, weights: np.ndarray, level: float) -> np.ndarray:
+    """(K,) smallest r with support mass within distance r of the centre >= level."""
+    order = np.argsort(dist, axis=1, kind="stable")
+    d = np.take_along_axis(dist, order, axis=1)
+    cw = np.cumsum(np.take_along_axis(weights, order, axis=1), axis=1)
+    # float32 weights sum to 1 only to ~1e-7: a level of 1 must not fall off the end.
+    j = np.minimum(np.sum(cw < level - 1e-6, axis=1), d.shape[1] - 1)
+    return d[np.arange(d.shape[0]), j]
+
+
+@dataclass(frozen=True)
+class StepScores:
+    """Per-step scores of one joint (cm, nats); see the module doc."""
+
+    energy_cm: np.ndarray
+    log_score: np.ndarray
+    u: np.ndarray
+    """Support mass strictly closer to the estimate than the truth: covered at alpha iff u < alpha."""
+    radius50_cm: np.ndarray
+    radius90_cm: np.ndarray
+    spread_cm: np.ndarray
+    error_cm: np.ndarray
+
+    @staticmethod
+    def empty(n: int) -> "StepScores":
+        nan = np.full(n, np.nan)
+        return StepScores(nan, nan, nan, nan, nan, nan, nan)
+
+
+def score_joint(points_m: np.ndarray, weights: np.ndarray, center_m: np.ndarray, truth_m: np.ndarray,
+                bandwidth_m: float) -> StepScores:
+    """Scores of one joint's support (K, S, 3) m around estimates center (K, 3) against truth (K, 3)."""
+    x = np.asarray(points_m, dtype=np.float64) * CM_PER_M
+    w = np.asarray(weights, dtype=np.float64)
+    c = np.asarray(center_m, dtype=np.float64) * CM_PER_M
+    y = np.asarray(truth_m, dtype=np.float64) * CM_PER_M
+    dist = np.linalg.norm(x - c[:, None, :], axis=2)
+    err = np.linalg.norm(y - c, axis=1)
+    return StepScores(
+        energy_cm=energy_score(x, w, y),
+        log_score=log_score(x, w, y, bandwidth_m * CM_PER_M),
+        u=mass_inside(dist, w, err),
+        radius50_cm=credible_radius(dist, w, 0.5),
+        radius90_cm=credible_radius(dist, w, 0.9),
+        spread_cm=np.sum(w * dist, axis=1),
+        error_cm=err,
+    )
+
+
+def score_posterior(posterior: Posterior | None, elbow_est: np.ndarray, wrist_est: np.ndarray,
+                    elbow_true: np.ndarray, wrist_true: np.ndarray, keep=slice(None)
+                    ) -> dict[str, StepScores]:
+    """{'elbow': StepScores, 'wrist': StepScores} of the steps ``keep`` (NaN without a posterior)."""
+    n = len(np.asarray(elbow_true))
+    if posterior is None:
+        return {j: StepScores.empty(n) for j in JOINTS}
+    w = posterior.weight[keep]
+    return {
+        "elbow": score_joint(posterior.elbow[keep], w, elbow_est, elbow_true, posterior.bandwidth_m),
+        "wrist": score_joint(posterior.wrist()[keep], w, wrist_est, wrist_true, posterior.bandwidth_m),
+    }
+
+
+def summarise(scores: dict[str, StepScores], levels=(0.5, 0.9)) -> dict[str, float]:
+    """Scores pooled over the steps given: means, coverage at ``levels``, calibration ratio."""
+    out: dict[str, float] = {}
+    for j in JOINTS:
+        s = scores[j]
+        if s.u.size == 0 or np.all(np.isnan(s.u)):
+            nan = float("nan")
+            vals = dict(energy_cm=nan, logscore=nan, radius50_cm=nan, radius90_cm=nan, spread_cm=nan,
+                        calib_ratio=nan, **{f"cov{round(100 * a):02d}": nan for a in levels})
+        else:
+            spread = float(np.mean(s.spread_cm))
+            vals = dict(energy_cm=float(np.mean(s.energy_cm)), logscore=float(np.mean(s.log_score)),
+                        radius50_cm=float(np.mean(s.radius50_cm)), radius90_cm=float(np.mean(s.radius90_cm)),
+                        spread_cm=spread,
+                        calib_ratio=float(np.mean(s.error_cm) / spread) if spread > 0 else float("inf"),
+                        **{f"cov{round(100 * a):02d}": float(np.mean(s.u < a)) for a in levels})
+        out.update({f"{j}_{k}": v for k, v in vals.items()})
+    return out
+
+
+def concat(parts: list[dict[str, StepScores]]) -> dict[str, StepScores]:
+    """The step scores of several traces, pooled."""
+    return {j: StepScores(*[np.concatenate([getattr(p[j], f) for p in parts]) if parts else np.zeros(0)
+                            for f in StepScores.__dataclass_fields__]) for j in JOINTS}
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line: run estimators on a dataset, figures and the temperature fit.
+
+def _cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientation: str,
+                max_traces: int | None, seed: int = 0):
+    """{estimator: [TraceRun]} over the first ``max_traces`` traces of the dataset."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from armtrak_bench import registry
+    from armtrak_bench.paths import CONF_DIR
+    from armtrak_bench.evaluation.runner import Cell, blind_trace, run_trace
+
+    ds_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "dataset" / f"{dataset_name}.yaml"), resolve=True)
+    dataset = registry.instantiate(ds_cfg, f"dataset '{dataset_name}'", "dataset")
+    or_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "orientation" / f"{orientation}.yaml"), resolve=True)
+    orient = registry.instantiate(or_cfg, f"orientation '{orientation}'", "orientation")
+    ids = list(dataset.trace_ids())
+    if max_traces:
+        # Evenly spread over the list (its order groups users / sessions / actions).
+        ids = [ids[i] for i in np.unique(np.linspace(0, len(ids) - 1, max_traces).round().astype(int))]
+    traces = [dataset.load(i) for i in ids]
+    out = {}
+    for name in estimators:
+        cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
+        # A knob applies to the estimators that have it (posterior_temperature: the smoother only).
+        cls = registry.resolve_target(cfg["_target_"], f"estimator '{name}'", "estimator")
+        have = {f.name for f in dataclasses.fields(cls)}
+        cfg.update({k: v for k, v in knobs.items() if k in have})
+        est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+        cell = Cell(estimator_name=name, estimator=est, dataset_name=dataset_name, dataset=dataset,
+                    orientation=orient, seed=seed)
+        out[name] = [run_trace(cell, est, tr, memory="none", blind=blind_trace(cell, tr))[1] for tr in traces]
+    return out
+
+
+def figures(runs: dict, title: str, out_dir, stem: str) -> dict:
+    """Calibration (nominal vs observed coverage) and spread-vs-error figures; returns the numbers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    levels = np.linspace(0.05, 0.95, 19)
+    numbers = {}
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    fig2, axes2 = plt.subplots(1, 2, figsize=(10, 4.5))
+    for name, rs in runs.items():
+        sc = concat([r.scores for r in rs])
+        summ = summarise(sc, COVERAGE_LEVELS)
+        summ["elbow_median_cm"] = float(np.median(sc["elbow"].error_cm)) if sc["elbow"].error_cm.size else float("nan")
+        numbers[name] = summ
+        for ax, ax2, j in zip(axes, axes2, JOINTS):
+            s = sc[j]
+            if np.all(np.isnan(s.u)):
+                continue
+            ax.plot(levels, [np.mean(s.u < a) for a in levels], marker=".", label=name)
+            # Steps binned by predicted spread (deciles): mean error per bin against mean spread.
+            edges = np.unique(np.quantile(s.spread_cm, np.linspace(0, 1, 11)))
+            b = np.clip(np.searchsorted(edges, s.spread_cm, side="right") - 1, 0, len(edges) - 2)
+            xs = [s.spread_cm[b == i].mean() for i in range(len(edges) - 1) if np.any(b == i)]
+            ys = [s.error_cm[b == i].mean() for i in range(len(edges) - 1) if np.any(b == i)]
+            ax2.plot(xs, ys, marker="o", label=name)
+    for ax, ax2, j in zip(axes, axes2, JOINTS):
+        ax.plot([0, 1], [0, 1], "k--", lw=1, label="calibrated")
+        ax.set(xlabel="nominal coverage", ylabel="observed coverage", title=f"{j}", xlim=(0, 1), ylim=(0, 1))
+        lim = max([1.0] + [l.get_xdata().max() for l in ax2.get_lines()] + [l.get_ydata().max() for l in ax2.get_lines()])
+        ax2.plot([0, lim], [0, lim], "k--", lw=1, label="error = spread")
+        ax2.set(xlabel="predicted mean distance (spread), cm", ylabel="mean error, cm", title=f"{j}")
+        ax.legend(fontsize=7)
+        ax2.legend(fontsize=7)
+    fig.suptitle(f"Calibration: {title}")
+    fig2.suptitle(f"Spread vs error (steps binned by spread deciles): {title}")
+    for f, kind in ((fig, "calibration"), (fig2, "spread_error")):
+        f.tight_layout()
+        f.savefig(out_dir / f"{kind}_{stem}.png", dpi=110)
+        plt.close(f)
+    return numbers
+
+
+def fit_temperature(runs_by_t: dict, users: list, train: set, level_weight=(0.5, 0.9)) -> dict:
+    """Pick the temperature whose pooled coverage on the training users is closest to nominal
+    (sum of |coverage - alpha| at 50% and 90%); report it on the held-out users."""
+    def cov(rs, keep_users):
+        sel = [r for r, u in zip(rs, users) if u in keep_users]
+        return summarise(concat([r.scores for r in sel]), level_weight)
+
+    test = set(users) - train
+    table = {}
+    for temp, rs in runs_by_t.items():
+        table[temp] = {"train": cov(rs, train), "test": cov(rs, test)}
+
+    def loss(s):
+        return sum(abs(s[f"elbow_cov{round(100 * a):02d}"] - a) for a in level_weight)
+
+    best = min(table, key=lambda t: loss(table[t]["train"]))
+    return {"best_temperature": best, "train_users": sorted(map(str, train)),
+            "test_users": sorted(map(str, test)), "table": table}
+
+
+def overhead(dataset_name: str, estimators: list[str]) -> dict:
+    """Wall seconds of each estimator's whole cell (runner.compute_cell: warm-up, estimates,
+    metrics) with its yaml knobs and, where it has a posterior, with posterior_support=0."""
+    import dataclasses
+    import time
+
+    from omegaconf import OmegaConf
+
+    from armtrak_bench import registry
+    from armtrak_bench.orientation.sources import OracleOrientation
+    from armtrak_bench.paths import CONF_DIR
+    from armtrak_bench.evaluation.runner import Cell, compute_cell
+
+    ds_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "dataset" / f"{dataset_name}.yaml"), resolve=True)
+    dataset = registry.instantiate(ds_cfg, f"dataset '{dataset_name}'", "dataset")
+    out: dict = {}
+    for name in estimators:
+        cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
+        est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+        variants = [("with", est)]
+        if hasattr(est, "posterior_support"):
+            variants.append(("without", dataclasses.replace(est, posterior_support=0)))
+        for label, e in variants:
+            cell = Cell(estimator_name=name, estimator=e, dataset_name=dataset_name, dataset=dataset,
+                        orientation=OracleOrientation(), seed=0)
+            t0 = time.perf_counter()
+            compute_cell(cell, progress=False, memory="none")
+            out[f"{name}/{label}"] = time.perf_counter() - t0
+    out["total_with"] = sum(v for k, v in out.items() if k.endswith("/with"))
+    out["total_without"] = sum(out.get(f"{n}/without", out[f"{n}/with"]) for n in estimators)
+    return out
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+    import time
+    from pathlib import Path
+
+    p = argparse.ArgumentParser(prog="python -m armtrak_bench.evaluation.scoring", description=__doc__.split("\n")[0])
+    p.add_argument("--dataset", required=True, help="conf/dataset/NAME.yaml")
+    p.add_argument("--estimators", nargs="+",
+                   default=["averaging", "particle_filter", "particle_filter_joint", "beam_search", "smoother"])
+    p.add_argument("--orientation", default="oracle")
+    p.add_argument("--knob", action="append", default=[], help="KEY=VALUE for every estimator, e.g. grid_spacing_cm=6")
+    p.add_argument("--max-traces", type=int, default=None, help="an evenly spread subset of the traces")
+    p.add_argument("--out", default="results/figures")
+    p.add_argument("--fit-temperature", nargs="*", type=float, default=None,
+                   help="smoother temperatures to try; train on the first half of the users, test on the rest")
+    p.add_argument("--tag", default="", help="appended to the output file names")
+    p.add_argument("--overhead", action="store_true",
+                   help="time the default suite's cells with and without posteriors instead")
+    a = p.parse_args(argv)
+    if a.overhead:
+        suite = ["double_integration", "averaging", "viterbi", "fixed_lag_viterbi", "beam_search",
+                 "smoother", "particle_filter"]
+        print(json.dumps(overhead(a.dataset, suite), indent=1))
+        return 0
+    knobs = {}
+    for kv in a.knob:
+        k, _, v = kv.partition("=")
+        knobs[k] = json.loads(v)
+    t0 = time.perf_counter()
+    stem = f"{a.dataset}_{a.orientation}" + (f"_{a.tag}" if a.tag else "")
+    if a.fit_temperature is not None:
+        runs_by_t = {}
+        for temp in a.fit_temperature:
+            r = _cells_runs(a.dataset, ["smoother"], {**knobs, "posterior_temperature": temp},
+                            a.orientation, a.max_traces)
+            runs_by_t[temp] = r["smoother"]
+        users = [r.trace.meta.get("user") for r in next(iter(runs_by_t.values()))]
+        uniq = sorted(set(users), key=str)
+        train = set(uniq[: max(1, len(uniq) // 2)])
+        result = fit_temperature(runs_by_t, users, train)
+        best = result["best_temperature"]
+        figures({f"smoother T=1": runs_by_t.get(1.0, runs_by_t[min(runs_by_t)]),
+                 f"smoother T={best:g}": runs_by_t[best]}, f"{stem} (tempered)", a.out, stem + "_tempered")
+        result["seconds"] = time.perf_counter() - t0
+        (Path(a.out) / f"temperature_{stem}.json").write_text(json.dumps(result, indent=1, default=str))
+        print(json.dumps(result, indent=1, default=str))
+        return 0
+    runs = _cells_runs(a.dataset, a.estimators, knobs, a.orientation, a.max_traces)
+    numbers = figures(runs, stem + (f", {a.max_traces} traces" if a.max_traces else ""), a.out, stem)
+    numbers["_seconds"] = time.perf_counter() - t0
+    numbers["_n_traces"] = len(next(iter(runs.values())))
+    (Path(a.out) / f"scores_{stem}.json").write_text(json.dumps(numbers, indent=1))
+    print(json.dumps(numbers, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,526 @@
+"""Cross-validated tuning: every estimator at its own best setting, scored on held-out users.
+
+    python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle
+    python -m armtrak_bench.commands.tuning dataset=mocap orientation=complementary --estimators averaging smoother
+    python -m armtrak_bench.commands.tuning dataset=utd_mhad --grid smoother.cloud_softness_deg=0,5,10
+
+The protocol (docs/tuning.md):
+
+1. Each estimator's settings are the product of the value lists in its grid file
+   ``conf/tune/LABEL.yaml`` (plus any explicit ``settings:``), and always its defaults (the knobs
+   of ``conf/estimator/NAME.yaml``). A grid knob that is not a knob of the estimator, or a grid
+   with more than ``max_settings`` settings, is refused before any work.
+2. Each setting is run ONCE over all traces of the dataset as an ordinary cell of the runner, in
+   the ordinary results store: a killed run resumes where it stopped, and a cell an ordinary run
+   made already (``armtrak-bench estimator=NAME estimator.KNOB=V ...``) is reused, and the other
+   way round. The cost is settings x traces, not x folds.
+3. The users (every trace's ``meta.user``) are split into k folds (default: one per user, i.e.
+   leave one user out). For each fold, each estimator's setting is chosen by the criterion (default:
+   the mean of the median elbow and median wrist error) over the training users' pooled steps,
+   and its errors are read on the held-out users. The held-out errors of all folds are pooled into
+   one cross-validated median and 90th percentile per joint, beside the defaults' errors on the
+   same (all) users.
+4. The setting chosen on ALL users is written as an ordinary estimator config,
+   ``conf/estimator/tuned/DATASET_ORIENTATION/LABEL.yaml``, with the command in its header:
+   ``armtrak-bench estimator=tuned/utd_mhad_oracle/smoother dataset=utd_mhad``.
+
+Pooled errors of a subset of traces are computed from the per-trace records of the stored cells:
+each record keeps its error at 21 quantiles (a compact CDF, piecewise linear between them); the
+pooled CDF is the mixture of those weighted by each trace's number of scored steps (as the
+runner's aggregates pool every step), inverted exactly. It is an approximation of the pooled
+quantile of the raw errors (the raw errors are not stored); docs/tuning.md measures it against
+the runner's exact pooled aggregates.
+
+Why a module and not ``armtrak-bench experiment=tune``: a Hydra multirun runs its jobs apart, each
+seeing only its own cells, while tuning needs every setting's cells of every estimator in one
+place to cross the folds; and each estimator's grid has knobs of its own, which a sweep (one
+product over all keys) cannot express. The module takes the same Hydra overrides for the
+dataset, orientation, faults, seed and store, checked by the same pre-check as armtrak-bench, and
+builds its cells through the same code (cli.build_cells), so a tuning cell is an ordinary cell.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.paths import CONF_DIR
+
+log = logging.getLogger(__name__)
+
+TUNE_DIR = CONF_DIR / "tune"
+"""The grid files, one per estimator label: conf/tune/LABEL.yaml."""
+TUNED_DIR = CONF_DIR / "estimator" / "tuned"
+"""Where the configs fitted on all users are written: tuned/DATASET_ORIENTATION/LABEL.yaml."""
+GRID_KEYS = ("estimator", "grid", "settings")
+"""The keys a grid file may have."""
+
+CENTROID = "averaging"
+"""The baseline label the table compares every tuned estimator with (the cloud centroid)."""
+JOINTS = ("elbow", "wrist")
+STATS = ("median", "p90")
+QUANTILE_OF = {"median": 0.5, "p90": 0.9}
+
+
+def _mean(*xs: float) -> float:
+    return float(sum(xs) / len(xs))
+
+
+CRITERIA: dict[str, tuple[str, Callable[[Mapping[str, float]], float]]] = {
+    "mean_median": ("mean of the median elbow and median wrist error",
+                    lambda s: _mean(s["elbow_median_cm"], s["wrist_median_cm"])),
+    "elbow_median": ("median elbow error", lambda s: s["elbow_median_cm"]),
+    "wrist_median": ("median wrist error", lambda s: s["wrist_median_cm"]),
+    "mean_p90": ("mean of the elbow and wrist 90th percentiles",
+                 lambda s: _mean(s["elbow_p90_cm"], s["wrist_p90_cm"])),
+    "mean_median_p90": ("mean of the elbow and wrist medians and 90th percentiles",
+                        lambda s: _mean(s["elbow_median_cm"], s["wrist_median_cm"], s["elbow_p90_cm"],
+                                        s["wrist_p90_cm"])),
+}
+"""Selection criteria (lower is better), each a function of a pooled summary (summarise())."""
+
+
+@dataclass(frozen=True)
+class TuneProtocol:
+    """The knobs of the tuning protocol itself (the command's --folds, --criterion, --max-settings)."""
+
+    folds: int = 0
+    """Number of folds over users; 0 gives one fold per user (leave one user out). Users are
+    dealt to folds by trace count, largest first, each to the fold with the fewest traces so far."""
+    criterion: str = "mean_median"
+    """What a setting is chosen by, on the training users' pooled steps (lower is better): one of
+    CRITERIA. The default weighs elbow and wrist alike, since the watch tracks both."""
+    max_settings: int = 16
+    """The most settings (grid product plus the defaults) one estimator may have: every setting is
+    one full pass over the dataset, so a larger grid is refused rather than left running."""
+
+    def __post_init__(self):
+        where = "tuning protocol"
+        if not isinstance(self.folds, int) or isinstance(self.folds, bool) or self.folds < 0 or self.folds == 1:
+            raise ConfigError(where, "folds", f"{self.folds!r} is not 0 or an integer >= 2",
+                              "set --folds 0 (one fold per user) or a number of folds >= 2")
+        if self.criterion not in CRITERIA:
+            raise ConfigError(where, "criterion", f"{self.criterion!r} is not a criterion",
+                              f"set --criterion to one of: {', '.join(CRITERIA)}")
+        if not isinstance(self.max_settings, int) or isinstance(self.max_settings, bool) or self.max_settings < 1:
+            raise ConfigError(where, "max_settings", f"{self.max_settings!r} is not an integer >= 1",
+                              "set --max-settings to a positive integer")
+
+
+# ---------------------------------------------------------------------------------------------
+# Grids
+
+
+@dataclass(frozen=True)
+class KnobGrid:
+    """One estimator's settings: the product of ``grid``'s value lists, then ``settings``."""
+
+    label: str
+    """The name in tables and of the tuned config (the grid file's name)."""
+    estimator: str
+    """The estimator config the settings start from (conf/estimator/NAME.yaml)."""
+    grid: Mapping[str, tuple] = field(default_factory=dict)
+    """knob -> the values to try; the settings are the product of these lists."""
+    settings: tuple = ()
+    """Explicit settings ({knob: value, ...}) tried besides the product."""
+    source: str = ""
+    """Where the grid came from (for error messages)."""
+
+    def expand(self) -> list[dict[str, Any]]:
+        """Every setting, in order: the product (first knob slowest), then the explicit ones."""
+        out = []
+        if self.grid:
+            names = list(self.grid)
+            for values in itertools.product(*(self.grid[n] for n in names)):
+                out.append(dict(zip(names, values)))
+        out += [dict(s) for s in self.settings]
+        return out
+
+    def with_axis(self, knob: str, values: Sequence[Any]) -> "KnobGrid":
+        """This grid with one knob's value list replaced or added (--grid LABEL.KNOB=V1,V2)."""
+        return dataclasses.replace(self, grid={**self.grid, knob: tuple(values)})
+
+
+def grid_labels(tune_dir: Path = TUNE_DIR) -> list[str]:
+    return sorted(p.stem for p in Path(tune_dir).glob("*.yaml"))
+
+
+def load_grid(label: str, tune_dir: Path = TUNE_DIR) -> KnobGrid:
+    """Read conf/tune/LABEL.yaml: ``estimator`` (default LABEL), ``grid`` and ``settings``."""
+    import yaml
+
+    path = Path(tune_dir) / f"{label}.yaml"
+    where = f"tune grid '{label}' ({path.parent.name}/{path.name})"
+    if not path.is_file():
+        raise ConfigError(where, "file", "does not exist",
+                          f"choose one of: {', '.join(grid_labels(tune_dir)) or '(none)'}, or write "
+                          f"{path.parent.name}/{label}.yaml (see docs/tuning.md)")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(where, "yaml", f"cannot be parsed ({' '.join(str(exc).split())})",
+                          "fix the file's yaml syntax") from None
+    if not isinstance(data, dict):
+        raise ConfigError(where, "file", "is not a mapping", "write estimator:, grid: and settings: keys")
+    unknown = [k for k in data if k not in GRID_KEYS]
+    if unknown:
+        raise ConfigError(where, str(unknown[0]), "is not a key of a tune grid",
+                          f"use one of: {', '.join(GRID_KEYS)}")
+    grid = data.get("grid") or {}
+    if not isinstance(grid, dict):
+        raise ConfigError(where, "grid", "is not a mapping of knob: [values]",
+                          "write grid: {KNOB: [V1, V2], ...}")
+    axes = {}
+    for knob, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(where, f"grid.{knob}", f"is {values!r}, not a non-empty list of values",
+                              f"write {knob}: [V1, V2, ...]")
+        axes[str(knob)] = tuple(values)
+    settings = data.get("settings") or []
+    if not isinstance(settings, list) or not all(isinstance(s, dict) for s in settings):
+        raise ConfigError(where, "settings", "is not a list of mappings", "write settings: [{KNOB: V, ...}, ...]")
+    estimator = data.get("estimator", label)
+    if not isinstance(estimator, str):
+        raise ConfigError(where, "estimator", f"is {estimator!r}, not a config name",
+                          "name a file of conf/estimator/ (without .yaml)")
+    return KnobGrid(label=label, estimator=estimator, grid=axes, settings=tuple(settings), source=where)
+
+
+def parse_axis(text: str) -> tuple[str, str, list[Any]]:
+    """'LABEL.KNOB=V1,V2' -> (label, knob, [values]); values are read as yaml scalars."""
+    import yaml
+
+    key, sep, values = text.partition("=")
+    label, dot, knob = key.partition(".")
+    if not sep or not dot or not label or not knob or not values:
+        raise ConfigError("command line", "--grid", f"{text!r} is not LABEL.KNOB=V1,V2,...",
+                          "write e.g. --grid smoother.sigma_accel=0.7,2,4")
+    return label, knob, [yaml.safe_load(v) for v in values.split(",")]
+
+
+# ---------------------------------------------------------------------------------------------
+# Folds and pooled errors
+
+
+def user_of(record: Mapping[str, Any], where: str = "dataset") -> Any:
+    user = record.get("user")
+    if user is None or (isinstance(user, str) and not user.strip()):
+        raise DataError(where, f"trace '{record.get('trace_id')}' meta.user",
+                        "is missing, so the traces cannot be split into folds over users",
+                        "tune on a dataset whose traces carry a user (subject) id, or give them one "
+                        "(meta.json 'user' for a recorded dataset)")
+    return user
+
+
+def make_folds(trace_users: Sequence[Any], k: int = 0, where: str = "dataset") -> list[tuple[tuple, tuple]]:
+    """(training users, held-out users) of each fold; ``trace_users``: the user of every trace.
+
+    k = 0 (or the number of users): one fold per user, in sorted order. Otherwise the users are
+    dealt, most traces first, each to the fold with the fewest traces so far (ties: lowest fold),
+    so folds are balanced and the split does not depend on trace order. Every user is held out in
+    exactly one fold and never trains that fold."""
+    counts: dict[Any, int] = {}
+    for u in trace_users:
+        counts[u] = counts.get(u, 0) + 1
+    users = sorted(counts, key=str)
+    if len(users) < 2:
+        raise DataError(where, "meta.user", f"has {len(users)} user{'s' if len(users) != 1 else ''} "
+                        f"({', '.join(map(str, users)) or 'none'}), so no user can be held out",
+                        "tune on a dataset with at least two users (e.g. more subjects)")
+    if k == 0 or k == len(users):
+        return [(tuple(u for u in users if u != held), (held,)) for held in users]
+    if k > len(users):
+        raise ConfigError("tuning protocol", "folds", f"asks for {k} folds but the dataset has "
+                          f"{len(users)} users", f"set --folds to at most {len(users)} (or 0: one per user)")
+    folds: list[list] = [[] for _ in range(k)]
+    load = [0] * k
+    for u in sorted(users, key=lambda u: (-counts[u], str(u))):
+        i = min(range(k), key=lambda j: (load[j], j))
+        folds[i].append(u)
+        load[i] += counts[u]
+    return [(tuple(u for u in users if u not in f), tuple(sorted(f, key=str))) for f in folds]
+
+
+def _record_quantiles(record: Mapping[str, Any], joint: str) -> tuple[np.ndarray, np.ndarray] | None:
+    eq = record.get("error_quantiles") or {}
+    x = np.asarray([np.nan if v is None else v for v in eq.get(f"{joint}_cm", [])], dtype=float)
+    q = np.asarray(eq.get("q", []), dtype=float)
+    if x.size == 0 or x.size != q.size or not np.all(np.isfinite(x)):
+        return None
+    return q, x
+
+
+def reconstructed_steps(records: Sequence[Mapping[str, Any]], joint: str) -> np.ndarray:
+    """Stand-ins for the per-step errors of ``records`` (per-trace records of a result document).
+
+    A record stores its errors' quantile function (numpy's linear one) at 21 levels and its number
+    of scored steps n. That function passes through the k-th smallest error at level k / (n - 1),
+    so the k-th error is read back there, by linear interpolation between the stored levels: exact
+    where a stored level falls on k / (n - 1) (every level for n - 1 dividing 20, e.g. n = 5, 11,
+    21), and for the minimum, the median (odd n) and the maximum always."""
+    out = []
+    for r in records:
+        qx = _record_quantiles(r, joint)
+        if qx is None:
+            continue
+        n = int(r.get("n_scored") or r.get("n_steps") or 0)
+        if n <= 0:
+            continue
+        q, x = qx
+        out.append(np.interp(np.linspace(0.0, 1.0, n) if n > 1 else np.array([0.5]), q, x))
+    return np.concatenate(out) if out else np.empty(0)
+
+
+def pooled_quantiles(records: Sequence[Mapping[str, Any]], joint: str, qs: Sequence[float]) -> np.ndarray:
+    """Quantiles ``qs`` of the errors pooled over every step of ``records``, computed as the
+    runner pools a cell's steps (np.quantile of the concatenated errors), on the steps that
+    reconstructed_steps reads back from the stored quantiles."""
+    steps = reconstructed_steps(records, joint)
+    qs = np.asarray(qs, dtype=float)
+    if steps.size == 0:
+        return np.full(qs.shape, np.nan)
+    return np.quantile(steps, qs)
+
+
+def summarise(records: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """Pooled median and p90 of elbow and wrist error (cm) over the records' steps."""
+    out: dict[str, float] = {"n_traces": float(len(records)),
+                             "n_steps": float(sum(int(r.get("n_scored") or r.get("n_steps") or 0) for r in records))}
+    for joint in JOINTS:
+        med, p90 = pooled_quantiles(records, joint, [QUANTILE_OF["median"], QUANTILE_OF["p90"]])
+        out[f"{joint}_median_cm"] = float(med)
+        out[f"{joint}_p90_cm"] = float(p90)
+    return out
+
+
+def criterion_value(summary: Mapping[str, float], criterion: str) -> float:
+    value = CRITERIA[criterion][1](summary)
+    return float(value) if math.isfinite(value) else math.inf
+
+
+# ---------------------------------------------------------------------------------------------
+# Cross-validation over stored documents
+
+
+@dataclass(frozen=True)
+class FoldChoice:
+    fold: int
+    train_users: tuple
+    test_users: tuple
+    setting: int
+    """Index of the chosen setting (0 is the defaults)."""
+    train_criterion: float
+    """The chosen setting's criterion on the training users."""
+    default_train_criterion: float
+    test: dict
+    """The chosen setting's pooled errors on this fold's held-out users (summarise())."""
+
+
+@dataclass(frozen=True)
+class TuneOutcome:
+    """The cross-validation of one estimator's settings."""
+
+    label: str
+    settings: list
+    """The knobs each setting sets ({} for the defaults, always first)."""
+    folds: list
+    """FoldChoice per fold."""
+    held_out: dict
+    """Pooled errors of every user's traces at the setting its fold chose (summarise())."""
+    default: dict
+    """Pooled errors of the defaults on the same users."""
+    all_users: list
+    """Pooled errors of each setting over all users."""
+    chosen_all: int
+    """The setting chosen on all users (written as the tuned config)."""
+    criterion: str
+
+
+def cross_validate(label: str, settings: Sequence[Mapping[str, Any]], docs: Sequence[Mapping[str, Any]],
+                   folds: Sequence[tuple[tuple, tuple]], criterion: str) -> TuneOutcome:
+    """Choose a setting per fold on the training users and score it on the held-out ones.
+
+    ``docs[i]`` is the result document of ``settings[i]`` (index 0: the defaults). Ties go to the
+    lower index, so the defaults win a tie."""
+    if len(settings) != len(docs) or not docs:
+        raise ValueError("one document per setting, at least one")
+    by_user = [{} for _ in docs]
+    for i, doc in enumerate(docs):
+        for r in doc["traces"]:
+            by_user[i].setdefault(user_of(r, f"estimator '{label}'"), []).append(r)
+
+    def records(i: int, users) -> list:
+        return [r for u in users for r in by_user[i].get(u, [])]
+
+    choices, test_records = [], []
+    for f, (train, test) in enumerate(folds):
+        scores = [criterion_value(summarise(records(i, train)), criterion) for i in range(len(docs))]
+        best = int(np.argmin(scores))  # first minimum: the defaults win a tie
+        held = records(best, test)
+        test_records += held
+        choices.append(FoldChoice(fold=f, train_users=tuple(train), test_users=tuple(test), setting=best,
+                                  train_criterion=scores[best], default_train_criterion=scores[0],
+                                  test=summarise(held)))
+    users = sorted({u for _, test in folds for u in test}, key=str)
+    all_users = [summarise(records(i, users)) for i in range(len(docs))]
+    chosen_all = int(np.argmin([criterion_value(s, criterion) for s in all_users]))
+    return TuneOutcome(label=label, settings=[dict(s) for s in settings], folds=choices,
+                       held_out=summarise(test_records), default=all_users[0], all_users=all_users,
+                       chosen_all=chosen_all, criterion=criterion)
+
+
+# ---------------------------------------------------------------------------------------------
+# Building the cells
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs
+
+
+def _fmt(v: float) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.2f}"
+
+
+def knobs_text(setting: Mapping[str, Any]) -> str:
+    return "defaults" if not setting else ", ".join(f"{k}={v}" for k, v in setting.items())
+
+
+def outcome_rows(outcomes: Sequence[TuneOutcome]) -> list[dict]:
+    """One row per (estimator, tuned|default): the csv of the main table."""
+    rows = []
+    for o in outcomes:
+        for kind, s in (("default", o.default), ("tuned_held_out", o.held_out)):
+            rows.append({"estimator": o.label, "kind": kind, "n_settings": len(o.settings),
+                         "n_traces": int(s["n_traces"]), **{f"{j}_{st}_cm": s[f"{j}_{st}_cm"]
+                                                            for j in JOINTS for st in STATS},
+                         "criterion": o.criterion, "criterion_value": criterion_value(s, o.criterion),
+                         "chosen_per_fold": " | ".join(knobs_text(o.settings[f.setting]) for f in o.folds),
+                         "chosen_all_users": knobs_text(o.settings[o.chosen_all])})
+    return rows
+
+
+def fold_rows(outcomes: Sequence[TuneOutcome]) -> list[dict]:
+    rows = []
+    for o in outcomes:
+        for f in o.folds:
+            rows.append({"estimator": o.label, "fold": f.fold, "test_users": " ".join(map(str, f.test_users)),
+                         "chosen": knobs_text(o.settings[f.setting]), "train_criterion": f.train_criterion,
+                         "default_train_criterion": f.default_train_criterion,
+                         **{f"test_{j}_{st}_cm": f.test[f"{j}_{st}_cm"] for j in JOINTS for st in STATS}})
+    return rows
+
+
+def markdown(outcomes: Sequence[TuneOutcome], title: str, command: str, n_users: int, n_folds: int) -> str:
+    crit = outcomes[0].criterion if outcomes else "mean_median"
+    lines = [f"# {title}", "", f"`{command}`", "",
+             f"{n_folds} folds over {n_users} users; each estimator's setting chosen per fold by "
+             f"`{crit}` ({CRITERIA[crit][0]}) on the training users' pooled steps; errors in cm, pooled "
+             "over every step of the held-out users (each user scored at the setting of the fold that "
+             "held it out), beside the defaults on the same users. Pooled from the stored per-trace "
+             "quantiles (docs/tuning.md).", "",
+             "| estimator | settings | default elbow median / p90 | default wrist median / p90 | "
+             "tuned elbow median / p90 (held out) | tuned wrist median / p90 (held out) | "
+             "tuned vs tuned centroid (elbow median, p90; wrist median, p90) | chosen on all users |",
+             "|---|---:|---|---|---|---|---|---|"]
+    centroid = next((o for o in outcomes if o.label == CENTROID), None)
+
+    def versus(o: TuneOutcome) -> str:
+        if centroid is None or o is centroid:
+            return "-"
+        parts = []
+        for joint in JOINTS:
+            parts.append(", ".join(f"{100 * (o.held_out[f'{joint}_{st}_cm'] / centroid.held_out[f'{joint}_{st}_cm'] - 1):+.0f}%"
+                                   for st in STATS))
+        return "; ".join(parts)
+
+    for o in sorted(outcomes, key=lambda o: criterion_value(o.held_out, o.criterion)):
+        d, h = o.default, o.held_out
+        lines.append(f"| {o.label} | {len(o.settings)} | {_fmt(d['elbow_median_cm'])} / {_fmt(d['elbow_p90_cm'])} | "
+                     f"{_fmt(d['wrist_median_cm'])} / {_fmt(d['wrist_p90_cm'])} | "
+                     f"**{_fmt(h['elbow_median_cm'])}** / {_fmt(h['elbow_p90_cm'])} | "
+                     f"**{_fmt(h['wrist_median_cm'])}** / {_fmt(h['wrist_p90_cm'])} | {versus(o)} | "
+                     f"{knobs_text(o.settings[o.chosen_all])} |")
+    lines += ["", "The setting each fold chose on its training users, the training criterion at it and at "
+              "the defaults, and the held-out users' errors at it:", "",
+              "| estimator | held-out users | chosen | training criterion, chosen / defaults | "
+              "held-out elbow median / p90 | held-out wrist median / p90 |", "|---|---|---|---|---|---|"]
+    for o in outcomes:
+        for f in o.folds:
+            lines.append(f"| {o.label} | {' '.join(map(str, f.test_users))} | {knobs_text(o.settings[f.setting])} | "
+                         f"{_fmt(f.train_criterion)} / {_fmt(f.default_train_criterion)} | "
+                         f"{_fmt(f.test['elbow_median_cm'])} / {_fmt(f.test['elbow_p90_cm'])} | "
+                         f"{_fmt(f.test['wrist_median_cm'])} / {_fmt(f.test['wrist_p90_cm'])} |")
+    lines += ["", "Every setting over all users (pooled; elbow / wrist median, then the criterion):", "",
+              "| estimator | setting | elbow median / p90 | wrist median / p90 | criterion |", "|---|---|---|---|---:|"]
+    for o in outcomes:
+        for i, s in enumerate(o.all_users):
+            mark = " (chosen)" if i == o.chosen_all else ""
+            lines.append(f"| {o.label} | {knobs_text(o.settings[i])}{mark} | {_fmt(s['elbow_median_cm'])} / "
+                         f"{_fmt(s['elbow_p90_cm'])} | {_fmt(s['wrist_median_cm'])} / {_fmt(s['wrist_p90_cm'])} | "
+                         f"{_fmt(criterion_value(s, o.criterion))} |")
+    return "\n".join(lines) + "\n"
+
+
+def _yaml_value(v: Any) -> str:
+    import yaml
+
+    return yaml.safe_dump(v, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+
+
+def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str, Any], label: str,
+                      dataset: str, orientation: str, command: str, summary: Mapping[str, float],
+                      criterion: str, n_users: int, n_settings: int, estimator_name: str) -> str:
+    """An ordinary estimator config: ``_target_`` and the knobs that differ from the class, each
+    with its reason, the command that made it in the header."""
+    from armtrak_bench import registry
+
+    cls = registry.resolve_target(estimator_config["_target_"], f"tuned config '{label}'", "estimator")
+    defaults = registry.class_defaults(cls)
+    merged = {**estimator_config, **setting}
+    lines = [f"# {label} tuned on {dataset} with orientation={orientation}: the setting of conf/tune/{label}.yaml",
+             f"# ({n_settings} settings, from conf/estimator/{estimator_name}.yaml) with the lowest {criterion}",
+             f"# ({CRITERIA[criterion][0]}) over all {n_users} users' pooled steps: elbow median "
+             f"{_fmt(summary['elbow_median_cm'])} / p90 {_fmt(summary['elbow_p90_cm'])} cm, wrist median "
+             f"{_fmt(summary['wrist_median_cm'])} / p90 {_fmt(summary['wrist_p90_cm'])} cm (in-sample).",
+             f"# The cross-validated (held-out users) errors: results/tables/tune_{_slug(dataset)}_{_slug(orientation)}.md",
+             "# Made by (docs/tuning.md):",
+             f"#   {command}",
+             "# Use:",
+             f"#   armtrak-bench estimator=tuned/{_slug(dataset)}_{_slug(orientation)}/{label} dataset={dataset} "
+             f"orientation={orientation}",
+             f"_target_: {estimator_config['_target_']}"]
+    for k, v in merged.items():
+        if k == "_target_" or (k in defaults and _same(v, defaults[k])):
+            continue
+        why = (f"tuned on {dataset}/{orientation}" if k in setting
+               else f"as conf/estimator/{estimator_name}.yaml")
+        lines.append(f"{k}: {_yaml_value(v)}   # differs: {why}")
+    return "\n".join(lines) + "\n"
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool):
+        return a is b
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return float(a) == float(b)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def _slug(s: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.\-]+", "-", str(s))
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole run

@@ -1,0 +1,331 @@
+"""The shared front end of the cloud-based estimators (averaging, the HMM/Viterbi family).
+
+Two knob sets, meant to be inherited by estimator dataclasses so that every knob is flat on the
+command line (``estimator.grid_spacing_cm=2``):
+
+- ``CloudKnobs``: the elbow grid, the step rate, how point clouds are computed, an optional
+  posture prior. Used by ``averaging``.
+- ``HmmKnobs(CloudKnobs)``: adds the HMM's motion model (v_max, sigma_accel), the prior's weight
+  and the memory budget. Used by ``viterbi`` and the fixed-lag / beam / smoother estimators.
+
+Per trace: the grid is built for the user's upper arm (spacing is a chord in cm on that sphere),
+the observations at the HMM rate come from ``observation.step_observations``, the allowed set at
+each step is the point cloud of the watch orientation there, and ``build_problem`` packs them into
+an ``hmm.HmmProblem`` after ``hmm.check_memory`` has accepted the lattice size.
+
+Choice of sigma_accel (default 0.7 m/s^2). It is the per-axis standard deviation of the residual
+between a grid path's second difference and the observation. Budget at the defaults (4 cm grid,
+dt = 0.2 s): snapping the elbow to the grid moves each point by about spacing / sqrt(12) = 1.2 cm
+per tangent axis, and c - 2b + a combines three such errors with weights 1, 2, 1, so snapping
+alone gives sqrt(6) * 1.2 cm / dt^2 = 0.7 m/s^2; a watch accelerometer's offset of tens of mg
+adds 0.1-0.5 m/s^2; an orientation error of 2-3 degrees misplaces gravity by 0.3-0.5 m/s^2;
+white accelerometer noise (about 180 ug/sqrt(Hz)) averaged by the kernel is only ~3e-3 m/s^2.
+Measured on sim_quick's free-form traces (oracle orientation, 0 or 3 degrees of noise): the
+residual of the true elbow path is 0.20-0.37 m/s^2 per axis, that of the true path snapped to
+the 4 cm grid 0.63-0.70 (0.37-0.48 at 2 cm). With a flat prior (prior_weight = 0) the Viterbi
+path does not depend on sigma at all (it scales every path's score alike); it sets the prior's
+relative weight and the spread of posterior (smoother) estimators. At finer grids a smaller
+sigma is more faithful.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from armtrak_bench.errors import ConfigError, DataError, MemoryBudgetError
+from armtrak_bench.hmm.problem import HmmProblem, check_memory, format_bytes, make_problem
+from armtrak_bench.hmm.observation import StepObservations, step_observations
+from armtrak_bench.arm.sphere_grid import ElbowGrid, make_elbow_grid
+from armtrak_bench.hmm.torso_accel import TORSO_MODES, TorsoPrior
+from armtrak_bench.types import Estimates, Trace
+
+CLOUD_METHODS = ("exact", "lookup")
+
+
+def _where(obj) -> str:
+    return f"estimator '{getattr(obj, 'name', type(obj).__name__)}'"
+
+
+def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, zero_ok=False):
+    value = getattr(obj, knob)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    ok = ok and (value >= 0 if zero_ok else value > 0)
+    ok = ok and (lo is None or value >= lo) and (hi is None or value <= hi)
+    if not ok:
+        rng = f"{'>= 0' if zero_ok else '> 0'}" + (f", in [{lo}, {hi}]" if lo is not None else "")
+        raise ConfigError(_where(obj), knob, f"value {value!r} is out of range",
+                          f"set estimator.{knob} to a number {rng}")
+
+
+@dataclass(frozen=True)
+class CloudKnobs:
+    """Grid, step rate and point-cloud knobs shared by averaging and the HMM family."""
+
+    grid_spacing_cm: float = 4.0
+    """Distance between neighbouring elbow grid points on the user's upper-arm sphere, cm.
+    4 cm is about the accuracy the paper reports; finer grids cost N^3 in the HMM."""
+    dt_s: float = 0.2
+    """Seconds between steps (the paper's 5 Hz HMM rate); also the output rate."""
+    cloud_method: str = "exact"
+    """'exact' (analytic inverse of the arm model) or 'lookup' (Algorithm 1's quantised table,
+    what the paper's real-time mode runs on the watch)."""
+    cloud_tolerance_deg: float = 0.0
+    """Widens each cloud by this orientation error, degrees (0: the cloud of the orientation as
+    given). Raise it with the orientation error of the source."""
+    cloud_softness_deg: float = 0.0
+    """Soft point clouds (docs/point_clouds.md, "Soft clouds"): the width w, degrees, of the
+    membership likelihood exp(-0.5 (e / w)^2) of an elbow direction, e the geodesic angle by
+    which its nearest in-range posture misses the observed watch orientation beyond
+    cloud_tolerance_deg. Set it to the orientation source's expected error (about its per-axis
+    standard deviation, degrees). 0: the hard cloud (today's behaviour). 'exact' clouds only."""
+    cloud_softness_cutoff: float = 3.0
+    """Soft clouds only: directions farther than this many widths beyond the tolerance are out
+    (their weight would be below exp(-cutoff^2 / 2), 1.1% at 3); the support is the cloud
+    widened by cloud_tolerance_deg + cutoff * cloud_softness_deg."""
+    lookup_angle_step_deg: float = 10.0
+    """cloud_method='lookup' only: step of Algorithm 1's five-angle enumeration, degrees."""
+    lookup_quant_deg: float = 10.0
+    """cloud_method='lookup' only: size of the orientation cells of the table, degrees (>= 2)."""
+    lookup_shoulder: str = "angles"
+    """cloud_method='lookup' only: 'angles' enumerates the shoulder angles too (the paper's
+    Algorithm 1; sparse clouds, about 9% recall of the exact cloud at 10/10 degrees), 'grid' takes
+    them from the elbow grid's own directions (agrees with the exact cloud at quant 20 degrees;
+    docs/point_clouds.md)."""
+    prior: Any = None
+    """Posture prior (issue 4): an object with ``log_prior(directions) -> (N,)``, or None (flat)."""
+
+    def __post_init__(self):
+        _positive(self, "grid_spacing_cm", 0.2, 30.0)
+        _positive(self, "dt_s", 0.005, 5.0)
+        if self.cloud_method not in CLOUD_METHODS:
+            raise ConfigError(_where(self), "cloud_method", f"{self.cloud_method!r} is unknown",
+                              f"set estimator.cloud_method to one of {', '.join(CLOUD_METHODS)}")
+        _positive(self, "cloud_tolerance_deg", 0.0, 90.0, zero_ok=True)
+        _positive(self, "cloud_softness_deg", 0.0, 60.0, zero_ok=True)
+        _positive(self, "cloud_softness_cutoff", 0.5, 10.0)
+        if self.cloud_softness_deg > 0 and self.cloud_method != "exact":
+            raise ConfigError(_where(self), "cloud_softness_deg", "soft clouds need the distance "
+                              "from feasibility, which only the exact cloud computes",
+                              "set estimator.cloud_method=exact or estimator.cloud_softness_deg=0")
+        reach = self.cloud_tolerance_deg + self.cloud_softness_cutoff * self.cloud_softness_deg
+        if reach > 180.0:
+            raise ConfigError(_where(self), "cloud_softness_deg", f"the support reaches {reach:g} "
+                              "degrees, beyond 180", "lower cloud_softness_deg, "
+                              "cloud_softness_cutoff or cloud_tolerance_deg")
+        _positive(self, "lookup_angle_step_deg", 1.0, 60.0)
+        _positive(self, "lookup_quant_deg", 2.0, 90.0)  # the orientation quantiser needs >= 2
+        if self.lookup_shoulder not in ("angles", "grid"):
+            raise ConfigError(_where(self), "lookup_shoulder", f"{self.lookup_shoulder!r} is unknown",
+                              "set estimator.lookup_shoulder to angles or grid")
+        if self.prior is not None and not callable(getattr(self.prior, "log_prior", None)):
+            raise ConfigError(_where(self), "prior", f"{type(self.prior).__name__} has no "
+                              "log_prior(directions) method", "pass a posture prior object or null")
+
+    # -- per-trace pieces ---------------------------------------------------------------------
+
+    def grid_for(self, trace: Trace) -> ElbowGrid:
+        return make_elbow_grid(spacing_cm=self.grid_spacing_cm, upper_arm_m=trace.arm.upper_arm)
+
+    def observations(self, trace: Trace) -> StepObservations:
+        if trace.torso is None:
+            raise DataError(f"trace '{trace.trace_id}'", "torso",
+                            "has no torso view (watch orientation in TCS)",
+                            "run estimators through the runner, which attaches the configured "
+                            "orientation source's view, or call trace.with_torso(view)")
+        return step_observations(trace.torso, trace.arm, self.dt_s)
+
+    def clouds(self, grid: ElbowGrid, obs: StepObservations) -> np.ndarray:
+        """(T, N) bool: grid point n is in the point cloud at step k."""
+        from armtrak_bench.arm.point_cloud import cloud_masks
+
+        table = None
+        if self.cloud_method == "lookup":
+            from armtrak_bench.arm.point_cloud import lookup_table_for  # cached per (grid, knobs) in the process
+
+            table = lookup_table_for(grid, float(self.lookup_angle_step_deg), float(self.lookup_quant_deg),
+                                     shoulder=self.lookup_shoulder)
+        return cloud_masks(grid, obs.r_watch, method=self.cloud_method,
+                           tolerance_deg=self.cloud_tolerance_deg, table=table)
+
+    def soft_clouds(self, grid: ElbowGrid, obs: StepObservations
+                    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(T, N) support masks and (T, N) log membership (-inf off the support), or None for
+        the log membership of a hard cloud (cloud_softness_deg = 0: exactly ``clouds``)."""
+        if self.cloud_softness_deg == 0:
+            return self.clouds(grid, obs), None
+        from armtrak_bench.arm.point_cloud import soft_cloud
+
+        soft = soft_cloud(grid, obs.r_watch, self.cloud_softness_deg, self.cloud_tolerance_deg,
+                          self.cloud_softness_cutoff)
+        return soft.mask, soft.log_weight
+
+    def log_prior(self, grid: ElbowGrid) -> np.ndarray | None:
+        """(N,) log prior over the grid, or None for a flat prior."""
+        if self.prior is None:
+            return None
+        lp = np.asarray(self.prior.log_prior(grid.directions), dtype=float)
+        if lp.shape != (grid.n,) or np.isnan(lp).any() or np.isposinf(lp).any():
+            raise DataError(_where(self), "prior", f"log_prior returned shape {lp.shape} "
+                            "or NaN/+inf values", f"return ({grid.n},) finite log values or -inf")
+        return lp
+
+
+@dataclass(frozen=True)
+class HmmKnobs(CloudKnobs):
+    """CloudKnobs plus the pair-state HMM's motion model (docs/conventions.md sec. 5)."""
+
+    v_max: float = 2.0
+    """Largest elbow speed, m/s: consecutive elbow points farther apart than v_max * dt_s are
+    not states. 2 m/s is a fast human elbow (the simulator's free-form motion stays below it)."""
+    sigma_accel: float = 0.7
+    """Per-axis standard deviation of the elbow-acceleration residual, m/s^2 (budget and
+    measurement in the module doc; it does not change the Viterbi path under a flat prior)."""
+    prior_weight: float = 0.0
+    """Multiplies the prior's log density in the path score (0: the prior is ignored)."""
+    memory_budget_gb: float = 4.0
+    """A decode whose lattice (backpointers) would need more is refused before allocating."""
+    torso_accel_sigma: float = 0.0
+    """Torso-aware observation (docs/torso_model.md): per-axis spread of the shoulder's own
+    acceleration, a latent AR(1) process subtracted from eq. 13's observation, m/s^2. 0: off
+    (today's model exactly). Only the offline viterbi and smoother use it."""
+    torso_step_corr: float = 0.67
+    """Correlation phi of the torso acceleration between consecutive HMM steps (its AR(1)
+    prior), in [-0.99, 0.99]: > 0 low-frequency (time scale -dt_s / ln(phi); 0.67 is 0.5 s at
+    dt_s = 0.2), < 0 alternating near the HMM's Nyquist rate, as a walking gait does at 5 Hz."""
+    torso_iterations: int = 4
+    """Most s-updates: joint-MAP alternation (viterbi) or EM steps (smoother); stops earlier at
+    a fixed point."""
+    torso_mode: str = "joint"
+    """'joint': block-coordinate ascent from zero torso acceleration (viterbi) / EM (smoother);
+    'em': the torso acceleration by EM with the path marginalised, then the ascent (viterbi; the
+    smoother's 'joint' is already EM); 'highpass': band separation, the torso acceleration
+    estimated from the observation alone, one decode."""
+    threads: int = 1
+    """Threads of the compiled exact Viterbi's step kernel (``hmm_fast.decode_threads``): 1, one
+    core as before; 0, the machine's cores shared among parallel workers; n > 0, n threads
+    (at most numba's pool). The path and score do not depend on it."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        _positive(self, "v_max", 0.05, 20.0)
+        _positive(self, "sigma_accel", 1e-3, 1e3)
+        _positive(self, "prior_weight", 0.0, 1e3, zero_ok=True)
+        _positive(self, "memory_budget_gb", 1e-3, 1e4)
+        _positive(self, "torso_accel_sigma", 0.0, 100.0, zero_ok=True)
+        corr = self.torso_step_corr
+        if not (isinstance(corr, (int, float)) and not isinstance(corr, bool) and -0.99 <= corr <= 0.99):
+            raise ConfigError(_where(self), "torso_step_corr", f"value {corr!r} is out of range",
+                              "set estimator.torso_step_corr to a number in [-0.99, 0.99]")
+        if not (isinstance(self.torso_iterations, int) and not isinstance(self.torso_iterations, bool)
+                and 0 <= self.torso_iterations <= 100):
+            raise ConfigError(_where(self), "torso_iterations", f"value {self.torso_iterations!r} is "
+                              "out of range", "set estimator.torso_iterations to an integer in [0, 100]")
+        if self.torso_mode not in TORSO_MODES:
+            raise ConfigError(_where(self), "torso_mode", f"{self.torso_mode!r} is unknown",
+                              f"set estimator.torso_mode to one of {', '.join(TORSO_MODES)}")
+        if self.torso_accel_sigma > 0 and not getattr(self, "torso_model_supported", False):
+            raise ConfigError(_where(self), "torso_accel_sigma", "the torso-aware observation is "
+                              "only wired into the offline viterbi and smoother",
+                              "set estimator.torso_accel_sigma=0 or use one of those estimators")
+        if not isinstance(self.threads, int) or isinstance(self.threads, bool) or self.threads < 0:
+            raise ConfigError(_where(self), "threads", f"value {self.threads!r} is not an integer "
+                              ">= 0", "set estimator.threads to 0 (every core) or a thread count")
+
+    def torso_prior(self) -> TorsoPrior | None:
+        """The torso acceleration's AR(1) prior at the HMM rate, or None when the model is off."""
+        if self.torso_accel_sigma == 0:
+            return None
+        return TorsoPrior(sigma=float(self.torso_accel_sigma), phi=float(self.torso_step_corr))
+
+    def build_problem(self, trace: Trace, bytes_per_state: int = 8,
+                      memory_need: Callable[[HmmProblem, int], int] | None = None,
+                      ) -> tuple[HmmProblem, StepObservations, ElbowGrid]:
+        """The HMM of one trace; refuses (MemoryBudgetError) a lattice over the budget.
+
+        ``bytes_per_state`` is what the caller's decoder keeps per pair state (the reference
+        decoder: one int64 backpointer). A decoder that keeps something else (the checkpointed
+        fast decoder) passes ``memory_need(problem, budget_bytes) -> bytes`` instead, and
+        ``bytes_per_state=0``.
+
+        The budget is checked twice: on the raw clouds, before ``unlink_inconsistent_clouds``
+        (whose pairwise distances take O(n_k n_{k+1}) memory per step: a 0.2 cm grid would ask
+        numpy for tens of GB there), and on the final problem. Unlinking only turns steps into
+        the whole grid, so the first count is a lower bound of the second (the need is monotone
+        in the cloud sizes): the early refusal never refuses what the final check would accept.
+        """
+        grid = self.grid_for(trace)
+        obs = self.observations(trace)
+        points = grid.points(trace.arm.upper_arm)
+        # Checked here, not at construction: with prior=leave_one_user_out the runner gives each
+        # user's estimator its fitted prior after the config has been built.
+        if self.prior_weight > 0 and self.prior is None:
+            raise ConfigError(_where(self), "prior_weight", f"is {self.prior_weight} but no prior "
+                              "is set", "run with prior=leave_one_user_out (the runner fits one "
+                              "per user), or set prior_weight=0")
+        lp = self.log_prior(grid) if self.prior_weight > 0 else None
+
+        clouds, soft = self.soft_clouds(grid, obs)
+
+        def pack(mask: np.ndarray) -> HmmProblem:
+            lw = None if soft is None else np.where(mask, soft, 0.0)  # 0 where the grid stands in
+            return make_problem(points, mask, obs.elbow_accel, self.dt_s, self.v_max, self.sigma_accel,
+                                log_prior=lp, prior_weight=self.prior_weight, step_log_weight=lw)
+
+        self._check_memory(pack(clouds), bytes_per_state, memory_need)
+        problem = pack(unlink_inconsistent_clouds(clouds, points, self.v_max * self.dt_s))
+        self._check_memory(problem, bytes_per_state, memory_need)
+        return problem, obs, grid
+
+    def _check_memory(self, problem: HmmProblem, bytes_per_state: int,
+                      memory_need: Callable[[HmmProblem, int], int] | None) -> None:
+        budget = int(self.memory_budget_gb * 1e9)
+        what = getattr(self, "name", "hmm")
+        if memory_need is not None:
+            need = memory_need(problem, budget)
+            if need > budget:
+                raise MemoryBudgetError(
+                    f"estimator '{what}'", "grid_spacing_cm",
+                    f"the lattice needs about {format_bytes(need)} even with checkpointing, over "
+                    f"the budget of {format_bytes(budget)}", "use a coarser grid, a shorter trace, "
+                    "a fixed-lag or beam decoder, or raise memory_budget_gb")
+        elif bytes_per_state:  # 0 and no memory_need: the caller checks its own memory
+            check_memory(problem, bytes_per_state, budget, what=what)
+
+
+def unlink_inconsistent_clouds(allowed: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
+    """Clear the cloud of every step that no point of the previous step's cloud can reach.
+
+    Orientation error can make two consecutive clouds tiny and farther apart than v_max * dt
+    (seen on sim_quick with 3 degrees of oracle noise and no cloud tolerance): then no pair state
+    exists at all and the decoder cannot even start a new segment. Such a step is made empty,
+    which ``hmm.make_problem`` turns into the whole grid and lists in ``empty_steps``, the same
+    treatment as a cloud that is empty to begin with. Returns a new (T, N) mask.
+    """
+    allowed = np.array(allowed, dtype=bool, copy=True)
+    r2 = radius**2
+    every = np.ones(allowed.shape[1], dtype=bool)
+    for k in range(1, allowed.shape[0]):
+        prev = allowed[k - 1] if allowed[k - 1].any() else every
+        if not allowed[k].any():
+            continue
+        a, b = points[prev], points[allowed[k]]
+        # In blocks of b: the (n_a, block, 3) temporary stays near 64 MB whatever the grid.
+        block = max(1, int(64e6 // (24 * a.shape[0])))
+        if all(((a[:, None, :] - b[None, i:i + block, :]) ** 2).sum(-1).min() > r2
+               for i in range(0, b.shape[0], block)):
+            allowed[k] = False
+    return allowed
+
+
+def path_to_estimates(path: np.ndarray, obs: StepObservations, grid: ElbowGrid, trace: Trace,
+                      emitted_at: np.ndarray | float, info: dict | None = None) -> Estimates:
+    """Grid path (T,) -> Estimates: elbow = grid point, wrist = elbow + F (eq. 7)."""
+    path = np.asarray(path, dtype=np.int64)
+    if path.shape != (obs.n_steps,):
+        raise ValueError(f"path has shape {path.shape}, expected ({obs.n_steps},)")
+    elbow = grid.points(trace.arm.upper_arm)[path]
+    return Estimates(t=obs.t, elbow=elbow, wrist=elbow + obs.forearm, emitted_at=emitted_at,
+                     info=info or {})

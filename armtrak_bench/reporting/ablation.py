@@ -1,0 +1,442 @@
+"""The sensor-pipeline ablation (issue 4): every estimator under three orientation arms,
+
+    (a) oracle       : true watch orientation in TCS (OracleOrientation);
+    (b) est+oracle   : estimated earth-frame orientation (the chosen OEM), true torso yaw;
+    (c) est+fdm      : estimated orientation and the facing-direction module (no truth at all),
+
+plus a table of the orientation errors themselves (forearm-direction, full orientation and
+facing error per trace) and, with ``--priors``, averaging with and without leave-one-user-out
+posture priors. Cells run through the project's runner (``runner.compute_cell``), so the numbers
+are those the benchmark itself reports. Tables are written as markdown under results/tables/.
+
+    python -m armtrak_bench.reporting.ablation --dataset sim_quick --orientation ekf \\
+        --estimators averaging viterbi particle_filter --priors
+
+``--sessions`` and ``--max-per-session`` run a documented subset of a large dataset (sim_paper):
+the subset's trace ids enter the dataset version, so results of different subsets never mix.
+
+``--fused-kinds rotation_vector game_rotation_vector`` adds the watch's own fusion
+(``orientation=fused``): the simulated dataset is generated once per kind with that fused stream
+(``dataset.fused.kind``; the raw streams do not change), the fused source enters the orientation
+table beside the others and runs the estimator arms (the game kind has no oracle-facing arm: its
+heading is arbitrary). ``--truth-table`` compares the truth-orientation constructions of a
+skeleton dataset (``truth_orientation``: rotation rate against the gyroscope's, disagreement).
+``--set KEY=VALUE`` overrides a dataset knob (e.g. ``--set subjects=[1]``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from armtrak_bench.datasets.base import Dataset
+from armtrak_bench.errors import ArmtrakError, ConfigError
+from armtrak_bench.orientation.sources import EstimatedOrientation, OracleOrientation, OrientationSource, orientation_metrics
+from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
+from armtrak_bench.evaluation.results import stable_hash
+
+log = logging.getLogger(__name__)
+
+ARMS = ("oracle", "est+oracle_facing", "est+fdm")
+
+
+def _instantiate(group: str, name: str, **overrides) -> Any:
+    from omegaconf import OmegaConf
+
+    from armtrak_bench import registry
+
+    path = CONF_DIR / group / f"{name}.yaml"
+    if not path.is_file():
+        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+        raise ConfigError("ablation", group, f"'{name}' is not a config of conf/{group}",
+                          f"choose one of {', '.join(options)}")
+    cfg = OmegaConf.load(path)
+    for key, value in overrides.items():
+        OmegaConf.update(cfg, key, value)
+    return registry.instantiate(cfg, f"{group} '{name}'", group)
+
+
+class SubsetDataset(Dataset):
+    """A fixed subset of another dataset's traces; its version names the subset."""
+
+    def __init__(self, base: Dataset, ids: Sequence[str]):
+        self.base, self.ids = base, list(ids)
+
+    @property
+    def version(self) -> str:
+        return f"{self.base.version}.subset-{stable_hash(self.ids, 10)}"
+
+    def trace_ids(self) -> list[str]:
+        return list(self.ids)
+
+    def load(self, trace_id: str):
+        return self.base.load(trace_id)
+
+
+def _user_session(dataset: Dataset, tid: str) -> tuple[str, str]:
+    """(user, session) from a simulated id 'uNN-<session>-...', else from the trace's meta."""
+    import re
+
+    m = re.match(r"(u\d+)-(free_form|below_shoulder|gestures)-", tid)
+    if m:
+        return m.group(1), m.group(2)
+    meta = dataset.load(tid).meta
+    return str(meta.get("user")), str(meta.get("session"))
+
+
+def select_traces(dataset: Dataset, sessions: Sequence[str] | None, max_per_session: int | None,
+                  max_repetition: int | None = None) -> Dataset:
+    """The traces of the given sessions, at most max_per_session per (user, session), in id
+    order (so every user stays in, as leave-one-user-out priors need), and only repetitions
+    below max_repetition (ids ending in -rNN)."""
+    import re
+
+    if not sessions and not max_per_session and not max_repetition:
+        return dataset
+    keep, count = [], {}
+    for tid in dataset.trace_ids():
+        user, session = _user_session(dataset, tid)
+        if sessions and session not in sessions:
+            continue
+        rep = re.search(r"-r(\d+)$", tid)
+        if max_repetition and rep and int(rep.group(1)) >= max_repetition:
+            continue
+        if max_per_session and count.get((user, session), 0) >= max_per_session:
+            continue
+        count[(user, session)] = count.get((user, session), 0) + 1
+        keep.append(tid)
+    if not keep:
+        raise ConfigError("ablation", "sessions", f"no trace of {list(sessions or [])} in the dataset",
+                          "choose sessions the dataset has")
+    return SubsetDataset(dataset, keep)
+
+
+def arms(estimated: EstimatedOrientation, oracle_facing: bool = True) -> dict[str, OrientationSource]:
+    """The three arms; ``oracle_facing=False`` drops (b) for sources without a known heading."""
+    out = {"oracle": OracleOrientation(),
+           "est+oracle_facing": dataclasses.replace(estimated, facing="oracle"),
+           "est+fdm": dataclasses.replace(estimated, facing="fdm")}
+    if not oracle_facing:
+        out.pop("est+oracle_facing")
+    return out
+
+
+def fused_sources(fused: EstimatedOrientation, kind: str) -> dict[str, EstimatedOrientation]:
+    """The fused source's rows for one rotation-vector kind (the game kind: FDM only)."""
+    out = {}
+    if kind == "rotation_vector":
+        out[f"fused[{kind}]+oracle_facing"] = dataclasses.replace(fused, facing="oracle")
+    out[f"fused[{kind}]+fdm"] = dataclasses.replace(fused, facing="fdm")
+    return out
+
+
+def truth_orientation_table(datasets: dict[str, Dataset]) -> tuple[list[dict], list[dict]]:
+    """Per truth construction (name -> the same dataset built with it): the truth orientation's
+    RMS rotation rate against the gyroscope's, and its disagreement with the first construction.
+
+    Returns (summary rows, per-trace rows). Rates: deg/s RMS over each trace (the truth's
+    |log(R_k^T R_k+1)| / dt; the gyro's |w|), medians over traces; disagreement: median over
+    traces of the per-trace median angle to the first construction, deg; forearm residual: angle
+    between the truth's watch x and the skeleton forearm (the truth's elbow -> wrist), deg.
+    """
+    from armtrak_bench.arm.frames import angle_between_rotations_deg, quat_to_matrix
+    from armtrak_bench.orientation.sources import rotation_rate_rms_deg
+
+    names = list(datasets)
+    ref_ds = datasets[names[0]]
+    per = []
+    for tid in ref_ds.trace_ids():
+        loaded = {n: ds.load(tid) for n, ds in datasets.items()}
+        ref = quat_to_matrix(loaded[names[0]].truth.quat_watch)
+        tr0 = loaded[names[0]]
+        row = {"trace": tid, "gyro_rate_rms_deg_s": float(np.degrees(np.sqrt(np.mean(np.sum(
+            np.asarray(tr0.gyro.data) ** 2, axis=1)))))}
+        for n, tr in loaded.items():
+            r = quat_to_matrix(tr.truth.quat_watch)
+            fore = tr.truth.wrist - tr.truth.elbow
+            fore /= np.linalg.norm(fore, axis=1, keepdims=True)
+            row[f"{n}: rate_rms_deg_s"] = rotation_rate_rms_deg(tr.truth.t, tr.truth.quat_watch)
+            row[f"{n}: vs {names[0]} deg"] = float(np.median(angle_between_rotations_deg(r, ref)))
+            row[f"{n}: forearm_residual_deg"] = float(np.median(np.degrees(np.arccos(np.clip(
+                np.einsum("ni,ni->n", r[:, :, 0], fore), -1, 1)))))
+        per.append(row)
+    summary = []
+    for n in names:
+        rate = np.array([r[f"{n}: rate_rms_deg_s"] for r in per])
+        gyro = np.array([r["gyro_rate_rms_deg_s"] for r in per])
+        summary.append({"truth_orientation": n, "traces": len(per),
+                        "truth rate RMS deg/s (median)": float(np.median(rate)),
+                        "gyro rate RMS deg/s (median)": float(np.median(gyro)),
+                        "truth / gyro rate (median)": float(np.median(rate / gyro)),
+                        f"disagreement with {names[0]}, deg (median)":
+                            float(np.median([r[f"{n}: vs {names[0]} deg"] for r in per])),
+                        "forearm residual to skeleton, deg (median)":
+                            float(np.median([r[f"{n}: forearm_residual_deg"] for r in per]))})
+    return summary, per
+
+
+def orientation_table(dataset: Dataset, sources: dict[str, EstimatedOrientation]) -> list[dict]:
+    """Per source: medians over traces of the per-trace orientation metrics, and the worst trace."""
+    per: dict[str, list[dict]] = {name: [] for name in sources}
+    for tid in dataset.trace_ids():
+        trace = dataset.load(tid)
+        for name, src in sources.items():
+            t0 = time.perf_counter()
+            m = orientation_metrics(trace, src.run(trace))
+            m["runtime_s"] = time.perf_counter() - t0
+            per[name].append(m)
+    rows = []
+    for name, ms in per.items():
+        def col(k, agg=np.nanmedian):
+            vals = np.array([m.get(k, np.nan) for m in ms], dtype=float)
+            return float(agg(vals)) if np.isfinite(vals).any() else float("nan")
+        rows.append({"orientation": name, "traces": len(ms),
+                     "forearm_err_deg (median of trace medians)": col("forearm_err_deg_median"),
+                     "forearm_err_deg p90 (median)": col("forearm_err_deg_p90"),
+                     "orient_err_deg TCS (median)": col("orient_err_deg_median"),
+                     "earth_orient_err_deg (median)": col("earth_orient_err_deg_median"),
+                     "facing_err_deg (median)": col("facing_err_deg_median"),
+                     "facing_err_deg (worst trace)": col("facing_err_deg_median", np.nanmax),
+                     "no-fix s (median)": col("facing_no_fix_s"),
+                     "runtime_s (sum)": col("runtime_s", np.nansum)})
+    return rows
+
+
+def run_cells(dataset_name: str, dataset: Dataset, estimator_names: Sequence[str],
+              sources: dict[str, OrientationSource], seed: int, prior: str = "none",
+              estimator_overrides: dict | None = None, store: bool = True) -> list[dict]:
+    """One row per (estimator, arm): pooled medians per session and over all traces."""
+    from armtrak_bench.evaluation.runner import Cell, run_cell
+
+    rows = []
+    for est_name in estimator_names:
+        est = _instantiate("estimator", est_name, **(estimator_overrides or {}).get(est_name, {}))
+        for arm, src in sources.items():
+            cell = Cell(estimator_name=est_name, estimator=est, dataset_name=dataset_name,
+                        dataset=dataset, orientation=src, seed=seed, prior=prior,
+                        config={"ablation_arm": arm, "prior": prior})
+            doc, _ = run_cell(cell, store_dir=RESULTS_DIR / "runs" if store else None, progress=False)
+            for agg in doc["aggregates"]:
+                m = agg["metrics"]
+                rows.append({"estimator": est_name, "arm": arm, "prior": prior,
+                             "session": agg["session"], "traces": agg["n_traces"],
+                             "elbow_median_cm": m.get("elbow_median_cm"),
+                             "wrist_median_cm": m.get("wrist_median_cm"),
+                             "rtf": m.get("rtf")})
+            log.info("%s / %s done", est_name, arm)
+    return rows
+
+
+def markdown_table(rows: list[dict], columns: Sequence[str] | None = None, digits: int = 2) -> str:
+    if not rows:
+        return "(no rows)\n"
+    cols = list(columns or rows[0].keys())
+
+    def fmt(v):
+        if isinstance(v, float):
+            return "NaN" if not np.isfinite(v) else f"{v:.{digits}f}"
+        return str(v)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(fmt(r.get(c)) for c in cols) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def pivot_arms(rows: list[dict], session: str, value: str) -> list[dict]:
+    """estimator x arm table of one value for one session."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        if r["session"] != session:
+            continue
+        out.setdefault(r["estimator"], {"estimator": r["estimator"]})[r["arm"]] = r[value]
+    return [{"estimator": k, **{a: v.get(a, float("nan")) for a in ARMS}} for k, v in out.items()]
+
+
+def pf_speed(trace, particles: int = 1000, repeats: int = 3) -> dict[str, float]:
+    """HMM-rate steps per second of particle_filter's filtering loop (precomputation of the
+    clouds and observations excluded and timed apart), with a same-run reference: the same loop
+    with filterpy's own systematic_resample (seeded from the rng, a Python loop) in place of the
+    vectorised one. Best of ``repeats``."""
+    from armtrak_bench.estimators import particle_filter as pfm
+
+    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
+    x = trace.without_truth().with_torso(view)
+    est = pfm.ParticleFilter(particles=particles, ess_threshold=1.0)  # resample every step: worst case
+
+    def loop(resampler):
+        best_loop, best_pre, best_cpu = np.inf, np.inf, np.inf
+        for r in range(repeats):
+            rng = np.random.default_rng(r)
+            t0 = time.perf_counter()
+            state = est.start(x, rng, resampler=resampler)
+            t1, c1 = time.perf_counter(), time.process_time()
+            for k in range(len(est.output_times(x))):
+                state.step(k)
+            t2, c2 = time.perf_counter(), time.process_time()
+            best_pre, best_loop = min(best_pre, t1 - t0), min(best_loop, t2 - t1)
+            best_cpu = min(best_cpu, c2 - c1)
+        return best_pre, best_loop, best_cpu
+
+    def filterpy_systematic(scheme, weights, rng):
+        from filterpy.monte_carlo import systematic_resample
+
+        saved = np.random.get_state()
+        np.random.seed(int(rng.integers(2**32)))
+        try:
+            return systematic_resample(weights)
+        finally:
+            np.random.set_state(saved)
+
+    import os
+
+    steps = len(est.output_times(x))
+    loop(pfm.resample)  # warm-up: numba's cached kernels load on first call
+    pre, ours, cpu = loop(pfm.resample)
+    _, ref, _ = loop(filterpy_systematic)
+    return {"steps": steps, "particles": particles, "precompute_s": pre,
+            "steps_per_s (wall)": steps / ours, "steps_per_s (process CPU)": steps / cpu,
+            "load_avg_1min": os.getloadavg()[0],
+            "steps_per_s_filterpy_loop (wall)": steps / ref,
+            "speedup_vs_filterpy_resampling": ref / ours,
+            "steps_per_s_including_precompute": steps / (ours + pre)}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m armtrak_bench.reporting.ablation", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", default="sim_quick", help="conf/dataset/NAME.yaml")
+    ap.add_argument("--orientation", default="ekf", help="the estimated source, conf/orientation/NAME.yaml")
+    ap.add_argument("--compare-orientations", nargs="*", default=None,
+                    help="extra estimated sources for the orientation table (default: all but oracle)")
+    ap.add_argument("--estimators", nargs="+", default=["averaging", "viterbi", "particle_filter"],
+                    help="conf/estimator names")
+    ap.add_argument("--sessions", nargs="*", default=None, help="subset: only these sessions")
+    ap.add_argument("--max-per-session", type=int, default=None,
+                    help="subset: at most N traces per user and session")
+    ap.add_argument("--max-repetition", type=int, default=None,
+                    help="subset: only repetitions r00..r(K-1) of each (user, session, gesture)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--priors", action="store_true",
+                    help="also run averaging with leave-one-user-out priors (oracle and est+fdm arms)")
+    ap.add_argument("--skip-estimators", action="store_true", help="only the orientation table")
+    ap.add_argument("--pf-benchmark", action="store_true",
+                    help="only the particle-filter throughput benchmark on the dataset's first trace")
+    ap.add_argument("--fused-kinds", nargs="*", default=None,
+                    help="also run orientation=fused on the dataset generated with each fused kind "
+                         "(rotation_vector, game_rotation_vector; simulated datasets)")
+    ap.add_argument("--truth-table", nargs="*", default=None, metavar="TRUTH",
+                    help="only compare truth-orientation constructions of a skeleton dataset "
+                         "(default: skeleton gyro_anchored)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="dataset_set",
+                    help="dataset knob overrides, e.g. subjects=[1] (values parsed as YAML)")
+    ap.add_argument("--out", default=None, help="markdown file (default results/tables/ablation_<dataset>.md)")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    command = "python -m armtrak_bench.reporting.ablation " + " ".join(argv if argv is not None else sys.argv[1:])
+    try:
+        if args.out:  # checked before the minutes of work, not when writing the table
+            from armtrak_bench.evaluation.results import check_output_file
+
+            check_output_file(args.out, "--out", "command line", "give --out a markdown file path that you can write")
+        import yaml
+
+        sets = {}
+        for item in args.dataset_set:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise ConfigError("ablation", "--set", f"{item!r} is not KEY=VALUE", "write e.g. --set subjects=[1]")
+            sets[key] = yaml.safe_load(value)
+        if args.truth_table is not None:
+            modes = args.truth_table or ["skeleton", "gyro_anchored"]
+            variants = {m: select_traces(_instantiate("dataset", args.dataset, **sets, truth_orientation=m),
+                                         args.sessions, args.max_per_session, args.max_repetition)
+                        for m in modes}
+            summary, _ = truth_orientation_table(variants)
+            first = next(iter(variants.values()))
+            parts = [f"# Truth orientation: {args.dataset}\n",
+                     f"Command: `{command}`  \nDataset version ({modes[0]}): `{first.version}`, "
+                     f"{len(first.trace_ids())} traces.\n", markdown_table(summary)]
+            out = Path(args.out) if args.out else RESULTS_DIR / "tables" / f"truth_orientation_{args.dataset}.md"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text("\n".join(parts))
+            print("\n".join(parts))
+            print(f"written: {out}")
+            return 0
+        dataset = select_traces(_instantiate("dataset", args.dataset, **sets), args.sessions,
+                                args.max_per_session, args.max_repetition)
+        if args.pf_benchmark:
+            trace = dataset.load(dataset.trace_ids()[0])
+            res = pf_speed(trace)
+            print(f"trace {trace.trace_id} ({trace.duration:.0f} s):")
+            print(markdown_table([res]))
+            return 0
+        estimated = _instantiate("orientation", args.orientation)
+        if not isinstance(estimated, EstimatedOrientation):
+            raise ConfigError("ablation", "orientation", f"'{args.orientation}' is not an estimated source",
+                              "choose e.g. ekf, madgwick, a3, complementary")
+        names = args.compare_orientations
+        if names is None:  # fused needs a dataset with a fused stream: only with --fused-kinds
+            names = sorted(p.stem for p in (CONF_DIR / "orientation").glob("*.yaml")
+                           if p.stem not in ("oracle", "fused"))
+        compare = {}
+        for n in names:
+            src = _instantiate("orientation", n)
+            compare[f"{n}+oracle_facing"] = dataclasses.replace(src, facing="oracle")
+            compare[f"{n}+fdm"] = dataclasses.replace(src, facing="fdm")
+        kinds = args.fused_kinds or []
+        fused = _instantiate("orientation", "fused") if kinds else None
+        by_kind = {k: select_traces(_instantiate("dataset", args.dataset, **sets, **{"fused.kind": k}),
+                                    args.sessions, args.max_per_session, args.max_repetition) for k in kinds}
+        table = orientation_table(dataset, compare)
+        for k, ds_k in by_kind.items():
+            table += orientation_table(ds_k, fused_sources(fused, k))
+        parts = [f"# Sensor-pipeline ablation: {args.dataset}\n",
+                 f"Command: `{command}`  \nDataset version: `{dataset.version}`, "
+                 f"{len(dataset.trace_ids())} traces, seed {args.seed}.\n",
+                 *[f"With fused stream {k}: `{ds_k.version}`.\n" for k, ds_k in by_kind.items()],
+                 "## Orientation (OEM) and facing (FDM) errors per trace\n",
+                 "Errors in degrees against ground truth; medians over traces of each trace's median.\n",
+                 markdown_table(table)]
+        if not args.skip_estimators:
+            rows = run_cells(args.dataset, dataset, args.estimators, arms(estimated), args.seed)
+            parts.append(f"## Estimators under the three arms (estimated source: {args.orientation})\n")
+            for session in sorted({r["session"] for r in rows}):
+                parts.append(f"### Elbow median error, cm, session {session}\n")
+                parts.append(markdown_table(pivot_arms(rows, session, "elbow_median_cm"), ["estimator", *ARMS]))
+                parts.append(f"### Wrist median error, cm, session {session}\n")
+                parts.append(markdown_table(pivot_arms(rows, session, "wrist_median_cm"), ["estimator", *ARMS]))
+            for k, ds_k in by_kind.items():
+                rows_k = run_cells(f"{args.dataset}+fused_{k}", ds_k, args.estimators,
+                                   arms(fused, oracle_facing=k == "rotation_vector"), args.seed)
+                parts.append(f"## Estimators under the arms (estimated source: fused, kind {k})\n")
+                for session in sorted({r["session"] for r in rows_k}):
+                    parts.append(f"### Elbow median error, cm, session {session}, fused {k}\n")
+                    parts.append(markdown_table(pivot_arms(rows_k, session, "elbow_median_cm"),
+                                                ["estimator", *ARMS]))
+            if args.priors:
+                sub = {k: v for k, v in arms(estimated).items() if k in ("oracle", "est+fdm")}
+                prior_rows = (run_cells(args.dataset, dataset, ["averaging"], sub, args.seed, "none")
+                              + run_cells(args.dataset, dataset, ["averaging"], sub, args.seed,
+                                          "leave_one_user_out"))
+                parts.append("## Posture priors (leave one user out) with averaging\n")
+                parts.append(markdown_table(prior_rows, ["estimator", "arm", "prior", "session", "traces",
+                                                         "elbow_median_cm", "wrist_median_cm"]))
+        out = Path(args.out) if args.out else RESULTS_DIR / "tables" / f"ablation_{args.dataset}.md"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("\n".join(parts))
+        print("\n".join(parts))
+        print(f"written: {out}")
+    except ArmtrakError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

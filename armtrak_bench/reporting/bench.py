@@ -1,0 +1,502 @@
+"""Performance benchmark of the HMM family (issue 3), and the accuracy/latency figures.
+
+    python -m armtrak_bench.reporting.bench                 # the full benchmark (long: tens of minutes)
+    python -m armtrak_bench.reporting.bench --quick         # CI-sized: 20 s trace, 4 and 6 cm grids
+    python -m armtrak_bench.reporting.bench --sections viterbi,ratio   # only some sections
+    python -m armtrak_bench.reporting.bench figures         # accuracy vs lag and vs beam width (PNG)
+
+Traces come from the simulator (free-form motion, one virtual user, oracle orientation: the
+benchmark measures the decoders, not the orientation filter). Every speed figure is measured in
+this run on this machine, as CPU time of the (single-threaded) process, because the
+machine is shared and wall time includes waiting for a core (wall time is shown too where it is
+measured); the fast/reference ratio times both decoders on the same problem in
+the same process and checks that the paths are identical. The viterbi section also times, on
+the same problems in the same run, the unpruned baseline (``prune=False``, one run, CPU time)
+and the decoder on 2 threads (wall time, since CPU time counts both threads). Peak memory is measured in a fresh
+process per decode (sections scaling and long): the rise of the peak resident set size over
+everything allocated before the decode, which also counts what numba allocates outside Python's
+allocator.
+
+Writes results/bench/<section>.csv and results/bench/bench.json; prints markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from armtrak_bench.paths import RESULTS_DIR
+
+VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
+"""Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
+grid spacing (cm)."""
+SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long")
+
+
+# --------------------------------------------------------------------------------------------
+# Traces and problems
+# --------------------------------------------------------------------------------------------
+
+def free_form_view(duration_s: float, seed: int = 0):
+    """(trace with truth, the view an estimator gets) for a simulated free-form trace."""
+    from armtrak_bench.datasets.simulated import SimulatedDataset
+    from armtrak_bench.orientation.sources import OracleOrientation
+
+    ds = SimulatedDataset(name="bench", n_users=1, sessions=("free_form",),
+                          free_form_s=float(duration_s), seed=seed)
+    trace = ds.load(ds.trace_ids()[0])
+    view = OracleOrientation().torso_view(trace, np.random.default_rng(seed))
+    return trace, trace.without_truth().with_torso(view)
+
+
+def build(view, spacing_cm: float, **knobs):
+    from armtrak_bench.hmm.pipeline import HmmKnobs
+
+    hk = HmmKnobs(grid_spacing_cm=float(spacing_cm), memory_budget_gb=64.0, **knobs)
+    return hk.build_problem(view, 2)  # (problem, obs, grid)
+
+
+def wrist_error_cm(trace, obs, elbow: np.ndarray) -> tuple[float, float]:
+    """Median elbow and wrist errors, cm, of elbow estimates at the steps of obs."""
+    k = np.clip(np.searchsorted(trace.truth.t, obs.t - 1e-9), 0, len(trace.truth.t) - 1)
+    e = 100 * np.linalg.norm(elbow - trace.truth.elbow[k], axis=1)
+    w = 100 * np.linalg.norm(elbow + obs.forearm - trace.truth.wrist[k], axis=1)
+    return float(np.median(e)), float(np.median(w))
+
+
+_CHILD = r"""
+import json, resource, sys, threading, time
+import psutil
+from armtrak_bench.reporting.bench import build, free_form_view, warm_up
+from armtrak_bench.hmm.compiled import backpointer_bytes, viterbi_fast_info
+d, s, budget, seed = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+warm_up()
+# Compile (or load) the kernels for this problem's exact argument types, outside the timing.
+viterbi_fast_info(build(free_form_view(5.0, seed)[1], s)[0], memory_budget_bytes=budget)
+trace, view = free_form_view(d, seed)
+problem, obs, grid = build(view, s)
+del trace, view
+proc = psutil.Process()
+base = proc.memory_info().rss
+top = [base]
+stop = threading.Event()
+def watch():
+    while not stop.wait(0.005):
+        top[0] = max(top[0], proc.memory_info().rss)
+th = threading.Thread(target=watch, daemon=True)
+th.start()
+c0 = time.process_time()
+dec, info = viterbi_fast_info(problem, memory_budget_bytes=budget)
+cpu = time.process_time() - c0
+stop.set()
+th.join()
+top[0] = max(top[0], proc.memory_info().rss)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+same = None
+if info["checkpoint_every"] is not None and backpointer_bytes(problem) <= 2**30:
+    # A forced checkpointing run: the plain decode fits, so check that it is the same answer.
+    plain = viterbi_fast_info(problem, memory_budget_bytes=2**30)[0]
+    same = bool((plain.path == dec.path).all() and plain.score == dec.score)
+print(json.dumps(dict(cpu_s=cpu, transitions=info["transitions"],
+                      checkpoint_every=info["checkpoint_every"],
+                      full_backpointers_mb=backpointer_bytes(problem) / 1e6,
+                      rss_before_decode_mb=base / 1e6, process_peak_rss_mb=peak / 1e6,
+                      decode_rss_rise_mb=(top[0] - base) / 1e6, decode_peak_rss_mb=top[0] / 1e6,
+                      same_as_plain_decode=same)))
+"""
+
+
+def decode_in_subprocess(duration_s: float, spacing_cm: float, budget_bytes: int, seed: int) -> dict:
+    """Full Viterbi in a fresh process, so that its peak resident set is measured alone.
+
+    decode_rss_rise_mb is the largest rise of the resident set during the decode over its value
+    just before (sampled every 5 ms; it includes numba's allocations, which Python's tracemalloc
+    does not see) and decode_peak_rss_mb the largest resident set during the decode;
+    process_peak_rss_mb is the kernel's ru_maxrss, which Linux carries over from the parent
+    across fork and exec, so it is at least the parent's peak. same_as_plain_decode: for a
+    checkpointing decode whose plain decode fits in 1 GiB, whether the plain decode (run after
+    the timing) gives the same path and score; None otherwise.
+    """
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(duration_s), str(spacing_cm),
+                          str(budget_bytes), str(seed)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def warm_up():
+    """Compile (or load from numba's cache) every kernel outside the timed regions."""
+    from armtrak_bench.hmm.family import beam_search, decode_online, smooth, synthetic_problem
+    from armtrak_bench.hmm.compiled import viterbi_fast
+
+    p = synthetic_problem(np.random.default_rng(0), n_points=30, n_steps=6)
+    viterbi_fast(p), viterbi_fast(p, checkpoint_every=2), beam_search(p, 5)
+    decode_online(p, 2), smooth(p)
+
+
+# --------------------------------------------------------------------------------------------
+# Sections
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Config:
+    duration_s: float = 180.0
+    spacings: tuple = (2.0, 3.0, 4.0, 6.0)
+    ratio_duration_s: float = 30.0
+    ratio_spacing: float = 4.0
+    lag_spacings: tuple = (4.0, 2.0)
+    lag_steps: int = 10
+    lag_duration_s: float = 60.0
+    beam_spacing: float = 4.0
+    beam_widths: tuple = (10, 30, 100, 300, 1000, 3000)
+    smoother_spacings: tuple = (6.0, 4.0)
+    smoother_duration_s: float = 60.0
+    scaling_spacing: float = 4.0
+    scaling_durations: tuple = (30.0, 60.0, 180.0, 600.0)
+    long_runs: tuple = ((1800.0, 4.0, 512 * 2**20), (180.0, 2.0, 64 * 2**20),
+                        (1800.0, 2.0, 2**30))
+    """(duration s, spacing cm, backpointer budget bytes) of the memory runs: 30 min at 4 cm, 3 min
+    at 2 cm forced to checkpoint by a small budget, 30 min at 2 cm with the default 1 GiB budget
+    (the longest; its measured cost is in docs/hmm_performance.md, with the command)."""
+    seed: int = 0
+    repeats: int = 5
+    """Timed runs per decode in the viterbi and fixed_lag sections: the machine is shared, so
+    noise only ever adds time; the minimum over repeats estimates the code's own cost (the
+    median is reported beside it). Five, because with three the median of the 4 cm decode was
+    still 7% above its minimum on the shared machine."""
+
+
+QUICK = Config(repeats=1, duration_s=20.0, spacings=(4.0, 6.0), ratio_duration_s=8.0, ratio_spacing=6.0,
+               lag_spacings=(6.0,), lag_duration_s=20.0, beam_spacing=6.0,
+               beam_widths=(10, 100, 1000), smoother_spacings=(8.0,), smoother_duration_s=10.0,
+               scaling_spacing=6.0, scaling_durations=(10.0, 20.0),
+               long_runs=((60.0, 6.0, 512 * 2**20), (20.0, 6.0, 2**16)))
+
+
+def sec_viterbi(cfg: Config, traces) -> list[dict]:
+    from armtrak_bench.hmm.compiled import viterbi_fast_info
+
+    trace, view = traces(cfg.duration_s)
+    rows = []
+    for s in cfg.spacings:
+        problem, obs, grid = build(view, s)
+        cpus, walls = [], []
+        for _ in range(max(1, cfg.repeats)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            dec, info = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        wall, cpu = min(walls), min(cpus)
+        # Same run, same problem: the unpruned baseline (every allowed transition evaluated,
+        # same float32/float64 arithmetic; one run, it is slow) and the decoder on 2 threads
+        # (wall time: CPU time counts both threads).
+        c0 = time.process_time()
+        base = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, prune=False)[0]
+        cpu_unpruned = time.process_time() - c0
+        walls2 = []
+        for _ in range(max(1, cfg.repeats)):
+            t0 = time.perf_counter()
+            dec2 = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, threads=2)[0]
+            walls2.append(time.perf_counter() - t0)
+        same = all(np.array_equal(d.path, dec.path) and d.score == dec.score for d in (base, dec2))
+        e, w = wrist_error_cm(trace, obs, problem.points[dec.path])
+        rows.append(dict(spacing_cm=s, n_points=problem.n_points,
+                         mean_cloud=float(problem.allowed.sum(1).mean()), steps=problem.n_steps,
+                         wall_s=wall, cpu_s=cpu, cpu_s_median=float(np.median(cpus)),
+                         repeats=len(cpus), rtf_cpu=cpu / float(obs.t[-1] - obs.t[0]),
+                         transitions=info["transitions"],
+                         throughput_cpu_per_s=info["transitions"] / cpu,
+                         evaluated_fraction=info["evaluated_fraction"],
+                         rescan_fraction=info["rescan_fraction"],
+                         median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets),
+                         unpruned_cpu_s=cpu_unpruned, unpruned_over_pruned=cpu_unpruned / cpu,
+                         unpruned_target=VS_UNPRUNED_TARGET.get(s), wall_s_2_threads=min(walls2),
+                         speedup_2_threads=wall / min(walls2),
+                         same_path_and_score_unpruned_2_threads=same))
+        print(f"  viterbi {s} cm: {cpu:.2f} s cpu, {wall:.2f} s wall", flush=True)
+    return rows
+
+
+def sec_ratio(cfg: Config, traces) -> list[dict]:
+    from armtrak_bench.hmm.problem import viterbi_reference
+    from armtrak_bench.hmm.compiled import viterbi_fast_info
+
+    trace, view = traces(cfg.ratio_duration_s)
+    problem, obs, grid = build(view, cfg.ratio_spacing)
+    c0 = time.process_time()
+    ref = viterbi_reference(problem)
+    t_ref = time.process_time() - c0
+    c0 = time.process_time()
+    fast, info = viterbi_fast_info(problem)
+    t_fast = time.process_time() - c0
+    return [dict(spacing_cm=cfg.ratio_spacing, duration_s=cfg.ratio_duration_s,
+                 transitions=info["transitions"], reference_cpu_s=t_ref, fast_cpu_s=t_fast,
+                 speedup=t_ref / t_fast, same_path=bool(np.array_equal(ref.path, fast.path)),
+                 same_score=bool(ref.score == fast.score))]
+
+
+def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
+    from armtrak_bench.hmm.family import OnlineViterbi
+
+    trace, view = traces(cfg.lag_duration_s)
+    rows = []
+    for s in cfg.lag_spacings:
+        problem, obs, grid = build(view, s)
+        runs = []
+        for _ in range(max(1, cfg.repeats)):
+            dec = OnlineViterbi(problem, cfg.lag_steps)
+            times = []
+            path = np.full(problem.n_steps, -1)
+            for k in range(problem.n_steps):
+                c0 = time.thread_time()
+                out = dec.step(k)
+                times.append(time.thread_time() - c0)
+                for j, g in out:
+                    path[j] = g
+            for j, g in dec.flush():
+                path[j] = g
+            runs.append(times)
+        # Per step, the fastest of the repeats (noise only adds time), then the percentiles.
+        times = np.min(np.array(runs), axis=0)
+        first_p99 = float(np.percentile(np.array(runs[0][2:]) * 1e3, 99))
+        e, w = wrist_error_cm(trace, obs, problem.points[path])
+        times = np.array(times[2:]) * 1e3
+        rows.append(dict(spacing_cm=s, lag_steps=cfg.lag_steps, steps=problem.n_steps,
+                         step_ms_median=float(np.median(times)),
+                         step_ms_p99=float(np.percentile(times, 99)),
+                         step_ms_max=float(times.max()), step_ms_p99_first_run=first_p99,
+                         repeats=len(runs), median_wrist_cm=w))
+    return rows
+
+
+def sec_beam(cfg: Config, traces) -> list[dict]:
+    from armtrak_bench.hmm.family import beam_search
+    from armtrak_bench.hmm.compiled import viterbi_fast
+
+    trace, view = traces(cfg.duration_s)
+    problem, obs, grid = build(view, cfg.beam_spacing)
+    c0 = time.process_time()
+    full = viterbi_fast(problem)
+    t_full = time.process_time() - c0
+    rows = [dict(beam_width="full", cpu_s=t_full, rtf_cpu=t_full / cfg.duration_s,
+                 median_wrist_cm=wrist_error_cm(trace, obs, problem.points[full.path])[1],
+                 score_gap=0.0, same_path=True)]
+    for k in cfg.beam_widths:
+        c0 = time.process_time()
+        dec = beam_search(problem, k)
+        cpu = time.process_time() - c0
+        rows.append(dict(beam_width=k, cpu_s=cpu, rtf_cpu=cpu / cfg.duration_s,
+                         median_wrist_cm=wrist_error_cm(trace, obs, problem.points[dec.path])[1],
+                         score_gap=float(full.score - dec.score),
+                         same_path=bool(np.array_equal(dec.path, full.path))))
+    return rows
+
+
+def sec_smoother(cfg: Config, traces) -> list[dict]:
+    from armtrak_bench.hmm.family import smooth
+    from armtrak_bench.hmm.compiled import viterbi_fast
+
+    trace, view = traces(cfg.smoother_duration_s)
+    rows = []
+    for s in cfg.smoother_spacings:
+        problem, obs, grid = build(view, s)
+        c0 = time.process_time()
+        vit = viterbi_fast(problem)
+        t_vit = time.process_time() - c0
+        c0 = time.process_time()
+        marg = smooth(problem)
+        t_sm = time.process_time() - c0
+        pts = [problem.points[problem.step_indices(k)] for k in range(problem.n_steps)]
+        mean = np.array([m @ p for m, p in zip(marg, pts)])
+        r = np.linalg.norm(problem.points[0])
+        proj = mean * (r / np.linalg.norm(mean, axis=1, keepdims=True))
+        mmap = np.array([p[int(np.argmax(m))] for m, p in zip(marg, pts)])
+        for name, elbow, wall in (("viterbi", problem.points[vit.path], t_vit),
+                                  ("smoother_mean", mean, t_sm),
+                                  ("smoother_mean_projected", proj, t_sm),
+                                  ("smoother_marginal_map", mmap, t_sm)):
+            e, w = wrist_error_cm(trace, obs, elbow)
+            rows.append(dict(spacing_cm=s, estimate=name, cpu_s=wall, median_elbow_cm=e,
+                             median_wrist_cm=w))
+    return rows
+
+
+def sec_scaling(cfg: Config, traces) -> list[dict]:
+    rows = []
+    for d in cfg.scaling_durations:
+        r = decode_in_subprocess(d, cfg.scaling_spacing, 1024**3, cfg.seed)
+        rows.append(dict(spacing_cm=cfg.scaling_spacing, duration_s=d, cpu_s=r["cpu_s"],
+                         cpu_per_minute_s=r["cpu_s"] / (d / 60), rtf_cpu=r["cpu_s"] / d,
+                         transitions=r["transitions"],
+                         throughput_cpu_per_s=r["transitions"] / r["cpu_s"],
+                         decode_rss_rise_mb=r["decode_rss_rise_mb"],
+                         process_peak_rss_mb=r["process_peak_rss_mb"]))
+        print(f"  scaling {d} s: {r['cpu_s']:.2f} s", flush=True)
+    return rows
+
+
+def sec_long(cfg: Config, traces) -> list[dict]:
+    rows = []
+    for d, s, budget in cfg.long_runs:
+        r = decode_in_subprocess(d, s, int(budget), cfg.seed)
+        rows.append(dict(spacing_cm=s, duration_s=d, budget_mb=budget / 2**20, **r,
+                         rtf_cpu=r["cpu_s"] / d))
+        print(f"  long {s} cm {d} s: {r['cpu_s']:.1f} s", flush=True)
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+
+def markdown(rows: list[dict]) -> str:
+    if not rows:
+        return "(no rows)"
+    cols = list(rows[0])
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
+        return str(v)
+
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(r.get(c)) for c in cols) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def run(cfg: Config, sections, out_dir: Path) -> dict:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cache: dict = {}
+
+    def traces(d):
+        if d not in cache:
+            cache[d] = free_form_view(d, cfg.seed)
+        return cache[d]
+
+    warm_up()
+    funcs = dict(viterbi=sec_viterbi, ratio=sec_ratio, fixed_lag=sec_fixed_lag, beam=sec_beam,
+                 smoother=sec_smoother, scaling=sec_scaling, long=sec_long)
+    # A partial run (--sections) updates its sections and keeps the others' last results.
+    path = out_dir / "bench.json"
+    report = json.loads(path.read_text()) if path.exists() else {"sections": {}}
+    report["config"] = cfg.__dict__
+    import pandas as pd
+
+    for name in sections:
+        print(f"## {name}", flush=True)
+        rows = funcs[name](cfg, traces)
+        report["sections"][name] = rows
+        pd.DataFrame(rows).to_csv(out_dir / f"{name}.csv", index=False)
+        print(markdown(rows), flush=True)
+        print(flush=True)
+        path.write_text(json.dumps(report, indent=1, default=str))
+    return report
+
+
+# --------------------------------------------------------------------------------------------
+# Figures: accuracy versus lag and versus beam width
+# --------------------------------------------------------------------------------------------
+
+def figures(out_dir: Path, spacing_cm: float = 4.0, duration_s: float = 60.0, n_traces: int = 3,
+            lags=tuple(range(0, 51, 2)), widths=(3, 10, 30, 100, 300, 1000, 3000)) -> dict:
+    """Median wrist error versus the fixed lag (0..50 steps) and versus the beam width, with
+    averaging (zero latency) and full Viterbi (offline) as horizontal references."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armtrak_bench.hmm.family import beam_search, decode_online
+    from armtrak_bench.hmm.compiled import viterbi_fast
+
+    warm_up()
+    errs = {"lag": {L: [] for L in lags}, "beam": {k: [] for k in widths}, "viterbi": [],
+            "averaging": []}
+    for seed in range(n_traces):
+        trace, view = free_form_view(duration_s, seed)
+        problem, obs, grid = build(view, spacing_cm)
+        pts = problem.points
+        errs["viterbi"].append(wrist_error_cm(trace, obs, pts[viterbi_fast(problem).path])[1])
+        centroid = np.array([pts[problem.allowed[k]].mean(axis=0) for k in range(problem.n_steps)])
+        errs["averaging"].append(wrist_error_cm(trace, obs, centroid)[1])
+        for L in lags:
+            errs["lag"][L].append(wrist_error_cm(trace, obs, pts[decode_online(problem, L)[0]])[1])
+        for k in widths:
+            errs["beam"][k].append(wrist_error_cm(trace, obs, pts[beam_search(problem, k).path])[1])
+        print(f"  figures: trace {seed + 1}/{n_traces} done", flush=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = {"spacing_cm": spacing_cm, "duration_s": duration_s, "n_traces": n_traces,
+               "viterbi": float(np.mean(errs["viterbi"])),
+               "averaging": float(np.mean(errs["averaging"])),
+               "lag": {int(L): float(np.mean(v)) for L, v in errs["lag"].items()},
+               "beam": {int(k): float(np.mean(v)) for k, v in errs["beam"].items()}}
+
+    def refs(ax):
+        ax.axhline(summary["viterbi"], color="k", ls="--", label="full Viterbi (offline)")
+        ax.axhline(summary["averaging"], color="tab:red", ls=":", label="averaging (no latency)")
+        ax.set_ylabel("median wrist error, cm (mean over traces)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(list(summary["lag"]), list(summary["lag"].values()), "o-", ms=3,
+            label="fixed-lag Viterbi")
+    ax.set_xlabel(f"lag L, steps of 0.2 s (latency = 0.2 L s)")
+    ax.set_title(f"Accuracy vs latency ({spacing_cm:g} cm grid, {n_traces} x {duration_s:g} s free-form)")
+    refs(ax)
+    fig.tight_layout()
+    fig.savefig(out_dir / "accuracy_vs_lag.png", dpi=120)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.semilogx(list(summary["beam"]), list(summary["beam"].values()), "o-", label="beam search")
+    ax.set_xlabel("beam width K (pair states kept per step)")
+    ax.set_title(f"Accuracy vs beam width ({spacing_cm:g} cm grid)")
+    refs(ax)
+    fig.tight_layout()
+    fig.savefig(out_dir / "accuracy_vs_beam.png", dpi=120)
+    plt.close("all")
+    (out_dir / "accuracy_vs_lag_beam.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m armtrak_bench.reporting.bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("command", nargs="?", default="bench", choices=("bench", "figures"))
+    ap.add_argument("--quick", action="store_true", help="CI-sized problems (about a minute)")
+    ap.add_argument("--sections", default=None,
+                    help=f"comma-separated subset of {','.join(SECTIONS)} (default: all but long)")
+    ap.add_argument("--out", default=None, help="output folder (default results/bench or "
+                    "results/figures)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.out:  # checked before the benchmarks run, not when their results are written
+        from armtrak_bench.errors import ArmtrakError
+        from armtrak_bench.evaluation.results import check_output_dir, command_line_error
+
+        try:
+            check_output_dir(args.out, "--out", "command line", "give --out a folder that you can write")
+        except ArmtrakError as exc:
+            raise SystemExit(command_line_error(ap.prog, exc)) from None
+    if args.command == "figures":
+        out = Path(args.out) if args.out else RESULTS_DIR / "figures"
+        kw = dict(duration_s=20.0, n_traces=1, spacing_cm=6.0, lags=(0, 2, 5, 10),
+                  widths=(3, 30, 300)) if args.quick else {}
+        print(json.dumps(figures(out, **kw), indent=1))
+        return
+    cfg = replace(QUICK if args.quick else Config(), seed=args.seed)
+    sections = args.sections.split(",") if args.sections else [s for s in SECTIONS if s != "long"]
+    bad = [s for s in sections if s not in SECTIONS]
+    if bad:
+        ap.error(f"unknown sections {bad}; choose from {', '.join(SECTIONS)}")
+    out = Path(args.out) if args.out else RESULTS_DIR / "bench" / ("quick" if args.quick else "")
+    run(cfg, sections, out)
+
+
+if __name__ == "__main__":
+    main()

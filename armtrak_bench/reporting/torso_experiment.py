@@ -1,0 +1,214 @@
+"""Measurements of the torso-aware observation model (docs/torso_model.md), bounded and offline.
+
+    python -m armtrak_bench.commands.torso_experiment --dataset mocap --orientation oracle \
+        --variants viterbi,viterbi_t1 --out results/torso/mocap_oracle.csv
+
+One row per (trace, variant): per-trace median elbow / wrist error and the step errors' pooled
+quantiles are computed by ``summarise``. Variants are named in ``VARIANTS`` (estimator, knobs);
+``*_truth`` variants run the default model on the observation with the TRUE shoulder acceleration
+subtracted (mocap only: the upper bound), ``viterbi_student_t*`` the Student-t ablation.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from armtrak_bench.hmm import torso_accel
+from armtrak_bench.evaluation.metrics import step_errors
+from armtrak_bench.evaluation.runner import trace_rngs
+
+MOVING_SHOULDER_MPS = 0.3
+"""docs/real_data.md: a mocap clip is 'moving' when its shoulder travels faster than this."""
+
+
+def _variants() -> dict:
+    v = {"viterbi": ("viterbi", {}), "smoother": ("smoother", {}),
+         "viterbi_truth": ("viterbi", {}), "smoother_truth": ("smoother", {})}
+    # _t<tau>: time scale tau at dt = 0.2 s (phi = exp(-0.2 / tau)); _c<phi>: phi itself.
+    phis = {f"t{tau:g}": float(np.exp(-0.2 / tau)) for tau in (0.2, 0.5, 1.0, 2.0)}
+    phis.update({f"c{c:g}": c for c in (-0.6, -0.3, 0.0, 0.3)})
+    for est in ("viterbi", "smoother"):
+        for sig in (0.5, 1.0, 2.0, 4.0):
+            for tag, phi in phis.items():
+                knobs = {"torso_accel_sigma": sig, "torso_step_corr": round(phi, 6)}
+                v[f"{est}_s{sig:g}_{tag}"] = (est, knobs)
+                v[f"{est}_em_s{sig:g}_{tag}"] = (est, {**knobs, "torso_mode": "em"})
+                v[f"{est}_hp_s{sig:g}_{tag}"] = (est, {**knobs, "torso_mode": "highpass"})
+    # Controls: white torso noise (phi = 0) only adds sigma_s^2 to the residual variance, which
+    # for the smoother is the same as raising sigma_accel to sqrt(0.7^2 + sigma_s^2).
+    for sig in (0.5, 1.0, 2.0):
+        sa = float(np.hypot(0.7, sig))
+        v[f"smoother_sa{sa:.2f}"] = ("smoother", {"sigma_accel": round(sa, 4)})
+        # The torso model on top of the widened residual: does it add anything there?
+        for tag, phi in (("t2", float(np.exp(-0.1))), ("c-0.3", -0.3)):
+            v[f"smoother_sa{sa:.2f}_s1_{tag}"] = ("smoother", {"sigma_accel": round(sa, 4),
+                                                             "torso_accel_sigma": 1.0,
+                                                             "torso_step_corr": round(phi, 6)})
+    for nu in (1.0, 3.0, 10.0):
+        v[f"viterbi_student_t{nu:g}"] = ("student_t", {"nu": nu})
+    return v
+
+
+VARIANTS = _variants()
+
+
+def _estimator(kind: str, knobs: dict, extra: dict):
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
+
+    if kind == "viterbi":
+        return Viterbi(**{**extra, **knobs})
+    if kind == "smoother":
+        return Smoother(**{**extra, **knobs})
+    raise ValueError(kind)
+
+
+def load_mocap_with_shoulder():
+    """Mocap traces with the true shoulder acceleration in TCS at the accelerometer's times.
+
+    The dataset does not keep the shoulder's world track, so ``torso_frame`` is wrapped while
+    loading to catch the (resampled) left shoulder and R_world_from_tcs it is called with."""
+    from armtrak_bench.datasets import mocap
+
+    ds = mocap.MocapDataset()
+    caught = {}
+    original = mocap.torso_frame
+
+    def catching(l_sh, r_sh, s_lo, s_hi, where="skeleton"):
+        out = original(l_sh, r_sh, s_lo, s_hi, where)
+        caught["l_sh"], caught["r"] = np.array(l_sh), np.array(out["r_world_from_tcs"])
+        return out
+
+    mocap.torso_frame = catching
+    try:
+        for tid in ds.trace_ids():
+            trace = ds.load(tid)
+            t = trace.truth.t
+            a_world = CubicSpline(t, caught["l_sh"], axis=0)(trace.accel.t, 2)
+            i = np.clip(np.searchsorted(t, trace.accel.t), 0, len(t) - 1)
+            shoulder_tcs = np.einsum("nji,nj->ni", caught["r"][i], a_world)
+            yield trace, shoulder_tcs
+    finally:
+        mocap.torso_frame = original
+
+
+def load_utd(users):
+    from armtrak_bench.datasets.utd_mhad import UtdMhadDataset
+
+    ds = UtdMhadDataset()
+    for tid in ds.trace_ids():
+        if users is None or tid.split("_")[1] in users:  # ids are a<action>_s<subject>_t<trial>
+            yield ds.load(tid), None
+
+
+def run(dataset: str, orientation: str, variants: list[str], out: Path, users=None,
+        grid_spacing_cm: float = 4.0, limit: int | None = None, start: int = 0, stride: int = 1,
+        only_moving: bool = False) -> None:
+    from armtrak_bench.orientation.sources import ComplementaryOrientation, OracleOrientation
+
+    source = OracleOrientation() if orientation == "oracle" else ComplementaryOrientation()
+    traces = load_mocap_with_shoulder() if dataset == "mocap" else load_utd(users)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    extra = {"grid_spacing_cm": grid_spacing_cm}
+    with out.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trace", "user", "moving", "variant", "elbow_median_cm", "wrist_median_cm",
+                    "runtime_s", "iterations", "elbow_cm", "wrist_cm"])
+        for n, (trace, shoulder) in enumerate(traces):
+            if limit is not None and n >= limit:
+                break
+            if n < start or (n - start) % stride:
+                continue
+            speed = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9)
+            if only_moving and not speed > MOVING_SHOULDER_MPS:
+                continue
+            _, orient_rng = trace_rngs(0, trace.trace_id)
+            view = source.torso_view(trace, orient_rng)
+            blind = trace.without_truth().with_torso(view)
+            for name in variants:
+                kind, knobs = VARIANTS[name]
+                b = blind
+                if name.endswith("_truth"):
+                    if shoulder is None:
+                        continue
+                    b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - shoulder))
+                t0 = time.perf_counter()
+                if kind == "student_t":
+                    from armtrak_bench.estimators.viterbi import Viterbi
+                    from armtrak_bench.hmm.pipeline import path_to_estimates
+
+                    v = Viterbi(decoder="reference", **extra)
+                    problem, obs, grid = v.build_problem(b, 8)
+                    dec = torso_accel.viterbi_student_t(problem, knobs["nu"])
+                    est = path_to_estimates(dec.path, obs, grid, b, emitted_at=0.0)
+                else:
+                    est = _estimator(kind, knobs, extra).estimate(b, trace_rngs(0, trace.trace_id)[0])
+                rt = time.perf_counter() - t0
+                e = step_errors(est, trace.truth)
+                w.writerow([trace.trace_id, trace.meta.get("user"), int(speed > MOVING_SHOULDER_MPS), name,
+                            f"{np.median(e.elbow_cm):.3f}", f"{np.median(e.wrist_cm):.3f}", f"{rt:.2f}",
+                            est.info.get("torso_iterations", ""),
+                            " ".join(f"{x:.2f}" for x in e.elbow_cm), " ".join(f"{x:.2f}" for x in e.wrist_cm)])
+                fh.flush()
+                print(f"{trace.trace_id} {name}: elbow {np.median(e.elbow_cm):.1f} wrist "
+                      f"{np.median(e.wrist_cm):.1f} cm ({rt:.1f} s)", flush=True)
+
+
+def summarise(paths: list[Path], group: str = "all", users=None, variants=None) -> list[dict]:
+    """Per variant: median over traces of the per-trace median, and the pooled step errors'
+    median and p90 (elbow, wrist), for group 'all', 'moving' or 'still', optionally some users."""
+    rows = []
+    for p in paths:
+        with Path(p).open() as fh:
+            rows += list(csv.DictReader(fh))
+    if group != "all":
+        rows = [r for r in rows if int(r["moving"]) == (group == "moving")]
+    if users is not None:
+        rows = [r for r in rows if str(r["user"]) in users]
+    if variants is not None:
+        rows = [r for r in rows if r["variant"] in variants]
+    # Only the traces every variant has (a run still in progress, or *_truth rows on mocap only).
+    names = list(dict.fromkeys(r["variant"] for r in rows))
+    have = {n: {r["trace"] for r in rows if r["variant"] == n} for n in names}
+    common = set.intersection(*have.values()) if have else set()
+    rows = [r for r in rows if r["trace"] in common]
+    out = []
+    for name in names:
+        sel = [r for r in rows if r["variant"] == name]
+        el = np.concatenate([np.array(r["elbow_cm"].split(), float) for r in sel])
+        wr = np.concatenate([np.array(r["wrist_cm"].split(), float) for r in sel])
+        out.append({"variant": name, "n": len(sel),
+                    "trace_median_elbow": float(np.median([float(r["elbow_median_cm"]) for r in sel])),
+                    "trace_median_wrist": float(np.median([float(r["wrist_median_cm"]) for r in sel])),
+                    "elbow_median": float(np.median(el)), "elbow_p90": float(np.percentile(el, 90)),
+                    "wrist_median": float(np.median(wr)), "wrist_p90": float(np.percentile(wr, 90)),
+                    "runtime_s": float(sum(float(r["runtime_s"]) for r in sel))})
+    return out
+
+
+def shoulder_stats(dt: float = 0.2) -> None:
+    """Per mocap clip: the true shoulder acceleration in TCS at the HMM rate (triangular-filtered
+    as eq. 13 filters the wrist's), its per-axis rms and lag-1 correlation between steps."""
+    from armtrak_bench.hmm.observation import step_times, triangular_filter
+
+    table = []
+    for trace, shoulder in load_mocap_with_shoulder():
+        t = trace.accel.t
+        s = triangular_filter(t, shoulder, step_times(t[0], t[-1], dt), dt)[1:-1]
+        moving = trace.meta["shoulder_path_m"] / trace.duration > MOVING_SHOULDER_MPS
+        rms = np.sqrt(np.mean(s**2, axis=0))
+        r1 = np.array([np.corrcoef(s[:-1, i], s[1:, i])[0, 1] for i in range(3)])
+        table.append((moving, rms, r1))
+        print(f"{trace.trace_id:40s} moving={int(moving)} {trace.duration:5.1f} s  rms x y z "
+              f"{np.round(rms, 2)}  lag-1 corr {np.round(r1, 2)}", flush=True)
+    for moving in (True, False):
+        sel = [x for x in table if x[0] == moving]
+        print(f"{'moving' if moving else 'still'} ({len(sel)} clips): median rms x y z "
+              f"{np.round(np.median([x[1] for x in sel], axis=0), 2)}, median lag-1 corr "
+              f"{np.round(np.median([x[2] for x in sel], axis=0), 2)}")

@@ -1,0 +1,1 @@
+"""The simulator: joint-angle motion generators and IMU synthesis."""
