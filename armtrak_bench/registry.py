@@ -1,6 +1,6 @@
 """Safe instantiation of configured objects, and the lists of what is valid.
 
-A config may name only documented targets: classes under ``estimators.`` or ``armtrak_bench.``
+A config may name only documented targets: classes under ``armtrak_bench.``
 (plus prefixes listed in the environment variable ARMTRAK_EXTRA_TARGETS, comma-separated, for
 third-party estimator packages: an environment setting, so that a config file cannot widen its
 own permissions), and of the right kind for its group (an Estimator for ``estimator``, a Dataset
@@ -24,7 +24,27 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from armtrak_bench.errors import ArmtrakError, ConfigError
 from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
 
-ALLOWED_PREFIXES = ("estimators.", "armtrak_bench.")
+ALLOWED_PREFIXES = ("armtrak_bench.",)
+# Module paths of the flat layout (before the package was laid out by role, issue 16): configs
+# and stored results that name them keep loading. Old module -> where it lives now.
+MOVED_MODULES = {
+    "estimators": "armtrak_bench.estimators",
+    **{f"armtrak_bench.{old}": f"armtrak_bench.{new}" for old, new in {
+        "frames": "arm.frames", "arm_model": "arm.model", "point_cloud": "arm.point_cloud",
+        "sphere_grid": "arm.sphere_grid", "priors": "arm.priors", "hmm": "hmm.problem",
+        "hmm_fast": "hmm.compiled", "hmm_family": "hmm.family", "observation": "hmm.observation",
+        "hmm_pipeline": "hmm.pipeline", "orientation": "orientation.sources",
+        "ahrs_adapter": "orientation.ahrs_adapter", "facing": "orientation.facing",
+        "motion": "simulation.motion", "imu": "simulation.imu", "skeleton": "datasets.skeleton",
+        "faults": "datasets.faults", "sync": "datasets.sync", "calibration": "datasets.calibration",
+        "validate": "datasets.validate", "runner": "evaluation.runner",
+        "metrics": "evaluation.metrics", "scoring": "evaluation.scoring",
+        "results": "evaluation.results", "leaderboard": "evaluation.leaderboard",
+        "leaderboard_real": "evaluation.leaderboard_real", "reporting": "reporting.paper",
+        "ablation": "reporting.ablation", "fault_table": "reporting.fault_table",
+        "bench": "reporting.bench", "cli": "commands.cli", "report_cli": "commands.report",
+        "clouds_cli": "commands.clouds"}.items()},
+}
 EXTRA_TARGETS_ENV = "ARMTRAK_EXTRA_TARGETS"
 GROUPS = ("estimator", "dataset", "orientation", "suite")
 
@@ -51,10 +71,22 @@ def _base_for(group: str):
     return {"estimator": Estimator, "dataset": Dataset, "orientation": OrientationSource}.get(group)
 
 
+def current_target(target: str) -> str:
+    """``target`` with a module path of the flat layout replaced by where the class lives now
+    (``estimators.viterbi.Viterbi`` -> ``armtrak_bench.estimators.viterbi.Viterbi``)."""
+    module, _, attr = target.rpartition(".")
+    for old, new in MOVED_MODULES.items():
+        if module == old or (old == "estimators" and module.startswith("estimators.")):
+            return f"{new}{module[len(old):]}.{attr}"
+    return target
+
+
 def resolve_target(target: Any, where: str, group: str | None = None) -> type:
-    """The class a ``_target_`` names, after checking that it is allowed."""
+    """The class a ``_target_`` names, after checking that it is allowed. Targets written for
+    the flat layout (``MOVED_MODULES``) resolve to the same classes."""
     if not isinstance(target, str) or not target:
         raise ConfigError(where, "_target_", f"is {target!r}", "name a class, e.g. armtrak_bench.estimators.viterbi.Viterbi")
+    target = current_target(target)
     prefixes = allowed_prefixes()
     if not target.startswith(prefixes):
         raise ConfigError(where, "_target_", f"'{target}' is not a documented target",

@@ -45,10 +45,10 @@ def _generator_fingerprint() -> str:
     import hashlib
     from pathlib import Path
 
-    here = Path(__file__).resolve().parent
-    sources = [here / "simulated.py", here.parent / "motion.py", here.parent / "imu.py",
-               here.parent / "arm_model.py", here.parent / "frames.py", here.parent / "torso_motion.py",
-               here.parent / "skeleton.py"]
+    pkg = Path(__file__).resolve().parents[1]
+    sources = [pkg / "datasets" / "simulated.py", pkg / "simulation" / "motion.py",
+               pkg / "simulation" / "imu.py", pkg / "arm" / "model.py", pkg / "arm" / "frames.py",
+               pkg / "simulation" / "torso_motion.py", pkg / "datasets" / "skeleton.py"]
     h = hashlib.sha256()
     for path in sources:
         h.update(path.read_bytes())

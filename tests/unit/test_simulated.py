@@ -282,7 +282,7 @@ def test_version_carries_a_fingerprint_of_the_generator_code(tmp_path, monkeypat
 
     fp = simulated._generator_fingerprint()
     assert fp == simulated.GENERATOR_FINGERPRINT and fp in SimulatedDataset().version
-    motion_py = Path(simulated.__file__).resolve().parent.parent / "motion.py"
+    motion_py = Path(simulated.__file__).resolve().parents[1] / "simulation" / "motion.py"
     original = Path.read_bytes
 
     def edited(path):
