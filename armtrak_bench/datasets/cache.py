@@ -8,7 +8,6 @@ load. ``save_trace`` / ``load_trace`` are generic and can be reused by any datas
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -21,6 +20,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from armtrak_bench.arm.model import ArmLengths
+from armtrak_bench.hashing import text_digest
 from armtrak_bench.errors import DataError
 from armtrak_bench.paths import cache_dir
 from armtrak_bench.types import GroundTruth, SensorStream, Trace
@@ -34,7 +34,7 @@ _STREAMS = ("accel", "gyro", "mag")
 def knob_hash(knobs: Mapping[str, Any], length: int = 12) -> str:
     """A stable short hash of JSON-able knobs (sorted keys; tuples and lists alike)."""
     text = json.dumps(knobs, sort_keys=True, separators=(",", ":"), default=_json_default)
-    return hashlib.sha256(text.encode()).hexdigest()[:length]
+    return text_digest(text, length)
 
 
 def _json_default(obj):

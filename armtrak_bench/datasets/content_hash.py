@@ -22,7 +22,6 @@ system that keeps no ctime; delete the cache file (or the whole cache folder) af
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import stat
@@ -31,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Iterable
 
+from armtrak_bench.hashing import file_digest, json_lines_digest
 from armtrak_bench.paths import cache_dir
 
 CACHE_NAME = "content_hashes.json"
@@ -38,17 +38,6 @@ CACHE_FORMAT = 1
 """Layout of the digest cache file; an unknown or unreadable cache is ignored and rewritten."""
 RACY_WINDOW_S = 2.0
 """Files modified less than this many seconds before hashing are hashed again next time."""
-_CHUNK = 1 << 20
-
-
-def _hash_file(path: str) -> str:
-    h = hashlib.blake2b(digest_size=16)
-    with open(path, "rb") as fh:
-        while True:
-            block = fh.read(_CHUNK)
-            if not block:
-                return h.hexdigest()
-            h.update(block)
 
 
 def _stamp(st: os.stat_result) -> list[int]:
@@ -86,7 +75,7 @@ class DigestCache:
         if isinstance(entry, list) and len(entry) == 6 and entry[:5] == stamp:
             return str(entry[5])
         try:
-            digest = _hash_file(real)
+            digest = file_digest(real)
         except OSError as exc:
             return f"missing:{exc.errno}"
         newest = max(st.st_mtime_ns, st.st_ctime_ns)
@@ -121,8 +110,6 @@ def content_digest(root: Path | str, files: Iterable[Path | str], length: int = 
     root = os.path.abspath(root)
     cache = DigestCache()
     items = sorted((os.path.relpath(os.path.abspath(f), root).replace(os.sep, "/"), str(f)) for f in files)
-    h = hashlib.blake2b(digest_size=16)
-    for rel, path in items:
-        h.update(json.dumps([rel, cache.digest(path)]).encode())
+    digest = json_lines_digest(([rel, cache.digest(path)] for rel, path in items), length)
     cache.save()
-    return h.hexdigest()[:length]
+    return digest

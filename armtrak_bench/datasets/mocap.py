@@ -29,7 +29,6 @@ Pipeline per clip (docs/real_data.md says why each step is so):
 from __future__ import annotations
 
 import csv
-import hashlib
 import re
 import zlib
 from functools import cached_property
@@ -42,6 +41,7 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import butter, sosfiltfilt
 
 from armtrak_bench.arm.model import ArmLengths
+from armtrak_bench.hashing import text_digest
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.arm.frames import matrix_to_quat
 from armtrak_bench.simulation.imu import ImuSpec, synthesize_imu
@@ -288,7 +288,7 @@ class MocapDataset(Dataset):
         if self.folder.is_dir():
             files = [self.folder / "manifest.csv"] + [self.folder / f for f in self._file_list()]
         stamp = repr((sorted(knobs.items()), content_digest(self.folder, files)))
-        return f"mocap-v{self.LOADER_VERSION}-{hashlib.sha256(stamp.encode()).hexdigest()[:12]}"
+        return f"mocap-v{self.LOADER_VERSION}-{text_digest(stamp, 12)}"
 
     def trace_ids(self) -> list[str]:
         return [_safe_id(Path(f).stem) for f in self._file_list()]

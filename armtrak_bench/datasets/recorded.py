@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from armtrak_bench.arm.model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths
+from armtrak_bench.hashing import text_digest
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.arm.frames import (G, matrix_to_quat, mirror_angular_rate, mirror_rotation_y, mirror_specific_force,
                       quat_to_matrix, rot_z)
@@ -1481,8 +1482,6 @@ class RecordedDataset(Dataset):
         """Loader and format versions plus a hash of the knobs and of the bytes of every file the
         loader reads (datasets/content_hash.py): results of edited recordings (even with the same
         sizes and mtimes) or of another folder's are never reused; a byte-identical copy keeps them."""
-        import hashlib
-
         from armtrak_bench.datasets.content_hash import content_digest
 
         files = []
@@ -1496,7 +1495,7 @@ class RecordedDataset(Dataset):
                        self.crop_to_truth]
         if self.truth_orientation != "skeleton":  # the old construction keeps the old versions
             stamp.append(f"truth-{self.truth_orientation}")
-        digest = hashlib.sha256(json.dumps(stamp).encode()).hexdigest()[:12]
+        digest = text_digest(json.dumps(stamp), 12)
         return f"recorded-v{self.LOADER_VERSION}-{FORMAT_VERSION}-{digest}"
 
     def trace_ids(self) -> list[str]:

@@ -23,6 +23,7 @@ import numpy as np
 
 from armtrak_bench.simulation import motion
 from armtrak_bench.arm.model import PLAUSIBLE_FOREARM_M, PLAUSIBLE_UPPER_ARM_M, ArmLengths, forward_kinematics
+from armtrak_bench.hashing import files_sha256
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.arm.frames import matrix_to_quat, rot_z
 from armtrak_bench.simulation.imu import FusedSpec, ImuSpec, synthesize_fused, synthesize_imu
@@ -42,17 +43,13 @@ def _generator_fingerprint() -> str:
     an edit of the generator can never serve traces cached by the old code, even when nobody
     remembered to bump SIM_VERSION (it happened once during development).
     """
-    import hashlib
     from pathlib import Path
 
     pkg = Path(__file__).resolve().parents[1]
     sources = [pkg / "datasets" / "simulated.py", pkg / "simulation" / "motion.py",
                pkg / "simulation" / "imu.py", pkg / "arm" / "model.py", pkg / "arm" / "frames.py",
                pkg / "simulation" / "torso_motion.py", pkg / "datasets" / "skeleton.py"]
-    h = hashlib.sha256()
-    for path in sources:
-        h.update(path.read_bytes())
-    return h.hexdigest()[:8]
+    return files_sha256(sources, 8)
 
 
 GENERATOR_FINGERPRINT = _generator_fingerprint()

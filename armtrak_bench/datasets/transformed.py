@@ -11,7 +11,6 @@ trace's faults do not depend on which other traces were loaded, or in which orde
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import replace
 from typing import Sequence
@@ -19,21 +18,21 @@ from typing import Sequence
 import numpy as np
 
 from armtrak_bench.errors import ConfigError
+from armtrak_bench.hashing import text_digest, text_int64
 from armtrak_bench.datasets.faults import Fault, apply_chain
 from armtrak_bench.types import Trace
 from armtrak_bench.datasets.base import Dataset
 
 
 def _stable_int(text: str) -> int:
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
+    return text_int64(text)
 
 
 def chain_key(transforms: Sequence[Fault], seed: int) -> str:
     """A short hash naming the chain (classes, knobs, order) and its seed."""
-    desc = [{"class": f"{type(t).__module__}.{type(t).__qualname__}", "params": t.params()}
-            for t in transforms]
-    blob = json.dumps({"seed": seed, "transforms": desc}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+    # The class name, not its module path: moving code must not rename the data (issue 16).
+    desc = [{"class": type(t).__qualname__, "params": t.params()} for t in transforms]
+    return text_digest(json.dumps({"seed": seed, "transforms": desc}, sort_keys=True), 12)
 
 
 class TransformedDataset(Dataset):

@@ -36,7 +36,6 @@ What the loader does with the data (docs/real_data.md has the measurements):
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -48,6 +47,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from armtrak_bench.hashing import text_digest
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.paths import cache_dir, shared_data_dir
 from armtrak_bench.types import Trace
@@ -176,7 +176,7 @@ def _cached_sync(rec) -> dict:
     from armtrak_bench.datasets.sync import SYNC_VERSION, STRETCH_OPTIONS, estimate_for_recording
     from armtrak_bench.datasets.recorded import _align
 
-    key = hashlib.sha256(f"{SYNC_VERSION}{STRETCH_OPTIONS!r}".encode()).hexdigest()[:10]
+    key = text_digest(f"{SYNC_VERSION}{STRETCH_OPTIONS!r}", 10)
     path = rec.folder / f"sync-{key}.json"
     if path.is_file():
         return json.loads(path.read_text(encoding="utf-8"))
@@ -272,7 +272,7 @@ class UtdMhadDataset(Dataset):
                 files += self._sources(a, s, t, folder)
         stamp = json.dumps([content_digest(folder, files), self.actions, self.subjects, self.trials,
                             self.min_duration_s])
-        digest = hashlib.sha256(stamp.encode()).hexdigest()[:10]
+        digest = text_digest(stamp, 10)
         from armtrak_bench.datasets.sync import SYNC_VERSION
 
         # the stretch keeps the version of the loader before sync existed (its traces are the same);

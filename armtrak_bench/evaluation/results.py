@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-import hashlib
 import json
 import logging
 import math
@@ -44,6 +43,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
+from armtrak_bench.hashing import canonical_json, stable_hash, to_jsonable
 
 log = logging.getLogger(__name__)
 
@@ -62,39 +62,7 @@ PACKAGES = ("armtrak-bench", "numpy", "scipy", "pandas", "hydra-core", "omegacon
 # Canonical JSON and hashes
 
 
-def to_jsonable(obj: Any) -> Any:
-    """Plain JSON types for numpy values, dataclasses, mappings and paths; NaN/inf become None."""
-    if isinstance(obj, float) or isinstance(obj, np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if obj is None or isinstance(obj, str):
-        return obj
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {"_type": type(obj).__qualname__,
-                **{f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}}
-    if hasattr(obj, "items"):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, set, frozenset)):
-        items = sorted(obj, key=repr) if isinstance(obj, (set, frozenset)) else obj
-        return [to_jsonable(v) for v in items]
-    if isinstance(obj, Path):
-        return str(obj)
-    return repr(obj)
-
-
-def canonical_json(obj: Any) -> str:
-    return json.dumps(to_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def stable_hash(obj: Any, n: int = 16) -> str:
-    """A short hex digest of the canonical JSON of obj (stable across runs and machines)."""
-    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:n]
+# to_jsonable, canonical_json and stable_hash live in armtrak_bench.hashing (imported above).
 
 
 # ---------------------------------------------------------------------------------------------

@@ -33,7 +33,6 @@ Priors (issue 4): with ``prior='leave_one_user_out'`` the estimator of each user
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import sys
 from collections import OrderedDict, defaultdict
@@ -49,8 +48,10 @@ from armtrak_bench.estimator import Estimator
 from armtrak_bench.evaluation.metrics import (METRICS, TraceRun, compute_metrics, error_over_time, error_quantiles, measure,
                       pooled_aggregates)
 from armtrak_bench.orientation.sources import OrientationSource
-from armtrak_bench.evaluation.results import (CellKey, check_output_dir, clean_stale_temp_files, find_finished, keep_aside,
-                      make_document, result_path, stable_hash, to_jsonable, write_json_atomic)
+from armtrak_bench.evaluation.results import (CellKey, check_output_dir, clean_stale_temp_files,
+                                              find_finished, keep_aside, make_document, result_path,
+                                              write_json_atomic)
+from armtrak_bench.hashing import stable_hash, text_int64, to_jsonable
 from armtrak_bench.types import Estimates, TorsoView, Trace
 
 log = logging.getLogger(__name__)
@@ -62,7 +63,7 @@ WARMUP_S = 4.0
 
 def trace_hash(trace_id: str) -> int:
     """A 64-bit integer from the trace id, the same on every machine and Python run."""
-    return int.from_bytes(hashlib.sha256(trace_id.encode("utf-8")).digest()[:8], "little")
+    return text_int64(trace_id)
 
 
 def trace_rngs(seed: int, trace_id: str) -> tuple[np.random.Generator, np.random.Generator]:
@@ -78,11 +79,13 @@ def hashed_knobs(estimator: Estimator, prior_mode: str = "none") -> dict[str, An
 
 
 def knob_hash(estimator: Estimator, prior_mode: str = "none") -> str:
-    """Hash of the class, its optional code ``version`` and its knobs (see hashed_knobs)."""
+    """Hash of the estimator's registered name (its class's ``name``), its optional code
+    ``version`` and its knobs (see hashed_knobs). Not the module path: moving code never
+    invalidates a stored result (tests/unit/test_runner.py checks it)."""
     knobs = hashed_knobs(estimator, prior_mode)
     cls = type(estimator)
-    return stable_hash({"class": f"{cls.__module__}.{cls.__qualname__}",
-                        "version": getattr(cls, "version", None), "knobs": knobs})
+    return stable_hash({"estimator": cls.name, "version": getattr(cls, "version", None),
+                        "knobs": knobs})
 
 
 @dataclass(frozen=True)

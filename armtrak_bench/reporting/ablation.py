@@ -40,7 +40,7 @@ from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.errors import ArmtrakError, ConfigError
 from armtrak_bench.orientation.sources import EstimatedOrientation, OracleOrientation, OrientationSource, orientation_metrics
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
-from armtrak_bench.evaluation.results import stable_hash
+from armtrak_bench.hashing import stable_hash
 
 log = logging.getLogger(__name__)
 

@@ -36,7 +36,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from armtrak_bench.errors import ConfigError, DataError
-from armtrak_bench.evaluation.results import load_result, result_files, stable_hash
+from armtrak_bench.evaluation.results import load_result, result_files
+from armtrak_bench.hashing import stable_hash
 
 ERROR_METRICS = ("elbow_median_cm", "wrist_median_cm", "elbow_p90_cm", "wrist_p90_cm",
                  "elbow_mean_cm", "wrist_mean_cm")

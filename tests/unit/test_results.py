@@ -16,9 +16,10 @@ import pytest
 
 from armtrak_bench.evaluation import results
 from armtrak_bench.errors import DataError
-from armtrak_bench.evaluation.results import (SCHEMA_VERSION, TEMP_PREFIX, CellKey, canonical_json,
+from armtrak_bench.evaluation.results import (SCHEMA_VERSION, TEMP_PREFIX, CellKey,
                                    clean_stale_temp_files, find_finished, load_result, load_results,
-                                   result_path, summary_table, to_jsonable, write_json_atomic)
+                                   result_path, summary_table, write_json_atomic)
+from armtrak_bench.hashing import canonical_json, to_jsonable
 from armtrak_bench.orientation.sources import OracleOrientation
 from armtrak_bench.evaluation.runner import Cell, compute_cell
 

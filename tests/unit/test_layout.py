@@ -1,0 +1,94 @@
+"""The package layout by role (issue 16 item 3): result identity does not depend on where code
+lives, configs written for the flat layout keep loading, and the import rules hold."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from armtrak_bench import registry
+from armtrak_bench.estimator import Estimator
+from armtrak_bench.evaluation.runner import knob_hash
+from armtrak_bench.paths import CONF_DIR, PROJECT_ROOT
+
+GROUPS = ("estimator", "dataset", "orientation")
+
+
+def _targets(group: str) -> list[tuple[str, str]]:
+    out = []
+    for path in sorted((CONF_DIR / group).glob("*.yaml")):
+        cfg = yaml.safe_load(path.read_text()) or {}
+        if "_target_" in cfg:
+            out.append((path.stem, cfg["_target_"]))
+    return out
+
+
+def _flat_layout(target: str) -> str | None:
+    """The name the class had before the move (None if it did not move)."""
+    module, _, attr = target.rpartition(".")
+    for old, new in registry.MOVED_MODULES.items():
+        if module == new or module.startswith(new + "."):
+            return f"{old}{module[len(new):]}.{attr}"
+    return None
+
+
+def test_estimator_identity_ignores_the_module_path():
+    """The same estimator class defined in another module gets the same knob hash."""
+    from armtrak_bench.estimators.viterbi import Viterbi
+
+    moved = dataclasses.dataclass(frozen=True)(type("Viterbi", (Viterbi,), {"__module__": "somewhere.else"}))
+    assert moved.__module__ != Viterbi.__module__
+    assert knob_hash(moved()) == knob_hash(Viterbi())
+    assert knob_hash(Viterbi(grid_spacing_cm=6.0)) != knob_hash(Viterbi())
+
+
+def test_estimator_names_are_distinct():
+    """The identity uses the class's registered ``name``: two classes must not share one."""
+    classes = {registry.resolve_target(t, name, "estimator") for name, t in _targets("estimator")}
+    names = [cls.name for cls in classes]
+    assert "estimator" not in names, "an estimator class does not set its own name"
+    assert len(set(names)) == len(names), sorted(names)
+    assert all(issubclass(cls, Estimator) for cls in classes)
+
+
+@pytest.mark.parametrize("group", GROUPS)
+def test_flat_layout_targets_resolve_to_the_same_classes(group):
+    moved = 0
+    for name, target in _targets(group):
+        old = _flat_layout(target)
+        if old is None:
+            continue
+        moved += 1
+        assert registry.resolve_target(old, name, group) is registry.resolve_target(target, name, group)
+    if group != "dataset":  # datasets did not move
+        assert moved > 0
+
+
+def test_old_estimator_target_builds_the_same_estimator():
+    old = registry.instantiate({"_target_": "estimators.smoother.Smoother", "grid_spacing_cm": 6.0},
+                               "test", "estimator")
+    new = registry.instantiate({"_target_": "armtrak_bench.estimators.smoother.Smoother",
+                                "grid_spacing_cm": 6.0}, "test", "estimator")
+    assert old == new and knob_hash(old) == knob_hash(new)
+
+
+def test_no_top_level_estimators_package():
+    """Estimators are installed under the project's namespace, not as a top-level package that
+    could clash with another distribution's ``estimators``."""
+    assert not (PROJECT_ROOT / "estimators").exists()
+
+
+def test_import_contracts_hold():
+    """The layered architecture (pyproject.toml [tool.importlinter]) checked by import-linter."""
+    exe = shutil.which("lint-imports") or str(Path(sys.executable).with_name("lint-imports"))
+    if not Path(exe).exists():
+        pytest.fail("lint-imports is not installed: pip install -c constraints.txt -e '.[test]'")
+    run = subprocess.run([exe, "--config", str(PROJECT_ROOT / "pyproject.toml")], cwd=PROJECT_ROOT,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout + run.stderr
