@@ -519,8 +519,11 @@ def _poison(monkeypatch, *targets):
 # command -> (prog, main, poisoned work functions, {kind: (argv, field, a word of the fix)})
 # kinds: missing, file_for_folder, folder_for_file, below_a_file. {f}: a regular file, {d}: a folder.
 def _commands():
-    from armtrak_bench import (ablation, bench, clouds_cli, fault_table, leaderboard, leaderboard_real,
-                               report_cli, validate)
+    from armtrak_bench.commands import clouds as clouds_cli
+    from armtrak_bench.commands import report as report_cli
+    from armtrak_bench.datasets import validate
+    from armtrak_bench.evaluation import leaderboard, leaderboard_real
+    from armtrak_bench.reporting import ablation, bench, fault_table
 
     return {
         "validate_folder": ("python -m armtrak_bench.datasets.validate", validate.main,
