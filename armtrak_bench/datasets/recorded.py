@@ -1245,7 +1245,7 @@ def trace_from_recording(rec: Recording, trace_id: str | None = None, crop_to_tr
     errors = [p for p in rec.problems if p.severity == "error"]
     if errors:
         first = errors[0]
-        more = f" ({len(errors) - 1} more; run python -m armtrak_bench.datasets.validate on the folder)" if len(errors) > 1 else ""
+        more = f" ({len(errors) - 1} more; run python -m armtrak_bench.commands.validate on the folder)" if len(errors) > 1 else ""
         raise DataError(first.where, first.field, first.problem + more, first.fix)
     for p in rec.problems:
         if p.loud and p.severity == "warning":

@@ -4,7 +4,7 @@ Each (action, subject, trial) becomes a trace by way of the project's recording 
 .mat files (read with scipy.io.loadmat, which never unpickles) are converted into a recording
 folder under the trace cache (accel in g, gyro in deg/s, the 20 Kinect joints in the camera
 frame, y up, metres), and that folder is loaded by :mod:`.recorded` with all its checks. So the
-converted recordings can also be inspected with ``python -m armtrak_bench.datasets.validate``.
+converted recordings can also be inspected with ``python -m armtrak_bench.commands.validate``.
 
 What the loader does with the data (docs/real_data.md has the measurements):
 

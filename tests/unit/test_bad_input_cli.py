@@ -521,13 +521,13 @@ def _poison(monkeypatch, *targets):
 def _commands():
     from armtrak_bench.commands import clouds as clouds_cli
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.datasets import validate
+    from armtrak_bench.commands import validate
     from armtrak_bench.evaluation import leaderboard, leaderboard_real
     from armtrak_bench.reporting import ablation, bench, fault_table
 
     return {
-        "validate_folder": ("python -m armtrak_bench.datasets.validate", validate.main,
-                            ["armtrak_bench.datasets.validate.validate_folder"], {
+        "validate_folder": ("python -m armtrak_bench.commands.validate", validate.main,
+                            ["armtrak_bench.commands.validate.validate_folder"], {
                                 "missing": (["{d}/nope"], "folder", "recording folder"),
                                 "file_for_folder": (["{f}"], "folder", "recording folder"),
                                 "below_a_file": (["{f}/rec"], "folder", "recording folder")}),
@@ -609,7 +609,7 @@ def test_bad_path_option(command, kind, tmp_path, blocker, monkeypatch, capsys):
 @pytest.mark.skipif(IS_ROOT, reason="root reads and writes regardless of permission bits")
 def test_unreadable_and_unwritable_paths_by_permission(tmp_path, capsys):
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.datasets import validate
+    from armtrak_bench.commands import validate
 
     locked = tmp_path / "locked"
     locked.mkdir()

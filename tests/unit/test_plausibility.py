@@ -19,7 +19,8 @@ from armtrak_bench.datasets.recorded import (RecordedDataset, RecordingWarning, 
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import DataError
 from armtrak_bench.arm.frames import G, rot_x, rot_z
-from armtrak_bench.datasets.validate import main, validate_folder
+from armtrak_bench.commands.validate import main
+from armtrak_bench.datasets.validate import validate_folder
 
 
 @pytest.fixture(scope="module")

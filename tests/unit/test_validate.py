@@ -12,7 +12,8 @@ from armtrak_bench.arm.model import ArmLengths
 from armtrak_bench.datasets.recorded import write_recording
 from armtrak_bench.arm.frames import GRAVITY, matrix_to_quat
 from armtrak_bench.types import GroundTruth, SensorStream, Trace
-from armtrak_bench.datasets.validate import main, validate_folder
+from armtrak_bench.commands.validate import main
+from armtrak_bench.datasets.validate import validate_folder
 
 
 def _trace():
@@ -30,7 +31,7 @@ def _trace():
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "armtrak_bench.datasets.validate", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "armtrak_bench.commands.validate", *map(str, args)],
                           capture_output=True, text=True, timeout=120)
 
 
