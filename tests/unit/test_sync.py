@@ -9,6 +9,7 @@ import re
 import numpy as np
 import pytest
 
+from armtrak_bench.commands import sync as sync_command
 from armtrak_bench.datasets import sync
 from armtrak_bench.datasets.recorded import inspect_recording, load_recording, write_recording
 from armtrak_bench.datasets.simulated import SimulatedDataset
@@ -181,19 +182,19 @@ def test_armtrak_sync_prints_and_writes_the_mapping(tmp_path, sim, capsys):
     tr = sim[0]
     folder = _late_recording(tmp_path / "all", tr)
     _edit_meta(folder, user="alice")
-    assert sync.main([str(tmp_path / "all")]) == 0
+    assert sync_command.main([str(tmp_path / "all")]) == 0
     out = capsys.readouterr().out
     assert "ok:" in out and re.search(r"offset [+-]0\.00", out) and "1 recording(s): 1 synchronised" in out
     assert "sync" not in json.loads((folder / "meta.json").read_text())
-    assert sync.main([str(folder), "--write"]) == 0
+    assert sync_command.main([str(folder), "--write"]) == 0
     meta = json.loads((folder / "meta.json").read_text())
     assert meta["user"] == "alice" and meta["sync"]["source"] == "armtrak-sync"
     assert abs(meta["sync"]["offset_s"]) < 0.005
     assert load_recording(folder).meta["sync_source"] == "armtrak-sync"
-    assert sync.main([str(tmp_path / "nope")]) == 2
+    assert sync_command.main([str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
-    assert sync.main([str(tmp_path / "empty")]) == 2
+    assert sync_command.main([str(tmp_path / "empty")]) == 2
     assert "holds no recording" in capsys.readouterr().err
 
 
