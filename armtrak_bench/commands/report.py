@@ -87,7 +87,7 @@ def cmd_paper(args) -> int:
 
 
 def cmd_leaderboard(args) -> int:
-    from armtrak_bench.evaluation import leaderboard
+    from armtrak_bench.commands import leaderboard
 
     argv = ["--csv", str(args.csv)] + (["--update"] if args.update else []) + (["--markdown"] if args.markdown else [])
     return leaderboard.main(argv)

@@ -12,8 +12,8 @@ minute on one core. :func:`check` recomputes it and reports
 Better fails too, until the file is rewritten on purpose with the update command, so every
 change of score shows in review:
 
-    python -m armtrak_bench.evaluation.leaderboard            # check (exit code 1 on any finding)
-    python -m armtrak_bench.evaluation.leaderboard --update   # rewrite results/leaderboard.csv
+    python -m armtrak_bench.commands.leaderboard            # check (exit code 1 on any finding)
+    python -m armtrak_bench.commands.leaderboard --update   # rewrite results/leaderboard.csv
     armtrak-bench-report leaderboard [--update]    # the same
 
 Precision. Deterministic estimators are compared at ``DETERMINISTIC_TOL_CM`` = 0.01 cm (0.1 mm),
@@ -41,16 +41,14 @@ has a standard deviation of 0.63 cm (free_form, mean 17.9), 0.83 cm (gestures, 2
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
+from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
 
 LEADERBOARD_CSV = RESULTS_DIR / "leaderboard.csv"
@@ -194,7 +192,7 @@ def load(path: Path = LEADERBOARD_CSV):
     path = Path(path)
     if not path.is_file():
         raise DataError(str(path), "file", "does not exist",
-                        "create it with: python -m armtrak_bench.evaluation.leaderboard --update")
+                        "create it with: python -m armtrak_bench.commands.leaderboard --update")
     df = pd.read_csv(path)
     missing = [c for c in ("estimator", "dataset", "session", "metric", "value", "tolerance") if c not in df.columns]
     if missing:
@@ -299,10 +297,10 @@ def stored_env(csv: Path = LEADERBOARD_CSV) -> dict[str, Any] | None:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise DataError(str(path), "file", f"cannot be read as JSON ({exc})",
-                        "regenerate it with: python -m armtrak_bench.evaluation.leaderboard --update") from None
+                        "regenerate it with: python -m armtrak_bench.commands.leaderboard --update") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("packages"), dict):
         raise DataError(str(path), "packages", "is missing or not an object",
-                        "regenerate it with: python -m armtrak_bench.evaluation.leaderboard --update")
+                        "regenerate it with: python -m armtrak_bench.commands.leaderboard --update")
     return doc
 
 
@@ -359,50 +357,3 @@ def markdown(stored, metric: str = "wrist_median_cm") -> str:
                else f"max({DETERMINISTIC_TOL_CM:g} cm, {DETERMINISTIC_REL_TOL:g})")
         lines.append(f"| {est} | " + " | ".join("-" if np.isnan(v) else f"{v:.2f}" for v in row) + f" | {tol} |")
     return "\n".join(lines) + "\n"
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m armtrak_bench.evaluation.leaderboard",
-                                description="Check (default) or --update results/leaderboard.csv.")
-    p.add_argument("--update", action="store_true", help="rewrite the csv with the recomputed scores")
-    p.add_argument("--csv", type=Path, default=LEADERBOARD_CSV, help="leaderboard file (default results/leaderboard.csv)")
-    p.add_argument("--markdown", action="store_true", help="print the stored leaderboard as markdown and exit")
-    args = p.parse_args(argv)
-    try:
-        from armtrak_bench.evaluation.results import check_input_file, check_output_file
-
-        # Before compute() (minutes): a --csv that cannot be read or written is a usage error.
-        if args.update:
-            check_output_file(args.csv, "--csv", "command line", "give --csv a file path that you can write")
-        else:
-            check_input_file(args.csv, "--csv", "command line",
-                             "give --csv the leaderboard file, or create it with --update")
-        if args.markdown:
-            print(markdown(load(args.csv)), end="")
-            return 0
-        current = compute()
-        if args.update:
-            findings = compare(current, load(args.csv)) if args.csv.is_file() else []
-            update(args.csv, current)
-            for f in findings:
-                print(f"updated {f}")
-            print(f"wrote {args.csv} ({len(current)} entries, {len(findings)} changed)")
-            return 0
-        findings = compare(current, load(args.csv))
-    except ArmtrakError as exc:
-        print(f"leaderboard: error: {exc}", file=sys.stderr)
-        return 2
-    for f in findings:
-        print(f)
-    if findings:
-        diffs = env_differences(stored_env(args.csv), current_env())
-        print("environment, stored -> now: " + ("; ".join(diffs) if diffs else "the same"), file=sys.stderr)
-        print(f"{len(findings)} difference(s) from {args.csv}; if intended, run "
-              "python -m armtrak_bench.evaluation.leaderboard --update and commit the csv", file=sys.stderr)
-        return 1
-    print(f"leaderboard matches {args.csv} ({len(current)} entries)")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

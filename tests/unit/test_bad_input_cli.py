@@ -521,8 +521,8 @@ def _poison(monkeypatch, *targets):
 def _commands():
     from armtrak_bench.commands import clouds as clouds_cli
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.commands import validate
-    from armtrak_bench.evaluation import leaderboard, leaderboard_real
+    from armtrak_bench.commands import leaderboard, validate
+    from armtrak_bench.evaluation import leaderboard_real
     from armtrak_bench.reporting import ablation, bench, fault_table
 
     return {
@@ -547,18 +547,18 @@ def _commands():
             "folder_for_file": (["paper", "{d}", "--out", "{d}/out", "--notes", "{d}"], "--notes", "markdown"),
             "below_a_file": (["paper", "{d}", "--out", "{f}/paper"], "--out", "folder")}),
         "report_leaderboard_csv": ("armtrak-bench-report", report_cli.main,
-                                   ["armtrak_bench.evaluation.leaderboard.compute"], {
+                                   ["armtrak_bench.commands.leaderboard.compute"], {
             "missing": (["leaderboard", "--csv", "{d}/none.csv"], "--csv", "--update"),
             "folder_for_file": (["leaderboard", "--csv", "{d}"], "--csv", "--update"),
             "below_a_file": (["leaderboard", "--update", "--csv", "{f}/lb.csv"], "--csv", "file path")}),
         "report_speedup_out": ("armtrak-bench-report", report_cli.main, ["armtrak_bench.commands.report.run_speedup"], {
             "folder_for_file": (["speedup", "--out", "{d}"], "--out", "PNG"),
             "below_a_file": (["speedup", "--out", "{f}/s.png"], "--out", "PNG")}),
-        "leaderboard_csv": ("leaderboard", leaderboard.main, ["armtrak_bench.evaluation.leaderboard.compute"], {
+        "leaderboard_csv": ("leaderboard", leaderboard.main, ["armtrak_bench.commands.leaderboard.compute"], {
             "missing": (["--csv", "{d}/none.csv"], "--csv", "--update"),
             "folder_for_file": (["--csv", "{d}"], "--csv", "--update"),
             "below_a_file": (["--csv", "{f}/lb.csv"], "--csv", "--update")}),
-        "leaderboard_csv_update": ("leaderboard", leaderboard.main, ["armtrak_bench.evaluation.leaderboard.compute"], {
+        "leaderboard_csv_update": ("leaderboard", leaderboard.main, ["armtrak_bench.commands.leaderboard.compute"], {
             "folder_for_file": (["--update", "--csv", "{d}"], "--csv", "file path"),
             "below_a_file": (["--update", "--csv", "{f}/lb.csv"], "--csv", "file path")}),
         "leaderboard_real": ("python -m armtrak_bench.evaluation.leaderboard_real", leaderboard_real.main,

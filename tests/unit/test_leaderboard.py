@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from armtrak_bench.commands import leaderboard as leaderboard_command
 from armtrak_bench.evaluation import leaderboard as L
 
 
@@ -19,7 +20,7 @@ def current():
 
 def test_committed_leaderboard_matches_recomputed_suite(current):
     findings = L.check(L.LEADERBOARD_CSV, current=current)
-    assert findings == [], "\n".join(map(str, findings)) + "\nintended? python -m armtrak_bench.evaluation.leaderboard --update"
+    assert findings == [], "\n".join(map(str, findings)) + "\nintended? python -m armtrak_bench.commands.leaderboard --update"
 
 
 def test_every_suite_entry_is_on_the_leaderboard(current):
@@ -41,7 +42,7 @@ def test_worsened_knob_fails_then_passes_after_update(current, tmp_path):
     assert {f.kind for f in findings} == {"worse"}
     assert {f.estimator for f in findings} == {"averaging"}
     assert any(f.metric == "wrist_median_cm" and f.session == "all" for f in findings)
-    assert L.main(["--csv", str(csv), "--markdown"]) == 0
+    assert leaderboard_command.main(["--csv", str(csv), "--markdown"]) == 0
     L.update(csv, worse)
     assert L.check(csv, current=worse) == []
     # ... and the original scores now count as "better" against the updated file.
@@ -127,7 +128,7 @@ def test_posterior_scores_are_guarded_and_missing_where_there_is_no_posterior():
 
 def test_environment_is_recorded_with_the_leaderboard(tmp_path):
     env = L.stored_env()
-    assert env is not None, "results/leaderboard_env.json is missing: python -m armtrak_bench.evaluation.leaderboard --update"
+    assert env is not None, "results/leaderboard_env.json is missing: python -m armtrak_bench.commands.leaderboard --update"
     assert set(L.ENV_PACKAGES) <= set(env["packages"])
     assert env["packages"]["numpy"] and env["python"]
     now = L.current_env()
