@@ -274,7 +274,7 @@ def facing_metrics(track: FacingTrack, true_yaw: np.ndarray, t: np.ndarray) -> d
 
 
 # ---------------------------------------------------------------------------------------------
-# Measurement: facing error per mode on a dataset (python -m armtrak_bench.orientation.facing --help).
+# Measurement: facing error per mode on a dataset (python -m armtrak_bench.commands.facing --help; reporting/facing_report.py).
 # ---------------------------------------------------------------------------------------------
 
 def cut_start(trace, seconds: float):
@@ -313,59 +313,3 @@ def filter_frame_yaw(trace, r_ecs_est: np.ndarray, t: np.ndarray) -> np.ndarray:
     r_true = rot_z(yaw) @ Slerp(truth.t, Rotation.from_quat(truth.quat_watch))(tq).as_matrix()
     m = r_ecs_est @ np.swapaxes(r_true, 1, 2)
     return yaw + np.arctan2(m[:, 1, 0] - m[:, 0, 1], m[:, 0, 0] + m[:, 1, 1])
-
-
-def main(argv=None) -> int:
-    """Facing error (deg) of each FDM mode on a dataset, through an orientation filter."""
-    import argparse
-    import dataclasses
-
-    from armtrak_bench.reporting.ablation import _instantiate
-    from armtrak_bench.errors import ArmtrakError
-    from armtrak_bench.orientation.sources import orientation_metrics
-
-    ap = argparse.ArgumentParser(prog="python -m armtrak_bench.orientation.facing", description=main.__doc__)
-    ap.add_argument("--dataset", default="sim_quick")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="dataset overrides")
-    ap.add_argument("--orientations", nargs="+", default=["complementary"])
-    ap.add_argument("--modes", nargs="+", default=list(FDM_MODES))
-    ap.add_argument("--cut-s", type=float, default=0.0, help="drop each trace's first seconds")
-    ap.add_argument("--every", type=int, default=1, help="every n-th trace only")
-    args = ap.parse_args(argv)
-    try:
-        import yaml
-
-        ds = _instantiate("dataset", args.dataset,
-                          **{k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)})
-        ids = ds.trace_ids()[:: args.every]
-        print(f"| orientation | fdm.mode | traces | with a fix | facing err deg (median of trace medians) "
-              f"| p90 of trace medians | facing err deg, every sample (median) | forearm err deg (median) |\n"
-              "|---|---|---|---|---|---|---|---|")
-        for oname in args.orientations:
-            src = _instantiate("orientation", oname)
-            rows = {m: [] for m in args.modes}
-            for tid in ids:
-                trace = cut_start(ds.load(tid), args.cut_s) if args.cut_s > 0 else ds.load(tid)
-                for mode in args.modes:
-                    s = dataclasses.replace(src, fdm=dataclasses.replace(src.fdm, mode=mode))
-                    res = s.run(trace.without_truth())
-                    ref = filter_frame_yaw(trace, res.earth.r_ecs, res.earth.t)
-                    err = np.degrees(np.abs(wrap_angle(res.facing.yaw - ref)))
-                    rows[mode].append((np.median(err[res.facing.ok]) if res.facing.ok.any() else np.nan,
-                                       np.median(err),
-                                       orientation_metrics(trace, res)["forearm_err_deg_median"]))
-            for mode, v in rows.items():
-                v = np.array(v)
-                fixed = np.isfinite(v[:, 0])
-                print(f"| {oname} | {mode} | {len(v)} | {fixed.sum()} | "
-                      f"{np.median(v[fixed, 0]) if fixed.any() else np.nan:.1f} | "
-                      f"{np.percentile(v[fixed, 0], 90) if fixed.any() else np.nan:.1f} | "
-                      f"{np.median(v[:, 1]):.1f} | {np.median(v[:, 2]):.1f} |")
-    except ArmtrakError as e:
-        print(e)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
