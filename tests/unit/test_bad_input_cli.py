@@ -521,8 +521,7 @@ def _poison(monkeypatch, *targets):
 def _commands():
     from armtrak_bench.commands import clouds as clouds_cli
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.commands import leaderboard, validate
-    from armtrak_bench.evaluation import leaderboard_real
+    from armtrak_bench.commands import leaderboard, leaderboard_real, validate
     from armtrak_bench.reporting import ablation, bench, fault_table
 
     return {
@@ -561,8 +560,8 @@ def _commands():
         "leaderboard_csv_update": ("leaderboard", leaderboard.main, ["armtrak_bench.commands.leaderboard.compute"], {
             "folder_for_file": (["--update", "--csv", "{d}"], "--csv", "file path"),
             "below_a_file": (["--update", "--csv", "{f}/lb.csv"], "--csv", "file path")}),
-        "leaderboard_real": ("python -m armtrak_bench.evaluation.leaderboard_real", leaderboard_real.main,
-                             ["armtrak_bench.evaluation.leaderboard_real.load_results"], {
+        "leaderboard_real": ("python -m armtrak_bench.commands.leaderboard_real", leaderboard_real.main,
+                             ["armtrak_bench.commands.leaderboard_real.load_results"], {
             "missing": (["{d}/nope", "--dataset", "x"], "results", "results folder"),
             "file_for_folder": (["{f}", "--dataset", "x"], "results", "results folder"),
             "folder_for_file": (["{d}", "--dataset", "x", "--out", "{d}"], "--out", "markdown"),
