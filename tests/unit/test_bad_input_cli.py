@@ -521,8 +521,8 @@ def _poison(monkeypatch, *targets):
 def _commands():
     from armtrak_bench.commands import clouds as clouds_cli
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.commands import leaderboard, leaderboard_real, validate
-    from armtrak_bench.reporting import ablation, bench, fault_table
+    from armtrak_bench.commands import ablation, leaderboard, leaderboard_real, validate
+    from armtrak_bench.reporting import bench, fault_table
 
     return {
         "validate_folder": ("python -m armtrak_bench.commands.validate", validate.main,
@@ -569,7 +569,7 @@ def _commands():
         "bench_out": ("python -m armtrak_bench.reporting.bench", bench.main, ["armtrak_bench.reporting.bench.run", "armtrak_bench.reporting.bench.figures"], {
             "file_for_folder": (["--out", "{f}"], "--out", "folder"),
             "below_a_file": (["figures", "--out", "{f}/figs"], "--out", "folder")}),
-        "ablation_out": ("", ablation.main, ["armtrak_bench.reporting.ablation.select_traces"], {
+        "ablation_out": ("", ablation.main, ["armtrak_bench.commands.ablation.select_traces"], {
             "folder_for_file": (["--out", "{d}"], "--out", "markdown"),
             "below_a_file": (["--out", "{f}/a.md"], "--out", "markdown")}),
         "clouds_out": ("", clouds_cli.main, ["armtrak_bench.commands.clouds.make_elbow_grid"], {
