@@ -521,8 +521,8 @@ def _poison(monkeypatch, *targets):
 def _commands():
     from armtrak_bench.commands import clouds as clouds_cli
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.commands import ablation, leaderboard, leaderboard_real, validate
-    from armtrak_bench.reporting import bench, fault_table
+    from armtrak_bench.commands import ablation, fault_table, leaderboard, leaderboard_real, validate
+    from armtrak_bench.reporting import bench
 
     return {
         "validate_folder": ("python -m armtrak_bench.commands.validate", validate.main,
@@ -575,7 +575,7 @@ def _commands():
         "clouds_out": ("", clouds_cli.main, ["armtrak_bench.commands.clouds.make_elbow_grid"], {
             "folder_for_file": (["--out", "{d}"], "--out", "PNG"),
             "below_a_file": (["--out", "{f}/c.png"], "--out", "PNG")}),
-        "fault_table_out": ("fault_table", fault_table.main, ["armtrak_bench.reporting.fault_table.fault_set"], {
+        "fault_table_out": ("fault_table", fault_table.main, ["armtrak_bench.commands.fault_table.fault_set"], {
             "folder_for_file": (["--out", "{d}"], "--out", "markdown"),
             "below_a_file": (["--out", "{f}/f.md"], "--out", "markdown")}),
     }

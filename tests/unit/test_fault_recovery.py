@@ -7,7 +7,7 @@ estimators' own recovery is measured (a filter's recovery, e.g. the complementar
 a magnetic disturbance, is in the fault table, docs/faults.md).
 
 Recovery bounds, from each estimator's design (then measured; ``python -m
-armtrak_bench.reporting.fault_table`` prints the measured times):
+armtrak_bench.commands.fault_table`` prints the measured times):
 
 - averaging (and any memoryless per-step estimator): the estimate of a step depends on that
   step's orientation only, so every estimate after the fault ends is exactly the clean one: 0 s.
@@ -179,7 +179,7 @@ def test_error_returns_to_the_no_fault_level_within_the_stated_time(name, chain,
         pytest.skip(f"{name}: no recovery claimed ({NO_RECOVERY[name]})")
     if name not in RECOVERY_BOUND_S:
         pytest.skip(f"{name}: no recovery bound stated yet; measure it with "
-                    "`python -m armtrak_bench.reporting.fault_table` and add it to RECOVERY_BOUND_S")
+                    "`python -m armtrak_bench.commands.fault_table` and add it to RECOVERY_BOUND_S")
     bound = RECOVERY_BOUND_S[name]
     ids = dataset.trace_ids()
     faulty = [runs(name, chain, t) for t in ids]

@@ -545,7 +545,7 @@ def test_a_drop_at_the_start_does_not_shift_later_windows(trace):
 
 
 def test_fault_table_command_writes_a_table(tmp_path):
-    from armtrak_bench.reporting import fault_table
+    from armtrak_bench.commands import fault_table
 
     out = tmp_path / "faults.md"
     rc = fault_table.main(["--users", "1", "--duration-s", "12", "--grid-cm", "12", "--estimators",
