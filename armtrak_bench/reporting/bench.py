@@ -1,9 +1,9 @@
 """Performance benchmark of the HMM family (issue 3), and the accuracy/latency figures.
 
-    python -m armtrak_bench.reporting.bench                 # the full benchmark (long: tens of minutes)
-    python -m armtrak_bench.reporting.bench --quick         # CI-sized: 20 s trace, 4 and 6 cm grids
-    python -m armtrak_bench.reporting.bench --sections viterbi,ratio   # only some sections
-    python -m armtrak_bench.reporting.bench figures         # accuracy vs lag and vs beam width (PNG)
+    python -m armtrak_bench.commands.bench                 # the full benchmark (long: tens of minutes)
+    python -m armtrak_bench.commands.bench --quick         # CI-sized: 20 s trace, 4 and 6 cm grids
+    python -m armtrak_bench.commands.bench --sections viterbi,ratio   # only some sections
+    python -m armtrak_bench.commands.bench figures         # accuracy vs lag and vs beam width (PNG)
 
 Traces come from the simulator (free-form motion, one virtual user, oracle orientation: the
 benchmark measures the decoders, not the orientation filter). Every speed figure is measured in
@@ -22,15 +22,13 @@ Writes results/bench/<section>.csv and results/bench/bench.json; prints markdown
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from armtrak_bench.paths import RESULTS_DIR
 
 VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
 """Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
@@ -462,41 +460,3 @@ def figures(out_dir: Path, spacing_cm: float = 4.0, duration_s: float = 60.0, n_
     plt.close("all")
     (out_dir / "accuracy_vs_lag_beam.json").write_text(json.dumps(summary, indent=1))
     return summary
-
-
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m armtrak_bench.reporting.bench", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("command", nargs="?", default="bench", choices=("bench", "figures"))
-    ap.add_argument("--quick", action="store_true", help="CI-sized problems (about a minute)")
-    ap.add_argument("--sections", default=None,
-                    help=f"comma-separated subset of {','.join(SECTIONS)} (default: all but long)")
-    ap.add_argument("--out", default=None, help="output folder (default results/bench or "
-                    "results/figures)")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    if args.out:  # checked before the benchmarks run, not when their results are written
-        from armtrak_bench.errors import ArmtrakError
-        from armtrak_bench.evaluation.results import check_output_dir, command_line_error
-
-        try:
-            check_output_dir(args.out, "--out", "command line", "give --out a folder that you can write")
-        except ArmtrakError as exc:
-            raise SystemExit(command_line_error(ap.prog, exc)) from None
-    if args.command == "figures":
-        out = Path(args.out) if args.out else RESULTS_DIR / "figures"
-        kw = dict(duration_s=20.0, n_traces=1, spacing_cm=6.0, lags=(0, 2, 5, 10),
-                  widths=(3, 30, 300)) if args.quick else {}
-        print(json.dumps(figures(out, **kw), indent=1))
-        return
-    cfg = replace(QUICK if args.quick else Config(), seed=args.seed)
-    sections = args.sections.split(",") if args.sections else [s for s in SECTIONS if s != "long"]
-    bad = [s for s in sections if s not in SECTIONS]
-    if bad:
-        ap.error(f"unknown sections {bad}; choose from {', '.join(SECTIONS)}")
-    out = Path(args.out) if args.out else RESULTS_DIR / "bench" / ("quick" if args.quick else "")
-    run(cfg, sections, out)
-
-
-if __name__ == "__main__":
-    main()

@@ -521,8 +521,7 @@ def _poison(monkeypatch, *targets):
 def _commands():
     from armtrak_bench.commands import clouds as clouds_cli
     from armtrak_bench.commands import report as report_cli
-    from armtrak_bench.commands import ablation, fault_table, leaderboard, leaderboard_real, validate
-    from armtrak_bench.reporting import bench
+    from armtrak_bench.commands import ablation, bench, fault_table, leaderboard, leaderboard_real, validate
 
     return {
         "validate_folder": ("python -m armtrak_bench.commands.validate", validate.main,
@@ -566,7 +565,7 @@ def _commands():
             "file_for_folder": (["{f}", "--dataset", "x"], "results", "results folder"),
             "folder_for_file": (["{d}", "--dataset", "x", "--out", "{d}"], "--out", "markdown"),
             "below_a_file": (["{d}", "--dataset", "x", "--out", "{f}/lb.md"], "--out", "markdown")}),
-        "bench_out": ("python -m armtrak_bench.reporting.bench", bench.main, ["armtrak_bench.reporting.bench.run", "armtrak_bench.reporting.bench.figures"], {
+        "bench_out": ("python -m armtrak_bench.commands.bench", bench.main, ["armtrak_bench.commands.bench.run", "armtrak_bench.commands.bench.figures"], {
             "file_for_folder": (["--out", "{f}"], "--out", "folder"),
             "below_a_file": (["figures", "--out", "{f}/figs"], "--out", "folder")}),
         "ablation_out": ("", ablation.main, ["armtrak_bench.commands.ablation.select_traces"], {
