@@ -811,8 +811,6 @@ def write_paper_report(docs: list[dict], out_dir: Path, runtime_note: str = "", 
             lines += [f"**{captions[name]}**", "", f"![{name}](figures/{made[name].name})", ""]
         else:
             lines += [f"**{captions[name]}** Not made: no cell has the data it needs.", ""]
-    from armtrak_bench.commands.report import latency_markdown
-
     lines += ["## Table 2: accuracy, latency and compute", "", latency_markdown(lat), "",
               "## Ablation: per-trace median wrist error, cm (mean over traces [95% bootstrap CI])", "",
               table_markdown(tab, "wrist_median_cm"), "",
@@ -821,3 +819,13 @@ def write_paper_report(docs: list[dict], out_dir: Path, runtime_note: str = "", 
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def latency_markdown(lat, metric: str = "wrist_median_cm") -> str:
+    """Table 2 style: error, latency and compute time per configuration (* = Pareto front)."""
+    lines = [f"| config | dataset | {metric} | latency_s | runtime_s | rtf | seeds | front |",
+             "|---|---|---:|---:|---:|---:|---:|---|"]
+    for r in lat.to_dict("records"):
+        lines.append(f"| {r['config']} | {r['dataset']} | {r[metric]:.2f} | {r['latency_s']:.2f} | "
+                     f"{r['runtime_s']:.2f} | {r['rtf']:.3g} | {r['n_seeds']} | {'*' if r['pareto'] else ''} |")
+    return "\n".join(lines) + "\n"
