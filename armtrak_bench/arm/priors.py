@@ -20,13 +20,15 @@ check that no trace's own truth is in its prior.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.arm.sphere_grid import fibonacci_sphere
-from armtrak_bench.types import Trace
+
+if TYPE_CHECKING:  # only annotations: the arm model sits below the trace types (pyproject.toml [tool.importlinter])
+    from armtrak_bench.types import Trace
 
 
 def vmf_log_norm(kappa: float) -> float:
