@@ -84,11 +84,65 @@ def test_no_top_level_estimators_package():
     assert not (PROJECT_ROOT / "estimators").exists()
 
 
+def _lint_imports(root: Path) -> subprocess.CompletedProcess:
+    """``lint-imports`` on the package under ``root`` (it imports armtrak_bench from the working
+    directory, so a copy under tmp_path is checked instead of the installed package)."""
+    beside = Path(sys.executable).with_name("lint-imports")
+    exe = str(beside) if beside.is_file() else shutil.which("lint-imports")
+    if not exe:
+        pytest.fail("lint-imports is not installed: pip install -c constraints.txt -e '.[test]'")
+    return subprocess.run([exe, "--config", str(root / "pyproject.toml"), "--no-cache"], cwd=root,
+                          capture_output=True, text=True, timeout=300)
+
+
+def _contract_status(output: str) -> dict[str, str]:
+    """{contract name: 'KEPT' | 'BROKEN'} from lint-imports' summary lines."""
+    names = {c["name"] for c in _contracts()}
+    status = {}
+    for line in output.splitlines():
+        head, _, word = line.strip().rpartition(" ")
+        if head in names and word in ("KEPT", "BROKEN"):
+            status[head] = word
+    return status
+
+
+def _contracts() -> list[dict]:
+    import tomllib
+
+    return tomllib.loads((PROJECT_ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+
+
 def test_import_contracts_hold():
     """The layered architecture (pyproject.toml [tool.importlinter]) checked by import-linter."""
-    exe = shutil.which("lint-imports") or str(Path(sys.executable).with_name("lint-imports"))
-    if not Path(exe).exists():
-        pytest.fail("lint-imports is not installed: pip install -c constraints.txt -e '.[test]'")
-    run = subprocess.run([exe, "--config", str(PROJECT_ROOT / "pyproject.toml")], cwd=PROJECT_ROOT,
-                         capture_output=True, text=True)
+    run = _lint_imports(PROJECT_ROOT)
     assert run.returncode == 0, run.stdout + run.stderr
+    status = _contract_status(run.stdout)
+    assert len(status) == len(_contracts()) >= 5 and set(status.values()) == {"KEPT"}, run.stdout
+
+
+# (file of the package, the import appended to it, the contract it must break)
+VIOLATIONS = [
+    ("estimators/averaging.py", "import armtrak_bench.evaluation.runner",
+     "Estimators never import the runner, metrics, results, datasets or reporting"),
+    ("estimators/viterbi.py", "import armtrak_bench.datasets.simulated",
+     "Estimators never import the runner, metrics, results, datasets or reporting"),
+    ("hmm/compiled.py", "import armtrak_bench.estimators.viterbi", "The compiled HMM kernels import no estimator"),
+    ("types.py", "import armtrak_bench.orientation.sources", "The contract modules import nothing above the arm model"),
+    ("datasets/sync.py", "import armtrak_bench.registry", "Layers: a subpackage imports only the layers below it"),
+    ("orientation/facing.py", "import armtrak_bench.hmm.problem", "Layers: a subpackage imports only the layers below it"),
+    ("arm/frames.py", "import armtrak_bench.types",
+     "No import cycle between the subpackages and top-level modules of armtrak_bench"),
+]
+
+
+@pytest.mark.parametrize("module, line, contract", VIOLATIONS, ids=[v[0] for v in VIOLATIONS])
+def test_each_import_rule_catches_a_violation(tmp_path, module, line, contract):
+    """Every rule can fail: one forbidden import added to a copy of the package breaks it."""
+    shutil.copytree(PROJECT_ROOT / "armtrak_bench", tmp_path / "armtrak_bench",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(PROJECT_ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    target = tmp_path / "armtrak_bench" / module
+    target.write_text(target.read_text() + f"\n{line}  # injected by the test\n")
+    run = _lint_imports(tmp_path)
+    assert run.returncode != 0, run.stdout
+    assert _contract_status(run.stdout).get(contract) == "BROKEN", run.stdout
