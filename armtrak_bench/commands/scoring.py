@@ -2,12 +2,14 @@
 
 Draws the calibration and spread-vs-error figures; ``--fit-temperature`` fits the smoother's
 posterior_temperature on training users and checks it on held-out users; ``--overhead`` times the
-cells with and without posteriors. The scores themselves: armtrak_bench/evaluation/scoring.py.
+cells with and without posteriors. The scores themselves: armtrak_bench/evaluation/scoring.py; the
+runs and figures: armtrak_bench/reporting/scoring_report.py.
 """
 
 from __future__ import annotations
 
-from armtrak_bench.evaluation.scoring import cells_runs, figures, fit_temperature, overhead
+from armtrak_bench.evaluation.scoring import fit_temperature
+from armtrak_bench.reporting.scoring_report import cells_runs, figures, overhead
 
 
 def main(argv=None) -> int:
