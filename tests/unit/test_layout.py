@@ -4,6 +4,7 @@ lives, configs written for the flat layout keep loading, and the import rules ho
 from __future__ import annotations
 
 import dataclasses
+import re
 import shutil
 import subprocess
 import sys
@@ -146,3 +147,68 @@ def test_each_import_rule_catches_a_violation(tmp_path, module, line, contract):
     run = _lint_imports(tmp_path)
     assert run.returncode != 0, run.stdout
     assert _contract_status(run.stdout).get(contract) == "BROKEN", run.stdout
+
+
+# ---------------------------------------------------------------------------------------------
+# The commands together in one place (armtrak_bench/commands/)
+
+COMMAND_RE = re.compile(r"""python -m\s+(armtrak_bench(?:\.\w+)+)|"-m",\s*"(armtrak_bench(?:\.\w+)+)\"""")
+
+
+def _documented_commands() -> dict[str, list[str]]:
+    """{module run with ``python -m``: [files that say so]} over the code, docs, configs, tests and
+    stored tables (their headers hold the commands that made them)."""
+    files = [PROJECT_ROOT / "README.md", *(PROJECT_ROOT / "docs").rglob("*.md"),
+             *(PROJECT_ROOT / "conf").rglob("*.yaml"), *(PROJECT_ROOT / "results").glob("*/*.md"),
+             *(PROJECT_ROOT / "armtrak_bench").rglob("*.py"), *(PROJECT_ROOT / "tests").rglob("*.py")]
+    found: dict[str, list[str]] = {}
+    for path in files:
+        for m in COMMAND_RE.finditer(path.read_text(encoding="utf-8")):
+            module = m.group(1) or m.group(2)
+            if module.islower():  # not a placeholder such as armtrak_bench.commands.NAME
+                found.setdefault(module, []).append(str(path.relative_to(PROJECT_ROOT)))
+    return found
+
+
+def test_every_documented_command_is_runnable_from_commands():
+    import importlib.util
+
+    found = _documented_commands()
+    assert len(found) >= 10, sorted(found)
+    for module, where in sorted(found.items()):
+        assert module.startswith("armtrak_bench.commands."), f"{module} (in {sorted(set(where))}) is not a command module"
+        spec = importlib.util.find_spec(module)
+        assert spec is not None and spec.origin, f"{module} (in {sorted(set(where))}) does not exist"
+        assert 'if __name__ == "__main__":' in Path(spec.origin).read_text(), f"{module} cannot be run with -m"
+
+
+def test_console_scripts_are_commands():
+    import tomllib
+
+    scripts = tomllib.loads((PROJECT_ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts and all(v.startswith("armtrak_bench.commands.") and v.endswith(":main") for v in scripts.values()), scripts
+
+
+def test_no_command_line_outside_commands():
+    """The library keeps the work; parsing arguments is the commands' job only."""
+    for path in sorted((PROJECT_ROOT / "armtrak_bench").rglob("*.py")):
+        if path.parent.name == "commands":
+            continue
+        text = path.read_text()
+        assert "import argparse" not in text and "\ndef main(" not in text and "__main__" not in text, path
+
+
+ARGPARSE_COMMANDS = sorted(p.stem for p in (PROJECT_ROOT / "armtrak_bench" / "commands").glob("*.py")
+                           if p.stem not in ("__init__", "cli"))  # cli is a Hydra app (tests/unit/test_cli.py)
+
+
+@pytest.mark.parametrize("name", ARGPARSE_COMMANDS)
+def test_every_command_prints_its_help(name, capsys):
+    import importlib
+
+    module = importlib.import_module(f"armtrak_bench.commands.{name}")
+    with pytest.raises(SystemExit) as exc:
+        module.main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: ") and len(out.splitlines()) > 3, out
