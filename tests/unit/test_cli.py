@@ -66,7 +66,7 @@ def test_default_config_runs_the_default_suite_on_sim_quick():
     assert {"double_integration", "averaging", "viterbi"} <= set(suite)
     for name in suite:  # each suite entry is that estimator's own config
         target = cfg.suite.estimators[name]._target_
-        assert target.startswith("estimators.")
+        assert target.startswith("armtrak_bench.estimators.")
 
 
 def test_end_to_end_outputs_and_rerun_skips(fake_conf, tmp_path):
