@@ -187,8 +187,8 @@ def test_utd_mhad_conversion_is_redone_after_an_edit_in_place(tmp_path, no_racy_
 
 def test_digest_cache_hashes_unchanged_files_once(tmp_path, monkeypatch, no_racy_window):
     calls = []
-    real = content_hash._hash_file
-    monkeypatch.setattr(content_hash, "_hash_file", lambda p: calls.append(p) or real(p))
+    real = content_hash.file_digest
+    monkeypatch.setattr(content_hash, "file_digest", lambda p: calls.append(p) or real(p))
     files = []
     for k in range(3):
         files.append(tmp_path / f"f{k}.csv")
@@ -204,8 +204,8 @@ def test_files_modified_within_the_racy_window_are_not_cached(tmp_path, monkeypa
     """A file hashed in the same timestamp tick as its last write is hashed again next time."""
     monkeypatch.setattr(content_hash, "RACY_WINDOW_S", 3600.0)
     calls = []
-    real = content_hash._hash_file
-    monkeypatch.setattr(content_hash, "_hash_file", lambda p: calls.append(p) or real(p))
+    real = content_hash.file_digest
+    monkeypatch.setattr(content_hash, "file_digest", lambda p: calls.append(p) or real(p))
     (tmp_path / "f.csv").write_text("t,x\n0,1\n")
     content_hash.content_digest(tmp_path, [tmp_path / "f.csv"])
     content_hash.content_digest(tmp_path, [tmp_path / "f.csv"])
