@@ -1,4 +1,4 @@
-"""Generator of docs/ARCHITECTURE.md: every module of armtrak_bench/ and estimators/ with its role.
+"""Generator of docs/ARCHITECTURE.md: every module of armtrak_bench/ with its role.
 
     python -m armtrak_bench.commands.architecture            # rewrite docs/ARCHITECTURE.md
     python -m armtrak_bench.commands.architecture --check    # exit 1 if the committed file is stale
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from armtrak_bench.paths import PROJECT_ROOT
 
-PACKAGES = ("armtrak_bench", "estimators")
+PACKAGES = ("armtrak_bench",)
 """Top-level packages whose modules are listed."""
 
 ARCHITECTURE_MD = Path("docs") / "ARCHITECTURE.md"
@@ -31,33 +31,27 @@ GENERATED_MARKER = "<!-- Generated below by `python -m armtrak_bench.commands.ar
 """Everything above this line is hand-written and kept; everything below is regenerated."""
 
 GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
-    ("Contracts", "the types, errors and base classes every other module builds on",
+    ("Contracts", "the types, errors, digests and base classes every other module builds on",
      ("armtrak_bench", "armtrak_bench.errors", "armtrak_bench.types", "armtrak_bench.estimator",
-      "armtrak_bench.registry", "armtrak_bench.paths", "armtrak_bench.datasets.base")),
-    ("Arm model and geometry", "frames, the five-angle arm, the elbow grid and point clouds",
-     ("armtrak_bench.arm.frames", "armtrak_bench.arm.model", "armtrak_bench.arm.sphere_grid",
-      "armtrak_bench.arm.point_cloud", "armtrak_bench.datasets.skeleton")),
-    ("Pair-state HMM", "the problem, its reference and compiled decoders, and the shared front end",
-     ("armtrak_bench.hmm.observation", "armtrak_bench.hmm.pipeline", "armtrak_bench.hmm.problem",
-      "armtrak_bench.hmm.compiled", "armtrak_bench.hmm.family")),
-    ("Sensor pipeline", "raw IMU -> watch orientation in the torso frame, posture priors, clocks",
-     ("armtrak_bench.orientation.sources", "armtrak_bench.orientation.ahrs_adapter", "armtrak_bench.orientation.facing",
-      "armtrak_bench.arm.priors", "armtrak_bench.datasets.calibration", "armtrak_bench.datasets.sync")),
-    ("Simulation and faults", "synthetic motion and IMU, and the seeded fault transforms",
-     ("armtrak_bench.simulation.motion", "armtrak_bench.simulation.imu", "armtrak_bench.datasets.faults")),
-    ("Datasets", "simulated and recorded data behind one reader interface",
+      "armtrak_bench.registry", "armtrak_bench.paths", "armtrak_bench.hashing", "armtrak_bench.datasets.base")),
+    ("Arm model and geometry", "arm/: frames, the five-angle arm, the elbow grid, point clouds, posture priors",
+     ("armtrak_bench.arm", "armtrak_bench.arm.*")),
+    ("Pair-state HMM", "hmm/: the problem, its reference and compiled decoders, observations, the shared front end",
+     ("armtrak_bench.hmm", "armtrak_bench.hmm.*")),
+    ("Orientation", "orientation/: raw IMU -> watch orientation in the torso frame, the facing direction",
+     ("armtrak_bench.orientation", "armtrak_bench.orientation.*")),
+    ("Simulation", "simulation/: synthetic motion and IMU",
+     ("armtrak_bench.simulation", "armtrak_bench.simulation.*")),
+    ("Datasets", "datasets/: simulated and recorded data behind one reader interface, clocks, calibration, faults",
      ("armtrak_bench.datasets", "armtrak_bench.datasets.*")),
-    ("Evaluation", "running cells, metrics and scores, the results store, the leaderboard",
-     ("armtrak_bench.evaluation.runner", "armtrak_bench.evaluation.metrics", "armtrak_bench.evaluation.scoring",
-      "armtrak_bench.evaluation.results", "armtrak_bench.evaluation.leaderboard")),
-    ("Reporting and experiments", "tables, figures and the measurement commands built on evaluation",
-     ("armtrak_bench.reporting.paper", "armtrak_bench.evaluation.leaderboard_real", "armtrak_bench.reporting.ablation",
-      "armtrak_bench.reporting.fault_table", "armtrak_bench.reporting.bench", "armtrak_bench.commands.clouds")),
-    ("Commands", "entry points of the console scripts and checks",
-     ("armtrak_bench.commands.cli", "armtrak_bench.commands.report", "armtrak_bench.datasets.validate",
-      "armtrak_bench.commands.architecture")),
-    ("Estimators", "one module per estimator, registered by conf/estimator/NAME.yaml",
-     ("estimators", "estimators.*")),
+    ("Estimators", "estimators/: one module per estimator, registered by conf/estimator/NAME.yaml",
+     ("armtrak_bench.estimators", "armtrak_bench.estimators.*")),
+    ("Evaluation", "evaluation/: running cells, metrics and scores, the results store, leaderboards, tuning",
+     ("armtrak_bench.evaluation", "armtrak_bench.evaluation.*")),
+    ("Reporting and experiments", "reporting/: tables, figures and measurements built on evaluation",
+     ("armtrak_bench.reporting", "armtrak_bench.reporting.*")),
+    ("Commands", "commands/: the console scripts and every python -m entry point (parse, call, print)",
+     ("armtrak_bench.commands", "armtrak_bench.commands.*")),
 )
 """(group, what it holds, claimed names): a dotted module name claims that module; ``pkg.*``
 claims every module under pkg that no exact name claims (armtrak_bench.datasets.base is a

@@ -19,7 +19,7 @@ SPEEDUP_SEEDS = (0, 1, 2, 3, 4, 5)
 SPEEDUP_FIXED = ("estimator=viterbi", "estimator.decoder=reference", "dataset.free_form_s=20",
                  "dataset.below_shoulder_s=20", "dataset.gestures=[circle]")
 """12 cells (2 spacings x 6 seeds) of the plain reference Viterbi on a shortened sim_quick: a few
-seconds each, so that process start-up (about 3-5 s per worker on this machine) does not
+seconds each, so that process start-up (measured in docs/experiments.md) does not
 dominate. Seeds do not change a deterministic estimator's numbers, but each is its own cell."""
 
 
