@@ -1,7 +1,7 @@
 """The contributor templates (docs/contributing/templates/) pass the conformance checks as they are.
 
-Each template is copied the way its guide says (the estimator into estimators/, the dataset into
-armtrak_bench/datasets/, the orientation source into armtrak_bench/, each yaml into its config
+Each template is copied the way its guide says (the estimator into armtrak_bench/estimators/, the
+dataset into armtrak_bench/datasets/, the orientation source into armtrak_bench/orientation/, each yaml into its config
 group), here into a temporary folder that the package's import path is extended with, so that
 nothing is written into the checkout. The copies are then loaded through the safe registry from
 their yaml and run through the same checks as every registered component: the yaml against the
@@ -23,7 +23,8 @@ from omegaconf import OmegaConf
 
 import armtrak_bench
 import armtrak_bench.datasets
-import estimators
+import armtrak_bench.estimators
+import armtrak_bench.orientation
 from armtrak_bench import registry
 from armtrak_bench.evaluation.metrics import METRIC_BY_NAME, METRICS, Metric, TraceRun, compute_metrics
 from armtrak_bench.paths import PROJECT_ROOT
@@ -59,13 +60,14 @@ def install(tmp_path, monkeypatch, package, template: str, group: str) -> dict:
 @pytest.fixture
 def installed(monkeypatch):
     yield
-    for name in ("estimators.my_estimator", "armtrak_bench.datasets.my_dataset", "armtrak_bench.my_orientation"):
+    for name in ("armtrak_bench.estimators.my_estimator", "armtrak_bench.datasets.my_dataset",
+                 "armtrak_bench.orientation.my_orientation"):
         sys.modules.pop(name, None)
 
 
 def test_the_estimator_template(tmp_path, monkeypatch, tiny, installed):  # noqa: F811
-    cfg = install(tmp_path, monkeypatch, estimators, "my_estimator", "estimator")
-    assert cfg["_target_"] == "estimators.my_estimator.MyEstimator"
+    cfg = install(tmp_path, monkeypatch, armtrak_bench.estimators, "my_estimator", "estimator")
+    assert cfg["_target_"] == "armtrak_bench.estimators.my_estimator.MyEstimator"
     est = build_cheap_estimator(cfg, "estimator 'my_estimator'")
     check_estimator_contract(est, build_cheap_estimator(cfg, "again"), tiny)
     # As documented: the wrist is exact where the elbow happens to hang (the forearm is exact).
@@ -85,7 +87,7 @@ def test_the_dataset_template(tmp_path, monkeypatch, installed):
 
 
 def test_the_orientation_template(tmp_path, monkeypatch, trace, installed):  # noqa: F811
-    cfg = install(tmp_path, monkeypatch, armtrak_bench, "my_orientation", "orientation")
+    cfg = install(tmp_path, monkeypatch, armtrak_bench.orientation, "my_orientation", "orientation")
     make = lambda: registry.instantiate(cfg, "orientation 'my_orientation'", "orientation")  # noqa: E731
     src = make()
     view = src.torso_view(trace, np.random.default_rng(0))

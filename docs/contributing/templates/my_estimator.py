@@ -1,6 +1,6 @@
 """My estimator: the elbow held in the relaxed hang, the wrist placed by the watch orientation.
 
-A template (docs/contributing/estimator.md): copy it to estimators/my_estimator.py and
+A template (docs/contributing/estimator.md): copy it to armtrak_bench/estimators/my_estimator.py and
 my_estimator.yaml to conf/estimator/my_estimator.yaml, rename, and replace ``estimate``. As it
 is, it is a real if weak baseline: the elbow never moves from (0, 0, -l_u), and the wrist is
 elbow + R_watch (l_f, 0, 0) (paper eq. 7, docs/conventions.md sec. 3), so its wrist error is

@@ -1,6 +1,6 @@
 """My orientation source: gyro integration with the gyro bias of the first still seconds removed.
 
-A template (docs/contributing/orientation.md): copy it to armtrak_bench/my_orientation.py and
+A template (docs/contributing/orientation.md): copy it to armtrak_bench/orientation/my_orientation.py and
 my_orientation.yaml to conf/orientation/my_orientation.yaml, rename, and replace
 ``earth_orientation``. An estimated source computes the watch orientation in an earth frame (the
 OEM); the base class then runs the facing-direction module and builds the TorsoView: the watch in
