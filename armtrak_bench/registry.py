@@ -8,6 +8,7 @@ for ``dataset``, an OrientationSource for ``orientation``). Anything else is ref
 imported, so a config file cannot run arbitrary code.
 
 Unknown knobs and out-of-range values become ConfigError messages that list what is valid.
+``build(group, name, overrides)`` is the one way to build a component from conf/GROUP/NAME.yaml.
 """
 
 from __future__ import annotations
@@ -330,3 +331,30 @@ def unknown_name_error(group: str, name: str, conf_dir: Path = CONF_DIR,
     return ConfigError(f"config group '{group}'", group, f"there is no {group} called '{name}'",
                        f"choose one of: {', '.join(options) or '(none installed)'} "
                        f"(files {group}/NAME.yaml under {CONF_DIR.name}/)")
+
+
+def load_config(group: str, name: str, conf_dir: Path = CONF_DIR) -> dict[str, Any]:
+    """conf/GROUP/NAME.yaml as a plain, resolved dict; an unknown name lists the valid ones."""
+    path = Path(conf_dir) / group / f"{name}.yaml"
+    if not isinstance(name, str) or not name or not path.is_file():
+        raise unknown_name_error(group, str(name), conf_dir)
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+
+
+def build(group: str, name: str, overrides: Mapping[str, Any] | None = None, where: str | None = None,
+          known_only: bool = False, conf_dir: Path = CONF_DIR) -> Any:
+    """The one way to build a component from its config: conf/GROUP/NAME.yaml, then ``overrides``
+    (dotted keys reach nested configs: ``{"fused.kind": "game_rotation_vector"}``), instantiated
+    safely (``instantiate``: allowed targets of the group's kind, knobs checked).
+
+    ``known_only``: drop the overrides whose first key is not a knob of the class, so that one
+    setting can be applied to several estimators of which only some have the knob (a grid
+    spacing, a posterior temperature)."""
+    cfg = OmegaConf.create(load_config(group, name, conf_dir))
+    where = where or f"{group} '{name}'"
+    if overrides:
+        have = set(knob_names(resolve_target(cfg.get("_target_"), where, group))) if known_only else None
+        for key, value in overrides.items():
+            if have is None or str(key).split(".")[0] in have:
+                OmegaConf.update(cfg, str(key), value, force_add=True)
+    return instantiate(cfg, where, group)

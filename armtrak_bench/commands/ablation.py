@@ -10,11 +10,12 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from armtrak_bench import registry
 from armtrak_bench.errors import ArmtrakError, ConfigError
 from armtrak_bench.orientation.sources import EstimatedOrientation
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
 from armtrak_bench.reporting import ablation
-from armtrak_bench.reporting.ablation import (ARMS, _instantiate, arms, fused_sources, markdown_table, orientation_table,
+from armtrak_bench.reporting.ablation import (ARMS, arms, fused_sources, markdown_table, orientation_table,
                                              pf_speed, pivot_arms, run_cells, select_traces, truth_orientation_table)
 
 
@@ -65,7 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sets[key] = yaml.safe_load(value)
         if args.truth_table is not None:
             modes = args.truth_table or ["skeleton", "gyro_anchored"]
-            variants = {m: select_traces(_instantiate("dataset", args.dataset, **sets, truth_orientation=m),
+            variants = {m: select_traces(registry.build("dataset", args.dataset, {**sets, "truth_orientation": m}),
                                          args.sessions, args.max_per_session, args.max_repetition)
                         for m in modes}
             summary, _ = truth_orientation_table(variants)
@@ -79,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("\n".join(parts))
             print(f"written: {out}")
             return 0
-        dataset = select_traces(_instantiate("dataset", args.dataset, **sets), args.sessions,
+        dataset = select_traces(registry.build("dataset", args.dataset, sets), args.sessions,
                                 args.max_per_session, args.max_repetition)
         if args.pf_benchmark:
             trace = dataset.load(dataset.trace_ids()[0])
@@ -87,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"trace {trace.trace_id} ({trace.duration:.0f} s):")
             print(markdown_table([res]))
             return 0
-        estimated = _instantiate("orientation", args.orientation)
+        estimated = registry.build("orientation", args.orientation)
         if not isinstance(estimated, EstimatedOrientation):
             raise ConfigError("ablation", "orientation", f"'{args.orientation}' is not an estimated source",
                               "choose e.g. ekf, madgwick, a3, complementary")
@@ -97,12 +98,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                            if p.stem not in ("oracle", "fused"))
         compare = {}
         for n in names:
-            src = _instantiate("orientation", n)
+            src = registry.build("orientation", n)
             compare[f"{n}+oracle_facing"] = dataclasses.replace(src, facing="oracle")
             compare[f"{n}+fdm"] = dataclasses.replace(src, facing="fdm")
         kinds = args.fused_kinds or []
-        fused = _instantiate("orientation", "fused") if kinds else None
-        by_kind = {k: select_traces(_instantiate("dataset", args.dataset, **sets, **{"fused.kind": k}),
+        fused = registry.build("orientation", "fused") if kinds else None
+        by_kind = {k: select_traces(registry.build("dataset", args.dataset, {**sets, "fused.kind": k}),
                                     args.sessions, args.max_per_session, args.max_repetition) for k in kinds}
         table = orientation_table(dataset, compare)
         for k, ds_k in by_kind.items():

@@ -119,18 +119,13 @@ def frozen_dataset():
 
 def build_estimator(entry: Entry, overrides: Mapping[str, Any] | None = None):
     """The entry's estimator: its yaml, the entry's knobs, then ``overrides``."""
-    from omegaconf import OmegaConf
-
     from armtrak_bench import registry
 
-    path = CONF_DIR / "estimator" / f"{entry.config}.yaml"
-    if not path.is_file():
+    if not (CONF_DIR / "estimator" / f"{entry.config}.yaml").is_file():
         raise ConfigError(f"leaderboard entry '{entry.name}'", "config", f"conf/estimator/{entry.config}.yaml "
                           "does not exist", "fix FROZEN_SUITE in armtrak_bench/evaluation/leaderboard.py")
-    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    cfg.update(dict(entry.knobs))
-    cfg.update(dict(overrides or {}))
-    return registry.instantiate(cfg, f"leaderboard entry '{entry.name}'", "estimator")
+    return registry.build("estimator", entry.config, {**dict(entry.knobs), **dict(overrides or {})},
+                          where=f"leaderboard entry '{entry.name}'")
 
 
 def compute(names: Sequence[str] | None = None,

@@ -29,35 +29,20 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
+from armtrak_bench import registry
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.orientation.sources import EstimatedOrientation, OracleOrientation, OrientationSource, orientation_metrics
-from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
+from armtrak_bench.paths import RESULTS_DIR
 from armtrak_bench.hashing import stable_hash
 
 log = logging.getLogger(__name__)
 
 ARMS = ("oracle", "est+oracle_facing", "est+fdm")
-
-
-def _instantiate(group: str, name: str, **overrides) -> Any:
-    from omegaconf import OmegaConf
-
-    from armtrak_bench import registry
-
-    path = CONF_DIR / group / f"{name}.yaml"
-    if not path.is_file():
-        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-        raise ConfigError("ablation", group, f"'{name}' is not a config of conf/{group}",
-                          f"choose one of {', '.join(options)}")
-    cfg = OmegaConf.load(path)
-    for key, value in overrides.items():
-        OmegaConf.update(cfg, key, value)
-    return registry.instantiate(cfg, f"{group} '{name}'", group)
 
 
 class SubsetDataset(Dataset):
@@ -214,7 +199,7 @@ def run_cells(dataset_name: str, dataset: Dataset, estimator_names: Sequence[str
 
     rows = []
     for est_name in estimator_names:
-        est = _instantiate("estimator", est_name, **(estimator_overrides or {}).get(est_name, {}))
+        est = registry.build("estimator", est_name, (estimator_overrides or {}).get(est_name, {}))
         for arm, src in sources.items():
             cell = Cell(estimator_name=est_name, estimator=est, dataset_name=dataset_name,
                         dataset=dataset, orientation=src, seed=seed, prior=prior,

@@ -10,20 +10,20 @@ import numpy as np
 
 from armtrak_bench.orientation.facing import cut_start, filter_frame_yaw, wrap_angle
 from armtrak_bench.orientation.sources import orientation_metrics
-from armtrak_bench.reporting.ablation import _instantiate
+from armtrak_bench import registry
 
 
 def facing_table(dataset: str, overrides: Mapping[str, Any], orientations: Sequence[str], modes: Sequence[str],
                  cut_s: float = 0.0, every: int = 1, out: Callable[[str], None] = print) -> None:
     """One markdown row per (orientation, FDM mode): the facing error (deg) of every ``every``-th
     trace of conf/dataset/DATASET.yaml (with ``overrides``), each trace cut by its first ``cut_s``."""
-    ds = _instantiate("dataset", dataset, **overrides)
+    ds = registry.build("dataset", dataset, overrides)
     ids = ds.trace_ids()[::every]
     out("| orientation | fdm.mode | traces | with a fix | facing err deg (median of trace medians) "
         "| p90 of trace medians | facing err deg, every sample (median) | forearm err deg (median) |\n"
         "|---|---|---|---|---|---|---|---|")
     for oname in orientations:
-        src = _instantiate("orientation", oname)
+        src = registry.build("orientation", oname)
         rows = {m: [] for m in modes}
         for tid in ids:
             trace = cut_start(ds.load(tid), cut_s) if cut_s > 0 else ds.load(tid)

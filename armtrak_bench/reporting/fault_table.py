@@ -37,7 +37,7 @@ from armtrak_bench.datasets.transformed import from_config
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.evaluation.metrics import step_errors
 from armtrak_bench.orientation.sources import OrientationSource
-from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
+from armtrak_bench.paths import RESULTS_DIR
 from armtrak_bench.types import Estimates, Trace
 
 DEFAULT_OUT = RESULTS_DIR / "tables" / "faults.md"
@@ -198,8 +198,6 @@ def load_estimators(names: Sequence[str] | None, grid_cm: float,
                     overrides: Mapping[str, Any] | None = None) -> dict[str, Estimator]:
     """Estimators from conf/estimator/NAME.yaml, built through the registry, grid set to grid_cm;
     ``overrides`` set other knobs where a config has them (e.g. fewer particles for tests)."""
-    from omegaconf import OmegaConf
-
     from armtrak_bench import registry
 
     names = list(names) if names else [n for n in registry.group_names("estimator") if n not in SLOW_CONFIGS]
@@ -207,26 +205,17 @@ def load_estimators(names: Sequence[str] | None, grid_cm: float,
     for name in names:
         if name not in registry.group_names("estimator"):
             raise registry.unknown_name_error("estimator", name)
-        cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
-        # the yaml carries only knobs that differ from the class: ask the class which it has
-        knobs = registry.knob_names(registry.resolve_target(cfg.get("_target_"), f"estimator '{name}'", "estimator"))
-        for knob, value in {"grid_spacing_cm": float(grid_cm), "start_spacing_cm": float(grid_cm),
-                            **dict(overrides or {})}.items():
-            if knob in knobs:
-                cfg[knob] = value
-        out[name] = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+        # the yaml carries only knobs that differ from the class: the class says which it has
+        out[name] = registry.build("estimator", name, {"grid_spacing_cm": float(grid_cm),
+                                                       "start_spacing_cm": float(grid_cm),
+                                                       **dict(overrides or {})}, known_only=True)
     return out
 
 
 def load_orientation(name: str) -> OrientationSource:
-    from omegaconf import OmegaConf
-
     from armtrak_bench import registry
 
-    if name not in registry.group_names("orientation"):
-        raise registry.unknown_name_error("orientation", name)
-    return registry.instantiate(OmegaConf.load(CONF_DIR / "orientation" / f"{name}.yaml"),
-                                f"orientation '{name}'", "orientation")
+    return registry.build("orientation", name)
 
 
 def fault_set(users: int, duration_s: float, seed: int) -> Dataset:

@@ -132,22 +132,19 @@ def knob_ablation(estimators: Sequence[str] = ("averaging", "viterbi", "particle
     which effect moves which estimator."""
     import dataclasses
 
-    from omegaconf import OmegaConf
-
-    from armtrak_bench import paths, registry
+    from armtrak_bench import registry
     from armtrak_bench.evaluation.metrics import step_errors
     from armtrak_bench.orientation.sources import OracleOrientation
     from armtrak_bench.datasets.skeleton import SkeletonTruthSpec
     from armtrak_bench.simulation.torso_motion import TorsoSpec
 
-    base = registry.instantiate(OmegaConf.load(paths.CONF_DIR / "dataset" / "sim_real.yaml"), "sim_real", "dataset")
+    base = registry.build("dataset", "sim_real")
     base = dataclasses.replace(base, cache=False)
     variants = {"sim_real": base, "start_in_motion off": dataclasses.replace(base, start_in_motion=False),
                 "torso off": dataclasses.replace(base, torso=TorsoSpec()),
                 "mounting off": dataclasses.replace(base, mounting_error_deg=0.0),
                 "skeleton truth off": dataclasses.replace(base, truth_skeleton=SkeletonTruthSpec())}
-    ests = {n: registry.instantiate(OmegaConf.load(paths.CONF_DIR / "estimator" / f"{n}.yaml"), n, "estimator")
-            for n in estimators}
+    ests = {n: registry.build("estimator", n) for n in estimators}
     out = {}
     for name, ds in variants.items():
         errs: dict[str, list] = {n: [] for n in ests}

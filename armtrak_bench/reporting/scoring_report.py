@@ -12,18 +12,11 @@ from armtrak_bench.evaluation.scoring import COVERAGE_LEVELS, JOINTS, concat, su
 def cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientation: str,
                 max_traces: int | None, seed: int = 0):
     """{estimator: [TraceRun]} over the first ``max_traces`` traces of the dataset."""
-    import dataclasses
-
-    from omegaconf import OmegaConf
-
     from armtrak_bench import registry
-    from armtrak_bench.paths import CONF_DIR
     from armtrak_bench.evaluation.runner import Cell, blind_trace, run_trace
 
-    ds_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "dataset" / f"{dataset_name}.yaml"), resolve=True)
-    dataset = registry.instantiate(ds_cfg, f"dataset '{dataset_name}'", "dataset")
-    or_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "orientation" / f"{orientation}.yaml"), resolve=True)
-    orient = registry.instantiate(or_cfg, f"orientation '{orientation}'", "orientation")
+    dataset = registry.build("dataset", dataset_name)
+    orient = registry.build("orientation", orientation)
     ids = list(dataset.trace_ids())
     if max_traces:
         # Evenly spread over the list (its order groups users / sessions / actions).
@@ -31,12 +24,8 @@ def cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientatio
     traces = [dataset.load(i) for i in ids]
     out = {}
     for name in estimators:
-        cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
         # A knob applies to the estimators that have it (posterior_temperature: the smoother only).
-        cls = registry.resolve_target(cfg["_target_"], f"estimator '{name}'", "estimator")
-        have = {f.name for f in dataclasses.fields(cls)}
-        cfg.update({k: v for k, v in knobs.items() if k in have})
-        est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+        est = registry.build("estimator", name, knobs, known_only=True)
         cell = Cell(estimator_name=name, estimator=est, dataset_name=dataset_name, dataset=dataset,
                     orientation=orient, seed=seed)
         out[name] = [run_trace(cell, est, tr, memory="none", blind=blind_trace(cell, tr))[1] for tr in traces]
@@ -96,19 +85,14 @@ def overhead(dataset_name: str, estimators: list[str]) -> dict:
     import dataclasses
     import time
 
-    from omegaconf import OmegaConf
-
     from armtrak_bench import registry
     from armtrak_bench.orientation.sources import OracleOrientation
-    from armtrak_bench.paths import CONF_DIR
     from armtrak_bench.evaluation.runner import Cell, compute_cell
 
-    ds_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "dataset" / f"{dataset_name}.yaml"), resolve=True)
-    dataset = registry.instantiate(ds_cfg, f"dataset '{dataset_name}'", "dataset")
+    dataset = registry.build("dataset", dataset_name)
     out: dict = {}
     for name in estimators:
-        cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "estimator" / f"{name}.yaml"), resolve=True)
-        est = registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+        est = registry.build("estimator", name)
         variants = [("with", est)]
         if hasattr(est, "posterior_support"):
             variants.append(("without", dataclasses.replace(est, posterior_support=0)))

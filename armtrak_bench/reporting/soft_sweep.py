@@ -21,7 +21,6 @@ tolerance and best soft setting per estimator, chosen on the training users):
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
 import time
@@ -50,23 +49,11 @@ def setting_knobs(name: str) -> dict:
     return out
 
 
-def _load(group: str, name: str, where: str):
-    from omegaconf import OmegaConf
-
-    from armtrak_bench import registry
-    from armtrak_bench.paths import CONF_DIR
-
-    cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=True)
-    return cfg, registry
-
-
 def estimator_with(name: str, knobs: dict):
     """The registered estimator with the knobs it has set."""
-    cfg, registry = _load("estimator", name, "soft_sweep")
-    cls = registry.resolve_target(cfg["_target_"], f"estimator '{name}'", "estimator")
-    have = {f.name for f in dataclasses.fields(cls)}
-    cfg.update({k: v for k, v in knobs.items() if k in have})
-    return registry.instantiate(cfg, f"estimator '{name}'", "estimator")
+    from armtrak_bench import registry
+
+    return registry.build("estimator", name, knobs, known_only=True)
 
 
 def pick_traces(dataset, max_per_user: int | None) -> list[str]:
@@ -93,10 +80,10 @@ def run(dataset_name: str, orientation: str, estimators: Sequence[str], settings
         train: Sequence[str], max_per_user: int | None, overrides: dict, seed: int = 0) -> list[dict]:
     from armtrak_bench.evaluation.runner import Cell, ViewCache, blind_trace, run_trace
 
-    ds_cfg, registry = _load("dataset", dataset_name, "soft_sweep")
-    dataset = registry.instantiate(ds_cfg, f"dataset '{dataset_name}'", "dataset")
-    or_cfg, _ = _load("orientation", orientation, "soft_sweep")
-    orient = registry.instantiate(or_cfg, f"orientation '{orientation}'", "orientation")
+    from armtrak_bench import registry
+
+    dataset = registry.build("dataset", dataset_name)
+    orient = registry.build("orientation", orientation)
     ids = pick_traces(dataset, max_per_user)
     traces = [dataset.load(i) for i in ids]
     views = ViewCache(max_mb=2048)

@@ -27,12 +27,9 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
     ``eval_every``-th trial with each variant of ``variants`` (UtdMhadDataset.sync values)."""
     import time
 
-    from omegaconf import OmegaConf
-
     from armtrak_bench.datasets.recorded import _align, inspect_recording
     from armtrak_bench.datasets.utd_mhad import UtdMhadDataset, _cached_sync
-    from armtrak_bench.paths import CONF_DIR
-    from armtrak_bench.registry import instantiate
+    from armtrak_bench.registry import build
     from armtrak_bench.evaluation.runner import Cell, run_trace
 
     base = UtdMhadDataset()
@@ -72,8 +69,8 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
     for tid, why in refused[:10]:
         out(f"\nrefused: {tid}: {why}")
     # Estimator errors with each variant, through the runner's per-trace path.
-    orient = instantiate(OmegaConf.load(CONF_DIR / "orientation" / f"{orientation}.yaml"), f"orientation '{orientation}'")
-    ests = {n: instantiate(OmegaConf.load(CONF_DIR / "estimator" / f"{n}.yaml"), f"estimator '{n}'") for n in estimators}
+    orient = build("orientation", orientation)
+    ests = {n: build("estimator", n) for n in estimators}
     subset = ids[::eval_every]
     errs: dict[tuple[str, str], list[np.ndarray]] = {}
     t0 = time.perf_counter()
