@@ -215,11 +215,14 @@ def _transition_scores(pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, accel: np
     return -np.einsum("acd,acd->ac", resid, resid) * (1.0 / (2.0 * sigma**2))
 
 
-def viterbi_reference(problem: HmmProblem) -> Decoded:
+def viterbi_reference(problem: HmmProblem, transition_scores=_transition_scores) -> Decoded:
     """Plain, readable, exact pair-state Viterbi: the oracle for every fast decoder.
 
     For each middle point b, numpy broadcasting over its predecessors a and successors c.
-    Memory: one (n_{k-1} x n_k) backpointer array per step.
+    Memory: one (n_{k-1} x n_k) backpointer array per step. ``transition_scores(pa, pb, pc,
+    accel_k, dt, sigma) -> (n_a, n_c)`` is the observation's log score (default: the Gaussian
+    residual of the module docstring; another residual model, e.g. the Student-t ablation of
+    hmm/torso_accel.py, reuses the same lattice walk and tie-break).
     """
     pts, dt, sig = problem.points, problem.dt, problem.sigma_accel
     r2 = problem.radius**2
@@ -251,7 +254,7 @@ def viterbi_reference(problem: HmmProblem) -> Decoded:
             col = delta[:, j]
             if not np.isfinite(col).any():
                 continue
-            cand = col[:, None] + _transition_scores(pts[ia], pts[b], pts[ic], problem.accel[k], dt, sig)
+            cand = col[:, None] + transition_scores(pts[ia], pts[b], pts[ic], problem.accel[k], dt, sig)
             best = np.argmax(cand, axis=0)  # the lowest predecessor index wins ties
             new[j] = cand[best, np.arange(len(ic))] + lps[k + 1, ic]
             bp[j] = best

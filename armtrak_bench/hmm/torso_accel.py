@@ -48,7 +48,7 @@ from typing import Callable
 import numpy as np
 from scipy.linalg import solveh_banded
 
-from armtrak_bench.hmm.problem import Decoded, HmmProblem, backtrack, path_score
+from armtrak_bench.hmm.problem import Decoded, HmmProblem, path_score, viterbi_reference
 
 TORSO_MODES = ("joint", "em", "highpass")
 
@@ -280,52 +280,11 @@ def student_t_path_score(problem: HmmProblem, path: np.ndarray, nu: float) -> fl
 
 
 def viterbi_student_t(problem: HmmProblem, nu: float) -> Decoded:
-    """Exact pair-state Viterbi (the structure and tie-break of ``hmm.viterbi_reference``) with
-    the Student-t residual of ``student_t_transition``. Reference speed; an ablation."""
-    pts, dt, sig = problem.points, problem.dt, problem.sigma_accel
-    r2 = problem.radius**2
-    lp = problem.point_log_prior()
-    t_steps = problem.n_steps
-    idx = [problem.step_indices(k) for k in range(t_steps)]
+    """Exact pair-state Viterbi (``hmm.viterbi_reference``'s lattice walk and tie-break) with the
+    Student-t residual of ``student_t_transition``. Reference speed; an ablation."""
 
-    def pair_mask(ia, ib):
-        return ((pts[ia][:, None, :] - pts[ib][None, :, :]) ** 2).sum(-1) <= r2
+    def scores(pa, pb, pc, accel, dt, sigma):
+        resid = (pc[None, :, :] - 2.0 * pb[None, None, :] + pa[:, None, :]) / dt**2 - accel
+        return student_t_transition(np.einsum("acd,acd->ac", resid, resid), sigma, nu)
 
-    def fresh(k):
-        s = lp[idx[k - 1]][:, None] + lp[idx[k]][None, :]
-        return np.where(pair_mask(idx[k - 1], idx[k]), s, -np.inf)
-
-    delta = fresh(1)
-    backptr: list = [None, None]
-    resets: list[int] = []
-    link: dict[int, tuple[int, int]] = {}
-    if not np.isfinite(delta).any():
-        raise ValueError("no allowed pair at steps 0-1 (clouds farther apart than v_max * dt)")
-    for k in range(1, t_steps - 1):
-        ia, ib, ic = idx[k - 1], idx[k], idx[k + 1]
-        new = np.full((len(ib), len(ic)), -np.inf)
-        bp = np.zeros((len(ib), len(ic)), dtype=np.int64)
-        for j, b in enumerate(ib):
-            col = delta[:, j]
-            if not np.isfinite(col).any():
-                continue
-            resid = (pts[ic][None, :, :] - 2.0 * pts[b][None, None, :] + pts[ia][:, None, :]) / dt**2 \
-                - problem.accel[k]
-            cand = col[:, None] + student_t_transition(np.einsum("acd,acd->ac", resid, resid), sig, nu)
-            best = np.argmax(cand, axis=0)
-            new[j] = cand[best, np.arange(len(ic))] + lp[ic]
-            bp[j] = best
-        new[~pair_mask(ib, ic)] = -np.inf
-        if not np.isfinite(new).any():
-            flat = int(np.argmax(delta))
-            link[k + 1] = divmod(flat, delta.shape[1])
-            resets.append(k + 1)
-            new = fresh(k + 1) + delta.flat[flat]
-            if not np.isfinite(new).any():
-                raise ValueError(f"no allowed pair at steps {k}-{k + 1}")
-        backptr.append(bp)
-        delta = new
-    flat = int(np.argmax(delta))
-    i, j = divmod(flat, delta.shape[1])
-    return Decoded(path=backtrack(idx, backptr, link, i, j), score=float(delta[i, j]),
-                   resets=tuple(resets))
+    return viterbi_reference(problem, transition_scores=scores)

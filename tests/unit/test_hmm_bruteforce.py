@@ -3,36 +3,16 @@ and hmmlearn's compiled Viterbi / forward-backward on the explicit dense pair-st
 
 from __future__ import annotations
 
-import itertools
 
 import numpy as np
 import pytest
 
-from armtrak_bench.hmm.problem import path_score, viterbi_reference
-from armtrak_bench.hmm.family import beam_search, decode_online, smooth, synthetic_problem
+from armtrak_bench.hmm.problem import viterbi_reference
+from armtrak_bench.hmm.family import beam_search, decode_online, smooth
 from armtrak_bench.hmm.compiled import viterbi_fast
+from tiny_hmm import scored_paths, tiny_problem
 
 hmmc = pytest.importorskip("hmmlearn._hmmc")
-
-
-def _tiny(seed, n_points=10, n_steps=5):
-    rng = np.random.default_rng(seed)
-    while True:
-        p = synthetic_problem(rng, n_points=n_points, n_steps=n_steps, cap=0.7, accel_scale=2.0)
-        try:
-            if not viterbi_reference(p).resets:
-                return p
-        except ValueError:
-            pass
-
-
-def _all_paths(p):
-    idx = [p.step_indices(k) for k in range(p.n_steps)]
-    for path in itertools.product(*idx):
-        path = np.array(path)
-        s = path_score(p, path)
-        if np.isfinite(s):
-            yield path, s
 
 
 def dense_pair_hmm(p):
@@ -59,8 +39,8 @@ def dense_pair_hmm(p):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_decoders_find_the_brute_force_optimum(seed):
-    p = _tiny(seed)
-    best_path, best = max(_all_paths(p), key=lambda ps: ps[1])
+    p = tiny_problem(seed)
+    best_path, best = max(scored_paths(p), key=lambda ps: ps[1])
     for dec in (viterbi_reference(p), viterbi_fast(p), beam_search(p, 10**6)):
         assert dec.score == pytest.approx(best, abs=1e-9)
         np.testing.assert_array_equal(dec.path, best_path)
@@ -70,7 +50,7 @@ def test_decoders_find_the_brute_force_optimum(seed):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_decoders_agree_with_hmmlearn_viterbi_on_the_dense_pair_hmm(seed):
-    p = _tiny(100 + seed, n_points=14, n_steps=6)
+    p = tiny_problem(100 + seed, n_points=14, n_steps=6)
     states, log_start, log_trans, log_frame = dense_pair_hmm(p)
     assert log_trans[np.isfinite(log_trans)].min() > -700  # exp() below does not underflow
     # hmmlearn's kernels take probabilities (unnormalised is fine) and take the log themselves.
@@ -84,7 +64,7 @@ def test_decoders_agree_with_hmmlearn_viterbi_on_the_dense_pair_hmm(seed):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_smoother_marginals_match_hmmlearn_forward_backward(seed):
-    p = _tiny(200 + seed, n_points=12, n_steps=6)
+    p = tiny_problem(200 + seed, n_points=12, n_steps=6)
     states, log_start, log_trans, log_frame = dense_pair_hmm(p)
     assert log_trans[np.isfinite(log_trans)].min() > -700
     with np.errstate(divide="ignore"):
@@ -101,8 +81,8 @@ def test_smoother_marginals_match_hmmlearn_forward_backward(seed):
 
 
 def test_smoother_marginals_match_brute_force():
-    p = _tiny(300, n_points=10, n_steps=5)
-    paths = list(_all_paths(p))
+    p = tiny_problem(300, n_points=10, n_steps=5)
+    paths = list(scored_paths(p))
     scores = np.array([s for _, s in paths])
     w = np.exp(scores - scores.max())
     w /= w.sum()

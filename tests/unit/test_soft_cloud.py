@@ -3,8 +3,6 @@ estimator, exact in the compiled decoders, and the hard cloud as the limit of ze
 
 from __future__ import annotations
 
-import itertools
-import math
 
 import numpy as np
 import pytest
@@ -22,6 +20,7 @@ from armtrak_bench.hmm.family import (
     truncated,
 )
 from armtrak_bench.hmm.compiled import viterbi_fast
+from tiny_hmm import scored_paths, tiny_problem
 from armtrak_bench.hmm.pipeline import HmmKnobs
 from armtrak_bench.arm.point_cloud import (
     cloud_distance_deg,
@@ -43,24 +42,7 @@ def _soften(p: HmmProblem, rng: np.random.Generator, scale: float) -> HmmProblem
 
 
 def _tiny_soft(seed, n_points=9, n_steps=5, scale=2.0):
-    rng = np.random.default_rng(seed)
-    while True:
-        p = _soften(synthetic_problem(rng, n_points=n_points, n_steps=n_steps, cap=0.7,
-                                      accel_scale=2.0), rng, scale)
-        try:
-            if not viterbi_reference(p).resets:
-                return p
-        except ValueError:
-            pass
-
-
-def _all_paths(p):
-    idx = [p.step_indices(k) for k in range(p.n_steps)]
-    for path in itertools.product(*idx):
-        path = np.array(path)
-        s = path_score(p, path)
-        if np.isfinite(s):
-            yield path, s
+    return tiny_problem(seed, n_points, n_steps, transform=lambda p, rng: _soften(p, rng, scale))
 
 
 def _brute_score(p, path):
@@ -215,7 +197,7 @@ def test_problem_validates_and_broadcasts_the_step_weights():
 @pytest.mark.parametrize("seed", range(6))
 def test_decoders_find_the_brute_force_optimum_of_soft_problems(seed):
     p = _tiny_soft(seed)
-    scored = [(path, _brute_score(p, path)) for path, _ in _all_paths(p)]
+    scored = [(path, _brute_score(p, path)) for path, _ in scored_paths(p)]
     for path, s in scored:
         assert path_score(p, path) == pytest.approx(s, abs=1e-9)
     best_path, best = max(scored, key=lambda ps: ps[1])
@@ -239,7 +221,7 @@ def test_the_weights_matter_on_the_tiny_problems():
 
 def test_smoother_marginals_of_a_soft_problem_match_brute_force():
     p = _tiny_soft(300, n_points=9, n_steps=5)
-    paths = list(_all_paths(p))
+    paths = list(scored_paths(p))
     scores = np.array([_brute_score(p, path) for path, _ in paths])
     w = np.exp(scores - scores.max())
     w /= w.sum()

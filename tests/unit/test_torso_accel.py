@@ -6,7 +6,6 @@ recovery of a known torso acceleration, and the Student-t ablation against brute
 from __future__ import annotations
 
 import dataclasses
-import itertools
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm.problem import path_score, viterbi_reference
 from armtrak_bench.hmm.family import synthetic_problem
 from armtrak_bench.hmm.compiled import viterbi_fast
+from tiny_hmm import allowed_paths, tiny_problem
 
 
 def _prior(sigma=1.0, tau=0.5, dt=0.2):
@@ -26,23 +26,7 @@ def _prior(sigma=1.0, tau=0.5, dt=0.2):
 
 def _tiny(seed, n_points=10, n_steps=5, prior=True):
     """A small problem without lattice restarts (every path is scored the same way)."""
-    rng = np.random.default_rng(seed)
-    while True:
-        p = synthetic_problem(rng, n_points=n_points, n_steps=n_steps, cap=0.7, accel_scale=2.0,
-                              prior=prior)
-        try:
-            if not viterbi_reference(p).resets:
-                return p
-        except ValueError:
-            pass
-
-
-def _all_paths(p):
-    idx = [p.step_indices(k) for k in range(p.n_steps)]
-    for path in itertools.product(*idx):
-        path = np.array(path)
-        if np.isfinite(path_score(p, path)):
-            yield path
+    return tiny_problem(seed, n_points, n_steps, prior=prior)
 
 
 # -- the prior and the s-step ----------------------------------------------------------------
@@ -94,7 +78,7 @@ def test_profiled_objective_is_the_marginal_model(seed):
     # structured residual covariance, up to a path-independent constant (docs/torso_model.md).
     p = _tiny(seed)
     prior = _prior(1.2, 0.8)
-    for path in list(_all_paths(p))[:20]:
+    for path in list(allowed_paths(p))[:20]:
         r = p.accel[1:-1] - ta.path_accel(p.points, path, p.dt)
         n = r.shape[0]
         cov = p.sigma_accel**2 * np.eye(n) + np.linalg.inv(ta.ar1_precision_dense(n, prior.sigma, prior.phi))
@@ -141,7 +125,7 @@ def test_alternation_against_brute_force_over_every_path(seed):
     prior = _prior(1.5, 0.5) if seed % 2 else ta.TorsoPrior(sigma=1.5, phi=-0.6)
     fit = ta.alternate_viterbi(p, viterbi_reference, prior, iterations=20)
     ours = ta.joint_objective(p, fit.decoded.path, fit.s, prior)
-    paths = list(_all_paths(p))
+    paths = list(allowed_paths(p))
     profiled = np.array([ta.profiled_objective(p, q, prior) for q in paths])
     assert profiled.max() >= ours - 1e-9  # nothing beats the global optimum
     # Ours is a block-coordinate maximum: its s is the best for its path, and its path is the
@@ -159,7 +143,7 @@ def test_alternation_finds_the_global_optimum_when_the_torso_is_weak():
     checked = 0
     for seed in range(8):
         p = _tiny(seed, n_points=9, n_steps=5)
-        paths = list(_all_paths(p))
+        paths = list(allowed_paths(p))
         today = np.sort([path_score(p, q) for q in paths])
         rmax = max(np.sum((p.accel[1:-1] - ta.path_accel(p.points, q, p.dt)) ** 2) for q in paths)
         # Largest s-gain of any path: |r|^2 lambda_max(Q^-1) / (2 sigma^4), lambda_max of the
@@ -182,7 +166,7 @@ def test_em_then_viterbi_ascends_from_the_em_torso(seed):
     h = np.array(fit.objective)
     assert np.all(np.diff(h) >= -1e-9 * np.abs(h).max()), h
     # The end is a block-coordinate maximum (brute force over every path).
-    paths = list(_all_paths(p))
+    paths = list(allowed_paths(p))
     ours = ta.joint_objective(p, fit.decoded.path, fit.s, prior)
     assert ours == pytest.approx(max(ta.joint_objective(p, q, fit.s, prior) for q in paths), rel=1e-9)
     assert max(ta.profiled_objective(p, q, prior) for q in paths) >= ours - 1e-9
@@ -215,7 +199,7 @@ def test_a_known_torso_acceleration_is_recovered():
 # -- the smoother's EM -----------------------------------------------------------------------
 
 def _brute_posterior(p):
-    paths = list(_all_paths(p))
+    paths = list(allowed_paths(p))
     scores = np.array([path_score(p, q) for q in paths])
     w = np.exp(scores - scores.max())
     log_z = scores.max() + np.log(w.sum())
@@ -321,7 +305,7 @@ def test_student_t_decoder_against_brute_force(seed):
     p = _tiny(seed)
     nu = 2.0
     dec = ta.viterbi_student_t(p, nu)
-    best = max(ta.student_t_path_score(p, q, nu) for q in _all_paths(p))
+    best = max(ta.student_t_path_score(p, q, nu) for q in allowed_paths(p))
     assert dec.score == pytest.approx(best, rel=1e-9)
     assert ta.student_t_path_score(p, dec.path, nu) == pytest.approx(best, rel=1e-9)
 
