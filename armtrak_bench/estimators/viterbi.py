@@ -64,10 +64,16 @@ class Viterbi(HmmKnobs, Estimator):
     decoder: str = "fast"
     """'fast' (hmm_fast.viterbi_fast: compiled, exact, same path as the reference) or
     'reference' (hmm.viterbi_reference, the plain oracle)."""
+    threads: int = 1
+    """decoder='fast' only: threads of the compiled step kernel (``hmm_fast.decode_threads``): 1,
+    one core as before; 0, the machine's cores shared among parallel workers; n > 0, n threads
+    (at most numba's pool). The path and score do not depend on it."""
 
     def __post_init__(self):
         HmmKnobs.__post_init__(self)
         resolve_decoder(self.decoder, f"estimator '{self.name}'")  # fail at configuration time
+        self._require("threads", isinstance(self.threads, int) and not isinstance(self.threads, bool)
+                      and self.threads >= 0, "0 (every core) or a thread count")
 
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:
         decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")

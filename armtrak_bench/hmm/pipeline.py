@@ -203,10 +203,6 @@ class HmmKnobs(CloudKnobs):
     'em': the torso acceleration by EM with the path marginalised, then the ascent (viterbi; the
     smoother's 'joint' is already EM); 'highpass': band separation, the torso acceleration
     estimated from the observation alone, one decode."""
-    threads: int = 1
-    """Threads of the compiled exact Viterbi's step kernel (``hmm_fast.decode_threads``): 1, one
-    core as before; 0, the machine's cores shared among parallel workers; n > 0, n threads
-    (at most numba's pool). The path and score do not depend on it."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -230,9 +226,6 @@ class HmmKnobs(CloudKnobs):
             raise ConfigError(_where(self), "torso_accel_sigma", "the torso-aware observation is "
                               "only wired into the offline viterbi and smoother",
                               "set estimator.torso_accel_sigma=0 or use one of those estimators")
-        if not isinstance(self.threads, int) or isinstance(self.threads, bool) or self.threads < 0:
-            raise ConfigError(_where(self), "threads", f"value {self.threads!r} is not an integer "
-                              ">= 0", "set estimator.threads to 0 (every core) or a thread count")
 
     def torso_prior(self) -> TorsoPrior | None:
         """The torso acceleration's AR(1) prior at the HMM rate, or None when the model is off."""
