@@ -82,7 +82,9 @@ def test_old_estimator_target_builds_the_same_estimator():
 def test_no_top_level_estimators_package():
     """Estimators are installed under the project's namespace, not as a top-level package that
     could clash with another distribution's ``estimators``."""
-    assert not (PROJECT_ROOT / "estimators").exists()
+    # Sources, not the folder: a checkout updated across the move keeps an untracked
+    # estimators/__pycache__ that git does not remove.
+    assert not list((PROJECT_ROOT / "estimators").glob("*.py"))
 
 
 def _lint_imports(root: Path) -> subprocess.CompletedProcess:
