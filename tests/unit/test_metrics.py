@@ -119,10 +119,11 @@ def test_measure_sees_a_known_allocation():
 
     n_bytes = 40_000_000
     calls = []
+    hold_s = [0.05]
 
     def work():
         a = np.ones(n_bytes // 8)  # touches every page, so RSS grows by 40 MB too
-        time.sleep(0.05)  # hold it for several RSS samples
+        time.sleep(hold_s[0])  # hold it while the RSS sampler thread looks
         calls.append(1)
         return float(a.sum())
 
@@ -130,7 +131,12 @@ def test_measure_sees_a_known_allocation():
     assert value == n_bytes // 8 and len(calls) == 2  # timed call, then the traced call
     assert elapsed >= 0.05
     assert 40.0 <= peak_mb < 41.0
+    # The sampler is a thread that wakes every 5 ms; on a loaded 2-core machine it was once not
+    # scheduled at all during a 50 ms hold (a rise of 0.004 MB was read). Half a second of
+    # holding leaves it a hundred wake-ups.
+    hold_s[0] = 0.5
     _, _, rss_mb, _ = measure(work, memory="rss")
+    hold_s[0] = 0.05
     assert 36.0 <= rss_mb < 60.0  # pages of the allocator and interpreter come and go
     _, _, none_mb, _ = measure(work, memory="none")
     assert np.isnan(none_mb)
