@@ -34,17 +34,30 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from armtrak_bench import registry
 from armtrak_bench.errors import ArmtrakError, ConfigError
+from armtrak_bench.evaluation.metrics import METRICS, Metric, summary_metrics, table_metrics
 from armtrak_bench.paths import CONF_DIR
 
 log = logging.getLogger("armtrak_bench.commands.cli")
 
-SUMMARY_COLUMNS = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm", "wrist_median_cm",
-                   "elbow_p90_cm", "wrist_p90_cm", "runtime_s", "rtf", "latency_s", "peak_mem_mb",
-                   "elbow_mean_cm", "wrist_mean_cm", "elbow_slope_cm_per_min", "wrist_slope_cm_per_min",
-                   "elbow_energy_cm", "wrist_energy_cm", "elbow_logscore", "wrist_logscore", "elbow_cov50", "elbow_cov90", "wrist_cov50", "wrist_cov90", "elbow_radius90_cm", "wrist_radius90_cm", "elbow_calib_ratio", "wrist_calib_ratio",
-                   "orientation", "seed", "prior", "knob_hash", "dataset_version", "cell_id", "status"]
-TABLE_COLUMNS = ["estimator", "dataset", "session", "n_traces", "elbow_median_cm", "wrist_median_cm",
-                 "elbow_p90_cm", "wrist_p90_cm", "runtime_s", "rtf", "latency_s", "peak_mem_mb", "status"]
+KEY_COLUMNS = ["estimator", "dataset", "session", "n_traces"]
+"""The leading columns of summary.csv and of the printed table: what a row is."""
+CELL_COLUMNS = ["orientation", "seed", "prior", "knob_hash", "dataset_version", "cell_id"]
+"""The trailing columns of summary.csv before ``status``: the rest of the cell's identity."""
+
+
+def summary_columns(metrics: Sequence[Metric] = METRICS) -> list[str]:
+    """The columns of summary.csv: the key, every metric with ``summary`` set (in METRICS order),
+    the cell's identity, and whether it ran or was reused."""
+    return KEY_COLUMNS + summary_metrics(metrics) + CELL_COLUMNS + ["status"]
+
+
+def table_columns(metrics: Sequence[Metric] = METRICS) -> list[str]:
+    """The columns of the printed table: the key, every metric with ``in_table`` set, status."""
+    return KEY_COLUMNS + table_metrics(metrics) + ["status"]
+
+
+SUMMARY_COLUMNS = summary_columns()
+TABLE_COLUMNS = table_columns()
 
 # Flags after which validation is left to Hydra (they print help or config, or change the config
 # source, which the pre-check would not see).
@@ -566,27 +579,28 @@ def precheck(argv: Sequence[str], composed: list | None = None) -> list[str]:
 # Running
 
 
-def summary_frame(docs_status: list[tuple[dict, bool]]):
-    """One row per (cell, session) with the SUMMARY_COLUMNS."""
+def summary_frame(docs_status: list[tuple[dict, bool]], metrics: Sequence[Metric] = METRICS):
+    """One row per (cell, session) with the summary columns (summary_columns(metrics))."""
     import pandas as pd
 
+    columns = summary_columns(metrics)
     rows = []
     for doc, ran in docs_status:
         key = doc["key"]
         for agg in doc["aggregates"]:
             m = agg["metrics"]
             rows.append({"estimator": key["estimator"], "dataset": key["dataset"], "session": agg["session"],
-                         "n_traces": agg["n_traces"], **{c: m.get(c) for c in SUMMARY_COLUMNS if c in m},
+                         "n_traces": agg["n_traces"], **{c: m.get(c) for c in columns if c in m},
                          "orientation": key["orientation"], "seed": key["seed"], "prior": key["prior"],
                          "knob_hash": key["knob_hash"], "dataset_version": key["dataset_version"],
                          "cell_id": doc["cell_id"], "status": "ran" if ran else "reused"})
     df = pd.DataFrame(rows)
-    return df.reindex(columns=SUMMARY_COLUMNS)
+    return df.reindex(columns=columns)
 
 
-def format_table(df) -> str:
+def format_table(df, metrics: Sequence[Metric] = METRICS) -> str:
     """A markdown table of the main columns (numbers to 2 decimals; missing values as '-')."""
-    cols = [c for c in TABLE_COLUMNS if c in df.columns]
+    cols = [c for c in table_columns(metrics) if c in df.columns]
 
     def fmt(v):
         if v is None or (isinstance(v, float) and v != v):

@@ -49,6 +49,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.evaluation.metrics import METRIC_BY_NAME, check_metric_names
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
 
 LEADERBOARD_CSV = RESULTS_DIR / "leaderboard.csv"
@@ -62,11 +63,12 @@ ENV_PACKAGES = ("numpy", "scipy", "numba", "llvmlite", "pandas", "hydra-core", "
 """Libraries whose versions are recorded with the leaderboard (they can move a score)."""
 STOCHASTIC_REL_TOL = 0.08
 STOCHASTIC_ABS_TOL_CM = 0.5
-METRICS = ("elbow_median_cm", "wrist_median_cm", "wrist_p90_cm", "elbow_energy_cm", "elbow_logscore",
-           "elbow_cov90")
-"""Scores on the leaderboard: point errors (cm, lower is better) and, for the estimators with a
-posterior (missing, NaN, for the others), its energy score (cm), log score (nats) and 90 % coverage
-(a fraction, best at 0.9: any change of it fails the check, whichever way it moves)."""
+METRICS = check_metric_names(("elbow_median_cm", "wrist_median_cm", "wrist_p90_cm", "elbow_energy_cm",
+                               "elbow_logscore", "elbow_cov90"), "leaderboard.METRICS")
+"""Scores on the leaderboard, names of metrics.METRICS (their unit and direction come from there):
+point errors (cm, lower is better) and, for the estimators with a posterior (missing, NaN, for the
+others), its energy score (cm), log score (nats) and 90 % coverage (a fraction, best at 0.9: any
+change of it fails the check, whichever way it moves)."""
 FRACTION_TOL = 1e-3
 """Precision of a deterministic score that is not in cm (coverage, log score): coverage counts
 steps, and one step of the suite's few hundred moves it by about 3e-3."""
@@ -157,17 +159,14 @@ def compute(names: Sequence[str] | None = None,
             for metric in METRICS:
                 value = agg["metrics"].get(metric)
                 value = float("nan") if value is None else float(value)
-                unit = METRIC_UNITS.get(metric, "cm")
+                unit = METRIC_BY_NAME[metric].unit
                 rows.append({"estimator": entry.name, "dataset": DATASET_KNOBS["name"],
                              "session": agg["session"], "metric": metric, "value": value,
                              "tolerance": tolerance(value, entry.stochastic, unit),
-                             "stochastic": entry.stochastic, "higher_is_better": False, "unit": unit,
+                             "stochastic": entry.stochastic,
+                             "higher_is_better": METRIC_BY_NAME[metric].higher_is_better, "unit": unit,
                              "knob_hash": knob_hash(est), "dataset_version": str(ds.version), "seed": SEED})
     return pd.DataFrame(rows, columns=COLUMNS)
-
-
-METRIC_UNITS = {"elbow_logscore": "nats", "elbow_cov90": "1"}
-"""Units of the leaderboard's scores that are not in cm."""
 
 
 def tolerance(value: float, stochastic: bool, unit: str = "cm") -> float:

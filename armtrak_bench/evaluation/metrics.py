@@ -1,7 +1,12 @@
 """Metrics: per-step elbow and wrist errors, their aggregates, and the cost of an estimate.
 
-A metric is a small object with a name, a unit, a direction (``higher_is_better``) and
-``compute(run) -> float`` on one :class:`TraceRun` (one estimator on one trace). Errors are in cm,
+A metric is defined once, as a :class:`Metric`: a name, a unit, a direction
+(``higher_is_better``), ``compute(run) -> float`` on one :class:`TraceRun` (one estimator on one
+trace), ``pool(group) -> float`` on a :class:`RunGroup` (the traces of one session: errors pooled
+over every step, runtime summed, rtf total over total, latency the median over traces, memory
+the maximum, scores pooled over steps), and whether it is a column of summary.csv and of the
+printed table. ``METRICS`` lists them in table order; the per-trace records, the session
+aggregates (``pooled_aggregates``) and the summary columns all derive from it. Errors are in cm,
 against ground truth linearly interpolated at the estimator's output times (truth is usually
 sampled much faster than an estimator emits, so linear interpolation adds far less than a
 millimetre). Plots and tables live in reporting, not here.
@@ -27,7 +32,7 @@ import threading
 import time
 import tracemalloc
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -168,20 +173,96 @@ class TraceRun:
         return self._scores[1]
 
 
+class RunGroup:
+    """The runs of a group of traces (one session of one cell, or all of its traces), with what
+    the pooling rules read computed once: every scored step of every trace, the totals, and the
+    probabilistic scores pooled over the steps of the runs that have a posterior."""
+
+    def __init__(self, runs: Sequence[TraceRun]):
+        self.runs = list(runs)
+        self._errors: StepErrors | None = None
+        self._scores: dict[str, float] | None = None
+
+    @property
+    def errors(self) -> StepErrors:
+        """Every scored step of every trace; ``t`` is the time since each trace's start."""
+        if self._errors is None:
+            self._errors = StepErrors(
+                t=np.concatenate([r.errors.t - r.trace.t0 for r in self.runs]),
+                elbow_cm=np.concatenate([r.errors.elbow_cm for r in self.runs]),
+                wrist_cm=np.concatenate([r.errors.wrist_cm for r in self.runs]))
+        return self._errors
+
+    @property
+    def runtime_s(self) -> float:
+        return float(sum(r.runtime_s for r in self.runs))
+
+    @property
+    def duration_s(self) -> float:
+        return float(sum(r.trace.duration for r in self.runs))
+
+    @property
+    def has_posterior(self) -> bool:
+        return any(r.estimates.posterior is not None for r in self.runs)
+
+    @property
+    def score_summary(self) -> dict[str, float]:
+        """The scores pooled over every scored step of the runs with a posterior, with the
+        coverage at every level of scoring.COVERAGE_LEVELS (the calibration curve)."""
+        if self._scores is None:
+            from armtrak_bench.evaluation.scoring import COVERAGE_LEVELS, concat, summarise
+
+            scored = [r.scores for r in self.runs if r.estimates.posterior is not None]
+            self._scores = summarise(concat(scored), COVERAGE_LEVELS) if scored else {}
+        return self._scores
+
+
 @dataclass(frozen=True)
 class Metric:
-    """One number per trace run."""
+    """One number per trace run, and the rule that pools it over a group of traces.
+
+    The one definition of a metric: ``compute`` gives the per-trace value of the result
+    documents, ``pool`` the per-session aggregate (and session 'all'), ``summary`` and
+    ``in_table`` make it a column of summary.csv and of the table printed after a run, in the
+    order of METRICS. Adding a metric is adding one Metric to METRICS (docs/contributing/metric.md).
+    """
 
     name: str
     unit: str
     higher_is_better: bool
     compute: Callable[[TraceRun], float]
+    """The value on one trace run."""
+    pool: Callable[[RunGroup], float]
+    """The value over a group of traces, from the group's runs (e.g. ``pooled_steps``: the
+    statistic over every step of every trace, as the paper reports errors, never a mean of
+    per-trace values)."""
     doc: str = ""
     needs_posterior: bool = False
     """Only for estimates with a posterior: compute_metrics leaves it out otherwise (absent from
     the result document, NaN in summary.csv and the tables; a NaN would not survive the JSON
-    round trip, which stores it as null)."""
+    round trip, which stores it as null); pooled_aggregates leaves it out of a group in which
+    no run has a posterior."""
+    summary: bool = True
+    """A column of summary.csv (metric columns in METRICS order)."""
+    in_table: bool = False
+    """A column of the markdown table printed after a run (in METRICS order)."""
 
+    def __post_init__(self):
+        where = f"metric '{self.name}'"
+        if not (isinstance(self.name, str) and self.name.isidentifier()):
+            raise ConfigError("metric", "name", f"{self.name!r} is not an identifier",
+                              "name a metric like wrist_p95_cm (letters, digits, underscores)")
+        for knob in ("compute", "pool"):
+            if not callable(getattr(self, knob)):
+                raise ConfigError(where, knob, f"is {getattr(self, knob)!r}, not a function",
+                                  f"give {knob} a function of the "
+                                  + ("TraceRun" if knob == "compute" else "RunGroup (e.g. pooled_steps(...))"))
+        if self.in_table and not self.summary:
+            raise ConfigError(where, "in_table", "is true but summary is false",
+                              "a table column is also a summary.csv column: set summary=True")
+
+
+# Per-trace rules ------------------------------------------------------------------------------
 
 def _quantile(joint: str, q: float) -> Callable[[TraceRun], float]:
     return lambda run: float(np.quantile(getattr(run.errors, f"{joint}_cm"), q))
@@ -193,21 +274,6 @@ def _mean(joint: str) -> Callable[[TraceRun], float]:
 
 def _slope(joint: str) -> Callable[[TraceRun], float]:
     return lambda run: slope_per_minute(run.errors.t, getattr(run.errors, f"{joint}_cm"))
-
-
-SCORE_METRICS = (
-    ("energy_cm", "cm", False, "mean energy score (multivariate CRPS) of the posterior"),
-    ("logscore", "nats", False, "mean negative log density of the truth under the posterior's "
-                                "Gaussian kernel density (cm^-3, bandwidth = grid spacing)"),
-    ("cov50", "1", False, "coverage of the 50% credible ball around the estimate (calibrated: 0.5)"),
-    ("cov90", "1", False, "coverage of the 90% credible ball around the estimate (calibrated: 0.9)"),
-    ("radius50_cm", "cm", False, "mean radius of the 50% credible ball (sharpness)"),
-    ("radius90_cm", "cm", False, "mean radius of the 90% credible ball (sharpness)"),
-    ("spread_cm", "cm", False, "mean posterior-predicted distance of the truth from the estimate"),
-    ("calib_ratio", "1", False, "mean error / mean spread (1: calibrated, > 1: over-confident)"),
-)
-"""Probabilistic scores (scoring.py): (suffix, unit, higher_is_better, doc), per joint; NaN for
-estimators without a posterior. Coverage is best at its nominal level, not high or low."""
 
 
 def _score(name: str) -> Callable[[TraceRun], float]:
@@ -223,29 +289,167 @@ def _rtf(run: TraceRun) -> float:
     return run.runtime_s / run.trace.duration if run.trace.duration > 0 else float("nan")
 
 
-METRICS: tuple[Metric, ...] = tuple(
-    [Metric(f"{j}_{stat}_cm", "cm", False, fn(j), f"{stat} of the per-step {j} error")
-     for j in ("elbow", "wrist")
-     for stat, fn in (("median", lambda j: _quantile(j, 0.5)), ("mean", _mean),
-                      ("p90", lambda j: _quantile(j, 0.9)))]
-    + [Metric(f"{j}_slope_cm_per_min", "cm/min", False, _slope(j),
-              f"least-squares slope of the {j} error over time") for j in ("elbow", "wrist")]
-    + [
-        Metric("runtime_s", "s", False, lambda run: float(run.runtime_s), "wall-clock time of estimate()"),
-        Metric("rtf", "1", False, _rtf, "real-time factor: runtime / trace duration"),
-        Metric("latency_s", "s", False, lambda run: latency_s(run.estimates),
-               "median of emitted_at - t"),
-        Metric("peak_mem_mb", "MB", False, lambda run: float(run.peak_mem_mb),
-               "peak memory of estimate() (method: the run's memory mode)"),
-        Metric("rss_delta_mb", "MB", False, lambda run: float(run.rss_delta_mb),
-               "rise of the process max RSS during estimate()"),
-    ]
-    + [Metric(f"{j}_{name}", unit, hib, _score(f"{j}_{name}"), f"{j}: {doc}", needs_posterior=True)
-       for j in ("elbow", "wrist") for name, unit, hib, doc in SCORE_METRICS]
+# Pooling rules: functions of a RunGroup ---------------------------------------------------------
+
+def pooled_steps(statistic: Callable[[StepErrors], float]) -> Callable[[RunGroup], float]:
+    """The statistic over every scored step of every trace of the group (t: since each trace's
+    start), e.g. ``pooled_steps(lambda e: np.quantile(e.wrist_cm, 0.95))``."""
+    return lambda group: float(statistic(group.errors))
+
+
+def summed(per_trace: Callable[[TraceRun], float]) -> Callable[[RunGroup], float]:
+    """The sum over the group's traces (e.g. runtime)."""
+    return lambda group: float(sum(per_trace(r) for r in group.runs))
+
+
+def ratio_of_sums(num: Callable[[TraceRun], float], den: Callable[[TraceRun], float]) -> Callable[[RunGroup], float]:
+    """sum(num) / sum(den) over the group's traces (NaN when the denominator is not > 0), e.g.
+    the real-time factor: total runtime / total duration."""
+    def pool(group: RunGroup) -> float:
+        n = float(sum(num(r) for r in group.runs))
+        d = float(sum(den(r) for r in group.runs))
+        return n / d if d > 0 else float("nan")
+    return pool
+
+
+def median_over_traces(per_trace: Callable[[TraceRun], float]) -> Callable[[RunGroup], float]:
+    """The median of the per-trace values."""
+    return lambda group: float(np.median([per_trace(r) for r in group.runs]))
+
+
+def max_over_traces(per_trace: Callable[[TraceRun], float]) -> Callable[[RunGroup], float]:
+    """The largest per-trace value (e.g. peak memory)."""
+    return lambda group: float(np.max([per_trace(r) for r in group.runs]))
+
+
+def pooled_score(name: str) -> Callable[[RunGroup], float]:
+    """A probabilistic score pooled over every scored step of the runs with a posterior."""
+    return lambda group: float(group.score_summary[name])
+
+
+SCORE_METRICS = (
+    ("energy_cm", "cm", False, "mean energy score (multivariate CRPS) of the posterior"),
+    ("logscore", "nats", False, "mean negative log density of the truth under the posterior's "
+                                "Gaussian kernel density (cm^-3, bandwidth = grid spacing)"),
+    ("cov50", "1", False, "coverage of the 50% credible ball around the estimate (calibrated: 0.5)"),
+    ("cov90", "1", False, "coverage of the 90% credible ball around the estimate (calibrated: 0.9)"),
+    ("radius50_cm", "cm", False, "mean radius of the 50% credible ball (sharpness)"),
+    ("radius90_cm", "cm", False, "mean radius of the 90% credible ball (sharpness)"),
+    ("spread_cm", "cm", False, "mean posterior-predicted distance of the truth from the estimate"),
+    ("calib_ratio", "1", False, "mean error / mean spread (1: calibrated, > 1: over-confident)"),
 )
-"""The default metric set, in table order."""
+"""Probabilistic scores (scoring.py): (suffix, unit, higher_is_better, doc), per joint; NaN for
+estimators without a posterior. Coverage is best at its nominal level, not high or low."""
+_SCORE = {suffix: (unit, hib, doc) for suffix, unit, hib, doc in SCORE_METRICS}
+
+
+def _error_stat(joint: str, stat: str, **flags) -> Metric:
+    """An error statistic of one joint, pooled over every step. The median is np.quantile(., 0.5)
+    per trace and np.median pooled, which can differ in the last bit: each keeps the function
+    its stored values were computed with."""
+    per_trace, pooled = {
+        "median": (_quantile(joint, 0.5), lambda e: np.median(getattr(e, f"{joint}_cm"))),
+        "mean": (_mean(joint), lambda e: np.mean(getattr(e, f"{joint}_cm"))),
+        "p90": (_quantile(joint, 0.9), lambda e: np.quantile(getattr(e, f"{joint}_cm"), 0.9)),
+    }[stat]
+    return Metric(f"{joint}_{stat}_cm", "cm", False, per_trace, pooled_steps(pooled),
+                  f"{stat} of the per-step {joint} error", **flags)
+
+
+def _slope_metric(joint: str) -> Metric:
+    return Metric(f"{joint}_slope_cm_per_min", "cm/min", False, _slope(joint),
+                  pooled_steps(lambda e: slope_per_minute(e.t, getattr(e, f"{joint}_cm"))),
+                  f"least-squares slope of the {joint} error over time (pooled: against the time "
+                  "since each trace's start)")
+
+
+def _score_metric(joint: str, suffix: str, summary: bool = True) -> Metric:
+    unit, hib, doc = _SCORE[suffix]
+    name = f"{joint}_{suffix}"
+    return Metric(name, unit, hib, _score(name), pooled_score(name), f"{joint}: {doc}",
+                  needs_posterior=True, summary=summary)
+
+
+def _runtime(run: TraceRun) -> float:
+    return float(run.runtime_s)
+
+
+def _duration(run: TraceRun) -> float:
+    return float(run.trace.duration)
+
+
+def _latency(run: TraceRun) -> float:
+    return latency_s(run.estimates)
+
+
+def _peak_mem(run: TraceRun) -> float:
+    return float(run.peak_mem_mb)
+
+
+def _rss_delta(run: TraceRun) -> float:
+    return float(run.rss_delta_mb)
+
+
+_TABLE = dict(in_table=True)
+METRICS: tuple[Metric, ...] = (
+    _error_stat("elbow", "median", **_TABLE),
+    _error_stat("wrist", "median", **_TABLE),
+    _error_stat("elbow", "p90", **_TABLE),
+    _error_stat("wrist", "p90", **_TABLE),
+    Metric("runtime_s", "s", False, _runtime, summed(_runtime), "wall-clock time of estimate()", **_TABLE),
+    Metric("rtf", "1", False, _rtf, ratio_of_sums(_runtime, _duration),
+           "real-time factor: runtime / trace duration (pooled: total runtime / total duration)", **_TABLE),
+    Metric("latency_s", "s", False, _latency, median_over_traces(_latency),
+           "median of emitted_at - t (pooled: median over traces)", **_TABLE),
+    Metric("peak_mem_mb", "MB", False, _peak_mem, max_over_traces(_peak_mem),
+           "peak memory of estimate() (method: the run's memory mode; pooled: the maximum)", **_TABLE),
+    Metric("rss_delta_mb", "MB", False, _rss_delta, max_over_traces(_rss_delta),
+           "rise of the process max RSS during estimate() (pooled: the maximum)", summary=False),
+    _error_stat("elbow", "mean"),
+    _error_stat("wrist", "mean"),
+    _slope_metric("elbow"),
+    _slope_metric("wrist"),
+    _score_metric("elbow", "energy_cm"),
+    _score_metric("wrist", "energy_cm"),
+    _score_metric("elbow", "logscore"),
+    _score_metric("wrist", "logscore"),
+    _score_metric("elbow", "cov50"),
+    _score_metric("elbow", "cov90"),
+    _score_metric("wrist", "cov50"),
+    _score_metric("wrist", "cov90"),
+    _score_metric("elbow", "radius50_cm", summary=False),
+    _score_metric("wrist", "radius50_cm", summary=False),
+    _score_metric("elbow", "radius90_cm"),
+    _score_metric("wrist", "radius90_cm"),
+    _score_metric("elbow", "spread_cm", summary=False),
+    _score_metric("wrist", "spread_cm", summary=False),
+    _score_metric("elbow", "calib_ratio"),
+    _score_metric("wrist", "calib_ratio"),
+)
+"""The default metric set, in table order: every run computes each per trace and pools it per
+session; ``summary`` / ``in_table`` pick the columns of summary.csv and the printed table."""
 
 METRIC_BY_NAME = {m.name: m for m in METRICS}
+
+
+def summary_metrics(metrics: Sequence[Metric] = METRICS) -> list[str]:
+    """The metric columns of summary.csv, in order."""
+    return [m.name for m in metrics if m.summary]
+
+
+def table_metrics(metrics: Sequence[Metric] = METRICS) -> list[str]:
+    """The metric columns of the table printed after a run, in order."""
+    return [m.name for m in metrics if m.in_table]
+
+
+def check_metric_names(names: Sequence[str], where: str) -> tuple[str, ...]:
+    """``names`` unchanged if each is a metric of METRICS; else a ConfigError naming ``where``
+    (a table's explicit selection of metrics fails loudly when a metric is renamed)."""
+    unknown = [n for n in names if n not in METRIC_BY_NAME]
+    if unknown:
+        raise ConfigError(where, "metrics", f"names {', '.join(map(repr, unknown))}, not a metric of "
+                          "metrics.METRICS", f"choose from: {', '.join(METRIC_BY_NAME)}")
+    return tuple(names)
 
 
 def compute_metrics(run: TraceRun, metrics: tuple[Metric, ...] = METRICS) -> dict[str, float]:
@@ -337,41 +541,29 @@ def measure(fn: Callable[[], Estimates], memory: str = "rss") -> tuple[Estimates
     return out, elapsed, peak, max(0.0, _max_rss_mb() - rss0)
 
 
-def pooled_aggregates(runs: list[TraceRun]) -> dict[str, float]:
-    """Aggregates over a group of traces (one session of one cell).
-
-    Errors are pooled over every step of every trace, as the paper reports them; runtime is the
-    total, rtf the total runtime over the total duration, latency the median over traces, memory
-    the maximum.
-    """
+def pooled_aggregates(runs: Sequence[TraceRun], metrics: Sequence[Metric] = METRICS) -> dict[str, float]:
+    """Aggregates over a group of traces (one session of one cell): each metric's ``pool`` rule,
+    then the group's facts (group_facts). Metrics that need a posterior are left out when no
+    run of the group has one."""
     if not runs:
         return {}
-    out: dict[str, float] = {}
-    t_all = []
-    for joint in ("elbow", "wrist"):
-        err = np.concatenate([getattr(r.errors, f"{joint}_cm") for r in runs])
-        out[f"{joint}_median_cm"] = float(np.median(err))
-        out[f"{joint}_mean_cm"] = float(np.mean(err))
-        out[f"{joint}_p90_cm"] = float(np.quantile(err, 0.9))
-        # Slope of the pooled errors against time since each trace's start.
-        t_all = np.concatenate([r.errors.t - r.trace.t0 for r in runs])
-        out[f"{joint}_slope_cm_per_min"] = slope_per_minute(t_all, err)
-    runtime = float(sum(r.runtime_s for r in runs))
-    duration = float(sum(r.trace.duration for r in runs))
-    out["runtime_s"] = runtime
-    out["rtf"] = runtime / duration if duration > 0 else float("nan")
-    out["latency_s"] = float(np.median([latency_s(r.estimates) for r in runs]))
-    out["peak_mem_mb"] = float(np.max([r.peak_mem_mb for r in runs]))
-    out["rss_delta_mb"] = float(np.max([r.rss_delta_mb for r in runs]))
-    out["duration_s"] = duration
-    out["n_steps"] = float(len(t_all))
-    from armtrak_bench.evaluation.scoring import COVERAGE_LEVELS, concat, summarise
+    group = RunGroup(runs)
+    out = {m.name: m.pool(group) for m in metrics if group.has_posterior or not m.needs_posterior}
+    out.update({k: v for k, v in group_facts(group).items() if k not in out})
+    return out
 
-    # Pooled over every scored step of the runs with a posterior, with the coverage curve at
-    # COVERAGE_LEVELS (calibration plot); absent when no run has one (see Metric.needs_posterior).
-    scored = [r for r in runs if r.estimates.posterior is not None]
-    if scored:
-        out.update(summarise(concat([r.scores for r in scored]), COVERAGE_LEVELS))
+
+def group_facts(group: RunGroup) -> dict[str, float]:
+    """What describes a group rather than scores it: its total duration (s), its scored steps,
+    and, when a run of it has a posterior, the pooled coverage at every level of
+    scoring.COVERAGE_LEVELS (the calibration figure's curve; its 50% and 90% points are also the
+    metrics ``*_cov50`` and ``*_cov90``)."""
+    from armtrak_bench.evaluation.scoring import COVERAGE_LEVELS, JOINTS
+
+    out = {"duration_s": group.duration_s, "n_steps": float(len(group.errors.t))}
+    if group.has_posterior:
+        curve = [f"{j}_cov{round(100 * a):02d}" for j in JOINTS for a in COVERAGE_LEVELS]
+        out.update({k: group.score_summary[k] for k in curve})
     return out
 
 

@@ -7,10 +7,14 @@ For each trace of the dataset the runner
    orientation noise does not change the estimator's random stream;
 2. builds the TorsoView with the orientation source (on the trace WITH truth: only the oracle
    source may read it), then applies the torso-view hooks of any faults the dataset injected
-   (``faults.apply_torso_faults``);
+   (``faults.apply_torso_faults``): :func:`estimator_input`;
 3. calls ``estimator.estimate(trace.without_truth().with_torso(view), rng)``: ground truth never
    reaches an estimator;
 4. scores the estimates against the truth (metrics.py), timing the call and its peak memory.
+
+Steps 1-4 are :func:`run_trace` (estimator, trace, orientation source, seed) -> TraceRun, the one
+implementation of "run one trace as the benchmark does": the reports that rerun estimators (the
+fault table, the paper's trajectory figure, the scoring, soft-cloud and sync reports) call it too.
 
 Compilation is not runtime. The compiled estimators (numba) pay their compile time on their first
 call in a process: tens of seconds on a fresh machine, which would stay in the stored runtime and
@@ -38,15 +42,15 @@ import sys
 from collections import OrderedDict, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.estimator import Estimator
-from armtrak_bench.evaluation.metrics import (METRICS, TraceRun, compute_metrics, error_over_time, error_quantiles, measure,
-                      pooled_aggregates)
+from armtrak_bench.evaluation.metrics import (METRICS, Metric, TraceRun, compute_metrics, error_over_time,
+                                              error_quantiles, measure, pooled_aggregates)
 from armtrak_bench.orientation.sources import OrientationSource
 from armtrak_bench.evaluation.results import (CellKey, check_output_dir, clean_stale_temp_files,
                                               find_finished, keep_aside, make_document, result_path,
@@ -199,43 +203,70 @@ SHARED_VIEWS = ViewCache()
 """The process-wide view cache of run_cells."""
 
 
-def blind_trace(cell: Cell, trace: Trace, views: ViewCache | None = None) -> Trace:
-    """What the cell's estimator sees of a trace: no truth, the orientation source's torso view
-    (shared through ``views`` when given), with the dataset's orientation faults applied."""
-    _, orient_rng = trace_rngs(int(cell.seed), trace.trace_id)
+def _source_view(orientation: OrientationSource, trace: Trace, seed: int) -> TorsoView:
+    _, orient_rng = trace_rngs(int(seed), trace.trace_id)
     log.debug("trace %s: estimator rng default_rng([%d, %d]), orientation rng default_rng([%d, %d, 1])",
-              trace.trace_id, cell.seed, trace_hash(trace.trace_id), cell.seed, trace_hash(trace.trace_id))
-    if views is None:
-        view = cell.orientation.torso_view(trace, orient_rng)
-    else:
-        key = cell.key()
-        view = views.get((key.orientation, key.orientation_hash, key.dataset, key.dataset_version,
-                          trace.trace_id, key.seed),
-                         lambda: cell.orientation.torso_view(trace, orient_rng))
-    # Orientation faults (issue 7) act on the view, whatever source built it; a no-op without faults.
+              trace.trace_id, seed, trace_hash(trace.trace_id), seed, trace_hash(trace.trace_id))
+    return orientation.torso_view(trace, orient_rng)
+
+
+def estimator_input(trace: Trace, orientation: OrientationSource, seed: int = 0,
+                    view: TorsoView | None = None) -> Trace:
+    """What an estimator sees of a trace: no truth, and the orientation source's torso view built
+    with the trace's orientation generator (``view``, if already built so), with the torso-view
+    hooks of any faults the dataset injected applied (a no-op without faults)."""
+    if view is None:
+        view = _source_view(orientation, trace, seed)
+    # Orientation faults (issue 7) act on the view, whatever source built it.
     from armtrak_bench.datasets.faults import apply_torso_faults
 
     return trace.without_truth().with_torso(apply_torso_faults(trace, view))
 
 
-def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss",
-              views: ViewCache | None = None, blind: Trace | None = None) -> tuple[dict, TraceRun]:
-    """One trace of a cell: its record for the result document and its TraceRun.
+def blind_trace(cell: Cell, trace: Trace, views: ViewCache | None = None) -> Trace:
+    """estimator_input with the cell's orientation source and seed; the source's view is shared
+    through ``views`` when given (keyed by source, dataset version, trace and seed)."""
+    view = None
+    if views is not None:
+        key = cell.key()
+        view = views.get((key.orientation, key.orientation_hash, key.dataset, key.dataset_version,
+                          trace.trace_id, key.seed),
+                         lambda: _source_view(cell.orientation, trace, cell.seed))
+    return estimator_input(trace, cell.orientation, cell.seed, view)
 
-    ``blind``: the trace as blind_trace(cell, trace, views) gives it, if already built."""
+
+def run_trace(estimator: Estimator, trace: Trace, orientation: OrientationSource, seed: int = 0, *,
+              memory: str = "none", blind: Trace | None = None, where: str | None = None) -> TraceRun:
+    """One trace run as the benchmark runs it: THE way to get an estimator's TraceRun
+    (estimates, cost, and through ``run.errors`` / ``run.scores`` its errors and scores against
+    the truth), for the runner and every report that reruns an estimator.
+
+    The estimator gets estimator_input(trace, orientation, seed) (``blind``, if already built
+    so) and the trace's estimator generator (trace_rngs); the call is timed and its memory
+    measured by ``memory`` (metrics.measure; 'none' for reports). Faults are injected before the
+    call: a faulty trace (datasets.transformed) carries its log, whose torso-view hooks
+    estimator_input applies. ``where`` names the estimator in errors."""
+    if trace.truth is None:
+        raise DataError(f"trace '{trace.trace_id}'", "truth", "is missing, so it cannot be scored",
+                        "run only traces with ground truth")
     if blind is None:
-        blind = blind_trace(cell, trace, views)
+        blind = estimator_input(trace, orientation, seed)
     # A fresh generator per call: memory='tracemalloc' calls the estimator a second time.
     estimates, runtime, peak, rss = measure(
-        lambda: estimator.estimate(blind, trace_rngs(int(cell.seed), trace.trace_id)[0]), memory)
+        lambda: estimator.estimate(blind, trace_rngs(int(seed), trace.trace_id)[0]), memory)
     if not isinstance(estimates, Estimates):
-        raise DataError(f"estimator '{cell.estimator_name}'", "estimate",
-                        f"returned {type(estimates).__name__}, not Estimates",
+        who = where or f"estimator '{getattr(type(estimator), 'name', type(estimator).__name__)}'"
+        raise DataError(who, "estimate", f"returned {type(estimates).__name__}, not Estimates",
                         "return armtrak_bench.types.Estimates from estimate()")
-    run = TraceRun(trace=trace, estimates=estimates, runtime_s=runtime, peak_mem_mb=peak,
-                   rss_delta_mb=rss)
+    return TraceRun(trace=trace, estimates=estimates, runtime_s=runtime, peak_mem_mb=peak,
+                    rss_delta_mb=rss)
+
+
+def trace_record(run: TraceRun, seed: int, metrics: Sequence[Metric] = METRICS) -> dict:
+    """The record of one trace run in a result document (docs/running.md, result schema)."""
+    trace, estimates = run.trace, run.estimates
     meta = dict(trace.meta)
-    record = {
+    return {
         "trace_id": trace.trace_id,
         "user": meta.get("user"),
         "session": meta.get("session"),
@@ -244,15 +275,14 @@ def run_trace(cell: Cell, estimator: Estimator, trace: Trace, memory: str = "rss
         "duration_s": trace.duration,
         "n_steps": int(len(estimates.t)),
         "n_scored": int(len(run.errors.t)),
-        "rng_seed": [int(cell.seed), trace_hash(trace.trace_id)],
-        "metrics": compute_metrics(run, METRICS),
+        "rng_seed": [int(seed), trace_hash(trace.trace_id)],
+        "metrics": compute_metrics(run, tuple(metrics)),
         "error_quantiles": {"q": [i / 20 for i in range(21)],
                             "elbow_cm": error_quantiles(run.errors.elbow_cm),
                             "wrist_cm": error_quantiles(run.errors.wrist_cm)},
         "error_over_time": error_over_time(run),
         "info": to_jsonable(dict(estimates.info)),
     }
-    return record, run
 
 
 def _stream_head(stream, t_end: float):
@@ -301,10 +331,12 @@ def warm_up(estimator: Estimator, blind: Trace, seed: int) -> float:
 
 
 def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
-                 views: ViewCache | None = None, warmup: bool = True) -> dict:
+                 views: ViewCache | None = None, warmup: bool = True,
+                 metrics: Sequence[Metric] = METRICS) -> dict:
     """Run every trace of a cell and return its result document (not stored).
 
-    ``warmup``: call the estimator once untimed before the first timed trace (module doc)."""
+    ``warmup``: call the estimator once untimed before the first timed trace (module doc).
+    ``metrics``: what the records and aggregates hold (a stored cell always has METRICS)."""
     from tqdm import tqdm
 
     ids = cell.dataset.trace_ids()
@@ -332,14 +364,16 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
         blind = blind_trace(cell, trace, views)
         if warmup and warmup_s is None:
             warmup_s = warm_up(est, blind, cell.seed)
-        record, run = run_trace(cell, est, trace, memory, views, blind=blind)
-        records.append(record)
+        run = run_trace(est, trace, cell.orientation, cell.seed, memory=memory, blind=blind,
+                        where=f"estimator '{cell.estimator_name}'")
+        records.append(trace_record(run, cell.seed, metrics))
         runs_by_session[str(trace.meta.get("session", "unknown"))].append(run)
     bar.close()
-    aggregates = [{"session": s, "n_traces": len(r), "metrics": pooled_aggregates(r)}
+    aggregates = [{"session": s, "n_traces": len(r), "metrics": pooled_aggregates(r, metrics)}
                   for s, r in sorted(runs_by_session.items())]
     every = [r for rs in runs_by_session.values() for r in rs]
-    aggregates.append({"session": "all", "n_traces": len(every), "metrics": pooled_aggregates(every)})
+    aggregates.append({"session": "all", "n_traces": len(every),
+                       "metrics": pooled_aggregates(every, metrics)})
     knobs = hashed_knobs(cell.estimator, cell.prior)
     doc = make_document(cell.key(), cell.config, records, aggregates, knobs=knobs)
     doc["measurement"] = {"memory": memory, "timer": "time.perf_counter, wall clock, one call",

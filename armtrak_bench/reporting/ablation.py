@@ -36,6 +36,7 @@ import numpy as np
 from armtrak_bench import registry
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.errors import ConfigError
+from armtrak_bench.evaluation.metrics import check_metric_names
 from armtrak_bench.orientation.sources import EstimatedOrientation, OracleOrientation, OrientationSource, orientation_metrics
 from armtrak_bench.paths import RESULTS_DIR
 from armtrak_bench.hashing import stable_hash
@@ -43,6 +44,8 @@ from armtrak_bench.hashing import stable_hash
 log = logging.getLogger(__name__)
 
 ARMS = ("oracle", "est+oracle_facing", "est+fdm")
+ARM_METRICS = check_metric_names(("elbow_median_cm", "wrist_median_cm", "rtf"), "ablation.ARM_METRICS")
+"""The pooled metrics of each (estimator, arm) row (names of metrics.METRICS)."""
 
 
 class SubsetDataset(Dataset):
@@ -209,9 +212,7 @@ def run_cells(dataset_name: str, dataset: Dataset, estimator_names: Sequence[str
                 m = agg["metrics"]
                 rows.append({"estimator": est_name, "arm": arm, "prior": prior,
                              "session": agg["session"], "traces": agg["n_traces"],
-                             "elbow_median_cm": m.get("elbow_median_cm"),
-                             "wrist_median_cm": m.get("wrist_median_cm"),
-                             "rtf": m.get("rtf")})
+                             **{name: m.get(name) for name in ARM_METRICS}})
             log.info("%s / %s done", est_name, arm)
     return rows
 
@@ -246,9 +247,9 @@ def pf_speed(trace, particles: int = 1000, repeats: int = 3) -> dict[str, float]
     with filterpy's own systematic_resample (seeded from the rng, a Python loop) in place of the
     vectorised one. Best of ``repeats``."""
     from armtrak_bench.estimators import particle_filter as pfm
+    from armtrak_bench.evaluation.runner import estimator_input
 
-    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
-    x = trace.without_truth().with_torso(view)
+    x = estimator_input(trace, OracleOrientation())  # what the runner gives an estimator
     est = pfm.ParticleFilter(particles=particles, ess_threshold=1.0)  # resample every step: worst case
 
     def loop(resampler):

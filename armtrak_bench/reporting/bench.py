@@ -60,11 +60,14 @@ def build(view, spacing_cm: float, **knobs):
 
 
 def wrist_error_cm(trace, obs, elbow: np.ndarray) -> tuple[float, float]:
-    """Median elbow and wrist errors, cm, of elbow estimates at the steps of obs."""
-    k = np.clip(np.searchsorted(trace.truth.t, obs.t - 1e-9), 0, len(trace.truth.t) - 1)
-    e = 100 * np.linalg.norm(elbow - trace.truth.elbow[k], axis=1)
-    w = 100 * np.linalg.norm(elbow + obs.forearm - trace.truth.wrist[k], axis=1)
-    return float(np.median(e)), float(np.median(w))
+    """Median elbow and wrist errors, cm, of elbow estimates at the steps of obs (wrist = elbow +
+    forearm), scored as the runner scores (metrics.step_errors: truth interpolated at the steps)."""
+    from armtrak_bench.evaluation.metrics import step_errors
+    from armtrak_bench.types import Estimates
+
+    est = Estimates(t=obs.t, elbow=elbow, wrist=elbow + obs.forearm, emitted_at=obs.t)
+    err = step_errors(est, trace.truth, trace.accel.t)
+    return float(np.median(err.elbow_cm)), float(np.median(err.wrist_cm))
 
 
 _CHILD = r"""

@@ -16,9 +16,10 @@ traces:
   is within ``tol_cm`` of the clean run's over the same span. '>X' means it never got there
   within the traces.
 
-Every run follows the runner's steps (runner.run_trace): per-trace generators from
+Every run is the runner's own (``runner.run_trace``): per-trace generators from
 ``runner.trace_rngs``, the orientation source's view, then the faults' torso-view hooks
-(``faults.apply_torso_faults``), then the estimator on the truth-free trace.
+(``faults.apply_torso_faults``), then the estimator on the truth-free trace, scored against the
+truth interpolated at its output times (``run.errors``).
 """
 
 from __future__ import annotations
@@ -35,10 +36,10 @@ from armtrak_bench.datasets import faults as F
 from armtrak_bench.datasets.base import Dataset
 from armtrak_bench.datasets.transformed import from_config
 from armtrak_bench.estimator import Estimator
-from armtrak_bench.evaluation.metrics import step_errors
+from armtrak_bench.evaluation.runner import run_trace
 from armtrak_bench.orientation.sources import OrientationSource
 from armtrak_bench.paths import RESULTS_DIR
-from armtrak_bench.types import Estimates, Trace
+from armtrak_bench.types import Trace
 
 DEFAULT_OUT = RESULTS_DIR / "tables" / "faults.md"
 DEFAULT_SOURCES = ("oracle", "complementary")
@@ -47,17 +48,6 @@ CHAIN_ORDER = ("dropout", "jitter", "saturation", "magnetic", "drift", "cloud_mi
 SLOW_CONFIGS = ("averaging_lookup",)
 """Skipped by default: building the lookup table costs more than the whole table (same estimator
 as 'averaging' otherwise)."""
-
-
-def estimate_with_faults(estimator: Estimator, trace: Trace, orientation: OrientationSource,
-                         seed: int = 0) -> Estimates:
-    """One trace as the runner runs it, with the faults' torso-view hooks applied."""
-    from armtrak_bench.evaluation.runner import trace_rngs
-
-    rng, orient_rng = trace_rngs(int(seed), trace.trace_id)
-    view = orientation.torso_view(trace, orient_rng)
-    view = F.apply_torso_faults(trace, view)
-    return estimator.estimate(trace.without_truth().with_torso(view), rng)
 
 
 @dataclass
@@ -74,15 +64,16 @@ class Run:
 
 def run_one(estimator: Estimator, trace: Trace, orientation: OrientationSource, seed: int = 0,
             span: tuple[float, float] | None = None) -> Run:
-    """Run and score one trace; ``span`` (start, end) defaults to the trace's fault windows."""
-    est = estimate_with_faults(estimator, trace, orientation, seed)
+    """Run and score one trace as the benchmark does (runner.run_trace: the faulty trace's log
+    carries the torso-view hooks); ``span`` (start, end) defaults to the trace's fault windows."""
+    run = run_trace(estimator, trace, orientation, seed)
+    est = run.estimates
     finite = bool(np.all(np.isfinite(est.elbow)) and np.all(np.isfinite(est.wrist)))
-    err = step_errors(est, trace.truth).elbow_cm
     if span is None:
         windows = F.fault_windows(trace)
         span = (min(w[0] for w in windows), max(w[1] for w in windows)) if windows else (math.nan,) * 2
-    return Run(t=np.asarray(est.t), elbow_cm=np.asarray(err), start=span[0], end=span[1],
-               finite=finite, info=dict(est.info))
+    return Run(t=np.asarray(run.errors.t), elbow_cm=np.asarray(run.errors.elbow_cm), start=span[0],
+               end=span[1], finite=finite, info=dict(est.info))
 
 
 def pooled_median(runs: Iterable[Run], lo: Sequence[float], hi: Sequence[float]) -> float:

@@ -36,11 +36,13 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.evaluation.metrics import check_metric_names
 from armtrak_bench.evaluation.results import load_result, result_files
 from armtrak_bench.hashing import stable_hash
 
-ERROR_METRICS = ("elbow_median_cm", "wrist_median_cm", "elbow_p90_cm", "wrist_p90_cm",
-                 "elbow_mean_cm", "wrist_mean_cm")
+ERROR_METRICS = check_metric_names(("elbow_median_cm", "wrist_median_cm", "elbow_p90_cm", "wrist_p90_cm",
+                                    "elbow_mean_cm", "wrist_mean_cm"), "paper.ERROR_METRICS")
+"""The per-trace error metrics of the paper's tables (names of metrics.METRICS)."""
 MISSING = "missing"
 
 
@@ -546,11 +548,11 @@ def fig_pareto(df, out: Path, metric: str = "wrist_median_cm", session: str = "a
 
 
 def recompute_trace(doc: dict, trace_id: str):
-    """(trace with truth, Estimates) of one trace of a stored cell, recomputed exactly as the
-    runner did (same config, same per-trace generators). Result files hold metrics, not
-    per-step estimates, so the trajectory figure reruns the one trace it plots."""
+    """The TraceRun of one trace of a stored cell, recomputed exactly as the runner did it
+    (runner.run_trace with the same config and seed). Result files hold metrics, not per-step
+    estimates, so the trajectory figure reruns the one trace it plots."""
     from armtrak_bench import registry
-    from armtrak_bench.evaluation.runner import trace_rngs
+    from armtrak_bench.evaluation.runner import run_trace
 
     cfg = doc.get("config") or {}
     if (cfg.get("faults") or "none") != "none" or doc["key"].get("prior", "none") != "none":
@@ -565,14 +567,7 @@ def recompute_trace(doc: dict, trace_id: str):
     if str(ds.version) != doc["key"]["dataset_version"]:
         raise DataError("result file", "key.dataset_version", f"is {doc['key']['dataset_version']}, but the "
                         f"dataset now has version {ds.version}", "rerun the cell with this code")
-    trace = ds.load(trace_id)
-    seed = int(doc["key"]["seed"])
-    est_rng, orient_rng = trace_rngs(seed, trace.trace_id)
-    from armtrak_bench.datasets.faults import apply_torso_faults
-
-    view = apply_torso_faults(trace, orient.torso_view(trace, orient_rng))
-    estimates = est.estimate(trace.without_truth().with_torso(view), est_rng)
-    return trace, estimates
+    return run_trace(est, ds.load(trace_id), orient, int(doc["key"]["seed"]))
 
 
 def fig_trajectories(docs: list[dict], out: Path, trace_id: str | None = None,
@@ -582,7 +577,6 @@ def fig_trajectories(docs: list[dict], out: Path, trace_id: str | None = None,
     stored metric by the caller or tests)."""
     import pandas as pd
 
-    from armtrak_bench.evaluation.metrics import step_errors, truth_at
 
     plt, sns = _plt()
     if not docs:
@@ -594,8 +588,8 @@ def fig_trajectories(docs: list[dict], out: Path, trace_id: str | None = None,
     for d in docs:
         if not any(tr["trace_id"] == trace_id for tr in d["traces"]):
             continue
-        trace, est = recompute_trace(d, trace_id)
-        err = step_errors(est, trace.truth)
+        run = recompute_trace(d, trace_id)
+        trace, est, err = run.trace, run.estimates, run.errors
         stored = next(tr for tr in d["traces"] if tr["trace_id"] == trace_id)["metrics"]["wrist_median_cm"]
         checks.append({"config": labels[d["cell_id"]], "recomputed_wrist_median_cm": float(np.median(err.wrist_cm)),
                        "stored_wrist_median_cm": stored})
@@ -604,7 +598,6 @@ def fig_trajectories(docs: list[dict], out: Path, trace_id: str | None = None,
             rows += [{"config": labels[d["cell_id"]], "t_s": t, "axis": name, "m": v}
                      for t, v in zip(t_rel, est.wrist[:, axis])]
         if not truth_rows:
-            _, wrist_true = truth_at(trace.truth, est.t)
             tt = trace.truth.t - trace.t0
             for axis, name in enumerate("xyz"):
                 truth_rows += [{"config": "truth", "t_s": t, "axis": name, "m": v}

@@ -25,11 +25,13 @@ from typing import Sequence
 import numpy as np
 
 from armtrak_bench.errors import ArmtrakError, DataError
+from armtrak_bench.evaluation.metrics import check_metric_names
 from armtrak_bench.evaluation.results import command_line_error, load_results
 
 SUITE_REAL = ("averaging", "viterbi", "fixed_lag_viterbi", "beam_search", "smoother", "particle_filter")
 """The estimators of conf/suite/real.yaml."""
-METRICS = ("elbow_median_cm", "wrist_median_cm")
+METRICS = check_metric_names(("elbow_median_cm", "wrist_median_cm"), "rank_correlation.METRICS")
+"""The pooled errors correlated (names of metrics.METRICS)."""
 
 
 def error_table(stores: Sequence[Path], estimators: Sequence[str] = SUITE_REAL):

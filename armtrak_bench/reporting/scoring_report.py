@@ -28,7 +28,7 @@ def cells_runs(dataset_name: str, estimators: list[str], knobs: dict, orientatio
         est = registry.build("estimator", name, knobs, known_only=True)
         cell = Cell(estimator_name=name, estimator=est, dataset_name=dataset_name, dataset=dataset,
                     orientation=orient, seed=seed)
-        out[name] = [run_trace(cell, est, tr, memory="none", blind=blind_trace(cell, tr))[1] for tr in traces]
+        out[name] = [run_trace(est, tr, orient, seed, blind=blind_trace(cell, tr)) for tr in traces]
     return out
 
 

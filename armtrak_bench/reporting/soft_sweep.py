@@ -99,7 +99,7 @@ def run(dataset_name: str, orientation: str, estimators: Sequence[str], settings
             per_trace = []
             t0 = time.perf_counter()
             for tr in traces:
-                _, r = run_trace(cell, est, tr, memory="none", blind=blind_trace(cell, tr, views))
+                r = run_trace(est, tr, orient, seed, blind=blind_trace(cell, tr, views))
                 part = "train" if str(tr.meta.get("user")) in train else "test"
                 errs[(part, "elbow")].append(r.errors.elbow_cm)
                 errs[(part, "wrist")].append(r.errors.wrist_cm)

@@ -30,7 +30,7 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
     from armtrak_bench.datasets.recorded import _align, inspect_recording
     from armtrak_bench.datasets.utd_mhad import UtdMhadDataset, _cached_sync
     from armtrak_bench.registry import build
-    from armtrak_bench.evaluation.runner import Cell, run_trace
+    from armtrak_bench.evaluation.runner import run_trace
 
     base = UtdMhadDataset()
     ids = base.trace_ids()
@@ -82,8 +82,7 @@ def report_utd_mhad(every: int = 1, eval_every: int = 4,
             except ArmtrakError:  # sync refused: the loader would need the stretch
                 trace = UtdMhadDataset(**{**variant_knobs(v), "sync": "stretch"}).load(tid)
             for name, est in ests.items():
-                cell = Cell(name, est, "utd_mhad", ds, orient)
-                _, run = run_trace(cell, est, trace)
+                run = run_trace(est, trace, orient)
                 errs.setdefault((v, name), []).append(np.asarray(run.errors.elbow_cm))
     run_s = time.perf_counter() - t0
     out(f"\n## Elbow error by alignment ({len(subset)} trials: every {eval_every}th; orientation={orientation}; "

@@ -6,8 +6,8 @@ group), here into a temporary folder that the package's import path is extended 
 nothing is written into the checkout. The copies are then loaded through the safe registry from
 their yaml and run through the same checks as every registered component: the yaml against the
 class (test_knobs), and the estimator, dataset and orientation-source contracts. The metric
-template is checked against an independent computation and with every metric of
-``metrics.METRICS``.
+template is checked against an independent computation, per trace and pooled, and with every
+metric of ``metrics.METRICS``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,9 @@ import armtrak_bench.datasets
 import armtrak_bench.estimators
 import armtrak_bench.orientation
 from armtrak_bench import registry
-from armtrak_bench.evaluation.metrics import METRIC_BY_NAME, METRICS, Metric, TraceRun, compute_metrics
+from armtrak_bench.commands.cli import summary_columns
+from armtrak_bench.evaluation.metrics import (METRIC_BY_NAME, METRICS, Metric, TraceRun, compute_metrics,
+                                              pooled_aggregates)
 from armtrak_bench.paths import PROJECT_ROOT
 from test_dataset_conformance import build_cheap as build_cheap_dataset
 from test_dataset_conformance import check_dataset_contract
@@ -135,9 +137,23 @@ def test_the_metric_template(run):
     wrist = np.stack([np.interp(est.t[keep], truth.t, truth.wrist[:, i]) for i in range(3)], axis=1)
     expected = np.quantile(100 * np.linalg.norm(est.wrist[keep] - wrist, axis=1), 0.95)
     assert value == pytest.approx(expected, rel=1e-9)
-    # Registered as the guide says (added to the tuple of metrics): computed with the others.
-    out = compute_metrics(run, METRICS + (metric,))
+    # Registered as the guide says (added to the tuple of metrics): computed with the others,
+    # pooled over every step of the group's traces, and a summary.csv column; no other edit.
+    extended = METRICS + (metric,)
+    out = compute_metrics(run, extended)
     assert out[metric.name] == value
+    twice = pooled_aggregates([run, run], extended)[metric.name]
+    assert twice == pytest.approx(np.quantile(np.concatenate([run.errors.wrist_cm] * 2), 0.95), rel=1e-12)
+    assert summary_columns(extended) == summary_columns()[:-7] + [metric.name] + summary_columns()[-7:]
+
+
+def test_every_shipped_metric_pools_to_a_finite_float(run):
+    agg = pooled_aggregates([run, run])
+    for metric in METRICS:
+        if metric.needs_posterior and run.estimates.posterior is None:
+            assert metric.name not in agg
+            continue
+        assert isinstance(agg[metric.name], float) and np.isfinite(agg[metric.name]), metric.name
 
 
 def test_every_shipped_metric_follows_the_metric_contract(run):

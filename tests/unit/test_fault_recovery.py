@@ -46,8 +46,9 @@ from armtrak_bench.datasets import faults as F
 from armtrak_bench import registry
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.datasets.transformed import from_config
-from armtrak_bench.reporting.fault_table import (SLOW_CONFIGS, estimate_with_faults, load_estimators,
-                                       load_orientation, recovery_time, run_one)
+from armtrak_bench.evaluation.runner import Cell, compute_cell, run_trace
+from armtrak_bench.reporting.fault_table import (SLOW_CONFIGS, load_estimators, load_orientation, recovery_time,
+                                                 run_one)
 from armtrak_bench.orientation.sources import OracleOrientation
 
 GRID_CM = 12.0
@@ -146,11 +147,11 @@ def test_averaging_forgets_a_fault_at_once(dataset):
     est = load_estimators(["averaging"], GRID_CM)["averaging"]
     oracle = OracleOrientation()
     for tid in dataset.trace_ids()[:1]:
-        clean = estimate_with_faults(est, dataset.load(tid), oracle)
+        clean = run_trace(est, dataset.load(tid), oracle).estimates
         for chain in CHAINS:
             tr = from_config(dataset, F.load_chain_config(chain)).load(tid)
             end = max(b for _, b in F.fault_windows(tr))
-            got = estimate_with_faults(est, tr, oracle)
+            got = run_trace(est, tr, oracle).estimates
             after = got.t > end
             assert after.sum() > 20
             np.testing.assert_array_equal(got.elbow[after], clean.elbow[after], err_msg=chain)
@@ -215,17 +216,26 @@ def test_a_dead_lattice_restarts_and_recovers(name, dataset):
 
 
 def test_the_runner_applies_the_torso_view_faults(dataset):
-    """The benchmark's own path must see the orientation faults, as fault_table does."""
-    from armtrak_bench.evaluation.runner import Cell, run_trace
-
+    """The benchmark's own path (a cell of the faulty dataset) sees the orientation faults, and
+    the fault table scores exactly what the cell scores."""
     est = load_estimators(["averaging"], GRID_CM)["averaging"]
     faulty = from_config(dataset, F.load_chain_config("cloud_miss"))
-    cell = Cell(estimator_name="averaging", estimator=est, dataset_name="fault_recovery",
-                dataset=faulty, orientation=OracleOrientation())
-    trace = faulty.load(dataset.trace_ids()[0])
-    _, run = run_trace(cell, est, trace)
-    expected = estimate_with_faults(est, trace, OracleOrientation())
-    np.testing.assert_array_equal(run.estimates.elbow, expected.elbow)
+    tid = dataset.trace_ids()[0]
+    trace = faulty.load(tid)
+    run = run_trace(est, trace, OracleOrientation())
+    clean = run_trace(est, dataset.load(tid), OracleOrientation())
+    start, end = F.fault_windows(trace)[0]
+    inside = (run.estimates.t > start) & (run.estimates.t < end)
+    assert np.abs(run.estimates.elbow[inside] - clean.estimates.elbow[inside]).max() > 0.05  # > 5 cm
+    table = run_one(est, trace, OracleOrientation())
+    np.testing.assert_array_equal(table.t, run.errors.t)
+    np.testing.assert_array_equal(table.elbow_cm, run.errors.elbow_cm)
+    cell = Cell(estimator_name="averaging", estimator=est, dataset_name="fault_recovery", dataset=faulty,
+                orientation=OracleOrientation())
+    doc = compute_cell(cell, progress=False, memory="none", warmup=False)
+    record = next(r for r in doc["traces"] if r["trace_id"] == tid)
+    assert record["metrics"]["elbow_median_cm"] == float(np.quantile(table.elbow_cm, 0.5))
+    assert record["error_quantiles"]["elbow_cm"][-1] == float(table.elbow_cm.max())
 
 
 @pytest.mark.parametrize("chain", ["magnetic", "saturation", "drift", "dropout"])

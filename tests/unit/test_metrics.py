@@ -175,3 +175,21 @@ def test_error_over_time_bins():
 def test_every_metric_declares_unit_and_direction():
     for m in METRIC_BY_NAME.values():
         assert m.unit and isinstance(m.higher_is_better, bool) and m.doc
+
+
+def test_the_benchmark_error_columns_score_as_the_runner_does():
+    """reporting/bench.py scores against the truth interpolated at the steps (metrics.step_errors),
+    not against the next truth sample: exact on a truth that moves on a line, with steps between
+    its samples (the next sample is up to 10 cm away at this speed)."""
+    from types import SimpleNamespace
+
+    from armtrak_bench.reporting.bench import wrist_error_cm
+
+    truth = _linear_truth(np.linspace(0, 10, 11))  # 1 Hz truth, moving 22 cm/s
+    t = np.arange(0.25, 9.9, 0.5)
+    elbow, _ = truth_at(truth, t)
+    obs = SimpleNamespace(t=t, forearm=np.tile([0.0, 0.03, -0.25], (len(t), 1)))
+    trace = SimpleNamespace(truth=truth, accel=SimpleNamespace(t=truth.t))
+    e, w = wrist_error_cm(trace, obs, elbow + [0.02, 0.0, 0.0])
+    assert e == pytest.approx(2.0, abs=1e-9)
+    assert w == pytest.approx(np.hypot(2.0, 3.0), abs=1e-9)

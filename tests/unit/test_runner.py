@@ -214,3 +214,35 @@ def test_warm_up_changes_no_result():
     a = compute_cell(_cell(Jittery()), progress=False)
     b = compute_cell(_cell(Jittery()), progress=False, warmup=False)
     assert _per_trace(a, "wrist_mean_cm") == _per_trace(b, "wrist_mean_cm")
+
+
+def test_run_trace_is_the_cells_own_path():
+    """runner.run_trace(estimator, trace, source, seed) gives exactly the records of a cell: the
+    one implementation the reports (fault table, paper, scoring, soft clouds, sync) rerun."""
+    from armtrak_bench.evaluation.runner import run_trace, trace_record
+
+    est, ds = Jittery(), FakeDataset()
+    doc = compute_cell(_cell(est, seed=3), progress=False, memory="none", warmup=False)
+    for stored in doc["traces"]:
+        run = run_trace(est, ds.load(stored["trace_id"]), OracleOrientation(), 3)
+        record = trace_record(run, 3)
+        for k in ("runtime_s", "rtf", "rss_delta_mb"):  # measured anew on every call
+            record["metrics"].pop(k), stored["metrics"].pop(k)
+        # memory='none': NaN, which never equals itself
+        assert np.isnan(record["metrics"].pop("peak_mem_mb")) and np.isnan(stored["metrics"].pop("peak_mem_mb"))
+        assert record == stored
+
+
+def test_run_trace_refuses_what_is_not_estimates_and_traces_without_truth():
+    from armtrak_bench.errors import DataError
+    from armtrak_bench.evaluation.runner import run_trace
+
+    class Bad(ShoulderDown):
+        def estimate(self, trace, rng):
+            return {"t": []}
+
+    trace = FakeDataset().load("u0_free_form")
+    with pytest.raises(DataError, match="returned dict, not Estimates"):
+        run_trace(Bad(), trace, OracleOrientation())
+    with pytest.raises(DataError, match="truth"):
+        run_trace(ShoulderDown(), trace.without_truth(), OracleOrientation())
