@@ -18,7 +18,7 @@ from armtrak_bench.evaluation import metrics as M
 from armtrak_bench.evaluation.metrics import (METRIC_BY_NAME, METRICS, Metric, RunGroup, TraceRun,
                                               check_metric_names, latency_s, pooled_aggregates,
                                               pooled_steps, slope_per_minute, truth_at)
-from armtrak_bench.evaluation.runner import Cell, compute_cell
+from armtrak_bench.evaluation.runner import Cell, compute_cell, run_trace
 from armtrak_bench.orientation.sources import OracleOrientation
 from armtrak_bench.types import Estimates, Posterior
 
@@ -113,8 +113,6 @@ def test_derived_pooling_equals_the_hand_written_one_on_a_runner_cell():
     """On the runs of a real cell (the runner's own TraceRuns), session by session."""
     cell = Cell(estimator_name="jittery", estimator=Jittery(), dataset_name="fake",
                 dataset=FakeDataset(n_users=3), orientation=OracleOrientation(), seed=4)
-    from armtrak_bench.evaluation.runner import blind_trace, run_trace
-
     runs = [run_trace(cell.estimator, cell.dataset.load(i), cell.orientation, cell.seed)
             for i in cell.dataset.trace_ids()]
     doc = compute_cell(cell, progress=False, memory="none", warmup=False)
@@ -159,8 +157,6 @@ def test_a_metric_added_to_a_copy_of_metrics_reaches_records_aggregates_and_both
     cell = Cell(estimator_name="jittery", estimator=Jittery(), dataset_name="fake", dataset=FakeDataset(),
                 orientation=OracleOrientation(), seed=1)
     doc = compute_cell(cell, progress=False, memory="none", warmup=False, metrics=extended)
-    from armtrak_bench.evaluation.runner import run_trace
-
     runs = {i: run_trace(cell.estimator, cell.dataset.load(i), cell.orientation, 1) for i in cell.dataset.trace_ids()}
     for tr in doc["traces"]:  # per trace: the 95th percentile of that trace's wrist errors
         assert tr["metrics"]["wrist_p95_cm"] == np.quantile(runs[tr["trace_id"]].errors.wrist_cm, 0.95)
