@@ -32,6 +32,10 @@ class Estimator(abc.ABC):
     test_settings: ClassVar[dict[str, Any]] = {}
     """Knob values that make the estimator cheap enough for the conformance test (a coarse grid),
     set on each class by its author: framework code never names an estimator's knobs."""
+    resolution_knobs: ClassVar[tuple[str, ...]] = ()
+    """The knobs (in cm) that set the estimator's spatial resolution, e.g. its elbow grid spacing:
+    tools that compare estimators at one common resolution (the fault table's ``--grid-cm``) set
+    these, so that they need not know each estimator's knob names."""
 
     @abc.abstractmethod
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:

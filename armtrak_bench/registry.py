@@ -341,6 +341,24 @@ def load_config(group: str, name: str, conf_dir: Path = CONF_DIR) -> dict[str, A
     return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
 
 
+def suite_members(name: str, conf_dir: Path = CONF_DIR) -> list[str]:
+    """The estimator configs of conf/suite/NAME.yaml, in its order (its defaults list entries
+    ``/estimator@estimators.LABEL: CONFIG``); each must exist in conf/estimator/."""
+    where = f"conf/suite/{name}.yaml"
+    out = []
+    for entry in load_config("suite", name, conf_dir).get("defaults", []):
+        if not (isinstance(entry, dict) and len(entry) == 1):
+            continue  # e.g. _self_
+        (key, config), = entry.items()
+        if not str(key).startswith("/estimator@"):
+            continue
+        if str(config) not in group_names("estimator", conf_dir):
+            raise ConfigError(where, str(key), f"names estimator config '{config}', which does not exist",
+                              f"choose one of: {', '.join(group_names('estimator', conf_dir))}")
+        out.append(str(config))
+    return out
+
+
 def build(group: str, name: str, overrides: Mapping[str, Any] | None = None, where: str | None = None,
           known_only: bool = False, conf_dir: Path = CONF_DIR) -> Any:
     """The one way to build a component from its config: conf/GROUP/NAME.yaml, then ``overrides``

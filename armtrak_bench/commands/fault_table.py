@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Sequence
 
 from armtrak_bench.datasets import faults as F
-from armtrak_bench.reporting.fault_table import (CHAIN_ORDER, DEFAULT_OUT, DEFAULT_SOURCES, SLOW_CONFIGS, evaluate, fault_set,
+from armtrak_bench.reporting.fault_table import (CHAIN_ORDER, DEFAULT_OUT, DEFAULT_SOURCES, DEFAULT_SUITE, evaluate, fault_set,
                                                  load_estimators, load_orientation, markdown_tables)
 
 
@@ -24,8 +24,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--users", type=int, default=4, help="simulated users, one free-form trace each")
     p.add_argument("--duration-s", type=float, default=16.0, help="trace length, s (faults are at 4-7 s)")
     p.add_argument("--grid-cm", type=float, default=10.0, help="elbow grid spacing for every estimator, cm")
-    p.add_argument("--estimators", default="", help="comma-separated conf/estimator names (default: all "
-                   f"but {', '.join(SLOW_CONFIGS)})")
+    p.add_argument("--estimators", default="", help="comma-separated conf/estimator names (default: the "
+                   f"members of conf/suite/{DEFAULT_SUITE}.yaml)")
     p.add_argument("--faults", default="", help="comma-separated conf/faults names (default: all but none)")
     p.add_argument("--orientation", default=",".join(DEFAULT_SOURCES), help="comma-separated sources")
     p.add_argument("--seed", type=int, default=0)

@@ -95,6 +95,7 @@ class DoubleIntegration(OnlineEstimator):
 
     name: ClassVar[str] = "double_integration"
     test_settings: ClassVar[dict] = {"start_spacing_cm": 8.0}  # cheap: conformance test
+    resolution_knobs: ClassVar[tuple[str, ...]] = ("start_spacing_cm",)
 
     output_dt_s: float = 0.2
     """Seconds between output estimates (integration itself runs at the IMU rate); 0.2 matches

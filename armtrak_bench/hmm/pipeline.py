@@ -31,7 +31,7 @@ sigma is more faithful.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
@@ -64,6 +64,7 @@ def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, 
 class CloudKnobs:
     """Grid, step rate and point-cloud knobs shared by averaging and the HMM family."""
 
+    resolution_knobs: ClassVar[tuple[str, ...]] = ("grid_spacing_cm",)  # see Estimator.resolution_knobs
     grid_spacing_cm: float = 4.0
     """Distance between neighbouring elbow grid points on the user's upper-arm sphere, cm.
     4 cm is about the accuracy the paper reports; finer grids cost N^3 in the HMM."""

@@ -45,9 +45,8 @@ DEFAULT_OUT = RESULTS_DIR / "tables" / "faults.md"
 DEFAULT_SOURCES = ("oracle", "complementary")
 CHAIN_ORDER = ("dropout", "jitter", "saturation", "magnetic", "drift", "cloud_miss", "empty_cloud", "all")
 """Column order of the table (chains not listed follow, alphabetically)."""
-SLOW_CONFIGS = ("averaging_lookup",)
-"""Skipped by default: building the lookup table costs more than the whole table (same estimator
-as 'averaging' otherwise)."""
+DEFAULT_SUITE = "fault_table"
+"""conf/suite/NAME.yaml: the estimators of the table when none are named."""
 
 
 @dataclass
@@ -187,21 +186,22 @@ def markdown_tables(cells: Mapping[tuple[str, str], Cell], estimators: Sequence[
 
 def load_estimators(names: Sequence[str] | None, grid_cm: float,
                     overrides: Mapping[str, Any] | None = None) -> dict[str, Estimator]:
-    """Estimators from conf/estimator/NAME.yaml, built through the registry, grid set to grid_cm;
+    """Estimators from conf/estimator/NAME.yaml (default: the members of conf/suite/fault_table.yaml),
+    built through the registry, every knob of a class's ``resolution_knobs`` set to grid_cm (the
+    class says which of its knobs set its spatial resolution: framework code never names them);
     ``overrides`` set other knobs where a config has them (e.g. fewer particles for tests)."""
     from armtrak_bench import registry
 
-    names = list(names) if names else [n for n in registry.group_names("estimator") if n not in SLOW_CONFIGS]
+    names = list(names) if names else registry.suite_members(DEFAULT_SUITE)
     out = {}
     for name in names:
         if name not in registry.group_names("estimator"):
             raise registry.unknown_name_error("estimator", name)
-        # the yaml carries only knobs that differ from the class: the class says which it has
-        out[name] = registry.build("estimator", name, {"grid_spacing_cm": float(grid_cm),
-                                                       "start_spacing_cm": float(grid_cm),
-                                                       **dict(overrides or {})}, known_only=True)
+        cls = registry.resolve_target(registry.load_config("estimator", name).get("_target_"),
+                                      f"estimator '{name}'", "estimator")
+        resolution = {k: float(grid_cm) for k in getattr(cls, "resolution_knobs", ())}
+        out[name] = registry.build("estimator", name, {**resolution, **dict(overrides or {})}, known_only=True)
     return out
-
 
 def load_orientation(name: str) -> OrientationSource:
     from armtrak_bench import registry

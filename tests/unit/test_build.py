@@ -34,3 +34,42 @@ def test_an_unknown_knob_is_refused_unless_known_only():
     est = registry.build("estimator", "averaging", {"sigma_accel": 2.0, "grid_spacing_cm": 6.0},
                          known_only=True)
     assert isinstance(est, Averaging) and est.grid_spacing_cm == 6.0
+
+
+@pytest.mark.parametrize("suite", registry.group_names("suite"))
+def test_suite_members_are_what_hydra_composes(suite):
+    """registry.suite_members reads a suite's estimator configs as Hydra does (the CLI's suite=)."""
+    from hydra import compose, initialize_config_dir
+
+    from armtrak_bench.paths import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"suite={suite}"])
+    composed = {label: registry.current_target(est["_target_"]) for label, est in cfg.suite.estimators.items()}
+    members = registry.suite_members(suite)
+    assert len(members) == len(composed)
+    for config, (label, target) in zip(members, composed.items()):
+        assert registry.current_target(registry.load_config("estimator", config)["_target_"]) == target
+
+
+def test_a_suite_naming_a_missing_config_is_refused(tmp_path):
+    (tmp_path / "suite").mkdir()
+    (tmp_path / "estimator").mkdir()
+    (tmp_path / "estimator" / "averaging.yaml").write_text("_target_: armtrak_bench.estimators.averaging.Averaging\n")
+    (tmp_path / "suite" / "s.yaml").write_text("defaults:\n  - /estimator@estimators.a: averaging\n"
+                                               "  - /estimator@estimators.b: nope\n")
+    with pytest.raises(ConfigError, match="names estimator config 'nope'.*averaging"):
+        registry.suite_members("s", tmp_path)
+
+
+def test_resolution_knobs_are_float_knobs_of_their_class():
+    """What the fault table's --grid-cm sets: each class's own declaration, knobs it really has."""
+    for name in registry.group_names("estimator"):
+        cls = registry.resolve_target(registry.load_config("estimator", name)["_target_"], name, "estimator")
+        for knob in cls.resolution_knobs:
+            assert knob in registry.knob_names(cls), (name, knob)
+            assert isinstance(registry.knob_default(cls, knob), float), (name, knob)
+        # the grid spacings of today's estimators are all declared (a spacing left out would
+        # silently keep its default in the fault table)
+        spacings = {k for k in registry.knob_names(cls) if k.endswith("spacing_cm")}
+        assert spacings <= set(cls.resolution_knobs), (name, spacings)

@@ -47,7 +47,7 @@ from armtrak_bench import registry
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.datasets.transformed import from_config
 from armtrak_bench.evaluation.runner import Cell, compute_cell, run_trace
-from armtrak_bench.reporting.fault_table import (SLOW_CONFIGS, load_estimators, load_orientation, recovery_time,
+from armtrak_bench.reporting.fault_table import (DEFAULT_SUITE, load_estimators, load_orientation, recovery_time,
                                                  run_one)
 from armtrak_bench.orientation.sources import OracleOrientation
 
@@ -76,7 +76,7 @@ KNOWN_SLOW_RECOVERY = {
 """(estimator, chain) pairs measured to miss their bound: strict xfails, reported to the owner."""
 NO_RECOVERY = {"double_integration": "integrates from rest once: a fault's error is never forgotten"}
 
-ESTIMATORS = [n for n in registry.group_names("estimator") if n not in SLOW_CONFIGS]
+ESTIMATORS = registry.suite_members(DEFAULT_SUITE)
 TEST_OVERRIDES: dict = {}
 """Knobs changed for the tests besides the grid (none: the particle filters' recovery depends on
 their particle count, measured 2.2 s with 1000 particles but never within 5 s with 300)."""
