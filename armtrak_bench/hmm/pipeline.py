@@ -305,6 +305,11 @@ def unlink_inconsistent_clouds(allowed: np.ndarray, points: np.ndarray, radius: 
         prev = allowed[k - 1] if allowed[k - 1].any() else every
         if not allowed[k].any():
             continue
+        if (prev & allowed[k]).any():
+            # A point in both clouds reaches itself (distance 0 <= radius): linked. Consecutive
+            # clouds almost always overlap, and the distance test below cost more than a 2 cm
+            # decode (3.3 of 3.8 CPU s on the bench's 60-s trace, docs/hmm_performance.md).
+            continue
         a, b = points[prev], points[allowed[k]]
         # In blocks of b: the (n_a, block, 3) temporary stays near 64 MB whatever the grid.
         block = max(1, int(64e6 // (24 * a.shape[0])))

@@ -92,6 +92,33 @@ def test_unreachable_clouds_are_cleared():
     assert allowed[2, 3]  # the input is not modified
 
 
+
+def _unlink_brute_force(allowed, points, radius):
+    """Every pair of every two consecutive clouds, no shortcut: the oracle of the overlap test."""
+    out = np.array(allowed, bool, copy=True)
+    for k in range(1, len(out)):
+        prev = out[k - 1] if out[k - 1].any() else np.ones(out.shape[1], bool)
+        if out[k].any():
+            d2 = ((points[prev][:, None, :] - points[out[k]][None, :, :]) ** 2).sum(-1)
+            out[k] = out[k] if (d2 <= radius**2).any() else False
+    return out
+
+
+def test_unlinking_equals_the_brute_force_with_overlapping_and_disjoint_clouds():
+    rng = np.random.default_rng(3)
+    cleared = kept_disjoint = 0
+    for _ in range(200):
+        n, t = int(rng.integers(2, 12)), int(rng.integers(2, 8))
+        pts = rng.normal(size=(n, 3))
+        allowed = rng.random((t, n)) < rng.uniform(0.05, 0.6)
+        radius = float(rng.uniform(0.2, 2.0))
+        out = unlink_inconsistent_clouds(allowed, pts, radius)
+        np.testing.assert_array_equal(out, _unlink_brute_force(allowed, pts, radius))
+        cleared += int((allowed.any(1) & ~out.any(1)).sum())
+        kept_disjoint += sum(int(out[k].any() and out[k - 1].any() and not (out[k] & out[k - 1]).any())
+                             for k in range(1, t))
+    assert cleared > 20 and kept_disjoint > 20  # both branches of the test were exercised
+
 class FlatPrior:
     def __init__(self, value):
         self.value = value
