@@ -26,6 +26,7 @@ keeps x[k-1] from the new segment.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 from llvmlite import ir
@@ -483,10 +484,15 @@ def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, a
 # contributes less than exp(2B - 708) of the row's largest term. With B <= GEMM_MAX_EXPONENT = 300
 # that is below exp(-108): the results differ from the reference by rounding only. Larger B
 # (a peaked posterior, small sigma_accel, over wide clouds) falls back to the affine-row kernels.
-# U is sparse (allowed (a, b) only): each row of the product is a sum of rows of G (a
-# vectorised multiply-add over c), n_states(a, b) * n_c multiply-adds per step, including the
-# disallowed (b, c) (never read). A compiled loop rather than BLAS: one thread, no thread pool
-# fighting the other processes of a shared machine, and the work is small per step.
+# U is stored dense, (n_b, n_a), zero where (a, b) is not allowed or not reachable (79% of the
+# pairs of consecutive clouds are allowed on the benchmark traces, so the dense product does
+# about 1.3x the multiply-adds of the sparse one), and the product is one BLAS dgemm on one
+# thread (``_one_blas_thread``: no pool fighting the Viterbi's threads or parallel workers,
+# and CPU time comparable with the single-threaded Viterbi). Second round (issue 18): the
+# sparse product (each row of U times the rows of G it selects, a compiled axpy loop) streamed
+# all of G from memory for every middle point (a 2 cm step's G is 8 MB: about 1e9
+# multiply-adds per second); the cache-blocked dgemm does 10-20 times that on this machine.
+# Every term is still nonnegative, so the summation order changes only the rounding.
 
 GEMM_MAX_EXPONENT = 300.0
 """Largest exponent range B of the GEMM kernels' G matrix (see above)."""
@@ -529,48 +535,130 @@ def _gemm_g(pa, pc, a0, c0, kk):
     return g
 
 
-@njit(cache=True, fastmath={"contract"})
-def _axpy_rows(off, idx, coef, g, out_row, j):
-    """out_row[j, :] = sum_{s in row j} coef[s] * g[idx[s], :] (the sparse side of the product)."""
-    n = g.shape[1]
-    s = off[j]
-    while s + 4 <= off[j + 1]:
-        u0, u1, u2, u3 = coef[s], coef[s + 1], coef[s + 2], coef[s + 3]
-        g0, g1, g2, g3 = g[idx[s]], g[idx[s + 1]], g[idx[s + 2]], g[idx[s + 3]]
-        for l in range(n):
-            out_row[j, l] += ((u0 * g0[l] + u1 * g1[l]) + (u2 * g2[l] + u3 * g3[l]))
-        s += 4
-    while s < off[j + 1]:
-        u0, g0 = coef[s], g[idx[s]]
-        for l in range(n):
-            out_row[j, l] += u0 * g0[l]
-        s += 1
+_BLAS_CONTROLLER = None
+
+
+@contextmanager
+def _one_blas_thread():
+    """Within: numpy's BLAS runs on one thread (threadpoolctl's controller is made once: it
+    finds the BLAS libraries loaded so far, numpy's among them)."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER = ThreadpoolController()
+    with _BLAS_CONTROLLER.limit(limits=1, user_api="blas"):
+        yield
 
 
 @njit(cache=True)
-def _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0):
-    """The two b-dependent parts of T (see above): ab[(a, b)] and bc[(b, c)] as dense arrays,
-    ab = K(-|a|^2 + 2 a.p_b - 2 a.c0) and bc = -K(|c - p_b|^2 + 2 a0.c - 2 a0.c0)."""
-    na, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
-    ab = np.empty((nb, na))
-    bc = np.empty((nb, nc))
-    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+def _forward_weights(pa, pb, off, prv, alpha, acc, dt2, kk, c0):
+    """(U, S): U[b, a] = exp(alpha[(a, b)] + K(-|a|^2 + 2 a.p_b - 2 a.c0) - S_b) dense (n_b, n_a),
+    0 where (a, b) is not a reachable pair; S_b the row's max (-inf: nothing reachable)."""
+    na, nb = pa.shape[0], pb.shape[0]
+    a2 = np.empty(na)
+    ac = np.empty(na)
+    for i in range(na):
+        ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
+        a2[i] = ax * ax + ay * ay + az * az
+        ac[i] = ax * c0[0] + ay * c0[1] + az * c0[2]
+    u = np.zeros((nb, na))
+    srow = np.full(nb, -np.inf)
     for j in range(nb):
         px = 2.0 * pb[j, 0] + acc[0] * dt2
         py = 2.0 * pb[j, 1] + acc[1] * dt2
         pz = 2.0 * pb[j, 2] + acc[2] * dt2
-        for i in range(na):
-            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
-            ab[j, i] = kk * ((2.0 * (ax * px + ay * py + az * pz) - (ax * ax + ay * ay + az * az))
-                             - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
-        for l in range(nc):
-            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
-            a0c = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
-            bc[j, l] = -kk * ((qx * qx + qy * qy + qz * qz) + 2.0 * (a0c - a0c0))
-    return ab, bc
+        m = -np.inf
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            v = alpha[s] + kk * ((2.0 * (pa[i, 0] * px + pa[i, 1] * py + pa[i, 2] * pz) - a2[i])
+                                 - 2.0 * ac[i])
+            u[j, i] = v
+            m = max(m, v)
+        srow[j] = m
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            u[j, i] = math.exp(u[j, i] - m) if m > -np.inf else 0.0
+    return u, srow
 
 
 @njit(cache=True)
+def _forward_finish(pb, pc, soff, suc, spos, n_next, lp_c, acc, dt2, kk, a0, c0, srow, mm, out):
+    """out[(b, c)] = S_b + log M[b, c] - K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) + lp[c]; returns
+    whether any is finite."""
+    nc = pc.shape[0]
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    a0c = np.empty(nc)
+    for l in range(nc):
+        a0c[l] = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
+    for s in range(n_next):
+        out[s] = -np.inf
+    alive = False
+    for j in range(pb.shape[0]):
+        if srow[j] == -np.inf or soff[j + 1] == soff[j]:
+            continue
+        px = 2.0 * pb[j, 0] + acc[0] * dt2
+        py = 2.0 * pb[j, 1] + acc[1] * dt2
+        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
+            bc = -kk * ((qx * qx + qy * qy + qz * qz) + 2.0 * (a0c[l] - a0c0))
+            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc) + lp_c[l]
+        alive = True
+    return alive
+
+
+@njit(cache=True)
+def _backward_weights(pb, pc, soff, suc, spos, lp_c, beta_next, acc, dt2, kk, a0, c0):
+    """(Y, R): Y[b, c] = exp(lp[c] + beta_next[(b, c)] - K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) - R_b)
+    dense (n_b, n_c), 0 where (b, c) is not allowed or has no future; R_b the row's max."""
+    nb, nc = pb.shape[0], pc.shape[0]
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    a0c = np.empty(nc)
+    for l in range(nc):
+        a0c[l] = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
+    y = np.zeros((nb, nc))
+    rrow = np.full(nb, -np.inf)
+    for j in range(nb):
+        px = 2.0 * pb[j, 0] + acc[0] * dt2
+        py = 2.0 * pb[j, 1] + acc[1] * dt2
+        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        m = -np.inf
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
+            v = (lp_c[l] + beta_next[spos[e]]) - kk * ((qx * qx + qy * qy + qz * qz)
+                                                       + 2.0 * (a0c[l] - a0c0))
+            y[j, l] = v
+            m = max(m, v)
+        rrow[j] = m
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            y[j, l] = math.exp(y[j, l] - m) if m > -np.inf else 0.0
+    return y, rrow
+
+
+@njit(cache=True)
+def _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out):
+    """out[(a, b)] = R_b + log N[b, a] + K(-|a|^2 + 2 a.p_b - 2 a.c0)."""
+    for s in range(off[-1]):
+        out[s] = -np.inf
+    for j in range(pb.shape[0]):
+        if rrow[j] == -np.inf:
+            continue
+        px = 2.0 * pb[j, 0] + acc[0] * dt2
+        py = 2.0 * pb[j, 1] + acc[1] * dt2
+        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
+            ab = kk * ((2.0 * (ax * px + ay * py + az * pz) - (ax * ax + ay * ay + az * az))
+                       - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
+            out[s] = (rrow[j] + math.log(nn[j, i])) + ab
+    return True
+
+
 def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
     """Same as ``_lse_forward_reference``: by one matrix product (see above), else by rows."""
     kk = 1.0 / (dt2 * dt2 * denom)
@@ -578,33 +666,14 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
     if big > GEMM_MAX_EXPONENT:
         return _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
                                  acc, dt2, denom, out)
-    nb = pb.shape[0]
-    ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
-    u = np.empty(off[-1])  # U[b, a] of the state (a, b), row-shifted by its max srow[b]
-    srow = np.full(nb, -np.inf)
-    for j in range(nb):
-        for s in range(off[j], off[j + 1]):
-            u[s] = alpha[s] + ab[j, prv[s]]
-            srow[j] = max(srow[j], u[s])
-        for s in range(off[j], off[j + 1]):
-            u[s] = math.exp(u[s] - srow[j]) if srow[j] > -np.inf else 0.0
+    u, srow = _forward_weights(pa, pb, off, prv, alpha, acc, dt2, kk, c0)
     g = _gemm_g(pa, pc, a0, c0, kk)
-    mm = np.zeros((nb, pc.shape[0]))
-    for s in range(n_next):
-        out[s] = -np.inf
-    alive = False
-    for j in range(nb):
-        if srow[j] == -np.inf or soff[j + 1] == soff[j]:
-            continue
-        _axpy_rows(off, prv, u, g, mm, j)
-        for e in range(soff[j], soff[j + 1]):
-            l = suc[e]
-            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc[j, l]) + lp_c[l]
-        alive = True
-    return alive
+    with _one_blas_thread():
+        mm = u @ g
+    return _forward_finish(pb, pc, soff, suc, spos, n_next, lp_c, acc, dt2, kk, a0, c0, srow,
+                           mm, out)
 
 
-@njit(cache=True)
 def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
     """Same as ``_lse_backward_reference``: by one matrix product (see above), else by rows."""
     kk = 1.0 / (dt2 * dt2 * denom)
@@ -612,29 +681,11 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
     if big > GEMM_MAX_EXPONENT:
         return _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next,
                                   acc, dt2, denom, out)
-    nb = pb.shape[0]
-    ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
-    y = np.empty(soff[-1])  # Y[b, c] of the state (b, c), row-shifted by its max rrow[b]
-    rrow = np.full(nb, -np.inf)
-    for j in range(nb):
-        for e in range(soff[j], soff[j + 1]):
-            l = suc[e]
-            y[e] = (lp_c[l] + beta_next[spos[e]]) + bc[j, l]
-            rrow[j] = max(rrow[j], y[e])
-        for e in range(soff[j], soff[j + 1]):
-            y[e] = math.exp(y[e] - rrow[j]) if rrow[j] > -np.inf else 0.0
-    gt = _gemm_g(pc, pa, c0, a0, kk)  # G transposed: (n_c, n_a)
-    nn = np.zeros((nb, pa.shape[0]))
-    for s in range(off[-1]):
-        out[s] = -np.inf
-    for j in range(nb):
-        if rrow[j] == -np.inf:
-            continue
-        _axpy_rows(soff, suc, y, gt, nn, j)
-        for s in range(off[j], off[j + 1]):
-            i = prv[s]
-            out[s] = (rrow[j] + math.log(nn[j, i])) + ab[j, i]
-    return True
+    y, rrow = _backward_weights(pb, pc, soff, suc, spos, lp_c, beta_next, acc, dt2, kk, a0, c0)
+    g = _gemm_g(pa, pc, a0, c0, kk)
+    with _one_blas_thread():
+        nn = y @ g.T
+    return _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out)
 
 
 @njit(cache=True)
