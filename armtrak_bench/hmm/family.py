@@ -323,6 +323,52 @@ def _exp_nonpos(x):
     return y if x >= EXP_CUT else 0.0
 
 
+@intrinsic
+def _bits_from_f64(typingctx, x):
+    """Reinterpret a float64 as an int64 (an LLVM bitcast, which vectorises; frexp does not)."""
+    if not isinstance(x, types.Float):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.int64(types.float64), codegen
+
+
+SQRT2 = 1.4142135623730951
+
+
+@njit(cache=True, fastmath={"contract"}, error_model="numpy")  # no ZeroDivisionError branch
+def _log_pos(x):
+    """log(x) to a few ulp for a positive normal float64 x, branch-free (so that a loop over it
+    vectorises; libm's log does not). Undefined for 0, subnormals, inf and nan.
+
+    x = 2**e m with m in (sqrt(1/2), sqrt(2)] (m - 1 is then exact), log m = 2 atanh(s) with
+    s = (m - 1) / (m + 1), |s| <= 0.1716, by its series in s^2 to s^21 (truncation below 1e-18
+    relative), and e ln 2 in two parts as in ``_exp_nonpos``.
+    """
+    bits = _bits_from_f64(x)
+    m = _f64_from_bits((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # in [1, 2)
+    # The biased exponent as a float64 by the bits of 2**52 + e (AVX2 has no vector int64 ->
+    # float64 conversion, so float(e) would keep the loop scalar).
+    ef = _f64_from_bits((bits >> 52) | 0x4330000000000000) - 4503599627370496.0
+    big = m > SQRT2
+    m = m * (0.5 if big else 1.0)
+    kf = ef - (1023.0 - (1.0 if big else 0.0))
+    s = (m - 1.0) / (m + 1.0)
+    z = s * s
+    p = 1.0 / 21.0
+    p = p * z + 1.0 / 19.0
+    p = p * z + 1.0 / 17.0
+    p = p * z + 1.0 / 15.0
+    p = p * z + 1.0 / 13.0
+    p = p * z + 1.0 / 11.0
+    p = p * z + 1.0 / 9.0
+    p = p * z + 1.0 / 7.0
+    p = p * z + 1.0 / 5.0
+    p = p * z + 1.0 / 3.0
+    return kf * LN2_HI + ((2.0 * s + 2.0 * s * (z * p)) + kf * LN2_LO)
+
+
 @njit(cache=True, fastmath={"reassoc"})
 def _row_sum(buf, n):
     # Reassociation (vectorised partial sums) changes the rounding of a sum of positive terms only.
@@ -552,59 +598,92 @@ def _one_blas_thread():
 
 
 @njit(cache=True)
+def _soa(p):
+    """The columns of an (n, 3) point array as three contiguous arrays."""
+    n = p.shape[0]
+    x, y, z = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        x[i], y[i], z[i] = p[i, 0], p[i, 1], p[i, 2]
+    return x, y, z
+
+
+@njit(cache=True, fastmath={"contract"})
+def _ab_row(ax, ay, az, px, py, pz, c0, kk, row):
+    """row[a] = K(-|a|^2 + 2 a.p_b - 2 a.c0) for every a (the [a, b] part of T)."""
+    for i in range(ax.shape[0]):
+        row[i] = kk * ((2.0 * (ax[i] * px + ay[i] * py + az[i] * pz)
+                        - (ax[i] * ax[i] + ay[i] * ay[i] + az[i] * az[i]))
+                       - 2.0 * (ax[i] * c0[0] + ay[i] * c0[1] + az[i] * c0[2]))
+
+
+@njit(cache=True, fastmath={"contract"})
+def _bc_row(cx, cy, cz, px, py, pz, a0, a0c0, kk, row):
+    """row[c] = -K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) for every c (the [b, c] part of T)."""
+    for l in range(cx.shape[0]):
+        qx, qy, qz = cx[l] - px, cy[l] - py, cz[l] - pz
+        row[l] = -kk * ((qx * qx + qy * qy + qz * qz)
+                        + 2.0 * ((a0[0] * cx[l] + a0[1] * cy[l] + a0[2] * cz[l]) - a0c0))
+
+
+@njit(cache=True)
+def _exp_shifted_row(row, m):
+    """row <- exp(row - m) (-inf entries -> 0), or 0 everywhere when m is -inf."""
+    if m == -np.inf:
+        row[:] = 0.0
+    else:
+        for i in range(row.shape[0]):
+            row[i] = _exp_nonpos(row[i] - m)
+
+
+@njit(cache=True)
+def _log_row(row):
+    for i in range(row.shape[0]):
+        row[i] = _log_pos(row[i])
+
+
+@njit(cache=True)
 def _forward_weights(pa, pb, off, prv, alpha, acc, dt2, kk, c0):
     """(U, S): U[b, a] = exp(alpha[(a, b)] + K(-|a|^2 + 2 a.p_b - 2 a.c0) - S_b) dense (n_b, n_a),
     0 where (a, b) is not a reachable pair; S_b the row's max (-inf: nothing reachable)."""
     na, nb = pa.shape[0], pb.shape[0]
-    a2 = np.empty(na)
-    ac = np.empty(na)
-    for i in range(na):
-        ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
-        a2[i] = ax * ax + ay * ay + az * az
-        ac[i] = ax * c0[0] + ay * c0[1] + az * c0[2]
-    u = np.zeros((nb, na))
+    ax, ay, az = _soa(pa)
+    ab = np.empty(na)
+    u = np.full((nb, na), -np.inf)
     srow = np.full(nb, -np.inf)
     for j in range(nb):
-        px = 2.0 * pb[j, 0] + acc[0] * dt2
-        py = 2.0 * pb[j, 1] + acc[1] * dt2
-        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        _ab_row(ax, ay, az, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, c0, kk, ab)
         m = -np.inf
         for s in range(off[j], off[j + 1]):
             i = prv[s]
-            v = alpha[s] + kk * ((2.0 * (pa[i, 0] * px + pa[i, 1] * py + pa[i, 2] * pz) - a2[i])
-                                 - 2.0 * ac[i])
+            v = alpha[s] + ab[i]
             u[j, i] = v
             m = max(m, v)
         srow[j] = m
-        for s in range(off[j], off[j + 1]):
-            i = prv[s]
-            u[j, i] = math.exp(u[j, i] - m) if m > -np.inf else 0.0
+        _exp_shifted_row(u[j], m)
     return u, srow
 
 
 @njit(cache=True)
 def _forward_finish(pb, pc, soff, suc, spos, n_next, lp_c, acc, dt2, kk, a0, c0, srow, mm, out):
     """out[(b, c)] = S_b + log M[b, c] - K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) + lp[c]; returns
-    whether any is finite."""
-    nc = pc.shape[0]
+    whether any is finite. Overwrites M's live rows with their logs."""
+    cx, cy, cz = _soa(pc)
     a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
-    a0c = np.empty(nc)
-    for l in range(nc):
-        a0c[l] = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
+    bc = np.empty(pc.shape[0])
     for s in range(n_next):
         out[s] = -np.inf
     alive = False
     for j in range(pb.shape[0]):
         if srow[j] == -np.inf or soff[j + 1] == soff[j]:
             continue
-        px = 2.0 * pb[j, 0] + acc[0] * dt2
-        py = 2.0 * pb[j, 1] + acc[1] * dt2
-        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        _bc_row(cx, cy, cz, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, a0, a0c0, kk, bc)
+        row = mm[j]
+        _log_row(row)  # every entry is >= exp(-B) > 0 (see above)
         for e in range(soff[j], soff[j + 1]):
             l = suc[e]
-            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
-            bc = -kk * ((qx * qx + qy * qy + qz * qz) + 2.0 * (a0c[l] - a0c0))
-            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc) + lp_c[l]
+            out[spos[e]] = ((srow[j] + row[l]) + bc[l]) + lp_c[l]
         alive = True
     return alive
 
@@ -614,48 +693,43 @@ def _backward_weights(pb, pc, soff, suc, spos, lp_c, beta_next, acc, dt2, kk, a0
     """(Y, R): Y[b, c] = exp(lp[c] + beta_next[(b, c)] - K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) - R_b)
     dense (n_b, n_c), 0 where (b, c) is not allowed or has no future; R_b the row's max."""
     nb, nc = pb.shape[0], pc.shape[0]
+    cx, cy, cz = _soa(pc)
     a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
-    a0c = np.empty(nc)
-    for l in range(nc):
-        a0c[l] = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
-    y = np.zeros((nb, nc))
+    bc = np.empty(nc)
+    y = np.full((nb, nc), -np.inf)
     rrow = np.full(nb, -np.inf)
     for j in range(nb):
-        px = 2.0 * pb[j, 0] + acc[0] * dt2
-        py = 2.0 * pb[j, 1] + acc[1] * dt2
-        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        _bc_row(cx, cy, cz, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, a0, a0c0, kk, bc)
         m = -np.inf
         for e in range(soff[j], soff[j + 1]):
             l = suc[e]
-            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
-            v = (lp_c[l] + beta_next[spos[e]]) - kk * ((qx * qx + qy * qy + qz * qz)
-                                                       + 2.0 * (a0c[l] - a0c0))
+            v = (lp_c[l] + beta_next[spos[e]]) + bc[l]
             y[j, l] = v
             m = max(m, v)
         rrow[j] = m
-        for e in range(soff[j], soff[j + 1]):
-            l = suc[e]
-            y[j, l] = math.exp(y[j, l] - m) if m > -np.inf else 0.0
+        _exp_shifted_row(y[j], m)
     return y, rrow
 
 
 @njit(cache=True)
 def _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out):
-    """out[(a, b)] = R_b + log N[b, a] + K(-|a|^2 + 2 a.p_b - 2 a.c0)."""
+    """out[(a, b)] = R_b + log N[b, a] + K(-|a|^2 + 2 a.p_b - 2 a.c0). Overwrites N's live
+    rows with their logs."""
+    ax, ay, az = _soa(pa)
+    ab = np.empty(pa.shape[0])
     for s in range(off[-1]):
         out[s] = -np.inf
     for j in range(pb.shape[0]):
         if rrow[j] == -np.inf:
             continue
-        px = 2.0 * pb[j, 0] + acc[0] * dt2
-        py = 2.0 * pb[j, 1] + acc[1] * dt2
-        pz = 2.0 * pb[j, 2] + acc[2] * dt2
+        _ab_row(ax, ay, az, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, c0, kk, ab)
+        row = nn[j]
+        _log_row(row)
         for s in range(off[j], off[j + 1]):
             i = prv[s]
-            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
-            ab = kk * ((2.0 * (ax * px + ay * py + az * pz) - (ax * ax + ay * ay + az * az))
-                       - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
-            out[s] = (rrow[j] + math.log(nn[j, i])) + ab
+            out[s] = (rrow[j] + row[i]) + ab[i]
     return True
 
 

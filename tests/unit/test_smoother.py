@@ -12,7 +12,8 @@ import pytest
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm.problem import make_problem, path_score, viterbi_reference
 from armtrak_bench.hmm.family import (GEMM_MAX_EXPONENT, OnlineSmoother, _exp_nonpos, _gemm_range,
-                                      smooth, smooth_online, synthetic_problem, truncated)
+                                      _log_row, _one_blas_thread, smooth, smooth_online,
+                                      synthetic_problem, truncated)
 from armtrak_bench.hmm.compiled import Lattice
 from armtrak_bench.estimators.smoother import Smoother
 
@@ -177,3 +178,25 @@ def test_branch_free_exp_is_exp_to_a_few_ulp():
     want = np.exp(np.concatenate([x[::97], x[-1001:]]))
     np.testing.assert_allclose(got, want, rtol=4 * np.finfo(float).eps, atol=0)
     assert _exp_nonpos(-708.5) == 0.0 and _exp_nonpos(-np.inf) == 0.0
+
+
+def test_branch_free_log_is_log_to_a_few_ulp():
+    eps = np.finfo(float).eps
+    x = np.concatenate([np.logspace(-307, 307, 200001), np.linspace(0.5, 2.0, 100001),
+                        1 + np.logspace(-16, -1, 1000), 1 - np.logspace(-16, -1, 1000),
+                        [1.0, 2.0, 0.5, np.sqrt(2.0), np.nextafter(np.sqrt(2.0), 2.0),
+                         np.finfo(float).tiny, np.finfo(float).max]])
+    got = x.copy()
+    _log_row(got)
+    want = np.log(x)
+    # Relative to |log x|, and absolute 2 eps near x = 1 (where log x -> 0 and libm's own
+    # rounding is relative to the result too).
+    np.testing.assert_array_less(np.abs(got - want), 2 * eps * np.abs(want) + 1e-300)
+    assert got[x == 1.0][0] == 0.0
+
+
+def test_the_matrix_products_run_on_one_blas_thread():
+    from threadpoolctl import threadpool_info
+
+    with _one_blas_thread():
+        assert all(lib["num_threads"] == 1 for lib in threadpool_info() if lib["user_api"] == "blas")
