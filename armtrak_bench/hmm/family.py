@@ -43,7 +43,55 @@ from armtrak_bench.hmm.compiled import DenseLattice, Lattice, _trans_exact, _wal
 
 def prune_to_beam(delta: np.ndarray, width: int) -> np.ndarray:
     """Keep the ``width`` best states of ``delta[cur, prev]`` (ties: lowest (prev, cur) pair
-    first), the rest -> -inf."""
+    first), the rest -> -inf: a new matrix, or ``delta`` itself when it has at most ``width``
+    reachable states."""
+    if width >= delta.size:
+        return delta
+    out = _beam_select(delta, width)
+    return delta if out is None else out
+
+
+@njit(cache=True)
+def _beam_select(delta, width):
+    """``prune_to_beam`` in one pass over the matrix (None: nothing to drop). Second round
+    (issue 18): the numpy version made seven passes and a boolean copy per step, 30% of a
+    4 cm beam search at K = 200."""
+    n_cur, n_prev = delta.shape
+    flat = delta.ravel()
+    vals = np.empty(flat.shape[0])
+    n = 0
+    for i in range(flat.shape[0]):
+        if flat[i] > -np.inf:
+            vals[n] = flat[i]
+            n += 1
+    if width >= n:
+        return None
+    thr = np.partition(vals[:n], n - width)[n - width]  # the width-th largest score
+    out = np.full((n_cur, n_prev), -np.inf)
+    kept = 0
+    n_tied = 0
+    for i in range(flat.shape[0]):
+        if flat[i] > thr:
+            out[i // n_prev, i % n_prev] = flat[i]
+            kept += 1
+        elif flat[i] == thr:
+            n_tied += 1
+    # Of the states tied at the threshold, the lowest (prev, cur) pairs fill the beam.
+    tied = np.empty(n_tied, dtype=np.int64)
+    t = 0
+    for i in range(flat.shape[0]):
+        if flat[i] == thr:
+            tied[t] = (i % n_prev) * n_cur + i // n_prev  # the rank of (prev, cur)
+            t += 1
+    tied.sort()
+    for t in range(width - kept):
+        r = tied[t]
+        out[r % n_cur, r // n_cur] = thr
+    return out
+
+
+def prune_to_beam_reference(delta: np.ndarray, width: int) -> np.ndarray:
+    """``prune_to_beam`` in numpy (the tests' oracle)."""
     if width >= delta.size:
         return delta
     n_prev = delta.shape[1]

@@ -8,7 +8,8 @@ import pytest
 
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm.problem import pair_states_per_step, path_score, viterbi_reference
-from armtrak_bench.hmm.family import beam_search, decode_online, prune_to_beam, synthetic_problem
+from armtrak_bench.hmm.family import (beam_search, decode_online, prune_to_beam,
+                                      prune_to_beam_reference, synthetic_problem)
 from armtrak_bench.estimators.beam_search import BeamSearch
 
 
@@ -56,6 +57,20 @@ def test_prune_keeps_the_best_k_with_the_lowest_pairs_on_ties():
                                                      [True, False, False, False]])
     assert prune_to_beam(delta, 12) is delta
     np.testing.assert_array_equal(prune_to_beam(delta, 6), delta)  # only 6 finite
+
+
+def test_compiled_beam_selection_is_the_numpy_one():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        shape = tuple(rng.integers(1, 30, size=2))
+        # Few distinct values (many ties at the threshold) and many unreachable states.
+        delta = rng.integers(-3, 4, size=shape).astype(float)
+        delta[rng.random(shape) < rng.uniform(0, 0.9)] = -np.inf
+        for width in (1, 2, 5, int(rng.integers(1, delta.size + 2))):
+            want = prune_to_beam_reference(delta, width)
+            got = prune_to_beam(delta, width)
+            np.testing.assert_array_equal(got, want)
+            assert np.isfinite(got).sum() == min(width, np.isfinite(delta).sum())
 
 
 def test_online_beam_with_the_whole_trace_as_lag_is_offline_beam():
