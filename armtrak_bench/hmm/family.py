@@ -816,9 +816,12 @@ def _marginal(key, g, n):
     m = -np.inf
     for s in range(g.shape[0]):
         m = max(m, g[s])
+    e = np.empty(g.shape[0])
+    for s in range(g.shape[0]):  # contiguous and branch-free: vectorised
+        e[s] = _exp_nonpos(g[s] - m)
     w = np.zeros(n)
     for s in range(g.shape[0]):
-        w[key[s]] += math.exp(g[s] - m)
+        w[key[s]] += e[s]
     return w / w.sum()
 
 

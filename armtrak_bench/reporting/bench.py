@@ -33,6 +33,11 @@ import numpy as np
 VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
 """Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
 grid spacing (cm)."""
+SMOOTHER_OVER_VITERBI_TARGET = {2.0: 3.0}
+"""Issue 18: the offline smoother within this many times the full Viterbi's CPU time on the same
+trace, by grid spacing (cm)."""
+BEAM_OVER_VITERBI_TARGET = 1.0
+"""Issue 18: beam search at its default width no slower than the exact Viterbi."""
 SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long")
 
 
@@ -153,7 +158,7 @@ class Config:
     lag_duration_s: float = 60.0
     beam_spacing: float = 4.0
     beam_widths: tuple = (10, 30, 100, 300, 1000, 3000)
-    smoother_spacings: tuple = (6.0, 4.0)
+    smoother_spacings: tuple = (4.0, 2.0)
     smoother_duration_s: float = 60.0
     scaling_spacing: float = 4.0
     scaling_durations: tuple = (30.0, 60.0, 180.0, 600.0)
@@ -277,22 +282,35 @@ def sec_beam(cfg: Config, traces) -> list[dict]:
     from armtrak_bench.hmm.family import beam_search
     from armtrak_bench.hmm.compiled import viterbi_fast
 
+    from armtrak_bench.estimators.beam_search import BeamSearch
+
     trace, view = traces(cfg.duration_s)
     problem, obs, grid = build(view, cfg.beam_spacing)
-    c0 = time.process_time()
-    full = viterbi_fast(problem)
-    t_full = time.process_time() - c0
+    default = int(BeamSearch.beam_width)
+    # The default width and full Viterbi interleaved, the minimum of cfg.repeats CPU times each
+    # (their ratio is the issue's target); the other widths one run each.
+    t_full, t_default = [], []
+    for _ in range(max(1, cfg.repeats)):
+        c0 = time.process_time()
+        full = viterbi_fast(problem)
+        t_full.append(time.process_time() - c0)
+        c0 = time.process_time()
+        beam_search(problem, default)
+        t_default.append(time.process_time() - c0)
+    t_full = min(t_full)
     rows = [dict(beam_width="full", cpu_s=t_full, rtf_cpu=t_full / cfg.duration_s,
                  median_wrist_cm=wrist_error_cm(trace, obs, problem.points[full.path])[1],
-                 score_gap=0.0, same_path=True)]
-    for k in cfg.beam_widths:
+                 score_gap=0.0, same_path=True, over_viterbi=1.0, target_over_viterbi=None)]
+    for k in sorted(set(cfg.beam_widths) | {default}):
         c0 = time.process_time()
         dec = beam_search(problem, k)
-        cpu = time.process_time() - c0
+        cpu = min(t_default) if k == default else time.process_time() - c0
         rows.append(dict(beam_width=k, cpu_s=cpu, rtf_cpu=cpu / cfg.duration_s,
                          median_wrist_cm=wrist_error_cm(trace, obs, problem.points[dec.path])[1],
                          score_gap=float(full.score - dec.score),
-                         same_path=bool(np.array_equal(dec.path, full.path))))
+                         same_path=bool(np.array_equal(dec.path, full.path)),
+                         over_viterbi=cpu / t_full,
+                         target_over_viterbi=BEAM_OVER_VITERBI_TARGET if k == default else None))
     return rows
 
 
@@ -304,12 +322,16 @@ def sec_smoother(cfg: Config, traces) -> list[dict]:
     rows = []
     for s in cfg.smoother_spacings:
         problem, obs, grid = build(view, s)
-        c0 = time.process_time()
-        vit = viterbi_fast(problem)
-        t_vit = time.process_time() - c0
-        c0 = time.process_time()
-        marg = smooth(problem)
-        t_sm = time.process_time() - c0
+        # Interleaved on the same problem, the minimum of cfg.repeats CPU times each.
+        t_vit, t_sm = [], []
+        for _ in range(max(1, cfg.repeats)):
+            c0 = time.process_time()
+            vit = viterbi_fast(problem)
+            t_vit.append(time.process_time() - c0)
+            c0 = time.process_time()
+            marg = smooth(problem)
+            t_sm.append(time.process_time() - c0)
+        t_vit, t_sm = min(t_vit), min(t_sm)
         pts = [problem.points[problem.step_indices(k)] for k in range(problem.n_steps)]
         mean = np.array([m @ p for m, p in zip(marg, pts)])
         r = np.linalg.norm(problem.points[0])
@@ -321,7 +343,9 @@ def sec_smoother(cfg: Config, traces) -> list[dict]:
                                   ("smoother_marginal_map", mmap, t_sm)):
             e, w = wrist_error_cm(trace, obs, elbow)
             rows.append(dict(spacing_cm=s, estimate=name, cpu_s=wall, median_elbow_cm=e,
-                             median_wrist_cm=w))
+                             median_wrist_cm=w, over_viterbi=wall / t_vit,
+                             target_over_viterbi=None if name == "viterbi"
+                             else SMOOTHER_OVER_VITERBI_TARGET.get(s)))
     return rows
 
 
