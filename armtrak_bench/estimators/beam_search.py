@@ -30,6 +30,18 @@ def _normalised(logits: np.ndarray) -> np.ndarray:
     return w / w.sum()
 
 
+def beam_masses(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The normalised mass exp(delta) of the beam's states ``delta[cur, prev]`` (-inf outside the
+    beam) summed by current point and by previous point. From the finite states only: a
+    logsumexp over every row of the dense matrix cost as much as the 2 cm beam decode itself."""
+    cur_i, prev_i = np.nonzero(delta > -np.inf)
+    v = delta[cur_i, prev_i]
+    w = np.exp(v - v.max())
+    cur = np.bincount(cur_i, weights=w, minlength=delta.shape[0])
+    prev = np.bincount(prev_i, weights=w, minlength=delta.shape[1])
+    return cur / cur.sum(), prev / prev.sum()
+
+
 class _BeamState(LatticeState):
     """LatticeState that also records the beam of each step as a posterior."""
 
@@ -40,14 +52,11 @@ class _BeamState(LatticeState):
 
     def _record(self, k: int) -> None:
         dec = self.dec
-        delta = dec.delta  # (cur, prev) scores of step k after pruning, -inf outside the beam
         idx = dec.lat.idx
-        with np.errstate(invalid="ignore"):
-            cur = np.logaddexp.reduce(delta, axis=1)
-            if k == 1:
-                prev = np.logaddexp.reduce(delta, axis=0)
-                self.post.set(0, self.points[idx[0]], _normalised(prev))
-        self.post.set(k, self.points[idx[k]], _normalised(cur))
+        cur, prev = beam_masses(dec.delta)
+        if k == 1:
+            self.post.set(0, self.points[idx[0]], prev)
+        self.post.set(k, self.points[idx[k]], cur)
 
     def step(self, k):
         out = super().step(k)

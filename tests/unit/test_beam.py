@@ -87,3 +87,19 @@ def test_knobs_are_validated():
         BeamSearch(lag_steps=-2)
     assert BeamSearch().lag() >= 10**6  # offline by default
     assert BeamSearch(lag_steps=4).lag() == 4 and BeamSearch(lag_steps=4).beam() == 200
+
+
+def test_beam_masses_are_the_logsumexp_of_the_beam_by_point():
+    from armtrak_bench.estimators.beam_search import beam_masses
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        delta = rng.normal(scale=30.0, size=tuple(rng.integers(1, 25, size=2)))
+        delta[rng.random(delta.shape) < 0.7] = -np.inf
+        delta.flat[rng.integers(delta.size)] = 1.0  # at least one state
+        cur, prev = beam_masses(delta)
+        with np.errstate(divide="ignore"):
+            for got, axis in ((cur, 1), (prev, 0)):
+                lse = np.logaddexp.reduce(delta, axis=axis)
+                want = np.exp(lse - lse.max())
+                np.testing.assert_allclose(got, want / want.sum(), rtol=1e-12, atol=1e-300)
