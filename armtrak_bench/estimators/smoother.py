@@ -6,9 +6,9 @@ each step, in log space (``hmm_family.OnlineSmoother``). The estimate is the pos
 (optionally scaled back onto the upper-arm sphere) or the marginal MAP point. Offline
 (lag_steps = null) or fixed-lag: at step k the marginal of step k - L given the data up to k.
 Unlike Viterbi, the answer depends on sigma_accel even with a flat prior (it sets how peaked
-the posterior is). Cost: each forward or backward step is one sparse-by-dense matrix product
-(``hmm_family._lse_forward``; about the cost of a Viterbi step); a fixed lag L repeats L backward
-steps at every step.
+the posterior is). Cost: each forward or backward step is one dense matrix product
+(``hmm_family._lse_forward``, BLAS on one thread; offline, 1.5-2.6x the full Viterbi's time,
+docs/hmm_performance.md); a fixed lag L repeats L backward steps at every step.
 
 Posterior (docs/scoring.md): the marginals themselves, over the step's cloud points, offline or
 fixed-lag (kind 'marginal' / 'fixed_lag_marginal'), the ``posterior_support`` heaviest points per

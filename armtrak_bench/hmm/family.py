@@ -9,8 +9,9 @@
 - ``OnlineSmoother`` / ``smooth``: forward-backward posterior marginals of the elbow point at each
   step, in log space, over the Gibbs distribution exp(score(path)) of the Viterbi objective;
   fixed-lag (emit step k - lag using the observations up to step k) or offline. Each message
-  step is one sparse-by-dense matrix product (``_lse_forward`` / ``_lse_backward``, see the
-  comment above them; affine-row kernels when the exponent range is too wide); the plain
+  step is one dense matrix product, a BLAS dgemm on one thread (``_lse_forward`` /
+  ``_lse_backward``, see the comment above them; affine-row kernels when the exponent range is
+  too wide); the plain
   kernels (``reference=True``) are kept as the tests' oracle and agree to rounding.
 
 Causality: both online classes read the problem's data of step k (its cloud and the
