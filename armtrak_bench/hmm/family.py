@@ -54,7 +54,8 @@ def prune_to_beam(delta: np.ndarray, width: int) -> np.ndarray:
 
 @njit(cache=True)
 def _beam_select(delta, width):
-    """``prune_to_beam`` in one pass over the matrix (None: nothing to drop). Second round
+    """``prune_to_beam`` compiled (None: nothing to drop): a pass collecting the reachable
+    scores, one partition, a pass writing the kept states, one more over the ties. Second round
     (issue 18): the numpy version made seven passes and a boolean copy per step, 30% of a
     4 cm beam search at K = 200."""
     n_cur, n_prev = delta.shape
