@@ -9,8 +9,9 @@
 - ``OnlineSmoother`` / ``smooth``: forward-backward posterior marginals of the elbow point at each
   step, in log space, over the Gibbs distribution exp(score(path)) of the Viterbi objective;
   fixed-lag (emit step k - lag using the observations up to step k) or offline. Each message
-  step is one sparse-by-dense matrix product (``_lse_forward`` / ``_lse_backward``, see the
-  comment above them; affine-row kernels when the exponent range is too wide); the plain
+  step is one dense matrix product, a BLAS dgemm on one thread (``_lse_forward`` /
+  ``_lse_backward``, see the comment above them; affine-row kernels when the exponent range is
+  too wide); the plain
   kernels (``reference=True``) are kept as the tests' oracle and agree to rounding.
 
 Causality: both online classes read the problem's data of step k (its cloud and the
@@ -26,6 +27,7 @@ keeps x[k-1] from the new segment.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 from llvmlite import ir
@@ -42,7 +44,56 @@ from armtrak_bench.hmm.compiled import DenseLattice, Lattice, _trans_exact, _wal
 
 def prune_to_beam(delta: np.ndarray, width: int) -> np.ndarray:
     """Keep the ``width`` best states of ``delta[cur, prev]`` (ties: lowest (prev, cur) pair
-    first), the rest -> -inf."""
+    first), the rest -> -inf: a new matrix, or ``delta`` itself when it has at most ``width``
+    reachable states."""
+    if width >= delta.size:
+        return delta
+    out = _beam_select(delta, width)
+    return delta if out is None else out
+
+
+@njit(cache=True)
+def _beam_select(delta, width):
+    """``prune_to_beam`` compiled (None: nothing to drop): a pass collecting the reachable
+    scores, one partition, a pass writing the kept states, one more over the ties. Second round
+    (issue 18): the numpy version made seven passes and a boolean copy per step, 30% of a
+    4 cm beam search at K = 200."""
+    n_cur, n_prev = delta.shape
+    flat = delta.ravel()
+    vals = np.empty(flat.shape[0])
+    n = 0
+    for i in range(flat.shape[0]):
+        if flat[i] > -np.inf:
+            vals[n] = flat[i]
+            n += 1
+    if width >= n:
+        return None
+    thr = np.partition(vals[:n], n - width)[n - width]  # the width-th largest score
+    out = np.full((n_cur, n_prev), -np.inf)
+    kept = 0
+    n_tied = 0
+    for i in range(flat.shape[0]):
+        if flat[i] > thr:
+            out[i // n_prev, i % n_prev] = flat[i]
+            kept += 1
+        elif flat[i] == thr:
+            n_tied += 1
+    # Of the states tied at the threshold, the lowest (prev, cur) pairs fill the beam.
+    tied = np.empty(n_tied, dtype=np.int64)
+    t = 0
+    for i in range(flat.shape[0]):
+        if flat[i] == thr:
+            tied[t] = (i % n_prev) * n_cur + i // n_prev  # the rank of (prev, cur)
+            t += 1
+    tied.sort()
+    for t in range(width - kept):
+        r = tied[t]
+        out[r % n_cur, r // n_cur] = thr
+    return out
+
+
+def prune_to_beam_reference(delta: np.ndarray, width: int) -> np.ndarray:
+    """``prune_to_beam`` in numpy (the tests' oracle)."""
     if width >= delta.size:
         return delta
     n_prev = delta.shape[1]
@@ -322,6 +373,52 @@ def _exp_nonpos(x):
     return y if x >= EXP_CUT else 0.0
 
 
+@intrinsic
+def _bits_from_f64(typingctx, x):
+    """Reinterpret a float64 as an int64 (an LLVM bitcast, which vectorises; frexp does not)."""
+    if not isinstance(x, types.Float):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.int64(types.float64), codegen
+
+
+SQRT2 = 1.4142135623730951
+
+
+@njit(cache=True, fastmath={"contract"}, error_model="numpy")  # no ZeroDivisionError branch
+def _log_pos(x):
+    """log(x) to a few ulp for a positive normal float64 x, branch-free (so that a loop over it
+    vectorises; libm's log does not). Undefined for 0, subnormals, inf and nan.
+
+    x = 2**e m with m in (sqrt(1/2), sqrt(2)] (m - 1 is then exact), log m = 2 atanh(s) with
+    s = (m - 1) / (m + 1), |s| <= 0.1716, by its series in s^2 to s^21 (truncation below 1e-18
+    relative), and e ln 2 in two parts as in ``_exp_nonpos``.
+    """
+    bits = _bits_from_f64(x)
+    m = _f64_from_bits((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # in [1, 2)
+    # The biased exponent as a float64 by the bits of 2**52 + e (AVX2 has no vector int64 ->
+    # float64 conversion, so float(e) would keep the loop scalar).
+    ef = _f64_from_bits((bits >> 52) | 0x4330000000000000) - 4503599627370496.0
+    big = m > SQRT2
+    m = m * (0.5 if big else 1.0)
+    kf = ef - (1023.0 - (1.0 if big else 0.0))
+    s = (m - 1.0) / (m + 1.0)
+    z = s * s
+    p = 1.0 / 21.0
+    p = p * z + 1.0 / 19.0
+    p = p * z + 1.0 / 17.0
+    p = p * z + 1.0 / 15.0
+    p = p * z + 1.0 / 13.0
+    p = p * z + 1.0 / 11.0
+    p = p * z + 1.0 / 9.0
+    p = p * z + 1.0 / 7.0
+    p = p * z + 1.0 / 5.0
+    p = p * z + 1.0 / 3.0
+    return kf * LN2_HI + ((2.0 * s + 2.0 * s * (z * p)) + kf * LN2_LO)
+
+
 @njit(cache=True, fastmath={"reassoc"})
 def _row_sum(buf, n):
     # Reassociation (vectorised partial sums) changes the rounding of a sum of positive terms only.
@@ -483,10 +580,15 @@ def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, a
 # contributes less than exp(2B - 708) of the row's largest term. With B <= GEMM_MAX_EXPONENT = 300
 # that is below exp(-108): the results differ from the reference by rounding only. Larger B
 # (a peaked posterior, small sigma_accel, over wide clouds) falls back to the affine-row kernels.
-# U is sparse (allowed (a, b) only): each row of the product is a sum of rows of G (a
-# vectorised multiply-add over c), n_states(a, b) * n_c multiply-adds per step, including the
-# disallowed (b, c) (never read). A compiled loop rather than BLAS: one thread, no thread pool
-# fighting the other processes of a shared machine, and the work is small per step.
+# U is stored dense, (n_b, n_a), zero where (a, b) is not allowed or not reachable (79% of the
+# pairs of consecutive clouds are allowed on the benchmark traces, so the dense product does
+# about 1.3x the multiply-adds of the sparse one), and the product is one BLAS dgemm on one
+# thread (``_one_blas_thread``: no pool fighting the Viterbi's threads or parallel workers,
+# and CPU time comparable with the single-threaded Viterbi). Second round (issue 18): the
+# sparse product (each row of U times the rows of G it selects, a compiled axpy loop) streamed
+# all of G from memory for every middle point (a 2 cm step's G is 8 MB: about 1e9
+# multiply-adds per second); the cache-blocked dgemm does 10-20 times that on this machine.
+# Every term is still nonnegative, so the summation order changes only the rounding.
 
 GEMM_MAX_EXPONENT = 300.0
 """Largest exponent range B of the GEMM kernels' G matrix (see above)."""
@@ -529,48 +631,158 @@ def _gemm_g(pa, pc, a0, c0, kk):
     return g
 
 
+_BLAS_CONTROLLER = None
+
+
+@contextmanager
+def _one_blas_thread():
+    """Within: numpy's BLAS runs on one thread (threadpoolctl's controller is made once: it
+    finds the BLAS libraries loaded so far, numpy's among them)."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER = ThreadpoolController()
+    with _BLAS_CONTROLLER.limit(limits=1, user_api="blas"):
+        yield
+
+
+@njit(cache=True)
+def _soa(p):
+    """The columns of an (n, 3) point array as three contiguous arrays."""
+    n = p.shape[0]
+    x, y, z = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        x[i], y[i], z[i] = p[i, 0], p[i, 1], p[i, 2]
+    return x, y, z
+
+
 @njit(cache=True, fastmath={"contract"})
-def _axpy_rows(off, idx, coef, g, out_row, j):
-    """out_row[j, :] = sum_{s in row j} coef[s] * g[idx[s], :] (the sparse side of the product)."""
-    n = g.shape[1]
-    s = off[j]
-    while s + 4 <= off[j + 1]:
-        u0, u1, u2, u3 = coef[s], coef[s + 1], coef[s + 2], coef[s + 3]
-        g0, g1, g2, g3 = g[idx[s]], g[idx[s + 1]], g[idx[s + 2]], g[idx[s + 3]]
-        for l in range(n):
-            out_row[j, l] += ((u0 * g0[l] + u1 * g1[l]) + (u2 * g2[l] + u3 * g3[l]))
-        s += 4
-    while s < off[j + 1]:
-        u0, g0 = coef[s], g[idx[s]]
-        for l in range(n):
-            out_row[j, l] += u0 * g0[l]
-        s += 1
+def _ab_row(ax, ay, az, px, py, pz, c0, kk, row):
+    """row[a] = K(-|a|^2 + 2 a.p_b - 2 a.c0) for every a (the [a, b] part of T)."""
+    for i in range(ax.shape[0]):
+        row[i] = kk * ((2.0 * (ax[i] * px + ay[i] * py + az[i] * pz)
+                        - (ax[i] * ax[i] + ay[i] * ay[i] + az[i] * az[i]))
+                       - 2.0 * (ax[i] * c0[0] + ay[i] * c0[1] + az[i] * c0[2]))
+
+
+@njit(cache=True, fastmath={"contract"})
+def _bc_row(cx, cy, cz, px, py, pz, a0, a0c0, kk, row):
+    """row[c] = -K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) for every c (the [b, c] part of T)."""
+    for l in range(cx.shape[0]):
+        qx, qy, qz = cx[l] - px, cy[l] - py, cz[l] - pz
+        row[l] = -kk * ((qx * qx + qy * qy + qz * qz)
+                        + 2.0 * ((a0[0] * cx[l] + a0[1] * cy[l] + a0[2] * cz[l]) - a0c0))
 
 
 @njit(cache=True)
-def _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0):
-    """The two b-dependent parts of T (see above): ab[(a, b)] and bc[(b, c)] as dense arrays,
-    ab = K(-|a|^2 + 2 a.p_b - 2 a.c0) and bc = -K(|c - p_b|^2 + 2 a0.c - 2 a0.c0)."""
-    na, nb, nc = pa.shape[0], pb.shape[0], pc.shape[0]
-    ab = np.empty((nb, na))
-    bc = np.empty((nb, nc))
-    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+def _exp_shifted_row(row, m):
+    """row <- exp(row - m) (-inf entries -> 0), or 0 everywhere when m is -inf."""
+    if m == -np.inf:
+        row[:] = 0.0
+    else:
+        for i in range(row.shape[0]):
+            row[i] = _exp_nonpos(row[i] - m)
+
+
+@njit(cache=True)
+def _log_row(row):
+    for i in range(row.shape[0]):
+        row[i] = _log_pos(row[i])
+
+
+@njit(cache=True)
+def _forward_weights(pa, pb, off, prv, alpha, acc, dt2, kk, c0):
+    """(U, S): U[b, a] = exp(alpha[(a, b)] + K(-|a|^2 + 2 a.p_b - 2 a.c0) - S_b) dense (n_b, n_a),
+    0 where (a, b) is not a reachable pair; S_b the row's max (-inf: nothing reachable)."""
+    na, nb = pa.shape[0], pb.shape[0]
+    ax, ay, az = _soa(pa)
+    ab = np.empty(na)
+    u = np.full((nb, na), -np.inf)
+    srow = np.full(nb, -np.inf)
     for j in range(nb):
-        px = 2.0 * pb[j, 0] + acc[0] * dt2
-        py = 2.0 * pb[j, 1] + acc[1] * dt2
-        pz = 2.0 * pb[j, 2] + acc[2] * dt2
-        for i in range(na):
-            ax, ay, az = pa[i, 0], pa[i, 1], pa[i, 2]
-            ab[j, i] = kk * ((2.0 * (ax * px + ay * py + az * pz) - (ax * ax + ay * ay + az * az))
-                             - 2.0 * (ax * c0[0] + ay * c0[1] + az * c0[2]))
-        for l in range(nc):
-            qx, qy, qz = pc[l, 0] - px, pc[l, 1] - py, pc[l, 2] - pz
-            a0c = a0[0] * pc[l, 0] + a0[1] * pc[l, 1] + a0[2] * pc[l, 2]
-            bc[j, l] = -kk * ((qx * qx + qy * qy + qz * qz) + 2.0 * (a0c - a0c0))
-    return ab, bc
+        _ab_row(ax, ay, az, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, c0, kk, ab)
+        m = -np.inf
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            v = alpha[s] + ab[i]
+            u[j, i] = v
+            m = max(m, v)
+        srow[j] = m
+        _exp_shifted_row(u[j], m)
+    return u, srow
 
 
 @njit(cache=True)
+def _forward_finish(pb, pc, soff, suc, spos, n_next, lp_c, acc, dt2, kk, a0, c0, srow, mm, out):
+    """out[(b, c)] = S_b + log M[b, c] - K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) + lp[c]; returns
+    whether any is finite. Overwrites M's live rows with their logs."""
+    cx, cy, cz = _soa(pc)
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    bc = np.empty(pc.shape[0])
+    for s in range(n_next):
+        out[s] = -np.inf
+    alive = False
+    for j in range(pb.shape[0]):
+        if srow[j] == -np.inf or soff[j + 1] == soff[j]:
+            continue
+        _bc_row(cx, cy, cz, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, a0, a0c0, kk, bc)
+        row = mm[j]
+        _log_row(row)  # every entry is >= exp(-B) > 0 (see above)
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            out[spos[e]] = ((srow[j] + row[l]) + bc[l]) + lp_c[l]
+        alive = True
+    return alive
+
+
+@njit(cache=True)
+def _backward_weights(pb, pc, soff, suc, spos, lp_c, beta_next, acc, dt2, kk, a0, c0):
+    """(Y, R): Y[b, c] = exp(lp[c] + beta_next[(b, c)] - K(|c - p_b|^2 + 2 a0.c - 2 a0.c0) - R_b)
+    dense (n_b, n_c), 0 where (b, c) is not allowed or has no future; R_b the row's max."""
+    nb, nc = pb.shape[0], pc.shape[0]
+    cx, cy, cz = _soa(pc)
+    a0c0 = a0[0] * c0[0] + a0[1] * c0[1] + a0[2] * c0[2]
+    bc = np.empty(nc)
+    y = np.full((nb, nc), -np.inf)
+    rrow = np.full(nb, -np.inf)
+    for j in range(nb):
+        _bc_row(cx, cy, cz, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, a0, a0c0, kk, bc)
+        m = -np.inf
+        for e in range(soff[j], soff[j + 1]):
+            l = suc[e]
+            v = (lp_c[l] + beta_next[spos[e]]) + bc[l]
+            y[j, l] = v
+            m = max(m, v)
+        rrow[j] = m
+        _exp_shifted_row(y[j], m)
+    return y, rrow
+
+
+@njit(cache=True)
+def _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out):
+    """out[(a, b)] = R_b + log N[b, a] + K(-|a|^2 + 2 a.p_b - 2 a.c0). Overwrites N's live
+    rows with their logs."""
+    ax, ay, az = _soa(pa)
+    ab = np.empty(pa.shape[0])
+    for s in range(off[-1]):
+        out[s] = -np.inf
+    for j in range(pb.shape[0]):
+        if rrow[j] == -np.inf:
+            continue
+        _ab_row(ax, ay, az, 2.0 * pb[j, 0] + acc[0] * dt2, 2.0 * pb[j, 1] + acc[1] * dt2,
+                2.0 * pb[j, 2] + acc[2] * dt2, c0, kk, ab)
+        row = nn[j]
+        _log_row(row)
+        for s in range(off[j], off[j + 1]):
+            i = prv[s]
+            out[s] = (rrow[j] + row[i]) + ab[i]
+    return True
+
+
 def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
     """Same as ``_lse_forward_reference``: by one matrix product (see above), else by rows."""
     kk = 1.0 / (dt2 * dt2 * denom)
@@ -578,33 +790,14 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
     if big > GEMM_MAX_EXPONENT:
         return _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
                                  acc, dt2, denom, out)
-    nb = pb.shape[0]
-    ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
-    u = np.empty(off[-1])  # U[b, a] of the state (a, b), row-shifted by its max srow[b]
-    srow = np.full(nb, -np.inf)
-    for j in range(nb):
-        for s in range(off[j], off[j + 1]):
-            u[s] = alpha[s] + ab[j, prv[s]]
-            srow[j] = max(srow[j], u[s])
-        for s in range(off[j], off[j + 1]):
-            u[s] = math.exp(u[s] - srow[j]) if srow[j] > -np.inf else 0.0
+    u, srow = _forward_weights(pa, pb, off, prv, alpha, acc, dt2, kk, c0)
     g = _gemm_g(pa, pc, a0, c0, kk)
-    mm = np.zeros((nb, pc.shape[0]))
-    for s in range(n_next):
-        out[s] = -np.inf
-    alive = False
-    for j in range(nb):
-        if srow[j] == -np.inf or soff[j + 1] == soff[j]:
-            continue
-        _axpy_rows(off, prv, u, g, mm, j)
-        for e in range(soff[j], soff[j + 1]):
-            l = suc[e]
-            out[spos[e]] = ((srow[j] + math.log(mm[j, l])) + bc[j, l]) + lp_c[l]
-        alive = True
-    return alive
+    with _one_blas_thread():
+        mm = u @ g
+    return _forward_finish(pb, pc, soff, suc, spos, n_next, lp_c, acc, dt2, kk, a0, c0, srow,
+                           mm, out)
 
 
-@njit(cache=True)
 def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
     """Same as ``_lse_backward_reference``: by one matrix product (see above), else by rows."""
     kk = 1.0 / (dt2 * dt2 * denom)
@@ -612,29 +805,11 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
     if big > GEMM_MAX_EXPONENT:
         return _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next,
                                   acc, dt2, denom, out)
-    nb = pb.shape[0]
-    ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
-    y = np.empty(soff[-1])  # Y[b, c] of the state (b, c), row-shifted by its max rrow[b]
-    rrow = np.full(nb, -np.inf)
-    for j in range(nb):
-        for e in range(soff[j], soff[j + 1]):
-            l = suc[e]
-            y[e] = (lp_c[l] + beta_next[spos[e]]) + bc[j, l]
-            rrow[j] = max(rrow[j], y[e])
-        for e in range(soff[j], soff[j + 1]):
-            y[e] = math.exp(y[e] - rrow[j]) if rrow[j] > -np.inf else 0.0
-    gt = _gemm_g(pc, pa, c0, a0, kk)  # G transposed: (n_c, n_a)
-    nn = np.zeros((nb, pa.shape[0]))
-    for s in range(off[-1]):
-        out[s] = -np.inf
-    for j in range(nb):
-        if rrow[j] == -np.inf:
-            continue
-        _axpy_rows(soff, suc, y, gt, nn, j)
-        for s in range(off[j], off[j + 1]):
-            i = prv[s]
-            out[s] = (rrow[j] + math.log(nn[j, i])) + ab[j, i]
-    return True
+    y, rrow = _backward_weights(pb, pc, soff, suc, spos, lp_c, beta_next, acc, dt2, kk, a0, c0)
+    g = _gemm_g(pa, pc, a0, c0, kk)
+    with _one_blas_thread():
+        nn = y @ g.T
+    return _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out)
 
 
 @njit(cache=True)
@@ -643,9 +818,12 @@ def _marginal(key, g, n):
     m = -np.inf
     for s in range(g.shape[0]):
         m = max(m, g[s])
+    e = np.empty(g.shape[0])
+    for s in range(g.shape[0]):  # contiguous and branch-free: vectorised
+        e[s] = _exp_nonpos(g[s] - m)
     w = np.zeros(n)
     for s in range(g.shape[0]):
-        w[key[s]] += math.exp(g[s] - m)
+        w[key[s]] += e[s]
     return w / w.sum()
 
 

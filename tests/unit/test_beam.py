@@ -8,7 +8,8 @@ import pytest
 
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm.problem import pair_states_per_step, path_score, viterbi_reference
-from armtrak_bench.hmm.family import beam_search, decode_online, prune_to_beam, synthetic_problem
+from armtrak_bench.hmm.family import (beam_search, decode_online, prune_to_beam,
+                                      prune_to_beam_reference, synthetic_problem)
 from armtrak_bench.estimators.beam_search import BeamSearch
 
 
@@ -58,6 +59,20 @@ def test_prune_keeps_the_best_k_with_the_lowest_pairs_on_ties():
     np.testing.assert_array_equal(prune_to_beam(delta, 6), delta)  # only 6 finite
 
 
+def test_compiled_beam_selection_is_the_numpy_one():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        shape = tuple(rng.integers(1, 30, size=2))
+        # Few distinct values (many ties at the threshold) and many unreachable states.
+        delta = rng.integers(-3, 4, size=shape).astype(float)
+        delta[rng.random(shape) < rng.uniform(0, 0.9)] = -np.inf
+        for width in (1, 2, 5, int(rng.integers(1, delta.size + 2))):
+            want = prune_to_beam_reference(delta, width)
+            got = prune_to_beam(delta, width)
+            np.testing.assert_array_equal(got, want)
+            assert np.isfinite(got).sum() == min(width, np.isfinite(delta).sum())
+
+
 def test_online_beam_with_the_whole_trace_as_lag_is_offline_beam():
     for p, _ in _problems(2, cap=0.5):
         for width in (2, 15):
@@ -72,3 +87,19 @@ def test_knobs_are_validated():
         BeamSearch(lag_steps=-2)
     assert BeamSearch().lag() >= 10**6  # offline by default
     assert BeamSearch(lag_steps=4).lag() == 4 and BeamSearch(lag_steps=4).beam() == 200
+
+
+def test_beam_masses_are_the_logsumexp_of_the_beam_by_point():
+    from armtrak_bench.estimators.beam_search import beam_masses
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        delta = rng.normal(scale=30.0, size=tuple(rng.integers(1, 25, size=2)))
+        delta[rng.random(delta.shape) < 0.7] = -np.inf
+        delta.flat[rng.integers(delta.size)] = 1.0  # at least one state
+        cur, prev = beam_masses(delta)
+        with np.errstate(divide="ignore"):
+            for got, axis in ((cur, 1), (prev, 0)):
+                lse = np.logaddexp.reduce(delta, axis=axis)
+                want = np.exp(lse - lse.max())
+                np.testing.assert_allclose(got, want / want.sum(), rtol=1e-12, atol=1e-300)
