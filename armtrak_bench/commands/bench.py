@@ -11,7 +11,8 @@ from pathlib import Path
 
 from armtrak_bench.paths import RESULTS_DIR
 from armtrak_bench.reporting import bench
-from armtrak_bench.reporting.bench import Config, QUICK, SECTIONS, figures, run
+from armtrak_bench.reporting.bench import (Config, DEFAULT_SECTIONS, QUICK, QUICK_SECTIONS, SECTIONS,
+                                           figures, run)
 
 
 def main(argv=None) -> None:
@@ -20,7 +21,8 @@ def main(argv=None) -> None:
     ap.add_argument("command", nargs="?", default="bench", choices=("bench", "figures"))
     ap.add_argument("--quick", action="store_true", help="CI-sized problems (about a minute)")
     ap.add_argument("--sections", default=None,
-                    help=f"comma-separated subset of {','.join(SECTIONS)} (default: all but long)")
+                    help=f"comma-separated subset of {','.join(SECTIONS)} (default: all but long; "
+                    "with --quick also not cold)")
     ap.add_argument("--out", default=None, help="output folder (default results/bench or "
                     "results/figures)")
     ap.add_argument("--seed", type=int, default=0)
@@ -40,7 +42,8 @@ def main(argv=None) -> None:
         print(json.dumps(figures(out, **kw), indent=1))
         return
     cfg = replace(QUICK if args.quick else Config(), seed=args.seed)
-    sections = args.sections.split(",") if args.sections else [s for s in SECTIONS if s != "long"]
+    sections = (args.sections.split(",") if args.sections
+                else list(QUICK_SECTIONS if args.quick else DEFAULT_SECTIONS))
     bad = [s for s in sections if s not in SECTIONS]
     if bad:
         ap.error(f"unknown sections {bad}; choose from {', '.join(SECTIONS)}")

@@ -33,7 +33,13 @@ import numpy as np
 VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
 """Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
 grid spacing (cm)."""
-SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long")
+SECTIONS = ("viterbi", "ratio", "fixed_lag", "beam", "smoother", "scaling", "long", "cold")
+DEFAULT_SECTIONS = tuple(s for s in SECTIONS if s != "long")
+"""What ``python -m armtrak_bench.commands.bench`` runs without --sections."""
+QUICK_SECTIONS = tuple(s for s in DEFAULT_SECTIONS if s != "cold")
+"""... and with --quick: the cold start compiles every kernel from nothing (more than a minute)."""
+COLD_TARGET_S = 20.0
+"""Issue 18 item 5: seconds of compilation the whole default suite may cost on a fresh checkout."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -136,6 +142,128 @@ def warm_up():
     p = synthetic_problem(np.random.default_rng(0), n_points=30, n_steps=6)
     viterbi_fast(p), viterbi_fast(p, checkpoint_every=2), beam_search(p, 5)
     decode_online(p, 2), smooth(p)
+
+
+# --------------------------------------------------------------------------------------------
+# Cold start: what a fresh checkout pays before the default suite's first results
+# --------------------------------------------------------------------------------------------
+
+def default_suite() -> list[str]:
+    """The conf/estimator names that conf/suite/default.yaml lists, in its order."""
+    import yaml
+
+    from armtrak_bench.paths import CONF_DIR
+
+    doc = yaml.safe_load((CONF_DIR / "suite" / "default.yaml").read_text())
+    return [str(name) for entry in doc["defaults"] for key, name in entry.items()
+            if str(key).startswith("/estimator@estimators.")]
+
+
+def cold_start_child(estimators: list[str]) -> list[dict]:
+    """In this process, in order: each estimator's first result, as the runner's warm-up call
+    makes it (``estimate`` on the first ``runner.WARMUP_S`` seconds of sim_quick's first trace,
+    oracle orientation), then the first posterior score (the one compiled metric). Its rows:
+    CPU and wall seconds (building the estimator from its conf/estimator yaml, so its modules'
+    import, and the call), the numba compilations the call triggered (every function numba
+    compiled, library code included; 0 when everything came from the cache) and the project's
+    kernels compiled, ``module.function:signatures`` (sorted). The trace is prepared first and
+    not timed. Run by ``cold_start`` in a child process whose NUMBA_CACHE_DIR decides cold or
+    warm."""
+    from numba.core import event
+
+    from armtrak_bench.evaluation.runner import WARMUP_S, trace_head
+    from armtrak_bench.evaluation.scoring import energy_score
+    from armtrak_bench.orientation.sources import OracleOrientation
+    from armtrak_bench.registry import build as build_component
+
+    compiled: list = []
+
+    class Compilations(event.Listener):
+        def on_start(self, ev):
+            compiled.append(ev.data["dispatcher"])
+
+        def on_end(self, ev):
+            pass
+
+    ds = build_component("dataset", "sim_quick")
+    trace = ds.load(ds.trace_ids()[0])
+    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
+    head = trace_head(trace.without_truth().with_torso(view), WARMUP_S)
+    calls = [(name, lambda name=name: build_component("estimator", name).estimate(
+        head, np.random.default_rng(0))) for name in estimators]
+    k, s = 4, 16  # a tiny posterior: K steps of S weighted points
+    rng = np.random.default_rng(0)
+    calls.append(("posterior scoring", lambda: energy_score(
+        rng.normal(size=(k, s, 3)), np.full((k, s), 1.0 / s), rng.normal(size=(k, 3)))))
+    rows = []
+    with event.install_listener("numba:compile", Compilations()):
+        for name, call in calls:
+            del compiled[:]
+            c0, t0 = time.process_time(), time.perf_counter()
+            call()
+            cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+            ours = {}
+            for d in compiled:
+                f = d.py_func
+                if f.__module__.startswith("armtrak_bench."):
+                    key = f"{f.__module__.rsplit('.', 1)[-1]}.{f.__qualname__}"
+                    ours[key] = ours.get(key, 0) + 1
+            rows.append(dict(estimator=name, cpu_s=cpu, wall_s=wall, compilations=len(compiled),
+                             kernels=" ".join(f"{k}:{n}" for k, n in sorted(ours.items()))))
+    return rows
+
+
+_COLD_CHILD = r"""
+import json, sys, time
+c0, t0 = time.process_time(), time.perf_counter()
+import numba
+from armtrak_bench.reporting.bench import cold_start_child
+rows = [dict(estimator="import", cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - t0,
+             compilations=0, kernels="")]
+rows += cold_start_child(sys.argv[1].split(","))
+print(json.dumps(rows))
+"""
+
+
+def cold_start(estimators: list[str] | None = None) -> list[dict]:
+    """Compile time of the default suite on a fresh checkout, and the same run from the cache.
+
+    Two child processes with the same NUMBA_CACHE_DIR, an empty temporary folder: the first
+    compiles every kernel (cold: nothing in the cache, as on a fresh checkout; numba's own
+    ``__pycache__`` folders are not read while NUMBA_CACHE_DIR is set) and writes the cache, the
+    second loads it (warm: the same-run reference, since the machine's load moves both alike).
+    Each runs ``cold_start_child`` (the estimators' first results in the suite's order; an
+    estimator later in the order finds what an earlier one compiled); the first row is the
+    child's start (the interpreter, numpy and numba). Rows: per estimator cold and warm CPU
+    and wall seconds, their difference (what compiling costs over loading), compilations and
+    kernels; then the whole suite with the target beside it (compilation is single-threaded,
+    so its CPU time is its wall time on an idle machine).
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    names = list(estimators) if estimators is not None else default_suite()
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="armtrak-numba-cache-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for _ in ("cold", "warm"):
+            out = subprocess.run([sys.executable, "-c", _COLD_CHILD, ",".join(names)], env=env,
+                                 capture_output=True, text=True, check=True)
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    rows = []
+    for c, w in zip(*runs):
+        rows.append(dict(estimator=c["estimator"], cold_cpu_s=c["cpu_s"], cold_wall_s=c["wall_s"],
+                         warm_cpu_s=w["cpu_s"], warm_wall_s=w["wall_s"],
+                         compile_cpu_s=c["cpu_s"] - w["cpu_s"],
+                         compilations=c["compilations"], warm_compilations=w["compilations"],
+                         kernels=c["kernels"], target_s=None))
+    total = {key: sum(r[key] for r in rows) for key in ("cold_cpu_s", "cold_wall_s", "warm_cpu_s",
+                                                        "warm_wall_s", "compile_cpu_s",
+                                                        "compilations", "warm_compilations")}
+    rows.append(dict(estimator="default suite", **total, kernels="", target_s=COLD_TARGET_S))
+    return rows
 
 
 # --------------------------------------------------------------------------------------------
@@ -339,6 +467,15 @@ def sec_scaling(cfg: Config, traces) -> list[dict]:
     return rows
 
 
+def sec_cold(cfg: Config, traces) -> list[dict]:
+    """``cold_start()``: the default suite's first results with an empty numba cache, and with
+    the cache that run wrote (the same-run reference)."""
+    rows = cold_start()
+    print(f"  cold start: {rows[-1]['cold_cpu_s']:.1f} s cpu, {rows[-1]['cold_wall_s']:.1f} s wall "
+          f"(warm {rows[-1]['warm_cpu_s']:.1f} s cpu)", flush=True)
+    return rows
+
+
 def sec_long(cfg: Config, traces) -> list[dict]:
     rows = []
     for d, s, budget in cfg.long_runs:
@@ -379,7 +516,7 @@ def run(cfg: Config, sections, out_dir: Path) -> dict:
 
     warm_up()
     funcs = dict(viterbi=sec_viterbi, ratio=sec_ratio, fixed_lag=sec_fixed_lag, beam=sec_beam,
-                 smoother=sec_smoother, scaling=sec_scaling, long=sec_long)
+                 smoother=sec_smoother, scaling=sec_scaling, long=sec_long, cold=sec_cold)
     # A partial run (--sections) updates its sections and keeps the others' last results.
     path = out_dir / "bench.json"
     report = json.loads(path.read_text()) if path.exists() else {"sections": {}}
