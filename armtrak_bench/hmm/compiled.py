@@ -308,6 +308,28 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
 
 
 @njit(cache=True)
+def _step_kernel_serial(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2,
+                        denom, out, out_bp, top_pair, stats, l2_min, prune, scratch):
+    """``_step_kernel`` on the calling thread (threads = 1, the default): the same tiles in the
+    same order with worker 0's scratch, so the same outputs (tested against the parallel
+    kernel). Not ``parallel=True``: compiling the parallel kernel is about a quarter of the
+    default suite's cold start, and a one-thread decode does not need it."""
+    (f32, i64, f64, i32, kept8, sl, sb, tiles, q, cm, g, sq, arg,
+     o, box, cv, ck, tile_best, tile_stats) = scratch
+    kk = 1.0 / (dt2 * dt2 * denom)
+    nb = pb.shape[0]
+    mvx, mvy, mvz, mpa = _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck)
+    n_tiles = (nb + TILE - 1) // TILE
+    for tl in range(n_tiles):
+        _tile(tl * TILE, min(nb, tl * TILE + TILE), pa, pb, pc, order_c, leaf_off, leaf_cap,
+              delta, r2, lp_c, acc, dt2, denom, kk, mvx, mvy, mvz, mpa, l2_min, prune,
+              out, out_bp, f32[0], i64[0], f64[0], i32[0], kept8[0], sl[0], sb[0],
+              tiles[0], q[0], cm[0], g[0], sq[0], arg[0], o, box, cv, ck,
+              tile_best[tl], tile_stats[tl])
+    _reduce_tiles(n_tiles, tile_best, tile_stats, top_pair, stats)
+
+
+@njit(cache=True)
 def _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck):
     """The step's terms shared by every middle point: the successor cloud in spatial order by
     axis (``o``: the allowed-pair test over it is one contiguous, vectorisable loop, with the
@@ -416,8 +438,10 @@ def _tile(j0, j1, pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc,
             # 40 EPS32 (|w| + |v||q|) to the 4E it must establish.
             margin = 4.0 * err + 40.0 * EPS32_ * (mw + mvq)
             if prune:
-                n1 = _prune(na, w, vx, vy, vz, 0, nblk, qx, qy, qz, margin, cen, kept, kept8,
-                            sel)
+                # (int64 casts: a literal 0, or na before its type is settled, would compile
+                # more specialisations of _prune; cold start)
+                n1 = _prune(np.int64(na), w, vx, vy, vz, np.int64(0), nblk, qx, qy, qz, margin,
+                            cen, kept, kept8, sel)
             else:  # the unpruned baseline: every reachable predecessor survives
                 n1 = na
                 for k in range(na):
@@ -1049,11 +1073,14 @@ class DenseLattice(Steps):
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
         order, leaf_off = self.leaves[k + 1]
         best = np.empty(3)
-        with decode_threads_set(self.threads):
-            _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off,
-                         self.leaf, delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2,
-                         self.denom, nxt, bp, best, self.stats, self.l2_min, self.prune,
-                         self.scratch)
+        args = (self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off, self.leaf, delta,
+                self.r2, self.lps[k + 1], self.accel[k], self.dt2, self.denom, nxt, bp, best,
+                self.stats, self.l2_min, self.prune, self.scratch)
+        if self.threads == 1:  # the serial twin: the parallel kernel is compiled only if used
+            _step_kernel_serial(*args)
+        else:
+            with decode_threads_set(self.threads):
+                _step_kernel(*args)
         link = None
         if best[2] == -np.inf:  # no finite score: the lattice died
             i, j, score = self.best_final(delta)
@@ -1140,11 +1167,38 @@ def _sort_segment(p, order, s, e):
     for a in range(1, 3):
         if ext[a] > ext[axis]:
             axis = a
-    keys = np.empty(e - s)
-    for t in range(s, e):
-        keys[t - s] = p[order[t], axis]
-    seg = order[s:e][np.argsort(keys, kind="mergesort")]
-    order[s:e] = seg
+    # A bottom-up merge sort, stable as np.argsort(kind="mergesort") is, so the same order:
+    # numba's argsort with the fancy indexing and the slice assignment around it took about a
+    # tenth of the default suite's cold start to compile (docs/hmm_performance.md, Cold start).
+    m = e - s
+    keys = np.empty(m)
+    idx = np.empty(m, dtype=np.int64)
+    for t in range(m):
+        idx[t] = order[s + t]
+        keys[t] = p[idx[t], axis]
+    keys2 = np.empty(m)
+    idx2 = np.empty(m, dtype=np.int64)
+    width = 1
+    while width < m:
+        for lo in range(0, m, 2 * width):
+            mid = min(lo + width, m)
+            hi = min(lo + 2 * width, m)
+            a, b = lo, mid
+            for t in range(lo, hi):
+                # the right run's key first only when strictly smaller: equal keys keep their order
+                if b < hi and (a >= mid or keys[b] < keys[a]):
+                    keys2[t] = keys[b]
+                    idx2[t] = idx[b]
+                    b += 1
+                else:
+                    keys2[t] = keys[a]
+                    idx2[t] = idx[a]
+                    a += 1
+        keys, keys2 = keys2, keys
+        idx, idx2 = idx2, idx
+        width *= 2
+    for t in range(m):
+        order[s + t] = idx[t]
 
 
 @njit(cache=True)
