@@ -1004,7 +1004,8 @@ class Layer:
         return int(self.off[-1])
 
     def cur_of_states(self) -> np.ndarray:
-        return np.repeat(np.arange(len(self.off) - 1), np.diff(self.off))
+        # int32 as prv: the smoother's _marginal reads either, and compiles once per dtype
+        return np.repeat(np.arange(len(self.off) - 1, dtype=np.int32), np.diff(self.off))
 
 
 class Lattice(Steps):

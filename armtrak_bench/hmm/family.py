@@ -417,7 +417,7 @@ def _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c
                 rx[u] = (pc[cl, 0] - bx) - ax
                 ry[u] = (pc[cl, 1] - by) - ay
                 rz[u] = (pc[cl, 2] - bz) - az
-            _lse_block(na, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)
+            _lse_block(np.int64(na), w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)  # one signature
             for u in range(nr):
                 q2 = rx[u] * rx[u] + ry[u] * ry[u] + rz[u] * rz[u]
                 out[spos[e0 + u]] = (m + res[u] - kk * q2) + lp_c[suc[e0 + u]]
@@ -458,7 +458,7 @@ def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, a
             for u in range(nr):
                 i = prv[s0 + u]
                 rx[u], ry[u], rz[u] = pa[i, 0], pa[i, 1], pa[i, 2]
-            _lse_block(nc, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)
+            _lse_block(np.int64(nc), w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)  # one signature
             for u in range(nr):
                 a2 = rx[u] * rx[u] + ry[u] * ry[u] + rz[u] * rz[u]
                 out[s0 + u] = m + res[u] - kk * a2
@@ -572,12 +572,14 @@ def _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0):
 
 @njit(cache=True)
 def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
-    """Same as ``_lse_forward_reference``: by one matrix product (see above), else by rows."""
+    """Same as ``_lse_forward_reference``: by one matrix product (see above). Where its
+    exponent range is too wide (``_gemm_fits``) the caller runs ``_lse_forward_rows`` instead:
+    called from here, the row kernels would compile with this one even where no step needs
+    them (a third of the smoother's cold start)."""
     kk = 1.0 / (dt2 * dt2 * denom)
     a0, c0, big = _gemm_range(pa, pc, kk)
     if big > GEMM_MAX_EXPONENT:
-        return _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
-                                 acc, dt2, denom, out)
+        raise ValueError("exponent range too wide for the matrix product: use _lse_forward_rows")
     nb = pb.shape[0]
     ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
     u = np.empty(off[-1])  # U[b, a] of the state (a, b), row-shifted by its max srow[b]
@@ -606,12 +608,12 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
 
 @njit(cache=True)
 def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
-    """Same as ``_lse_backward_reference``: by one matrix product (see above), else by rows."""
+    """Same as ``_lse_backward_reference``: by one matrix product (see above); the caller runs
+    ``_lse_backward_rows`` where ``_gemm_fits`` says no (as for ``_lse_forward``)."""
     kk = 1.0 / (dt2 * dt2 * denom)
     a0, c0, big = _gemm_range(pa, pc, kk)
     if big > GEMM_MAX_EXPONENT:
-        return _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next,
-                                  acc, dt2, denom, out)
+        raise ValueError("exponent range too wide for the matrix product: use _lse_backward_rows")
     nb = pb.shape[0]
     ab, bc = _gemm_terms(pa, pb, pc, acc, dt2, kk, a0, c0)
     y = np.empty(soff[-1])  # Y[b, c] of the state (b, c), row-shifted by its max rrow[b]
@@ -635,6 +637,12 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
             i = prv[s]
             out[s] = (rrow[j] + math.log(nn[j, i])) + ab[j, i]
     return True
+
+
+def _gemm_fits(pa: np.ndarray, pc: np.ndarray, dt2: float, denom: float) -> bool:
+    """Whether the matrix-product kernels take the step between the clouds pa and pc (their
+    exponent range B <= GEMM_MAX_EXPONENT), else the affine-row kernels."""
+    return bool(_gemm_range(pa, pc, 1.0 / (dt2 * dt2 * denom))[2] <= GEMM_MAX_EXPONENT)
 
 
 @njit(cache=True)
@@ -690,7 +698,10 @@ class OnlineSmoother:
             prev = self.layers[k - 1]
             lay = lat.layer(k)
             a = np.empty(lay.n_states)
-            alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
+            fwd = self._fwd
+            if not self.reference and not _gemm_fits(lat.pts[k - 2], lat.pts[k], lat.dt2, lat.denom):
+                fwd = _lse_forward_rows  # (compiled only if a step needs it)
+            alive = fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
                                  lat.lps[k], np.ascontiguousarray(self.problem.accel[k - 1]),
                                  lat.dt2, lat.denom, a)
@@ -712,7 +723,10 @@ class OnlineSmoother:
                 beta[m] = np.zeros(lay.n_states)  # a new segment starts after m: independent
                 continue
             b = np.empty(lay.n_states)
-            self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
+            bwd = self._bwd
+            if not self.reference and not _gemm_fits(lat.pts[m - 1], lat.pts[m + 1], lat.dt2, lat.denom):
+                bwd = _lse_backward_rows  # (compiled only if a step needs it)
+            bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
                           np.ascontiguousarray(self.problem.accel[m]), lat.dt2, lat.denom, b)
             beta[m] = b
