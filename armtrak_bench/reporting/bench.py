@@ -141,6 +141,7 @@ def warm_up():
 
     p = synthetic_problem(np.random.default_rng(0), n_points=30, n_steps=6)
     viterbi_fast(p), viterbi_fast(p, checkpoint_every=2), beam_search(p, 5)
+    viterbi_fast(p, threads=2)  # the parallel step kernel (one thread runs its serial twin)
     decode_online(p, 2), smooth(p)
 
 
