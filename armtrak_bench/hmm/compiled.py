@@ -1047,7 +1047,9 @@ class DenseLattice(Steps):
         # Read at run time (not a numba global), as LEAF is in Steps, so that tests can
         # exercise the sub-block test on small problems.
         self.l2_min = int(L2_MIN)
-        self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
+        # A writable copy: the pipeline's accelerations are read-only arrays, synthetic ones are
+        # not, and numba compiles the whole step kernel once per flag (cold start).
+        self.accel = np.array(problem.accel, dtype=np.float64, order="C")
         self._best: tuple[np.ndarray, tuple[int, int, float]] | None = None
 
     def fresh(self, k: int, base: float = 0.0) -> np.ndarray:

@@ -703,7 +703,7 @@ class OnlineSmoother:
                 fwd = _lse_forward_rows  # (compiled only if a step needs it)
             alive = fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
-                                 lat.lps[k], np.ascontiguousarray(self.problem.accel[k - 1]),
+                                 lat.lps[k], np.array(self.problem.accel[k - 1]),  # writable: one signature
                                  lat.dt2, lat.denom, a)
             if not (alive and np.any(a > -np.inf)):
                 if lay.n_states == 0:
@@ -728,7 +728,7 @@ class OnlineSmoother:
                 bwd = _lse_backward_rows  # (compiled only if a step needs it)
             bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
-                          np.ascontiguousarray(self.problem.accel[m]), lat.dt2, lat.denom, b)
+                          np.array(self.problem.accel[m]), lat.dt2, lat.denom, b)  # writable
             beta[m] = b
         out = {}
         for s in range(lo, hi):

@@ -57,6 +57,33 @@ def test_a_one_thread_decode_never_calls_the_parallel_kernel(monkeypatch):
             hmm_fast.viterbi_fast(p, threads=2)
 
 
+def test_kernels_get_writable_accelerations_whatever_the_problem_holds(monkeypatch):
+    # The pipeline's observations are read-only, synthetic problems are not; numba types the
+    # flag, so passing both would compile the step kernel (and the smoother's) twice.
+    import dataclasses
+
+    p = synthetic_problem(np.random.default_rng(5), n_points=40, n_steps=6)
+    acc = p.accel.copy()
+    acc.flags.writeable = False
+    ro = dataclasses.replace(p, accel=acc)
+    assert hmm_fast.DenseLattice(ro).accel.flags.writeable
+    seen = []
+    for name, acc_arg in (("_lse_forward", 11), ("_lse_backward", 10)):
+        real = getattr(family, name)
+
+        def spy(*args, real=real, acc_arg=acc_arg):
+            seen.append(args[acc_arg].flags.writeable)
+            return real(*args)
+
+        monkeypatch.setattr(family, name, spy)
+    sm = family.OnlineSmoother(ro, lag=ro.n_steps)
+    sm._fwd, sm._bwd = family._lse_forward, family._lse_backward  # the spies
+    for k in range(ro.n_steps):
+        sm.step(k)
+    sm.flush()
+    assert seen and all(seen)
+
+
 @pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 64, 65, 200, 1031])
 def test_the_k_d_split_sorts_as_numpys_stable_argsort(n):
     rng = np.random.default_rng(n)
