@@ -15,7 +15,9 @@ the same problems in the same run, the unpruned baseline (``prune=False``, one r
 and the decoder on 2 threads (wall time, since CPU time counts both threads). Peak memory is measured in a fresh
 process per decode (sections scaling and long): the rise of the peak resident set size over
 everything allocated before the decode, which also counts what numba allocates outside Python's
-allocator.
+allocator. The cold section (``cold_start``) times the default suite's first results in child
+processes with an empty numba cache and with the cache they wrote, beside the 20 s target of
+issue 18 (docs/hmm_performance.md, Cold start).
 
 Writes results/bench/<section>.csv and results/bench/bench.json; prints markdown tables.
 """
@@ -219,7 +221,7 @@ import json, sys, time
 c0, t0 = time.process_time(), time.perf_counter()
 import numba
 from armtrak_bench.reporting.bench import cold_start_child
-rows = [dict(estimator="import", cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - t0,
+rows = [dict(estimator="imports", cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - t0,
              compilations=0, kernels="")]
 rows += cold_start_child(sys.argv[1].split(","))
 print(json.dumps(rows))
@@ -235,7 +237,7 @@ def cold_start(estimators: list[str] | None = None) -> list[dict]:
     second loads it (warm: the same-run reference, since the machine's load moves both alike).
     Each runs ``cold_start_child`` (the estimators' first results in the suite's order; an
     estimator later in the order finds what an earlier one compiled); the first row is the
-    child's start (the interpreter, numpy and numba). Rows: per estimator cold and warm CPU
+    child's imports (numpy, numba and this module; not the interpreter's own start). Rows: per estimator cold and warm CPU
     and wall seconds, their difference (what compiling costs over loading), compilations and
     kernels; then the whole suite with the target beside it (compilation is single-threaded,
     so its CPU time is its wall time on an idle machine).

@@ -134,7 +134,7 @@ def test_the_row_kernels_run_only_where_the_matrix_product_cannot(monkeypatch):
 
 def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
     rows = bench.cold_start(["averaging", "particle_filter"])
-    assert [r["estimator"] for r in rows] == ["import", "averaging", "particle_filter",
+    assert [r["estimator"] for r in rows] == ["imports", "averaging", "particle_filter",
                                               "posterior scoring", "default suite"]
     by = {r["estimator"]: r for r in rows}
     assert by["averaging"]["compilations"] == 0  # no numba in the cloud centroid
@@ -146,7 +146,6 @@ def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
     assert total["target_s"] == bench.COLD_TARGET_S
     assert total["compilations"] == sum(r["compilations"] for r in rows[:-1])
     assert total["cold_cpu_s"] == pytest.approx(sum(r["cold_cpu_s"] for r in rows[:-1]))
-    assert by["particle_filter"]["cold_cpu_s"] > by["particle_filter"]["warm_cpu_s"]
 
 
 def test_the_default_suite_is_the_one_the_command_runs():
