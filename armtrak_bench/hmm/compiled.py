@@ -60,8 +60,10 @@ allocated once per decode by ``DenseLattice`` for the problem's largest cloud. I
 TILE middle points run on ``threads`` numba threads (``decode_threads``; 1 by default): every
 tile writes disjoint parts of the outputs with its thread's scratch and the tiles' best pairs
 and statistics are reduced in tile order, so path, score and statistics do not depend on the
-thread count (tested for 1 and 2). ``prune=False`` switches the dominance tests off: the
-benchmark's unpruned baseline, same arithmetic and same answer.
+thread count (tested for 1 and 2). One thread runs the serial twin ``_step_kernel_serial``, so
+a run that asks for no more threads never compiles the parallel kernel (docs/hmm_performance.md,
+Cold start). ``prune=False`` switches the dominance tests off: the benchmark's unpruned
+baseline, same arithmetic and same answer.
 """
 
 from __future__ import annotations
