@@ -314,7 +314,7 @@ def _step_kernel_serial(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c
                         denom, out, out_bp, top_pair, stats, l2_min, prune, scratch):
     """``_step_kernel`` on the calling thread (threads = 1, the default): the same tiles in the
     same order with worker 0's scratch, so the same outputs (tested against the parallel
-    kernel). Not ``parallel=True``: compiling the parallel kernel is about a quarter of the
+    kernel). Not ``parallel=True``: compiling the parallel kernel is about a sixth of the
     default suite's cold start, and a one-thread decode does not need it."""
     (f32, i64, f64, i32, kept8, sl, sb, tiles, q, cm, g, sq, arg,
      o, box, cv, ck, tile_best, tile_stats) = scratch
