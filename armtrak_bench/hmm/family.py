@@ -514,7 +514,7 @@ def _lse_forward_rows(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c
                 rx[u] = (pc[cl, 0] - bx) - ax
                 ry[u] = (pc[cl, 1] - by) - ay
                 rz[u] = (pc[cl, 2] - bz) - az
-            _lse_block(na, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)
+            _lse_block(np.int64(na), w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)  # one signature
             for u in range(nr):
                 q2 = rx[u] * rx[u] + ry[u] * ry[u] + rz[u] * rz[u]
                 out[spos[e0 + u]] = (m + res[u] - kk * q2) + lp_c[suc[e0 + u]]
@@ -555,7 +555,7 @@ def _lse_backward_rows(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, a
             for u in range(nr):
                 i = prv[s0 + u]
                 rx[u], ry[u], rz[u] = pa[i, 0], pa[i, 1], pa[i, 2]
-            _lse_block(nc, w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)
+            _lse_block(np.int64(nc), w, vx, vy, vz, nr, rx, ry, rz, ws, buf, res)  # one signature
             for u in range(nr):
                 a2 = rx[u] * rx[u] + ry[u] * ry[u] + rz[u] * rz[u]
                 out[s0 + u] = m + res[u] - kk * a2
@@ -784,7 +784,10 @@ def _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out):
 
 
 def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2, denom, out):
-    """Same as ``_lse_forward_reference``: by one matrix product (see above), else by rows."""
+    """Same as ``_lse_forward_reference``: by one matrix product (see above), or by rows
+    (``_lse_forward_rows``) where the exponent range is too wide. This is Python, so the row
+    kernels compile only when a step needs them (compiled into an njit caller, they were a
+    third of the smoother's cold start)."""
     kk = 1.0 / (dt2 * dt2 * denom)
     a0, c0, big = _gemm_range(pa, pc, kk)
     if big > GEMM_MAX_EXPONENT:
@@ -799,7 +802,8 @@ def _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc
 
 
 def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2, denom, out):
-    """Same as ``_lse_backward_reference``: by one matrix product (see above), else by rows."""
+    """Same as ``_lse_backward_reference``: by one matrix product (see above), or by rows
+    (``_lse_backward_rows``) where the exponent range is too wide (as ``_lse_forward``)."""
     kk = 1.0 / (dt2 * dt2 * denom)
     a0, c0, big = _gemm_range(pa, pc, kk)
     if big > GEMM_MAX_EXPONENT:
@@ -870,7 +874,7 @@ class OnlineSmoother:
             a = np.empty(lay.n_states)
             alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
-                                 lat.lps[k], np.ascontiguousarray(self.problem.accel[k - 1]),
+                                 lat.lps[k], np.array(self.problem.accel[k - 1]),  # writable: one signature
                                  lat.dt2, lat.denom, a)
             if not (alive and np.any(a > -np.inf)):
                 if lay.n_states == 0:
@@ -892,7 +896,7 @@ class OnlineSmoother:
             b = np.empty(lay.n_states)
             self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
-                          np.ascontiguousarray(self.problem.accel[m]), lat.dt2, lat.denom, b)
+                          np.array(self.problem.accel[m]), lat.dt2, lat.denom, b)  # writable
             beta[m] = b
         out = {}
         for s in range(lo, hi):
