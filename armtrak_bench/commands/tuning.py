@@ -19,11 +19,12 @@ from pathlib import Path
 from typing import Sequence
 import logging
 
-from armtrak_bench.errors import ArmtrakError, ConfigError
+from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
-from armtrak_bench.evaluation.tuning import (CRITERIA, TUNED_DIR, KnobGrid, TuneProtocol, _slug, cross_validate,
-                                  fold_rows, grid_labels, knobs_text, load_grid, make_folds, markdown,
-                                  outcome_rows, parse_axis, tuned_config_text, user_of)
+from armtrak_bench.evaluation.tuning import (CRITERIA, TRACE_SELECTIONS, TUNED_DIR, KnobGrid, TuneProtocol, _slug,
+                                             cross_validate, fold_rows, grid_labels, knobs_text, load_grid,
+                                             make_folds, markdown, outcome_rows, parse_axis, select_traces,
+                                             trace_selected, tuned_config_text, user_of)
 
 log = logging.getLogger(__name__)
 
@@ -106,13 +107,27 @@ def plan(grid: KnobGrid, overrides: Sequence[str], protocol: TuneProtocol) -> Pl
     return Plan(grid=grid, settings=settings, cells=cells, estimator_config=base_cfg)
 
 
-def dataset_users(cell) -> list:
-    """The user of every trace of a cell's dataset, refused (DataError) where one is missing."""
-    out = []
+def dataset_users(cell, selection: str = "all") -> list:
+    """The user of every selected trace of a cell's dataset, refused (DataError) where one is missing."""
+    return dataset_selection(cell, selection)[0]
+
+
+def dataset_selection(cell, selection: str = "all") -> tuple[list, set]:
+    """The user of every trace of a cell's dataset in ``selection`` (TRACE_SELECTIONS) and the
+    selected trace ids; a missing user, or a selection that keeps no trace, is refused."""
+    users, keep = [], set()
+    where = f"dataset '{cell.dataset_name}'"
     for tid in cell.dataset.trace_ids():
-        meta = dict(cell.dataset.load(tid).meta)
-        out.append(user_of({"trace_id": tid, "user": meta.get("user")}, f"dataset '{cell.dataset_name}'"))
-    return out
+        trace = cell.dataset.load(tid)
+        meta = dict(trace.meta)
+        user = user_of({"trace_id": tid, "user": meta.get("user")}, where)
+        if selection == "all" or trace_selected({"trace_id": tid, **meta}, trace.duration, selection, where):
+            users.append(user)
+            keep.add(tid)
+    if not keep:
+        raise DataError(where, "traces", f"has no {selection} trace", "use --traces all, or a dataset with "
+                        f"{selection} traces")
+    return users, keep
 
 
 @dataclass
@@ -123,6 +138,9 @@ class TuneRun:
     users: list
     ran: int
     reused: int
+    traces: str = "all"
+    """The trace selection the folds were made on (TuneProtocol.traces)."""
+    n_traces: int = 0
 
 
 def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: TuneProtocol = TuneProtocol(),
@@ -137,7 +155,7 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
                           f"choose some of: {', '.join(grid_labels())}")
     plans = [plan(g, overrides, protocol) for g in grids]
     first = plans[0].cells[0]
-    users = dataset_users(first)
+    users, keep = dataset_selection(first, protocol.traces)
     folds = make_folds(users, protocol.folds, f"dataset '{first.dataset_name}'")
     cfg, _ = _compose([*overrides, f"estimator={grids[0].estimator}"])
     store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
@@ -146,10 +164,11 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
         docs = run_cells(p.cells, store_dir=store, progress=progress, memory=str(cfg.get("memory", "rss")))
         ran += sum(r for _, r in docs)
         reused += sum(not r for _, r in docs)
-        outcomes.append(cross_validate(p.grid.label, p.settings, [d for d, _ in docs], folds, protocol.criterion))
+        outcomes.append(cross_validate(p.grid.label, p.settings, select_traces([d for d, _ in docs], keep), folds,
+                                       protocol.criterion))
         log.info("%s: %d settings done", p.grid.label, len(p.cells))
     return TuneRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
-                   ran=ran, reused=reused)
+                   ran=ran, reused=reused, traces=protocol.traces, n_traces=len(keep))
 
 
 def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneProtocol) -> str:
@@ -158,10 +177,11 @@ def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneP
 
     check_overrides(overrides)
     plans = [plan(g, overrides, protocol) for g in grids]
-    users = dataset_users(plans[0].cells[0])
+    users, _ = dataset_selection(plans[0].cells[0], protocol.traces)
     folds = make_folds(users, protocol.folds, f"dataset '{plans[0].cells[0].dataset_name}'")
     cfg, _ = _compose([*overrides, f"estimator={grids[0].estimator}"])
-    lines = [f"{len(set(users))} users, {len(users)} traces, {len(folds)} folds"]
+    selected = "" if protocol.traces == "all" else f" {protocol.traces}"
+    lines = [f"{len(set(users))} users, {len(users)}{selected} traces, {len(folds)} folds"]
     for p in plans:
         stored = sum(find_finished(Path(str(cfg.results_dir)), c.key(), c.dataset.trace_ids()) is not None
                      for c in p.cells) if Path(str(cfg.results_dir)).is_dir() else 0
@@ -176,24 +196,27 @@ def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, ta
 
     from armtrak_bench.evaluation.results import check_output_dir
 
-    stem = f"tune_{_slug(dataset)}_{_slug(orientation)}"
+    suffix = "" if run.traces == "all" else f"_{run.traces}"
+    stem = f"tune_{_slug(dataset)}_{_slug(orientation)}{suffix}"
     tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
     tables_dir.mkdir(parents=True, exist_ok=True)
     md = tables_dir / f"{stem}.md"
-    md.write_text(markdown(run.outcomes, f"Cross-validated tuning: {dataset}, orientation={orientation}",
-                           command, len(run.users), len(run.folds)))
+    title = f"Cross-validated tuning: {dataset}, orientation={orientation}"
+    if run.traces != "all":
+        title += f", {run.traces} traces only ({run.n_traces}; fitted and scored on them)"
+    md.write_text(markdown(run.outcomes, title, command, len(run.users), len(run.folds)))
     out = [md]
     pd.DataFrame(outcome_rows(run.outcomes)).to_csv(tables_dir / f"{stem}.csv", index=False)
     pd.DataFrame(fold_rows(run.outcomes)).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
     out += [tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
     if configs_dir is not None:
-        folder = check_output_dir(Path(configs_dir) / f"{_slug(dataset)}_{_slug(orientation)}", "--configs-dir",
-                                  "command line")
+        folder = check_output_dir(Path(configs_dir) / f"{_slug(dataset)}_{_slug(orientation)}{suffix}",
+                                  "--configs-dir", "command line")
         folder.mkdir(parents=True, exist_ok=True)
         for o, p in zip(run.outcomes, run.plans):
             text = tuned_config_text(p.estimator_config, o.settings[o.chosen_all], o.label, dataset, orientation,
                                      command, o.all_users[o.chosen_all], o.criterion, len(run.users),
-                                     len(o.settings), p.grid.estimator)
+                                     len(o.settings), p.grid.estimator, run.traces)
             path = folder / f"{o.label}.yaml"
             path.write_text(text)
             out.append(path)
@@ -215,6 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--folds", type=int, default=defaults.folds, help="folds over users (0: one per user)")
     parser.add_argument("--criterion", default=defaults.criterion, help=f"one of: {', '.join(CRITERIA)}")
     parser.add_argument("--max-settings", type=int, default=defaults.max_settings)
+    parser.add_argument("--traces", default=defaults.traces, choices=TRACE_SELECTIONS,
+                        help="fit and report on all traces, or only the moving (still) ones: the shoulder "
+                             "travels faster (slower) than 0.3 m/s on average (mocap); outputs get a _moving suffix")
     parser.add_argument("--tables-dir", default=str(RESULTS_DIR / "tables"))
     parser.add_argument("--configs-dir", default=str(TUNED_DIR))
     parser.add_argument("--no-configs", action="store_true", help="do not write the tuned configs")
@@ -225,7 +251,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from armtrak_bench.evaluation.results import check_output_dir, command_line_error
 
     try:
-        protocol = TuneProtocol(folds=args.folds, criterion=args.criterion, max_settings=args.max_settings)
+        protocol = TuneProtocol(folds=args.folds, criterion=args.criterion, max_settings=args.max_settings,
+                                traces=args.traces)
         labels = args.estimators or grid_labels()
         grids = {label: load_grid(label) for label in labels}
         for text in args.grid:

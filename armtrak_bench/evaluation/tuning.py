@@ -69,6 +69,15 @@ JOINTS = ("elbow", "wrist")
 STATS = ("median", "p90")
 QUANTILE_OF = {"median": 0.5, "p90": 0.9}
 
+MOVING_SHOULDER_MPS = 0.3
+"""A trace is 'moving' when its shoulder travels faster than this on average (meta
+``shoulder_path_m`` over the trace's duration): the motion-capture clips' walking, running and
+dancing against their standing ones (docs/real_data.md; the same test as
+reporting/torso_experiment.py)."""
+TRACE_SELECTIONS = ("all", "moving", "still")
+"""Which traces a tuning run fits and reports on (--traces): the selection is applied to every
+setting's stored records before the folds, so the same cells serve every selection."""
+
 
 def _mean(*xs: float) -> float:
     return float(sum(xs) / len(xs))
@@ -101,6 +110,11 @@ class TuneProtocol:
     max_settings: int = 16
     """The most settings (grid product plus the defaults) one estimator may have: every setting is
     one full pass over the dataset, so a larger grid is refused rather than left running."""
+    traces: str = "all"
+    """Which traces are fitted on and reported: 'all', or 'moving' / 'still' (the shoulder-speed
+    test of MOVING_SHOULDER_MPS; the training users' moving traces choose, the held-out users'
+    moving traces are scored). Every cell still runs over all traces (one pass serves every
+    selection)."""
 
     def __post_init__(self):
         where = "tuning protocol"
@@ -113,6 +127,9 @@ class TuneProtocol:
         if not isinstance(self.max_settings, int) or isinstance(self.max_settings, bool) or self.max_settings < 1:
             raise ConfigError(where, "max_settings", f"{self.max_settings!r} is not an integer >= 1",
                               "set --max-settings to a positive integer")
+        if self.traces not in TRACE_SELECTIONS:
+            raise ConfigError(where, "traces", f"{self.traces!r} is not a trace selection",
+                              f"set --traces to one of: {', '.join(TRACE_SELECTIONS)}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,6 +235,25 @@ def user_of(record: Mapping[str, Any], where: str = "dataset") -> Any:
                         "tune on a dataset whose traces carry a user (subject) id, or give them one "
                         "(meta.json 'user' for a recorded dataset)")
     return user
+
+
+def trace_selected(meta: Mapping[str, Any], duration_s: float, selection: str, where: str = "dataset") -> bool:
+    """Whether a trace (its meta and duration) is in a selection of TRACE_SELECTIONS."""
+    if selection == "all":
+        return True
+    path = meta.get("shoulder_path_m")
+    if not isinstance(path, (int, float)) or isinstance(path, bool) or not math.isfinite(path):
+        raise DataError(where, f"trace '{meta.get('trace_id', '?')}' meta.shoulder_path_m",
+                        f"is {path!r}, so the trace cannot be classed as moving or still",
+                        "select moving or still traces only on a dataset whose traces carry the "
+                        "shoulder's path length (the motion-capture clips do), or use --traces all")
+    moving = path / max(float(duration_s), 1e-9) > MOVING_SHOULDER_MPS
+    return moving if selection == "moving" else not moving
+
+
+def select_traces(docs: Sequence[Mapping[str, Any]], keep: set) -> list[dict]:
+    """The documents with only the records of the trace ids in ``keep``."""
+    return [{**d, "traces": [r for r in d["traces"] if r["trace_id"] in keep]} for d in docs]
 
 
 def make_folds(trace_users: Sequence[Any], k: int = 0, where: str = "dataset") -> list[tuple[tuple, tuple]]:
@@ -477,7 +513,8 @@ def _yaml_value(v: Any) -> str:
 
 def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str, Any], label: str,
                       dataset: str, orientation: str, command: str, summary: Mapping[str, float],
-                      criterion: str, n_users: int, n_settings: int, estimator_name: str) -> str:
+                      criterion: str, n_users: int, n_settings: int, estimator_name: str,
+                      traces: str = "all") -> str:
     """An ordinary estimator config: ``_target_`` and the knobs that differ from the class, each
     with its reason, the command that made it in the header."""
     from armtrak_bench import registry
@@ -485,16 +522,19 @@ def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
     cls = registry.resolve_target(estimator_config["_target_"], f"tuned config '{label}'", "estimator")
     defaults = registry.class_defaults(cls)
     merged = {**estimator_config, **setting}
+    suffix = "" if traces == "all" else f"_{traces}"
+    scope = f"all {n_users} users'" if traces == "all" else f"the {traces} traces of the {n_users} users'"
     lines = [f"# {label} tuned on {dataset} with orientation={orientation}: the setting of conf/tune/{label}.yaml",
              f"# ({n_settings} settings, from conf/estimator/{estimator_name}.yaml) with the lowest {criterion}",
-             f"# ({CRITERIA[criterion][0]}) over all {n_users} users' pooled steps: elbow median "
+             f"# ({CRITERIA[criterion][0]}) over {scope} pooled steps: elbow median "
              f"{_fmt(summary['elbow_median_cm'])} / p90 {_fmt(summary['elbow_p90_cm'])} cm, wrist median "
              f"{_fmt(summary['wrist_median_cm'])} / p90 {_fmt(summary['wrist_p90_cm'])} cm (in-sample).",
-             f"# The cross-validated (held-out users) errors: results/tables/tune_{_slug(dataset)}_{_slug(orientation)}.md",
+             f"# The cross-validated (held-out users) errors: results/tables/tune_{_slug(dataset)}_{_slug(orientation)}"
+             f"{suffix}.md",
              "# Made by (docs/tuning.md):",
              f"#   {command}",
              "# Use:",
-             f"#   armtrak-bench estimator=tuned/{_slug(dataset)}_{_slug(orientation)}/{label} dataset={dataset} "
+             f"#   armtrak-bench estimator=tuned/{_slug(dataset)}_{_slug(orientation)}{suffix}/{label} dataset={dataset} "
              f"orientation={orientation}",
              f"_target_: {estimator_config['_target_']}"]
     for k, v in merged.items():

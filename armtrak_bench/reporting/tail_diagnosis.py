@@ -1,0 +1,257 @@
+"""Where the smoother's tail comes from on real data (docs/tuning.md, "The tail").
+
+    python -m armtrak_bench.reporting.tail_diagnosis --dataset mocap --orientation oracle \
+        --smoother sigma_accel=0.7 --smoother sigma_accel=8 --out results/runs/tail/mocap_oracle.csv
+
+Runs the centroid and one or more smoother settings on every trace (the runner's orientation view
+and seeds, so the errors are the stored cells' errors), and writes one row per (trace, step,
+estimator) with what could explain a large error at that step:
+
+- ``moving``: the clip's shoulder travels faster than 0.3 m/s (reporting/torso_experiment.py);
+- ``segment_start``: the smoother's lattice died before this step and a new segment started
+  (every path of the previous segment was infeasible: the clouds are too far apart for v_max);
+- ``empty``: the step's cloud was empty (or cleared by unlink_inconsistent_clouds) and stands in
+  as the whole grid;
+- ``truth_in_cloud``: the true elbow's nearest grid point is in the step's cloud (support);
+- ``cloud_frac``: the cloud's share of the grid;
+- ``elbow_speed``: the true elbow's speed, m/s (central difference at the HMM rate);
+- ``post_spread_cm``: the posterior's rms distance from its mean (smoother only);
+- ``mean_norm``: |posterior mean| / upper arm (1: on the sphere; small: a split posterior);
+- ``err_unprojected_cm`` / ``err_map_cm``: the elbow error of the unprojected mean and of the
+  marginal MAP point (the same marginals), beside ``err_cm`` (the estimator's own output).
+
+``summary`` then attributes the steps above a pooled error quantile to these causes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+import numpy as np
+
+MOVING_SHOULDER_MPS = 0.3
+"""The moving-clip test of reporting/torso_experiment.py (docs/real_data.md)."""
+
+FIELDS = ["trace", "user", "moving", "estimator", "step", "t", "err_cm", "wrist_err_cm", "err_unprojected_cm",
+          "err_map_cm", "segment_start", "empty", "truth_in_cloud", "cloud_frac", "elbow_speed", "post_spread_cm",
+          "mean_norm"]
+
+
+def _parse_knobs(text: str) -> dict:
+    import yaml
+
+    out = {}
+    for part in filter(None, text.split(",")):
+        k, _, v = part.partition("=")
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def diagnose_trace(trace, view, name: str, estimator, rng) -> list[dict]:
+    """The per-step rows of one estimator on one trace (see the module doc)."""
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.evaluation.metrics import step_errors, truth_at
+    from armtrak_bench.hmm.family import OnlineSmoother
+
+    blind = trace.without_truth().with_torso(view)
+    est = estimator.estimate(blind, rng)
+    e = step_errors(est, trace.truth)
+    t = np.asarray(est.t, float)
+    elbow_true, _ = truth_at(trace.truth, e.t)
+    n = len(e.t)
+    speed = np.full(n, np.nan)
+    if n > 2:
+        speed[1:-1] = np.linalg.norm(elbow_true[2:] - elbow_true[:-2], axis=1) / np.maximum(e.t[2:] - e.t[:-2], 1e-9)
+    moving = int(trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9) > MOVING_SHOULDER_MPS)
+    rows = [{"trace": trace.trace_id, "user": trace.meta.get("user"), "moving": moving, "estimator": name,
+             "step": k, "t": round(float(e.t[k]), 3), "err_cm": round(float(e.elbow_cm[k]), 3),
+             "wrist_err_cm": round(float(e.wrist_cm[k]), 3), "elbow_speed": round(float(speed[k]), 4)}
+            for k in range(n)]
+    # Clouds, restarts and the posterior, rebuilt from the same problem the estimator decoded.
+    if e.t.shape != t.shape or not np.allclose(e.t, t):
+        raise ValueError(f"{trace.trace_id}: truth does not cover every output step; diagnosis needs it")
+    if hasattr(estimator, "build_problem"):
+        problem, obs, grid = estimator.build_problem(blind, 16)
+        allowed, empty = problem.allowed, set(problem.empty_steps)
+    else:  # the centroid: its (support) clouds
+        grid = estimator.grid_for(blind)
+        allowed, _ = estimator.soft_clouds(grid, estimator.observations(blind))
+        empty = {k for k in range(allowed.shape[0]) if not allowed[k].any()}
+    points = grid.points(trace.arm.upper_arm)
+    nearest = np.argmax((elbow_true / np.linalg.norm(elbow_true, axis=1, keepdims=True)) @ grid.directions.T, axis=1)
+    for k, row in enumerate(rows):
+        row["truth_in_cloud"] = int(allowed[k, nearest[k]])
+        row["cloud_frac"] = round(float(allowed[k].mean()), 4)
+        row["empty"] = int(k in empty)
+    if isinstance(estimator, Smoother) and estimator.lag_steps is None and estimator.torso_accel_sigma == 0:
+        sm = OnlineSmoother(problem, lag=problem.n_steps)
+        for k in range(problem.n_steps):
+            sm.step(k)
+        margs = dict(sm.flush())
+        radius = trace.arm.upper_arm
+        for k, row in enumerate(rows):
+            pts = points[sm.lat.idx[k]]
+            m = margs[k]
+            mean = m @ pts
+            row["segment_start"] = int(k in sm.starts and k > 1)
+            row["post_spread_cm"] = round(100 * float(np.sqrt(m @ np.sum((pts - mean) ** 2, axis=1))), 3)
+            row["mean_norm"] = round(float(np.linalg.norm(mean) / radius), 4)
+            row["err_unprojected_cm"] = round(100 * float(np.linalg.norm(mean - elbow_true[k])), 3)
+            row["err_map_cm"] = round(100 * float(np.linalg.norm(pts[int(np.argmax(m))] - elbow_true[k])), 3)
+    return rows
+
+
+def run(dataset: str, orientation: str, smoothers: list[dict], out: Path, grid_spacing_cm: float = 4.0,
+        averaging: dict | None = None, limit: int | None = None) -> None:
+    from armtrak_bench import registry
+    from armtrak_bench.datasets.faults import apply_torso_faults
+    from armtrak_bench.evaluation.runner import trace_rngs
+
+    ds = registry.build("dataset", dataset, {})
+    source = registry.build("orientation", orientation, {})
+    estimators = [("averaging" + ("" if not averaging else "_" + _tag(averaging)),
+                   registry.build("estimator", "averaging", {"grid_spacing_cm": grid_spacing_cm, **(averaging or {})}))]
+    for knobs in smoothers:
+        estimators.append(("smoother_" + _tag(knobs),
+                           registry.build("estimator", "smoother", {"grid_spacing_cm": grid_spacing_cm, **knobs})))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS, restval="")
+        w.writeheader()
+        for tid in ds.trace_ids()[:limit]:
+            trace = ds.load(tid)
+            _, orient_rng = trace_rngs(0, tid)
+            view = apply_torso_faults(trace, source.torso_view(trace, orient_rng))
+            for name, est in estimators:
+                t0 = time.perf_counter()
+                rows = diagnose_trace(trace, view, name, est, trace_rngs(0, tid)[0])
+                w.writerows(rows)
+                fh.flush()
+                print(f"{tid} {name}: median {np.median([r['err_cm'] for r in rows]):.1f} cm "
+                      f"({time.perf_counter() - t0:.1f} s)", flush=True)
+
+
+def _tag(knobs: dict) -> str:
+    return "_".join(f"{k}={v}" for k, v in knobs.items()) or "defaults"
+
+
+def load(paths) -> list[dict]:
+    rows = []
+    for p in paths:
+        with Path(p).open() as fh:
+            rows += list(csv.DictReader(fh))
+    return rows
+
+
+def summary(paths, quantile: float = 0.9, group: str = "all") -> str:
+    """Per estimator: pooled median / p90, moving vs still, and of the steps above the pooled
+    ``quantile`` of the estimator's errors, the share at or after a restart, with the truth out of
+    the cloud, in fast motion, and the share of the tail the unprojected mean would remove."""
+    rows = load(paths)
+    if group != "all":
+        rows = [r for r in rows if int(r["moving"]) == (group == "moving")]
+    names = list(dict.fromkeys(r["estimator"] for r in rows))
+    lines = [f"group={group}; tail = steps above each estimator's pooled {quantile:.0%} quantile", "",
+             "| estimator | median / p90 all | moving | still | tail steps: moving clips | truth out of cloud (tail / all) | "
+             "within 5 steps after a restart (tail / all) | elbow speed > 1 m/s (tail / all) | "
+             "p90 unprojected / MAP | posterior spread, tail / rest (cm) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name in names:
+        sel = [r for r in rows if r["estimator"] == name]
+        err = np.array([float(r["err_cm"]) for r in sel])
+        mov = np.array([int(r["moving"]) for r in sel], bool)
+        thr = np.quantile(err, quantile)
+        tail = err > thr
+        out_cloud = np.array([r["truth_in_cloud"] == "0" for r in sel])
+        fast = np.array([float(r["elbow_speed"]) > 1.0 if r["elbow_speed"] not in ("", "nan") else False for r in sel])
+        after = _after_restart(sel, 5)
+        spread = np.array([float(r["post_spread_cm"]) if r["post_spread_cm"] else np.nan for r in sel])
+        unproj = np.array([float(r["err_unprojected_cm"]) if r["err_unprojected_cm"] else np.nan for r in sel])
+        mapp = np.array([float(r["err_map_cm"]) if r["err_map_cm"] else np.nan for r in sel])
+
+        def pm(x):
+            return f"{np.median(x):.1f} / {np.quantile(x, 0.9):.1f}" if x.size else "-"
+
+        lines.append(
+            f"| {name} | {pm(err)} | {pm(err[mov])} | {pm(err[~mov])} | {tail[mov].sum() / max(tail.sum(), 1):.0%} | "
+            f"{out_cloud[tail].mean():.0%} / {out_cloud.mean():.0%} | {after[tail].mean():.0%} / {after.mean():.0%} | "
+            f"{fast[tail].mean():.0%} / {fast.mean():.0%} | "
+            + (f"{np.nanquantile(unproj, 0.9):.1f} / {np.nanquantile(mapp, 0.9):.1f} | "
+               f"{np.nanmedian(spread[tail]):.1f} / {np.nanmedian(spread[~tail]):.1f} |"
+               if np.isfinite(spread).any() else "- | - |"))
+    return "\n".join(lines)
+
+
+def _after_restart(sel: list[dict], window: int) -> np.ndarray:
+    """True at the steps within ``window`` steps at or after a lattice restart of the same trace."""
+    out = np.zeros(len(sel), bool)
+    last = {}
+    for i, r in enumerate(sel):
+        if r["segment_start"] == "1":
+            last[r["trace"]] = int(r["step"])
+        k = last.get(r["trace"])
+        out[i] = k is not None and 0 <= int(r["step"]) - k < window
+    return out
+
+
+def per_trace(paths, estimators: list[str], quantile: float = 0.9) -> str:
+    """Per trace: steps, moving, and each estimator's median / p90 and count of steps above the
+    first estimator's pooled ``quantile`` threshold (which clips make the tail)."""
+    rows = load(paths)
+    by = {}
+    for r in rows:
+        by.setdefault((r["estimator"], r["trace"]), []).append(r)
+    traces = list(dict.fromkeys(r["trace"] for r in rows))
+    thr = {e: np.quantile([float(r["err_cm"]) for r in rows if r["estimator"] == e], quantile) for e in estimators}
+    head = "| trace | user | moving | steps | " + " | ".join(
+        f"{e} median / p90 (tail steps, restarts)" for e in estimators) + " |"
+    lines = [head, "|" + "---|" * (4 + len(estimators))]
+    for tid in traces:
+        first = by.get((estimators[0], tid))
+        if not first:
+            continue
+        cells = []
+        for e in estimators:
+            sel = by.get((e, tid), [])
+            err = np.array([float(r["err_cm"]) for r in sel])
+            restarts = sum(r["segment_start"] == "1" for r in sel)
+            cells.append(f"{np.median(err):.1f} / {np.quantile(err, 0.9):.1f} ({int((err > thr[e]).sum())}, {restarts})")
+        lines.append(f"| {tid} | {first[0]['user']} | {first[0]['moving']} | {len(first)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m armtrak_bench.reporting.tail_diagnosis", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--dataset", default="mocap")
+    r.add_argument("--orientation", default="oracle")
+    r.add_argument("--smoother", action="append", default=[], metavar="KNOB=V,KNOB=V",
+                   help="one smoother setting (repeatable); '' for the defaults")
+    r.add_argument("--averaging", default="", metavar="KNOB=V,...")
+    r.add_argument("--out", required=True)
+    r.add_argument("--limit", type=int, default=None, help="the first N traces only")
+    s = sub.add_parser("summary")
+    s.add_argument("csv", nargs="+")
+    s.add_argument("--group", default="all", choices=("all", "moving", "still"))
+    s.add_argument("--quantile", type=float, default=0.9)
+    t = sub.add_parser("per-trace")
+    t.add_argument("csv", nargs="+")
+    t.add_argument("--estimators", nargs="+", required=True)
+    args = p.parse_args(argv)
+    if args.cmd == "run":
+        run(args.dataset, args.orientation, [_parse_knobs(x) for x in (args.smoother or [""])], Path(args.out),
+            averaging=_parse_knobs(args.averaging), limit=args.limit)
+    elif args.cmd == "summary":
+        print(summary(args.csv, args.quantile, args.group))
+    else:
+        print(per_trace(args.csv, args.estimators))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

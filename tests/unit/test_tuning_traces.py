@@ -1,0 +1,108 @@
+"""Tuning on a selection of traces (--traces moving|still, docs/tuning.md): the shoulder-speed
+test, the selection applied before the folds, and its refusals."""
+
+from __future__ import annotations
+
+import pytest
+
+from armtrak_bench.commands import tuning as tuning_cli
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.evaluation import tuning
+
+Q = [i / 20 for i in range(21)]
+
+
+def record(user, trace_id, err, n=2001):
+    values = [err - 1.0 + 2.0 * q for q in Q]  # U[err - 1, err + 1]
+    return {"trace_id": trace_id, "user": user, "n_scored": n, "n_steps": n,
+            "error_quantiles": {"q": Q, "elbow_cm": values, "wrist_cm": values}}
+
+
+def test_the_moving_test_is_the_mean_shoulder_speed_against_0_3_m_per_s():
+    assert tuning.MOVING_SHOULDER_MPS == 0.3
+    fast, slow = {"shoulder_path_m": 3.1}, {"shoulder_path_m": 2.9}
+    assert tuning.trace_selected(fast, 10.0, "moving") and not tuning.trace_selected(fast, 10.0, "still")
+    assert tuning.trace_selected(slow, 10.0, "still") and not tuning.trace_selected(slow, 10.0, "moving")
+    assert tuning.trace_selected({}, 10.0, "all")  # no meta needed to keep everything
+    for bad in ({}, {"shoulder_path_m": None}, {"shoulder_path_m": float("nan")}):
+        with pytest.raises(DataError, match="shoulder_path_m.*moving or still"):
+            tuning.trace_selected({"trace_id": "t0", **bad}, 10.0, "moving")
+    with pytest.raises(ConfigError, match="traces"):
+        tuning.TuneProtocol(traces="fast")
+
+
+# Two users x (one moving, one still trace); setting 1 is better on the still traces and much
+# worse on the moving ones, setting 2 the other way round.
+TRACES = {("u1", "u1-move"): (10.0, 20.0, 6.0), ("u1", "u1-still"): (10.0, 4.0, 12.0),
+          ("u2", "u2-move"): (10.0, 20.0, 6.0), ("u2", "u2-still"): (10.0, 4.0, 12.0),
+          ("u3", "u3-move"): (10.0, 20.0, 6.0), ("u3", "u3-still"): (10.0, 4.0, 12.0)}
+DOCS = [{"traces": [record(u, t, errs[i]) for (u, t), errs in TRACES.items()]} for i in range(3)]
+SETTINGS = [{}, {"sigma_accel": 0.7}, {"sigma_accel": 8.0}]
+
+
+def test_the_selection_decides_the_choice_and_the_held_out_errors():
+    folds = tuning.make_folds([u for u, _ in TRACES], 0)
+    everything = tuning.cross_validate("smoother", SETTINGS, DOCS, folds, "mean_median")
+    # All traces: each setting's pooled median is the midpoint of a two-uniform mixture; setting
+    # 2's is 9 (U[5, 7] and U[11, 13]), setting 1's 12, the defaults' 10.
+    assert [f.setting for f in everything.folds] == [2, 2, 2]
+    moving = {t for _, t in TRACES if t.endswith("move")}
+    only = tuning.cross_validate("smoother", SETTINGS, tuning.select_traces(DOCS, moving), folds, "mean_median")
+    assert [f.setting for f in only.folds] == [2, 2, 2]
+    assert only.held_out["elbow_median_cm"] == pytest.approx(6.0, abs=2e-3)
+    assert only.held_out["n_traces"] == 3 and only.default["elbow_median_cm"] == pytest.approx(10.0, abs=2e-3)
+    still = {t for _, t in TRACES if t.endswith("still")}
+    only = tuning.cross_validate("smoother", SETTINGS, tuning.select_traces(DOCS, still), folds, "mean_median")
+    assert [f.setting for f in only.folds] == [1, 1, 1]
+    assert only.held_out["elbow_median_cm"] == pytest.approx(4.0, abs=2e-3)
+    # The documents themselves are not changed by a selection.
+    assert len(DOCS[0]["traces"]) == 6
+
+
+class _Trace:
+    def __init__(self, user, path, duration=10.0):
+        self.meta = {"user": user, "shoulder_path_m": path}
+        self.duration = duration
+
+
+class _Cell:
+    dataset_name = "fake"
+
+    class dataset:
+        TRACES = {"a": _Trace("u1", 10.0), "b": _Trace("u1", 1.0), "c": _Trace("u2", 5.0), "d": _Trace("u3", 0.5)}
+
+        @classmethod
+        def trace_ids(cls):
+            return list(cls.TRACES)
+
+        @classmethod
+        def load(cls, tid):
+            return cls.TRACES[tid]
+
+
+def test_dataset_selection_keeps_the_users_of_the_selected_traces_only():
+    users, keep = tuning_cli.dataset_selection(_Cell, "moving")
+    assert keep == {"a", "c"} and users == ["u1", "u2"]  # u3 has no moving trace: in no fold
+    users, keep = tuning_cli.dataset_selection(_Cell, "still")
+    assert keep == {"b", "d"} and users == ["u1", "u3"]
+    users, keep = tuning_cli.dataset_selection(_Cell, "all")
+    assert keep == {"a", "b", "c", "d"} and users == ["u1", "u1", "u2", "u3"]
+
+
+def test_a_selection_without_traces_or_without_the_shoulder_path_is_refused(monkeypatch):
+    monkeypatch.setattr(_Cell.dataset, "TRACES", {"a": _Trace("u1", 0.1), "b": _Trace("u2", 0.2)})
+    with pytest.raises(DataError, match="has no moving trace"):
+        tuning_cli.dataset_selection(_Cell, "moving")
+    monkeypatch.setattr(_Cell.dataset, "TRACES", {"a": _Trace("u1", None)})
+    with pytest.raises(DataError, match="trace 'a' meta.shoulder_path_m"):
+        tuning_cli.dataset_selection(_Cell, "moving")
+
+
+def test_the_outputs_of_a_selection_are_named_apart(tmp_path):
+    outcome = tuning.cross_validate("averaging", [{}], DOCS[:1], tuning.make_folds(["u1", "u2"], 0), "mean_median")
+    run = tuning_cli.TuneRun(outcomes=[outcome], plans=[], folds=[], users=["u1", "u2"], ran=0, reused=1,
+                             traces="moving", n_traces=3)
+    written = tuning_cli.write_outputs(run, "mocap", "oracle", "cmd", tmp_path, None)
+    assert [p.name for p in written] == ["tune_mocap_oracle_moving.md", "tune_mocap_oracle_moving.csv",
+                                         "tune_mocap_oracle_moving_folds.csv"]
+    assert "moving traces only (3" in written[0].read_text()
