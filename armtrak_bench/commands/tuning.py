@@ -23,7 +23,7 @@ from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
 from armtrak_bench.evaluation.tuning import (CRITERIA, TRACE_SELECTIONS, TUNED_DIR, KnobGrid, TuneProtocol, _slug,
                                              cross_validate, fold_rows, grid_labels, knobs_text, load_grid,
-                                             make_folds, markdown, outcome_rows, parse_axis, select_traces,
+                                             make_folds, markdown, outcome_rows, output_suffix, parse_axis, select_traces,
                                              trace_selected, tuned_config_text, user_of)
 
 log = logging.getLogger(__name__)
@@ -141,6 +141,7 @@ class TuneRun:
     traces: str = "all"
     """The trace selection the folds were made on (TuneProtocol.traces)."""
     n_traces: int = 0
+    criterion: str = "mean_median"
 
 
 def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: TuneProtocol = TuneProtocol(),
@@ -168,7 +169,8 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
                                        protocol.criterion))
         log.info("%s: %d settings done", p.grid.label, len(p.cells))
     return TuneRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
-                   ran=ran, reused=reused, traces=protocol.traces, n_traces=len(keep))
+                   ran=ran, reused=reused, traces=protocol.traces, n_traces=len(keep),
+                   criterion=protocol.criterion)
 
 
 def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneProtocol) -> str:
@@ -196,7 +198,7 @@ def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, ta
 
     from armtrak_bench.evaluation.results import check_output_dir
 
-    suffix = "" if run.traces == "all" else f"_{run.traces}"
+    suffix = output_suffix(run.traces, run.criterion)
     stem = f"tune_{_slug(dataset)}_{_slug(orientation)}{suffix}"
     tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
     tables_dir.mkdir(parents=True, exist_ok=True)
@@ -236,7 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="replace or add one knob's values in a grid (repeatable)")
     defaults = TuneProtocol()
     parser.add_argument("--folds", type=int, default=defaults.folds, help="folds over users (0: one per user)")
-    parser.add_argument("--criterion", default=defaults.criterion, help=f"one of: {', '.join(CRITERIA)}")
+    parser.add_argument("--criterion", default=defaults.criterion,
+                        help=f"one of: {', '.join(CRITERIA)} (outputs of another than mean_median are named "
+                             "with its name, e.g. tune_mocap_oracle_mean_median_p90.md)")
     parser.add_argument("--max-settings", type=int, default=defaults.max_settings)
     parser.add_argument("--traces", default=defaults.traces, choices=TRACE_SELECTIONS,
                         help="fit and report on all traces, or only the moving (still) ones: the shoulder "

@@ -237,6 +237,14 @@ def user_of(record: Mapping[str, Any], where: str = "dataset") -> Any:
     return user
 
 
+def output_suffix(traces: str = "all", criterion: str = "mean_median") -> str:
+    """The part of an output's name (tables, tuned-config folder) that says how it was tuned
+    when that is not the default: '_moving', '_mean_median_p90', '_moving_mean_median_p90' or ''.
+    Runs under another protocol so never overwrite each other's tables or configs."""
+    parts = [p for p, default in ((traces, "all"), (criterion, "mean_median")) if p != default]
+    return "".join(f"_{p}" for p in parts)
+
+
 def trace_selected(meta: Mapping[str, Any], duration_s: float, selection: str, where: str = "dataset") -> bool:
     """Whether a trace (its meta and duration) is in a selection of TRACE_SELECTIONS."""
     if selection == "all":
@@ -522,7 +530,7 @@ def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
     cls = registry.resolve_target(estimator_config["_target_"], f"tuned config '{label}'", "estimator")
     defaults = registry.class_defaults(cls)
     merged = {**estimator_config, **setting}
-    suffix = "" if traces == "all" else f"_{traces}"
+    suffix = output_suffix(traces, criterion)
     scope = f"all {n_users} users'" if traces == "all" else f"the {traces} traces of the {n_users} users'"
     lines = [f"# {label} tuned on {dataset} with orientation={orientation}: the setting of conf/tune/{label}.yaml",
              f"# ({n_settings} settings, from conf/estimator/{estimator_name}.yaml) with the lowest {criterion}",

@@ -106,3 +106,15 @@ def test_the_outputs_of_a_selection_are_named_apart(tmp_path):
     assert [p.name for p in written] == ["tune_mocap_oracle_moving.md", "tune_mocap_oracle_moving.csv",
                                          "tune_mocap_oracle_moving_folds.csv"]
     assert "moving traces only (3" in written[0].read_text()
+
+
+def test_runs_under_another_protocol_never_overwrite_each_others_outputs(tmp_path):
+    assert tuning.output_suffix() == ""
+    assert tuning.output_suffix("moving") == "_moving"
+    assert tuning.output_suffix("all", "mean_median_p90") == "_mean_median_p90"
+    assert tuning.output_suffix("still", "mean_p90") == "_still_mean_p90"
+    outcome = tuning.cross_validate("averaging", [{}], DOCS[:1], tuning.make_folds(["u1", "u2"], 0), "mean_p90")
+    run = tuning_cli.TuneRun(outcomes=[outcome], plans=[], folds=[], users=["u1", "u2"], ran=0, reused=1,
+                             traces="moving", n_traces=3, criterion="mean_p90")
+    [md, *_] = tuning_cli.write_outputs(run, "mocap", "oracle", "cmd", tmp_path, None)
+    assert md.name == "tune_mocap_oracle_moving_mean_p90.md"
