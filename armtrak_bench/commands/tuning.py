@@ -193,12 +193,12 @@ def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneP
 
 
 def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, tables_dir: Path,
-                  configs_dir: Path | None) -> list[Path]:
+                  configs_dir: Path | None, tag: str = "") -> list[Path]:
     import pandas as pd
 
     from armtrak_bench.evaluation.results import check_output_dir
 
-    suffix = output_suffix(run.traces, run.criterion)
+    suffix = output_suffix(run.traces, run.criterion, tag)
     stem = f"tune_{_slug(dataset)}_{_slug(orientation)}{suffix}"
     tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
     tables_dir.mkdir(parents=True, exist_ok=True)
@@ -218,7 +218,7 @@ def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, ta
         for o, p in zip(run.outcomes, run.plans):
             text = tuned_config_text(p.estimator_config, o.settings[o.chosen_all], o.label, dataset, orientation,
                                      command, o.all_users[o.chosen_all], o.criterion, len(run.users),
-                                     len(o.settings), p.grid.estimator, run.traces)
+                                     len(o.settings), p.grid.estimator, run.traces, tag)
             path = folder / f"{o.label}.yaml"
             path.write_text(text)
             out.append(path)
@@ -248,6 +248,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--tables-dir", default=str(RESULTS_DIR / "tables"))
     parser.add_argument("--configs-dir", default=str(TUNED_DIR))
     parser.add_argument("--no-configs", action="store_true", help="do not write the tuned configs")
+    parser.add_argument("--tag", default="", help="appended to the outputs' names (tables and config folder): "
+                        "e.g. --tag online for another set of estimators on the same dataset and orientation")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--dry-run", action="store_true",
                         help="check everything and print the cells to run and to reuse, run nothing")
@@ -265,6 +267,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError("command line", "--grid", f"names '{label}', which is not tuned in this run",
                                   f"use one of: {', '.join(grids)}")
             grids[label] = grids[label].with_axis(knob, values)
+        if args.tag and _slug(args.tag) != args.tag:
+            raise ConfigError("command line", "--tag", f"{args.tag!r} is not a plain name",
+                              "use letters, digits, '_', '-' and '.' only (it becomes part of file names)")
         if args.dry_run:
             print(dry_run(list(grids.values()), args.overrides, protocol))
             return 0
@@ -276,7 +281,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         first = run.plans[0].cells[0]
         command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
         written = write_outputs(run, first.dataset_name, first.orientation_name, command, Path(args.tables_dir),
-                                None if args.no_configs else Path(args.configs_dir))
+                                None if args.no_configs else Path(args.configs_dir), args.tag)
     except ArmtrakError as exc:
         return command_line_error("armtrak-tuning", exc)
     print(Path(written[0]).read_text())

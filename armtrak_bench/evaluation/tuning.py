@@ -237,11 +237,12 @@ def user_of(record: Mapping[str, Any], where: str = "dataset") -> Any:
     return user
 
 
-def output_suffix(traces: str = "all", criterion: str = "mean_median") -> str:
+def output_suffix(traces: str = "all", criterion: str = "mean_median", tag: str = "") -> str:
     """The part of an output's name (tables, tuned-config folder) that says how it was tuned
-    when that is not the default: '_moving', '_mean_median_p90', '_moving_mean_median_p90' or ''.
+    when that is not the default: '_moving', '_mean_median_p90', '_moving_mean_median_p90' or '',
+    then '_TAG' for a run's own tag (--tag: e.g. another set of estimators on the same data).
     Runs under another protocol so never overwrite each other's tables or configs."""
-    parts = [p for p, default in ((traces, "all"), (criterion, "mean_median")) if p != default]
+    parts = [p for p, default in ((traces, "all"), (criterion, "mean_median"), (tag, "")) if p != default]
     return "".join(f"_{p}" for p in parts)
 
 
@@ -522,7 +523,7 @@ def _yaml_value(v: Any) -> str:
 def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str, Any], label: str,
                       dataset: str, orientation: str, command: str, summary: Mapping[str, float],
                       criterion: str, n_users: int, n_settings: int, estimator_name: str,
-                      traces: str = "all") -> str:
+                      traces: str = "all", tag: str = "") -> str:
     """An ordinary estimator config: ``_target_`` and the knobs that differ from the class, each
     with its reason, the command that made it in the header."""
     from armtrak_bench import registry
@@ -530,7 +531,7 @@ def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
     cls = registry.resolve_target(estimator_config["_target_"], f"tuned config '{label}'", "estimator")
     defaults = registry.class_defaults(cls)
     merged = {**estimator_config, **setting}
-    suffix = output_suffix(traces, criterion)
+    suffix = output_suffix(traces, criterion, tag)
     scope = f"all {n_users} users'" if traces == "all" else f"the {traces} traces of the {n_users} users'"
     lines = [f"# {label} tuned on {dataset} with orientation={orientation}: the setting of conf/tune/{label}.yaml",
              f"# ({n_settings} settings, from conf/estimator/{estimator_name}.yaml) with the lowest {criterion}",

@@ -118,3 +118,11 @@ def test_runs_under_another_protocol_never_overwrite_each_others_outputs(tmp_pat
                              traces="moving", n_traces=3, criterion="mean_p90")
     [md, *_] = tuning_cli.write_outputs(run, "mocap", "oracle", "cmd", tmp_path, None)
     assert md.name == "tune_mocap_oracle_moving_mean_p90.md"
+    assert tuning.output_suffix("all", "mean_median", "online") == "_online"
+    [md, *_] = tuning_cli.write_outputs(run, "mocap", "oracle", "cmd", tmp_path, None, tag="online")
+    assert md.name == "tune_mocap_oracle_moving_mean_p90_online.md"
+
+
+def test_a_tag_that_is_not_a_plain_name_is_refused(capsys):
+    assert tuning_cli.main(["dataset=mocap", "--estimators", "averaging", "--tag", "a/b", "--dry-run"]) == 2
+    assert "--tag" in capsys.readouterr().err
