@@ -208,7 +208,9 @@ def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, ta
         title += f", {run.traces} traces only ({run.n_traces}; fitted and scored on them)"
     md.write_text(markdown(run.outcomes, title, command, len(run.users), len(run.folds)))
     out = [md]
-    pd.DataFrame(outcome_rows(run.outcomes)).to_csv(tables_dir / f"{stem}.csv", index=False)
+    context = {"dataset": dataset, "orientation": orientation, "traces": run.traces, "command": command}
+    pd.DataFrame([{**context, **r} for r in outcome_rows(run.outcomes)]).to_csv(tables_dir / f"{stem}.csv",
+                                                                               index=False)
     pd.DataFrame(fold_rows(run.outcomes)).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
     out += [tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
     if configs_dir is not None:
@@ -251,12 +253,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--tag", default="", help="appended to the outputs' names (tables and config folder): "
                         "e.g. --tag online for another set of estimators on the same dataset and orientation")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--summary", nargs="+", metavar="TUNE_CSV", default=None,
+                        help="print the issue-14 target table of these tune_*.csv tables (no run)")
     parser.add_argument("--dry-run", action="store_true",
                         help="check everything and print the cells to run and to reuse, run nothing")
     args = parser.parse_args(argv)
     from armtrak_bench.evaluation.results import check_output_dir, command_line_error
 
     try:
+        if args.summary:
+            from armtrak_bench.evaluation.tuning import target_table
+
+            print(target_table(args.summary))
+            return 0
         protocol = TuneProtocol(folds=args.folds, criterion=args.criterion, max_settings=args.max_settings,
                                 traces=args.traces)
         labels = args.estimators or grid_labels()

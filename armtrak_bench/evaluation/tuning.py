@@ -573,3 +573,54 @@ def _slug(s: str) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # The whole run
+
+
+# ---------------------------------------------------------------------------------------------
+# The targets of issue 14
+
+
+TARGET_BELOW_CENTROID = {"all": 0.15, "moving": 0.10, "still": 0.15}
+"""Issue 14: the best probabilistic estimator at least this far below the tuned centroid, at the
+median and the p90 of the elbow and of the wrist, held-out users (15 %; 10 % on the moving mocap
+clips on their own)."""
+
+
+def target_table(csv_paths: Sequence[str | Path]) -> str:
+    """One row per tune_*.csv table: the tuned centroid's and the best probabilistic estimator's
+    held-out errors, the four relative differences, and whether issue 14's target is met.
+
+    'Best' is the non-centroid estimator with the lowest held-out criterion (the run's own
+    criterion): a choice among a few estimator families, each already cross-validated."""
+    import pandas as pd
+
+    lines = ["| data | orientation | traces | criterion | tuned centroid: elbow median / p90, wrist median / p90 | "
+             "best probabilistic (held out) | elbow median / p90, wrist median / p90 | vs centroid: elbow median, "
+             "p90; wrist median, p90 | target | met |", "|---|---|---|---|---|---|---|---|---|---|"]
+    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    for path in csv_paths:
+        df = pd.read_csv(path)
+        where = f"tuning table {Path(path).name}"
+        if not {"dataset", "orientation", "traces", "estimator", "kind", *cols} <= set(df.columns):
+            raise DataError(where, "columns", "lack dataset / orientation / traces (written before they were added) "
+                            "or the error columns", "re-run the tuning command that made it (its cells are reused)")
+        held = df[df["kind"] == "tuned_held_out"]
+        centroid = held[held["estimator"] == CENTROID]
+        others = held[held["estimator"] != CENTROID]
+        if centroid.empty or others.empty:
+            raise DataError(where, "estimator", f"needs the centroid ('{CENTROID}') and at least one other estimator",
+                            f"tune {CENTROID} and a probabilistic estimator in the same run")
+        c = centroid.iloc[0]
+        best = others.loc[others["criterion_value"].idxmin()]
+        rel = [best[k] / c[k] - 1.0 for k in cols]
+        traces = str(c["traces"])
+        need = TARGET_BELOW_CENTROID.get(traces, 0.15)
+        reached = [r <= -need + 1e-9 for r in rel]  # 1e-9: 9 / 10 - 1 is 10 % below in decimal, not in binary
+        met, short = all(reached), reached.count(False)
+        lines.append(f"| {c['dataset']} | {c['orientation']} | {traces} | {c['criterion']} | "
+                     f"{_fmt(c[cols[0]])} / {_fmt(c[cols[1]])}, {_fmt(c[cols[2]])} / {_fmt(c[cols[3]])} | "
+                     f"{best['estimator']} ({best['chosen_all_users']}) | "
+                     f"{_fmt(best[cols[0]])} / {_fmt(best[cols[1]])}, {_fmt(best[cols[2]])} / {_fmt(best[cols[3]])} | "
+                     + ", ".join(f"{100 * r:+.1f}%" for r in rel[:2]) + "; "
+                     + ", ".join(f"{100 * r:+.1f}%" for r in rel[2:]) + f" | -{100 * need:.0f}% | "
+                     + ("**met**" if met else f"no ({4 - short} of 4)") + " |")
+    return "\n".join(lines) + "\n"

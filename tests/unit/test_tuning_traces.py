@@ -126,3 +126,36 @@ def test_runs_under_another_protocol_never_overwrite_each_others_outputs(tmp_pat
 def test_a_tag_that_is_not_a_plain_name_is_refused(capsys):
     assert tuning_cli.main(["dataset=mocap", "--estimators", "averaging", "--tag", "a/b", "--dry-run"]) == 2
     assert "--tag" in capsys.readouterr().err
+
+
+def _table(tmp_path, name, traces, centroid, others):
+    import pandas as pd
+
+    rows = []
+    for est, errs in [("averaging", centroid), *others]:
+        rows.append({"dataset": "mocap", "orientation": "oracle", "traces": traces, "command": "cmd",
+                     "estimator": est, "kind": "tuned_held_out", "criterion": "mean_median_p90",
+                     "criterion_value": sum(errs) / 4, "chosen_all_users": "defaults",
+                     **dict(zip(["elbow_median_cm", "elbow_p90_cm", "wrist_median_cm", "wrist_p90_cm"], errs))})
+        rows.append({**rows[-1], "kind": "default", "criterion_value": 0.0})  # never read
+    pd.DataFrame(rows).to_csv(tmp_path / name, index=False)
+    return tmp_path / name
+
+
+def test_the_target_table_takes_the_best_held_out_estimator_and_checks_all_four_numbers(tmp_path):
+    met = _table(tmp_path, "a.csv", "all", (10.0, 20.0, 10.0, 20.0),
+                 [("smoother", (8.4, 17.0, 8.5, 16.0)), ("viterbi", (8.0, 30.0, 8.0, 30.0))])
+    short = _table(tmp_path, "b.csv", "moving", (10.0, 20.0, 10.0, 20.0), [("smoother", (8.9, 19.0, 9.0, 17.0))])
+    text = tuning.target_table([met, short])
+    first, second = text.splitlines()[2:]
+    # smoother (criterion 12.475) beats viterbi (19.0); -16%, -15%; -15%, -20% all reach -15%.
+    assert "| smoother (defaults) |" in first and "-16.0%, -15.0%; -15.0%, -20.0%" in first
+    assert first.endswith("| -15% | **met** |")
+    # Moving clips: the target is 10 %; -11%, -5%; -10%, -15%: three of four.
+    assert "| moving |" in second and "-11.0%, -5.0%; -10.0%, -15.0%" in second
+    assert second.endswith("| -10% | no (3 of 4) |")
+    import pandas as pd
+
+    pd.read_csv(met).drop(columns=["traces"]).to_csv(tmp_path / "old.csv", index=False)
+    with pytest.raises(DataError, match="re-run the tuning command"):
+        tuning.target_table([tmp_path / "old.csv"])
