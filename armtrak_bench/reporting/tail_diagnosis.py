@@ -223,6 +223,72 @@ def per_trace(paths, estimators: list[str], quantile: float = 0.9) -> str:
     return "\n".join(lines)
 
 
+def log_marginal_likelihood(problem) -> tuple[float, int]:
+    """log p(accel | sigma) up to a constant that does not depend on sigma_accel, and the number
+    of acceleration terms: the forward pass's log-sum over paths of exp(score) (a uniform prior
+    over the allowed paths of each segment), minus 3 n log(sigma) for the n Gaussian terms. A
+    lattice restart closes a segment, whose log-sum is added before the new one starts."""
+    from scipy.special import logsumexp
+
+    from armtrak_bench.hmm.family import OnlineSmoother
+
+    sm = OnlineSmoother(problem, lag=problem.n_steps)
+    ll, n_terms, start = 0.0, 0, 1
+    for k in range(problem.n_steps):
+        sm.step(k)
+        if k >= 2 and k in sm.starts:  # layer k starts a new segment: close the one ending at k - 1
+            ll += float(logsumexp(sm.alpha[k - 1]))
+            n_terms += (k - 1) - start
+            start = k
+    ll += float(logsumexp(sm.alpha[problem.n_steps - 1]))
+    n_terms += (problem.n_steps - 1) - start
+    return ll - 3 * n_terms * float(np.log(problem.sigma_accel)), n_terms
+
+
+ML_SIGMAS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6, 8.0, 16.0)
+
+
+def ml_sigma(dataset: str, orientation: str, sigmas=ML_SIGMAS, scales=(1.0, 1.4, 2.0, 2.8, 4.0)) -> str:
+    """Per trace: the smoother's errors at each sigma_accel and the sigma of maximum marginal
+    likelihood; pooled errors at each fixed sigma and at the per-trace ML sigma times each scale
+    (the nearest sigma of the list), all, moving and still clips."""
+    from armtrak_bench import registry
+    from armtrak_bench.datasets.faults import apply_torso_faults
+    from armtrak_bench.evaluation.metrics import step_errors
+    from armtrak_bench.evaluation.runner import trace_rngs
+
+    ds = registry.build("dataset", dataset, {})
+    source = registry.build("orientation", orientation, {})
+    per = {}
+    for tid in ds.trace_ids():
+        trace = ds.load(tid)
+        view = apply_torso_faults(trace, source.torso_view(trace, trace_rngs(0, tid)[1]))
+        blind = trace.without_truth().with_torso(view)
+        moving = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9) > MOVING_SHOULDER_MPS
+        errs, lls = {}, {}
+        for sig in sigmas:
+            est = registry.build("estimator", "smoother", {"sigma_accel": sig})
+            lls[sig] = log_marginal_likelihood(est.build_problem(blind, 16)[0])[0]
+            errs[sig] = step_errors(est.estimate(blind, trace_rngs(0, tid)[0]), trace.truth).elbow_cm
+        per[tid] = (moving, max(lls, key=lls.get), errs)
+        print(f"{tid}: ML sigma {per[tid][1]}", flush=True)
+
+    def pooled(pick, group):
+        e = np.concatenate([errs[pick(ml)] for mv, ml, errs in per.values() if group is None or mv == group])
+        return f"{np.median(e):.2f} / {np.quantile(e, 0.9):.2f}"
+
+    def nearest(x):
+        return min(sigmas, key=lambda s: abs(np.log(s) - np.log(x)))
+
+    lines = ["| sigma_accel | all | moving | still |", "|---|---|---|---|"]
+    for sig in sigmas:
+        lines.append(f"| {sig} | " + " | ".join(pooled(lambda ml, s=sig: s, g) for g in (None, True, False)) + " |")
+    for c in scales:
+        lines.append(f"| per-trace ML x {c} | "
+                     + " | ".join(pooled(lambda ml, c=c: nearest(ml * c), g) for g in (None, True, False)) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m armtrak_bench.reporting.tail_diagnosis", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -242,10 +308,15 @@ def main(argv=None) -> int:
     t = sub.add_parser("per-trace")
     t.add_argument("csv", nargs="+")
     t.add_argument("--estimators", nargs="+", required=True)
+    m = sub.add_parser("ml-sigma", help="the smoother at each sigma_accel and at the per-trace ML sigma")
+    m.add_argument("--dataset", default="mocap")
+    m.add_argument("--orientation", default="oracle")
     args = p.parse_args(argv)
     if args.cmd == "run":
         run(args.dataset, args.orientation, [_parse_knobs(x) for x in (args.smoother or [""])], Path(args.out),
             averaging=_parse_knobs(args.averaging), limit=args.limit)
+    elif args.cmd == "ml-sigma":
+        print(ml_sigma(args.dataset, args.orientation))
     elif args.cmd == "summary":
         print(summary(args.csv, args.quantile, args.group))
     else:
