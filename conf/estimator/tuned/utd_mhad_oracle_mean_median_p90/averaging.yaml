@@ -3,7 +3,7 @@
 # (mean of the elbow and wrist medians and 90th percentiles) over all 4 users' pooled steps: elbow median 12.68 / p90 21.24 cm, wrist median 12.89 / p90 22.43 cm (in-sample).
 # The cross-validated (held-out users) errors: results/tables/tune_utd_mhad_oracle_mean_median_p90.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle --estimators averaging smoother_wide --grid averaging.cloud_softness_deg=0,5 --grid smoother_wide.sigma_accel=4.0 --criterion mean_median_p90 --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle --estimators averaging smoother_wide --grid averaging.cloud_softness_deg=0,5 --criterion mean_median_p90 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/utd_mhad_oracle_mean_median_p90/averaging dataset=utd_mhad orientation=oracle
 _target_: armtrak_bench.estimators.averaging.Averaging
