@@ -1,6 +1,6 @@
 """Where the smoother's tail comes from on real data (docs/tuning.md, "The tail").
 
-    python -m armtrak_bench.reporting.tail_diagnosis --dataset mocap --orientation oracle \
+    python -m armtrak_bench.commands.tail_diagnosis --dataset mocap --orientation oracle \
         --smoother sigma_accel=0.7 --smoother sigma_accel=8 --out results/runs/tail/mocap_oracle.csv
 
 Runs the centroid and one or more smoother settings on every trace (the runner's orientation view
@@ -25,15 +25,13 @@ estimator) with what could explain a large error at that step:
 
 from __future__ import annotations
 
-import argparse
 import csv
 import time
 from pathlib import Path
 
 import numpy as np
 
-MOVING_SHOULDER_MPS = 0.3
-"""The moving-clip test of reporting/torso_experiment.py (docs/real_data.md)."""
+from armtrak_bench.evaluation.tuning import MOVING_SHOULDER_MPS  # the moving-clip test (docs/real_data.md)
 
 FIELDS = ["trace", "user", "moving", "estimator", "step", "t", "err_cm", "wrist_err_cm", "err_unprojected_cm",
           "err_map_cm", "segment_start", "empty", "truth_in_cloud", "cloud_frac", "elbow_speed", "post_spread_cm",
@@ -287,42 +285,3 @@ def ml_sigma(dataset: str, orientation: str, sigmas=ML_SIGMAS, scales=(1.0, 1.4,
         lines.append(f"| per-trace ML x {c} | "
                      + " | ".join(pooled(lambda ml, c=c: nearest(ml * c), g) for g in (None, True, False)) + " |")
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m armtrak_bench.reporting.tail_diagnosis", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run")
-    r.add_argument("--dataset", default="mocap")
-    r.add_argument("--orientation", default="oracle")
-    r.add_argument("--smoother", action="append", default=[], metavar="KNOB=V,KNOB=V",
-                   help="one smoother setting (repeatable); '' for the defaults")
-    r.add_argument("--averaging", default="", metavar="KNOB=V,...")
-    r.add_argument("--out", required=True)
-    r.add_argument("--limit", type=int, default=None, help="the first N traces only")
-    s = sub.add_parser("summary")
-    s.add_argument("csv", nargs="+")
-    s.add_argument("--group", default="all", choices=("all", "moving", "still"))
-    s.add_argument("--quantile", type=float, default=0.9)
-    t = sub.add_parser("per-trace")
-    t.add_argument("csv", nargs="+")
-    t.add_argument("--estimators", nargs="+", required=True)
-    m = sub.add_parser("ml-sigma", help="the smoother at each sigma_accel and at the per-trace ML sigma")
-    m.add_argument("--dataset", default="mocap")
-    m.add_argument("--orientation", default="oracle")
-    args = p.parse_args(argv)
-    if args.cmd == "run":
-        run(args.dataset, args.orientation, [_parse_knobs(x) for x in (args.smoother or [""])], Path(args.out),
-            averaging=_parse_knobs(args.averaging), limit=args.limit)
-    elif args.cmd == "ml-sigma":
-        print(ml_sigma(args.dataset, args.orientation))
-    elif args.cmd == "summary":
-        print(summary(args.csv, args.quantile, args.group))
-    else:
-        print(per_trace(args.csv, args.estimators))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
