@@ -255,6 +255,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--summary", nargs="+", metavar="TUNE_CSV", default=None,
                         help="print the issue-14 target table of these tune_*.csv tables (no run)")
+    parser.add_argument("--defaults-beside-tuned", action="store_true",
+                        help="with --summary: the README's table instead (elbow median / p90, the centroid "
+                        "and the best probabilistic estimator at their defaults and tuned)")
     parser.add_argument("--dry-run", action="store_true",
                         help="check everything and print the cells to run and to reuse, run nothing")
     args = parser.parse_args(argv)
@@ -262,9 +265,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         if args.summary:
-            from armtrak_bench.evaluation.tuning import target_table
+            from armtrak_bench.evaluation.tuning import defaults_beside_tuned, target_table
 
-            print(target_table(args.summary))
+            print((defaults_beside_tuned if args.defaults_beside_tuned else target_table)(args.summary))
             return 0
         protocol = TuneProtocol(folds=args.folds, criterion=args.criterion, max_settings=args.max_settings,
                                 traces=args.traces)

@@ -624,3 +624,44 @@ def target_table(csv_paths: Sequence[str | Path]) -> str:
                      + ", ".join(f"{100 * r:+.1f}%" for r in rel[2:]) + f" | -{100 * need:.0f}% | "
                      + ("**met**" if met else f"no ({4 - short} of 4)") + " |")
     return "\n".join(lines) + "\n"
+
+
+def defaults_beside_tuned(csv_paths: Sequence[str | Path]) -> str:
+    """The README's real-data table: per tune_*.csv table, the centroid and the best probabilistic
+    estimator (as in ``target_table``) at their conf/estimator defaults and at their
+    cross-validated knobs (held-out users), elbow median / p90 in cm."""
+    import pandas as pd
+
+    lines = ["| data | orientation | clips | centroid: defaults | centroid: tuned | best probabilistic | "
+             "its defaults | tuned (held out) | target |", "|---|---|---|---|---|---|---|---|---|"]
+    for path in csv_paths:
+        df = pd.read_csv(path)
+        where = f"tuning table {Path(path).name}"
+        need = {"dataset", "orientation", "traces", "estimator", "kind", "criterion_value",
+                "elbow_median_cm", "elbow_p90_cm"}
+        if not need <= set(df.columns):
+            raise DataError(where, "columns", "lack dataset / orientation / traces (written before they were added) "
+                            "or the error columns", "re-run the tuning command that made it (its cells are reused)")
+
+        def row(est: str, kind: str):
+            sel = df[(df["estimator"] == est) & (df["kind"] == kind)]
+            if sel.empty:
+                raise DataError(where, "estimator", f"has no '{kind}' row for '{est}'",
+                                "re-run the tuning command that made it (its cells are reused)")
+            return sel.iloc[0]
+
+        held = df[(df["kind"] == "tuned_held_out") & (df["estimator"] != CENTROID)]
+        if held.empty:
+            raise DataError(where, "estimator", "has no probabilistic estimator",
+                            f"tune {CENTROID} and a probabilistic estimator in the same run")
+        best = held.loc[held["criterion_value"].idxmin()]
+        cd, ct = row(CENTROID, "default"), row(CENTROID, "tuned_held_out")
+        bd = row(best["estimator"], "default")
+
+        def cell(r) -> str:
+            return f"{_fmt(r['elbow_median_cm'])} / {_fmt(r['elbow_p90_cm'])}"
+
+        verdict = target_table([path]).splitlines()[2].rsplit("|", 2)[-2].strip()
+        lines.append(f"| {ct['dataset']} | {ct['orientation']} | {ct['traces']} | {cell(cd)} | {cell(ct)} | "
+                     f"{best['estimator']} | {cell(bd)} | **{cell(best)}** | {verdict} |")
+    return "\n".join(lines) + "\n"

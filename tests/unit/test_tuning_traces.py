@@ -159,3 +159,18 @@ def test_the_target_table_takes_the_best_held_out_estimator_and_checks_all_four_
     pd.read_csv(met).drop(columns=["traces"]).to_csv(tmp_path / "old.csv", index=False)
     with pytest.raises(DataError, match="re-run the tuning command"):
         tuning.target_table([tmp_path / "old.csv"])
+
+
+def test_the_readme_table_puts_each_estimators_defaults_beside_its_held_out_errors(tmp_path):
+    import pandas as pd
+
+    path = _table(tmp_path, "a.csv", "all", (10.0, 20.0, 10.0, 20.0), [("smoother", (8.4, 17.0, 8.5, 16.0))])
+    df = pd.read_csv(path)
+    df.loc[df["kind"] == "default", ["elbow_median_cm", "elbow_p90_cm"]] = [[11.0, 21.0], [12.5, 29.0]]
+    df.to_csv(path, index=False)
+    [row] = tuning.defaults_beside_tuned([path]).splitlines()[2:]
+    assert row == ("| mocap | oracle | all | 11.00 / 21.00 | 10.00 / 20.00 | smoother | 12.50 / 29.00 | "
+                   "**8.40 / 17.00** | **met** |")
+    df[df["estimator"] != "smoother"].to_csv(tmp_path / "lone.csv", index=False)
+    with pytest.raises(DataError, match="no probabilistic estimator"):
+        tuning.defaults_beside_tuned([tmp_path / "lone.csv"])
