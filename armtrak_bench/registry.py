@@ -253,6 +253,33 @@ def check_knob_types(cls: type, kwargs: Mapping[str, Any], where: str, group: st
                               f"set {prefix}{name} to {rule[1]} (the knob is documented on {cls.__name__})")
 
 
+def float_knobs(cls: type, kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``kwargs`` with every integer given to a float knob (or to a list of floats) as a float: a
+    config or the command line may write ``25`` for ``25.0`` (Hydra reads ``knob=25`` as an
+    integer), and the two must be one estimator with one result key, not two cells."""
+    import typing
+
+    try:
+        hints = typing.get_type_hints(cls) if dataclasses.is_dataclass(cls) else {}
+    except Exception:  # noqa: BLE001 - unresolvable annotations: nothing to convert
+        return dict(kwargs)
+
+    def as_float(v: Any) -> Any:
+        return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+    out = dict(kwargs)
+    for name, value in kwargs.items():
+        hint = hints.get(name)
+        origin, args = typing.get_origin(hint), typing.get_args(hint)
+        if hint is float or (hint is not None and origin is not tuple and float in args and
+                             all(a in (float, type(None)) for a in args)):
+            out[name] = as_float(value)
+        elif origin is tuple and args and all(a in (float, Ellipsis) for a in args) \
+                and isinstance(value, (list, tuple)):
+            out[name] = type(value)(as_float(v) for v in value)
+    return out
+
+
 def _plain(cfg: Any) -> Any:
     if isinstance(cfg, (DictConfig, ListConfig)):
         return OmegaConf.to_container(cfg, resolve=True)
@@ -283,6 +310,7 @@ def instantiate(cfg: Any, where: str, group: str | None = None) -> Any:
         if isinstance(v, Mapping) and "_target_" in v:
             resolve_target(v["_target_"], f"{where}.{k}")
     check_knob_types(cls, kwargs, where, group)
+    kwargs = float_knobs(cls, kwargs)
     for k, v in list(kwargs.items()):
         if isinstance(v, Mapping) and "_target_" in v:
             kwargs[k] = instantiate(v, f"{where}.{k}")
@@ -310,7 +338,7 @@ def _nested(cls: type, name: str, values: Mapping[str, Any], where: str, group: 
         raise ConfigError(where, f"{name}.{unknown[0]}", f"is not a knob of {inner.__name__}",
                           f"use one of: {knob_table(inner)} (e.g. {prefix}{valid[0]}=...)")
     check_knob_types(inner, values, where, f"{group}.{name}" if group else name)
-    kwargs = {str(k): v for k, v in values.items()}
+    kwargs = float_knobs(inner, {str(k): v for k, v in values.items()})
     for k, v in list(kwargs.items()):
         if isinstance(v, Mapping) and "_target_" in v:
             kwargs[k] = instantiate(v, f"{where}.{name}.{k}")

@@ -73,3 +73,22 @@ def test_resolution_knobs_are_float_knobs_of_their_class():
         # silently keep its default in the fault table)
         spacings = {k for k in registry.knob_names(cls) if k.endswith("spacing_cm")}
         assert spacings <= set(cls.resolution_knobs), (name, spacings)
+
+
+def test_an_integer_for_a_float_knob_is_the_same_estimator_and_the_same_result_key():
+    """Hydra reads estimator.cloud_tolerance_deg=25 as an int: it must hash as 25.0 does, or a
+    sweep recomputes cells it already has (and two result keys name one estimator)."""
+    from armtrak_bench.evaluation.runner import knob_hash
+
+    as_int = registry.build("estimator", "smoother", {"cloud_tolerance_deg": 25, "sigma_accel": 4})
+    as_float = registry.build("estimator", "smoother", {"cloud_tolerance_deg": 25.0, "sigma_accel": 4.0})
+    assert as_int == as_float and type(as_int.cloud_tolerance_deg) is float
+    assert knob_hash(as_int) == knob_hash(as_float)
+    # an int knob stays an int; a bool is not a number here
+    est = registry.build("estimator", "fixed_lag_viterbi", {"lag_steps": 3})
+    assert type(est.lag_steps) is int
+    assert registry.float_knobs(Averaging, {"grid_spacing_cm": True}) == {"grid_spacing_cm": True}
+    # nested dataclass knobs too (orientation.fdm.window_s=1 on the command line)
+    src = registry.build("orientation", "complementary", {"fdm.window_s": 1})
+    assert type(src.fdm.window_s) is float and src == registry.build("orientation", "complementary",
+                                                                     {"fdm.window_s": 1.0})
