@@ -77,6 +77,15 @@ from numba import njit
 
 from armtrak_bench.hmm.problem import Decoded, HmmProblem
 
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    # numba's thread pool is GNU OpenMP here (threading layer "omp"), whose workers spin for
+    # milliseconds after every parallel region unless told otherwise: one parallel region per
+    # step, so on a machine whose other core is busy the spinning worker takes the core the
+    # decoder's own threads need (3 minutes at 4 cm on 2 threads: 4x the CPU time, 4x slower
+    # than one thread, fifth round of docs/hmm_performance.md). Passive workers sleep between
+    # steps instead. Read once, when numba first starts its pool; set either variable to choose.
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+
 EPS32 = float(np.finfo(np.float32).eps)
 EPS64 = float(np.finfo(np.float64).eps)
 EPS32_ = EPS32  # globals are compile-time constants in numba
@@ -97,6 +106,12 @@ TILE = 16
 """Middle points per tile of the step's output transposition."""
 BYTES_PER_STATE = 2
 """Backpointer bytes per pair state (uint16); beyond the memory budget the decoder checkpoints."""
+PARALLEL_MIN_WORK = 1_000_000
+"""A step runs on several threads only when n_prev * n_mid * n_next (its clouds' sizes, an upper
+bound of its transitions) is at least this; smaller steps run the serial twin of the kernel
+(``_step_kernel_serial``): waking the thread pool and the tiles' imbalance cost more than the
+second thread saves there (measured in docs/hmm_performance.md, fifth round). The answer is the
+same either way. Read when a DenseLattice is made (tests set 0 to force the threads)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -303,6 +318,27 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
               delta, r2, lp_c, acc, dt2, denom, kk, mvx, mvy, mvz, mpa, l2_min, prune,
               out, out_bp, f32[th], i64[th], f64[th], i32[th], kept8[th], sl[th], sb[th],
               tiles[th], q[th], cm[th], g[th], sq[th], arg[th], o, box, cv, ck,
+              tile_best[tl], tile_stats[tl])
+    _reduce_tiles(n_tiles, tile_best, tile_stats, top_pair, stats)
+
+
+@njit(cache=True)
+def _step_kernel_serial(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2,
+                        denom, out, out_bp, top_pair, stats, l2_min, prune, scratch):
+    """``_step_kernel`` on the calling thread (its tiles in order, worker 0's scratch), without
+    numba's parallel launch: the decoder's one-thread path and its choice for small steps
+    (``PARALLEL_MIN_WORK``). Same tiles, same reduction, so the same numbers bit for bit."""
+    (f32, i64, f64, i32, kept8, sl, sb, tiles, q, cm, g, sq, arg,
+     o, box, cv, ck, tile_best, tile_stats) = scratch
+    kk = 1.0 / (dt2 * dt2 * denom)
+    nb = pb.shape[0]
+    mvx, mvy, mvz, mpa = _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck)
+    n_tiles = (nb + TILE - 1) // TILE
+    for tl in range(n_tiles):
+        _tile(tl * TILE, min(nb, tl * TILE + TILE), pa, pb, pc, order_c, leaf_off, leaf_cap,
+              delta, r2, lp_c, acc, dt2, denom, kk, mvx, mvy, mvz, mpa, l2_min, prune,
+              out, out_bp, f32[0], i64[0], f64[0], i32[0], kept8[0], sl[0], sb[0],
+              tiles[0], q[0], cm[0], g[0], sq[0], arg[0], o, box, cv, ck,
               tile_best[tl], tile_stats[tl])
     _reduce_tiles(n_tiles, tile_best, tile_stats, top_pair, stats)
 
@@ -1022,6 +1058,7 @@ class DenseLattice(Steps):
         # Read at run time (not a numba global), as LEAF is in Steps, so that tests can
         # exercise the sub-block test on small problems.
         self.l2_min = int(L2_MIN)
+        self.parallel_min_work = int(PARALLEL_MIN_WORK)  # idem, for the tests of the threads
         self.accel = np.ascontiguousarray(problem.accel, dtype=np.float64)
         self._best: tuple[np.ndarray, tuple[int, int, float]] | None = None
 
@@ -1049,11 +1086,14 @@ class DenseLattice(Steps):
         bp = np.empty((nb, nc), dtype=self.bp_dtype)
         order, leaf_off = self.leaves[k + 1]
         best = np.empty(3)
-        with decode_threads_set(self.threads):
-            _step_kernel(self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off,
-                         self.leaf, delta, self.r2, self.lps[k + 1], self.accel[k], self.dt2,
-                         self.denom, nxt, bp, best, self.stats, self.l2_min, self.prune,
-                         self.scratch)
+        args = (self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off, self.leaf, delta,
+                self.r2, self.lps[k + 1], self.accel[k], self.dt2, self.denom, nxt, bp, best,
+                self.stats, self.l2_min, self.prune, self.scratch)
+        if self.threads > 1 and len(self.pts[k - 1]) * nb * nc >= self.parallel_min_work:
+            with decode_threads_set(self.threads):
+                _step_kernel(*args)
+        else:  # one thread, or a step too small for the pool to pay (same numbers)
+            _step_kernel_serial(*args)
         link = None
         if best[2] == -np.inf:  # no finite score: the lattice died
             i, j, score = self.best_final(delta)

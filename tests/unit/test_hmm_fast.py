@@ -279,10 +279,15 @@ def test_the_kernels_best_pair_is_the_scan_of_the_scores():
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs numba's pool of 2 threads")
-def test_the_thread_count_changes_neither_path_nor_score_nor_statistics():
+@pytest.mark.parametrize("min_work", [0, 300_000])
+def test_the_thread_count_changes_neither_path_nor_score_nor_statistics(min_work, monkeypatch):
     # Clouds of 40-120 points: several tiles of TILE middle points per step, so two threads
     # really split a step. Each thread count is compared with the reference, bit for bit.
+    # min_work 0: every step on the thread pool; 300000: the small steps of these problems on
+    # the serial twin, the larger ones on the pool (both kinds occur, checked below).
+    monkeypatch.setattr(hmm_fast, "PARALLEL_MIN_WORK", min_work)
     rng = np.random.default_rng(11)
+    kinds = set()
     checked = 0
     for _ in range(12):
         p = synthetic_problem(rng, n_points=int(rng.integers(60, 160)),
@@ -297,8 +302,11 @@ def test_the_thread_count_changes_neither_path_nor_score_nor_statistics():
         _same(ref, one)
         _same(ref, two)
         assert info1 == info2  # the per-tile statistics are summed alike
+        n = p.allowed.sum(axis=1)
+        kinds |= {bool(w >= min_work) for w in n[:-2] * n[1:-1] * n[2:]}
         checked += 1
     assert checked >= 8
+    assert kinds == ({True} if min_work == 0 else {True, False})
     assert max(p.allowed.sum(axis=1)) > 2 * hmm_fast.TILE
 
 
