@@ -31,7 +31,7 @@ q in a small box. A predecessor t that one champion t* beats by more than 4E eve
 box (min over the box of f_t* - f_t = (f_t*(centre) - f_t(centre)) - |v_t* - v_t|.halfwidths > 4E,
 with f = w + v.q) can be neither the argmax nor within 2E of it, so dropping it changes nothing.
 Comparing against one nearby champion is far tighter than comparing t's upper bound with the best
-lower bound (|v* - v_t| instead of |v*| + |v_t|). The test runs twice: over a block of four
+lower bound (|v* - v_t| instead of |v*| + |v_t|). The test runs twice: over a block of two
 sub-blocks, then over each sub-block among the block's survivors. A sub-block is one leaf's
 allowed successors, or those of consecutive leaves that the ball around the middle point cut
 down so far that they fit into 64 together. Only about a seventh of the transitions at 2 cm
@@ -93,7 +93,7 @@ EPS64_ = EPS64
 SUB = 64
 """Successors per sub-block at most: the float32 kernel runs over exactly this many (eight AVX2
 vectors of float32)."""
-SUBS_PER_BLOCK = 4
+SUBS_PER_BLOCK = 2
 """Sub-blocks per block (the first dominance test, and the error bound E)."""
 LEAF = SUB
 """Points per leaf of the clouds' k-d partition (``spatial_leaves``), at most SUB, and the most
