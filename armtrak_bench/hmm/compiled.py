@@ -100,7 +100,7 @@ LEAF = SUB
 successors per sub-block: a sub-block is a leaf's allowed successors, or those of consecutive
 leaves that a middle point's ball cuts down to fit together. Read when a Lattice is made, as is
 L2_MIN (tests use small leaves to reach several blocks on small problems)."""
-L2_MIN = 64
+L2_MIN = 128
 """The sub-block test runs only when more than this many predecessors survive the block's."""
 TILE = 16
 """Middle points per tile of the step's output transposition."""
