@@ -79,6 +79,15 @@ from numba import njit
 
 from armtrak_bench.hmm.problem import Decoded, HmmProblem
 
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    # numba's thread pool is GNU OpenMP here (threading layer "omp"), whose workers spin for
+    # milliseconds after every parallel region unless told otherwise: one parallel region per
+    # step, so on a machine whose other core is busy the spinning worker takes the core the
+    # decoder's own threads need (3 minutes at 4 cm on 2 threads: 4x the CPU time, 4x slower
+    # than one thread, fifth round of docs/hmm_performance.md). Passive workers sleep between
+    # steps instead. Read once, when numba first starts its pool; set either variable to choose.
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+
 EPS32 = float(np.finfo(np.float32).eps)
 EPS64 = float(np.finfo(np.float64).eps)
 EPS32_ = EPS32  # globals are compile-time constants in numba
@@ -99,6 +108,12 @@ TILE = 16
 """Middle points per tile of the step's output transposition."""
 BYTES_PER_STATE = 2
 """Backpointer bytes per pair state (uint16); beyond the memory budget the decoder checkpoints."""
+PARALLEL_MIN_WORK = 1_000_000
+"""A step runs on several threads only when n_prev * n_mid * n_next (its clouds' sizes, an upper
+bound of its transitions) is at least this; smaller steps run the serial twin of the kernel
+(``_step_kernel_serial``): waking the thread pool and the tiles' imbalance cost more than the
+second thread saves there (measured in docs/hmm_performance.md, fifth round). The answer is the
+same either way. Read when a DenseLattice is made (tests set 0 to force the threads)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -312,10 +327,12 @@ def _step_kernel(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, 
 @njit(cache=True)
 def _step_kernel_serial(pa, pb, pc, order_c, leaf_off, leaf_cap, delta, r2, lp_c, acc, dt2,
                         denom, out, out_bp, top_pair, stats, l2_min, prune, scratch):
-    """``_step_kernel`` on the calling thread (threads = 1, the default): the same tiles in the
-    same order with worker 0's scratch, so the same outputs (tested against the parallel
-    kernel). Not ``parallel=True``: compiling the parallel kernel is about a sixth of the
-    default suite's cold start, and a one-thread decode does not need it."""
+    """``_step_kernel`` on the calling thread (its tiles in order, worker 0's scratch), without
+    numba's parallel launch: the decoder's one-thread path (threads = 1, the default) and its
+    choice for small steps (``PARALLEL_MIN_WORK``). Same tiles, same reduction, so the same
+    numbers bit for bit (tested against the parallel kernel). Not ``parallel=True``: compiling the
+    parallel kernel is about a sixth of the default suite's cold start, and a one-thread decode
+    does not need it."""
     (f32, i64, f64, i32, kept8, sl, sb, tiles, q, cm, g, sq, arg,
      o, box, cv, ck, tile_best, tile_stats) = scratch
     kk = 1.0 / (dt2 * dt2 * denom)
@@ -1049,6 +1066,7 @@ class DenseLattice(Steps):
         # Read at run time (not a numba global), as LEAF is in Steps, so that tests can
         # exercise the sub-block test on small problems.
         self.l2_min = int(L2_MIN)
+        self.parallel_min_work = int(PARALLEL_MIN_WORK)  # idem, for the tests of the threads
         # A writable copy: the pipeline's accelerations are read-only arrays, synthetic ones are
         # not, and numba compiles the whole step kernel once per flag (cold start).
         self.accel = np.array(problem.accel, dtype=np.float64, order="C")
@@ -1081,11 +1099,11 @@ class DenseLattice(Steps):
         args = (self.pts[k - 1], self.pts[k], self.pts[k + 1], order, leaf_off, self.leaf, delta,
                 self.r2, self.lps[k + 1], self.accel[k], self.dt2, self.denom, nxt, bp, best,
                 self.stats, self.l2_min, self.prune, self.scratch)
-        if self.threads == 1:  # the serial twin: the parallel kernel is compiled only if used
-            _step_kernel_serial(*args)
-        else:
+        if self.threads > 1 and len(self.pts[k - 1]) * nb * nc >= self.parallel_min_work:
             with decode_threads_set(self.threads):
                 _step_kernel(*args)
+        else:  # one thread, or a step too small for the pool to pay (same numbers)
+            _step_kernel_serial(*args)
         link = None
         if best[2] == -np.inf:  # no finite score: the lattice died
             i, j, score = self.best_final(delta)

@@ -146,12 +146,20 @@ def decode_in_subprocess(duration_s: float, spacing_cm: float, budget_bytes: int
 
 def warm_up():
     """Compile (or load from numba's cache) every kernel outside the timed regions."""
+    from armtrak_bench.hmm import compiled
     from armtrak_bench.hmm.family import beam_search, decode_online, smooth, synthetic_problem
     from armtrak_bench.hmm.compiled import viterbi_fast
 
     p = synthetic_problem(np.random.default_rng(0), n_points=30, n_steps=6)
     viterbi_fast(p), viterbi_fast(p, checkpoint_every=2), beam_search(p, 5)
-    viterbi_fast(p, threads=2)  # the parallel step kernel (one thread runs its serial twin)
+    # The parallel step kernel: one thread runs its serial twin, and so do steps below
+    # PARALLEL_MIN_WORK, which this tiny problem's all are; DenseLattice reads the threshold
+    # when it is built.
+    min_work, compiled.PARALLEL_MIN_WORK = compiled.PARALLEL_MIN_WORK, 0
+    try:
+        viterbi_fast(p, threads=2)
+    finally:
+        compiled.PARALLEL_MIN_WORK = min_work
     decode_online(p, 2), smooth(p)
 
 
@@ -161,13 +169,9 @@ def warm_up():
 
 def default_suite() -> list[str]:
     """The conf/estimator names that conf/suite/default.yaml lists, in its order."""
-    import yaml
+    from armtrak_bench import registry
 
-    from armtrak_bench.paths import CONF_DIR
-
-    doc = yaml.safe_load((CONF_DIR / "suite" / "default.yaml").read_text())
-    return [str(name) for entry in doc["defaults"] for key, name in entry.items()
-            if str(key).startswith("/estimator@estimators.")]
+    return registry.suite_members("default")
 
 
 def cold_start_child(estimators: list[str]) -> list[dict]:
