@@ -52,7 +52,8 @@ def test_a_one_thread_decode_never_calls_the_parallel_kernel(monkeypatch):
     p = synthetic_problem(np.random.default_rng(4), n_points=80, n_steps=8)
     ref, dec = viterbi_reference(p), hmm_fast.viterbi_fast(p, threads=1)
     assert np.array_equal(ref.path, dec.path) and ref.score == dec.score
-    if hmm_fast.decode_threads(2) > 1:
+    if hmm_fast.decode_threads(2) > 1:  # (steps below PARALLEL_MIN_WORK run serially too)
+        monkeypatch.setattr(hmm_fast, "PARALLEL_MIN_WORK", 0)
         with pytest.raises(AssertionError, match="parallel step kernel"):
             hmm_fast.viterbi_fast(p, threads=2)
 
