@@ -119,11 +119,10 @@ def test_measure_sees_a_known_allocation():
 
     n_bytes = 40_000_000
     calls = []
-    hold_s = [0.05]
 
     def work():
-        a = np.ones(n_bytes // 8)  # touches every page, so RSS grows by 40 MB too
-        time.sleep(hold_s[0])  # hold it while the RSS sampler thread looks
+        a = np.ones(n_bytes // 8)
+        time.sleep(0.05)
         calls.append(1)
         return float(a.sum())
 
@@ -131,13 +130,21 @@ def test_measure_sees_a_known_allocation():
     assert value == n_bytes // 8 and len(calls) == 2  # timed call, then the traced call
     assert elapsed >= 0.05
     assert 40.0 <= peak_mb < 41.0
-    # The sampler is a thread that wakes every 5 ms; on a loaded 2-core machine it was once not
-    # scheduled at all during a 50 ms hold (a rise of 0.004 MB was read). Half a second of
-    # holding leaves it a hundred wake-ups.
-    hold_s[0] = 0.5
-    _, _, rss_mb, _ = measure(work, memory="rss")
-    hold_s[0] = 0.05
-    assert 36.0 <= rss_mb < 60.0  # pages of the allocator and interpreter come and go
+    # The RSS check allocates a fresh anonymous mapping: the 40 MB numpy block of work() can be
+    # served from heap pages that are still resident from earlier tests (the allocator keeps
+    # them), and then RSS does not rise at all: a full suite read 0.004 MB twice. A new mapping's
+    # pages become resident exactly when they are written.
+    import mmap
+
+    def touch_fresh_pages():
+        block = mmap.mmap(-1, n_bytes)
+        np.frombuffer(block, dtype=np.uint8)[::mmap.PAGESIZE] = 1  # one write per page
+        time.sleep(0.2)  # hold it while the 5 ms sampler thread looks
+        block.close()
+        return n_bytes
+
+    _, _, rss_mb, _ = measure(touch_fresh_pages, memory="rss")
+    assert 36.0 <= rss_mb < 60.0
     _, _, none_mb, _ = measure(work, memory="none")
     assert np.isnan(none_mb)
     with pytest.raises(ConfigError, match="memory mode"):
