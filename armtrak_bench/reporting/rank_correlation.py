@@ -135,7 +135,7 @@ def knob_ablation(estimators: Sequence[str] = ("averaging", "viterbi", "particle
     import dataclasses
 
     from armtrak_bench import registry
-    from armtrak_bench.evaluation.metrics import step_errors
+    from armtrak_bench.evaluation.runner import estimator_input, run_trace
     from armtrak_bench.orientation.sources import OracleOrientation
     from armtrak_bench.datasets.skeleton import SkeletonTruthSpec
     from armtrak_bench.simulation.torso_motion import TorsoSpec
@@ -152,9 +152,8 @@ def knob_ablation(estimators: Sequence[str] = ("averaging", "viterbi", "particle
         errs: dict[str, list] = {n: [] for n in ests}
         for tid in trace_ids:
             tr = ds.generate(tid)
-            view = OracleOrientation().torso_view(tr, np.random.default_rng(0))
-            for n, est in ests.items():
-                e = est.estimate(tr.without_truth().with_torso(view), np.random.default_rng(0))
-                errs[n].append(step_errors(e, tr.truth).elbow_cm)
+            blind = estimator_input(tr, OracleOrientation(), seed=0)
+            for n, est in ests.items():  # as the runner runs a trace (its generators, seed 0)
+                errs[n].append(run_trace(est, tr, OracleOrientation(), seed=0, blind=blind).errors.elbow_cm)
         out[name] = {n: float(np.median(np.concatenate(v))) for n, v in errs.items()}
     return out
