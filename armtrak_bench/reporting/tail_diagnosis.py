@@ -48,15 +48,19 @@ def _parse_knobs(text: str) -> dict:
     return out
 
 
-def diagnose_trace(trace, view, name: str, estimator, rng) -> list[dict]:
-    """The per-step rows of one estimator on one trace (see the module doc)."""
+def diagnose_trace(trace, source, name: str, estimator, blind=None) -> list[dict]:
+    """The per-step rows of one estimator on one trace (see the module doc), run as the runner
+    runs it (runner.run_trace, seed 0; ``blind``: its estimator_input, if already built)."""
     from armtrak_bench.estimators.smoother import Smoother
-    from armtrak_bench.evaluation.metrics import step_errors, truth_at
+    from armtrak_bench.evaluation.metrics import truth_at
     from armtrak_bench.hmm.family import OnlineSmoother
 
-    blind = trace.without_truth().with_torso(view)
-    est = estimator.estimate(blind, rng)
-    e = step_errors(est, trace.truth)
+    from armtrak_bench.evaluation.runner import estimator_input, run_trace
+
+    blind = blind if blind is not None else estimator_input(trace, source, seed=0)
+    view = blind.torso
+    run = run_trace(estimator, trace, source, seed=0, blind=blind)
+    est, e = run.estimates, run.errors
     t = np.asarray(est.t, float)
     elbow_true, _ = truth_at(trace.truth, e.t)
     n = len(e.t)
@@ -105,8 +109,7 @@ def diagnose_trace(trace, view, name: str, estimator, rng) -> list[dict]:
 def run(dataset: str, orientation: str, smoothers: list[dict], out: Path, grid_spacing_cm: float = 4.0,
         averaging: dict | None = None, limit: int | None = None) -> None:
     from armtrak_bench import registry
-    from armtrak_bench.datasets.faults import apply_torso_faults
-    from armtrak_bench.evaluation.runner import trace_rngs
+    from armtrak_bench.evaluation.runner import estimator_input
 
     ds = registry.build("dataset", dataset, {})
     source = registry.build("orientation", orientation, {})
@@ -121,11 +124,10 @@ def run(dataset: str, orientation: str, smoothers: list[dict], out: Path, grid_s
         w.writeheader()
         for tid in ds.trace_ids()[:limit]:
             trace = ds.load(tid)
-            _, orient_rng = trace_rngs(0, tid)
-            view = apply_torso_faults(trace, source.torso_view(trace, orient_rng))
+            blind = estimator_input(trace, source, seed=0)
             for name, est in estimators:
                 t0 = time.perf_counter()
-                rows = diagnose_trace(trace, view, name, est, trace_rngs(0, tid)[0])
+                rows = diagnose_trace(trace, source, name, est, blind)
                 w.writerows(rows)
                 fh.flush()
                 print(f"{tid} {name}: median {np.median([r['err_cm'] for r in rows]):.1f} cm "
@@ -251,23 +253,20 @@ def ml_sigma(dataset: str, orientation: str, sigmas=ML_SIGMAS, scales=(1.0, 1.4,
     likelihood; pooled errors at each fixed sigma and at the per-trace ML sigma times each scale
     (the nearest sigma of the list), all, moving and still clips."""
     from armtrak_bench import registry
-    from armtrak_bench.datasets.faults import apply_torso_faults
-    from armtrak_bench.evaluation.metrics import step_errors
-    from armtrak_bench.evaluation.runner import trace_rngs
+    from armtrak_bench.evaluation.runner import estimator_input, run_trace
 
     ds = registry.build("dataset", dataset, {})
     source = registry.build("orientation", orientation, {})
     per = {}
     for tid in ds.trace_ids():
         trace = ds.load(tid)
-        view = apply_torso_faults(trace, source.torso_view(trace, trace_rngs(0, tid)[1]))
-        blind = trace.without_truth().with_torso(view)
+        blind = estimator_input(trace, source, seed=0)
         moving = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9) > MOVING_SHOULDER_MPS
         errs, lls = {}, {}
         for sig in sigmas:
             est = registry.build("estimator", "smoother", {"sigma_accel": sig})
             lls[sig] = log_marginal_likelihood(est.build_problem(blind, 16)[0])[0]
-            errs[sig] = step_errors(est.estimate(blind, trace_rngs(0, tid)[0]), trace.truth).elbow_cm
+            errs[sig] = run_trace(est, trace, source, seed=0, blind=blind).errors.elbow_cm
         per[tid] = (moving, max(lls, key=lls.get), errs)
         print(f"{tid}: ML sigma {per[tid][1]}", flush=True)
 

@@ -21,7 +21,7 @@ from scipy.interpolate import CubicSpline
 
 from armtrak_bench.hmm import torso_accel
 from armtrak_bench.evaluation.metrics import step_errors
-from armtrak_bench.evaluation.runner import trace_rngs
+from armtrak_bench.evaluation.runner import estimator_input, run_trace
 
 MOVING_SHOULDER_MPS = 0.3
 """docs/real_data.md: a mocap clip is 'moving' when its shoulder travels faster than this."""
@@ -128,9 +128,8 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
             speed = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9)
             if only_moving and not speed > MOVING_SHOULDER_MPS:
                 continue
-            _, orient_rng = trace_rngs(0, trace.trace_id)
-            view = source.torso_view(trace, orient_rng)
-            blind = trace.without_truth().with_torso(view)
+            blind = estimator_input(trace, source, seed=0)  # the runner's view and generators
+            view = blind.torso
             for name in variants:
                 kind, knobs = VARIANTS[name]
                 b = blind
@@ -148,7 +147,7 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                     dec = torso_accel.viterbi_student_t(problem, knobs["nu"])
                     est = path_to_estimates(dec.path, obs, grid, b, emitted_at=0.0)
                 else:
-                    est = _estimator(kind, knobs, extra).estimate(b, trace_rngs(0, trace.trace_id)[0])
+                    est = run_trace(_estimator(kind, knobs, extra), trace, source, seed=0, blind=b).estimates
                 rt = time.perf_counter() - t0
                 e = step_errors(est, trace.truth)
                 w.writerow([trace.trace_id, trace.meta.get("user"), int(speed > MOVING_SHOULDER_MPS), name,
