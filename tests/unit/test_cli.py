@@ -113,7 +113,7 @@ def test_multirun_sweeps_a_knob(fake_conf, tmp_path):
     (["estimator=shoulder_down", "estimator.foo=1"], "'foo': is not a knob of ShoulderDown", "lag_steps"),
     (["estimator=shoulder_down", "+estimator.foo=1"], "'foo': is not a knob of ShoulderDown", "dt"),
     (["estimator=shoulder_down", "estimator.dt=-1"], "out of range", "positive number"),
-    (["estimator=shoulder_down", "estimator.dt=0.1,-2"], "value -2 is out of range", "positive"),
+    (["estimator=shoulder_down", "estimator.dt=0.1,-2"], "value -2.0 is out of range", "positive"),
     (["estimator.dt=1"], "no estimator was chosen", "shoulder_down"),
     (["estimator=shoulder_down", "dataset.bogus=1"], "'bogus': is not a knob of FakeDataset", "n_users"),
     (["suite.estimators.viterbi.nope=1"], "'nope': is not a knob of Viterbi", "grid_spacing_cm"),
