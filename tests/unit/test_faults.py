@@ -516,8 +516,13 @@ def test_random_sensor_chains_give_valid_traces_changed_only_inside(start, dur, 
              F.ClockJitter(start_s=start, duration_s=dur, sigma_ms=sigma)]
     try:
         out = F.apply_chain(tr, chain, np.random.default_rng(seed))
-    except DataError as exc:  # the only allowed refusal: a stream emptied by the drop
-        assert "leaves" in str(exc)
+    except DataError as exc:
+        # The allowed refusals: a stream emptied by the drop, or a drop that removed the trace's
+        # tail (its window reaches the end) so that the jitter's window now starts after the
+        # last sample (hypothesis found start 3 s, duration 4 s, p = 1 on this 7-s trace); both
+        # name the field and the fix.
+        assert "leaves" in str(exc) or ("'clock_jitter'.start_s" in str(exc)
+                                        and start + dur > float(tr.accel.t[-1]))
         return
     for name in F.STREAMS:
         old, new = getattr(tr, name), getattr(out, name)
