@@ -585,44 +585,55 @@ median and the p90 of the elbow and of the wrist, held-out users (15 %; 10 % on 
 clips on their own)."""
 
 
+def _target_rows(path: str | Path):
+    """(the table, its tuned centroid row, its best probabilistic row, the four relative
+    differences, the target, whether each difference reaches it) of one tune_*.csv table."""
+    import pandas as pd
+
+    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    df = pd.read_csv(path)
+    where = f"tuning table {Path(path).name}"
+    if not {"dataset", "orientation", "traces", "estimator", "kind", *cols} <= set(df.columns):
+        raise DataError(where, "columns", "lack dataset / orientation / traces (written before they were added) "
+                        "or the error columns", "re-run the tuning command that made it (its cells are reused)")
+    held = df[df["kind"] == "tuned_held_out"]
+    centroid = held[held["estimator"] == CENTROID]
+    others = held[held["estimator"] != CENTROID]
+    if centroid.empty or others.empty:
+        raise DataError(where, "estimator", "has no probabilistic estimator" if others.empty
+                        else f"has no centroid ('{CENTROID}')",
+                        f"tune {CENTROID} and a probabilistic estimator in the same run")
+    c = centroid.iloc[0]
+    best = others.loc[others["criterion_value"].idxmin()]
+    rel = [best[k] / c[k] - 1.0 for k in cols]
+    need = TARGET_BELOW_CENTROID.get(str(c["traces"]), 0.15)
+    reached = [r <= -need + 1e-9 for r in rel]  # 1e-9: 9 / 10 - 1 is 10 % below in decimal, not in binary
+    return df, c, best, rel, need, reached
+
+
+def _verdict(reached: Sequence[bool]) -> str:
+    return "**met**" if all(reached) else f"no ({sum(reached)} of 4)"
+
+
 def target_table(csv_paths: Sequence[str | Path]) -> str:
     """One row per tune_*.csv table: the tuned centroid's and the best probabilistic estimator's
     held-out errors, the four relative differences, and whether issue 14's target is met.
 
     'Best' is the non-centroid estimator with the lowest held-out criterion (the run's own
     criterion): a choice among a few estimator families, each already cross-validated."""
-    import pandas as pd
-
     lines = ["| data | orientation | traces | criterion | tuned centroid: elbow median / p90, wrist median / p90 | "
              "best probabilistic (held out) | elbow median / p90, wrist median / p90 | vs centroid: elbow median, "
              "p90; wrist median, p90 | target | met |", "|---|---|---|---|---|---|---|---|---|---|"]
     cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
     for path in csv_paths:
-        df = pd.read_csv(path)
-        where = f"tuning table {Path(path).name}"
-        if not {"dataset", "orientation", "traces", "estimator", "kind", *cols} <= set(df.columns):
-            raise DataError(where, "columns", "lack dataset / orientation / traces (written before they were added) "
-                            "or the error columns", "re-run the tuning command that made it (its cells are reused)")
-        held = df[df["kind"] == "tuned_held_out"]
-        centroid = held[held["estimator"] == CENTROID]
-        others = held[held["estimator"] != CENTROID]
-        if centroid.empty or others.empty:
-            raise DataError(where, "estimator", f"needs the centroid ('{CENTROID}') and at least one other estimator",
-                            f"tune {CENTROID} and a probabilistic estimator in the same run")
-        c = centroid.iloc[0]
-        best = others.loc[others["criterion_value"].idxmin()]
-        rel = [best[k] / c[k] - 1.0 for k in cols]
-        traces = str(c["traces"])
-        need = TARGET_BELOW_CENTROID.get(traces, 0.15)
-        reached = [r <= -need + 1e-9 for r in rel]  # 1e-9: 9 / 10 - 1 is 10 % below in decimal, not in binary
-        met, short = all(reached), reached.count(False)
-        lines.append(f"| {c['dataset']} | {c['orientation']} | {traces} | {c['criterion']} | "
+        _, c, best, rel, need, reached = _target_rows(path)
+        lines.append(f"| {c['dataset']} | {c['orientation']} | {c['traces']} | {c['criterion']} | "
                      f"{_fmt(c[cols[0]])} / {_fmt(c[cols[1]])}, {_fmt(c[cols[2]])} / {_fmt(c[cols[3]])} | "
                      f"{best['estimator']} ({best['chosen_all_users']}) | "
                      f"{_fmt(best[cols[0]])} / {_fmt(best[cols[1]])}, {_fmt(best[cols[2]])} / {_fmt(best[cols[3]])} | "
                      + ", ".join(f"{100 * r:+.1f}%" for r in rel[:2]) + "; "
                      + ", ".join(f"{100 * r:+.1f}%" for r in rel[2:]) + f" | -{100 * need:.0f}% | "
-                     + ("**met**" if met else f"no ({4 - short} of 4)") + " |")
+                     + _verdict(reached) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -630,38 +641,22 @@ def defaults_beside_tuned(csv_paths: Sequence[str | Path]) -> str:
     """The README's real-data table: per tune_*.csv table, the centroid and the best probabilistic
     estimator (as in ``target_table``) at their conf/estimator defaults and at their
     cross-validated knobs (held-out users), elbow median / p90 in cm."""
-    import pandas as pd
-
     lines = ["| data | orientation | clips | centroid: defaults | centroid: tuned | best probabilistic | "
              "its defaults | tuned (held out) | target |", "|---|---|---|---|---|---|---|---|---|"]
     for path in csv_paths:
-        df = pd.read_csv(path)
-        where = f"tuning table {Path(path).name}"
-        need = {"dataset", "orientation", "traces", "estimator", "kind", "criterion_value",
-                "elbow_median_cm", "elbow_p90_cm"}
-        if not need <= set(df.columns):
-            raise DataError(where, "columns", "lack dataset / orientation / traces (written before they were added) "
-                            "or the error columns", "re-run the tuning command that made it (its cells are reused)")
+        df, ct, best, _, _, reached = _target_rows(path)
 
-        def row(est: str, kind: str):
-            sel = df[(df["estimator"] == est) & (df["kind"] == kind)]
+        def default_of(est: str):
+            sel = df[(df["estimator"] == est) & (df["kind"] == "default")]
             if sel.empty:
-                raise DataError(where, "estimator", f"has no '{kind}' row for '{est}'",
+                raise DataError(f"tuning table {Path(path).name}", "estimator", f"has no 'default' row for '{est}'",
                                 "re-run the tuning command that made it (its cells are reused)")
             return sel.iloc[0]
-
-        held = df[(df["kind"] == "tuned_held_out") & (df["estimator"] != CENTROID)]
-        if held.empty:
-            raise DataError(where, "estimator", "has no probabilistic estimator",
-                            f"tune {CENTROID} and a probabilistic estimator in the same run")
-        best = held.loc[held["criterion_value"].idxmin()]
-        cd, ct = row(CENTROID, "default"), row(CENTROID, "tuned_held_out")
-        bd = row(best["estimator"], "default")
 
         def cell(r) -> str:
             return f"{_fmt(r['elbow_median_cm'])} / {_fmt(r['elbow_p90_cm'])}"
 
-        verdict = target_table([path]).splitlines()[2].rsplit("|", 2)[-2].strip()
-        lines.append(f"| {ct['dataset']} | {ct['orientation']} | {ct['traces']} | {cell(cd)} | {cell(ct)} | "
-                     f"{best['estimator']} | {cell(bd)} | **{cell(best)}** | {verdict} |")
+        lines.append(f"| {ct['dataset']} | {ct['orientation']} | {ct['traces']} | {cell(default_of(CENTROID))} | "
+                     f"{cell(ct)} | {best['estimator']} | {cell(default_of(best['estimator']))} | "
+                     f"**{cell(best)}** | {_verdict(reached)} |")
     return "\n".join(lines) + "\n"

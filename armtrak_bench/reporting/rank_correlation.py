@@ -147,13 +147,14 @@ def knob_ablation(estimators: Sequence[str] = ("averaging", "viterbi", "particle
                 "mounting off": dataclasses.replace(base, mounting_error_deg=0.0),
                 "skeleton truth off": dataclasses.replace(base, truth_skeleton=SkeletonTruthSpec())}
     ests = {n: registry.build("estimator", n) for n in estimators}
+    oracle = OracleOrientation()
     out = {}
     for name, ds in variants.items():
         errs: dict[str, list] = {n: [] for n in ests}
         for tid in trace_ids:
             tr = ds.generate(tid)
-            blind = estimator_input(tr, OracleOrientation(), seed=0)
+            blind = estimator_input(tr, oracle, seed=0)
             for n, est in ests.items():  # as the runner runs a trace (its generators, seed 0)
-                errs[n].append(run_trace(est, tr, OracleOrientation(), seed=0, blind=blind).errors.elbow_cm)
+                errs[n].append(run_trace(est, tr, oracle, seed=0, blind=blind).errors.elbow_cm)
         out[name] = {n: float(np.median(np.concatenate(v))) for n, v in errs.items()}
     return out
