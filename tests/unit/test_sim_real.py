@@ -105,9 +105,10 @@ def test_walking_bounce_and_sway_peak_at_the_configured_frequencies():
        seed=st.integers(0, 2**16))
 def test_band_limited_noise_has_the_rms_and_derivative_rms_asked_for(rms, bandwidth, power, seed):
     # ratios of the preset's range: derivative / value = (2 pi f)^power with f in 0.5-5 Hz (the
-    # preset: wander 31 and lean 91 s^-2, yaw 14 s^-1), over 100 s (many independent cycles)
+    # preset: wander 31 and lean 91 s^-2, yaw 14 s^-1), over 1000 s: at a 0.5 Hz corner 100 s
+    # held too few cycles, and one draw's second-derivative rms missed by 16 % (seed 224)
     ratio = (2 * np.pi * 0.5 * 10 ** bandwidth) ** power
-    fs, n = 200.0, 20000
+    fs, n = 200.0, 200000
     x = band_limited_noise(n, fs, rms, rms * ratio, power, np.random.default_rng(seed))
     assert np.std(x) == pytest.approx(rms, rel=1e-9)
     d = x
