@@ -69,6 +69,19 @@ def test_default_config_runs_the_default_suite_on_sim_quick():
         assert target.startswith("armtrak_bench.estimators.")
 
 
+def test_the_default_suite_decodes_on_the_2_cm_grid_but_the_smoother():
+    """Issue 18 item 4: the default run's grid-based estimators are built at 2 cm, the smoother at
+    its class's 4 cm (no better at 2 cm for 23x its time); the classes keep 4 cm."""
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config")
+    built = {name: registry.instantiate(cfg.suite.estimators[name], f"suite.estimators.{name}", "estimator")
+             for name in cfg.suite.estimators}
+    spacing = {name: est.grid_spacing_cm for name, est in built.items() if hasattr(est, "grid_spacing_cm")}
+    assert spacing == {"averaging": 2.0, "viterbi": 2.0, "fixed_lag_viterbi": 2.0, "beam_search": 2.0,
+                       "particle_filter": 2.0, "smoother": 4.0}
+    assert registry.build("estimator", "viterbi").grid_spacing_cm == 4.0
+
+
 def test_end_to_end_outputs_and_rerun_skips(fake_conf, tmp_path):
     run1, run2 = tmp_path / "run1", tmp_path / "run2"
     elsewhere = tmp_path / "cwd"
