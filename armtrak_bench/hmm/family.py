@@ -53,22 +53,58 @@ def prune_to_beam(delta: np.ndarray, width: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def _kth_largest(flat, width):
+    """(the ``width``-th largest reachable score of ``flat``, counted with multiplicity; the number
+    of reachable scores): one pass keeping the ``width`` best in a min-heap. Its root is the
+    threshold; once the heap is full a score below the root costs one comparison, so the pass is
+    about linear for a beam much narrower than the lattice. Replaces numba's ``np.partition``,
+    whose compilation alone took 5.8 of the default suite's cold-start seconds (issue 18 item 5)."""
+    heap = np.empty(width)
+    h = 0
+    n = 0
+    for i in range(flat.shape[0]):
+        x = flat[i]
+        if not x > -np.inf:
+            continue
+        n += 1
+        if h < width:  # sift up
+            j = h
+            heap[j] = x
+            h += 1
+            while j > 0:
+                parent = (j - 1) >> 1
+                if heap[parent] <= heap[j]:
+                    break
+                heap[parent], heap[j] = heap[j], heap[parent]
+                j = parent
+        elif x > heap[0]:  # replace the root, sift down
+            heap[0] = x
+            j = 0
+            while True:
+                c = 2 * j + 1
+                if c >= width:
+                    break
+                if c + 1 < width and heap[c + 1] < heap[c]:
+                    c += 1
+                if heap[j] <= heap[c]:
+                    break
+                heap[j], heap[c] = heap[c], heap[j]
+                j = c
+    return heap[0], n
+
+
+@njit(cache=True)
 def _beam_select(delta, width):
-    """``prune_to_beam`` compiled (None: nothing to drop): a pass collecting the reachable
-    scores, one partition, a pass writing the kept states, one more over the ties. Second round
-    (issue 18): the numpy version made seven passes and a boolean copy per step, 30% of a
+    """``prune_to_beam`` compiled (None: nothing to drop): a pass finding the threshold, a pass
+    writing the states above it and counting those at it, and, only when more states tie at the
+    threshold than the beam has room for, a pass over the tied ones in (prev, cur) order. Second
+    round (issue 18): the numpy version made seven passes and a boolean copy per step, 30% of a
     4 cm beam search at K = 200."""
     n_cur, n_prev = delta.shape
     flat = delta.ravel()
-    vals = np.empty(flat.shape[0])
-    n = 0
-    for i in range(flat.shape[0]):
-        if flat[i] > -np.inf:
-            vals[n] = flat[i]
-            n += 1
+    thr, n = _kth_largest(flat, width)
     if width >= n:
         return None
-    thr = np.partition(vals[:n], n - width)[n - width]  # the width-th largest score
     out = np.full((n_cur, n_prev), -np.inf)
     kept = 0
     n_tied = 0
@@ -78,17 +114,20 @@ def _beam_select(delta, width):
             kept += 1
         elif flat[i] == thr:
             n_tied += 1
+    room = width - kept  # 1 <= room <= n_tied: thr is the width-th largest
+    if n_tied == room:
+        for i in range(flat.shape[0]):
+            if flat[i] == thr:
+                out[i // n_prev, i % n_prev] = thr
+        return out
     # Of the states tied at the threshold, the lowest (prev, cur) pairs fill the beam.
-    tied = np.empty(n_tied, dtype=np.int64)
-    t = 0
-    for i in range(flat.shape[0]):
-        if flat[i] == thr:
-            tied[t] = (i % n_prev) * n_cur + i // n_prev  # the rank of (prev, cur)
-            t += 1
-    tied.sort()
-    for t in range(width - kept):
-        r = tied[t]
-        out[r % n_cur, r // n_cur] = thr
+    for prev in range(n_prev):
+        for cur in range(n_cur):
+            if delta[cur, prev] == thr:
+                out[cur, prev] = thr
+                room -= 1
+                if room == 0:
+                    return out
     return out
 
 

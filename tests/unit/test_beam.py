@@ -73,6 +73,24 @@ def test_compiled_beam_selection_is_the_numpy_one():
             assert np.isfinite(got).sum() == min(width, np.isfinite(delta).sum())
 
 
+def test_compiled_beam_selection_on_continuous_sorted_and_wide_inputs():
+    """The heap selection's hard cases against the numpy oracle: distinct scores, scores already
+    in increasing or decreasing order (every score enters the heap, or none after the first
+    width), beams as wide as the reachable states less one, and duplicated blocks of scores."""
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        shape = tuple(rng.integers(1, 60, size=2))
+        size = shape[0] * shape[1]
+        for delta in (rng.normal(size=shape), np.arange(size, dtype=float).reshape(shape),
+                      -np.arange(size, dtype=float).reshape(shape),
+                      np.repeat(rng.normal(size=(size + 2) // 3), 3)[:size].reshape(shape)):
+            delta = delta.copy()
+            delta[rng.random(shape) < 0.3] = -np.inf
+            n = int(np.isfinite(delta).sum())
+            for width in {1, 2, 7, max(1, n - 1), n, n + 1}:
+                np.testing.assert_array_equal(prune_to_beam(delta, width), prune_to_beam_reference(delta, width))
+
+
 def test_online_beam_with_the_whole_trace_as_lag_is_offline_beam():
     for p, _ in _problems(2, cap=0.5):
         for width in (2, 15):
