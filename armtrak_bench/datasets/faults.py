@@ -54,6 +54,12 @@ ORIGIN_KEY = "faults_origin_t"
 of the trace as it was before the first fault (a drop at the start must not shift the windows of
 the faults after it)."""
 
+END_KEY = "faults_end_t"
+"""Key in ``Trace.meta`` of the trace's last accelerometer sample before the first fault: a window
+is checked against the trace as it was recorded, so that a drop that removed the tail does not
+make a later fault of the same chain an error (that fault then finds no samples, and says so in
+its log entry)."""
+
 STREAMS = ("accel", "gyro", "mag")
 """Raw streams a sensor fault can act on."""
 
@@ -156,11 +162,11 @@ class Fault:
     def apply(self, trace: Trace, rng: np.random.Generator) -> Trace:
         """The trace with this fault injected, its log entry appended to meta['faults']."""
         t_start, t_end = self.bounds(trace)
-        t_last = float(trace.accel.t[-1])
+        t_last = window_end(trace)
         if t_start >= t_last:
             raise DataError(f"trace '{trace.trace_id}'", f"fault '{self.name}'.start_s",
                             f"the window starts at {self.start_s:g} s but the trace lasts only "
-                            f"{trace.duration:g} s", "use an earlier start_s or longer traces")
+                            f"{t_last - window_origin(trace):g} s", "use an earlier start_s or longer traces")
         hook_seed = int(rng.integers(0, 2**63 - 1))
         out, effect = self._apply_streams(trace, t_start, t_end, rng)
         if self.torso_level:
@@ -169,7 +175,7 @@ class Fault:
         entry = {"fault": self.name, "start_t": _jsonable(float(t_start)),
                  "end_t": _jsonable(float(t_end)), "params": self.params(),
                  "effect": effect, "hook_seed": hook_seed}
-        return _append_log(out, entry, window_origin(trace))
+        return _append_log(out, entry, window_origin(trace), t_last)
 
     def _apply_streams(self, trace: Trace, t_start: float, t_end: float,
                        rng: np.random.Generator) -> tuple[Trace, dict[str, Any]]:
@@ -187,12 +193,18 @@ def window_origin(trace: Trace) -> float:
     return float(trace.meta.get(ORIGIN_KEY, trace.t0))
 
 
-def _append_log(trace: Trace, entry: dict[str, Any], origin: float) -> Trace:
+def window_end(trace: Trace) -> float:
+    """The last accelerometer sample of the trace before any fault (see END_KEY)."""
+    return float(trace.meta.get(END_KEY, trace.accel.t[-1]))
+
+
+def _append_log(trace: Trace, entry: dict[str, Any], origin: float, end: float) -> Trace:
     log = fault_log(trace)
     log.append(entry)
     meta = dict(trace.meta)
     meta[META_KEY] = json.dumps(log, sort_keys=True)
     meta.setdefault(ORIGIN_KEY, origin)
+    meta.setdefault(END_KEY, end)
     return replace(trace, meta=meta)
 
 

@@ -517,12 +517,11 @@ def test_random_sensor_chains_give_valid_traces_changed_only_inside(start, dur, 
     try:
         out = F.apply_chain(tr, chain, np.random.default_rng(seed))
     except DataError as exc:
-        # The allowed refusals: a stream emptied by the drop, or a drop that removed the trace's
-        # tail (its window reaches the end) so that the jitter's window now starts after the
-        # last sample (hypothesis found start 3 s, duration 4 s, p = 1 on this 7-s trace); both
-        # name the field and the fix.
-        assert "leaves" in str(exc) or ("'clock_jitter'.start_s" in str(exc)
-                                        and start + dur > float(tr.accel.t[-1]))
+        # The one allowed refusal: a stream emptied by the drop (it names the field and the fix).
+        # A drop that removed the trace's tail no longer makes the jitter an error: its window is
+        # checked against the trace as recorded (hypothesis once found start 3 s, duration 4 s,
+        # p = 1 on this 7-s trace; test_a_drop_of_the_tail_leaves_a_later_fault_nothing_to_do).
+        assert "leaves" in str(exc)
         return
     for name in F.STREAMS:
         old, new = getattr(tr, name), getattr(out, name)
@@ -536,6 +535,25 @@ def test_random_sensor_chains_give_valid_traces_changed_only_inside(start, dur, 
         far_new = keep_new & ~inside(new.t, start - m, dur + 2 * m)
         np.testing.assert_array_equal(new.t[far_new], old.t[far_old])
         np.testing.assert_array_equal(new.data[far_new], old.data[far_old])
+
+
+def test_a_drop_of_the_tail_leaves_a_later_fault_nothing_to_do():
+    """The chain that hypothesis found: a burst from 3 s to the end of a 7-s trace, then jitter
+    in the same window. The jitter's window lies within the recorded trace, so it is no error; it
+    finds no samples and logs that. A window past the recorded end is still refused."""
+    tr = make_trace(duration=7.0)
+    chain = [F.DropBurst(start_s=3.0, duration_s=4.0), F.ClockJitter(start_s=3.0, duration_s=4.0)]
+    out = F.apply_chain(tr, chain, np.random.default_rng(0))
+    assert out.accel.t[-1] < tr.t0 + 3.0
+    np.testing.assert_array_equal(out.accel.t, tr.accel.t[tr.accel.t < tr.t0 + 3.0])
+    jitter = F.fault_log(out)[1]
+    assert jitter["fault"] == "clock_jitter" and jitter["effect"]["jittered"]["accel"]["samples"] == 0
+    # The same jitter once more, on the already shortened trace: still checked against the
+    # recorded 6.99 s (the last sample of the 7-s trace at 100 Hz).
+    again = F.ClockJitter(start_s=5.0, duration_s=1.0).apply(out, np.random.default_rng(1))
+    assert F.fault_log(again)[2]["effect"]["jittered"]["gyro"]["samples"] == 0
+    with pytest.raises(DataError, match=r"'clock_jitter'.start_s.*lasts only 6.99 s"):
+        F.ClockJitter(start_s=7.5, duration_s=1.0).apply(out, np.random.default_rng(1))
 
 
 def test_a_drop_at_the_start_does_not_shift_later_windows(trace):
