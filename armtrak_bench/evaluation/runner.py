@@ -25,7 +25,9 @@ depends on the warm-up. The warm-up's wall time is kept apart, in the result's
 ``measurement.warmup_s`` (the summary's ``warmup_s`` column): it holds the compile time of what the
 cell's first call compiled, and is about the prefix's runtime when nothing was left to compile.
 A code path that only long traces reach (e.g. the checkpointed lattice) may still compile inside
-a timed call.
+a timed call. With an empty numba cache, ``run_cells`` first makes the cells' warm-up calls for
+their kernel families side by side in child processes (evaluation/warmup.py), so that the cells'
+own warm-ups load what was compiled.
 
 Aggregates are pooled per session (and over all traces as session 'all'). With a results store
 (``store_dir``) a finished cell is loaded instead of recomputed.
@@ -428,8 +430,12 @@ def store(doc: dict, path: Path) -> Path:
 
 def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = False,
               progress: bool = True, memory: str = "rss",
-              views: ViewCache | None = None) -> list[tuple[dict, bool]]:
-    """Run (or load) each cell in order; each is stored as soon as it finishes."""
+              views: ViewCache | None = None, prewarm: bool = True) -> list[tuple[dict, bool]]:
+    """Run (or load) each cell in order; each is stored as soon as it finishes.
+
+    ``prewarm``: with an empty numba cache, first compile the cells' kernel families side by
+    side in child processes (``warmup.prewarm_cells``; nothing is spawned when the cache is
+    warm, fewer than two families are cold or fewer than two cores are free)."""
     if store_dir is not None:
         # Before any work: a store that cannot be written would lose every computed cell.
         check_output_dir(store_dir, "store_dir", "runner")
@@ -439,5 +445,13 @@ def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = Fa
         raise ConfigError("suite", "estimators", f"lists the same cell twice (cell {dup})",
                           "remove the duplicate estimator from the suite")
     # The estimators of a suite (and the jobs of a multirun in this process) share each trace's view.
-    return [run_cell(c, store_dir, rerun, progress, memory, views if views is not None else SHARED_VIEWS)
-            for c in cells]
+    views = views if views is not None else SHARED_VIEWS
+    if prewarm and len(cells) > 1:
+        from armtrak_bench.evaluation.warmup import prewarm_cells
+
+        def pending(c: Cell) -> bool:
+            return store_dir is None or rerun or find_finished(store_dir, c.key(),
+                                                               c.dataset.trace_ids()) is None
+
+        prewarm_cells(cells, pending=pending)
+    return [run_cell(c, store_dir, rerun, progress, memory, views) for c in cells]

@@ -174,7 +174,18 @@ def default_suite() -> list[str]:
     return registry.suite_members("default")
 
 
-def cold_start_child(estimators: list[str]) -> list[dict]:
+def cold_start_trace():
+    """The cold section's trace: sim_quick's first, blind, oracle orientation (generator 0)."""
+    from armtrak_bench.orientation.sources import OracleOrientation
+    from armtrak_bench.registry import build as build_component
+
+    ds = build_component("dataset", "sim_quick")
+    trace = ds.load(ds.trace_ids()[0])
+    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
+    return trace.without_truth().with_torso(view)
+
+
+def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[dict]:
     """In this process, in order: each estimator's first result, as the runner's warm-up call
     makes it (``estimate`` on the first ``runner.WARMUP_S`` seconds of sim_quick's first trace,
     oracle orientation), then the first posterior score (the one compiled metric). Its rows:
@@ -183,12 +194,14 @@ def cold_start_child(estimators: list[str]) -> list[dict]:
     compiled, library code included; 0 when everything came from the cache) and the project's
     kernels compiled, ``module.function:signatures`` (sorted). The trace is prepared first and
     not timed. Run by ``cold_start`` in a child process whose NUMBA_CACHE_DIR decides cold or
-    warm."""
+    warm. The first row is the parallel warm-up the runner makes before its cells
+    (``warmup.prewarm`` of the same calls with ``prewarm_processes`` processes; not run with 0):
+    its CPU seconds include the children's, its compilations too, and its kernels column says
+    which families each process compiled."""
     from numba.core import event
 
     from armtrak_bench.evaluation.runner import WARMUP_S, trace_head
     from armtrak_bench.evaluation.scoring import energy_score
-    from armtrak_bench.orientation.sources import OracleOrientation
     from armtrak_bench.registry import build as build_component
 
     compiled: list = []
@@ -200,10 +213,7 @@ def cold_start_child(estimators: list[str]) -> list[dict]:
         def on_end(self, ev):
             pass
 
-    ds = build_component("dataset", "sim_quick")
-    trace = ds.load(ds.trace_ids()[0])
-    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
-    head = trace_head(trace.without_truth().with_torso(view), WARMUP_S)
+    head = trace_head(cold_start_trace(), WARMUP_S)
     calls = [(name, lambda name=name: build_component("estimator", name).estimate(
         head, np.random.default_rng(0))) for name in estimators]
     k, s = 4, 16  # a tiny posterior: K steps of S weighted points
@@ -212,6 +222,20 @@ def cold_start_child(estimators: list[str]) -> list[dict]:
         rng.normal(size=(k, s, 3)), np.full((k, s), 1.0 / s), rng.normal(size=(k, 3)))))
     rows = []
     with event.install_listener("numba:compile", Compilations()):
+        c0, t0 = time.process_time(), time.perf_counter()
+        pre = dict(spawned=0, groups=[], child_cpu_s=0.0, child_compilations=0, reason="not run")
+        if prewarm_processes:
+            from armtrak_bench.evaluation.warmup import WarmupJob, prewarm
+
+            # (warm_up cuts the same head)
+            pre = prewarm([WarmupJob(n, build_component("estimator", n), cold_start_trace, 0)
+                           for n in estimators], processes=prewarm_processes)
+        groups = " | ".join(", ".join(g) for g in pre["groups"]) or pre.get("reason", "")
+        rows.append(dict(estimator="parallel warm-up",
+                         cpu_s=time.process_time() - c0 + pre["child_cpu_s"],
+                         wall_s=time.perf_counter() - t0,
+                         compilations=len(compiled) + pre["child_compilations"],
+                         kernels=f"{pre['spawned']} children: {groups}"))
         for name, call in calls:
             del compiled[:]
             c0, t0 = time.process_time(), time.perf_counter()
@@ -235,24 +259,33 @@ import numba
 from armtrak_bench.reporting.bench import cold_start_child
 rows = [dict(estimator="imports", cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - t0,
              compilations=0, kernels="")]
-rows += cold_start_child(sys.argv[1].split(","))
+rows += cold_start_child(sys.argv[1].split(","), int(sys.argv[2]))
 print(json.dumps(rows))
 """
 
 
-def cold_start(estimators: list[str] | None = None) -> list[dict]:
-    """Compile time of the default suite on a fresh checkout, and the same run from the cache.
+def cold_start(estimators: list[str] | None = None, processes: int = 2) -> list[dict]:
+    """Compile time of the default suite on a fresh checkout, serially and with the runner's
+    parallel warm-up, and the same run from the cache.
 
-    Two child processes with the same NUMBA_CACHE_DIR, an empty temporary folder: the first
-    compiles every kernel (cold: nothing in the cache, as on a fresh checkout; numba's own
-    ``__pycache__`` folders are not read while NUMBA_CACHE_DIR is set) and writes the cache, the
-    second loads it (warm: the same-run reference, since the machine's load moves both alike).
+    Three child processes. The first two share NUMBA_CACHE_DIR, an empty temporary folder: the
+    first compiles every kernel in this one process (cold, serial: nothing in the cache, as on a
+    fresh checkout before the parallel warm-up; numba's own ``__pycache__`` folders are not
+    read while NUMBA_CACHE_DIR is set) and writes the cache, the second loads it (warm: the
+    same-run reference, since the machine's load moves both alike; it also runs the parallel
+    warm-up's check, which finds nothing cold and spawns nothing). The third gets another empty
+    folder and first makes the parallel warm-up with ``processes`` processes (itself and
+    ``processes`` - 1 children; ``warmup.prewarm``), as the runner does on a fresh checkout.
     Each runs ``cold_start_child`` (the estimators' first results in the suite's order; an
     estimator later in the order finds what an earlier one compiled); the first row is the
-    child's imports (numpy, numba and this module; not the interpreter's own start). Rows: per estimator cold and warm CPU
-    and wall seconds, their difference (what compiling costs over loading), compilations and
-    kernels; then the whole suite with the target beside it (compilation is single-threaded,
-    so its CPU time is its wall time on an idle machine).
+    child's imports (numpy, numba and this module; not the interpreter's own start), the second
+    the parallel warm-up (zero in the serial child). Rows: per estimator cold and warm CPU and
+    wall seconds, their difference (what compiling costs over loading), compilations and
+    kernels, and the same with the parallel warm-up (``parallel_*``; its CPU seconds include
+    the children's; ``parallel_kernels``: what was still compiled in the process itself); then
+    the whole suite with the target beside it (serial compilation is single-threaded, so its
+    CPU time is its wall time on an idle machine; the parallel warm-up's wall time is what it
+    brings down).
     """
     import os
     import subprocess
@@ -260,24 +293,32 @@ def cold_start(estimators: list[str] | None = None) -> list[dict]:
     import tempfile
 
     names = list(estimators) if estimators is not None else default_suite()
-    runs = []
-    with tempfile.TemporaryDirectory(prefix="armtrak-numba-cache-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for _ in ("cold", "warm"):
-            out = subprocess.run([sys.executable, "-c", _COLD_CHILD, ",".join(names)], env=env,
-                                 capture_output=True, text=True, check=True)
-            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+
+    def child(cache: str, n: int) -> list[dict]:
+        out = subprocess.run([sys.executable, "-c", _COLD_CHILD, ",".join(names), str(n)],
+                             env=dict(os.environ, NUMBA_CACHE_DIR=cache), capture_output=True,
+                             text=True, check=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    with tempfile.TemporaryDirectory(prefix="armtrak-numba-cache-") as cache, \
+            tempfile.TemporaryDirectory(prefix="armtrak-numba-cache-") as cache2:
+        cold, warm, par = child(cache, 0), child(cache, processes), child(cache2, processes)
     rows = []
-    for c, w in zip(*runs):
+    for c, w, p in zip(cold, warm, par):
         rows.append(dict(estimator=c["estimator"], cold_cpu_s=c["cpu_s"], cold_wall_s=c["wall_s"],
                          warm_cpu_s=w["cpu_s"], warm_wall_s=w["wall_s"],
                          compile_cpu_s=c["cpu_s"] - w["cpu_s"],
                          compilations=c["compilations"], warm_compilations=w["compilations"],
-                         kernels=c["kernels"], target_s=None))
-    total = {key: sum(r[key] for r in rows) for key in ("cold_cpu_s", "cold_wall_s", "warm_cpu_s",
-                                                        "warm_wall_s", "compile_cpu_s",
-                                                        "compilations", "warm_compilations")}
-    rows.append(dict(estimator="default suite", **total, kernels="", target_s=COLD_TARGET_S))
+                         kernels=c["kernels"], parallel_cpu_s=p["cpu_s"],
+                         parallel_wall_s=p["wall_s"], parallel_compilations=p["compilations"],
+                         parallel_kernels=p["kernels"], target_s=None))
+    keys = ("cold_cpu_s", "cold_wall_s", "warm_cpu_s", "warm_wall_s", "compile_cpu_s",
+            "compilations", "warm_compilations")
+    pkeys = ("parallel_cpu_s", "parallel_wall_s", "parallel_compilations")
+    total = {key: sum(r[key] for r in rows) for key in keys + pkeys}
+    rows.append(dict(estimator="default suite", **{k: total[k] for k in keys}, kernels="",
+                     **{k: total[k] for k in pkeys}, parallel_kernels=f"{processes} processes",
+                     target_s=COLD_TARGET_S))
     return rows
 
 
@@ -505,8 +546,10 @@ def sec_cold(cfg: Config, traces) -> list[dict]:
     """``cold_start()``: the default suite's first results with an empty numba cache, and with
     the cache that run wrote (the same-run reference)."""
     rows = cold_start()
-    print(f"  cold start: {rows[-1]['cold_cpu_s']:.1f} s cpu, {rows[-1]['cold_wall_s']:.1f} s wall "
-          f"(warm {rows[-1]['warm_cpu_s']:.1f} s cpu)", flush=True)
+    t = rows[-1]
+    print(f"  cold start: {t['cold_cpu_s']:.1f} s cpu, {t['cold_wall_s']:.1f} s wall serially; "
+          f"{t['parallel_cpu_s']:.1f} s cpu, {t['parallel_wall_s']:.1f} s wall with the parallel "
+          f"warm-up (warm {t['warm_cpu_s']:.1f} s cpu)", flush=True)
     return rows
 
 

@@ -5,7 +5,11 @@ run compiles less keeps every result, and the benchmark's cold section reports w
   step by step, and a one-thread decode never calls the parallel kernel;
 - the k-d split's hand-written merge sort is numpy's stable argsort;
 - the smoother runs its affine-row kernels only on steps the matrix product cannot take;
-- the cold section's children: the cold one compiles, the warm one loads everything.
+- the cold section's children: the cold one compiles, the warm one loads everything;
+- the parallel warm-up (evaluation/warmup.py): its children leave the parent nothing to
+  compile, a warm cache spawns nothing, a failing child falls back to compiling in-process, an
+  unwritable cache or a busy machine spawns nothing, and its families name kernels that their
+  estimators really compile.
 """
 
 from __future__ import annotations
@@ -135,9 +139,16 @@ def test_the_row_kernels_run_only_where_the_matrix_product_cannot(monkeypatch):
 
 def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
     rows = bench.cold_start(["averaging", "particle_filter"])
-    assert [r["estimator"] for r in rows] == ["imports", "averaging", "particle_filter",
-                                              "posterior scoring", "default suite"]
+    assert [r["estimator"] for r in rows] == ["imports", "parallel warm-up", "averaging",
+                                              "particle_filter", "posterior scoring",
+                                              "default suite"]
     by = {r["estimator"]: r for r in rows}
+    # one kernel family only: the parallel child spawns nothing and compiles as the serial one
+    pre = by["parallel warm-up"]
+    assert pre["compilations"] == 0 and pre["kernels"] == "0 children: not run"
+    assert pre["parallel_kernels"] == "0 children: 1 cold kernel families"
+    assert by["particle_filter"]["parallel_kernels"] == "particle_filter.propagate_weigh_numba:1"
+    assert by["particle_filter"]["parallel_compilations"] == by["particle_filter"]["compilations"]
     assert by["averaging"]["compilations"] == 0  # no numba in the cloud centroid
     assert by["particle_filter"]["compilations"] > 0
     assert by["particle_filter"]["kernels"] == "particle_filter.propagate_weigh_numba:1"
@@ -147,6 +158,7 @@ def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
     assert total["target_s"] == bench.COLD_TARGET_S
     assert total["compilations"] == sum(r["compilations"] for r in rows[:-1])
     assert total["cold_cpu_s"] == pytest.approx(sum(r["cold_cpu_s"] for r in rows[:-1]))
+    assert total["parallel_wall_s"] == pytest.approx(sum(r["parallel_wall_s"] for r in rows[:-1]))
 
 
 def test_the_default_suite_is_the_one_the_command_runs():
@@ -158,3 +170,160 @@ def test_the_default_suite_is_the_one_the_command_runs():
         cfg = compose(config_name="config")
     assert bench.default_suite() == list(cfg.suite.estimators)
     assert "cold" in bench.DEFAULT_SECTIONS and "cold" not in bench.QUICK_SECTIONS
+
+
+# --------------------------------------------------------------------------------------------
+# The parallel warm-up (armtrak_bench/evaluation/warmup.py)
+# --------------------------------------------------------------------------------------------
+
+# A parent process with its own empty numba cache (NUMBA_CACHE_DIR is read when numba is
+# imported, so a test cannot switch this process's cache): two fake kernel families
+# (tests/unit/warmup_fakes.py), the parallel warm-up, then the warm-up calls the cells would make,
+# counting what they still compile.
+_DRIVER = r"""
+import json, logging, sys
+from numba.core import event
+from armtrak_bench.evaluation import warmup
+from armtrak_bench.evaluation.runner import warm_up
+from armtrak_bench.reporting.bench import cold_start_trace
+from tests.unit import warmup_fakes as fk
+
+logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+a = warmup.Family("fake a", ("tests.unit.warmup_fakes:kernel_a",), 2.0)
+b = warmup.Family("fake b", ("tests.unit.warmup_fakes:kernel_b",), 1.0)
+warmup.FAMILIES.update({"tests.unit.warmup_fakes.FakeA": a, "tests.unit.warmup_fakes.FakeB": b})
+jobs = [warmup.WarmupJob("a", fk.FakeA(), cold_start_trace, 0),
+        warmup.WarmupJob("b", fk.FakeB(crash_in_child=sys.argv[1] == "crash"), cold_start_trace, 0)]
+before = {s: warmup.kernel_cached(s) for f in (a, b) for s in f.sentinels}
+report = warmup.prewarm(jobs, processes=2)
+after = {s: warmup.kernel_cached(s) for f in (a, b) for s in f.sentinels}
+compiled = []
+
+class Count(event.Listener):
+    def on_start(self, ev):
+        compiled.append(ev.data["dispatcher"].py_func.__name__)
+
+    def on_end(self, ev):
+        pass
+
+with event.install_listener("numba:compile", Count()):
+    for job in jobs:
+        warm_up(job.estimator, job.make_trace(), job.seed)
+print(json.dumps(dict(report=report, before=before, after=after, compiled=compiled)))
+"""
+
+
+def _drive(cache, mode="ok"):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = str(Path(hmm_fast.__file__).resolve().parents[2])
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=root)
+    out = subprocess.run([sys.executable, "-c", _DRIVER, mode], env=env, capture_output=True,
+                         text=True, check=True, cwd=root)
+    return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
+
+
+def test_the_parallel_warm_up_leaves_the_parent_nothing_to_compile_and_a_warm_cache_spawns_nothing(tmp_path):
+    got, log = _drive(tmp_path)
+    rep = got["report"]
+    assert not any(got["before"].values())  # an empty cache: both families cold
+    assert rep["spawned"] == 1 and rep["groups"] == [["fake a"], ["fake b"]]  # heavier one here
+    assert rep["failed"] == [] and rep["child_compilations"] > 0 and rep["child_cpu_s"] > 0
+    assert all(got["after"].values())
+    assert got["compiled"] == []  # the cells' warm-ups load everything
+    assert "2 cold kernel families in 2 processes" in log
+    again, _ = _drive(tmp_path)  # the same cache, now warm
+    assert again["report"]["spawned"] == 0 and again["report"]["groups"] == []
+    assert again["report"]["reason"] == "0 cold kernel families"
+    assert again["compiled"] == []
+
+
+def test_a_failing_child_falls_back_to_compiling_in_this_process(tmp_path):
+    got, log = _drive(tmp_path, "crash")
+    rep = got["report"]
+    assert rep["spawned"] == 1 and rep["failed"] == ["fake b"]
+    assert "the child for ['fake b'] failed (exit 3)" in log and "fake child crash" in log
+    assert got["after"]["tests.unit.warmup_fakes:kernel_a"]  # the parent's own share is done
+    # ... and the crashed child's family compiles here (with numba's np.max and np.min)
+    assert got["compiled"][0] == "kernel_b" and "kernel_a" not in got["compiled"]
+
+
+def test_an_unwritable_cache_or_one_cold_family_spawns_nothing(monkeypatch, caplog):
+    from armtrak_bench.evaluation import warmup
+    from tests.unit import warmup_fakes as fk
+
+    two = [(warmup.Family("x", ("m:f",), 1.0), []), (warmup.Family("y", ("m:g",), 1.0), [])]
+    monkeypatch.setattr(warmup, "cold_families", lambda jobs: two)
+    monkeypatch.setattr(warmup, "cache_writable", lambda s: False)
+    with caplog.at_level("WARNING"):
+        rep = warmup.prewarm([warmup.WarmupJob("a", fk.FakeA(), None, 0)], processes=2)
+    assert rep["spawned"] == 0 and rep["reason"] == "cache not writable"
+    assert "cannot be written" in caplog.text
+    monkeypatch.setattr(warmup, "cold_families", lambda jobs: two[:1])
+    assert warmup.prewarm([], processes=2)["reason"] == "1 cold kernel families"
+    monkeypatch.setattr(warmup, "cold_families", lambda jobs: two)
+    monkeypatch.setattr(warmup, "free_processes", lambda: 1)
+    assert warmup.prewarm([])["reason"] == "fewer than two free cores"
+
+
+def test_free_processes_counts_the_cores_the_load_leaves(monkeypatch):
+    from armtrak_bench.evaluation import warmup
+
+    monkeypatch.setattr(warmup.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    for load, expect in ((0.3, 2), (1.0, 2), (1.6, 1), (2.0, 1), (5.0, 1)):
+        monkeypatch.setattr(warmup.os, "getloadavg", lambda load=load: (load, 0.0, 0.0))
+        assert warmup.free_processes() == expect, load
+
+
+def test_the_families_name_real_cached_kernels_and_estimator_classes():
+    import importlib
+
+    from armtrak_bench.evaluation import warmup
+
+    for cls, fam in warmup.FAMILIES.items():
+        module, name = cls.rsplit(".", 1)
+        assert hasattr(importlib.import_module(module), name), cls
+        for s in fam.sentinels:
+            d = warmup._dispatcher(s)
+            assert d._cache.__class__.__name__ == "FunctionCache", s  # cache=True
+            assert warmup.kernel_cached(s) in (True, False)
+    # the default suite's compiled estimators are all in a family
+    assert {"viterbi chain", "smoother", "particle filter"} <= {f.name for f in warmup.FAMILIES.values()}
+
+
+_SENTINEL_CHILD = r"""
+import json, sys
+import numpy as np
+from armtrak_bench.evaluation import warmup
+from armtrak_bench.evaluation.runner import WARMUP_S, trace_head
+from armtrak_bench.registry import build
+from armtrak_bench.reporting.bench import cold_start_trace
+est = build("estimator", sys.argv[1])
+est.estimate(trace_head(cold_start_trace(), WARMUP_S), np.random.default_rng(0))
+fam = warmup.family_of(est)
+print(json.dumps({s: len(warmup._dispatcher(s).overloads) for s in fam.sentinels}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["viterbi", "fixed_lag_viterbi", "beam_search", "smoother",
+                                  "particle_filter"])
+def test_each_estimators_first_call_compiles_or_loads_its_familys_sentinels(name):
+    # In a fresh process (this one has compiled everything already): the estimator's warm-up
+    # call uses every sentinel of its family, so a warmed family does not look cold forever.
+    # (The sentinels of beam search's family include its own selection kernel; viterbi and
+    # fixed-lag only need the chain's, which the family's check also covers.)
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _SENTINEL_CHILD, name], capture_output=True,
+                         text=True, check=True)
+    used = json.loads(out.stdout.strip().splitlines()[-1])
+    if name in ("viterbi", "fixed_lag_viterbi"):
+        used.pop("armtrak_bench.hmm.family:_beam_select")
+    assert used and all(n == 1 for n in used.values()), used

@@ -1,0 +1,311 @@
+"""Parallel warm-up: a run with an empty numba cache compiles its kernel families side by side.
+
+On a fresh checkout every compiled estimator pays its compilation at its first call (the runner's
+untimed warm-up, runner.warm_up), one after another in one process: about 28 CPU s for the
+default suite, one core busy, the other idle (docs/hmm_performance.md, Cold start). The kernel
+families of a suite are independent (the Viterbi step kernel chain that viterbi, fixed-lag and
+beam search share; the smoother's; the particle filter's), so before the first cell
+``prewarm_cells`` makes the same warm-up calls in child processes, one group of families per
+child, while this process makes those of the largest group; numba writes what each child
+compiled into its cache (the same one: the children inherit the environment and this checkout),
+and the cells' own warm-ups then load it. Nothing here changes a result: a warm-up call is the
+runner's own (same estimator, same trace, same seed), and whatever a child did not leave in the
+cache this process compiles as before.
+
+When: only if at least two families are cold (one of their kernels is missing from numba's
+cache: ``kernel_cached``, a read of the kernel's index file, milliseconds), the cache can be
+written, and at least two cores are free (``free_processes``: the usable cores less the other
+work of the 1-minute load average). A warm cache therefore spawns nothing. A failure (a child
+that crashes or times out, an estimator that cannot be pickled, a kernel still missing after its
+child) is logged as a warning and left to the in-process compilation. The children start with
+``sys.executable -m armtrak_bench.evaluation.warmup`` (a fresh interpreter: no fork of a process
+whose numba threads may be running, and the parent's ``__main__`` is not re-imported); numba's
+thread settings are inherited, not changed.
+
+Families and their sentinel kernels are the table ``FAMILIES`` (by estimator class): an
+estimator not listed is warmed in-process as before. The weights (compile CPU seconds measured
+with the default knobs, 2026-12-17) only balance the groups.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import logging
+import math
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Family:
+    """A group of estimators that share compiled kernels (warmed in the same process, in order)."""
+
+    name: str
+    """What the logs call it."""
+    sentinels: tuple[str, ...]
+    """Kernels (``module:function``, numba dispatchers with cache=True) that the family's
+    estimators compile with their default knobs: the family is cold if any is not in the cache."""
+    weight_s: float
+    """Its compile CPU seconds on a fresh cache (measured; only balances the groups)."""
+
+
+_CHAIN = "armtrak_bench.hmm.compiled:_step_kernel_serial"
+VITERBI = Family("viterbi chain", (_CHAIN, "armtrak_bench.hmm.family:_beam_select"), 20.0)
+SMOOTHER = Family("smoother", ("armtrak_bench.hmm.compiled:_build_layer",), 8.0)
+PARTICLE_FILTER = Family("particle filter",
+                         ("armtrak_bench.estimators.particle_filter:propagate_weigh_numba",), 1.0)
+
+FAMILIES: dict[str, Family] = {
+    "armtrak_bench.estimators.viterbi.Viterbi": VITERBI,
+    "armtrak_bench.estimators.fixed_lag_viterbi.FixedLagViterbi": VITERBI,
+    "armtrak_bench.estimators.beam_search.BeamSearch": VITERBI,
+    "armtrak_bench.estimators.smoother.Smoother": SMOOTHER,
+    "armtrak_bench.estimators.particle_filter.ParticleFilter": PARTICLE_FILTER,
+}
+"""Estimator class (module.qualname) -> its kernel family. Beam search is in the Viterbi chain's
+family: its lattice is the step kernel's (compiled alone it compiles the whole chain)."""
+
+CHILD_TIMEOUT_S = 600.0
+"""A child still compiling after this long is stopped (its families then compile in-process)."""
+
+
+@dataclass(frozen=True)
+class WarmupJob:
+    """One warm-up call: ``runner.warm_up(estimator, make_trace(), seed)``."""
+
+    name: str
+    """The estimator's registered name (logs)."""
+    estimator: Any
+    make_trace: Callable[[], Any] | None
+    """Builds the blind trace the cell's warm-up gets, in the process that warms (a picklable
+    function: a child rebuilds the trace as the cell does, so its arrays have the same layout
+    and flags, which numba's types include; a pickled array would not keep them)."""
+    seed: int
+
+
+def first_blind_trace(cell, views=None):
+    """The blind trace of a cell's first trace, as compute_cell's warm-up gets it."""
+    from armtrak_bench.evaluation.runner import SHARED_VIEWS, blind_trace
+
+    return blind_trace(cell, cell.dataset.load(cell.dataset.trace_ids()[0]),
+                       SHARED_VIEWS if views is None else views)
+
+
+def family_of(estimator) -> Family | None:
+    t = type(estimator)
+    return FAMILIES.get(f"{t.__module__}.{t.__qualname__}")
+
+
+def _dispatcher(sentinel: str):
+    module, name = sentinel.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def kernel_cached(sentinel: str) -> bool | None:
+    """Whether numba's cache holds a compiled version of this kernel for this source, numba
+    version and CPU (its index file, read as numba reads it); None if that cannot be told."""
+    try:
+        d = _dispatcher(sentinel)
+        index = d._cache._cache_file._load_index()
+        magic = d.targetctx.codegen().magic_tuple()
+        return any(key[1] == magic for key in index)
+    except Exception as exc:  # numba internals moved: say so, and do nothing
+        log.debug("parallel warm-up: cannot read numba's cache index of %s (%s)", sentinel, exc)
+        return None
+
+
+def cache_writable(sentinel: str) -> bool:
+    """Whether numba can write this kernel's cache folder (its own test: a temporary file)."""
+    try:
+        _dispatcher(sentinel)._cache._impl.locator.ensure_cache_path()
+        return True
+    except Exception:
+        return False
+
+
+def free_processes() -> int:
+    """Processes that can compile side by side now: the usable cores, less the other work of the
+    last minute (the 1-minute load average, less this process's own core)."""
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count() or 1
+    try:
+        others = max(0.0, os.getloadavg()[0] - 1.0)
+    except OSError:
+        others = 0.0
+    return max(1, min(usable, math.floor(usable - others + 0.5)))
+
+
+def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJob]]]:
+    """The known families with a kernel missing from the cache, with their jobs (suite order)."""
+    groups: dict[str, tuple[Family, list[WarmupJob]]] = {}
+    for job in jobs:
+        fam = family_of(job.estimator)
+        if fam is not None:
+            groups.setdefault(fam.name, (fam, []))[1].append(job)
+    cold = []
+    for fam, fjobs in groups.values():
+        cached = [kernel_cached(s) for s in fam.sentinels]
+        if None in cached:
+            return []  # cannot tell: the in-process warm-up, as before
+        if not all(cached):
+            cold.append((fam, fjobs))
+    return cold
+
+
+def _assign(families: list[tuple[Family, list[WarmupJob]]], processes: int) -> list[list]:
+    """Families into ``processes`` groups, heaviest first into the lightest group (group 0 is
+    this process's)."""
+    groups: list[list] = [[] for _ in range(processes)]
+    load = [0.0] * processes
+    for fam, fjobs in sorted(families, key=lambda f: -f[0].weight_s):
+        g = min(range(processes), key=lambda i: load[i])
+        groups[g].append((fam, fjobs))
+        load[g] += fam.weight_s
+    return groups
+
+
+def _warm(jobs: Sequence[WarmupJob]) -> None:
+    from armtrak_bench.evaluation.runner import warm_up
+
+    for job in jobs:
+        try:
+            warm_up(job.estimator, job.make_trace(), job.seed)
+        except Exception as exc:  # the cell's own warm-up and timed call raise it in context
+            log.warning("parallel warm-up: %s failed (%s: %s); its cell will compile it",
+                        job.name, type(exc).__name__, exc)
+
+
+def _child_env() -> dict:
+    # This checkout first on the path, so that the child compiles (and caches) these sources.
+    root = str(Path(__file__).resolve().parents[2])
+    path = os.environ.get("PYTHONPATH")
+    return dict(os.environ, PYTHONPATH=root + (os.pathsep + path if path else ""))
+
+
+def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
+    """Compile the cold kernel families of ``jobs`` side by side (module doc); return what was
+    done: ``spawned`` children, per process the families, ``wall_s``, ``child_cpu_s`` (the
+    children's CPU seconds as they report them), ``child_compilations``, ``failed`` (families
+    still missing from the cache afterwards) and ``reason`` when nothing was spawned.
+    ``processes``: this process and its children (None: ``free_processes()``)."""
+    t0 = time.perf_counter()
+    report: dict = dict(spawned=0, groups=[], wall_s=0.0, child_cpu_s=0.0, child_compilations=0,
+                        failed=[], reason="")
+    cold = cold_families(jobs)
+    n = free_processes() if processes is None else int(processes)
+    n = min(n, len(cold))
+    if n < 2:
+        report["reason"] = (f"{len(cold)} cold kernel families" if len(cold) < 2
+                            else "fewer than two free cores")
+        return report
+    if not all(cache_writable(f.sentinels[0]) for f, _ in cold):
+        log.warning("parallel warm-up: numba's cache folder cannot be written (set "
+                    "NUMBA_CACHE_DIR to a writable folder); compiling in this process")
+        report["reason"] = "cache not writable"
+        return report
+    groups = _assign(cold, n)
+    report["groups"] = [[f.name for f, _ in g] for g in groups]
+    children = []
+    with tempfile.TemporaryDirectory(prefix="armtrak-warmup-") as tmp:
+        for i, group in enumerate(groups[1:], start=1):
+            payload, result = Path(tmp) / f"jobs{i}.pkl", Path(tmp) / f"result{i}.json"
+            try:
+                payload.write_bytes(pickle.dumps([j for _, fj in group for j in fj]))
+            except Exception as exc:
+                log.warning("parallel warm-up: the jobs of %s cannot be passed to a child (%s); "
+                            "compiling them in this process", report["groups"][i], exc)
+                continue
+            err = open(Path(tmp) / f"stderr{i}.txt", "w+")
+            proc = subprocess.Popen([sys.executable, "-m", __name__, str(payload), str(result)],
+                                    env=_child_env(), stdout=subprocess.DEVNULL, stderr=err)
+            children.append((i, proc, result, err))
+        report["spawned"] = len(children)
+        log.info("parallel warm-up: %d cold kernel families in %d processes: %s",
+                 len(cold), 1 + len(children), "; ".join(", ".join(g) for g in report["groups"]))
+        _warm([j for _, fj in groups[0] for j in fj])  # this process's share meanwhile
+        report["own_s"] = time.perf_counter() - t0
+        for i, proc, result, err in children:
+            try:
+                rc = proc.wait(timeout=max(1.0, CHILD_TIMEOUT_S - (time.perf_counter() - t0)))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                rc = proc.wait()
+                log.warning("parallel warm-up: the child for %s was stopped after %.0f s",
+                            report["groups"][i], CHILD_TIMEOUT_S)
+            if rc == 0 and result.exists():
+                done = json.loads(result.read_text())
+                report["child_cpu_s"] += done["cpu_s"]
+                report["child_compilations"] += done["compilations"]
+                report.setdefault("child_s", []).append(time.perf_counter() - t0)
+            else:
+                err.seek(0)
+                tail = err.read()[-2000:].strip()
+                log.warning("parallel warm-up: the child for %s failed (exit %s); compiling them "
+                            "in this process. Its last output:\n%s", report["groups"][i], rc, tail)
+            err.close()
+    report["failed"] = [f.name for g in groups[1:] for f, _ in g
+                        if not all(kernel_cached(s) for s in f.sentinels)]
+    if report["failed"]:
+        log.warning("parallel warm-up: still not in numba's cache: %s (compiled in this process)",
+                    ", ".join(report["failed"]))
+    report["wall_s"] = time.perf_counter() - t0
+    return report
+
+
+def prewarm_cells(cells, processes: int | None = None, pending=None) -> dict:
+    """``prewarm`` for runner cells: a warm-up job per cell whose family is cold and
+    ``pending(cell)`` (None: every cell; the runner passes "not finished in the store"). Each
+    job loads and blinds the cell's first trace where it runs (in this process through the
+    runner's shared view cache, which the cells then reuse)."""
+    import dataclasses
+    import functools
+
+    known = [c for c in cells if family_of(c.estimator) is not None and c.dataset.trace_ids()]
+    probe = [WarmupJob(c.estimator_name, c.estimator, None, c.seed) for c in known]
+    cold = {f.name for f, _ in cold_families(probe)}
+    if len(cold) < 2:
+        return dict(spawned=0, reason=f"{len(cold)} cold kernel families")
+    jobs = [WarmupJob(c.estimator_name, c.estimator,
+                      # (the cell's config is not needed to warm, and is the bulk of a pickle)
+                      functools.partial(first_blind_trace, dataclasses.replace(c, config={})),
+                      c.seed)
+            for c in known if family_of(c.estimator).name in cold and (pending is None or pending(c))]
+    return prewarm(jobs, processes)
+
+
+def _child(payload: str, result: str) -> None:
+    """A child's work: the warm-up calls of its jobs, then its CPU seconds and compilations."""
+    from numba.core import event
+
+    count = [0]
+
+    class Count(event.Listener):
+        def on_start(self, ev):
+            count[0] += 1
+
+        def on_end(self, ev):
+            pass
+
+    t0 = time.perf_counter()
+    jobs = pickle.loads(Path(payload).read_bytes())
+    with event.install_listener("numba:compile", Count()):
+        _warm(jobs)
+    Path(result).write_text(json.dumps(dict(cpu_s=time.process_time(), compilations=count[0],
+                                            warm_s=time.perf_counter() - t0)))
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.WARNING)
+    _child(sys.argv[1], sys.argv[2])
