@@ -57,23 +57,39 @@ class Family:
     estimators compile with their default knobs: the family is cold if any is not in the cache."""
     weight_s: float
     """Its compile CPU seconds on a fresh cache (measured; only balances the groups)."""
+    warm: str | None = None
+    """For a family of kernels that an estimator of another family also calls: a function
+    (``module:function``, no arguments) that compiles them directly, with the argument types
+    the estimator passes, so that another process can compile them meanwhile."""
 
 
 _CHAIN = "armtrak_bench.hmm.compiled:_step_kernel_serial"
-VITERBI = Family("viterbi chain", (_CHAIN, "armtrak_bench.hmm.family:_beam_select"), 20.0)
+VITERBI = Family("viterbi chain", (_CHAIN,), 13.5)
+BEAM_SELECT = Family("beam selection", ("armtrak_bench.hmm.family:_beam_select",), 7.0,
+                     warm="armtrak_bench.evaluation.warmup:warm_beam_select")
 SMOOTHER = Family("smoother", ("armtrak_bench.hmm.compiled:_build_layer",), 8.0)
 PARTICLE_FILTER = Family("particle filter",
                          ("armtrak_bench.estimators.particle_filter:propagate_weigh_numba",), 1.0)
 
-FAMILIES: dict[str, Family] = {
-    "armtrak_bench.estimators.viterbi.Viterbi": VITERBI,
-    "armtrak_bench.estimators.fixed_lag_viterbi.FixedLagViterbi": VITERBI,
-    "armtrak_bench.estimators.beam_search.BeamSearch": VITERBI,
-    "armtrak_bench.estimators.smoother.Smoother": SMOOTHER,
-    "armtrak_bench.estimators.particle_filter.ParticleFilter": PARTICLE_FILTER,
+FAMILIES: dict[str, tuple[Family, ...]] = {
+    "armtrak_bench.estimators.viterbi.Viterbi": (VITERBI,),
+    "armtrak_bench.estimators.fixed_lag_viterbi.FixedLagViterbi": (VITERBI,),
+    "armtrak_bench.estimators.beam_search.BeamSearch": (VITERBI, BEAM_SELECT),
+    "armtrak_bench.estimators.smoother.Smoother": (SMOOTHER,),
+    "armtrak_bench.estimators.particle_filter.ParticleFilter": (PARTICLE_FILTER,),
 }
-"""Estimator class (module.qualname) -> its kernel family. Beam search is in the Viterbi chain's
-family: its lattice is the step kernel's (compiled alone it compiles the whole chain)."""
+"""Estimator class (module.qualname) -> its kernel families; its warm-up call belongs to the
+first. Beam search's lattice is the Viterbi step kernel's (alone it compiles the whole chain);
+its selection kernel (``prune_to_beam``: numba's np.partition, about 7 s) compiles on its own."""
+
+
+def warm_beam_select() -> None:
+    """Compile beam search's selection as its lattice calls it (a float64 C matrix, an int)."""
+    import numpy as np
+
+    from armtrak_bench.hmm.family import prune_to_beam
+
+    prune_to_beam(np.array([[0.0, -1.0], [-np.inf, -2.0]]), 2)
 
 CHILD_TIMEOUT_S = 600.0
 """A child still compiling after this long is stopped (its families then compile in-process)."""
@@ -81,7 +97,8 @@ CHILD_TIMEOUT_S = 600.0
 
 @dataclass(frozen=True)
 class WarmupJob:
-    """One warm-up call: ``runner.warm_up(estimator, make_trace(), seed)``."""
+    """One warm-up call: ``runner.warm_up(estimator, make_trace(), seed)`` (or a family's
+    ``warm`` function when ``estimator`` is None)."""
 
     name: str
     """The estimator's registered name (logs)."""
@@ -91,6 +108,8 @@ class WarmupJob:
     function: a child rebuilds the trace as the cell does, so its arrays have the same layout
     and flags, which numba's types include; a pickled array would not keep them)."""
     seed: int
+    warm: str | None = None
+    """``Family.warm`` of a kernel family's job."""
 
 
 def first_blind_trace(cell, views=None):
@@ -101,9 +120,9 @@ def first_blind_trace(cell, views=None):
                        SHARED_VIEWS if views is None else views)
 
 
-def family_of(estimator) -> Family | None:
+def families_of(estimator) -> tuple[Family, ...]:
     t = type(estimator)
-    return FAMILIES.get(f"{t.__module__}.{t.__qualname__}")
+    return FAMILIES.get(f"{t.__module__}.{t.__qualname__}", ())
 
 
 def _dispatcher(sentinel: str):
@@ -151,9 +170,12 @@ def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJo
     """The known families with a kernel missing from the cache, with their jobs (suite order)."""
     groups: dict[str, tuple[Family, list[WarmupJob]]] = {}
     for job in jobs:
-        fam = family_of(job.estimator)
-        if fam is not None:
-            groups.setdefault(fam.name, (fam, []))[1].append(job)
+        fams = families_of(job.estimator)
+        if fams:
+            groups.setdefault(fams[0].name, (fams[0], []))[1].append(job)
+        for fam in fams[1:]:
+            if fam.name not in groups:
+                groups[fam.name] = (fam, [WarmupJob(fam.name, None, None, 0, fam.warm)])
     cold = []
     for fam, fjobs in groups.values():
         cached = [kernel_cached(s) for s in fam.sentinels]
@@ -173,7 +195,8 @@ def _assign(families: list[tuple[Family, list[WarmupJob]]], processes: int) -> l
         g = min(range(processes), key=lambda i: load[i])
         groups[g].append((fam, fjobs))
         load[g] += fam.weight_s
-    return groups
+    # Kernel families first in their process: an estimator elsewhere calls their kernels.
+    return [sorted(g, key=lambda f: f[0].warm is None) for g in groups]
 
 
 def _warm(jobs: Sequence[WarmupJob]) -> None:
@@ -181,7 +204,10 @@ def _warm(jobs: Sequence[WarmupJob]) -> None:
 
     for job in jobs:
         try:
-            warm_up(job.estimator, job.make_trace(), job.seed)
+            if job.warm is not None:
+                _dispatcher(job.warm)()
+            else:
+                warm_up(job.estimator, job.make_trace(), job.seed)
         except Exception as exc:  # the cell's own warm-up and timed call raise it in context
             log.warning("parallel warm-up: %s failed (%s: %s); its cell will compile it",
                         job.name, type(exc).__name__, exc)
@@ -272,7 +298,7 @@ def prewarm_cells(cells, processes: int | None = None, pending=None) -> dict:
     import dataclasses
     import functools
 
-    known = [c for c in cells if family_of(c.estimator) is not None and c.dataset.trace_ids()]
+    known = [c for c in cells if families_of(c.estimator) and c.dataset.trace_ids()]
     probe = [WarmupJob(c.estimator_name, c.estimator, None, c.seed) for c in known]
     cold = {f.name for f, _ in cold_families(probe)}
     if len(cold) < 2:
@@ -281,7 +307,8 @@ def prewarm_cells(cells, processes: int | None = None, pending=None) -> dict:
                       # (the cell's config is not needed to warm, and is the bulk of a pickle)
                       functools.partial(first_blind_trace, dataclasses.replace(c, config={})),
                       c.seed)
-            for c in known if family_of(c.estimator).name in cold and (pending is None or pending(c))]
+            for c in known if {f.name for f in families_of(c.estimator)} & cold
+            and (pending is None or pending(c))]
     return prewarm(jobs, processes)
 
 

@@ -191,7 +191,7 @@ from tests.unit import warmup_fakes as fk
 logging.basicConfig(level=logging.INFO, stream=sys.stderr)
 a = warmup.Family("fake a", ("tests.unit.warmup_fakes:kernel_a",), 2.0)
 b = warmup.Family("fake b", ("tests.unit.warmup_fakes:kernel_b",), 1.0)
-warmup.FAMILIES.update({"tests.unit.warmup_fakes.FakeA": a, "tests.unit.warmup_fakes.FakeB": b})
+warmup.FAMILIES.update({"tests.unit.warmup_fakes.FakeA": (a,), "tests.unit.warmup_fakes.FakeB": (b,)})
 jobs = [warmup.WarmupJob("a", fk.FakeA(), cold_start_trace, 0),
         warmup.WarmupJob("b", fk.FakeB(crash_in_child=sys.argv[1] == "crash"), cold_start_trace, 0)]
 before = {s: warmup.kernel_cached(s) for f in (a, b) for s in f.sentinels}
@@ -284,15 +284,29 @@ def test_the_families_name_real_cached_kernels_and_estimator_classes():
 
     from armtrak_bench.evaluation import warmup
 
-    for cls, fam in warmup.FAMILIES.items():
+    for cls, fams in warmup.FAMILIES.items():
         module, name = cls.rsplit(".", 1)
         assert hasattr(importlib.import_module(module), name), cls
-        for s in fam.sentinels:
-            d = warmup._dispatcher(s)
-            assert d._cache.__class__.__name__ == "FunctionCache", s  # cache=True
-            assert warmup.kernel_cached(s) in (True, False)
-    # the default suite's compiled estimators are all in a family
-    assert {"viterbi chain", "smoother", "particle filter"} <= {f.name for f in warmup.FAMILIES.values()}
+        assert fams[0].warm is None and all(f.warm is not None for f in fams[1:]), cls
+        for fam in fams:
+            for s in fam.sentinels:
+                d = warmup._dispatcher(s)
+                assert d._cache.__class__.__name__ == "FunctionCache", s  # cache=True
+                assert warmup.kernel_cached(s) in (True, False)
+    names = {f.name for fams in warmup.FAMILIES.values() for f in fams}
+    assert {"viterbi chain", "beam selection", "smoother", "particle filter"} <= names
+
+
+def test_the_families_are_balanced_heaviest_first_and_kernel_jobs_lead_their_process():
+    from armtrak_bench.evaluation import warmup
+
+    fams = [(warmup.VITERBI, ["v"]), (warmup.BEAM_SELECT, ["b"]), (warmup.SMOOTHER, ["s"]),
+            (warmup.PARTICLE_FILTER, ["p"])]
+    groups = warmup._assign(fams, 2)
+    assert [[f.name for f, _ in g] for g in groups] == [
+        ["viterbi chain", "particle filter"], ["beam selection", "smoother"]]
+    assert [[f.name for f, _ in g] for g in warmup._assign(fams, 4)] == [
+        ["viterbi chain"], ["smoother"], ["beam selection"], ["particle filter"]]
 
 
 _SENTINEL_CHILD = r"""
@@ -303,9 +317,12 @@ from armtrak_bench.evaluation.runner import WARMUP_S, trace_head
 from armtrak_bench.registry import build
 from armtrak_bench.reporting.bench import cold_start_trace
 est = build("estimator", sys.argv[1])
+if sys.argv[2] == "kernel":  # the kernel families' own warm functions first
+    for f in warmup.families_of(est)[1:]:
+        warmup._dispatcher(f.warm)()
 est.estimate(trace_head(cold_start_trace(), WARMUP_S), np.random.default_rng(0))
-fam = warmup.family_of(est)
-print(json.dumps({s: len(warmup._dispatcher(s).overloads) for s in fam.sentinels}))
+print(json.dumps({s: len(warmup._dispatcher(s).overloads)
+                  for f in warmup.families_of(est) for s in f.sentinels}))
 """
 
 
@@ -314,16 +331,19 @@ print(json.dumps({s: len(warmup._dispatcher(s).overloads) for s in fam.sentinels
                                   "particle_filter"])
 def test_each_estimators_first_call_compiles_or_loads_its_familys_sentinels(name):
     # In a fresh process (this one has compiled everything already): the estimator's warm-up
-    # call uses every sentinel of its family, so a warmed family does not look cold forever.
-    # (The sentinels of beam search's family include its own selection kernel; viterbi and
-    # fixed-lag only need the chain's, which the family's check also covers.)
+    # call uses every sentinel of its families, so a warmed family does not look cold forever;
+    # and a kernel family's warm function alone compiles the very variant the estimator uses
+    # (one specialisation after both, not two).
     import json
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", _SENTINEL_CHILD, name], capture_output=True,
-                         text=True, check=True)
-    used = json.loads(out.stdout.strip().splitlines()[-1])
-    if name in ("viterbi", "fixed_lag_viterbi"):
-        used.pop("armtrak_bench.hmm.family:_beam_select")
-    assert used and all(n == 1 for n in used.values()), used
+    def used(how):
+        out = subprocess.run([sys.executable, "-c", _SENTINEL_CHILD, name, how],
+                             capture_output=True, text=True, check=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    by_estimator = used("estimator")
+    assert by_estimator and all(n == 1 for n in by_estimator.values()), by_estimator
+    if name == "beam_search":
+        assert used("kernel")["armtrak_bench.hmm.family:_beam_select"] == 1
