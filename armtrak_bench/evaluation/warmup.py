@@ -222,13 +222,15 @@ def _child_env() -> dict:
 
 def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
     """Compile the cold kernel families of ``jobs`` side by side (module doc); return what was
-    done: ``spawned`` children, per process the families, ``wall_s``, ``child_cpu_s`` (the
-    children's CPU seconds as they report them), ``child_compilations``, ``failed`` (families
-    still missing from the cache afterwards) and ``reason`` when nothing was spawned.
+    done: ``spawned`` children, per process the families (``groups``, this process's first),
+    ``wall_s``, ``own_cpu_s`` (this process's CPU seconds meanwhile), ``child_cpus`` (each
+    child's CPU seconds, imports included, as it reports them) and their sum ``child_cpu_s``,
+    ``child_compilations``, ``failed`` (families still missing from the cache afterwards) and
+    ``reason`` when nothing was spawned.
     ``processes``: this process and its children (None: ``free_processes()``)."""
-    t0 = time.perf_counter()
-    report: dict = dict(spawned=0, groups=[], wall_s=0.0, child_cpu_s=0.0, child_compilations=0,
-                        failed=[], reason="")
+    t0, c0 = time.perf_counter(), time.process_time()
+    report: dict = dict(spawned=0, groups=[], wall_s=0.0, own_cpu_s=0.0, child_cpu_s=0.0,
+                        child_cpus=[], child_compilations=0, failed=[], reason="")
     cold = cold_families(jobs)
     n = free_processes() if processes is None else int(processes)
     n = min(n, len(cold))
@@ -261,7 +263,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
         log.info("parallel warm-up: %d cold kernel families in %d processes: %s",
                  len(cold), 1 + len(children), "; ".join(", ".join(g) for g in report["groups"]))
         _warm([j for _, fj in groups[0] for j in fj])  # this process's share meanwhile
-        report["own_s"] = time.perf_counter() - t0
+        report["own_s"], report["own_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
         for i, proc, result, err in children:
             try:
                 rc = proc.wait(timeout=max(1.0, CHILD_TIMEOUT_S - (time.perf_counter() - t0)))
@@ -273,6 +275,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
             if rc == 0 and result.exists():
                 done = json.loads(result.read_text())
                 report["child_cpu_s"] += done["cpu_s"]
+                report["child_cpus"].append(done["cpu_s"])
                 report["child_compilations"] += done["compilations"]
                 report.setdefault("child_s", []).append(time.perf_counter() - t0)
             else:

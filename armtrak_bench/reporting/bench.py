@@ -223,7 +223,8 @@ def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[
     rows = []
     with event.install_listener("numba:compile", Compilations()):
         c0, t0 = time.process_time(), time.perf_counter()
-        pre = dict(spawned=0, groups=[], child_cpu_s=0.0, child_compilations=0, reason="not run")
+        pre = dict(spawned=0, groups=[], child_cpu_s=0.0, child_cpus=[], child_compilations=0,
+                   reason="not run")
         if prewarm_processes:
             from armtrak_bench.evaluation.warmup import WarmupJob, prewarm
 
@@ -231,9 +232,10 @@ def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[
             pre = prewarm([WarmupJob(n, build_component("estimator", n), cold_start_trace, 0)
                            for n in estimators], processes=prewarm_processes)
         groups = " | ".join(", ".join(g) for g in pre["groups"]) or pre.get("reason", "")
-        rows.append(dict(estimator="parallel warm-up",
-                         cpu_s=time.process_time() - c0 + pre["child_cpu_s"],
+        own = time.process_time() - c0
+        rows.append(dict(estimator="parallel warm-up", cpu_s=own + pre["child_cpu_s"],
                          wall_s=time.perf_counter() - t0,
+                         path_cpu_s=max([own] + pre["child_cpus"]),
                          compilations=len(compiled) + pre["child_compilations"],
                          kernels=f"{pre['spawned']} children: {groups}"))
         for name, call in calls:
@@ -247,7 +249,8 @@ def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[
                 if f.__module__.startswith("armtrak_bench."):
                     key = f"{f.__module__.rsplit('.', 1)[-1]}.{f.__qualname__}"
                     ours[key] = ours.get(key, 0) + 1
-            rows.append(dict(estimator=name, cpu_s=cpu, wall_s=wall, compilations=len(compiled),
+            rows.append(dict(estimator=name, cpu_s=cpu, wall_s=wall, path_cpu_s=cpu,
+                             compilations=len(compiled),
                              kernels=" ".join(f"{k}:{n}" for k, n in sorted(ours.items()))))
     return rows
 
@@ -259,6 +262,7 @@ import numba
 from armtrak_bench.reporting.bench import cold_start_child
 rows = [dict(estimator="imports", cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - t0,
              compilations=0, kernels="")]
+rows[0]["path_cpu_s"] = rows[0]["cpu_s"]
 rows += cold_start_child(sys.argv[1].split(","), int(sys.argv[2]))
 print(json.dumps(rows))
 """
@@ -282,10 +286,12 @@ def cold_start(estimators: list[str] | None = None, processes: int = 2) -> list[
     the parallel warm-up (zero in the serial child). Rows: per estimator cold and warm CPU and
     wall seconds, their difference (what compiling costs over loading), compilations and
     kernels, and the same with the parallel warm-up (``parallel_*``; its CPU seconds include
-    the children's; ``parallel_kernels``: what was still compiled in the process itself); then
-    the whole suite with the target beside it (serial compilation is single-threaded, so its
-    CPU time is its wall time on an idle machine; the parallel warm-up's wall time is what it
-    brings down).
+    the children's; ``parallel_kernels``: what was still compiled in the process itself;
+    ``parallel_path_cpu_s``: the CPU seconds of the slowest process, i.e. the wall time when
+    every process has a core of its own, which a machine shared with other sessions does not
+    give); then the whole suite with the target beside it (serial compilation is
+    single-threaded, so its CPU time is its wall time on an idle machine; the parallel
+    warm-up's wall time is what it brings down).
     """
     import os
     import subprocess
@@ -310,11 +316,12 @@ def cold_start(estimators: list[str] | None = None, processes: int = 2) -> list[
                          compile_cpu_s=c["cpu_s"] - w["cpu_s"],
                          compilations=c["compilations"], warm_compilations=w["compilations"],
                          kernels=c["kernels"], parallel_cpu_s=p["cpu_s"],
-                         parallel_wall_s=p["wall_s"], parallel_compilations=p["compilations"],
+                         parallel_wall_s=p["wall_s"], parallel_path_cpu_s=p["path_cpu_s"],
+                         parallel_compilations=p["compilations"],
                          parallel_kernels=p["kernels"], target_s=None))
     keys = ("cold_cpu_s", "cold_wall_s", "warm_cpu_s", "warm_wall_s", "compile_cpu_s",
             "compilations", "warm_compilations")
-    pkeys = ("parallel_cpu_s", "parallel_wall_s", "parallel_compilations")
+    pkeys = ("parallel_cpu_s", "parallel_wall_s", "parallel_path_cpu_s", "parallel_compilations")
     total = {key: sum(r[key] for r in rows) for key in keys + pkeys}
     rows.append(dict(estimator="default suite", **{k: total[k] for k in keys}, kernels="",
                      **{k: total[k] for k in pkeys}, parallel_kernels=f"{processes} processes",
@@ -549,7 +556,8 @@ def sec_cold(cfg: Config, traces) -> list[dict]:
     t = rows[-1]
     print(f"  cold start: {t['cold_cpu_s']:.1f} s cpu, {t['cold_wall_s']:.1f} s wall serially; "
           f"{t['parallel_cpu_s']:.1f} s cpu, {t['parallel_wall_s']:.1f} s wall with the parallel "
-          f"warm-up (warm {t['warm_cpu_s']:.1f} s cpu)", flush=True)
+          f"warm-up, {t['parallel_path_cpu_s']:.1f} s cpu in its slowest process "
+          f"(warm {t['warm_cpu_s']:.1f} s cpu)", flush=True)
     return rows
 
 

@@ -159,6 +159,8 @@ def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
     assert total["compilations"] == sum(r["compilations"] for r in rows[:-1])
     assert total["cold_cpu_s"] == pytest.approx(sum(r["cold_cpu_s"] for r in rows[:-1]))
     assert total["parallel_wall_s"] == pytest.approx(sum(r["parallel_wall_s"] for r in rows[:-1]))
+    # nothing spawned: the slowest process is the only one
+    assert total["parallel_path_cpu_s"] == pytest.approx(total["parallel_cpu_s"])
 
 
 def test_the_default_suite_is_the_one_the_command_runs():
@@ -233,6 +235,7 @@ def test_the_parallel_warm_up_leaves_the_parent_nothing_to_compile_and_a_warm_ca
     assert not any(got["before"].values())  # an empty cache: both families cold
     assert rep["spawned"] == 1 and rep["groups"] == [["fake a"], ["fake b"]]  # heavier one here
     assert rep["failed"] == [] and rep["child_compilations"] > 0 and rep["child_cpu_s"] > 0
+    assert len(rep["child_cpus"]) == 1 and rep["own_cpu_s"] > 0
     assert all(got["after"].values())
     assert got["compiled"] == []  # the cells' warm-ups load everything
     assert "2 cold kernel families in 2 processes" in log
@@ -347,3 +350,31 @@ def test_each_estimators_first_call_compiles_or_loads_its_familys_sentinels(name
     assert by_estimator and all(n == 1 for n in by_estimator.values()), by_estimator
     if name == "beam_search":
         assert used("kernel")["armtrak_bench.hmm.family:_beam_select"] == 1
+
+
+def test_run_cells_prewarms_the_cells_it_will_compute_and_nothing_when_told_not_to(monkeypatch, tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from armtrak_bench.commands.cli import build_cells
+    from armtrak_bench.evaluation import runner, warmup
+    from armtrak_bench.paths import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose(config_name="config", overrides=["dataset=sim_quick"])
+    cells = build_cells(cfg, {"dataset": "sim_quick", "orientation": "oracle"})
+    seen = []
+
+    def spy(cells, processes=None, pending=None):
+        seen.append([c.estimator_name for c in cells if pending(c)])
+        return {}
+
+    monkeypatch.setattr(warmup, "prewarm_cells", spy)
+    monkeypatch.setattr(runner, "run_cell", lambda c, *a, **k: ({}, False))
+    monkeypatch.setattr(runner, "find_finished",  # viterbi's cell is stored already
+                        lambda store, key, ids: {} if key.estimator == "viterbi" else None)
+    runner.run_cells(cells, store_dir=tmp_path)
+    assert seen == [[c.estimator_name for c in cells if c.estimator_name != "viterbi"]]
+    runner.run_cells(cells, store_dir=tmp_path, rerun=True)
+    assert seen[-1] == [c.estimator_name for c in cells]
+    runner.run_cells(cells, store_dir=tmp_path, prewarm=False)
+    assert len(seen) == 2
