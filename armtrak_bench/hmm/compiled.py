@@ -363,10 +363,20 @@ def _step_setup(pa, pc, order_c, leaf_off, kk, o, box, cv, ck):
         o[1, jj] = pc[c, 1]
         o[2, jj] = pc[c, 2]
     for leaf in range(leaf_off.shape[0] - 1):
-        s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]
-        box[leaf, 0], box[leaf, 1] = np.min(o[0, s0:s1]), np.max(o[0, s0:s1])
-        box[leaf, 2], box[leaf, 3] = np.min(o[1, s0:s1]), np.max(o[1, s0:s1])
-        box[leaf, 4], box[leaf, 5] = np.min(o[2, s0:s1]), np.max(o[2, s0:s1])
+        s0, s1 = leaf_off[leaf], leaf_off[leaf + 1]  # a k-d leaf: s1 > s0
+        for a in range(3):
+            # np.min and np.max in one pass, the first of equal values as they keep it (a
+            # loop, not numba's generic reductions: those compiled 0.8 s of the cold start)
+            lo = o[a, s0]
+            hi = lo
+            for jj in range(s0 + 1, s1):
+                x = o[a, jj]
+                if x < lo:
+                    lo = x
+                if x > hi:
+                    hi = x
+            box[leaf, 2 * a] = lo
+            box[leaf, 2 * a + 1] = hi
     mvx = 0.0
     mvy = 0.0
     mvz = 0.0
