@@ -17,9 +17,9 @@ cache: ``kernel_cached``, a read of the kernel's index file, milliseconds), the 
 written, and at least two cores are free (``free_processes``: the usable cores less the other
 work of the 1-minute load average). A warm cache therefore spawns nothing. A failure (a child
 that crashes or times out, an estimator that cannot be pickled, a kernel still missing after its
-child) is logged as a warning and left to the in-process compilation. The children start with
-``sys.executable -m armtrak_bench.evaluation.warmup`` (a fresh interpreter: no fork of a process
-whose numba threads may be running, and the parent's ``__main__`` is not re-imported); numba's
+child) is logged as a warning and left to the in-process compilation. The children are fresh
+interpreters (``sys.executable -c``, running ``_child``; no fork of a process whose numba threads
+may be running, no re-import of the parent's main script) with ``WARMUP_CHILD_ENV`` set; numba's
 thread settings are inherited, not changed.
 
 Families and their sentinel kernels are the table ``FAMILIES`` (by estimator class): an
@@ -91,6 +91,10 @@ def warm_beam_select() -> None:
 
     prune_to_beam(np.array([[0.0, -1.0], [-np.inf, -2.0]]), 2)
 
+WARMUP_CHILD_ENV = "ARMTRAK_WARMUP_CHILD"
+"""Set to 1 in the environment of a warm-up child."""
+_CHILD_MAIN = ("import sys; from armtrak_bench.evaluation.warmup import _child; "
+               "_child(*sys.argv[1:])")
 CHILD_TIMEOUT_S = 600.0
 """A child still compiling after this long is stopped (its families then compile in-process)."""
 
@@ -217,7 +221,8 @@ def _child_env() -> dict:
     # This checkout first on the path, so that the child compiles (and caches) these sources.
     root = str(Path(__file__).resolve().parents[2])
     path = os.environ.get("PYTHONPATH")
-    return dict(os.environ, PYTHONPATH=root + (os.pathsep + path if path else ""))
+    return dict(os.environ, PYTHONPATH=root + (os.pathsep + path if path else ""),
+                **{WARMUP_CHILD_ENV: "1"})
 
 
 def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
@@ -256,7 +261,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                             "compiling them in this process", report["groups"][i], exc)
                 continue
             err = open(Path(tmp) / f"stderr{i}.txt", "w+")
-            proc = subprocess.Popen([sys.executable, "-m", __name__, str(payload), str(result)],
+            proc = subprocess.Popen([sys.executable, "-c", _CHILD_MAIN, str(payload), str(result)],
                                     env=_child_env(), stdout=subprocess.DEVNULL, stderr=err)
             children.append((i, proc, result, err))
         report["spawned"] = len(children)
@@ -319,6 +324,8 @@ def _child(payload: str, result: str) -> None:
     """A child's work: the warm-up calls of its jobs, then its CPU seconds and compilations."""
     from numba.core import event
 
+    logging.basicConfig(level=logging.WARNING)
+
     count = [0]
 
     class Count(event.Listener):
@@ -335,7 +342,3 @@ def _child(payload: str, result: str) -> None:
     Path(result).write_text(json.dumps(dict(cpu_s=time.process_time(), compilations=count[0],
                                             warm_s=time.perf_counter() - t0)))
 
-
-if __name__ == "__main__":
-    logging.basicConfig(level=logging.WARNING)
-    _child(sys.argv[1], sys.argv[2])

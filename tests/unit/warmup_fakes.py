@@ -34,9 +34,7 @@ class FakeB:
     """Exit the process (status 3) when called in a warm-up child: a child that dies."""
 
     def estimate(self, trace, rng):
-        main = sys.modules.get("__main__")
-        spec = getattr(main, "__spec__", None)
-        if self.crash_in_child and spec is not None and spec.name == "armtrak_bench.evaluation.warmup":
+        if self.crash_in_child and os.environ.get("ARMTRAK_WARMUP_CHILD") == "1":
             sys.stderr.write("fake child crash\n")
             sys.stderr.flush()
             os._exit(3)
