@@ -435,7 +435,7 @@ def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = Fa
 
     ``prewarm``: with an empty numba cache, first compile the cells' kernel families side by
     side in child processes (``warmup.prewarm_cells``; nothing is spawned when the cache is
-    warm, fewer than two families are cold or fewer than two cores are free)."""
+    warm, fewer than two families are cold or no other core is free)."""
     if store_dir is not None:
         # Before any work: a store that cannot be written would lose every computed cell.
         check_output_dir(store_dir, "store_dir", "runner")

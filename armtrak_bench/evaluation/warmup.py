@@ -14,8 +14,8 @@ cache this process compiles as before.
 
 When: only if at least two families are cold (one of their kernels is missing from numba's
 cache: ``kernel_cached``, a read of the kernel's index file, milliseconds), the cache can be
-written, and at least two cores are free (``free_processes``: the usable cores less the other
-work of the 1-minute load average). A warm cache therefore spawns nothing. A failure (a child
+written, and another core is free (``free_processes``: from the usable cores and the 1-minute
+load average). A warm cache therefore spawns nothing. A failure (a child
 that crashes or times out, an estimator that cannot be pickled, a kernel still missing after its
 child) is logged as a warning and left to the in-process compilation. The children are fresh
 interpreters (``sys.executable -c``, running ``_child``; no fork of a process whose numba threads
@@ -157,17 +157,22 @@ def cache_writable(sentinel: str) -> bool:
 
 
 def free_processes() -> int:
-    """Processes that can compile side by side now: the usable cores, less the other work of the
-    last minute (the 1-minute load average, less this process's own core)."""
+    """Processes that can compile side by side now: this one, plus one per other usable core
+    that was idle over the last minute (the 1-minute load average, rounded: a core counts as
+    free when it was busy less than half the time). Conservative on purpose: a core that
+    another session keeps busy gives a child nothing (the kernel shares the CPU between
+    sessions, so this session's processes would share one core), and the child's own start
+    and the kernels both processes compile make the parallel warm-up slower than the serial
+    one there (docs/hmm_performance.md, Cold start, second round)."""
     try:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
         usable = os.cpu_count() or 1
     try:
-        others = max(0.0, os.getloadavg()[0] - 1.0)
+        load = os.getloadavg()[0]
     except OSError:
-        others = 0.0
-    return max(1, min(usable, math.floor(usable - others + 0.5)))
+        load = 0.0
+    return max(1, min(usable, 1 + math.floor(usable - 1 - load + 0.5)))
 
 
 def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJob]]]:
@@ -241,7 +246,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
     n = min(n, len(cold))
     if n < 2:
         report["reason"] = (f"{len(cold)} cold kernel families" if len(cold) < 2
-                            else "fewer than two free cores")
+                            else "no other free core")
         return report
     if not all(cache_writable(f.sentinels[0]) for f, _ in cold):
         log.warning("parallel warm-up: numba's cache folder cannot be written (set "

@@ -270,16 +270,18 @@ def test_an_unwritable_cache_or_one_cold_family_spawns_nothing(monkeypatch, capl
     assert warmup.prewarm([], processes=2)["reason"] == "1 cold kernel families"
     monkeypatch.setattr(warmup, "cold_families", lambda jobs: two)
     monkeypatch.setattr(warmup, "free_processes", lambda: 1)
-    assert warmup.prewarm([])["reason"] == "fewer than two free cores"
+    assert warmup.prewarm([])["reason"] == "no other free core"
 
 
 def test_free_processes_counts_the_cores_the_load_leaves(monkeypatch):
     from armtrak_bench.evaluation import warmup
 
-    monkeypatch.setattr(warmup.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
-    for load, expect in ((0.3, 2), (1.0, 2), (1.6, 1), (2.0, 1), (5.0, 1)):
+    for cores, load, expect in ((2, 0.0, 2), (2, 0.3, 2), (2, 0.6, 1), (2, 1.0, 1), (2, 5.0, 1),
+                                (4, 0.3, 4), (4, 1.2, 3), (4, 3.0, 1), (1, 0.0, 1)):
+        monkeypatch.setattr(warmup.os, "sched_getaffinity", lambda pid, n=cores: set(range(n)),
+                            raising=False)
         monkeypatch.setattr(warmup.os, "getloadavg", lambda load=load: (load, 0.0, 0.0))
-        assert warmup.free_processes() == expect, load
+        assert warmup.free_processes() == expect, (cores, load)
 
 
 def test_the_families_name_real_cached_kernels_and_estimator_classes():
