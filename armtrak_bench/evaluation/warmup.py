@@ -4,7 +4,7 @@ On a fresh checkout every compiled estimator pays its compilation at its first c
 untimed warm-up, runner.warm_up), one after another in one process: about 28 CPU s for the
 default suite, one core busy, the other idle (docs/hmm_performance.md, Cold start). The kernel
 families of a suite are independent (the Viterbi step kernel chain that viterbi, fixed-lag and
-beam search share; the smoother's; the particle filter's), so before the first cell
+beam search share; beam search's selection; the smoother's; the particle filter's), so before the first cell
 ``prewarm_cells`` makes the same warm-up calls in child processes, one group of families per
 child, while this process makes those of the largest group; numba writes what each child
 compiled into its cache (the same one: the children inherit the environment and this checkout),
@@ -79,7 +79,8 @@ FAMILIES: dict[str, tuple[Family, ...]] = {
     "armtrak_bench.estimators.particle_filter.ParticleFilter": (PARTICLE_FILTER,),
 }
 """Estimator class (module.qualname) -> its kernel families; its warm-up call belongs to the
-first. Beam search's lattice is the Viterbi step kernel's (alone it compiles the whole chain);
+first. The sentinels are what the default knobs compile: a knob that needs another kernel
+(e.g. Viterbi threads > 1, the parallel step kernel) compiles it in its cell's warm-up. Beam search's lattice is the Viterbi step kernel's (alone it compiles the whole chain);
 its selection kernel (``prune_to_beam``: numba's np.partition, about 7 s) compiles on its own."""
 
 
@@ -90,6 +91,7 @@ def warm_beam_select() -> None:
     from armtrak_bench.hmm.family import prune_to_beam
 
     prune_to_beam(np.array([[0.0, -1.0], [-np.inf, -2.0]]), 2)
+
 
 WARMUP_CHILD_ENV = "ARMTRAK_WARMUP_CHILD"
 """Set to 1 in the environment of a warm-up child."""
@@ -116,12 +118,12 @@ class WarmupJob:
     """``Family.warm`` of a kernel family's job."""
 
 
-def first_blind_trace(cell, views=None):
-    """The blind trace of a cell's first trace, as compute_cell's warm-up gets it."""
+def first_blind_trace(cell):
+    """The blind trace of a cell's first trace, as compute_cell's warm-up gets it (through the
+    runner's shared view cache, which the cells then reuse)."""
     from armtrak_bench.evaluation.runner import SHARED_VIEWS, blind_trace
 
-    return blind_trace(cell, cell.dataset.load(cell.dataset.trace_ids()[0]),
-                       SHARED_VIEWS if views is None else views)
+    return blind_trace(cell, cell.dataset.load(cell.dataset.trace_ids()[0]), SHARED_VIEWS)
 
 
 def families_of(estimator) -> tuple[Family, ...]:
@@ -272,7 +274,14 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
         report["spawned"] = len(children)
         log.info("parallel warm-up: %d cold kernel families in %d processes: %s",
                  len(cold), 1 + len(children), "; ".join(", ".join(g) for g in report["groups"]))
-        _warm([j for _, fj in groups[0] for j in fj])  # this process's share meanwhile
+        try:
+            _warm([j for _, fj in groups[0] for j in fj])  # this process's share meanwhile
+        except BaseException:  # e.g. an interrupt: no child outlives the run
+            for _, proc, _, err in children:
+                proc.kill()
+                proc.wait()
+                err.close()
+            raise
         report["own_s"], report["own_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
         for i, proc, result, err in children:
             try:
@@ -287,7 +296,6 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                 report["child_cpu_s"] += done["cpu_s"]
                 report["child_cpus"].append(done["cpu_s"])
                 report["child_compilations"] += done["compilations"]
-                report.setdefault("child_s", []).append(time.perf_counter() - t0)
             else:
                 err.seek(0)
                 tail = err.read()[-2000:].strip()
