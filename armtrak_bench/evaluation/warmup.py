@@ -165,7 +165,9 @@ def free_processes() -> int:
     another session keeps busy gives a child nothing (the kernel shares the CPU between
     sessions, so this session's processes would share one core), and the child's own start
     and the kernels both processes compile make the parallel warm-up slower than the serial
-    one there (docs/hmm_performance.md, Cold start, second round)."""
+    one there (docs/hmm_performance.md, Cold start, second round). Jobs that a parallel
+    launcher (hydra's joblib) starts together may each still see idle cores, since the load
+    average lags: each then spawns, and the machine compiles with more processes than cores."""
     try:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
