@@ -65,7 +65,7 @@ class Family:
 
 _CHAIN = "armtrak_bench.hmm.compiled:_step_kernel_serial"
 VITERBI = Family("viterbi chain", (_CHAIN,), 13.5)
-BEAM_SELECT = Family("beam selection", ("armtrak_bench.hmm.family:_beam_select",), 7.0,
+BEAM_SELECT = Family("beam selection", ("armtrak_bench.hmm.family:_beam_select",), 2.0,
                      warm="armtrak_bench.evaluation.warmup:warm_beam_select")
 SMOOTHER = Family("smoother", ("armtrak_bench.hmm.compiled:_build_layer",), 8.0)
 PARTICLE_FILTER = Family("particle filter",
@@ -81,7 +81,8 @@ FAMILIES: dict[str, tuple[Family, ...]] = {
 """Estimator class (module.qualname) -> its kernel families; its warm-up call belongs to the
 first. The sentinels are what the default knobs compile: a knob that needs another kernel
 (e.g. Viterbi threads > 1, the parallel step kernel) compiles it in its cell's warm-up. Beam search's lattice is the Viterbi step kernel's (alone it compiles the whole chain);
-its selection kernel (``prune_to_beam``: numba's np.partition, about 7 s) compiles on its own."""
+its selection kernel (``prune_to_beam``, about 2 CPU s since it no longer uses numba's
+np.partition, 7 s before) compiles on its own."""
 
 
 def warm_beam_select() -> None:

@@ -308,8 +308,9 @@ def test_the_families_are_balanced_heaviest_first_and_kernel_jobs_lead_their_pro
     fams = [(warmup.VITERBI, ["v"]), (warmup.BEAM_SELECT, ["b"]), (warmup.SMOOTHER, ["s"]),
             (warmup.PARTICLE_FILTER, ["p"])]
     groups = warmup._assign(fams, 2)
+    # (weights 13.5, 2, 8, 1 CPU s: the chain alone here, the rest in the child, its kernel job first)
     assert [[f.name for f, _ in g] for g in groups] == [
-        ["viterbi chain", "particle filter"], ["beam selection", "smoother"]]
+        ["viterbi chain"], ["beam selection", "smoother", "particle filter"]]
     assert [[f.name for f, _ in g] for g in warmup._assign(fams, 4)] == [
         ["viterbi chain"], ["smoother"], ["beam selection"], ["particle filter"]]
 
