@@ -133,6 +133,11 @@ def families_of(estimator) -> tuple[Family, ...]:
 
 
 def _dispatcher(sentinel: str):
+    """The kernel (or warm function) ``module:function`` of a family of ``FAMILIES``; any other
+    name is refused before anything is imported (the child reads its names from a payload)."""
+    known = {n for fams in FAMILIES.values() for f in fams for n in (*f.sentinels, f.warm) if n}
+    if sentinel not in known:
+        raise ValueError(f"{sentinel!r} is not a kernel or warm function of warmup.FAMILIES")
     module, name = sentinel.split(":")
     return getattr(importlib.import_module(module), name)
 

@@ -36,8 +36,15 @@ PICKLE_MODULES = {"pickle", "cPickle", "_pickle", "dill", "cloudpickle", "shelve
 UNSAFE_CALL_ATTRS = {"read_pickle", "unsafe_load", "full_load", "load_all", "unsafe_load_all"}
 SAFE_YAML_LOADERS = {"SafeLoader", "CSafeLoader", "BaseLoader", "CBaseLoader"}
 HYDRA_INSTANTIATORS = {"instantiate", "call", "get_class", "get_method", "get_object", "_locate"}
-DYNAMIC_IMPORT_OK = {"armtrak_bench/registry.py"}
-"""Files allowed to import a module named by a variable (the registry checks the name first)."""
+DYNAMIC_IMPORT_OK = {"armtrak_bench/registry.py", "armtrak_bench/evaluation/warmup.py"}
+"""Files allowed to import a module named by a variable, each checking the name first against its
+own table (the registry's targets; the warm-up's kernel families, ``warmup._dispatcher``)."""
+PICKLE_IPC_OK = {"armtrak_bench/evaluation/warmup.py"}
+"""Files allowed to use pickle, for inter-process hand-over only: the parallel warm-up passes its
+own estimator objects to a child process it starts, through a private temporary folder (mode
+0700, removed afterwards), as multiprocessing does. No file that the package did not write in
+the same run is ever unpickled; test_warmup_unpickles_only_what_it_wrote_itself checks the
+warm-up's use."""
 
 
 def _dotted(node: ast.AST) -> str:
@@ -67,7 +74,8 @@ def unsafe_patterns(source: str, rel_path: str = "<snippet>") -> list[str]:
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
-                if alias.name.split(".")[0] in PICKLE_MODULES:
+                if alias.name.split(".")[0] in PICKLE_MODULES and not (
+                        alias.name == "pickle" and rel_path in PICKLE_IPC_OK):
                     flag(node, f"imports {alias.name}")
         elif isinstance(node, ast.ImportFrom):
             mod = node.module or ""
@@ -167,6 +175,26 @@ def test_package_has_no_unsafe_loading():
         rel = path.relative_to(PROJECT_ROOT).as_posix()
         problems += unsafe_patterns(path.read_text(encoding="utf-8"), rel)
     assert not problems, "unsafe loading:\n" + "\n".join(problems)
+
+
+def test_warmup_unpickles_only_what_it_wrote_itself():
+    """The one pickle exemption (PICKLE_IPC_OK): warmup.py writes its payload into a
+    tempfile.TemporaryDirectory (private, removed) and its child reads the path it is given;
+    nothing else in the module loads a pickle, and it refuses kernel names not in its table."""
+    from armtrak_bench.evaluation import warmup
+
+    source = (PROJECT_ROOT / "armtrak_bench/evaluation/warmup.py").read_text(encoding="utf-8")
+    tree = ast.parse(source)
+    loads = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and _dotted(n.func) in ("pickle.loads", "pickle.load")]
+    dumps = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and _dotted(n.func) in ("pickle.dumps", "pickle.dump")]
+    assert len(loads) == 1 and len(dumps) == 1
+    child = next(n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name == "_child")
+    assert loads[0] in list(ast.walk(child))  # only the child unpickles, the file it was handed
+    assert "tempfile.TemporaryDirectory" in source
+    for other in PICKLE_IPC_OK - {"armtrak_bench/evaluation/warmup.py"}:
+        pytest.fail(f"unexpected pickle exemption {other}")
+    with pytest.raises(ValueError, match="not a kernel"):
+        warmup._dispatcher("os:system")
 
 
 # ---------------------------------------------------------------- 2. trace ids
