@@ -8,7 +8,9 @@ each step, in log space (``hmm_family.OnlineSmoother``). The estimate is the pos
 Unlike Viterbi, the answer depends on sigma_accel even with a flat prior (it sets how peaked
 the posterior is). Cost: each forward or backward step is one dense matrix product
 (``hmm_family._lse_forward``, BLAS on one thread; offline, 1.5-2.6x the full Viterbi's time,
-docs/hmm_performance.md); a fixed lag L repeats L backward steps at every step.
+docs/hmm_performance.md); a fixed lag L repeats L backward steps at every step. With the
+heavy-tailed residual (``accel_outlier_weight`` > 0, a two-Gaussian scale mixture) each message
+step is one such product per component, twice the cost.
 
 Posterior (docs/scoring.md): the marginals themselves, over the step's cloud points, offline or
 fixed-lag (kind 'marginal' / 'fixed_lag_marginal'), the ``posterior_support`` heaviest points per
@@ -46,8 +48,9 @@ def _temper(marg: np.ndarray, temperature: float) -> np.ndarray:
 
 class _SmootherState(OnlineState):
     def __init__(self, problem, obs, points, lag, output, project, radius, support=0,
-                 temperature=1.0, bandwidth_m=0.04):
-        self.sm = OnlineSmoother(problem, lag)
+                 temperature=1.0, bandwidth_m=0.04, outlier_weight=0.0, outlier_scale=4.0):
+        self.sm = OnlineSmoother(problem, lag, outlier_weight=outlier_weight,
+                                 outlier_scale=outlier_scale)
         self.post = PosteriorBuilder(problem.n_steps, support, "top") if support else None
         self.temperature, self.bandwidth_m = float(temperature), float(bandwidth_m)
         self.kind = "marginal" if lag >= problem.n_steps else "fixed_lag_marginal"
@@ -106,6 +109,15 @@ class Smoother(HmmKnobs, OnlineEstimator):
     posterior_temperature: float = 1.0
     """T: the reported posterior is the marginal^(1/T), renormalised (1: the marginal itself;
     > 1 inflates an over-confident posterior). Never changes the point estimate."""
+    accel_outlier_weight: float = 0.0
+    """w in [0, 1): the acceleration residual is the Gaussian scale mixture
+    (1 - w) N(0, sigma_accel^2 I) + w N(0, (accel_outlier_scale sigma_accel)^2 I), a heavy tail
+    for the steps whose acceleration the arm does not explain (the torso's; docs/tuning.md, "A
+    heavy-tailed acceleration residual"). The posterior is exact for the mixture; each message
+    step costs one matrix product per component. 0: the Gaussian, today's smoother exactly."""
+    accel_outlier_scale: float = 4.0
+    """k > 1: the wide component's standard deviation in units of sigma_accel (only used when
+    accel_outlier_weight > 0)."""
 
     def __post_init__(self):
         HmmKnobs.__post_init__(self)
@@ -119,10 +131,30 @@ class Smoother(HmmKnobs, OnlineEstimator):
         self._require("posterior_temperature", isinstance(self.posterior_temperature, (int, float))
                       and np.isfinite(self.posterior_temperature)
                       and 0.05 <= self.posterior_temperature <= 1000, "a number in [0.05, 1000]")
+        self._require("accel_outlier_weight", isinstance(self.accel_outlier_weight, (int, float))
+                      and not isinstance(self.accel_outlier_weight, bool)
+                      and 0.0 <= self.accel_outlier_weight < 1.0, "a number in [0, 1)")
+        self._require("accel_outlier_scale", isinstance(self.accel_outlier_scale, (int, float))
+                      and not isinstance(self.accel_outlier_scale, bool)
+                      and 1.0 < self.accel_outlier_scale <= 1000.0, "a number in (1, 1000]")
+        if self.torso_accel_sigma > 0 and self.accel_outlier_weight > 0:
+            raise ConfigError(f"estimator '{self.name}'", "accel_outlier_weight", "the torso "
+                              "model's EM has a Gaussian M-step; it is not derived for the "
+                              "mixture residual", "set estimator.accel_outlier_weight=0 or "
+                              "estimator.torso_accel_sigma=0")
         if self.torso_accel_sigma > 0 and self.lag_steps is not None:
             raise ConfigError(f"estimator '{self.name}'", "torso_accel_sigma", "the torso model's "
                               "EM needs the whole trace (offline smoothing)",
                               "set estimator.lag_steps=null or estimator.torso_accel_sigma=0")
+
+    def knobs(self) -> dict:
+        """Every knob, except the mixture's two at w = 0 (the Gaussian, where the scale is
+        unused): the knob hash, and so the stored cells, of the smoother before the mixture."""
+        d = super().knobs()
+        if self.accel_outlier_weight == 0:
+            d.pop("accel_outlier_weight")
+            d.pop("accel_outlier_scale")
+        return d
 
     def output_times(self, trace: Trace) -> np.ndarray:
         t = trace.torso.t if trace.torso is not None else trace.accel.t
@@ -148,6 +180,7 @@ class Smoother(HmmKnobs, OnlineEstimator):
             torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
         state = _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
                                self.project_to_sphere, trace.arm.upper_arm, self.posterior_support,
-                               self.posterior_temperature, self.grid_spacing_cm / 100.0)
+                               self.posterior_temperature, self.grid_spacing_cm / 100.0,
+                               float(self.accel_outlier_weight), float(self.accel_outlier_scale))
         state.info.update(torso_info)
         return state

@@ -816,6 +816,136 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
     return _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out)
 
 
+# The Gaussian scale mixture of the acceleration residual (the smoother's accel_outlier_weight
+# and accel_outlier_scale; derivation in docs/tuning.md, "A heavy-tailed acceleration residual").
+# p(r) = sum_m pi_m N(r; 0, s_m^2 I), r in R^3, with the common factor (2 pi s_0^2)^(-3/2) of
+# every transition dropped (each path of a segment has the same number of transitions, so it
+# cancels in the posterior), leaves the transition log-weight
+#   T_mix(a, b, c) = log sum_m exp(lw_m - |r|^2 / (2 s_m^2)),   lw_m = log pi_m - 3 log(s_m / s_0),
+# where the -3 log(s_m / s_0) is what is left of the components' own normalising constants (for
+# one Gaussian it cancels, which is why the Gaussian kernels drop it). The messages are linear in
+# the transition weight exp(T_mix) = sum_m exp(lw_m) exp(T_m), so
+#   alpha'[(b, c)] = log sum_m exp(lw_m + logsumexp_a (alpha[(a, b)] + T_m(a, b, c))) + lp[c]
+# (the same for the backward message): one call of the Gaussian kernel per component, with its
+# own denominator 2 s_m^2, combined by a log-sum-exp. Exact for the mixture, not an approximation.
+
+def mixture_components(sigma_accel: float, outlier_weight: float, outlier_scale: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(denoms, log_weights) of the two-component mixture (1 - w) N(0, s^2 I) + w N(0, (k s)^2 I):
+    denoms 2 s_m^2, log weights log pi_m - 3 log(s_m / s) (see above). Needs 0 < w < 1."""
+    if not 0.0 < outlier_weight < 1.0:
+        raise ValueError(f"outlier_weight must be in (0, 1), got {outlier_weight}")
+    if not outlier_scale > 0.0:
+        raise ValueError(f"outlier_scale must be > 0, got {outlier_scale}")
+    denoms = np.array([2.0 * sigma_accel**2, 2.0 * (outlier_scale * sigma_accel)**2])
+    log_weights = np.array([math.log1p(-outlier_weight),
+                            math.log(outlier_weight) - 3.0 * math.log(outlier_scale)])
+    return denoms, log_weights
+
+
+@njit(cache=True)
+def _trans_mixture(pa, i, pb, j, pc, l, acc, dt2, denoms, log_weights):
+    """T_mix(pa[i], pb[j], pc[l]) written directly: log sum_m exp(lw_m + T_m), T_m the Gaussian
+    transition log-weight with denominator denoms[m] (``_trans_exact``)."""
+    mx = -np.inf
+    for m in range(denoms.shape[0]):
+        mx = max(mx, log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m]))
+    tot = 0.0
+    for m in range(denoms.shape[0]):
+        tot += math.exp(log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m]) - mx)
+    return mx + math.log(tot)
+
+
+@njit(cache=True)
+def _lse_forward_mixture_reference(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
+                                   acc, dt2, denoms, log_weights, out):
+    """out[(b, c)] = logsumexp_a (alpha[(a, b)] + T_mix(a, b, c)) + lp[c], one exact transition
+    per term, shifted by each sum's exact maximum (two passes); returns any finite."""
+    for s in range(n_next):
+        out[s] = -np.inf
+    alive = False
+    for j in range(pb.shape[0]):
+        for e in range(soff[j], soff[j + 1]):
+            cl = suc[e]
+            mx = -np.inf
+            for s in range(off[j], off[j + 1]):
+                if alpha[s] > -np.inf:
+                    mx = max(mx, alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
+                                                           denoms, log_weights))
+            if mx == -np.inf:
+                continue
+            tot = 0.0
+            for s in range(off[j], off[j + 1]):
+                if alpha[s] > -np.inf:
+                    tot += math.exp(alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
+                                                              denoms, log_weights) - mx)
+            out[spos[e]] = mx + math.log(tot) + lp_c[cl]
+            alive = True
+    return alive
+
+
+@njit(cache=True)
+def _lse_backward_mixture_reference(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc,
+                                    dt2, denoms, log_weights, out):
+    """out[(a, b)] = logsumexp_c (T_mix(a, b, c) + lp[c] + beta_next[(b, c)]), as the forward."""
+    for s in range(off[-1]):
+        out[s] = -np.inf
+    for j in range(pb.shape[0]):
+        for s in range(off[j], off[j + 1]):
+            ia = prv[s]
+            mx = -np.inf
+            for e in range(soff[j], soff[j + 1]):
+                v = lp_c[suc[e]] + beta_next[spos[e]]
+                if v > -np.inf:
+                    mx = max(mx, v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
+                                                    log_weights))
+            if mx == -np.inf:
+                continue
+            tot = 0.0
+            for e in range(soff[j], soff[j + 1]):
+                v = lp_c[suc[e]] + beta_next[spos[e]]
+                if v > -np.inf:
+                    tot += math.exp(v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
+                                                       log_weights) - mx)
+            out[s] = mx + math.log(tot)
+    return True
+
+
+def _lse_forward_mixture(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2,
+                         denoms, log_weights, out):
+    """Same as ``_lse_forward_mixture_reference``: one ``_lse_forward`` per component (each its
+    own matrix product, or rows where its exponent range is too wide), combined by a log-sum-exp
+    (the messages are linear in the transition weight; see above)."""
+    part = np.empty(n_next)
+    alive = False
+    for m in range(denoms.shape[0]):
+        dest = out if m == 0 else part
+        # Reachability is the same for every component: alive is too (or of them all).
+        alive = _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2,
+                             float(denoms[m]), dest) or alive
+        if m == 0:
+            out += log_weights[0]
+        else:
+            np.logaddexp(out, part + log_weights[m], out=out)
+    return alive
+
+
+def _lse_backward_mixture(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2,
+                          denoms, log_weights, out):
+    """Same as ``_lse_backward_mixture_reference``: one ``_lse_backward`` per component,
+    combined by a log-sum-exp (as ``_lse_forward_mixture``)."""
+    part = np.empty(off[-1])
+    for m in range(denoms.shape[0]):
+        dest = out if m == 0 else part
+        _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2,
+                      float(denoms[m]), dest)
+        if m == 0:
+            out += log_weights[0]
+        else:
+            np.logaddexp(out, part + log_weights[m], out=out)
+    return True
+
+
 @njit(cache=True)
 def _marginal(key, g, n):
     """The normalised distribution over n points of sum_{s: key[s] = i} exp(g[s])."""
@@ -847,17 +977,29 @@ class OnlineSmoother:
     ``reference=True`` uses the straightforward kernels (one libm exp and one exact transition
     per term), kept as the tests' oracle for the fast affine-row kernels; the two agree to
     rounding.
+
+    ``outlier_weight`` w > 0: the acceleration residual is the Gaussian scale mixture
+    (1 - w) N(0, sigma^2 I) + w N(0, (outlier_scale sigma)^2 I) (``mixture_components``; one
+    kernel call per component). w = 0 is the Gaussian: the same kernels and calls as without the
+    mixture (bit for bit), ``outlier_scale`` unused.
     """
 
-    def __init__(self, problem: HmmProblem, lag: int, reference: bool = False):
+    def __init__(self, problem: HmmProblem, lag: int, reference: bool = False,
+                 outlier_weight: float = 0.0, outlier_scale: float = 4.0):
         if lag < 0:
             raise ValueError(f"lag must be >= 0, got {lag}")
         self.problem = problem
         self.lag = int(lag)
         self.reference = bool(reference)
-        self._fwd = _lse_forward_reference if reference else _lse_forward
-        self._bwd = _lse_backward_reference if reference else _lse_backward
         self.lat = Lattice(problem)
+        if outlier_weight == 0.0:
+            self._fwd = _lse_forward_reference if reference else _lse_forward
+            self._bwd = _lse_backward_reference if reference else _lse_backward
+            self._trans = (self.lat.denom,)  # the kernels' transition arguments
+        else:
+            self._fwd = _lse_forward_mixture_reference if reference else _lse_forward_mixture
+            self._bwd = _lse_backward_mixture_reference if reference else _lse_backward_mixture
+            self._trans = mixture_components(problem.sigma_accel, outlier_weight, outlier_scale)
         self.k = -1
         self.layers: dict = {}
         self.alpha: dict[int, np.ndarray] = {}
@@ -875,7 +1017,7 @@ class OnlineSmoother:
             alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
                                  lat.lps[k], np.array(self.problem.accel[k - 1]),  # writable: one signature
-                                 lat.dt2, lat.denom, a)
+                                 lat.dt2, *self._trans, a)
             if not (alive and np.any(a > -np.inf)):
                 if lay.n_states == 0:
                     raise ValueError(f"no allowed pair at steps {k - 1}-{k}")
@@ -896,7 +1038,7 @@ class OnlineSmoother:
             b = np.empty(lay.n_states)
             self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
-                          np.array(self.problem.accel[m]), lat.dt2, lat.denom, b)  # writable
+                          np.array(self.problem.accel[m]), lat.dt2, *self._trans, b)  # writable
             beta[m] = b
         out = {}
         for s in range(lo, hi):
@@ -940,18 +1082,24 @@ class OnlineSmoother:
         return sorted(marg.items())
 
 
-def smooth(problem: HmmProblem, reference: bool = False) -> list[np.ndarray]:
-    """Offline posterior marginals of the elbow point at every step (over ``step_indices(k)``)."""
-    sm = OnlineSmoother(problem, lag=problem.n_steps, reference=reference)
+def smooth(problem: HmmProblem, reference: bool = False, outlier_weight: float = 0.0,
+           outlier_scale: float = 4.0) -> list[np.ndarray]:
+    """Offline posterior marginals of the elbow point at every step (over ``step_indices(k)``);
+    ``outlier_weight`` / ``outlier_scale``: the mixture residual of ``OnlineSmoother``."""
+    sm = OnlineSmoother(problem, lag=problem.n_steps, reference=reference,
+                        outlier_weight=outlier_weight, outlier_scale=outlier_scale)
     for k in range(problem.n_steps):
         sm.step(k)
     return [m for _, m in sm.flush()]
 
 
-def smooth_online(problem: HmmProblem, lag: int, reference: bool = False
+def smooth_online(problem: HmmProblem, lag: int, reference: bool = False,
+                  outlier_weight: float = 0.0, outlier_scale: float = 4.0
                   ) -> tuple[list[np.ndarray], np.ndarray]:
     """Fixed-lag marginals of every step and the step at which each was emitted."""
-    return _drive_online(OnlineSmoother(problem, lag, reference=reference), problem.n_steps)
+    return _drive_online(OnlineSmoother(problem, lag, reference=reference,
+                                        outlier_weight=outlier_weight,
+                                        outlier_scale=outlier_scale), problem.n_steps)
 
 
 # --------------------------------------------------------------------------------------------
