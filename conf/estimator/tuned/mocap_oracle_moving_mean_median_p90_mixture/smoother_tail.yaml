@@ -1,0 +1,11 @@
+# smoother_tail tuned on mocap with orientation=oracle: the setting of conf/tune/smoother_tail.yaml
+# (15 settings, from conf/estimator/smoother.yaml) with the lowest mean_median_p90
+# (mean of the elbow and wrist medians and 90th percentiles) over the moving traces of the 9 users' pooled steps: elbow median 12.24 / p90 19.55 cm, wrist median 12.24 / p90 19.56 cm (in-sample).
+# The cross-validated (held-out users) errors: results/tables/tune_mocap_oracle_moving_mean_median_p90_mixture.md
+# Made by (docs/tuning.md):
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --estimators averaging smoother_tail smoother_mixture --grid averaging.cloud_softness_deg=0,5,10 --criterion mean_median_p90 --tag mixture --traces moving --no-progress
+# Use:
+#   armtrak-bench estimator=tuned/mocap_oracle_moving_mean_median_p90_mixture/smoother_tail dataset=mocap orientation=oracle
+_target_: armtrak_bench.estimators.smoother.Smoother
+sigma_accel: 4.0   # differs: tuned on mocap/oracle
+project_to_sphere: false   # differs: tuned on mocap/oracle
