@@ -1025,9 +1025,9 @@ class OnlineSmoother:
                 self.starts.add(k)
         self.layers[k], self.alpha[k] = lay, a
 
-    def _marginals(self, lo: int, hi: int, top: int) -> dict[int, np.ndarray]:
-        """Marginals of steps lo..hi-1 given the data up to step ``top`` (the backward sweep
-        starts at layer top with log beta = 0)."""
+    def _betas(self, lo: int, top: int) -> dict[int, np.ndarray]:
+        """Log backward messages of layers max(lo, 1)..top given the data up to step ``top``
+        (log beta = 0 at layer top and at the last layer of every segment)."""
         lat = self.lat
         beta = {top: np.zeros(self.layers[top].n_states)}
         for m in range(top - 1, max(lo, 1) - 1, -1):
@@ -1040,6 +1040,13 @@ class OnlineSmoother:
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
                           np.array(self.problem.accel[m]), lat.dt2, *self._trans, b)  # writable
             beta[m] = b
+        return beta
+
+    def _marginals(self, lo: int, hi: int, top: int) -> dict[int, np.ndarray]:
+        """Marginals of steps lo..hi-1 given the data up to step ``top`` (the backward sweep
+        starts at layer top with log beta = 0)."""
+        lat = self.lat
+        beta = self._betas(lo, top)
         out = {}
         for s in range(lo, hi):
             # Step s is the current point of layer s, except step 0 and a step just before a
@@ -1091,6 +1098,37 @@ def smooth(problem: HmmProblem, reference: bool = False, outlier_weight: float =
     for k in range(problem.n_steps):
         sm.step(k)
     return [m for _, m in sm.flush()]
+
+
+def outlier_responsibilities(problem: HmmProblem, outlier_weight: float,
+                             outlier_scale: float) -> np.ndarray:
+    """(T,) for each interior step k, the posterior probability that the mixture's wide
+    component generated the acceleration residual r_k (of accel[k], the transition into step
+    k + 1); nan at steps 0 and T-1 and where a segment starts at k + 1 (no transition).
+
+    E_q[w' N_1(r_k) / p(r_k)] = Z_k1 / Z, with Z_k1 the partition function with transition k's
+    weight replaced by its wide component's alone: log Z_k1 = logsumexp(lw_1 + F_1 + beta) over
+    the states of layer k + 1, F_1 the forward kernel with the wide denominator (docs/tuning.md,
+    "A heavy-tailed acceleration residual")."""
+    n = problem.n_steps
+    sm = OnlineSmoother(problem, lag=n, outlier_weight=outlier_weight, outlier_scale=outlier_scale)
+    for k in range(n):
+        sm.step(k)  # offline: every layer and forward message is kept until flush
+    lat = sm.lat
+    beta = sm._betas(1, n - 1)
+    denoms, log_weights = sm._trans
+    out = np.full(n, np.nan)
+    for k in range(2, n):  # layer k: the pairs (x[k-1], x[k]), entered by transition k - 1
+        if k in sm.starts:
+            continue
+        prev, lay = sm.layers[k - 1], sm.layers[k]
+        wide = np.empty(lay.n_states)
+        _lse_forward(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
+                     sm.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states, lat.lps[k],
+                     np.array(problem.accel[k - 1]), lat.dt2, float(denoms[1]), wide)
+        log_z = np.logaddexp.reduce(sm.alpha[k] + beta[k])
+        out[k - 1] = math.exp(np.logaddexp.reduce(wide + log_weights[1] + beta[k]) - log_z)
+    return out
 
 
 def smooth_online(problem: HmmProblem, lag: int, reference: bool = False,

@@ -237,3 +237,27 @@ def test_estimator_with_the_mixture():
     assert np.all(np.isfinite(mix.elbow)) and mix.elbow.shape == base.elbow.shape
     np.testing.assert_allclose(np.linalg.norm(mix.elbow, axis=1), trace.arm.upper_arm)
     assert np.abs(mix.elbow - Smoother(grid_spacing_cm=8.0, sigma_accel=0.3).estimate(view, rng).elbow).max() > 1e-6
+
+
+@pytest.mark.parametrize("seed,w,k", [(0, 0.3, 4.0), (1, 0.1, 8.0)])
+def test_outlier_responsibilities_are_the_brute_force_posterior_expectation(seed, w, k):
+    """E_q[w N(r_k; 0, (k s)^2) / p_mix(r_k)] at every interior step, by enumerating every path."""
+    p = _tiny(900 + seed)
+    idx = [list(p.step_indices(s)) for s in range(p.n_steps)]
+    lps = p.step_log_priors()
+    scores, resp = [], []
+    wide = multivariate_normal(np.zeros(3), (k * p.sigma_accel)**2 * np.eye(3))
+    for path in itertools.product(*idx):
+        x = p.points[list(path)]
+        if np.any(np.linalg.norm(np.diff(x, axis=0), axis=1) > p.radius):
+            continue
+        r = (x[2:] - 2 * x[1:-1] + x[:-2]) / p.dt**2 - p.accel[1:-1]
+        lm = _log_mixture_density(r, p.sigma_accel, w, k)
+        scores.append(lm.sum() + lps[np.arange(p.n_steps), list(path)].sum())
+        resp.append(np.exp(np.log(w) + wide.logpdf(r) - lm))
+    q = np.exp(np.array(scores) - logsumexp(scores))
+    expect = q @ np.array(resp)
+    ours = family.outlier_responsibilities(p, w, k)
+    assert np.isnan(ours[0]) and np.isnan(ours[-1])
+    np.testing.assert_allclose(ours[1:-1], expect, rtol=0, atol=1e-12)
+    assert np.ptp(expect) > 1e-3  # not a constant
