@@ -12,7 +12,9 @@
   step is one dense matrix product, a BLAS dgemm on one thread (``_lse_forward`` /
   ``_lse_backward``, see the comment above them; affine-row kernels when the exponent range is
   too wide); the plain
-  kernels (``reference=True``) are kept as the tests' oracle and agree to rounding.
+  kernels (``reference=True``) are kept as the tests' oracle and agree to rounding. Optionally
+  with a heavy-tailed residual, a two-Gaussian scale mixture (``mixture_components``): one
+  kernel call per component, combined by a log-sum-exp, exact for the mixture.
 
 Causality: both online classes read the problem's data of step k (its cloud and the
 acceleration of step k - 1, which enters the transition into step k) only when ``step(k)`` is
