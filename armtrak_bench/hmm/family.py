@@ -12,7 +12,9 @@
   step is one dense matrix product, a BLAS dgemm on one thread (``_lse_forward`` /
   ``_lse_backward``, see the comment above them; affine-row kernels when the exponent range is
   too wide); the plain
-  kernels (``reference=True``) are kept as the tests' oracle and agree to rounding.
+  kernels (``reference=True``) are kept as the tests' oracle and agree to rounding. Optionally
+  with a heavy-tailed residual, a two-Gaussian scale mixture (``mixture_components``): one
+  kernel call per component, combined by a log-sum-exp, exact for the mixture.
 
 Causality: both online classes read the problem's data of step k (its cloud and the
 acceleration of step k - 1, which enters the transition into step k) only when ``step(k)`` is
@@ -855,6 +857,136 @@ def _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, d
     return _backward_finish(pa, pb, off, prv, acc, dt2, kk, c0, rrow, nn, out)
 
 
+# The Gaussian scale mixture of the acceleration residual (the smoother's accel_outlier_weight
+# and accel_outlier_scale; derivation in docs/tuning.md, "A heavy-tailed acceleration residual").
+# p(r) = sum_m pi_m N(r; 0, s_m^2 I), r in R^3, with the common factor (2 pi s_0^2)^(-3/2) of
+# every transition dropped (each path of a segment has the same number of transitions, so it
+# cancels in the posterior), leaves the transition log-weight
+#   T_mix(a, b, c) = log sum_m exp(lw_m - |r|^2 / (2 s_m^2)),   lw_m = log pi_m - 3 log(s_m / s_0),
+# where the -3 log(s_m / s_0) is what is left of the components' own normalising constants (for
+# one Gaussian it cancels, which is why the Gaussian kernels drop it). The messages are linear in
+# the transition weight exp(T_mix) = sum_m exp(lw_m) exp(T_m), so
+#   alpha'[(b, c)] = log sum_m exp(lw_m + logsumexp_a (alpha[(a, b)] + T_m(a, b, c))) + lp[c]
+# (the same for the backward message): one call of the Gaussian kernel per component, with its
+# own denominator 2 s_m^2, combined by a log-sum-exp. Exact for the mixture, not an approximation.
+
+def mixture_components(sigma_accel: float, outlier_weight: float, outlier_scale: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(denoms, log_weights) of the two-component mixture (1 - w) N(0, s^2 I) + w N(0, (k s)^2 I):
+    denoms 2 s_m^2, log weights log pi_m - 3 log(s_m / s) (see above). Needs 0 < w < 1."""
+    if not 0.0 < outlier_weight < 1.0:
+        raise ValueError(f"outlier_weight must be in (0, 1), got {outlier_weight}")
+    if not outlier_scale > 0.0:
+        raise ValueError(f"outlier_scale must be > 0, got {outlier_scale}")
+    denoms = np.array([2.0 * sigma_accel**2, 2.0 * (outlier_scale * sigma_accel)**2])
+    log_weights = np.array([math.log1p(-outlier_weight),
+                            math.log(outlier_weight) - 3.0 * math.log(outlier_scale)])
+    return denoms, log_weights
+
+
+@njit(cache=True)
+def _trans_mixture(pa, i, pb, j, pc, l, acc, dt2, denoms, log_weights):
+    """T_mix(pa[i], pb[j], pc[l]) written directly: log sum_m exp(lw_m + T_m), T_m the Gaussian
+    transition log-weight with denominator denoms[m] (``_trans_exact``)."""
+    mx = -np.inf
+    for m in range(denoms.shape[0]):
+        mx = max(mx, log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m]))
+    tot = 0.0
+    for m in range(denoms.shape[0]):
+        tot += math.exp(log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m]) - mx)
+    return mx + math.log(tot)
+
+
+@njit(cache=True)
+def _lse_forward_mixture_reference(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
+                                   acc, dt2, denoms, log_weights, out):
+    """out[(b, c)] = logsumexp_a (alpha[(a, b)] + T_mix(a, b, c)) + lp[c], one exact transition
+    per term, shifted by each sum's exact maximum (two passes); returns any finite."""
+    for s in range(n_next):
+        out[s] = -np.inf
+    alive = False
+    for j in range(pb.shape[0]):
+        for e in range(soff[j], soff[j + 1]):
+            cl = suc[e]
+            mx = -np.inf
+            for s in range(off[j], off[j + 1]):
+                if alpha[s] > -np.inf:
+                    mx = max(mx, alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
+                                                           denoms, log_weights))
+            if mx == -np.inf:
+                continue
+            tot = 0.0
+            for s in range(off[j], off[j + 1]):
+                if alpha[s] > -np.inf:
+                    tot += math.exp(alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
+                                                              denoms, log_weights) - mx)
+            out[spos[e]] = mx + math.log(tot) + lp_c[cl]
+            alive = True
+    return alive
+
+
+@njit(cache=True)
+def _lse_backward_mixture_reference(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc,
+                                    dt2, denoms, log_weights, out):
+    """out[(a, b)] = logsumexp_c (T_mix(a, b, c) + lp[c] + beta_next[(b, c)]), as the forward."""
+    for s in range(off[-1]):
+        out[s] = -np.inf
+    for j in range(pb.shape[0]):
+        for s in range(off[j], off[j + 1]):
+            ia = prv[s]
+            mx = -np.inf
+            for e in range(soff[j], soff[j + 1]):
+                v = lp_c[suc[e]] + beta_next[spos[e]]
+                if v > -np.inf:
+                    mx = max(mx, v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
+                                                    log_weights))
+            if mx == -np.inf:
+                continue
+            tot = 0.0
+            for e in range(soff[j], soff[j + 1]):
+                v = lp_c[suc[e]] + beta_next[spos[e]]
+                if v > -np.inf:
+                    tot += math.exp(v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
+                                                       log_weights) - mx)
+            out[s] = mx + math.log(tot)
+    return True
+
+
+def _lse_forward_mixture(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2,
+                         denoms, log_weights, out):
+    """Same as ``_lse_forward_mixture_reference``: one ``_lse_forward`` per component (each its
+    own matrix product, or rows where its exponent range is too wide), combined by a log-sum-exp
+    (the messages are linear in the transition weight; see above)."""
+    part = np.empty(n_next)
+    alive = False
+    for m in range(denoms.shape[0]):
+        dest = out if m == 0 else part
+        # Reachability is the same for every component: alive is too (or of them all).
+        alive = _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2,
+                             float(denoms[m]), dest) or alive
+        if m == 0:
+            out += log_weights[0]
+        else:
+            np.logaddexp(out, part + log_weights[m], out=out)
+    return alive
+
+
+def _lse_backward_mixture(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2,
+                          denoms, log_weights, out):
+    """Same as ``_lse_backward_mixture_reference``: one ``_lse_backward`` per component,
+    combined by a log-sum-exp (as ``_lse_forward_mixture``)."""
+    part = np.empty(off[-1])
+    for m in range(denoms.shape[0]):
+        dest = out if m == 0 else part
+        _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2,
+                      float(denoms[m]), dest)
+        if m == 0:
+            out += log_weights[0]
+        else:
+            np.logaddexp(out, part + log_weights[m], out=out)
+    return True
+
+
 @njit(cache=True)
 def _marginal(key, g, n):
     """The normalised distribution over n points of sum_{s: key[s] = i} exp(g[s])."""
@@ -886,17 +1018,29 @@ class OnlineSmoother:
     ``reference=True`` uses the straightforward kernels (one libm exp and one exact transition
     per term), kept as the tests' oracle for the fast affine-row kernels; the two agree to
     rounding.
+
+    ``outlier_weight`` w > 0: the acceleration residual is the Gaussian scale mixture
+    (1 - w) N(0, sigma^2 I) + w N(0, (outlier_scale sigma)^2 I) (``mixture_components``; one
+    kernel call per component). w = 0 is the Gaussian: the same kernels and calls as without the
+    mixture (bit for bit), ``outlier_scale`` unused.
     """
 
-    def __init__(self, problem: HmmProblem, lag: int, reference: bool = False):
+    def __init__(self, problem: HmmProblem, lag: int, reference: bool = False,
+                 outlier_weight: float = 0.0, outlier_scale: float = 4.0):
         if lag < 0:
             raise ValueError(f"lag must be >= 0, got {lag}")
         self.problem = problem
         self.lag = int(lag)
         self.reference = bool(reference)
-        self._fwd = _lse_forward_reference if reference else _lse_forward
-        self._bwd = _lse_backward_reference if reference else _lse_backward
         self.lat = Lattice(problem)
+        if outlier_weight == 0.0:
+            self._fwd = _lse_forward_reference if reference else _lse_forward
+            self._bwd = _lse_backward_reference if reference else _lse_backward
+            self._trans = (self.lat.denom,)  # the kernels' transition arguments
+        else:
+            self._fwd = _lse_forward_mixture_reference if reference else _lse_forward_mixture
+            self._bwd = _lse_backward_mixture_reference if reference else _lse_backward_mixture
+            self._trans = mixture_components(problem.sigma_accel, outlier_weight, outlier_scale)
         self.k = -1
         self.layers: dict = {}
         self.alpha: dict[int, np.ndarray] = {}
@@ -914,7 +1058,7 @@ class OnlineSmoother:
             alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
                                  lat.lps[k], np.array(self.problem.accel[k - 1]),  # writable: one signature
-                                 lat.dt2, lat.denom, a)
+                                 lat.dt2, *self._trans, a)
             if not (alive and np.any(a > -np.inf)):
                 if lay.n_states == 0:
                     raise ValueError(f"no allowed pair at steps {k - 1}-{k}")
@@ -922,9 +1066,9 @@ class OnlineSmoother:
                 self.starts.add(k)
         self.layers[k], self.alpha[k] = lay, a
 
-    def _marginals(self, lo: int, hi: int, top: int) -> dict[int, np.ndarray]:
-        """Marginals of steps lo..hi-1 given the data up to step ``top`` (the backward sweep
-        starts at layer top with log beta = 0)."""
+    def _betas(self, lo: int, top: int) -> dict[int, np.ndarray]:
+        """Log backward messages of layers max(lo, 1)..top given the data up to step ``top``
+        (log beta = 0 at layer top and at the last layer of every segment)."""
         lat = self.lat
         beta = {top: np.zeros(self.layers[top].n_states)}
         for m in range(top - 1, max(lo, 1) - 1, -1):
@@ -935,8 +1079,15 @@ class OnlineSmoother:
             b = np.empty(lay.n_states)
             self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
-                          np.array(self.problem.accel[m]), lat.dt2, lat.denom, b)  # writable
+                          np.array(self.problem.accel[m]), lat.dt2, *self._trans, b)  # writable
             beta[m] = b
+        return beta
+
+    def _marginals(self, lo: int, hi: int, top: int) -> dict[int, np.ndarray]:
+        """Marginals of steps lo..hi-1 given the data up to step ``top`` (the backward sweep
+        starts at layer top with log beta = 0)."""
+        lat = self.lat
+        beta = self._betas(lo, top)
         out = {}
         for s in range(lo, hi):
             # Step s is the current point of layer s, except step 0 and a step just before a
@@ -979,18 +1130,55 @@ class OnlineSmoother:
         return sorted(marg.items())
 
 
-def smooth(problem: HmmProblem, reference: bool = False) -> list[np.ndarray]:
-    """Offline posterior marginals of the elbow point at every step (over ``step_indices(k)``)."""
-    sm = OnlineSmoother(problem, lag=problem.n_steps, reference=reference)
+def smooth(problem: HmmProblem, reference: bool = False, outlier_weight: float = 0.0,
+           outlier_scale: float = 4.0) -> list[np.ndarray]:
+    """Offline posterior marginals of the elbow point at every step (over ``step_indices(k)``);
+    ``outlier_weight`` / ``outlier_scale``: the mixture residual of ``OnlineSmoother``."""
+    sm = OnlineSmoother(problem, lag=problem.n_steps, reference=reference,
+                        outlier_weight=outlier_weight, outlier_scale=outlier_scale)
     for k in range(problem.n_steps):
         sm.step(k)
     return [m for _, m in sm.flush()]
 
 
-def smooth_online(problem: HmmProblem, lag: int, reference: bool = False
+def outlier_responsibilities(problem: HmmProblem, outlier_weight: float,
+                             outlier_scale: float) -> np.ndarray:
+    """(T,) for each interior step k, the posterior probability that the mixture's wide
+    component generated the acceleration residual r_k (of accel[k], the transition into step
+    k + 1); nan at steps 0 and T-1 and where a segment starts at k + 1 (no transition).
+
+    E_q[w' N_1(r_k) / p(r_k)] = Z_k1 / Z, with Z_k1 the partition function with transition k's
+    weight replaced by its wide component's alone: log Z_k1 = logsumexp(lw_1 + F_1 + beta) over
+    the states of layer k + 1, F_1 the forward kernel with the wide denominator (docs/tuning.md,
+    "A heavy-tailed acceleration residual")."""
+    n = problem.n_steps
+    sm = OnlineSmoother(problem, lag=n, outlier_weight=outlier_weight, outlier_scale=outlier_scale)
+    for k in range(n):
+        sm.step(k)  # offline: every layer and forward message is kept until flush
+    lat = sm.lat
+    beta = sm._betas(1, n - 1)
+    denoms, log_weights = sm._trans
+    out = np.full(n, np.nan)
+    for k in range(2, n):  # layer k: the pairs (x[k-1], x[k]), entered by transition k - 1
+        if k in sm.starts:
+            continue
+        prev, lay = sm.layers[k - 1], sm.layers[k]
+        wide = np.empty(lay.n_states)
+        _lse_forward(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
+                     sm.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states, lat.lps[k],
+                     np.array(problem.accel[k - 1]), lat.dt2, float(denoms[1]), wide)
+        log_z = np.logaddexp.reduce(sm.alpha[k] + beta[k])
+        out[k - 1] = math.exp(np.logaddexp.reduce(wide + log_weights[1] + beta[k]) - log_z)
+    return out
+
+
+def smooth_online(problem: HmmProblem, lag: int, reference: bool = False,
+                  outlier_weight: float = 0.0, outlier_scale: float = 4.0
                   ) -> tuple[list[np.ndarray], np.ndarray]:
     """Fixed-lag marginals of every step and the step at which each was emitted."""
-    return _drive_online(OnlineSmoother(problem, lag, reference=reference), problem.n_steps)
+    return _drive_online(OnlineSmoother(problem, lag, reference=reference,
+                                        outlier_weight=outlier_weight,
+                                        outlier_scale=outlier_scale), problem.n_steps)
 
 
 # --------------------------------------------------------------------------------------------
