@@ -107,9 +107,9 @@ def plan(grid: KnobGrid, overrides: Sequence[str], protocol: TuneProtocol) -> Pl
     return Plan(grid=grid, settings=settings, cells=cells, estimator_config=base_cfg)
 
 
-def dataset_users(cell, selection: str = "all") -> list:
-    """The user of every selected trace of a cell's dataset, refused (DataError) where one is missing."""
-    return dataset_selection(cell, selection)[0]
+def dataset_users(cell) -> list:
+    """The user of every trace of a cell's dataset, refused (DataError) where one is missing."""
+    return dataset_selection(cell)[0]
 
 
 def dataset_selection(cell, selection: str = "all") -> tuple[list, set]:
@@ -121,7 +121,7 @@ def dataset_selection(cell, selection: str = "all") -> tuple[list, set]:
         trace = cell.dataset.load(tid)
         meta = dict(trace.meta)
         user = user_of({"trace_id": tid, "user": meta.get("user")}, where)
-        if selection == "all" or trace_selected({"trace_id": tid, **meta}, trace.duration, selection, where):
+        if trace_selected({"trace_id": tid, **meta}, trace.duration, selection, where):
             users.append(user)
             keep.add(tid)
     if not keep:

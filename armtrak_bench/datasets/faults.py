@@ -221,9 +221,11 @@ def fault_log(trace: Trace) -> list[dict[str, Any]]:
 
 def fault_windows(trace: Trace) -> list[tuple[float, float]]:
     """The [start, end) trace times of every injected fault, in order of application, with the
-    end clipped to the trace's last accelerometer sample."""
+    end clipped to the trace's last accelerometer sample (an empty window, end = start, for a
+    fault whose window lies after the samples an earlier fault left)."""
     t_last = float(trace.accel.t[-1])
-    return [(float(e["start_t"]), min(float(e["end_t"]), t_last)) for e in fault_log(trace)]
+    return [(float(e["start_t"]), max(float(e["start_t"]), min(float(e["end_t"]), t_last)))
+            for e in fault_log(trace)]
 
 
 # --------------------------------------------------------------------------------------------

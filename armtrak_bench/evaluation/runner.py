@@ -383,6 +383,11 @@ def compute_cell(cell: Cell, progress: bool = True, memory: str = "rss",
     return doc
 
 
+def stored_result(cell: Cell, store_dir: Path) -> dict | None:
+    """The cell's finished result document in the store, or None (results.find_finished)."""
+    return find_finished(store_dir, cell.key(), cell.dataset.trace_ids())
+
+
 def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, progress: bool = True,
              memory: str = "rss", views: ViewCache | None = None) -> tuple[dict, bool]:
     """The result document of a cell and whether it was computed now (False: loaded from store).
@@ -394,7 +399,7 @@ def run_cell(cell: Cell, store_dir: Path | None = None, rerun: bool = False, pro
     if store_dir is not None:
         clean_stale_temp_files(store_dir)
         if not rerun:
-            found = find_finished(store_dir, key, cell.dataset.trace_ids())
+            found = stored_result(cell, store_dir)
             if found is not None:
                 log.info("cell %s already finished: %s", key.cell_id, result_path(store_dir, key).name)
                 return found, False
@@ -450,8 +455,7 @@ def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = Fa
         from armtrak_bench.evaluation.warmup import prewarm_cells
 
         def pending(c: Cell) -> bool:
-            return store_dir is None or rerun or find_finished(store_dir, c.key(),
-                                                               c.dataset.trace_ids()) is None
+            return store_dir is None or rerun or stored_result(c, store_dir) is None
 
         prewarm_cells(cells, pending=pending)
     return [run_cell(c, store_dir, rerun, progress, memory, views) for c in cells]

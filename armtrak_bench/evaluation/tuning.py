@@ -72,8 +72,13 @@ QUANTILE_OF = {"median": 0.5, "p90": 0.9}
 MOVING_SHOULDER_MPS = 0.3
 """A trace is 'moving' when its shoulder travels faster than this on average (meta
 ``shoulder_path_m`` over the trace's duration): the motion-capture clips' walking, running and
-dancing against their standing ones (docs/real_data.md; the same test as
-reporting/torso_experiment.py)."""
+dancing against their standing ones (docs/real_data.md; the one test, ``is_moving``, that the
+tuning, the tail diagnosis and the torso experiment use)."""
+
+
+def is_moving(shoulder_path_m: float, duration_s: float) -> bool:
+    """Whether a trace is 'moving' (MOVING_SHOULDER_MPS): its shoulder's mean speed above 0.3 m/s."""
+    return shoulder_path_m / max(float(duration_s), 1e-9) > MOVING_SHOULDER_MPS
 TRACE_SELECTIONS = ("all", "moving", "still")
 """Which traces a tuning run fits and reports on (--traces): the selection is applied to every
 setting's stored records before the folds, so the same cells serve every selection."""
@@ -256,7 +261,7 @@ def trace_selected(meta: Mapping[str, Any], duration_s: float, selection: str, w
                         f"is {path!r}, so the trace cannot be classed as moving or still",
                         "select moving or still traces only on a dataset whose traces carry the "
                         "shoulder's path length (the motion-capture clips do), or use --traces all")
-    moving = path / max(float(duration_s), 1e-9) > MOVING_SHOULDER_MPS
+    moving = is_moving(path, duration_s)
     return moving if selection == "moving" else not moving
 
 

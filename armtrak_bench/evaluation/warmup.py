@@ -290,7 +290,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                 proc.wait()
                 err.close()
             raise
-        report["own_s"], report["own_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+        report["own_cpu_s"] = time.process_time() - c0
         for i, proc, result, err in children:
             try:
                 rc = proc.wait(timeout=max(1.0, CHILD_TIMEOUT_S - (time.perf_counter() - t0)))
@@ -347,19 +347,9 @@ def _child(payload: str, result: str) -> None:
 
     logging.basicConfig(level=logging.WARNING)
 
-    count = [0]
-
-    class Count(event.Listener):
-        def on_start(self, ev):
-            count[0] += 1
-
-        def on_end(self, ev):
-            pass
-
-    t0 = time.perf_counter()
     jobs = pickle.loads(Path(payload).read_bytes())
-    with event.install_listener("numba:compile", Count()):
+    with event.install_recorder("numba:compile") as rec:
         _warm(jobs)
-    Path(result).write_text(json.dumps(dict(cpu_s=time.process_time(), compilations=count[0],
-                                            warm_s=time.perf_counter() - t0)))
+    compilations = sum(ev.is_start for _, ev in rec.buffer)
+    Path(result).write_text(json.dumps(dict(cpu_s=time.process_time(), compilations=compilations)))
 

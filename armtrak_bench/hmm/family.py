@@ -957,34 +957,33 @@ def _lse_forward_mixture(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, l
     """Same as ``_lse_forward_mixture_reference``: one ``_lse_forward`` per component (each its
     own matrix product, or rows where its exponent range is too wide), combined by a log-sum-exp
     (the messages are linear in the transition weight; see above)."""
-    part = np.empty(n_next)
-    alive = False
-    for m in range(denoms.shape[0]):
-        dest = out if m == 0 else part
-        # Reachability is the same for every component: alive is too (or of them all).
-        alive = _lse_forward(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c, acc, dt2,
-                             float(denoms[m]), dest) or alive
-        if m == 0:
-            out += log_weights[0]
-        else:
-            np.logaddexp(out, part + log_weights[m], out=out)
-    return alive
+    return _combine_components(_lse_forward, (pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next,
+                                              lp_c, acc, dt2), denoms, log_weights, out)
 
 
 def _lse_backward_mixture(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2,
                           denoms, log_weights, out):
     """Same as ``_lse_backward_mixture_reference``: one ``_lse_backward`` per component,
     combined by a log-sum-exp (as ``_lse_forward_mixture``)."""
-    part = np.empty(off[-1])
+    _combine_components(_lse_backward, (pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc,
+                                        dt2), denoms, log_weights, out)
+    return True
+
+
+def _combine_components(kernel, args, denoms, log_weights, out):
+    """out = log sum_m exp(log_weights[m] + kernel(*args, denoms[m])): one Gaussian kernel call per
+    component, written into ``out`` for the first and combined by log-sum-exp; returns the or of
+    the calls' results (reachability is the same for every component)."""
+    part = np.empty(out.shape[0])
+    alive = False
     for m in range(denoms.shape[0]):
         dest = out if m == 0 else part
-        _lse_backward(pa, pb, pc, off, prv, soff, suc, spos, lp_c, beta_next, acc, dt2,
-                      float(denoms[m]), dest)
+        alive = kernel(*args, float(denoms[m]), dest) or alive
         if m == 0:
             out += log_weights[0]
         else:
             np.logaddexp(out, part + log_weights[m], out=out)
-    return True
+    return alive
 
 
 @njit(cache=True)

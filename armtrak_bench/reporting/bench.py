@@ -176,13 +176,12 @@ def default_suite() -> list[str]:
 
 def cold_start_trace():
     """The cold section's trace: sim_quick's first, blind, oracle orientation (generator 0)."""
+    from armtrak_bench.evaluation.runner import estimator_input
     from armtrak_bench.orientation.sources import OracleOrientation
     from armtrak_bench.registry import build as build_component
 
     ds = build_component("dataset", "sim_quick")
-    trace = ds.load(ds.trace_ids()[0])
-    view = OracleOrientation().torso_view(trace, np.random.default_rng(0))
-    return trace.without_truth().with_torso(view)
+    return estimator_input(ds.load(ds.trace_ids()[0]), OracleOrientation())
 
 
 def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[dict]:
@@ -204,15 +203,6 @@ def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[
     from armtrak_bench.evaluation.scoring import energy_score
     from armtrak_bench.registry import build as build_component
 
-    compiled: list = []
-
-    class Compilations(event.Listener):
-        def on_start(self, ev):
-            compiled.append(ev.data["dispatcher"])
-
-        def on_end(self, ev):
-            pass
-
     head = trace_head(cold_start_trace(), WARMUP_S)
     calls = [(name, lambda name=name: build_component("estimator", name).estimate(
         head, np.random.default_rng(0))) for name in estimators]
@@ -221,7 +211,10 @@ def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[
     calls.append(("posterior scoring", lambda: energy_score(
         rng.normal(size=(k, s, 3)), np.full((k, s), 1.0 / s), rng.normal(size=(k, 3)))))
     rows = []
-    with event.install_listener("numba:compile", Compilations()):
+    with event.install_recorder("numba:compile") as rec:
+        def compiled():  # the dispatchers numba started compiling since the buffer was emptied
+            return [ev.data["dispatcher"] for _, ev in rec.buffer if ev.is_start]
+
         c0, t0 = time.process_time(), time.perf_counter()
         pre = dict(spawned=0, groups=[], child_cpu_s=0.0, child_cpus=[], child_compilations=0,
                    reason="not run")
@@ -236,21 +229,22 @@ def cold_start_child(estimators: list[str], prewarm_processes: int = 0) -> list[
         rows.append(dict(estimator="parallel warm-up", cpu_s=own + pre["child_cpu_s"],
                          wall_s=time.perf_counter() - t0,
                          path_cpu_s=max([own] + pre["child_cpus"]),
-                         compilations=len(compiled) + pre["child_compilations"],
+                         compilations=len(compiled()) + pre["child_compilations"],
                          kernels=f"{pre['spawned']} children: {groups}"))
         for name, call in calls:
-            del compiled[:]
+            del rec.buffer[:]
             c0, t0 = time.process_time(), time.perf_counter()
             call()
             cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+            done = compiled()
             ours = {}
-            for d in compiled:
+            for d in done:
                 f = d.py_func
                 if f.__module__.startswith("armtrak_bench."):
                     key = f"{f.__module__.rsplit('.', 1)[-1]}.{f.__qualname__}"
                     ours[key] = ours.get(key, 0) + 1
             rows.append(dict(estimator=name, cpu_s=cpu, wall_s=wall, path_cpu_s=cpu,
-                             compilations=len(compiled),
+                             compilations=len(done),
                              kernels=" ".join(f"{k}:{n}" for k, n in sorted(ours.items()))))
     return rows
 

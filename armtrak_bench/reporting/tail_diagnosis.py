@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armtrak_bench.evaluation.tuning import MOVING_SHOULDER_MPS  # the moving-clip test (docs/real_data.md)
+from armtrak_bench.evaluation.tuning import is_moving  # the moving-clip test (docs/real_data.md)
 
 FIELDS = ["trace", "user", "moving", "estimator", "step", "t", "err_cm", "wrist_err_cm", "err_unprojected_cm",
           "err_map_cm", "segment_start", "empty", "truth_in_cloud", "cloud_frac", "elbow_speed", "post_spread_cm",
@@ -58,7 +58,6 @@ def diagnose_trace(trace, source, name: str, estimator, blind=None) -> list[dict
     from armtrak_bench.evaluation.runner import estimator_input, run_trace
 
     blind = blind if blind is not None else estimator_input(trace, source, seed=0)
-    view = blind.torso
     run = run_trace(estimator, trace, source, seed=0, blind=blind)
     est, e = run.estimates, run.errors
     t = np.asarray(est.t, float)
@@ -67,7 +66,7 @@ def diagnose_trace(trace, source, name: str, estimator, blind=None) -> list[dict
     speed = np.full(n, np.nan)
     if n > 2:
         speed[1:-1] = np.linalg.norm(elbow_true[2:] - elbow_true[:-2], axis=1) / np.maximum(e.t[2:] - e.t[:-2], 1e-9)
-    moving = int(trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9) > MOVING_SHOULDER_MPS)
+    moving = int(is_moving(trace.meta.get("shoulder_path_m", 0.0), trace.duration))
     rows = [{"trace": trace.trace_id, "user": trace.meta.get("user"), "moving": moving, "estimator": name,
              "step": k, "t": round(float(e.t[k]), 3), "err_cm": round(float(e.elbow_cm[k]), 3),
              "wrist_err_cm": round(float(e.wrist_cm[k]), 3), "elbow_speed": round(float(speed[k]), 4)}
@@ -261,7 +260,7 @@ def ml_sigma(dataset: str, orientation: str, sigmas=ML_SIGMAS, scales=(1.0, 1.4,
     for tid in ds.trace_ids():
         trace = ds.load(tid)
         blind = estimator_input(trace, source, seed=0)
-        moving = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9) > MOVING_SHOULDER_MPS
+        moving = is_moving(trace.meta.get("shoulder_path_m", 0.0), trace.duration)
         errs, lls = {}, {}
         for sig in sigmas:
             est = registry.build("estimator", "smoother", {"sigma_accel": sig})

@@ -22,9 +22,7 @@ from scipy.interpolate import CubicSpline
 from armtrak_bench.hmm import torso_accel
 from armtrak_bench.evaluation.metrics import step_errors
 from armtrak_bench.evaluation.runner import estimator_input, run_trace
-
-MOVING_SHOULDER_MPS = 0.3
-"""docs/real_data.md: a mocap clip is 'moving' when its shoulder travels faster than this."""
+from armtrak_bench.evaluation.tuning import is_moving  # the moving-clip test (docs/real_data.md)
 
 
 def _variants() -> dict:
@@ -125,8 +123,8 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                 break
             if n < start or (n - start) % stride:
                 continue
-            speed = trace.meta.get("shoulder_path_m", 0.0) / max(trace.duration, 1e-9)
-            if only_moving and not speed > MOVING_SHOULDER_MPS:
+            moving = is_moving(trace.meta.get("shoulder_path_m", 0.0), trace.duration)
+            if only_moving and not moving:
                 continue
             blind = estimator_input(trace, source, seed=0)  # the runner's view and generators
             view = blind.torso
@@ -150,7 +148,7 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                     est = run_trace(_estimator(kind, knobs, extra), trace, source, seed=0, blind=b).estimates
                 rt = time.perf_counter() - t0
                 e = step_errors(est, trace.truth)
-                w.writerow([trace.trace_id, trace.meta.get("user"), int(speed > MOVING_SHOULDER_MPS), name,
+                w.writerow([trace.trace_id, trace.meta.get("user"), int(moving), name,
                             f"{np.median(e.elbow_cm):.3f}", f"{np.median(e.wrist_cm):.3f}", f"{rt:.2f}",
                             est.info.get("torso_iterations", ""),
                             " ".join(f"{x:.2f}" for x in e.elbow_cm), " ".join(f"{x:.2f}" for x in e.wrist_cm)])
@@ -200,7 +198,7 @@ def shoulder_stats(dt: float = 0.2) -> None:
     for trace, shoulder in load_mocap_with_shoulder():
         t = trace.accel.t
         s = triangular_filter(t, shoulder, step_times(t[0], t[-1], dt), dt)[1:-1]
-        moving = trace.meta["shoulder_path_m"] / trace.duration > MOVING_SHOULDER_MPS
+        moving = is_moving(trace.meta["shoulder_path_m"], trace.duration)
         rms = np.sqrt(np.mean(s**2, axis=0))
         r1 = np.array([np.corrcoef(s[:-1, i], s[1:, i])[0, 1] for i in range(3)])
         table.append((moving, rms, r1))

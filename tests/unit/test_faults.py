@@ -548,6 +548,8 @@ def test_a_drop_of_the_tail_leaves_a_later_fault_nothing_to_do():
     np.testing.assert_array_equal(out.accel.t, tr.accel.t[tr.accel.t < tr.t0 + 3.0])
     jitter = F.fault_log(out)[1]
     assert jitter["fault"] == "clock_jitter" and jitter["effect"]["jittered"]["accel"]["samples"] == 0
+    start = tr.t0 + 3.0
+    assert F.fault_windows(out)[1] == (start, start)  # empty, not inverted
     # The same jitter once more, on the already shortened trace: still checked against the
     # recorded 6.99 s (the last sample of the 7-s trace at 100 Hz).
     again = F.ClockJitter(start_s=5.0, duration_s=1.0).apply(out, np.random.default_rng(1))

@@ -10,7 +10,7 @@ import pytest
 
 from armtrak_bench.arm.model import ArmLengths, forward_kinematics
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.orientation.sources import OracleOrientation
+from armtrak_bench.orientation.sources import GyroOrientation, OracleOrientation
 from armtrak_bench.evaluation.runner import Cell, compute_cell, run_cell, run_cells, trace_hash, trace_rngs
 
 from runner_fakes import FakeDataset, Jittery, ShoulderDown, Spy, WithPrior
@@ -244,5 +244,6 @@ def test_run_trace_refuses_what_is_not_estimates_and_traces_without_truth():
     trace = FakeDataset().load("u0_free_form")
     with pytest.raises(DataError, match="returned dict, not Estimates"):
         run_trace(Bad(), trace, OracleOrientation())
+    # (the gyro source reads no truth: only run_trace's own check can refuse here)
     with pytest.raises(DataError, match="truth"):
-        run_trace(ShoulderDown(), trace.without_truth(), OracleOrientation())
+        run_trace(ShoulderDown(), trace.without_truth(), GyroOrientation())
