@@ -4,9 +4,10 @@ On a fresh checkout every compiled estimator pays its compilation at its first c
 untimed warm-up, runner.warm_up), one after another in one process: about 28 CPU s for the
 default suite, one core busy, the other idle (docs/hmm_performance.md, Cold start). The kernel
 families of a suite are independent (the Viterbi step kernel chain that viterbi, fixed-lag and
-beam search share; beam search's selection; the smoother's; the particle filter's), so before the first cell
-``prewarm_cells`` makes the same warm-up calls in child processes, one group of families per
-child, while this process makes those of the largest group; numba writes what each child
+beam search share; beam search's selection; the smoother's; the particle filter's; the
+posterior score's), so before the first cell ``prewarm_cells`` makes the same warm-up calls in
+child processes, one group of families per child, while this process makes those of the largest
+group (a family's warm function, if it has one, first); numba writes what each child
 compiled into its cache (the same one: the children inherit the environment and this checkout),
 and the cells' own warm-ups then load it. Nothing here changes a result: a warm-up call is the
 runner's own (same estimator, same trace, same seed), and whatever a child did not leave in the
@@ -58,18 +59,26 @@ class Family:
     weight_s: float
     """Its compile CPU seconds on a fresh cache (measured; only balances the groups)."""
     warm: str | None = None
-    """For a family of kernels that an estimator of another family also calls: a function
-    (``module:function``, no arguments) that compiles them directly, with the argument types
-    the estimator passes, so that another process can compile them meanwhile."""
+    """A function (``module:function``, no arguments) that compiles the family's kernels
+    directly, with the argument types its estimators pass. For a family of kernels that an
+    estimator of another family calls (beam selection) or that the runner calls (the posterior
+    scores), it is the family's only job, so that another process can compile them meanwhile;
+    for an estimator's own family (the Viterbi chain) it runs before the estimators' calls."""
 
 
 _CHAIN = "armtrak_bench.hmm.compiled:_step_kernel_serial"
-VITERBI = Family("viterbi chain", (_CHAIN,), 13.5)
-BEAM_SELECT = Family("beam selection", ("armtrak_bench.hmm.family:_beam_select",), 2.0,
+# The step kernel first, without the k-d leaves, which the smoother's process compiles
+# meanwhile (compiled.warm_step_kernel): the chain is the longest family.
+VITERBI = Family("viterbi chain", (_CHAIN,), 13.5, warm="armtrak_bench.hmm.compiled:warm_step_kernel")
+BEAM_SELECT = Family("beam selection", ("armtrak_bench.hmm.family:_beam_select",), 2.2,
                      warm="armtrak_bench.evaluation.warmup:warm_beam_select")
-SMOOTHER = Family("smoother", ("armtrak_bench.hmm.compiled:_build_layer",), 8.0)
+SMOOTHER = Family("smoother", ("armtrak_bench.hmm.compiled:_build_layer",), 10.0)
 PARTICLE_FILTER = Family("particle filter",
-                         ("armtrak_bench.estimators.particle_filter:propagate_weigh_numba",), 1.0)
+                         ("armtrak_bench.estimators.particle_filter:propagate_weigh_numba",), 1.1)
+SCORING = Family("posterior scoring", ("armtrak_bench.evaluation.scoring:_energy_terms",), 0.5,
+                 warm="armtrak_bench.evaluation.warmup:warm_energy_score")
+"""The runner's one compiled metric (the energy score of a posterior): warmed whenever an
+estimator of the warm-up has a posterior (``posterior_support`` > 0)."""
 
 FAMILIES: dict[str, tuple[Family, ...]] = {
     "armtrak_bench.estimators.viterbi.Viterbi": (VITERBI,),
@@ -92,6 +101,15 @@ def warm_beam_select() -> None:
     from armtrak_bench.hmm.family import prune_to_beam
 
     prune_to_beam(np.array([[0.0, -1.0], [-np.inf, -2.0]]), 2)
+
+
+def warm_energy_score() -> None:
+    """Compile the energy score's kernel (its wrapper passes float64 C arrays whatever it gets)."""
+    import numpy as np
+
+    from armtrak_bench.evaluation.scoring import energy_score
+
+    energy_score(np.zeros((1, 2, 3)), np.full((1, 2), 0.5), np.zeros((1, 3)))
 
 
 WARMUP_CHILD_ENV = "ARMTRAK_WARMUP_CHILD"
@@ -135,7 +153,8 @@ def families_of(estimator) -> tuple[Family, ...]:
 def _dispatcher(sentinel: str):
     """The kernel (or warm function) ``module:function`` of a family of ``FAMILIES``; any other
     name is refused before anything is imported (the child reads its names from a payload)."""
-    known = {n for fams in FAMILIES.values() for f in fams for n in (*f.sentinels, f.warm) if n}
+    known = {n for fams in (*FAMILIES.values(), (SCORING,)) for f in fams
+             for n in (*f.sentinels, f.warm) if n}
     if sentinel not in known:
         raise ValueError(f"{sentinel!r} is not a kernel or warm function of warmup.FAMILIES")
     module, name = sentinel.split(":")
@@ -188,13 +207,20 @@ def free_processes() -> int:
 def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJob]]]:
     """The known families with a kernel missing from the cache, with their jobs (suite order)."""
     groups: dict[str, tuple[Family, list[WarmupJob]]] = {}
+
+    def family_jobs(fam: Family) -> list[WarmupJob]:
+        if fam.name not in groups:
+            groups[fam.name] = (fam, [WarmupJob(fam.name, None, None, 0, fam.warm)] if fam.warm else [])
+        return groups[fam.name][1]
+
     for job in jobs:
         fams = families_of(job.estimator)
         if fams:
-            groups.setdefault(fams[0].name, (fams[0], []))[1].append(job)
+            family_jobs(fams[0]).append(job)
         for fam in fams[1:]:
-            if fam.name not in groups:
-                groups[fam.name] = (fam, [WarmupJob(fam.name, None, None, 0, fam.warm)])
+            family_jobs(fam)
+        if getattr(job.estimator, "posterior_support", 0):
+            family_jobs(SCORING)
     cold = []
     for fam, fjobs in groups.values():
         cached = [kernel_cached(s) for s in fam.sentinels]
@@ -205,16 +231,22 @@ def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJo
     return cold
 
 
+CHILD_START_S = 1.0
+"""What a child pays before its first compilation (interpreter, imports, its first trace; CPU
+seconds, measured 2026-12-17): it starts with that load when the groups are balanced."""
+
+
 def _assign(families: list[tuple[Family, list[WarmupJob]]], processes: int) -> list[list]:
     """Families into ``processes`` groups, heaviest first into the lightest group (group 0 is
-    this process's)."""
+    this process's; a child's starts at ``CHILD_START_S``)."""
     groups: list[list] = [[] for _ in range(processes)]
-    load = [0.0] * processes
+    load = [0.0] + [CHILD_START_S] * (processes - 1)
     for fam, fjobs in sorted(families, key=lambda f: -f[0].weight_s):
         g = min(range(processes), key=lambda i: load[i])
         groups[g].append((fam, fjobs))
         load[g] += fam.weight_s
-    # Kernel families first in their process: an estimator elsewhere calls their kernels.
+    # Families with a warm function first in their process: it compiles kernels that an
+    # estimator elsewhere calls, or (the Viterbi chain) it is the family's longest part.
     return [sorted(g, key=lambda f: f[0].warm is None) for g in groups]
 
 

@@ -997,7 +997,10 @@ class Steps:
     """The per-step clouds, priors and constants of an HmmProblem (positions index the sorted
     cloud of each step, ``idx[k]``)."""
 
-    def __init__(self, problem: HmmProblem):
+    def __init__(self, problem: HmmProblem, partition=None):
+        """``partition``: the k-d leaves of a cloud, ``spatial_leaves`` (None) or its numpy
+        oracle ``spatial_leaves_reference`` (the same arrays; ``warm_step_kernel`` uses it so
+        as not to compile the compiled one)."""
         self.problem = problem
         self.idx = [problem.step_indices(k) for k in range(problem.n_steps)]
         self.pts = [np.ascontiguousarray(problem.points[i]) for i in self.idx]
@@ -1012,7 +1015,8 @@ class Steps:
             raise ValueError(f"LEAF must be in [1, {SUB}], got {LEAF}")
         self.leaf = int(LEAF)
         # successors in compact boxes: (order, leaf_off) per step
-        self.leaves = [spatial_leaves(p, self.leaf) for p in self.pts]
+        partition = spatial_leaves if partition is None else partition
+        self.leaves = [partition(p, self.leaf) for p in self.pts]
 
 
 @dataclass(frozen=True)
@@ -1062,8 +1066,9 @@ class DenseLattice(Steps):
     ``bp[prev, cur]``.
     """
 
-    def __init__(self, problem: HmmProblem, prune: bool = True, threads: int = 1):
-        super().__init__(problem)
+    def __init__(self, problem: HmmProblem, prune: bool = True, threads: int = 1,
+                 partition=None):
+        super().__init__(problem, partition)
         self.threads = decode_threads(threads)  # of the step kernel (1: the calling thread)
         self.bp_dtype = np.uint16 if problem.allowed.sum(axis=1).max() < 65536 else np.int32
         # False: every allowed transition evaluated (the benchmark's unpruned baseline).
@@ -1134,6 +1139,22 @@ class DenseLattice(Steps):
             return self._best[1]
         i, j, score = _best_pair(delta)
         return int(i), int(j), float(score)
+
+
+def warm_step_kernel() -> None:
+    """Compile the serial step kernel (the Viterbi chain: viterbi, fixed-lag, beam search's
+    lattice) with the argument types ``DenseLattice.advance`` passes, on a tiny problem whose
+    k-d leaves come from the numpy oracle. The parallel warm-up (evaluation/warmup.py) calls it
+    before the chain's estimators: the step kernel is the longest compilation of the default
+    suite, and meanwhile another process compiles the k-d leaves (the smoother's lattice uses
+    them too), which the estimators then load from the cache instead of compiling them here."""
+    g = np.linspace(-0.05, 0.05, 3)
+    points = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    t_steps = 4
+    problem = HmmProblem(points=points, allowed=np.ones((t_steps, len(points)), dtype=bool),
+                         accel=np.zeros((t_steps, 3)), dt=0.2, v_max=2.0, sigma_accel=1.0)
+    lat = DenseLattice(problem, partition=spatial_leaves_reference)
+    lat.advance(1, lat.start())
 
 
 def spatial_leaves(p: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:

@@ -143,12 +143,14 @@ def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
                                               "particle_filter", "posterior scoring",
                                               "default suite"]
     by = {r["estimator"]: r for r in rows}
-    # one kernel family only: the parallel child spawns nothing and compiles as the serial one
+    # two cold families (the particle filter's, and the posterior score's, which both
+    # estimators' posteriors need): the filter's here, the score's in one child, so that the
+    # calls afterwards compile nothing in this process
     pre = by["parallel warm-up"]
     assert pre["compilations"] == 0 and pre["kernels"] == "0 children: not run"
-    assert pre["parallel_kernels"] == "0 children: 1 cold kernel families"
-    assert by["particle_filter"]["parallel_kernels"] == "particle_filter.propagate_weigh_numba:1"
-    assert by["particle_filter"]["parallel_compilations"] == by["particle_filter"]["compilations"]
+    assert pre["parallel_kernels"] == "1 children: particle filter | posterior scoring"
+    assert by["particle_filter"]["parallel_kernels"] == ""
+    assert by["posterior scoring"]["parallel_kernels"] == ""
     assert by["averaging"]["compilations"] == 0  # no numba in the cloud centroid
     assert by["particle_filter"]["compilations"] > 0
     assert by["particle_filter"]["kernels"] == "particle_filter.propagate_weigh_numba:1"
@@ -159,8 +161,8 @@ def test_the_cold_child_compiles_and_the_warm_child_loads_everything():
     assert total["compilations"] == sum(r["compilations"] for r in rows[:-1])
     assert total["cold_cpu_s"] == pytest.approx(sum(r["cold_cpu_s"] for r in rows[:-1]))
     assert total["parallel_wall_s"] == pytest.approx(sum(r["parallel_wall_s"] for r in rows[:-1]))
-    # nothing spawned: the slowest process is the only one
-    assert total["parallel_path_cpu_s"] == pytest.approx(total["parallel_cpu_s"])
+    # a child ran: the slowest process has less than all of the CPU seconds
+    assert total["parallel_path_cpu_s"] < total["parallel_cpu_s"]
 
 
 def test_the_default_suite_is_the_one_the_command_runs():
@@ -289,11 +291,15 @@ def test_the_families_name_real_cached_kernels_and_estimator_classes():
 
     from armtrak_bench.evaluation import warmup
 
-    for cls, fams in warmup.FAMILIES.items():
+    for cls, fams in [*warmup.FAMILIES.items(), ("armtrak_bench.evaluation.runner.Cell",
+                                                  (warmup.SCORING,))]:
         module, name = cls.rsplit(".", 1)
         assert hasattr(importlib.import_module(module), name), cls
-        assert fams[0].warm is None and all(f.warm is not None for f in fams[1:]), cls
+        # a family that is not an estimator's own is warmed by its warm function alone
+        assert all(f.warm is not None for f in fams[1:]), cls
         for fam in fams:
+            if fam.warm:
+                assert callable(warmup._dispatcher(fam.warm)), fam.warm
             for s in fam.sentinels:
                 d = warmup._dispatcher(s)
                 assert d._cache.__class__.__name__ == "FunctionCache", s  # cache=True
@@ -302,17 +308,37 @@ def test_the_families_name_real_cached_kernels_and_estimator_classes():
     assert {"viterbi chain", "beam selection", "smoother", "particle filter"} <= names
 
 
+def test_cold_families_warm_the_chain_first_and_the_posterior_score_where_a_posterior_is(monkeypatch):
+    from armtrak_bench.estimators.averaging import Averaging
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
+    from armtrak_bench.evaluation import warmup
+
+    monkeypatch.setattr(warmup, "kernel_cached", lambda s: False)
+
+    def cold(*estimators):
+        jobs = [warmup.WarmupJob(type(e).__name__, e, None, 0) for e in estimators]
+        return {f.name: [j.warm or j.name for j in fj] for f, fj in warmup.cold_families(jobs)}
+
+    assert cold(Viterbi()) == {"viterbi chain": [warmup.VITERBI.warm, "Viterbi"]}
+    assert cold(Viterbi(), Smoother(), Averaging()) == {
+        "viterbi chain": [warmup.VITERBI.warm, "Viterbi"], "smoother": ["Smoother"],
+        "posterior scoring": [warmup.SCORING.warm]}
+    assert "posterior scoring" not in cold(Smoother(posterior_support=0))
+
+
 def test_the_families_are_balanced_heaviest_first_and_kernel_jobs_lead_their_process():
     from armtrak_bench.evaluation import warmup
 
     fams = [(warmup.VITERBI, ["v"]), (warmup.BEAM_SELECT, ["b"]), (warmup.SMOOTHER, ["s"]),
-            (warmup.PARTICLE_FILTER, ["p"])]
+            (warmup.PARTICLE_FILTER, ["p"]), (warmup.SCORING, ["e"])]
     groups = warmup._assign(fams, 2)
-    # (weights 13.5, 2, 8, 1 CPU s: the chain alone here, the rest in the child, its kernel job first)
+    # (weights 13.5, 2.2, 10, 1.1, 0.5 CPU s, a child's start 1 s: the chain and the score
+    # here, the rest in the child, its kernel job first)
     assert [[f.name for f, _ in g] for g in groups] == [
-        ["viterbi chain"], ["beam selection", "smoother", "particle filter"]]
+        ["viterbi chain", "posterior scoring"], ["beam selection", "smoother", "particle filter"]]
     assert [[f.name for f, _ in g] for g in warmup._assign(fams, 4)] == [
-        ["viterbi chain"], ["smoother"], ["beam selection"], ["particle filter"]]
+        ["viterbi chain"], ["smoother"], ["beam selection"], ["posterior scoring", "particle filter"]]
 
 
 _SENTINEL_CHILD = r"""
@@ -323,9 +349,10 @@ from armtrak_bench.evaluation.runner import WARMUP_S, trace_head
 from armtrak_bench.registry import build
 from armtrak_bench.reporting.bench import cold_start_trace
 est = build("estimator", sys.argv[1])
-if sys.argv[2] == "kernel":  # the kernel families' own warm functions first
-    for f in warmup.families_of(est)[1:]:
-        warmup._dispatcher(f.warm)()
+if sys.argv[2] == "kernel":  # the families' own warm functions first
+    for f in warmup.families_of(est):
+        if f.warm:
+            warmup._dispatcher(f.warm)()
 est.estimate(trace_head(cold_start_trace(), WARMUP_S), np.random.default_rng(0))
 print(json.dumps({s: len(warmup._dispatcher(s).overloads)
                   for f in warmup.families_of(est) for s in f.sentinels}))
@@ -351,8 +378,12 @@ def test_each_estimators_first_call_compiles_or_loads_its_familys_sentinels(name
 
     by_estimator = used("estimator")
     assert by_estimator and all(n == 1 for n in by_estimator.values()), by_estimator
-    if name == "beam_search":
-        assert used("kernel")["armtrak_bench.hmm.family:_beam_select"] == 1
+    from armtrak_bench.evaluation import warmup
+    from armtrak_bench.registry import build
+
+    if any(f.warm for f in warmup.families_of(build("estimator", name))):
+        by_kernel = used("kernel")
+        assert by_kernel == by_estimator, by_kernel
 
 
 def test_run_cells_prewarms_the_cells_it_will_compute_and_nothing_when_told_not_to(monkeypatch, tmp_path):
