@@ -615,7 +615,23 @@ def format_table(df, metrics: Sequence[Metric] = METRICS) -> str:
     return "\n".join(lines)
 
 
-def run_from_config(cfg: DictConfig, choices: dict, run_dir: Path) -> Any:
+def concurrent_jobs(launcher) -> int:
+    """How many jobs of this launch decode at the same time on this machine, from hydra's
+    launcher config: joblib's ``n_jobs`` (-1 every usable core, -2 all but one, as joblib
+    counts), 1 for the basic launcher and for a cluster's (each job has its own allocation,
+    which the CPU affinity reports: ``hmm.compiled.usable_cores``)."""
+    from armtrak_bench.hmm.compiled import usable_cores
+
+    if launcher is None or "JoblibLauncher" not in str(launcher.get("_target_", "")):
+        return 1
+    n = launcher.get("n_jobs")
+    if n is None:
+        return 1
+    n = int(n)
+    return max(1, usable_cores() + 1 + n if n < 0 else n)
+
+
+def run_from_config(cfg: DictConfig, choices: dict, run_dir: Path, workers: int = 1) -> Any:
     from armtrak_bench.errors import DataError
     from armtrak_bench.evaluation.results import check_output_dir, write_json_atomic
     from armtrak_bench.evaluation.runner import run_cells
@@ -625,7 +641,8 @@ def run_from_config(cfg: DictConfig, choices: dict, run_dir: Path) -> Any:
     # before the first cell, so that no computed cell is lost to an unwritable store.
     store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
     docs = run_cells(cells, store_dir=store, rerun=bool(cfg.get("rerun", False)),
-                     progress=bool(cfg.get("progress", True)), memory=str(cfg.get("memory", "rss")))
+                     progress=bool(cfg.get("progress", True)), memory=str(cfg.get("memory", "rss")),
+                     workers=workers)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         for cell, (doc, _) in zip(cells, docs):
@@ -651,7 +668,8 @@ def _hydra_app():
     def app(cfg: DictConfig) -> None:
         try:
             hc = HydraConfig.get()
-            run_from_config(cfg, dict(hc.runtime.choices), Path(hc.runtime.output_dir))
+            run_from_config(cfg, dict(hc.runtime.choices), Path(hc.runtime.output_dir),
+                            workers=concurrent_jobs(hc.launcher))
         except ArmtrakError as exc:
             _fail(exc)
 

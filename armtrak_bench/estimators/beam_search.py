@@ -45,8 +45,8 @@ def beam_masses(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class _BeamState(LatticeState):
     """LatticeState that also records the beam of each step as a posterior."""
 
-    def __init__(self, problem, obs, points, lag, beam_width, support, bandwidth_m):
-        super().__init__(problem, obs, points, lag, beam_width)
+    def __init__(self, problem, obs, points, lag, beam_width, support, bandwidth_m, threads=1):
+        super().__init__(problem, obs, points, lag, beam_width, threads)
         self.post = PosteriorBuilder(problem.n_steps, support, "top")
         self.bandwidth_m = bandwidth_m
 
@@ -112,4 +112,4 @@ class BeamSearch(FixedLagViterbi):
             return super().start(trace, rng)
         problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
         return _BeamState(problem, obs, grid.points(trace.arm.upper_arm), self.lag(), self.beam(),
-                          self.posterior_support, self.grid_spacing_cm / 100.0)
+                          self.posterior_support, self.grid_spacing_cm / 100.0, self.threads)

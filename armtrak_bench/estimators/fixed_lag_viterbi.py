@@ -16,7 +16,7 @@ import numpy as np
 
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm.family import OnlineViterbi
-from armtrak_bench.hmm.pipeline import HmmKnobs
+from armtrak_bench.hmm.pipeline import HmmKnobs, check_threads_knob
 from armtrak_bench.hmm.observation import step_times
 from armtrak_bench.types import Trace
 
@@ -27,8 +27,8 @@ BYTES_PER_STATE = 2
 class LatticeState(OnlineState):
     """Runs an OnlineViterbi over one trace and turns grid indices into elbow/wrist estimates."""
 
-    def __init__(self, problem, obs, points, lag: int, beam_width: int | None):
-        self.dec = OnlineViterbi(problem, lag, beam_width)
+    def __init__(self, problem, obs, points, lag: int, beam_width: int | None, threads: int = 1):
+        self.dec = OnlineViterbi(problem, lag, beam_width, threads)
         self.points = points
         self.forearm = obs.forearm
         self.info = {"lag_steps": lag, "latency_s": lag * float(problem.dt),
@@ -58,10 +58,15 @@ class FixedLagViterbi(HmmKnobs, OnlineEstimator):
     """L, steps of look-ahead before a step's elbow is emitted (0: instantaneous traceback)."""
     lag_s: float | None = None
     """If set, the lag in seconds (overrides lag_steps; rounded to whole steps of dt_s)."""
+    threads: int = 1
+    """Threads of the compiled step kernel (``hmm.compiled.decode_threads``): 1, one core; 0,
+    the usable cores shared among the launcher's parallel workers; n > 0, n threads (at most
+    numba's pool). The path does not depend on it; a large step's latency does."""
 
     def __post_init__(self):
         HmmKnobs.__post_init__(self)
         self._check_lag()
+        check_threads_knob(self)
 
     def _check_lag(self) -> None:
         self._require("lag_steps", isinstance(self.lag_steps, int) and not isinstance(self.lag_steps, bool)
@@ -87,4 +92,5 @@ class FixedLagViterbi(HmmKnobs, OnlineEstimator):
         # The problem holds every step's cloud and acceleration, but the decoder reads step k's
         # data only inside step(k) (the causality test changes later data and checks this).
         problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
-        return LatticeState(problem, obs, grid.points(trace.arm.upper_arm), self.lag(), self.beam())
+        return LatticeState(problem, obs, grid.points(trace.arm.upper_arm), self.lag(), self.beam(),
+                            self.threads)

@@ -22,7 +22,7 @@ from armtrak_bench.hmm import torso_accel
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.hmm.problem import Decoded, HmmProblem, check_memory, viterbi_reference
-from armtrak_bench.hmm.pipeline import HmmKnobs, path_to_estimates
+from armtrak_bench.hmm.pipeline import HmmKnobs, check_threads_knob, path_to_estimates
 from armtrak_bench.types import Estimates, Trace
 
 DECODERS = ("reference", "fast")
@@ -72,8 +72,7 @@ class Viterbi(HmmKnobs, Estimator):
     def __post_init__(self):
         HmmKnobs.__post_init__(self)
         resolve_decoder(self.decoder, f"estimator '{self.name}'")  # fail at configuration time
-        self._require("threads", isinstance(self.threads, int) and not isinstance(self.threads, bool)
-                      and self.threads >= 0, "0 (every core) or a thread count")
+        check_threads_knob(self)
 
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:
         decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")

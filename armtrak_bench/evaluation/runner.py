@@ -435,12 +435,24 @@ def store(doc: dict, path: Path) -> Path:
 
 def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = False,
               progress: bool = True, memory: str = "rss",
-              views: ViewCache | None = None, prewarm: bool = True) -> list[tuple[dict, bool]]:
+              views: ViewCache | None = None, prewarm: bool = True,
+              workers: int = 1) -> list[tuple[dict, bool]]:
     """Run (or load) each cell in order; each is stored as soon as it finishes.
 
     ``prewarm``: with an empty numba cache, first compile the cells' kernel families side by
     side in child processes (``warmup.prewarm_cells``; nothing is spawned when the cache is
-    warm, fewer than two families are cold or no other core is free)."""
+    warm, fewer than two families are cold or no other core is free).
+    ``workers``: processes of the launcher that run cells at the same time on this machine
+    (the command passes hydra's joblib ``n_jobs``); a decoder with ``threads=0`` then takes
+    the usable cores divided by it (``hmm.compiled.launcher_workers``), so that workers x
+    threads <= cores."""
+    from armtrak_bench.hmm.compiled import launcher_workers
+
+    with launcher_workers(workers):
+        return _run_cells(cells, store_dir, rerun, progress, memory, views, prewarm)
+
+
+def _run_cells(cells, store_dir, rerun, progress, memory, views, prewarm):
     if store_dir is not None:
         # Before any work: a store that cannot be written would lose every computed cell.
         check_output_dir(store_dir, "store_dir", "runner")

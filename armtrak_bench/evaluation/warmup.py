@@ -193,10 +193,9 @@ def free_processes() -> int:
     one there (docs/hmm_performance.md, Cold start, second round). Jobs that a parallel
     launcher (hydra's joblib) starts together may each still see idle cores, since the load
     average lags: each then spawns, and the machine compiles with more processes than cores."""
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count() or 1
+    from armtrak_bench.hmm.compiled import usable_cores
+
+    usable = usable_cores()
     try:
         load = os.getloadavg()[0]
     except OSError:

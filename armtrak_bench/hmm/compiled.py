@@ -71,6 +71,7 @@ from __future__ import annotations
 import math
 import os
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numba
@@ -1321,14 +1322,44 @@ def viterbi_fast(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
     return viterbi_fast_info(problem, memory_budget_bytes, checkpoint_every, threads, prune)[0]
 
 
-def decode_threads(threads: int = 0, workers: int = 1) -> int:
-    """Threads a decode uses: ``threads`` if positive, else the machine's cores shared among
-    ``workers`` parallel decoding processes (so that workers x threads <= cores), at least 1
-    and at most numba's thread pool (NUMBA_NUM_THREADS)."""
+_LAUNCHER_WORKERS: ContextVar[int] = ContextVar("launcher_workers", default=1)
+"""Processes of the run's launcher that decode at the same time on this machine (set by the
+runner, ``launcher_workers``): ``threads=0`` shares the cores among them."""
+
+
+@contextmanager
+def launcher_workers(workers: int):
+    """Within: a decode with ``threads=0`` takes its share of the cores as one of ``workers``
+    processes that decode at the same time (the runner sets it from the launcher, e.g. hydra's
+    joblib ``n_jobs``), so that workers x threads <= cores."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    token = _LAUNCHER_WORKERS.set(workers)
+    try:
+        yield
+    finally:
+        _LAUNCHER_WORKERS.reset(token)
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity: a cluster job's allocation, not the
+    whole node), or the machine's where the platform has no affinity."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def decode_threads(threads: int = 0, workers: int | None = None) -> int:
+    """Threads a decode uses: ``threads`` if positive, else the usable cores shared among
+    ``workers`` parallel decoding processes (None: the runner's ``launcher_workers``, 1
+    outside a run; so that workers x threads <= cores), at least 1 and at most numba's thread
+    pool (NUMBA_NUM_THREADS)."""
+    workers = _LAUNCHER_WORKERS.get() if workers is None else workers
     if threads < 0 or workers < 1:
         raise ValueError(f"threads must be >= 0 and workers >= 1, got {threads}, {workers}")
     if threads == 0:
-        threads = max(1, (os.cpu_count() or 1) // workers)
+        threads = max(1, usable_cores() // workers)
     return int(min(threads, numba.config.NUMBA_NUM_THREADS))
 
 

@@ -163,7 +163,8 @@ class OnlineViterbi:
     pair). Memory: the backpointers of the last ``lag`` steps only.
     """
 
-    def __init__(self, problem: HmmProblem, lag: int, beam_width: int | None = None):
+    def __init__(self, problem: HmmProblem, lag: int, beam_width: int | None = None,
+                 threads: int = 1):
         if lag < 0:
             raise ValueError(f"lag must be >= 0, got {lag}")
         if beam_width is not None and beam_width < 1:
@@ -171,7 +172,8 @@ class OnlineViterbi:
         self.problem = problem
         self.lag = int(lag)
         self.beam_width = beam_width
-        self.lat = DenseLattice(problem)
+        # threads: of the step kernel (compiled.decode_threads); the path does not depend on it
+        self.lat = DenseLattice(problem, threads=threads)
         self.k = -1
         self.delta = None
         self.bps: dict[int, np.ndarray] = {}
@@ -232,10 +234,10 @@ class OnlineViterbi:
         return self._emit([(s, int(path[s])) for s in range(self.emitted, t_steps)])
 
 
-def decode_online(problem: HmmProblem, lag: int, beam_width: int | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def decode_online(problem: HmmProblem, lag: int, beam_width: int | None = None,
+                  threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Run an OnlineViterbi over the whole problem: (path (T,), emitted_at_step (T,))."""
-    values, when = _drive_online(OnlineViterbi(problem, lag, beam_width), problem.n_steps)
+    values, when = _drive_online(OnlineViterbi(problem, lag, beam_width, threads), problem.n_steps)
     return np.array(values, dtype=np.int64), when
 
 

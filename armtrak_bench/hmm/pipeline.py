@@ -60,6 +60,16 @@ def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, 
                           f"set estimator.{knob} to a number {rng}")
 
 
+def check_threads_knob(obj) -> None:
+    """The ``threads`` knob of a decoder that runs the compiled step kernel (viterbi, fixed-lag,
+    beam search): 0 (the usable cores, shared among the launcher's workers) or a thread count."""
+    v = obj.threads
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise ConfigError(_where(obj), "threads", f"value {v!r} is not a thread count",
+                          "set estimator.threads to 0 (every usable core, shared among the "
+                          "launcher's workers) or to a number of threads >= 1")
+
+
 @dataclass(frozen=True)
 class CloudKnobs:
     """Grid, step rate and point-cloud knobs shared by averaging and the HMM family."""

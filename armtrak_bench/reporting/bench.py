@@ -450,11 +450,31 @@ def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
         first_p99 = float(np.percentile(np.array(runs[0][2:]) * 1e3, 99))
         e, w = wrist_error_cm(trace, obs, problem.points[path])
         times = np.array(times[2:]) * 1e3
+        # The same decode on 2 threads, per step in wall time (the latency an online user sees;
+        # CPU time would count both threads), the fastest of the repeats again; same path.
+        runs2, same = [], True
+        for _ in range(max(1, cfg.repeats)):
+            dec = OnlineViterbi(problem, cfg.lag_steps, threads=2)
+            walls, path2 = [], np.full(problem.n_steps, -1)
+            for k in range(problem.n_steps):
+                t0 = time.perf_counter()
+                out = dec.step(k)
+                walls.append(time.perf_counter() - t0)
+                for j, g in out:
+                    path2[j] = g
+            for j, g in dec.flush():
+                path2[j] = g
+            runs2.append(walls)
+            same = same and bool(np.array_equal(path2, path))
+        walls = np.min(np.array(runs2), axis=0)[2:] * 1e3
         rows.append(dict(spacing_cm=s, lag_steps=cfg.lag_steps, steps=problem.n_steps,
                          step_ms_median=float(np.median(times)),
                          step_ms_p99=float(np.percentile(times, 99)),
                          step_ms_max=float(times.max()), step_ms_p99_first_run=first_p99,
-                         repeats=len(runs), median_wrist_cm=w))
+                         repeats=len(runs), median_wrist_cm=w,
+                         wall_ms_p99_2_threads=float(np.percentile(walls, 99)),
+                         wall_ms_median_2_threads=float(np.median(walls)),
+                         same_path_2_threads=same))
     return rows
 
 

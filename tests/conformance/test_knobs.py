@@ -243,7 +243,7 @@ def test_every_knob_of_every_config_is_overridable_without_plus(choice, tmp_path
 def captured(monkeypatch, tmp_path):
     """cli.main(argv) with the run replaced: the composed configs Hydra's jobs receive."""
     jobs = []
-    monkeypatch.setattr(cli, "run_from_config", lambda cfg, choices, run_dir: jobs.append((cfg, choices)))
+    monkeypatch.setattr(cli, "run_from_config", lambda cfg, choices, run_dir, **kw: jobs.append((cfg, choices)))
     monkeypatch.setattr("sys.argv", ["armtrak-bench"])
     monkeypatch.setenv("ARMTRAK_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)

@@ -222,3 +222,19 @@ def test_a_sigkilled_cli_sweep_resumes_without_losing_or_duplicating_cells(fake_
     status = status[status.session == "all"]
     assert (status.status == "reused").sum() == len(before)
     assert (status.status == "ran").sum() == 5 - len(before)
+
+
+@pytest.mark.parametrize("launcher, n_jobs, expect", [
+    ("basic", None, 1), ("local2", None, 2), ("joblib", 3, 3), ("joblib", -1, 8), ("joblib", -2, 7),
+    ("joblib", 100, 100), ("slurm", None, 1)])
+def test_the_command_tells_the_runner_how_many_jobs_decode_at_once(monkeypatch, launcher, n_jobs, expect):
+    # From the launcher that hydra composes: joblib's n_jobs as joblib counts it (8 usable
+    # cores here), 1 where each job has the machine (basic) or an allocation of its own (slurm).
+    from armtrak_bench.commands.cli import concurrent_jobs
+    from armtrak_bench.hmm import compiled
+
+    monkeypatch.setattr(compiled, "usable_cores", lambda: 8)
+    overrides = [f"hydra/launcher={launcher}"] + ([] if n_jobs is None else [f"hydra.launcher.n_jobs={n_jobs}"])
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides, return_hydra_config=True)
+    assert concurrent_jobs(cfg.hydra.launcher) == expect

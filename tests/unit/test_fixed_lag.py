@@ -10,6 +10,7 @@ from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm.problem import make_problem, viterbi_reference
 from armtrak_bench.hmm.family import OnlineViterbi, decode_online, synthetic_problem, truncated
 from armtrak_bench.estimators.fixed_lag_viterbi import FixedLagViterbi
+from armtrak_bench.estimators.beam_search import BeamSearch
 
 
 def _problems(seed, n=12, **kw):
@@ -89,6 +90,11 @@ def test_knobs_are_validated():
     with pytest.raises(ConfigError, match="lag_s"):
         FixedLagViterbi(lag_s=-0.5)
     assert FixedLagViterbi(lag_s=1.0, dt_s=0.2).lag() == 5
+    for bad in (-1, 1.5, True, None):
+        with pytest.raises(ConfigError, match="threads"):
+            FixedLagViterbi(threads=bad)
+        with pytest.raises(ConfigError, match="threads"):
+            BeamSearch(threads=bad)
 
 
 @pytest.fixture(scope="module")
@@ -112,3 +118,16 @@ def test_estimator_latency_and_equality_with_viterbi(view):
     long = FixedLagViterbi(grid_spacing_cm=6.0, lag_steps=1000).estimate(v, rng)
     np.testing.assert_array_equal(long.elbow, full.elbow)
     np.testing.assert_allclose(long.wrist, full.wrist)
+
+
+def test_the_online_estimators_emit_the_same_on_every_thread_count(view, monkeypatch):
+    # Every step on the thread pool (PARALLEL_MIN_WORK 0, read when the lattice is built).
+    from armtrak_bench.hmm import compiled
+
+    monkeypatch.setattr(compiled, "PARALLEL_MIN_WORK", 0)
+    trace, v = view
+    for cls, kw in ((FixedLagViterbi, dict(lag_steps=3)), (BeamSearch, dict(beam_width=30))):
+        one, two = (cls(grid_spacing_cm=6.0, threads=n, **kw).estimate(v, np.random.default_rng(0))
+                    for n in (1, 2))
+        np.testing.assert_array_equal(one.elbow, two.elbow)
+        np.testing.assert_array_equal(one.emitted_at, two.emitted_at)

@@ -328,3 +328,46 @@ def test_decode_threads_shares_the_cores_among_workers():
     assert hmm_fast.decode_threads(10**6) == n  # at most numba's pool
     with pytest.raises(ValueError):
         hmm_fast.decode_threads(-1)
+
+
+def test_the_launchers_workers_share_the_usable_cores_for_threads_zero(monkeypatch):
+    # threads=0: the usable cores (the CPU affinity) divided by the run's concurrent workers,
+    # which the runner sets for the duration of a run and restores afterwards.
+    monkeypatch.setattr(hmm_fast, "usable_cores", lambda: 8)
+    monkeypatch.setattr(hmm_fast.numba.config, "NUMBA_NUM_THREADS", 8)
+    assert hmm_fast.decode_threads(0) == 8
+    with hmm_fast.launcher_workers(2):
+        assert hmm_fast.decode_threads(0) == 4
+        assert hmm_fast.decode_threads(3) == 3  # an explicit count is kept
+        with hmm_fast.launcher_workers(3):
+            assert hmm_fast.decode_threads(0) == 2
+        assert hmm_fast.decode_threads(0) == 4
+        assert hmm_fast.decode_threads(0, workers=8) == 1
+    assert hmm_fast.decode_threads(0) == 8
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError):
+            with hmm_fast.launcher_workers(bad):
+                pass
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs numba's pool of 2 threads")
+def test_the_online_decoders_give_the_same_path_on_two_threads(monkeypatch):
+    # Every step on the thread pool (PARALLEL_MIN_WORK 0); fixed lag, instantaneous and beam.
+    from armtrak_bench.hmm.family import decode_online
+
+    monkeypatch.setattr(hmm_fast, "PARALLEL_MIN_WORK", 0)
+    rng = np.random.default_rng(12)
+    checked = 0
+    for _ in range(8):
+        p = synthetic_problem(rng, n_points=int(rng.integers(60, 140)), n_steps=8, cap=0.7)
+        try:
+            viterbi_reference(p)
+        except ValueError:
+            continue
+        for lag, width in ((3, None), (0, None), (2, 50)):
+            one = decode_online(p, lag, width, threads=1)
+            two = decode_online(p, lag, width, threads=2)
+            assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1])
+        checked += 1
+    assert checked >= 5
+    assert max(p.allowed.sum(axis=1)) > 2 * hmm_fast.TILE  # several tiles per step

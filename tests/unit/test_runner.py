@@ -247,3 +247,20 @@ def test_run_trace_refuses_what_is_not_estimates_and_traces_without_truth():
     # (the gyro source reads no truth: only run_trace's own check can refuse here)
     with pytest.raises(DataError, match="truth"):
         run_trace(ShoulderDown(), trace.without_truth(), GyroOrientation())
+
+
+def test_run_cells_shares_the_cores_among_the_launchers_workers_for_threads_zero(monkeypatch):
+    # A decoder with threads=0 asks hmm.compiled.decode_threads(0) inside the run: the usable
+    # cores divided by the workers the command passes; outside a run, every usable core.
+    from armtrak_bench.evaluation import runner
+    from armtrak_bench.hmm import compiled
+
+    monkeypatch.setattr(compiled, "usable_cores", lambda: 4)
+    monkeypatch.setattr(compiled.numba.config, "NUMBA_NUM_THREADS", 4)
+    seen = []
+    monkeypatch.setattr(runner, "run_cell", lambda *a, **k: seen.append(compiled.decode_threads(0)))
+    cell = Cell("shoulder_down", ShoulderDown(), "fake", FakeDataset(n_users=1, duration_s=2.0),
+                OracleOrientation())
+    run_cells([cell], workers=2, prewarm=False)
+    run_cells([cell], prewarm=False)
+    assert seen == [2, 4] and compiled.decode_threads(0) == 4
