@@ -13,7 +13,7 @@ from typing import Sequence
 from armtrak_bench.errors import ArmtrakError, DataError
 from armtrak_bench.evaluation.results import command_line_error, load_results
 
-from armtrak_bench.reporting.rank_correlation import SUITE_REAL, correlations, error_table, knob_ablation, markdown
+from armtrak_bench.reporting.rank_correlation import correlations, error_table, knob_ablation, markdown
 import armtrak_bench.reporting.rank_correlation as _lib
 
 
@@ -26,7 +26,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--simulated", nargs="+", default=["sim_real", "sim_quick"])
     p.add_argument("--real", nargs="+", default=["mocap", "utd_mhad"])
     p.add_argument("--orientation", nargs="+", default=["oracle", "complementary"])
-    p.add_argument("--estimator", nargs="+", default=list(SUITE_REAL))
+    p.add_argument("--estimator", nargs="+", default=None,
+                   help="conf/estimator names (default: the members of conf/suite/real.yaml)")
     p.add_argument("--out", help="write the markdown table here")
     p.add_argument("--append", action="store_true", help="append to --out instead of replacing it")
     p.add_argument("--heading", default="# Rank correlation of the estimators: simulated presets against real data",

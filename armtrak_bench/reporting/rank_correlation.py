@@ -28,20 +28,25 @@ from armtrak_bench.errors import ArmtrakError, DataError
 from armtrak_bench.evaluation.metrics import check_metric_names
 from armtrak_bench.evaluation.results import command_line_error, load_results
 
-SUITE_REAL = ("averaging", "viterbi", "fixed_lag_viterbi", "beam_search", "smoother", "particle_filter")
-"""The estimators of conf/suite/real.yaml."""
+SUITE = "real"
+"""conf/suite/NAME.yaml: the estimators correlated when none are named."""
 METRICS = check_metric_names(("elbow_median_cm", "wrist_median_cm"), "rank_correlation.METRICS")
 """The pooled errors correlated (names of metrics.METRICS)."""
 
 
-def error_table(stores: Sequence[Path], estimators: Sequence[str] = SUITE_REAL):
+def error_table(stores: Sequence[Path], estimators: Sequence[str] | None = None):
     """(dataset, orientation, metric) x estimator errors, newest cell per key, pooled session 'all'.
+
+    ``estimators``: conf/estimator names, in column order (default: the members of conf/suite/real.yaml).
 
     Returns the wide DataFrame (index dataset, orientation, metric; one column per estimator) and
     the cells used (estimator, dataset, orientation, cell_id, dataset_version, created_utc).
     """
     import pandas as pd
 
+    from armtrak_bench import registry
+
+    estimators = list(estimators) if estimators else registry.suite_members(SUITE)
     df = load_results(list(Path(p) for p in _files(stores)))
     if df.empty:
         raise DataError("rank correlation", "stores", "hold no result cells",

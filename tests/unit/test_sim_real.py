@@ -311,3 +311,24 @@ def test_rank_correlation_is_spearman_of_the_stored_errors():
     backwards = correlations(wide.assign(**{e: -wide[e] for e in est}).loc[["sim_x"]].pipe(
         lambda w: pd.concat([w, wide.loc[["real_y"]]])), ["sim_x"], ["real_y"], ["oracle"])
     assert backwards[0]["rho"] == pytest.approx(-out[0]["rho"])
+
+
+def test_rank_correlation_defaults_to_the_members_of_conf_suite_real(monkeypatch, tmp_path):
+    """With no estimators named, the table's columns are conf/suite/real.yaml's members, in its
+    order (read from the yaml: no hand copy to drift); a stored estimator outside it is left out."""
+    import pandas as pd
+
+    from armtrak_bench import registry
+    from armtrak_bench.reporting import rank_correlation
+
+    suite = registry.suite_members("real")
+    outsider = next(n for n in registry.group_names("estimator") if n not in suite)
+    stored = list(reversed(suite)) + [outsider]  # the store's order must not matter
+    rows = [dict(estimator=e, dataset="mocap", orientation="oracle", cell_id=f"c{i}", dataset_version="v",
+                 created_utc="2026-01-01T00:00:00", level="session", session="all", metric=m, value=float(i))
+            for i, e in enumerate(stored) for m in rank_correlation.METRICS]
+    monkeypatch.setattr(rank_correlation, "load_results", lambda files: pd.DataFrame(rows))
+    wide, used = rank_correlation.error_table([tmp_path])
+    assert list(wide.columns) == suite and outsider not in set(used["estimator"])
+    wide, _ = rank_correlation.error_table([tmp_path], [outsider, suite[0]])
+    assert list(wide.columns) == [outsider, suite[0]]
