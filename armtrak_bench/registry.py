@@ -14,6 +14,7 @@ Unknown knobs and out-of-range values become ConfigError messages that list what
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import inspect
 import os
@@ -233,18 +234,27 @@ def _expects(hint: Any) -> tuple[Any, str] | None:
     return None
 
 
+@functools.lru_cache(maxsize=None)
+def knob_hints(cls: type) -> Mapping[str, Any]:
+    """The resolved annotations of a dataclass's knobs, read once per class (the type check and
+    the float conversion of every instantiation both use them); empty for a class that is not a
+    dataclass or whose annotations do not resolve (then the class itself checks its knobs)."""
+    import types
+    import typing
+
+    if not dataclasses.is_dataclass(cls):
+        return types.MappingProxyType({})
+    try:
+        return types.MappingProxyType(typing.get_type_hints(cls))  # read-only: one copy is shared
+    except Exception:  # noqa: BLE001 - unresolvable annotations: nothing to check or convert
+        return types.MappingProxyType({})
+
+
 def check_knob_types(cls: type, kwargs: Mapping[str, Any], where: str, group: str | None = None) -> None:
     """A ConfigError for the first knob whose value has the wrong type for its annotation (a
     string for a number, 1.5 for an integer, 'yes' for a boolean, a number for a string), before
     the class sees it: otherwise a wrong type fails deep inside a computation, or not at all."""
-    import typing
-
-    if not dataclasses.is_dataclass(cls):
-        return
-    try:
-        hints = typing.get_type_hints(cls)
-    except Exception:  # noqa: BLE001 - unresolvable annotations: leave the checks to the class
-        return
+    hints = knob_hints(cls)
     prefix = f"{group}." if group else ""
     for name, value in kwargs.items():
         rule = _expects(hints.get(name))
@@ -259,10 +269,7 @@ def float_knobs(cls: type, kwargs: Mapping[str, Any]) -> dict[str, Any]:
     integer), and the two must be one estimator with one result key, not two cells."""
     import typing
 
-    try:
-        hints = typing.get_type_hints(cls) if dataclasses.is_dataclass(cls) else {}
-    except Exception:  # noqa: BLE001 - unresolvable annotations: nothing to convert
-        return dict(kwargs)
+    hints = knob_hints(cls)
 
     def as_float(v: Any) -> Any:
         return float(v) if isinstance(v, int) and not isinstance(v, bool) else v

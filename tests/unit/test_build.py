@@ -92,3 +92,27 @@ def test_an_integer_for_a_float_knob_is_the_same_estimator_and_the_same_result_k
     src = registry.build("orientation", "complementary", {"fdm.window_s": 1})
     assert type(src.fdm.window_s) is float and src == registry.build("orientation", "complementary",
                                                                      {"fdm.window_s": 1.0})
+
+
+def test_the_knob_annotations_of_a_class_are_read_once(monkeypatch):
+    """The type check and the float conversion of an instantiation share one read of the class's
+    annotations (registry.knob_hints), and a second build of the class reads them no more."""
+    import dataclasses
+    import typing
+
+    @dataclasses.dataclass(frozen=True)
+    class Knobbed:
+        spacing_cm: float = 2.0
+        steps: int = 1
+
+    reads = []
+    real = typing.get_type_hints
+    monkeypatch.setattr(typing, "get_type_hints", lambda cls, *a, **k: reads.append(cls) or real(cls, *a, **k))
+    for _ in range(2):
+        registry.check_knob_types(Knobbed, {"spacing_cm": 3, "steps": 2}, "test")
+        out = registry.float_knobs(Knobbed, {"spacing_cm": 3, "steps": 2})
+        assert out == {"spacing_cm": 3.0, "steps": 2} and type(out["spacing_cm"]) is float
+    assert reads == [Knobbed]
+    with pytest.raises(ConfigError, match="steps.*not an integer"):
+        registry.check_knob_types(Knobbed, {"steps": 1.5}, "test")
+    assert registry.knob_hints(int) == {}  # not a dataclass: nothing to check or convert
