@@ -20,7 +20,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from armtrak_bench.hmm import torso_accel
-from armtrak_bench.evaluation.metrics import step_errors
+from armtrak_bench.evaluation.metrics import TraceRun
 from armtrak_bench.evaluation.runner import estimator_input, run_trace
 from armtrak_bench.evaluation.tuning import is_moving  # the moving-clip test (docs/real_data.md)
 
@@ -144,10 +144,12 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                     problem, obs, grid = v.build_problem(b, 8)
                     dec = torso_accel.viterbi_student_t(problem, knobs["nu"])
                     est = path_to_estimates(dec.path, obs, grid, b, emitted_at=0.0)
+                    trace_run = TraceRun(trace=trace, estimates=est, runtime_s=float("nan"))  # timed by rt
                 else:
-                    est = run_trace(_estimator(kind, knobs, extra), trace, source, seed=0, blind=b).estimates
+                    trace_run = run_trace(_estimator(kind, knobs, extra), trace, source, seed=0, blind=b)
+                    est = trace_run.estimates
                 rt = time.perf_counter() - t0
-                e = step_errors(est, trace.truth)
+                e = trace_run.errors  # the benchmark's per-step errors (steps with truth), as the metrics see them
                 w.writerow([trace.trace_id, trace.meta.get("user"), int(moving), name,
                             f"{np.median(e.elbow_cm):.3f}", f"{np.median(e.wrist_cm):.3f}", f"{rt:.2f}",
                             est.info.get("torso_iterations", ""),
