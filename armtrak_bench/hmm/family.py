@@ -885,42 +885,49 @@ def mixture_components(sigma_accel: float, outlier_weight: float, outlier_scale:
 
 
 @njit(cache=True)
+def _logsumexp(v):
+    """log sum_i exp(v[i]), shifted by the exact maximum; -inf when every v[i] is -inf."""
+    mx = -np.inf
+    for i in range(v.shape[0]):
+        mx = max(mx, v[i])
+    if mx == -np.inf:
+        return mx
+    tot = 0.0
+    for i in range(v.shape[0]):
+        tot += math.exp(v[i] - mx)
+    return mx + math.log(tot)
+
+
+@njit(cache=True)
 def _trans_mixture(pa, i, pb, j, pc, l, acc, dt2, denoms, log_weights):
     """T_mix(pa[i], pb[j], pc[l]) written directly: log sum_m exp(lw_m + T_m), T_m the Gaussian
-    transition log-weight with denominator denoms[m] (``_trans_exact``)."""
-    mx = -np.inf
+    transition log-weight with denominator denoms[m] (``_trans_exact``), each computed once."""
+    v = np.empty(denoms.shape[0])
     for m in range(denoms.shape[0]):
-        mx = max(mx, log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m]))
-    tot = 0.0
-    for m in range(denoms.shape[0]):
-        tot += math.exp(log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m]) - mx)
-    return mx + math.log(tot)
+        v[m] = log_weights[m] + _trans_exact(pa, i, pb, j, pc, l, acc, dt2, denoms[m])
+    return _logsumexp(v)
 
 
 @njit(cache=True)
 def _lse_forward_mixture_reference(pa, pb, pc, off, prv, alpha, soff, suc, spos, n_next, lp_c,
                                    acc, dt2, denoms, log_weights, out):
     """out[(b, c)] = logsumexp_a (alpha[(a, b)] + T_mix(a, b, c)) + lp[c], one exact transition
-    per term, shifted by each sum's exact maximum (two passes); returns any finite."""
+    per term (computed once, then summed shifted by the terms' exact maximum); returns any finite."""
     for s in range(n_next):
         out[s] = -np.inf
     alive = False
     for j in range(pb.shape[0]):
+        terms = np.empty(off[j + 1] - off[j])
         for e in range(soff[j], soff[j + 1]):
             cl = suc[e]
-            mx = -np.inf
             for s in range(off[j], off[j + 1]):
-                if alpha[s] > -np.inf:
-                    mx = max(mx, alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
-                                                           denoms, log_weights))
-            if mx == -np.inf:
+                terms[s - off[j]] = (alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
+                                                               denoms, log_weights)
+                                     if alpha[s] > -np.inf else -np.inf)
+            total = _logsumexp(terms)
+            if total == -np.inf:
                 continue
-            tot = 0.0
-            for s in range(off[j], off[j + 1]):
-                if alpha[s] > -np.inf:
-                    tot += math.exp(alpha[s] + _trans_mixture(pa, prv[s], pb, j, pc, cl, acc, dt2,
-                                                              denoms, log_weights) - mx)
-            out[spos[e]] = mx + math.log(tot) + lp_c[cl]
+            out[spos[e]] = total + lp_c[cl]
             alive = True
     return alive
 
@@ -932,23 +939,15 @@ def _lse_backward_mixture_reference(pa, pb, pc, off, prv, soff, suc, spos, lp_c,
     for s in range(off[-1]):
         out[s] = -np.inf
     for j in range(pb.shape[0]):
+        terms = np.empty(soff[j + 1] - soff[j])
         for s in range(off[j], off[j + 1]):
             ia = prv[s]
-            mx = -np.inf
             for e in range(soff[j], soff[j + 1]):
                 v = lp_c[suc[e]] + beta_next[spos[e]]
-                if v > -np.inf:
-                    mx = max(mx, v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
-                                                    log_weights))
-            if mx == -np.inf:
-                continue
-            tot = 0.0
-            for e in range(soff[j], soff[j + 1]):
-                v = lp_c[suc[e]] + beta_next[spos[e]]
-                if v > -np.inf:
-                    tot += math.exp(v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
-                                                       log_weights) - mx)
-            out[s] = mx + math.log(tot)
+                terms[e - soff[j]] = (v + _trans_mixture(pa, ia, pb, j, pc, suc[e], acc, dt2, denoms,
+                                                         log_weights)
+                                      if v > -np.inf else -np.inf)
+            out[s] = _logsumexp(terms)
     return True
 
 
