@@ -1039,6 +1039,7 @@ class OnlineSmoother:
             self._fwd = _lse_forward_mixture_reference if reference else _lse_forward_mixture
             self._bwd = _lse_backward_mixture_reference if reference else _lse_backward_mixture
             self._trans = mixture_components(problem.sigma_accel, outlier_weight, outlier_scale)
+        self._accel = np.array(problem.accel, order="C")  # writable C rows: one kernel signature
         self.k = -1
         self.layers: dict = {}
         self.alpha: dict[int, np.ndarray] = {}
@@ -1055,7 +1056,7 @@ class OnlineSmoother:
             a = np.empty(lay.n_states)
             alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
-                                 lat.lps[k], np.array(self.problem.accel[k - 1]),  # writable: one signature
+                                 lat.lps[k], self._accel[k - 1],
                                  lat.dt2, *self._trans, a)
             if not (alive and np.any(a > -np.inf)):
                 if lay.n_states == 0:
@@ -1077,7 +1078,7 @@ class OnlineSmoother:
             b = np.empty(lay.n_states)
             self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
-                          np.array(self.problem.accel[m]), lat.dt2, *self._trans, b)  # writable
+                          self._accel[m], lat.dt2, *self._trans, b)
             beta[m] = b
         return beta
 
