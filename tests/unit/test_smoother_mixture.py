@@ -11,8 +11,6 @@ for bit, with no second kernel call."""
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 from scipy.special import logsumexp
@@ -26,7 +24,8 @@ from armtrak_bench.hmm.compiled import Lattice
 from armtrak_bench.hmm.family import (GEMM_MAX_EXPONENT, OnlineSmoother, _gemm_range,
                                       mixture_components, smooth, smooth_online,
                                       synthetic_problem, truncated)
-from armtrak_bench.hmm.problem import viterbi_reference
+
+from tiny_hmm import allowed_paths, tiny_problem
 
 
 def _log_mixture_density(r, sigma, w, k):
@@ -35,39 +34,36 @@ def _log_mixture_density(r, sigma, w, k):
                         np.log(w) + multivariate_normal(np.zeros(3), (k * sigma)**2 * np.eye(3)).logpdf(r))
 
 
+def _enumerated(p, w, k):
+    """Every allowed path of a tiny problem (tiny_hmm.allowed_paths) as (path, residuals r_k,
+    log mixture density of each r_k, unnormalised log posterior), the densities fully normalised."""
+    lps = p.step_log_priors()
+    out = []
+    for path in allowed_paths(p):
+        x = p.points[path]
+        r = (x[2:] - 2 * x[1:-1] + x[:-2]) / p.dt**2 - p.accel[1:-1]
+        lm = _log_mixture_density(r, p.sigma_accel, w, k)
+        out.append((path, r, lm, lm.sum() + lps[np.arange(p.n_steps), path].sum()))
+    return out
+
+
 def _brute_force_marginals(p, w, k):
     """Posterior marginals of every step by enumerating every allowed path (no lattice death)."""
     idx = [list(p.step_indices(s)) for s in range(p.n_steps)]
-    lps = p.step_log_priors()
-    paths, scores = [], []
-    for path in itertools.product(*idx):
-        x = p.points[list(path)]
-        if np.any(np.linalg.norm(np.diff(x, axis=0), axis=1) > p.radius):
-            continue
-        r = (x[2:] - 2 * x[1:-1] + x[:-2]) / p.dt**2 - p.accel[1:-1]
-        sc = np.sum(_log_mixture_density(r, p.sigma_accel, w, k))
-        paths.append(path)
-        scores.append(sc + lps[np.arange(p.n_steps), list(path)].sum())
-    post = np.exp(np.array(scores) - logsumexp(scores))
+    paths = _enumerated(p, w, k)
+    post = np.exp(np.array([sc for *_, sc in paths]) - logsumexp([sc for *_, sc in paths]))
     out = []
     for s in range(p.n_steps):
         m = np.zeros(len(idx[s]))
-        for path, q in zip(paths, post):
+        for (path, *_), q in zip(paths, post):
             m[idx[s].index(path[s])] += q
         out.append(m)
     return out
 
 
-def _tiny(seed, sigma=1.0, **kw):
+def _tiny(seed, sigma=1.0):
     """A problem small enough to enumerate, whose lattice never dies."""
-    rng = np.random.default_rng(seed)
-    while True:
-        p = synthetic_problem(rng, n_points=10, n_steps=5, cap=0.7, accel_scale=4.0, sigma=sigma, **kw)
-        try:
-            if not viterbi_reference(p).resets:
-                return p
-        except ValueError:
-            pass
+    return tiny_problem(seed, accel_scale=4.0, sigma=sigma)
 
 
 def _gemm_ranges(p, denom):
@@ -243,20 +239,10 @@ def test_estimator_with_the_mixture():
 def test_outlier_responsibilities_are_the_brute_force_posterior_expectation(seed, w, k):
     """E_q[w N(r_k; 0, (k s)^2) / p_mix(r_k)] at every interior step, by enumerating every path."""
     p = _tiny(900 + seed)
-    idx = [list(p.step_indices(s)) for s in range(p.n_steps)]
-    lps = p.step_log_priors()
-    scores, resp = [], []
     wide = multivariate_normal(np.zeros(3), (k * p.sigma_accel)**2 * np.eye(3))
-    for path in itertools.product(*idx):
-        x = p.points[list(path)]
-        if np.any(np.linalg.norm(np.diff(x, axis=0), axis=1) > p.radius):
-            continue
-        r = (x[2:] - 2 * x[1:-1] + x[:-2]) / p.dt**2 - p.accel[1:-1]
-        lm = _log_mixture_density(r, p.sigma_accel, w, k)
-        scores.append(lm.sum() + lps[np.arange(p.n_steps), list(path)].sum())
-        resp.append(np.exp(np.log(w) + wide.logpdf(r) - lm))
-    q = np.exp(np.array(scores) - logsumexp(scores))
-    expect = q @ np.array(resp)
+    paths = _enumerated(p, w, k)
+    q = np.exp(np.array([sc for *_, sc in paths]) - logsumexp([sc for *_, sc in paths]))
+    expect = q @ np.array([np.exp(np.log(w) + wide.logpdf(r) - lm) for _, r, lm, _ in paths])
     ours = family.outlier_responsibilities(p, w, k)
     assert np.isnan(ours[0]) and np.isnan(ours[-1])
     np.testing.assert_allclose(ours[1:-1], expect, rtol=0, atol=1e-12)

@@ -14,13 +14,14 @@ from armtrak_bench.hmm.problem import HmmProblem, path_score, viterbi_reference
 
 def tiny_problem(seed: int, n_points: int = 10, n_steps: int = 5,
                  transform: Callable[[HmmProblem, np.random.Generator], HmmProblem] | None = None,
-                 **kwargs) -> HmmProblem:
+                 accel_scale: float = 2.0, **kwargs) -> HmmProblem:
     """A small synthetic problem without lattice restarts (every path is scored the same way),
     drawn from default_rng(seed); ``transform(problem, rng)`` (e.g. adding step weights) is applied
     before the check, ``kwargs`` go to ``hmm.family.synthetic_problem``."""
     rng = np.random.default_rng(seed)
     while True:
-        p = synthetic_problem(rng, n_points=n_points, n_steps=n_steps, cap=0.7, accel_scale=2.0, **kwargs)
+        p = synthetic_problem(rng, n_points=n_points, n_steps=n_steps, cap=0.7, accel_scale=accel_scale,
+                              **kwargs)
         if transform is not None:
             p = transform(p, rng)
         try:
