@@ -424,26 +424,31 @@ def sec_ratio(cfg: Config, traces) -> list[dict]:
                  same_score=bool(ref.score == fast.score))]
 
 
-def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
+def timed_online_decode(problem, lag: int, threads: int = 1, clock=time.thread_time):
+    """One fixed-lag decode step by step: (seconds of each ``step`` call by ``clock``, path)."""
     from armtrak_bench.hmm.family import OnlineViterbi
 
+    dec = OnlineViterbi(problem, lag, threads=threads)
+    times, path = [], np.full(problem.n_steps, -1)
+    for k in range(problem.n_steps):
+        c0 = clock()
+        out = dec.step(k)
+        times.append(clock() - c0)
+        for j, g in out:
+            path[j] = g
+    for j, g in dec.flush():
+        path[j] = g
+    return times, path
+
+
+def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
     trace, view = traces(cfg.lag_duration_s)
     rows = []
     for s in cfg.lag_spacings:
         problem, obs, grid = build(view, s)
         runs = []
         for _ in range(max(1, cfg.repeats)):
-            dec = OnlineViterbi(problem, cfg.lag_steps)
-            times = []
-            path = np.full(problem.n_steps, -1)
-            for k in range(problem.n_steps):
-                c0 = time.thread_time()
-                out = dec.step(k)
-                times.append(time.thread_time() - c0)
-                for j, g in out:
-                    path[j] = g
-            for j, g in dec.flush():
-                path[j] = g
+            times, path = timed_online_decode(problem, cfg.lag_steps)
             runs.append(times)
         # Per step, the fastest of the repeats (noise only adds time), then the percentiles.
         times = np.min(np.array(runs), axis=0)
@@ -454,16 +459,7 @@ def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
         # CPU time would count both threads), the fastest of the repeats again; same path.
         runs2, same = [], True
         for _ in range(max(1, cfg.repeats)):
-            dec = OnlineViterbi(problem, cfg.lag_steps, threads=2)
-            walls, path2 = [], np.full(problem.n_steps, -1)
-            for k in range(problem.n_steps):
-                t0 = time.perf_counter()
-                out = dec.step(k)
-                walls.append(time.perf_counter() - t0)
-                for j, g in out:
-                    path2[j] = g
-            for j, g in dec.flush():
-                path2[j] = g
+            walls, path2 = timed_online_decode(problem, cfg.lag_steps, 2, time.perf_counter)
             runs2.append(walls)
             same = same and bool(np.array_equal(path2, path))
         walls = np.min(np.array(runs2), axis=0)[2:] * 1e3

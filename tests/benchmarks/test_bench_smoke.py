@@ -24,4 +24,6 @@ def test_quick_bench_sections_run_and_write_results(tmp_path):
     # the unpruned baseline and the 2-thread decode ran on the same problem, same answer
     assert row["same_path_and_score_unpruned_2_threads"] is True
     assert row["unpruned_cpu_s"] > 0 and row["wall_s_2_threads"] > 0
+    lag = report["sections"]["fixed_lag"][0]
+    assert lag["same_path_2_threads"] is True and lag["wall_ms_p99_2_threads"] > 0
     assert json.loads((tmp_path / "bench.json").read_text())["sections"].keys() >= {"viterbi", "beam"}
