@@ -448,11 +448,6 @@ def run_cells(cells: list[Cell], store_dir: Path | None = None, rerun: bool = Fa
     threads <= cores."""
     from armtrak_bench.hmm.compiled import launcher_workers
 
-    with launcher_workers(workers):
-        return _run_cells(cells, store_dir, rerun, progress, memory, views, prewarm)
-
-
-def _run_cells(cells, store_dir, rerun, progress, memory, views, prewarm):
     if store_dir is not None:
         # Before any work: a store that cannot be written would lose every computed cell.
         check_output_dir(store_dir, "store_dir", "runner")
@@ -463,11 +458,12 @@ def _run_cells(cells, store_dir, rerun, progress, memory, views, prewarm):
                           "remove the duplicate estimator from the suite")
     # The estimators of a suite (and the jobs of a multirun in this process) share each trace's view.
     views = views if views is not None else SHARED_VIEWS
-    if prewarm and len(cells) > 1:
-        from armtrak_bench.evaluation.warmup import prewarm_cells
+    with launcher_workers(workers):
+        if prewarm and len(cells) > 1:
+            from armtrak_bench.evaluation.warmup import prewarm_cells
 
-        def pending(c: Cell) -> bool:
-            return store_dir is None or rerun or stored_result(c, store_dir) is None
+            def pending(c: Cell) -> bool:
+                return store_dir is None or rerun or stored_result(c, store_dir) is None
 
-        prewarm_cells(cells, pending=pending)
-    return [run_cell(c, store_dir, rerun, progress, memory, views) for c in cells]
+            prewarm_cells(cells, pending=pending)
+        return [run_cell(c, store_dir, rerun, progress, memory, views) for c in cells]

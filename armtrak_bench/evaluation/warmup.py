@@ -78,7 +78,7 @@ PARTICLE_FILTER = Family("particle filter",
 SCORING = Family("posterior scoring", ("armtrak_bench.evaluation.scoring:_energy_terms",), 0.5,
                  warm="armtrak_bench.evaluation.warmup:warm_energy_score")
 """The runner's one compiled metric (the energy score of a posterior): warmed whenever an
-estimator of the warm-up has a posterior (``posterior_support`` > 0)."""
+estimator of the warm-up has a posterior (``posterior_support`` > 0; ``warmed_families``)."""
 
 FAMILIES: dict[str, tuple[Family, ...]] = {
     "armtrak_bench.estimators.viterbi.Viterbi": (VITERBI,),
@@ -92,6 +92,12 @@ first. The sentinels are what the default knobs compile: a knob that needs anoth
 (e.g. Viterbi threads > 1, the parallel step kernel) compiles it in its cell's warm-up. Beam search's lattice is the Viterbi step kernel's (alone it compiles the whole chain);
 its selection kernel (``prune_to_beam``, about 2 CPU s since it no longer uses numba's
 np.partition, 7 s before) compiles on its own."""
+
+
+def all_families() -> set[Family]:
+    """Every family the warm-up knows: those of ``FAMILIES`` (read now: tests add fakes) and
+    the posterior score's."""
+    return {f for fams in FAMILIES.values() for f in fams} | {SCORING}
 
 
 def warm_beam_select() -> None:
@@ -146,15 +152,22 @@ def first_blind_trace(cell):
 
 
 def families_of(estimator) -> tuple[Family, ...]:
+    """The estimator's own kernel families (``FAMILIES``; its first call compiles them)."""
     t = type(estimator)
     return FAMILIES.get(f"{t.__module__}.{t.__qualname__}", ())
+
+
+def warmed_families(estimator) -> tuple[Family, ...]:
+    """What a cell of this estimator compiles: its own families, and the posterior score's
+    kernel when it returns a posterior (the runner scores it)."""
+    own = families_of(estimator)
+    return (*own, SCORING) if getattr(estimator, "posterior_support", 0) else own
 
 
 def _dispatcher(sentinel: str):
     """The kernel (or warm function) ``module:function`` of a family of ``FAMILIES``; any other
     name is refused before anything is imported (the child reads its names from a payload)."""
-    known = {n for fams in (*FAMILIES.values(), (SCORING,)) for f in fams
-             for n in (*f.sentinels, f.warm) if n}
+    known = {n for f in all_families() for n in (*f.sentinels, f.warm) if n}
     if sentinel not in known:
         raise ValueError(f"{sentinel!r} is not a kernel or warm function of warmup.FAMILIES")
     module, name = sentinel.split(":")
@@ -213,13 +226,11 @@ def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJo
         return groups[fam.name][1]
 
     for job in jobs:
-        fams = families_of(job.estimator)
-        if fams:
-            family_jobs(fams[0]).append(job)
-        for fam in fams[1:]:
+        own = families_of(job.estimator)
+        if own:
+            family_jobs(own[0]).append(job)
+        for fam in warmed_families(job.estimator)[1 if own else 0:]:
             family_jobs(fam)
-        if getattr(job.estimator, "posterior_support", 0):
-            family_jobs(SCORING)
     cold = []
     for fam, fjobs in groups.values():
         cached = [kernel_cached(s) for s in fam.sentinels]
@@ -249,9 +260,11 @@ def _assign(families: list[tuple[Family, list[WarmupJob]]], processes: int) -> l
     return [sorted(g, key=lambda f: f[0].warm is None) for g in groups]
 
 
-def _warm(jobs: Sequence[WarmupJob]) -> None:
+def _warm(jobs: Sequence[WarmupJob]) -> list[str]:
+    """Make the jobs' warm-up calls; return the names of those that failed."""
     from armtrak_bench.evaluation.runner import warm_up
 
+    failed = []
     for job in jobs:
         try:
             if job.warm is not None:
@@ -261,6 +274,8 @@ def _warm(jobs: Sequence[WarmupJob]) -> None:
         except Exception as exc:  # the cell's own warm-up and timed call raise it in context
             log.warning("parallel warm-up: %s failed (%s: %s); its cell will compile it",
                         job.name, type(exc).__name__, exc)
+            failed.append(job.name)
+    return failed
 
 
 def _child_env() -> dict:
@@ -276,12 +291,14 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
     done: ``spawned`` children, per process the families (``groups``, this process's first),
     ``wall_s``, ``own_cpu_s`` (this process's CPU seconds meanwhile), ``child_cpus`` (each
     child's CPU seconds, imports included, as it reports them) and their sum ``child_cpu_s``,
-    ``child_compilations``, ``failed`` (families still missing from the cache afterwards) and
-    ``reason`` when nothing was spawned.
+    ``child_compilations``, ``failed`` (families still missing from the cache afterwards),
+    ``failed_jobs`` (the warm-up calls that raised, in a child or here) and ``reason`` when
+    nothing was spawned.
     ``processes``: this process and its children (None: ``free_processes()``)."""
     t0, c0 = time.perf_counter(), time.process_time()
     report: dict = dict(spawned=0, groups=[], wall_s=0.0, own_cpu_s=0.0, child_cpu_s=0.0,
-                        child_cpus=[], child_compilations=0, failed=[], reason="")
+                        child_cpus=[], child_compilations=0, failed=[], failed_jobs=[],
+                        reason="")
     cold = cold_families(jobs)
     n = free_processes() if processes is None else int(processes)
     n = min(n, len(cold))
@@ -314,7 +331,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
         log.info("parallel warm-up: %d cold kernel families in %d processes: %s",
                  len(cold), 1 + len(children), "; ".join(", ".join(g) for g in report["groups"]))
         try:
-            _warm([j for _, fj in groups[0] for j in fj])  # this process's share meanwhile
+            report["failed_jobs"] += _warm([j for _, fj in groups[0] for j in fj])  # meanwhile
         except BaseException:  # e.g. an interrupt: no child outlives the run
             for _, proc, _, err in children:
                 proc.kill()
@@ -335,6 +352,7 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                 report["child_cpu_s"] += done["cpu_s"]
                 report["child_cpus"].append(done["cpu_s"])
                 report["child_compilations"] += done["compilations"]
+                report["failed_jobs"] += done["failed_jobs"]
             else:
                 err.seek(0)
                 tail = err.read()[-2000:].strip()
@@ -367,7 +385,7 @@ def prewarm_cells(cells, processes: int | None = None, pending=None) -> dict:
                       # (the cell's config is not needed to warm, and is the bulk of a pickle)
                       functools.partial(first_blind_trace, dataclasses.replace(c, config={})),
                       c.seed)
-            for c in known if {f.name for f in families_of(c.estimator)} & cold
+            for c in known if {f.name for f in warmed_families(c.estimator)} & cold
             and (pending is None or pending(c))]
     return prewarm(jobs, processes)
 
@@ -380,7 +398,8 @@ def _child(payload: str, result: str) -> None:
 
     jobs = pickle.loads(Path(payload).read_bytes())
     with event.install_recorder("numba:compile") as rec:
-        _warm(jobs)
+        failed = _warm(jobs)
     compilations = sum(ev.is_start for _, ev in rec.buffer)
-    Path(result).write_text(json.dumps(dict(cpu_s=time.process_time(), compilations=compilations)))
+    Path(result).write_text(json.dumps(dict(cpu_s=time.process_time(), compilations=compilations,
+                                            failed_jobs=failed)))
 

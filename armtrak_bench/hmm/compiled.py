@@ -1342,12 +1342,19 @@ def launcher_workers(workers: int):
 
 
 def usable_cores() -> int:
-    """The cores this process may run on (its CPU affinity: a cluster job's allocation, not the
-    whole node), or the machine's where the platform has no affinity."""
+    """The cores this process may run on: its CPU affinity (a cluster job's allocation, not the
+    whole node; the machine's where the platform has none), and no more than joblib counts
+    (which also reads a container's CPU quota), so that the launcher's ``n_jobs`` and the
+    decoder's threads count the same cores."""
     try:
-        return len(os.sched_getaffinity(0))
+        n = len(os.sched_getaffinity(0))
     except AttributeError:
-        return os.cpu_count() or 1
+        n = os.cpu_count() or 1
+    try:
+        from joblib import cpu_count
+    except ImportError:  # joblib comes with hydra's joblib launcher, a dependency
+        return n
+    return max(1, min(n, cpu_count()))
 
 
 def decode_threads(threads: int = 0, workers: int | None = None) -> int:
@@ -1375,9 +1382,9 @@ def viterbi_fast_info(problem: HmmProblem, memory_budget_bytes: int = 1024**3,
     checkpoint_every:
         Force checkpointing with this many steps per segment (tests); None decides by budget.
     threads:
-        Threads of the step kernel (``decode_threads``: 0 means every core; 1, the default,
-        is the single-threaded decoder of earlier rounds); the path and score do not depend
-        on it (tested for 1 and 2).
+        Threads of the step kernel (``decode_threads``: 0 means the usable cores divided by
+        the launcher's concurrent workers; 1, the default, is the single-threaded decoder of
+        earlier rounds); the path and score do not depend on it (tested for 1 and 2).
     prune:
         False evaluates every allowed transition (the benchmark's unpruned baseline).
     """

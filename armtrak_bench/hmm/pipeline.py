@@ -64,10 +64,9 @@ def check_threads_knob(obj) -> None:
     """The ``threads`` knob of a decoder that runs the compiled step kernel (viterbi, fixed-lag,
     beam search): 0 (the usable cores, shared among the launcher's workers) or a thread count."""
     v = obj.threads
-    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        raise ConfigError(_where(obj), "threads", f"value {v!r} is not a thread count",
-                          "set estimator.threads to 0 (every usable core, shared among the "
-                          "launcher's workers) or to a number of threads >= 1")
+    obj._require("threads", isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+                 "0 (every usable core, shared among the launcher's workers) or a number of "
+                 "threads >= 1")
 
 
 @dataclass(frozen=True)

@@ -197,7 +197,8 @@ a = warmup.Family("fake a", ("tests.unit.warmup_fakes:kernel_a",), 2.0)
 b = warmup.Family("fake b", ("tests.unit.warmup_fakes:kernel_b",), 1.0)
 warmup.FAMILIES.update({"tests.unit.warmup_fakes.FakeA": (a,), "tests.unit.warmup_fakes.FakeB": (b,)})
 jobs = [warmup.WarmupJob("a", fk.FakeA(), cold_start_trace, 0),
-        warmup.WarmupJob("b", fk.FakeB(crash_in_child=sys.argv[1] == "crash"), cold_start_trace, 0)]
+        warmup.WarmupJob("b", fk.FakeB(crash_in_child=sys.argv[1] == "crash",
+                                                     raise_in_child=sys.argv[1] == "raise"), cold_start_trace, 0)]
 before = {s: warmup.kernel_cached(s) for f in (a, b) for s in f.sentinels}
 report = warmup.prewarm(jobs, processes=2)
 after = {s: warmup.kernel_cached(s) for f in (a, b) for s in f.sentinels}
@@ -247,6 +248,15 @@ def test_the_parallel_warm_up_leaves_the_parent_nothing_to_compile_and_a_warm_ca
     assert again["compiled"] == []
 
 
+def test_a_job_that_fails_in_a_child_is_reported_and_compiles_here(tmp_path):
+    # The child exits 0, but its job raised: the report names the job, its kernel is missing
+    # from the cache, and the cell's warm-up compiles it in this process.
+    got, _ = _drive(tmp_path, "raise")
+    rep = got["report"]
+    assert rep["spawned"] == 1 and rep["failed_jobs"] == ["b"] and rep["failed"] == ["fake b"]
+    assert got["compiled"][0] == "kernel_b" and "kernel_a" not in got["compiled"]
+
+
 def test_a_failing_child_falls_back_to_compiling_in_this_process(tmp_path):
     got, log = _drive(tmp_path, "crash")
     rep = got["report"]
@@ -280,8 +290,7 @@ def test_free_processes_counts_the_cores_the_load_leaves(monkeypatch):
 
     for cores, load, expect in ((2, 0.0, 2), (2, 0.3, 2), (2, 0.6, 1), (2, 1.0, 1), (2, 5.0, 1),
                                 (4, 0.3, 4), (4, 1.2, 3), (4, 3.0, 1), (1, 0.0, 1)):
-        monkeypatch.setattr(warmup.os, "sched_getaffinity", lambda pid, n=cores: set(range(n)),
-                            raising=False)
+        monkeypatch.setattr(hmm_fast, "usable_cores", lambda n=cores: n)
         monkeypatch.setattr(warmup.os, "getloadavg", lambda load=load: (load, 0.0, 0.0))
         assert warmup.free_processes() == expect, (cores, load)
 

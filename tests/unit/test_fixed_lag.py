@@ -3,6 +3,7 @@ step (an independent oracle), L >= T is full Viterbi, and it is causal."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -120,14 +121,21 @@ def test_estimator_latency_and_equality_with_viterbi(view):
     np.testing.assert_allclose(long.wrist, full.wrist)
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs numba's pool of 2 threads")
 def test_the_online_estimators_emit_the_same_on_every_thread_count(view, monkeypatch):
-    # Every step on the thread pool (PARALLEL_MIN_WORK 0, read when the lattice is built).
+    # Every step on the thread pool (PARALLEL_MIN_WORK 0, read when the lattice is built); the
+    # knob must reach the lattice: the parallel kernel runs on 2 threads, never on 1.
     from armtrak_bench.hmm import compiled
 
     monkeypatch.setattr(compiled, "PARALLEL_MIN_WORK", 0)
+    calls, parallel = [], compiled._step_kernel
+    monkeypatch.setattr(compiled, "_step_kernel", lambda *a: calls.append(1) or parallel(*a))
     trace, v = view
     for cls, kw in ((FixedLagViterbi, dict(lag_steps=3)), (BeamSearch, dict(beam_width=30))):
-        one, two = (cls(grid_spacing_cm=6.0, threads=n, **kw).estimate(v, np.random.default_rng(0))
-                    for n in (1, 2))
+        del calls[:]
+        one = cls(grid_spacing_cm=6.0, threads=1, **kw).estimate(v, np.random.default_rng(0))
+        assert not calls
+        two = cls(grid_spacing_cm=6.0, threads=2, **kw).estimate(v, np.random.default_rng(0))
+        assert calls, cls.__name__
         np.testing.assert_array_equal(one.elbow, two.elbow)
         np.testing.assert_array_equal(one.emitted_at, two.emitted_at)

@@ -356,6 +356,8 @@ def test_the_online_decoders_give_the_same_path_on_two_threads(monkeypatch):
     from armtrak_bench.hmm.family import decode_online
 
     monkeypatch.setattr(hmm_fast, "PARALLEL_MIN_WORK", 0)
+    calls, parallel = [], hmm_fast._step_kernel
+    monkeypatch.setattr(hmm_fast, "_step_kernel", lambda *a: calls.append(1) or parallel(*a))
     rng = np.random.default_rng(12)
     checked = 0
     for _ in range(8):
@@ -365,8 +367,11 @@ def test_the_online_decoders_give_the_same_path_on_two_threads(monkeypatch):
         except ValueError:
             continue
         for lag, width in ((3, None), (0, None), (2, 50)):
+            del calls[:]
             one = decode_online(p, lag, width, threads=1)
+            assert not calls  # one thread: the serial twin only
             two = decode_online(p, lag, width, threads=2)
+            assert calls  # the threads reach the lattice
             assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1])
         checked += 1
     assert checked >= 5

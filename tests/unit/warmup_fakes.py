@@ -32,10 +32,14 @@ class FakeA:
 class FakeB:
     crash_in_child: bool = False
     """Exit the process (status 3) when called in a warm-up child: a child that dies."""
+    raise_in_child: bool = False
+    """Raise when called in a warm-up child: a child whose job fails but which exits 0."""
 
     def estimate(self, trace, rng):
         if self.crash_in_child and os.environ.get("ARMTRAK_WARMUP_CHILD") == "1":
             sys.stderr.write("fake child crash\n")
             sys.stderr.flush()
             os._exit(3)
+        if self.raise_in_child and os.environ.get("ARMTRAK_WARMUP_CHILD") == "1":
+            raise RuntimeError("fake job failure")
         return kernel_b(np.arange(5.0))
