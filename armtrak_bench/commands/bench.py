@@ -1,5 +1,5 @@
 """The HMM family's performance benchmark and the accuracy/latency figures:
-``python -m armtrak_bench.commands.bench [figures]`` (what it measures and how: the help, from
+``python -m armtrak_bench.commands.bench [figures | targets]`` (what it measures and how: the help, from
 armtrak_bench/reporting/bench.py; docs/hmm_performance.md)."""
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ from armtrak_bench.reporting.bench import (Config, DEFAULT_SECTIONS, QUICK, QUIC
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="python -m armtrak_bench.commands.bench", description=bench.__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("command", nargs="?", default="bench", choices=("bench", "figures"))
+    ap.add_argument("command", nargs="?", default="bench", choices=("bench", "figures", "targets"),
+                    help="bench: run the sections; figures: the accuracy/latency figures; "
+                    "targets: issue 18's targets beside the last run's bench.json (no run)")
     ap.add_argument("--quick", action="store_true", help="CI-sized problems (about a minute)")
     ap.add_argument("--sections", default=None,
                     help=f"comma-separated subset of {','.join(SECTIONS)} (default: all but long; "
@@ -35,6 +37,12 @@ def main(argv=None) -> None:
             check_output_dir(args.out, "--out", "command line", "give --out a folder that you can write")
         except ArmtrakError as exc:
             raise SystemExit(command_line_error(ap.prog, exc)) from None
+    if args.command == "targets":
+        path = (Path(args.out) if args.out else RESULTS_DIR / "bench") / "bench.json"
+        if not path.exists():
+            raise SystemExit(f"{ap.prog}: {path} does not exist: run the benchmark first")
+        print(bench.targets_markdown(bench.targets(json.loads(path.read_text()))))
+        return
     if args.command == "figures":
         out = Path(args.out) if args.out else RESULTS_DIR / "figures"
         kw = dict(duration_s=20.0, n_traces=1, spacing_cm=6.0, lags=(0, 2, 5, 10),

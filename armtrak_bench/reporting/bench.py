@@ -47,6 +47,12 @@ QUICK_SECTIONS = tuple(s for s in DEFAULT_SECTIONS if s != "cold")
 """... and with --quick: the cold start compiles every kernel from nothing (more than a minute)."""
 COLD_TARGET_S = 20.0
 """Issue 18 item 5: seconds of compilation the whole default suite may cost on a fresh checkout."""
+VITERBI_CPU_TARGET_S = {2.0: 6.0, 4.0: 0.25}
+"""Issue 18 item 1: CPU seconds of the exact Viterbi on the 3-minute trace, one core, by spacing."""
+TWO_THREADS_TARGET = 1.7
+"""Issue 18 item 2: wall-time speed-up of a decode on 2 threads over 1."""
+FIXED_LAG_P99_TARGET_MS = {4.0: 1.0, 2.0: 20.0}
+"""Issue 18 item 3: the fixed-lag Viterbi's 99th percentile per step (L = 10), ms, by spacing."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -627,6 +633,65 @@ def run(cfg: Config, sections, out_dir: Path) -> dict:
         print(flush=True)
         path.write_text(json.dumps(report, indent=1, default=str))
     return report
+
+
+def targets(report: dict) -> list[dict]:
+    """Issue 18's targets beside what the report (bench.json) measured: one row per target and
+    grid, ``measured`` None where its section has not run. "met" compares the measured figure
+    with the target as the issue states it (a time at most, a ratio at least)."""
+    sec = report.get("sections", {})
+
+    def by(name, key, value):
+        return next((r for r in sec.get(name, []) if r.get(key) == value), None)
+
+    rows = []
+
+    def add(target, spacing, measured, goal, at_most, unit):
+        met = None if measured is None else (measured <= goal if at_most else measured >= goal)
+        rows.append(dict(target=target, spacing_cm=spacing, measured=measured, target_value=goal,
+                         at_most=at_most, unit=unit, met=met))
+
+    for s, goal in VITERBI_CPU_TARGET_S.items():
+        r = by("viterbi", "spacing_cm", s)
+        add("exact Viterbi, 3 min trace, one core (CPU s, min of repeats)", s,
+            r and r["cpu_s"], goal, True, "s")
+    for s, goal in VS_UNPRUNED_TARGET.items():
+        r = by("viterbi", "spacing_cm", s)
+        add("exact Viterbi over the unpruned kernel, same run (x)", s,
+            r and r["unpruned_over_pruned"], goal, False, "x")
+    for s in (2.0, 4.0):
+        r = by("viterbi", "spacing_cm", s)
+        add("Viterbi on 2 threads over 1 (wall, x)", s, r and r["speedup_2_threads"],
+            TWO_THREADS_TARGET, False, "x")
+    for s, goal in FIXED_LAG_P99_TARGET_MS.items():
+        r = by("fixed_lag", "spacing_cm", s)
+        add("fixed-lag p99 per step, one thread (CPU ms)", s, r and r["step_ms_p99"], goal, True, "ms")
+        add("fixed-lag p99 per step, 2 threads (wall ms)", s,
+            r and r.get("wall_ms_p99_2_threads"), goal, True, "ms")
+    for s, goal in SMOOTHER_OVER_VITERBI_TARGET.items():
+        r = next((r for r in sec.get("smoother", []) if r["spacing_cm"] == s
+                  and r["estimate"] == "smoother_mean"), None)
+        add("smoother over the full Viterbi, 60 s trace (x)", s, r and r["over_viterbi"], goal, True, "x")
+    r = next((r for r in sec.get("beam", []) if r.get("target_over_viterbi") is not None), None)
+    add(f"beam search at its default width over exact Viterbi ({r['beam_width'] if r else '-'}, x)",
+        4.0, r and r["over_viterbi"], BEAM_OVER_VITERBI_TARGET, True, "x")
+    r = by("cold", "estimator", "default suite")
+    add("cold start of the default suite, parallel warm-up (wall s)", None,
+        r and r["parallel_wall_s"], COLD_TARGET_S, True, "s")
+    add("cold start of the default suite, serial (wall s)", None, r and r["cold_wall_s"],
+        COLD_TARGET_S, True, "s")
+    return rows
+
+
+def targets_markdown(rows: list[dict]) -> str:
+    out = ["| target (issue 18) | grid cm | measured | target | met |", "|---|---|---|---|---|"]
+    for r in rows:
+        m = "not run" if r["measured"] is None else f"{r['measured']:.3g} {r['unit']}"
+        met = "-" if r["met"] is None else ("**met**" if r["met"] else "no")
+        op = "<=" if r["at_most"] else ">="
+        out.append(f"| {r['target']} | {r['spacing_cm'] if r['spacing_cm'] is not None else '-'} "
+                   f"| {m} | {op} {r['target_value']:g} {r['unit']} | {met} |")
+    return "\n".join(out)
 
 
 # --------------------------------------------------------------------------------------------
