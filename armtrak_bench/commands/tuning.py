@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import shlex
 import sys
 from dataclasses import dataclass
@@ -38,6 +39,9 @@ class Plan:
     cells: list
     estimator_config: dict
     """The defaults' estimator config (conf/estimator/NAME.yaml composed, with _target_)."""
+    cell_of: list = dataclasses.field(default_factory=list)
+    """For each of grid.expand()'s settings in order, the index of its cell (settings with the
+    same knobs share one)."""
 
 
 def _compose(overrides: Sequence[str]):
@@ -67,8 +71,9 @@ def check_overrides(overrides: Sequence[str]) -> None:
                               "or --grid LABEL.KNOB=V1,V2")
 
 
-def plan(grid: KnobGrid, overrides: Sequence[str], protocol: TuneProtocol) -> Plan:
-    """The cells of one estimator's settings, each validated before any work."""
+def plan(grid: KnobGrid, overrides: Sequence[str], protocol: TuneProtocol, with_defaults: bool = True) -> Plan:
+    """The cells of one estimator's settings, each validated before any work. ``with_defaults``:
+    the defaults are setting 0 (False: only the grid's settings, for the prior protocol)."""
     from omegaconf import OmegaConf
 
     from armtrak_bench import registry
@@ -94,17 +99,20 @@ def plan(grid: KnobGrid, overrides: Sequence[str], protocol: TuneProtocol) -> Pl
                           f"than max_settings={protocol.max_settings}: each is one pass over the dataset",
                           f"shorten the value lists (or split them into separate runs), or raise "
                           f"--max-settings to {n} if that many passes are intended")
-    settings, cells, seen = [{}], [base], {base.key().cell_id}
+    settings, cells = ([{}], [base]) if with_defaults else ([], [])
+    seen = {c.key().cell_id: i for i, c in enumerate(cells)}
+    cell_of = []
     for i, s in enumerate(expanded):
         est_cfg = {**base_cfg, **s}
         est = registry.instantiate(est_cfg, f"{grid.source} setting {i + 1} {s}", "estimator")
         cell = dataclasses.replace(base, estimator=est, config={**base.config, "estimator": est_cfg})
-        if cell.key().cell_id in seen:
-            continue  # the same knobs as an earlier setting (often: the defaults)
-        seen.add(cell.key().cell_id)
-        settings.append(dict(s))
-        cells.append(cell)
-    return Plan(grid=grid, settings=settings, cells=cells, estimator_config=base_cfg)
+        cid = cell.key().cell_id
+        if cid not in seen:  # else: the same knobs as an earlier setting (often: the defaults)
+            seen[cid] = len(cells)
+            settings.append(dict(s))
+            cells.append(cell)
+        cell_of.append(seen[cid])
+    return Plan(grid=grid, settings=settings, cells=cells, estimator_config=base_cfg, cell_of=cell_of)
 
 
 def dataset_users(cell) -> list:
@@ -171,6 +179,133 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
     return TuneRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
                    ran=ran, reused=reused, traces=protocol.traces, n_traces=len(keep),
                    criterion=protocol.criterion)
+
+
+@dataclass
+class PriorRun:
+    """A run of the prior protocol (docs/tuning.md, "Posture priors on real data (held out)")."""
+
+    outcomes: list
+    plans: list
+    folds: list
+    users: list
+    no_prior: object
+    """The NoPriorRun whose per-fold choices were used."""
+    prior_weight: float
+    ran: int
+    reused: int
+    n_traces: int
+
+
+def prior_suffix(prior_weight: float) -> str:
+    """'_prior', or '_prior_w0.5' at a weight other than the Bayesian 1."""
+    return "_prior" if float(prior_weight) == 1.0 else f"_prior_w{float(prior_weight):g}"
+
+
+def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Sequence[str] = (),
+                    prior_weight: float = 1.0, progress: bool = True, tune_dir: Path | None = None) -> PriorRun:
+    """Score each held-out user with a posture prior fitted on the other users, at the knobs its
+    fold chose WITHOUT a prior (``no_prior``: tuning.read_no_prior_run of that run's folds table).
+
+    Nothing here chooses anything: the knobs per fold come from the run without a prior and the
+    prior's weight is ``prior_weight`` (for the estimators with a ``prior_weight`` knob; the
+    centroid always weighs its cloud by the prior's density). Cells run with
+    prior=leave_one_user_out, as ordinary stored cells (a re-run reuses them)."""
+    from armtrak_bench import registry
+    from armtrak_bench.evaluation.results import check_output_dir
+    from armtrak_bench.evaluation.runner import run_cells
+    from armtrak_bench.evaluation.tuning import TUNE_DIR, held_out_with_prior, fold_test_text
+
+    check_overrides(overrides)
+    for ov in overrides:
+        if ov.split("=", 1)[0].lstrip("+~") == "prior":
+            raise ConfigError("command line", "prior", "is set by the prior protocol (prior=leave_one_user_out)",
+                              "drop the prior= override")
+    w = prior_weight
+    if not (isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and 0 < w <= 1e3):
+        raise ConfigError("command line", "--prior-weight", f"{w!r} is not a number in (0, 1000]",
+                          "use the Bayesian weight 1, or e.g. 0.5 or 2 for a sensitivity row")
+    labels = list(labels) if labels else list(no_prior.fold_settings)
+    missing = [lb for lb in labels if lb not in no_prior.fold_settings]
+    if missing:
+        raise ConfigError("command line", "--estimators", f"names {missing[0]!r}, which {no_prior.folds_csv.name} "
+                          "did not tune", f"use some of: {', '.join(no_prior.fold_settings)}")
+    prior_overrides = [*overrides, "prior=leave_one_user_out"]
+    protocol = TuneProtocol(traces=no_prior.traces, criterion=no_prior.criterion, max_settings=10_000)
+    plans, fold_settings = [], []
+    for label in labels:
+        grid = load_grid(label, tune_dir or TUNE_DIR)
+        cfg, _ = _compose([*prior_overrides, f"estimator={grid.estimator}"])
+        cls = registry.resolve_target(str(cfg.estimator["_target_"]), grid.source, "estimator")
+        extra = {"prior_weight": float(w)} if "prior_weight" in registry.knob_names(cls) else {}
+        per_fold = [{**s, **extra} for s in no_prior.fold_settings[label]]
+        p = plan(dataclasses.replace(grid, grid={}, settings=tuple(per_fold)), prior_overrides, protocol,
+                 with_defaults=False)
+        plans.append(p)
+        fold_settings.append(p.cell_of)  # fold f's setting is the f-th expanded one
+    first = plans[0].cells[0]
+    if first.dataset_name != no_prior.dataset or first.orientation_name != no_prior.orientation:
+        raise ConfigError("command line", "dataset/orientation", f"are {first.dataset_name}/{first.orientation_name}, "
+                          f"but {no_prior.folds_csv.name} was tuned on {no_prior.dataset}/{no_prior.orientation}",
+                          f"pass dataset={no_prior.dataset} orientation={no_prior.orientation}")
+    users, keep = dataset_selection(first, no_prior.traces)
+    n_folds = len(next(iter(no_prior.fold_tests.values())))
+    folds = make_folds(users, 0 if n_folds == len(set(users)) else n_folds, f"dataset '{first.dataset_name}'")
+    for label in labels:
+        if [fold_test_text(test) for _, test in folds] != no_prior.fold_tests[label]:
+            raise DataError(f"tuning table {no_prior.folds_csv.name}", "test_users",
+                            f"are not this dataset's folds for '{label}' ({[fold_test_text(t) for _, t in folds]})",
+                            "use the folds table of a run on the same dataset, trace selection and --folds")
+    cfg, _ = _compose([*prior_overrides, f"estimator={plans[0].grid.estimator}"])
+    store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
+    outcomes, ran, reused = [], 0, 0
+    for p, index in zip(plans, fold_settings):
+        docs = run_cells(p.cells, store_dir=store, progress=progress, memory=str(cfg.get("memory", "rss")))
+        ran += sum(r for _, r in docs)
+        reused += sum(not r for _, r in docs)
+        outcomes.append(held_out_with_prior(p.grid.label, p.settings, select_traces([d for d, _ in docs], keep),
+                                            folds, index, no_prior.criterion))
+    return PriorRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
+                    no_prior=no_prior, prior_weight=float(w), ran=ran, reused=reused, n_traces=len(keep))
+
+
+def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_dir: Path | None,
+                        tag: str = "") -> list[Path]:
+    import pandas as pd
+
+    from armtrak_bench.evaluation.results import check_output_dir
+    from armtrak_bench.evaluation.tuning import prior_config_text, prior_fold_rows, prior_markdown, prior_rows
+
+    npr = run.no_prior
+    suffix = output_suffix(npr.traces, npr.criterion, tag) + prior_suffix(run.prior_weight)
+    folder_name = f"{_slug(npr.dataset)}_{_slug(npr.orientation)}{suffix}"
+    stem = f"tune_{folder_name}"
+    tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
+    tables_dir.mkdir(parents=True, exist_ok=True)
+    title = f"Posture priors, held out: {npr.dataset}, orientation={npr.orientation}"
+    if npr.traces != "all":
+        title += f", {npr.traces} traces only ({run.n_traces})"
+    md = tables_dir / f"{stem}.md"
+    md.write_text(prior_markdown(run.outcomes, npr, title, command, len(run.users), run.prior_weight))
+    context = {"dataset": npr.dataset, "orientation": npr.orientation, "traces": npr.traces, "command": command,
+               "prior": "leave_one_user_out", "prior_weight": run.prior_weight,
+               "knobs_from": npr.folds_csv.name}
+    pd.DataFrame([{**context, **r} for r in prior_rows(run.outcomes, npr)]).to_csv(tables_dir / f"{stem}.csv",
+                                                                                  index=False)
+    pd.DataFrame(prior_fold_rows(run.outcomes, npr)).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
+    out = [md, tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
+    if configs_dir is not None:
+        folder = check_output_dir(Path(configs_dir) / folder_name, "--configs-dir", "command line")
+        folder.mkdir(parents=True, exist_ok=True)
+        for o, p in zip(run.outcomes, run.plans):
+            setting = dict(npr.chosen_all.get(o.label, {}))
+            if "prior_weight" in p.cells[0].estimator.knobs():
+                setting["prior_weight"] = run.prior_weight
+            path = folder / f"{o.label}.yaml"
+            path.write_text(prior_config_text(p.estimator_config, setting, o.label, npr, command, stem,
+                                              folder_name, p.grid.estimator))
+            out.append(path)
+    return out
 
 
 def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneProtocol) -> str:
@@ -258,6 +393,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--defaults-beside-tuned", action="store_true",
                         help="with --summary: the README's table instead (elbow median / p90, the centroid "
                         "and the best probabilistic estimator at their defaults and tuned)")
+    parser.add_argument("--prior-at", metavar="TUNE_FOLDS_CSV", default=None,
+                        help="posture priors, held out (docs/tuning.md): score each held-out user with a prior "
+                        "fitted on the other users, at the knobs its fold chose in the run WITHOUT a prior that "
+                        "wrote this tune_*_folds.csv (nothing is chosen on a result with a prior); its dataset "
+                        "and orientation must be given as usual, its trace selection and criterion are taken "
+                        "from it; outputs get a _prior suffix")
+    parser.add_argument("--prior-weight", type=float, default=1.0,
+                        help="with --prior-at: the prior's weight for the estimators with a prior_weight knob, "
+                        "fixed in advance (default 1, the Bayesian weight; another value is a sensitivity row, "
+                        "its outputs named _prior_wW)")
     parser.add_argument("--dry-run", action="store_true",
                         help="check everything and print the cells to run and to reuse, run nothing")
     args = parser.parse_args(argv)
@@ -282,6 +427,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.tag and _slug(args.tag) != args.tag:
             raise ConfigError("command line", "--tag", f"{args.tag!r} is not a plain name",
                               "use letters, digits, '_', '-' and '.' only (it becomes part of file names)")
+        if args.prior_at:
+            from armtrak_bench.evaluation.tuning import read_no_prior_run
+
+            if args.grid or args.traces != defaults.traces or args.criterion != defaults.criterion \
+                    or args.folds != defaults.folds or args.dry_run:
+                raise ConfigError("command line", "--prior-at", "takes the knobs, folds, trace selection and "
+                                  "criterion from the run without a prior", "drop --grid, --traces, --criterion, "
+                                  "--folds and --dry-run")
+            check_output_dir(args.tables_dir, "--tables-dir", "command line")
+            if not args.no_configs:
+                check_output_dir(args.configs_dir, "--configs-dir", "command line")
+            prun = tune_with_prior(read_no_prior_run(args.prior_at), args.estimators, args.overrides,
+                                   args.prior_weight, progress=not args.no_progress)
+            command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
+            written = write_prior_outputs(prun, command, Path(args.tables_dir),
+                                          None if args.no_configs else Path(args.configs_dir), args.tag)
+            print(Path(written[0]).read_text())
+            print(f"{prun.ran} cell(s) computed, {prun.reused} reused; wrote {', '.join(str(p) for p in written)}")
+            return 0
         if args.dry_run:
             print(dry_run(list(grids.values()), args.overrides, protocol))
             return 0

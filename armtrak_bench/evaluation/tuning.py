@@ -372,6 +372,9 @@ class FoldChoice:
     default_train_criterion: float
     test: dict
     """The chosen setting's pooled errors on this fold's held-out users (summarise())."""
+    train_criteria: tuple = ()
+    """Every setting's criterion on the training users, in the order of the settings (what the
+    choice was made from; the leakage tests compare it across runs)."""
 
 
 @dataclass(frozen=True)
@@ -418,7 +421,7 @@ def cross_validate(label: str, settings: Sequence[Mapping[str, Any]], docs: Sequ
         test_records += held
         choices.append(FoldChoice(fold=f, train_users=tuple(train), test_users=tuple(test), setting=best,
                                   train_criterion=scores[best], default_train_criterion=scores[0],
-                                  test=summarise(held)))
+                                  test=summarise(held), train_criteria=tuple(scores)))
     users = sorted({u for _, test in folds for u in test}, key=str)
     all_users = [summarise(records(i, users)) for i in range(len(docs))]
     chosen_all = int(np.argmin([criterion_value(s, criterion) for s in all_users]))
@@ -531,11 +534,6 @@ def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
                       traces: str = "all", tag: str = "") -> str:
     """An ordinary estimator config: ``_target_`` and the knobs that differ from the class, each
     with its reason, the command that made it in the header."""
-    from armtrak_bench import registry
-
-    cls = registry.resolve_target(estimator_config["_target_"], f"tuned config '{label}'", "estimator")
-    defaults = registry.class_defaults(cls)
-    merged = {**estimator_config, **setting}
     suffix = output_suffix(traces, criterion, tag)
     scope = f"all {n_users} users'" if traces == "all" else f"the {traces} traces of the {n_users} users'"
     lines = [f"# {label} tuned on {dataset} with orientation={orientation}: the setting of conf/tune/{label}.yaml",
@@ -551,12 +549,44 @@ def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
              f"#   armtrak-bench estimator=tuned/{_slug(dataset)}_{_slug(orientation)}{suffix}/{label} dataset={dataset} "
              f"orientation={orientation}",
              f"_target_: {estimator_config['_target_']}"]
-    for k, v in merged.items():
+    lines += _differing_lines(estimator_config, setting, f"tuned on {dataset}/{orientation}", estimator_name)
+    return "\n".join(lines) + "\n"
+
+
+def _differing_lines(estimator_config: Mapping[str, Any], setting: Mapping[str, Any], why_set: str,
+                     estimator_name: str) -> list[str]:
+    """'knob: value   # differs: why' for every knob of config + setting that differs from the class."""
+    from armtrak_bench import registry
+
+    cls = registry.resolve_target(estimator_config["_target_"], f"config of '{estimator_name}'", "estimator")
+    defaults = registry.class_defaults(cls)
+    lines = []
+    for k, v in {**estimator_config, **setting}.items():
         if k == "_target_" or (k in defaults and _same(v, defaults[k])):
             continue
-        why = (f"tuned on {dataset}/{orientation}" if k in setting
-               else f"as conf/estimator/{estimator_name}.yaml")
+        why = why_set if k in setting else f"as conf/estimator/{estimator_name}.yaml"
         lines.append(f"{k}: {_yaml_value(v)}   # differs: {why}")
+    return lines
+
+
+def prior_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str, Any], label: str,
+                      no_prior: "NoPriorRun", command: str, table_stem: str, folder: str,
+                      estimator_name: str) -> str:
+    """An ordinary estimator config for a run with prior=leave_one_user_out: the knobs the run
+    without a prior chose on all users, plus the prior's fixed weight where the estimator has one."""
+    lines = [f"# {label} with a posture prior on {no_prior.dataset}, orientation={no_prior.orientation}: the knobs the",
+             f"# run without a prior chose on all users ({no_prior.folds_csv.name}, criterion {no_prior.criterion}),",
+             "# with the prior's weight fixed in advance (nothing chosen on a result with a prior).",
+             "# It needs prior=leave_one_user_out (each user's prior fitted on the other users).",
+             f"# The held-out errors: results/tables/{table_stem}.md",
+             "# Made by (docs/tuning.md):",
+             f"#   {command}",
+             "# Use:",
+             f"#   armtrak-bench estimator=tuned/{folder}/{label} dataset={no_prior.dataset} "
+             f"orientation={no_prior.orientation} prior=leave_one_user_out",
+             f"_target_: {estimator_config['_target_']}"]
+    lines += _differing_lines(estimator_config, setting, "without a prior on all users, or the prior's fixed weight",
+                              estimator_name)
     return "\n".join(lines) + "\n"
 
 
@@ -664,4 +694,254 @@ def defaults_beside_tuned(csv_paths: Sequence[str | Path]) -> str:
         lines.append(f"| {ct['dataset']} | {ct['orientation']} | {ct['traces']} | {cell(default_of(CENTROID))} | "
                      f"{cell(ct)} | {best['estimator']} | {cell(default_of(best['estimator']))} | "
                      f"**{cell(best)}** | {_verdict(reached)} |")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Posture priors, held out (docs/tuning.md, "Posture priors on real data (held out)")
+#
+# With prior=leave_one_user_out the runner fits the prior of user u's traces on every other user.
+# Choosing knobs on cells run that way would leak: in the fold that holds out user h, the
+# training users' scores (which choose h's knobs) come from priors fitted on h's truth. The
+# protocol here has no prior-dependent selection at all: each fold's knobs are the ones that fold
+# chose in a run WITHOUT a prior (its ``tune_*_folds.csv``: chosen on the training users, no
+# prior anywhere), the prior is added at a weight fixed in advance (``prior_weight`` 1, the
+# Bayesian weight, for the estimators that have the knob; the centroid weighs its cloud by the
+# prior density, i.e. at weight 1, always), and each held-out user is scored with the prior
+# fitted on the other users only. Nothing of a held-out user's truth enters its own prior or the
+# choice of its knobs (tests/unit/test_tuning_priors.py perturbs it and checks both).
+
+NO_PRIOR_KINDS = ("tuned_held_out", "default")
+
+
+def parse_knobs_text(text: str, where: str = "tuning table") -> dict[str, Any]:
+    """The inverse of knobs_text: 'defaults' -> {}, 'k=v, k2=v2' -> {k: v, k2: v2} with each value
+    read as yaml. Refused unless the result renders back to the same text (a value holding ', '
+    or '=' could not be read back safely)."""
+    import yaml
+
+    text = str(text).strip()
+    if text == "defaults":
+        return {}
+    out: dict[str, Any] = {}
+    for part in text.split(", "):
+        knob, sep, value = part.partition("=")
+        if not sep or not knob:
+            raise DataError(where, "chosen", f"{text!r} is not 'defaults' or 'KNOB=V, ...'",
+                            "use a folds table written by the tuning command")
+        try:
+            out[knob] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            out[knob] = value  # refused below: it does not read back
+    if knobs_text(out) != text:
+        raise DataError(where, "chosen", f"{text!r} does not read back to the same knobs ({knobs_text(out)!r})",
+                        "use a folds table written by the tuning command, whose knob values are scalars")
+    return out
+
+
+@dataclass(frozen=True)
+class NoPriorRun:
+    """What the prior protocol reads of a finished tuning run without a prior: each estimator's
+    choice per fold (its ``_folds.csv``) and its held-out rows (the main csv)."""
+
+    folds_csv: Path
+    dataset: str
+    orientation: str
+    traces: str
+    criterion: str
+    command: str
+    """The command of the run without a prior (checked to have no prior= override)."""
+    fold_tests: dict
+    """label -> per fold, the held-out users as the folds table writes them."""
+    fold_settings: dict
+    """label -> per fold, the knobs chosen on that fold's training users (without a prior)."""
+    fold_held_out: dict
+    """label -> per fold, the held-out users' errors at that choice, without a prior."""
+    held_out: dict
+    """label -> the pooled held-out errors without a prior (summary keys of summarise())."""
+    chosen_all: dict
+    """label -> the knobs chosen on all users without a prior (its tuned config)."""
+
+
+def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
+    """Read a tuning run's ``tune_*_folds.csv`` and its main ``tune_*.csv`` (same stem)."""
+    import pandas as pd
+
+    folds_csv = Path(folds_csv)
+    where = f"tuning table {folds_csv.name}"
+    if not folds_csv.name.endswith("_folds.csv") or not folds_csv.is_file():
+        raise DataError(where, "file", "is not an existing tune_*_folds.csv",
+                        "pass the _folds.csv a tuning run without a prior wrote (results/tables/)")
+    main_csv = folds_csv.with_name(folds_csv.name[: -len("_folds.csv")] + ".csv")
+    if not main_csv.is_file():
+        raise DataError(where, "main table", f"{main_csv.name} is missing beside it",
+                        "keep the main csv the same run wrote next to its folds table")
+    folds_df, main = pd.read_csv(folds_csv), pd.read_csv(main_csv)
+    need = {"dataset", "orientation", "traces", "command", "criterion", "estimator", "kind", "chosen_all_users"}
+    if not need <= set(main.columns):
+        raise DataError(f"tuning table {main_csv.name}", "columns", f"lack {sorted(need - set(main.columns))}",
+                        "re-run the tuning command that made it (its cells are reused)")
+    context = main.iloc[0]
+    command = str(context["command"])
+    import shlex
+
+    for word in shlex.split(command):
+        key, _, value = word.partition("=")
+        if key.lstrip("+~") == "prior" and value != "none":
+            raise DataError(where, "command", f"ran with {word}: its knobs were chosen on scores with priors "
+                            "fitted on the held-out users' truth", "pass the folds table of a run without a prior")
+    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    fold_tests, fold_settings, fold_held = {}, {}, {}
+    for label, rows in folds_df.groupby("estimator", sort=False):
+        rows = rows.sort_values("fold")
+        fold_tests[label] = [str(t) for t in rows["test_users"]]
+        fold_settings[label] = [parse_knobs_text(c, where) for c in rows["chosen"]]
+        fold_held[label] = [{c: float(r[f"test_{c}"]) for c in cols} for _, r in rows.iterrows()]
+    held = main[main["kind"] == "tuned_held_out"]
+    return NoPriorRun(folds_csv=folds_csv, dataset=str(context["dataset"]), orientation=str(context["orientation"]),
+                      traces=str(context["traces"]), criterion=str(context["criterion"]), command=command,
+                      fold_tests=fold_tests, fold_settings=fold_settings, fold_held_out=fold_held,
+                      held_out={str(r["estimator"]): {c: float(r[c]) for c in cols} for _, r in held.iterrows()},
+                      chosen_all={str(r["estimator"]): parse_knobs_text(r["chosen_all_users"], where)
+                                  for _, r in held.iterrows()})
+
+
+def fold_test_text(test_users: Sequence[Any]) -> str:
+    """The held-out users of a fold as the folds table writes them."""
+    return " ".join(map(str, test_users))
+
+
+@dataclass(frozen=True)
+class PriorOutcome:
+    """One estimator with the prior, at the knobs each fold chose without it."""
+
+    label: str
+    settings: list
+    """The distinct knobs the folds chose (without a prior), each run with the prior; with
+    ``prior_weight`` added for the estimators that have it."""
+    fold_setting: list
+    """Per fold, the index into settings."""
+    folds: list
+    """FoldChoice per fold (``test``: the held-out users' errors with the prior; no training
+    criterion: nothing is chosen here)."""
+    held_out: dict
+    """Pooled errors of every held-out user with the prior (summarise())."""
+    all_users: list
+    """Each setting with the prior over all users (each user's prior fitted on the others)."""
+    criterion: str
+
+
+def held_out_with_prior(label: str, settings: Sequence[Mapping[str, Any]], docs: Sequence[Mapping[str, Any]],
+                        folds: Sequence[tuple[tuple, tuple]], fold_setting: Sequence[int],
+                        criterion: str) -> PriorOutcome:
+    """Score each fold's held-out users on ``docs[fold_setting[f]]`` (cells run with
+    prior=leave_one_user_out, so each user's records come from a prior fitted on the others) and
+    pool them. ``fold_setting`` was fixed before any of these documents were read."""
+    if len(settings) != len(docs) or len(fold_setting) != len(folds):
+        raise ValueError("one document per setting and one setting per fold")
+    by_user = [{} for _ in docs]
+    for i, doc in enumerate(docs):
+        for r in doc["traces"]:
+            by_user[i].setdefault(user_of(r, f"estimator '{label}'"), []).append(r)
+
+    def records(i: int, users) -> list:
+        return [r for u in users for r in by_user[i].get(u, [])]
+
+    choices, test_records = [], []
+    nan = float("nan")
+    for f, (train, test) in enumerate(folds):
+        held = records(fold_setting[f], test)
+        test_records += held
+        choices.append(FoldChoice(fold=f, train_users=tuple(train), test_users=tuple(test), setting=fold_setting[f],
+                                  train_criterion=nan, default_train_criterion=nan, test=summarise(held)))
+    users = sorted({u for _, test in folds for u in test}, key=str)
+    return PriorOutcome(label=label, settings=[dict(s) for s in settings], fold_setting=list(fold_setting),
+                        folds=choices, held_out=summarise(test_records),
+                        all_users=[summarise(records(i, users)) for i in range(len(docs))], criterion=criterion)
+
+
+def _rel(a: float, b: float) -> str:
+    return "-" if not (math.isfinite(a) and math.isfinite(b) and b) else f"{100 * (a / b - 1):+.1f}%"
+
+
+def prior_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> list[dict]:
+    """The csv of a prior table: per estimator, 'tuned_held_out' (with the prior; what --summary
+    reads) and 'no_prior_held_out' (the run without a prior, copied)."""
+    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    rows = []
+    for o in outcomes:
+        per_fold = " | ".join(knobs_text(o.settings[i]) for i in o.fold_setting)
+        rows.append({"estimator": o.label, "kind": "tuned_held_out", "n_settings": len(o.settings),
+                     "n_traces": int(o.held_out["n_traces"]), **{c: o.held_out[c] for c in cols},
+                     "criterion": o.criterion, "criterion_value": criterion_value(o.held_out, o.criterion),
+                     "chosen_per_fold": per_fold, "chosen_all_users": "per fold: " + per_fold})
+        if o.label in no_prior.held_out:
+            s = no_prior.held_out[o.label]
+            rows.append({"estimator": o.label, "kind": "no_prior_held_out", "n_settings": len(o.settings),
+                         "n_traces": int(o.held_out["n_traces"]), **s, "criterion": o.criterion,
+                         "criterion_value": criterion_value(s, o.criterion),
+                         "chosen_per_fold": " | ".join(knobs_text(x) for x in no_prior.fold_settings[o.label]),
+                         "chosen_all_users": knobs_text(no_prior.chosen_all.get(o.label, {}))})
+    return rows
+
+
+def prior_fold_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> list[dict]:
+    rows = []
+    for o in outcomes:
+        for f in o.folds:
+            before = no_prior.fold_held_out.get(o.label, [{}] * len(o.folds))[f.fold]
+            rows.append({"estimator": o.label, "fold": f.fold, "test_users": fold_test_text(f.test_users),
+                         "chosen": knobs_text(o.settings[f.setting]),
+                         **{f"test_{j}_{st}_cm": f.test[f"{j}_{st}_cm"] for j in JOINTS for st in STATS},
+                         **{f"no_prior_test_{j}_{st}_cm": before.get(f"{j}_{st}_cm", float("nan"))
+                            for j in JOINTS for st in STATS}})
+    return rows
+
+
+def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title: str, command: str,
+                   n_users: int, prior_weight: float) -> str:
+    """The prior table: with / without the prior per estimator, against the centroid with the
+    same prior, then per held-out user, then every setting with the prior over all users."""
+    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    lines = [f"# {title}", "", f"`{command}`", "",
+             f"Protocol (docs/tuning.md, \"Posture priors on real data (held out)\"): {len(outcomes[0].folds) if outcomes else 0} "
+             f"folds over {n_users} users, as in the run without a prior whose choices are used "
+             f"(`{no_prior.folds_csv.name}`, criterion `{no_prior.criterion}`); each fold's knobs are the ones that "
+             "fold chose without a prior, the prior is added at a weight fixed in advance "
+             f"(prior_weight {prior_weight:g} where the estimator has the knob; the centroid weighs its cloud by "
+             "the prior's density), and each held-out user is scored with the prior fitted on the other users "
+             "(prior=leave_one_user_out). Nothing is chosen on a result with a prior. Errors in cm, pooled over "
+             "the held-out users' steps.", "",
+             "| estimator | no prior: elbow median / p90, wrist median / p90 | with the prior | change | "
+             f"with the prior vs the centroid with the prior ({CENTROID}) | knobs per fold (chosen without a prior) |",
+             "|---|---|---|---|---|---|"]
+    centroid = next((o for o in outcomes if o.label == CENTROID), None)
+
+    def four(s: Mapping[str, float]) -> str:
+        return f"{_fmt(s['elbow_median_cm'])} / {_fmt(s['elbow_p90_cm'])}, {_fmt(s['wrist_median_cm'])} / {_fmt(s['wrist_p90_cm'])}"
+
+    def rel4(a: Mapping[str, float], b: Mapping[str, float]) -> str:
+        r = [_rel(a[c], b[c]) for c in cols]
+        return f"{r[0]}, {r[1]}; {r[2]}, {r[3]}"
+
+    for o in sorted(outcomes, key=lambda o: criterion_value(o.held_out, o.criterion)):
+        before = no_prior.held_out.get(o.label)
+        vs = "-" if centroid is None or o is centroid else rel4(o.held_out, centroid.held_out)
+        knobs = sorted({knobs_text(o.settings[i]) for i in o.fold_setting})
+        lines.append(f"| {o.label} | {four(before) if before else '-'} | **{four(o.held_out)}** | "
+                     f"{rel4(o.held_out, before) if before else '-'} | {vs} | {'; '.join(knobs)} |")
+    lines += ["", "Per held-out user (its fold's knobs; its prior fitted on the other users):", "",
+              "| estimator | held-out users | knobs | no prior: elbow median / p90, wrist median / p90 | with the prior |",
+              "|---|---|---|---|---|"]
+    for o in outcomes:
+        for f in o.folds:
+            before = no_prior.fold_held_out.get(o.label, [None] * len(o.folds))[f.fold]
+            lines.append(f"| {o.label} | {fold_test_text(f.test_users)} | {knobs_text(o.settings[f.setting])} | "
+                         f"{four(before) if before else '-'} | {four(f.test)} |")
+    lines += ["", "Each setting with the prior over all users (each user's prior fitted on the others; in-sample "
+              "for the knobs, shown for the shape):", "",
+              "| estimator | setting | elbow median / p90, wrist median / p90 | criterion |", "|---|---|---|---:|"]
+    for o in outcomes:
+        for i, s in enumerate(o.all_users):
+            lines.append(f"| {o.label} | {knobs_text(o.settings[i])} | {four(s)} | {_fmt(criterion_value(s, o.criterion))} |")
     return "\n".join(lines) + "\n"

@@ -1,0 +1,172 @@
+"""Posture priors, held out (docs/tuning.md, "Posture priors on real data (held out)"): no held-out
+user's truth enters its own prior or the choice of its knobs.
+
+The end-to-end test runs the whole protocol twice on a tiny simulated dataset, once as it is and
+once with one user's truth changed where a prior reads it (``priors._elbow_directions``), and
+compares: the knobs chosen for that user's fold (from the run without a prior) and that user's
+held-out errors with the prior must not move; the other users' errors with the prior must move
+(their priors are fitted on that user), and so must the training scores of a selection made on
+prior cells (the leak the protocol avoids), which shows that the comparison can fail.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial.transform import Rotation
+
+from armtrak_bench.arm import priors
+from armtrak_bench.commands import tuning as tuning_cli
+from armtrak_bench.errors import ConfigError, DataError
+from armtrak_bench.evaluation import runner, tuning
+
+TINY3 = ["dataset=sim_quick", "dataset.n_users=3", "dataset.free_form_s=6", "dataset.below_shoulder_s=6",
+         "dataset.gestures=[circle]"]
+GRIDS = [tuning.KnobGrid(label="averaging", estimator="averaging",
+                         grid={"grid_spacing_cm": (10.0,), "cloud_tolerance_deg": (0.0, 20.0)}, source="test grid"),
+         tuning.KnobGrid(label="smoother", estimator="smoother",
+                         grid={"grid_spacing_cm": (10.0,), "sigma_accel": (0.7, 4.0)}, source="test grid")]
+TURN = Rotation.from_euler("x", 70, degrees=True)
+
+
+def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None):
+    """The run without a prior (tables written), then the prior protocol on its folds table; with
+    ``corrupt_user``, that user's elbow directions are turned by 70 degrees wherever a prior is
+    fitted on them. Each run has its own store (a cell's key does not hold the truth)."""
+    real = priors._elbow_directions
+
+    def directions(trace, every_s):
+        u = real(trace, every_s)
+        return TURN.apply(u) if trace.meta.get("user") == corrupt_user else u
+
+    monkeypatch.setattr(priors, "_elbow_directions", directions)
+    overrides = [*TINY3, f"results_dir={tmp_path / name / 'cells'}"]
+    plain = tuning_cli.tune(GRIDS, overrides, progress=False)
+    first = plain.plans[0].cells[0]
+    tuning_cli.write_outputs(plain, first.dataset_name, first.orientation_name, "python -m ... (test)",
+                             tmp_path / name / "tables", None)
+    folds_csv = tmp_path / name / "tables" / f"tune_{first.dataset_name}_{first.orientation_name}_folds.csv"
+    no_prior = tuning.read_no_prior_run(folds_csv)
+    seen = []  # (the trace's user, the users its prior was fitted on)
+    real_run_trace = runner.run_trace
+
+    def spying(est, trace, *a, **k):
+        if getattr(est, "prior", None) is not None:
+            seen.append((trace.meta["user"], tuple(est.prior.users)))
+        return real_run_trace(est, trace, *a, **k)
+
+    monkeypatch.setattr(runner, "run_trace", spying)
+    with_prior = tuning_cli.tune_with_prior(no_prior, None, overrides, progress=False)
+    # The leaky way: choosing on cells run with prior=leave_one_user_out.
+    leaky = tuning_cli.tune(GRIDS, [*overrides, "prior=leave_one_user_out"], progress=False)
+    monkeypatch.setattr(runner, "run_trace", real_run_trace)
+    monkeypatch.setattr(priors, "_elbow_directions", real)
+    return plain, no_prior, with_prior, leaky, seen
+
+
+def _records(outcome, user):
+    return [f for f in outcome.folds if f.test_users == (user,)][0]
+
+
+def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_path, monkeypatch):
+    plain, no_prior, clean, leaky, seen = _pipeline(tmp_path, "clean", monkeypatch)
+    users = plain.users
+    assert len(users) == 3
+    held = users[0]
+    _, _, bent, leaky_bent, seen_bent = _pipeline(tmp_path, "bent", monkeypatch, corrupt_user=held)
+
+    # Every trace was run with a prior fitted on the other users only, and every user's prior was
+    # fitted on all the others.
+    for log in (seen, seen_bent):
+        assert log and all(u not in fitted for u, fitted in log)
+        assert {(u, fitted) for u, fitted in log} == {(u, tuple(x for x in users if x != u)) for u in users}
+
+    # The knobs per fold are the run's without a prior, in the order of its folds.
+    for o, po in zip(plain.outcomes, clean.outcomes):
+        chosen = [o.settings[f.setting] for f in o.folds]
+        assert [{k: v for k, v in po.settings[i].items() if k != "prior_weight"} for i in po.fold_setting] == chosen
+        assert all(po.settings[i].get("prior_weight") == (1.0 if o.label == "smoother" else None)
+                   for i in po.fold_setting)
+
+    for label_index in range(len(GRIDS)):
+        a, b = clean.outcomes[label_index], bent.outcomes[label_index]
+        # The held-out user's own errors with the prior do not depend on its truth ...
+        assert _records(a, held).test == _records(b, held).test
+        # ... while the other users' do (the change reaches the priors fitted on it): the
+        # comparison above can fail.
+        assert any(_records(a, u).test != _records(b, u).test for u in users[1:])
+
+    # The choice of the held-out user's knobs: made without a prior, so its training scores do
+    # not move; chosen on prior cells (the leak), they do.
+    _, no_prior_bent, _, _, _ = _pipeline(tmp_path, "bent2", monkeypatch, corrupt_user=held)
+    assert no_prior_bent.fold_settings == no_prior.fold_settings
+    assert no_prior_bent.held_out == no_prior.held_out
+    fold_of_held = [i for i, (_, test) in enumerate(plain.folds) if test == (held,)][0]
+    leak_moved = [lk.folds[fold_of_held].train_criteria != lb.folds[fold_of_held].train_criteria
+                  for lk, lb in zip(leaky.outcomes, leaky_bent.outcomes)]
+    assert any(leak_moved)
+
+
+def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
+    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "t", monkeypatch)
+    written = tuning_cli.write_prior_outputs(clean, "python -m ... --prior-at X", tmp_path / "out", tmp_path / "conf")
+    md, csv, folds_csv = written[:3]
+    assert md.name.endswith("_prior.md") and "Nothing is chosen on a result with a prior" in md.read_text()
+    df = pd.read_csv(csv)
+    assert set(df["kind"]) == {"tuned_held_out", "no_prior_held_out"}
+    # The no-prior rows are the run without a prior's, to the digit.
+    for o in plain.outcomes:
+        row = df[(df["estimator"] == o.label) & (df["kind"] == "no_prior_held_out")].iloc[0]
+        assert row["elbow_median_cm"] == pytest.approx(o.held_out["elbow_median_cm"], abs=1e-12)
+    assert "| -15% |" in tuning.target_table([csv])
+    configs = [p for p in written if p.suffix == ".yaml"]
+    assert {p.name for p in configs} == {"averaging.yaml", "smoother.yaml"}
+    smoother = [p for p in configs if p.name == "smoother.yaml"][0].read_text()
+    assert "prior=leave_one_user_out" in smoother and "prior_weight: 1.0" in smoother
+    assert "prior_weight" not in [p for p in configs if p.name == "averaging.yaml"][0].read_text().split("_target_")[1]
+    # A weight other than 1 is named apart.
+    assert tuning_cli.prior_suffix(1.0) == "_prior" and tuning_cli.prior_suffix(0.5) == "_prior_w0.5"
+
+
+def test_knobs_text_reads_back():
+    for setting in ({}, {"sigma_accel": 4.0, "project_to_sphere": False}, {"cloud_softness_deg": 0},
+                    {"cloud_tolerance_deg": 25.0, "cloud_softness_deg": 5.0}):
+        back = tuning.parse_knobs_text(tuning.knobs_text(setting))
+        assert back == setting and [type(v) for v in back.values()] == [type(v) for v in setting.values()]
+    with pytest.raises(DataError, match="not 'defaults'"):
+        tuning.parse_knobs_text("sigma_accel 4")
+    with pytest.raises(DataError, match="does not read back"):
+        tuning.parse_knobs_text("v=0.50")
+
+
+def _tables(tmp_path, command: str):
+    pd.DataFrame([{"dataset": "d", "orientation": "oracle", "traces": "all", "command": command,
+                   "estimator": "averaging", "kind": "tuned_held_out", "criterion": "mean_median",
+                   "chosen_all_users": "defaults", "elbow_median_cm": 1.0, "elbow_p90_cm": 2.0,
+                   "wrist_median_cm": 1.0, "wrist_p90_cm": 2.0}]).to_csv(tmp_path / "tune_d_oracle.csv", index=False)
+    pd.DataFrame([{"estimator": "averaging", "fold": f, "test_users": u, "chosen": "defaults",
+                   **{f"test_{j}_{s}_cm": 1.0 for j in ("elbow", "wrist") for s in ("median", "p90")}}
+                  for f, u in enumerate(["a", "b"])]).to_csv(tmp_path / "tune_d_oracle_folds.csv", index=False)
+    return tmp_path / "tune_d_oracle_folds.csv"
+
+
+def test_a_run_that_chose_with_a_prior_is_refused(tmp_path):
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=leave_one_user_out")
+    with pytest.raises(DataError, match="prior=leave_one_user_out.*held-out users' truth"):
+        tuning.read_no_prior_run(path)
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=none")
+    assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    with pytest.raises(DataError, match="_folds.csv"):
+        tuning.read_no_prior_run(tmp_path / "tune_d_oracle.csv")
+
+
+def test_folds_of_another_dataset_and_a_prior_override_are_refused(tmp_path):
+    no_prior = tuning.read_no_prior_run(_tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d"))
+    overrides = [*TINY3, f"results_dir={tmp_path / 'cells'}"]
+    with pytest.raises(ConfigError, match="prior"):
+        tuning_cli.tune_with_prior(no_prior, None, [*overrides, "prior=leave_one_user_out"], progress=False)
+    with pytest.raises(ConfigError, match="prior-weight"):
+        tuning_cli.tune_with_prior(no_prior, None, overrides, prior_weight=0.0, progress=False)
+    with pytest.raises(ConfigError, match="were tuned on d/oracle|was tuned on d/oracle"):
+        tuning_cli.tune_with_prior(no_prior, None, overrides, progress=False)
