@@ -277,8 +277,10 @@ def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_d
     from armtrak_bench.evaluation.tuning import prior_config_text, prior_fold_rows, prior_markdown, prior_rows
 
     npr = run.no_prior
-    suffix = output_suffix(npr.traces, npr.criterion, tag) + prior_suffix(run.prior_weight)
-    folder_name = f"{_slug(npr.dataset)}_{_slug(npr.orientation)}{suffix}"
+    # Named after the run without a prior (its tables' stem, so its own tag too), then _prior[_wW],
+    # then this run's --tag: two prior runs on different runs' choices never share outputs.
+    no_prior_stem = npr.folds_csv.name[: -len("_folds.csv")]
+    folder_name = no_prior_stem.removeprefix("tune_") + prior_suffix(run.prior_weight) + (f"_{tag}" if tag else "")
     stem = f"tune_{folder_name}"
     tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
     tables_dir.mkdir(parents=True, exist_ok=True)

@@ -553,8 +553,8 @@ def tuned_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
     return "\n".join(lines) + "\n"
 
 
-def _differing_lines(estimator_config: Mapping[str, Any], setting: Mapping[str, Any], why_set: str,
-                     estimator_name: str) -> list[str]:
+def _differing_lines(estimator_config: Mapping[str, Any], setting: Mapping[str, Any],
+                     why_set: "str | Callable[[str], str]", estimator_name: str) -> list[str]:
     """'knob: value   # differs: why' for every knob of config + setting that differs from the class."""
     from armtrak_bench import registry
 
@@ -564,7 +564,7 @@ def _differing_lines(estimator_config: Mapping[str, Any], setting: Mapping[str, 
     for k, v in {**estimator_config, **setting}.items():
         if k == "_target_" or (k in defaults and _same(v, defaults[k])):
             continue
-        why = why_set if k in setting else f"as conf/estimator/{estimator_name}.yaml"
+        why = (why_set(k) if callable(why_set) else why_set) if k in setting else f"as conf/estimator/{estimator_name}.yaml"
         lines.append(f"{k}: {_yaml_value(v)}   # differs: {why}")
     return lines
 
@@ -585,8 +585,10 @@ def prior_config_text(estimator_config: Mapping[str, Any], setting: Mapping[str,
              f"#   armtrak-bench estimator=tuned/{folder}/{label} dataset={no_prior.dataset} "
              f"orientation={no_prior.orientation} prior=leave_one_user_out",
              f"_target_: {estimator_config['_target_']}"]
-    lines += _differing_lines(estimator_config, setting, "without a prior on all users, or the prior's fixed weight",
-                              estimator_name)
+    where = f"{no_prior.dataset}/{no_prior.orientation}"
+    lines += _differing_lines(estimator_config, setting,
+                              lambda k: "the prior's weight, fixed in advance" if k == "prior_weight"
+                              else f"chosen without a prior on all users of {where}", estimator_name)
     return "\n".join(lines) + "\n"
 
 
@@ -913,8 +915,9 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
              "(prior=leave_one_user_out). Nothing is chosen on a result with a prior. Errors in cm, pooled over "
              "the held-out users' steps.", "",
              "| estimator | no prior: elbow median / p90, wrist median / p90 | with the prior | change | "
-             f"with the prior vs the centroid with the prior ({CENTROID}) | knobs per fold (chosen without a prior) |",
-             "|---|---|---|---|---|---|"]
+             f"with the prior vs the centroid with the prior ({CENTROID}) | vs the centroid without a prior | "
+             "knobs per fold (chosen without a prior) |",
+             "|---|---|---|---|---|---|---|"]
     centroid = next((o for o in outcomes if o.label == CENTROID), None)
 
     def four(s: Mapping[str, float]) -> str:
@@ -928,8 +931,10 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
         before = no_prior.held_out.get(o.label)
         vs = "-" if centroid is None or o is centroid else rel4(o.held_out, centroid.held_out)
         knobs = sorted({knobs_text(o.settings[i]) for i in o.fold_setting})
+        plain = no_prior.held_out.get(CENTROID)
+        vs_plain = "-" if plain is None else rel4(o.held_out, plain)
         lines.append(f"| {o.label} | {four(before) if before else '-'} | **{four(o.held_out)}** | "
-                     f"{rel4(o.held_out, before) if before else '-'} | {vs} | {'; '.join(knobs)} |")
+                     f"{rel4(o.held_out, before) if before else '-'} | {vs} | {vs_plain} | {'; '.join(knobs)} |")
     lines += ["", "Per held-out user (its fold's knobs; its prior fitted on the other users):", "",
               "| estimator | held-out users | knobs | no prior: elbow median / p90, wrist median / p90 | with the prior |",
               "|---|---|---|---|---|"]

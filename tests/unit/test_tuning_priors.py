@@ -74,7 +74,7 @@ def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_p
     users = plain.users
     assert len(users) == 3
     held = users[0]
-    _, _, bent, leaky_bent, seen_bent = _pipeline(tmp_path, "bent", monkeypatch, corrupt_user=held)
+    plain_bent, no_prior_bent, bent, leaky_bent, seen_bent = _pipeline(tmp_path, "bent", monkeypatch, corrupt_user=held)
 
     # Every trace was run with a prior fitted on the other users only, and every user's prior was
     # fitted on all the others.
@@ -99,9 +99,10 @@ def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_p
 
     # The choice of the held-out user's knobs: made without a prior, so its training scores do
     # not move; chosen on prior cells (the leak), they do.
-    _, no_prior_bent, _, _, _ = _pipeline(tmp_path, "bent2", monkeypatch, corrupt_user=held)
     assert no_prior_bent.fold_settings == no_prior.fold_settings
     assert no_prior_bent.held_out == no_prior.held_out
+    for a, b in zip(plain.outcomes, plain_bent.outcomes):
+        assert [f.train_criteria for f in a.folds] == [f.train_criteria for f in b.folds]
     fold_of_held = [i for i, (_, test) in enumerate(plain.folds) if test == (held,)][0]
     leak_moved = [lk.folds[fold_of_held].train_criteria != lb.folds[fold_of_held].train_criteria
                   for lk, lb in zip(leaky.outcomes, leaky_bent.outcomes)]

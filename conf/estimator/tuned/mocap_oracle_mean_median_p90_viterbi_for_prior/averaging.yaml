@@ -1,0 +1,9 @@
+# averaging tuned on mocap with orientation=oracle: the setting of conf/tune/averaging.yaml
+# (12 settings, from conf/estimator/averaging.yaml) with the lowest mean_median_p90
+# (mean of the elbow and wrist medians and 90th percentiles) over all 9 users' pooled steps: elbow median 13.22 / p90 19.88 cm, wrist median 13.22 / p90 19.88 cm (in-sample).
+# The cross-validated (held-out users) errors: results/tables/tune_mocap_oracle_mean_median_p90_viterbi_for_prior.md
+# Made by (docs/tuning.md):
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --estimators averaging viterbi --grid averaging.cloud_softness_deg=0,5,10 --criterion mean_median_p90 --tag viterbi_for_prior --no-progress
+# Use:
+#   armtrak-bench estimator=tuned/mocap_oracle_mean_median_p90_viterbi_for_prior/averaging dataset=mocap orientation=oracle
+_target_: armtrak_bench.estimators.averaging.Averaging
