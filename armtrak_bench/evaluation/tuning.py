@@ -873,10 +873,12 @@ def prior_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> list[d
     rows = []
     for o in outcomes:
         per_fold = " | ".join(knobs_text(o.settings[i]) for i in o.fold_setting)
+        counts = [(i, o.fold_setting.count(i)) for i in sorted(set(o.fold_setting), key=o.fold_setting.index)]
+        summary = "; ".join(f"{knobs_text(o.settings[i])} ({n} of {len(o.fold_setting)} folds)" for i, n in counts)
         rows.append({"estimator": o.label, "kind": "tuned_held_out", "n_settings": len(o.settings),
                      "n_traces": int(o.held_out["n_traces"]), **{c: o.held_out[c] for c in cols},
                      "criterion": o.criterion, "criterion_value": criterion_value(o.held_out, o.criterion),
-                     "chosen_per_fold": per_fold, "chosen_all_users": "per fold: " + per_fold})
+                     "chosen_per_fold": per_fold, "chosen_all_users": "with the prior, per fold: " + summary})
         if o.label in no_prior.held_out:
             s = no_prior.held_out[o.label]
             rows.append({"estimator": o.label, "kind": "no_prior_held_out", "n_settings": len(o.settings),

@@ -8,7 +8,7 @@
 # Use:
 #   armtrak-bench estimator=tuned/mocap_complementary_mean_median_p90_prior_w0.5/smoother_tail dataset=mocap orientation=complementary prior=leave_one_user_out
 _target_: armtrak_bench.estimators.smoother.Smoother
-sigma_accel: 4.0   # differs: without a prior on all users, or the prior's fixed weight
-project_to_sphere: false   # differs: without a prior on all users, or the prior's fixed weight
-cloud_softness_deg: 10.0   # differs: without a prior on all users, or the prior's fixed weight
-prior_weight: 0.5   # differs: without a prior on all users, or the prior's fixed weight
+sigma_accel: 4.0   # differs: chosen without a prior on all users of mocap/complementary
+project_to_sphere: false   # differs: chosen without a prior on all users of mocap/complementary
+cloud_softness_deg: 10.0   # differs: chosen without a prior on all users of mocap/complementary
+prior_weight: 0.5   # differs: the prior's weight, fixed in advance

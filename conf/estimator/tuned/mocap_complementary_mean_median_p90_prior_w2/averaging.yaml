@@ -8,4 +8,4 @@
 # Use:
 #   armtrak-bench estimator=tuned/mocap_complementary_mean_median_p90_prior_w2/averaging dataset=mocap orientation=complementary prior=leave_one_user_out
 _target_: armtrak_bench.estimators.averaging.Averaging
-cloud_softness_deg: 5   # differs: without a prior on all users, or the prior's fixed weight
+cloud_softness_deg: 5   # differs: chosen without a prior on all users of mocap/complementary

@@ -4,8 +4,8 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_mocap_complementary_moving_mean_median_p90_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=complementary --prior-at results/tables/tune_mocap_complementary_moving_mean_median_p90_folds.csv --estimators averaging smoother_tail --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=complementary --prior-at results/tables/tune_mocap_complementary_moving_mean_median_p90_folds.csv --estimators averaging smoother_tail --prior-weight 1.0 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/mocap_complementary_moving_mean_median_p90_prior/averaging dataset=mocap orientation=complementary prior=leave_one_user_out
 _target_: armtrak_bench.estimators.averaging.Averaging
-cloud_tolerance_deg: 10.0   # differs: without a prior on all users, or the prior's fixed weight
+cloud_tolerance_deg: 10.0   # differs: chosen without a prior on all users of mocap/complementary

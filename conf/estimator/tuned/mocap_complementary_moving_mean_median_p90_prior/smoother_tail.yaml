@@ -4,11 +4,11 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_mocap_complementary_moving_mean_median_p90_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=complementary --prior-at results/tables/tune_mocap_complementary_moving_mean_median_p90_folds.csv --estimators averaging smoother_tail --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=complementary --prior-at results/tables/tune_mocap_complementary_moving_mean_median_p90_folds.csv --estimators averaging smoother_tail --prior-weight 1.0 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/mocap_complementary_moving_mean_median_p90_prior/smoother_tail dataset=mocap orientation=complementary prior=leave_one_user_out
 _target_: armtrak_bench.estimators.smoother.Smoother
-sigma_accel: 4.0   # differs: without a prior on all users, or the prior's fixed weight
-project_to_sphere: false   # differs: without a prior on all users, or the prior's fixed weight
-cloud_softness_deg: 10.0   # differs: without a prior on all users, or the prior's fixed weight
-prior_weight: 1.0   # differs: without a prior on all users, or the prior's fixed weight
+sigma_accel: 4.0   # differs: chosen without a prior on all users of mocap/complementary
+project_to_sphere: false   # differs: chosen without a prior on all users of mocap/complementary
+cloud_softness_deg: 10.0   # differs: chosen without a prior on all users of mocap/complementary
+prior_weight: 1.0   # differs: the prior's weight, fixed in advance

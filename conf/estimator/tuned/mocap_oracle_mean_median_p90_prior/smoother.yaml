@@ -4,9 +4,9 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_mocap_oracle_mean_median_p90_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --prior-at results/tables/tune_mocap_oracle_mean_median_p90_folds.csv --estimators averaging smoother_tail smoother --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --prior-at results/tables/tune_mocap_oracle_mean_median_p90_folds.csv --estimators averaging smoother_tail smoother --prior-weight 1.0 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/mocap_oracle_mean_median_p90_prior/smoother dataset=mocap orientation=oracle prior=leave_one_user_out
 _target_: armtrak_bench.estimators.smoother.Smoother
-sigma_accel: 4.0   # differs: without a prior on all users, or the prior's fixed weight
-prior_weight: 1.0   # differs: without a prior on all users, or the prior's fixed weight
+sigma_accel: 4.0   # differs: chosen without a prior on all users of mocap/oracle
+prior_weight: 1.0   # differs: the prior's weight, fixed in advance

@@ -4,7 +4,7 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_mocap_oracle_moving_mean_median_p90_prior_w0.5.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --prior-at results/tables/tune_mocap_oracle_moving_mean_median_p90_folds.csv --estimators averaging smoother_tail --prior-weight 0.5 --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --prior-at results/tables/tune_mocap_oracle_moving_mean_median_p90_folds.csv --estimators averaging smoother_tail smoother --prior-weight 0.5 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/mocap_oracle_moving_mean_median_p90_prior_w0.5/averaging dataset=mocap orientation=oracle prior=leave_one_user_out
 _target_: armtrak_bench.estimators.averaging.Averaging

@@ -4,8 +4,8 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_utd_mhad_complementary_mean_median_p90_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=complementary --prior-at results/tables/tune_utd_mhad_complementary_mean_median_p90_folds.csv --estimators averaging smoother_wide --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=complementary --prior-at results/tables/tune_utd_mhad_complementary_mean_median_p90_folds.csv --estimators averaging smoother_wide --prior-weight 1.0 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/utd_mhad_complementary_mean_median_p90_prior/averaging dataset=utd_mhad orientation=complementary prior=leave_one_user_out
 _target_: armtrak_bench.estimators.averaging.Averaging
-cloud_tolerance_deg: 20.0   # differs: without a prior on all users, or the prior's fixed weight
+cloud_tolerance_deg: 20.0   # differs: chosen without a prior on all users of utd_mhad/complementary

@@ -4,12 +4,12 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_utd_mhad_complementary_mean_median_p90_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=complementary --prior-at results/tables/tune_utd_mhad_complementary_mean_median_p90_folds.csv --estimators averaging smoother_wide --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=complementary --prior-at results/tables/tune_utd_mhad_complementary_mean_median_p90_folds.csv --estimators averaging smoother_wide --prior-weight 1.0 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/utd_mhad_complementary_mean_median_p90_prior/smoother_wide dataset=utd_mhad orientation=complementary prior=leave_one_user_out
 _target_: armtrak_bench.estimators.smoother.Smoother
-sigma_accel: 4.0   # differs: without a prior on all users, or the prior's fixed weight
-cloud_tolerance_deg: 25.0   # differs: without a prior on all users, or the prior's fixed weight
-cloud_softness_deg: 5.0   # differs: without a prior on all users, or the prior's fixed weight
-project_to_sphere: false   # differs: without a prior on all users, or the prior's fixed weight
-prior_weight: 1.0   # differs: without a prior on all users, or the prior's fixed weight
+sigma_accel: 4.0   # differs: chosen without a prior on all users of utd_mhad/complementary
+cloud_tolerance_deg: 25.0   # differs: chosen without a prior on all users of utd_mhad/complementary
+cloud_softness_deg: 5.0   # differs: chosen without a prior on all users of utd_mhad/complementary
+project_to_sphere: false   # differs: chosen without a prior on all users of utd_mhad/complementary
+prior_weight: 1.0   # differs: the prior's weight, fixed in advance

@@ -4,7 +4,7 @@
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
 # The held-out errors: results/tables/tune_utd_mhad_oracle_mean_median_p90_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle --prior-at results/tables/tune_utd_mhad_oracle_mean_median_p90_folds.csv --estimators averaging smoother_wide --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=oracle --prior-at results/tables/tune_utd_mhad_oracle_mean_median_p90_folds.csv --estimators averaging smoother_wide --prior-weight 1.0 --no-progress
 # Use:
 #   armtrak-bench estimator=tuned/utd_mhad_oracle_mean_median_p90_prior/smoother_wide dataset=utd_mhad orientation=oracle prior=leave_one_user_out
 _target_: armtrak_bench.estimators.smoother.Smoother

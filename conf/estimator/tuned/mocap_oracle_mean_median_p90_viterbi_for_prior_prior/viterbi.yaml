@@ -2,10 +2,10 @@
 # run without a prior chose on all users (tune_mocap_oracle_mean_median_p90_viterbi_for_prior_folds.csv, criterion mean_median_p90),
 # with the prior's weight fixed in advance (nothing chosen on a result with a prior).
 # It needs prior=leave_one_user_out (each user's prior fitted on the other users).
-# The held-out errors: results/tables/tune_mocap_oracle_mean_median_p90_prior.md
+# The held-out errors: results/tables/tune_mocap_oracle_mean_median_p90_viterbi_for_prior_prior.md
 # Made by (docs/tuning.md):
-#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --prior-at results/tables/tune_mocap_oracle_mean_median_p90_viterbi_for_prior_folds.csv --estimators averaging viterbi --no-progress
+#   python -m armtrak_bench.commands.tuning dataset=mocap orientation=oracle --prior-at results/tables/tune_mocap_oracle_mean_median_p90_viterbi_for_prior_folds.csv --estimators averaging viterbi --prior-weight 1.0 --no-progress
 # Use:
-#   armtrak-bench estimator=tuned/mocap_oracle_mean_median_p90_prior/viterbi dataset=mocap orientation=oracle prior=leave_one_user_out
+#   armtrak-bench estimator=tuned/mocap_oracle_mean_median_p90_viterbi_for_prior_prior/viterbi dataset=mocap orientation=oracle prior=leave_one_user_out
 _target_: armtrak_bench.estimators.viterbi.Viterbi
 prior_weight: 1.0   # differs: the prior's weight, fixed in advance

@@ -1,0 +1,15 @@
+# smoother_wide with a posture prior on utd_mhad, orientation=complementary: the knobs the
+# run without a prior chose on all users (tune_utd_mhad_complementary_mean_median_p90_folds.csv, criterion mean_median_p90),
+# with the prior's weight fixed in advance (nothing chosen on a result with a prior).
+# It needs prior=leave_one_user_out (each user's prior fitted on the other users).
+# The held-out errors: results/tables/tune_utd_mhad_complementary_mean_median_p90_prior_w2.md
+# Made by (docs/tuning.md):
+#   python -m armtrak_bench.commands.tuning dataset=utd_mhad orientation=complementary --prior-at results/tables/tune_utd_mhad_complementary_mean_median_p90_folds.csv --estimators averaging smoother_wide --prior-weight 2.0 --no-progress
+# Use:
+#   armtrak-bench estimator=tuned/utd_mhad_complementary_mean_median_p90_prior_w2/smoother_wide dataset=utd_mhad orientation=complementary prior=leave_one_user_out
+_target_: armtrak_bench.estimators.smoother.Smoother
+sigma_accel: 4.0   # differs: chosen without a prior on all users of utd_mhad/complementary
+cloud_tolerance_deg: 25.0   # differs: chosen without a prior on all users of utd_mhad/complementary
+cloud_softness_deg: 5.0   # differs: chosen without a prior on all users of utd_mhad/complementary
+project_to_sphere: false   # differs: chosen without a prior on all users of utd_mhad/complementary
+prior_weight: 2.0   # differs: the prior's weight, fixed in advance
