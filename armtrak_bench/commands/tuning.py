@@ -20,6 +20,8 @@ from pathlib import Path
 from typing import Sequence
 import logging
 
+import numpy as np
+
 from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
 from armtrak_bench.evaluation.tuning import (CRITERIA, TRACE_SELECTIONS, TUNED_DIR, KnobGrid, TuneProtocol, _slug,
@@ -269,6 +271,152 @@ def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Se
                     no_prior=no_prior, prior_weight=float(w), ran=ran, reused=reused, n_traces=len(keep))
 
 
+@dataclass(frozen=True)
+class PriorOption:
+    """One candidate of the nested prior selection: no prior, or a prior fitted with ``floor``
+    (fit_prior's uniform mass) at ``weight`` (prior_weight, for the estimators with the knob)."""
+
+    floor: float | None
+    """None: no prior at all."""
+    weight: float = 1.0
+
+    def text(self) -> str:
+        return "no prior" if self.floor is None else f"prior floor {self.floor:g}, weight {self.weight:g}"
+
+
+def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str], options: Sequence[PriorOption],
+                 progress: bool = False, tune_dir: Path | None = None) -> dict:
+    """Nested selection of the prior (docs/tuning.md, "Nested: the prior chosen per fold").
+
+    Fold f holds out users H; its knobs are the ones it chose without a prior (``no_prior``). Each
+    option is scored on the training users, each training user u with a prior fitted on the users
+    other than u and H (so H's truth enters no training score); the option with the lowest
+    criterion is chosen (ties: the earlier option, so 'no prior' first keeps it on a tie), and H
+    is scored with a prior fitted on every user but H. Traces run through runner.run_trace (the
+    benchmark's one way to run a trace), not as stored cells: a fold's training priors exist for
+    that fold only. Returns {label: dict(folds=[(test users, chosen option, training scores)],
+    held_out=summary, per_user=[summary per fold])}."""
+    from armtrak_bench.arm.priors import fit_prior
+    from armtrak_bench.evaluation.metrics import error_quantiles
+    from armtrak_bench.evaluation.runner import estimator_input, run_trace
+    from armtrak_bench.evaluation.tuning import TUNE_DIR, criterion_value, fold_test_text, summarise
+
+    check_overrides(overrides)
+    if not options:
+        raise ConfigError("command line", "--nested-prior", "has no option", "give at least one prior option")
+    labels = list(labels) if labels else list(no_prior.fold_settings)
+    protocol = TuneProtocol(traces=no_prior.traces, criterion=no_prior.criterion, max_settings=10_000)
+    out = {}
+    first = None
+    for label in labels:
+        grid = load_grid(label, tune_dir or TUNE_DIR)
+        p = plan(dataclasses.replace(grid, grid={}, settings=tuple(no_prior.fold_settings[label])), overrides,
+                 protocol, with_defaults=False)
+        if first is None:
+            first = p.cells[0]
+            if first.dataset_name != no_prior.dataset or first.orientation_name != no_prior.orientation:
+                raise ConfigError("command line", "dataset/orientation", f"are {first.dataset_name}/"
+                                  f"{first.orientation_name}, but {no_prior.folds_csv.name} was tuned on "
+                                  f"{no_prior.dataset}/{no_prior.orientation}",
+                                  f"pass dataset={no_prior.dataset} orientation={no_prior.orientation}")
+            users, keep = dataset_selection(first, no_prior.traces)
+            n_folds = len(next(iter(no_prior.fold_tests.values())))
+            folds = make_folds(users, 0 if n_folds == len(set(users)) else n_folds, f"dataset '{first.dataset_name}'")
+            traces = [first.dataset.load(t) for t in first.dataset.trace_ids()]
+            blind = {tr.trace_id: estimator_input(tr, first.orientation, first.seed) for tr in traces}
+            by_user: dict = {}
+            for tr in traces:
+                by_user.setdefault(tr.meta["user"], []).append(tr)
+            prior_cache: dict = {}
+        if [fold_test_text(test) for _, test in folds] != no_prior.fold_tests[label]:
+            raise DataError(f"tuning table {no_prior.folds_csv.name}", "test_users",
+                            f"are not this dataset's folds for '{label}'", "use the folds table of a run on the "
+                            "same dataset, trace selection and --folds")
+        has_weight = "prior_weight" in p.cells[0].estimator.knobs()
+        run_cache: dict = {}
+
+        def prior_without(excluded: frozenset, floor: float):
+            key = (excluded, floor)
+            if key not in prior_cache:
+                prior_cache[key] = fit_prior([t for u, ts in by_user.items() if u not in excluded for t in ts],
+                                             floor=floor)
+            return prior_cache[key]
+
+        def records(cell_index: int, user, option: PriorOption, excluded: frozenset) -> list:
+            """The records of ``user``'s selected traces at the fold's knobs and ``option``, the
+            prior fitted on every user not in ``excluded`` (which holds ``user``)."""
+            assert user in excluded
+            ckey = (cell_index, user, option, excluded if option.floor is not None else None)
+            if ckey not in run_cache:
+                est = p.cells[cell_index].estimator
+                if option.floor is not None:
+                    est = dataclasses.replace(est, prior=prior_without(excluded, option.floor),
+                                              **({"prior_weight": option.weight} if has_weight else {}))
+                recs = []
+                for tr in by_user[user]:
+                    if tr.trace_id not in keep:
+                        continue
+                    run = run_trace(est, tr, first.orientation, first.seed, blind=blind[tr.trace_id])
+                    recs.append({"trace_id": tr.trace_id, "user": user, "n_scored": int(len(run.errors.t)),
+                                 "error_quantiles": {"q": [i / 20 for i in range(21)],
+                                                     "elbow_cm": error_quantiles(run.errors.elbow_cm),
+                                                     "wrist_cm": error_quantiles(run.errors.wrist_cm)}})
+                run_cache[ckey] = recs
+            return run_cache[ckey]
+
+        choices, held_records, per_user = [], [], []
+        usable = [o for o in options if o.floor is None or has_weight or o.weight == 1.0]
+        for f, (train, test) in enumerate(folds):
+            ci = p.cell_of[f]
+            scores = []
+            for o in usable:
+                recs = [r for u in train for r in records(ci, u, o, frozenset({u, *test}))]
+                scores.append(criterion_value(summarise(recs), no_prior.criterion))
+            best = usable[int(np.argmin(scores))]
+            held = [r for u in test for r in records(ci, u, best, frozenset(test))]
+            held_records += held
+            choices.append((tuple(test), best, tuple(scores)))
+            per_user.append(summarise(held))
+            log.info("%s fold %d (%s): %s", label, f, fold_test_text(test), best.text())
+        out[label] = dict(folds=choices, held_out=summarise(held_records), per_user=per_user,
+                          options=usable, knobs=[no_prior.fold_settings[label][f] for f in range(len(folds))])
+    return out
+
+
+def nested_prior_markdown(result: dict, no_prior, command: str) -> str:
+    from armtrak_bench.evaluation.tuning import CENTROID, JOINTS, STATS, _fmt, _rel, fold_test_text, knobs_text
+
+    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+
+    def four(s) -> str:
+        return f"{_fmt(s[cols[0]])} / {_fmt(s[cols[1]])}, {_fmt(s[cols[2]])} / {_fmt(s[cols[3]])}"
+
+    lines = [f"# Posture priors chosen per fold (nested), held out: {no_prior.dataset}, orientation="
+             f"{no_prior.orientation}, traces {no_prior.traces}", "", f"`{command}`", "",
+             "Each fold's knobs: its choice without a prior (`" + no_prior.folds_csv.name + "`). The prior option "
+             "(none, or a floor and weight) is chosen per fold on the training users, each with a prior fitted on "
+             "the users other than itself and the held-out ones; the held-out users are scored with a prior fitted "
+             f"on every other user. Criterion `{no_prior.criterion}`. Errors in cm, pooled over the held-out users.", "",
+             "| estimator | no prior (held out) | prior chosen per fold (held out) | vs the centroid, each chosen per fold | "
+             "options chosen |", "|---|---|---|---|---|"]
+    c = result.get(CENTROID)
+    for label, r in result.items():
+        vs = "-" if c is None or label == CENTROID else ", ".join(_rel(r["held_out"][k], c["held_out"][k]) for k in cols)
+        counts: dict = {}
+        for _, o, _ in r["folds"]:
+            counts[o.text()] = counts.get(o.text(), 0) + 1
+        before = no_prior.held_out.get(label)
+        lines.append(f"| {label} | {four(before) if before else '-'} | **{four(r['held_out'])}** | {vs} | "
+                     + "; ".join(f"{k} ({n})" for k, n in counts.items()) + " |")
+    lines += ["", "| estimator | held-out users | knobs | option chosen | training criterion per option | held out |",
+              "|---|---|---|---|---|---|"]
+    for label, r in result.items():
+        for (test, o, scores), knobs, s in zip(r["folds"], r["knobs"], r["per_user"]):
+            sc = ", ".join(f"{x.text()}: {v:.2f}" for x, v in zip(r["options"], scores))
+            lines.append(f"| {label} | {fold_test_text(test)} | {knobs_text(knobs)} | {o.text()} | {sc} | {four(s)} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_dir: Path | None,
                         tag: str = "") -> list[Path]:
     import pandas as pd
@@ -405,6 +553,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="with --prior-at: the prior's weight for the estimators with a prior_weight knob, "
                         "fixed in advance (default 1, the Bayesian weight; another value is a sensitivity row, "
                         "its outputs named _prior_wW)")
+    parser.add_argument("--nested-prior", metavar="FLOOR:WEIGHT", nargs="+", default=None,
+                        help="with --prior-at: choose per fold among no prior and these priors (fit_prior floor, "
+                        "prior_weight), nested (docs/tuning.md); writes tune_<run>_nested_prior.md")
     parser.add_argument("--dry-run", action="store_true",
                         help="check everything and print the cells to run and to reuse, run nothing")
     args = parser.parse_args(argv)
@@ -440,6 +591,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_output_dir(args.tables_dir, "--tables-dir", "command line")
             if not args.no_configs:
                 check_output_dir(args.configs_dir, "--configs-dir", "command line")
+            if args.nested_prior:
+                npr = read_no_prior_run(args.prior_at)
+                opts = [PriorOption(None)] + [PriorOption(*map(float, o.split(":"))) for o in args.nested_prior]
+                result = nested_prior(npr, args.estimators, args.overrides, opts, progress=not args.no_progress)
+                command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
+                stem = npr.folds_csv.name[: -len("_folds.csv")] + "_nested_prior" + (f"_{args.tag}" if args.tag else "")
+                md = Path(args.tables_dir) / f"{stem}.md"
+                md.write_text(nested_prior_markdown(result, npr, command))
+                print(md.read_text())
+                return 0
             prun = tune_with_prior(read_no_prior_run(args.prior_at), args.estimators, args.overrides,
                                    args.prior_weight, progress=not args.no_progress)
             command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
