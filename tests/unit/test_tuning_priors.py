@@ -171,3 +171,49 @@ def test_folds_of_another_dataset_and_a_prior_override_are_refused(tmp_path):
         tuning_cli.tune_with_prior(no_prior, None, overrides, prior_weight=0.0, progress=False)
     with pytest.raises(ConfigError, match="were tuned on d/oracle|was tuned on d/oracle"):
         tuning_cli.tune_with_prior(no_prior, None, overrides, progress=False)
+
+
+def test_the_nested_prior_choice_never_sees_the_held_out_truth(tmp_path, monkeypatch):
+    """The nested selection (--nested-prior): with one user's truth turned where priors read it,
+    the option chosen for that user's fold, every option's training score there and that user's
+    held-out errors stay the same; the other folds' training scores move (their training users'
+    priors see that user), so the comparison can fail."""
+    options = [tuning_cli.PriorOption(None), tuning_cli.PriorOption(0.05, 1.0), tuning_cli.PriorOption(0.8, 0.5)]
+    real = priors._elbow_directions
+
+    def nested(name, corrupt_user=None):
+        def directions(trace, every_s):
+            u = real(trace, every_s)
+            return TURN.apply(u) if trace.meta.get("user") == corrupt_user else u
+
+        monkeypatch.setattr(priors, "_elbow_directions", directions)
+        overrides = [*TINY3, f"results_dir={tmp_path / name / 'cells'}"]
+        plain = tuning_cli.tune(GRIDS, overrides, progress=False)
+        first = plain.plans[0].cells[0]
+        tuning_cli.write_outputs(plain, first.dataset_name, first.orientation_name, "python -m ... (test)",
+                                 tmp_path / name / "tables", None)
+        no_prior = tuning.read_no_prior_run(
+            tmp_path / name / "tables" / f"tune_{first.dataset_name}_{first.orientation_name}_folds.csv")
+        result = tuning_cli.nested_prior(no_prior, None, overrides, options)
+        monkeypatch.setattr(priors, "_elbow_directions", real)
+        return plain, result
+
+    plain, clean = nested("clean")
+    held = plain.users[0]
+    _, bent = nested("bent", corrupt_user=held)
+    moved = []
+    for label in clean:
+        for (test, chosen, scores), (test_b, chosen_b, scores_b), s, s_b in zip(
+                clean[label]["folds"], bent[label]["folds"], clean[label]["per_user"], bent[label]["per_user"]):
+            assert test == test_b
+            if test == (held,):
+                assert chosen == chosen_b and scores == scores_b and s == s_b
+            else:
+                moved.append(scores != scores_b)
+        # 'no prior' is an option, scored without any prior: equal in every fold
+        for (_, _, scores), (_, _, scores_b) in zip(clean[label]["folds"], bent[label]["folds"]):
+            assert scores[0] == scores_b[0]
+    assert any(moved)
+    md = tuning_cli.nested_prior_markdown(clean, tuning.read_no_prior_run(
+        tmp_path / "clean" / "tables" / "tune_sim_quick_oracle_folds.csv"), "python -m ...")
+    assert "chosen per fold (nested)" in md and "| smoother |" in md
