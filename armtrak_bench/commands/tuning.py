@@ -284,6 +284,19 @@ class PriorOption:
         return "no prior" if self.floor is None else f"prior floor {self.floor:g}, weight {self.weight:g}"
 
 
+def parse_prior_option(text: str) -> PriorOption:
+    """'FLOOR:WEIGHT' (or 'FLOOR', weight 1) -> PriorOption, checked before any work."""
+    parts = text.split(":")
+    try:
+        floor, weight = float(parts[0]), float(parts[1]) if len(parts) > 1 else 1.0
+    except (ValueError, IndexError):
+        floor = weight = float("nan")
+    if len(parts) > 2 or not (0 < floor < 1) or not (0 < weight <= 1e3):
+        raise ConfigError("command line", "--nested-prior", f"{text!r} is not FLOOR:WEIGHT with the floor in "
+                          "(0, 1) and the weight in (0, 1000]", "write e.g. --nested-prior 0.05:1 0.8:0.5")
+    return PriorOption(floor, weight)
+
+
 def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str], options: Sequence[PriorOption],
                  progress: bool = False, tune_dir: Path | None = None) -> dict:
     """Nested selection of the prior (docs/tuning.md, "Nested: the prior chosen per fold").
@@ -593,7 +606,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 check_output_dir(args.configs_dir, "--configs-dir", "command line")
             if args.nested_prior:
                 npr = read_no_prior_run(args.prior_at)
-                opts = [PriorOption(None)] + [PriorOption(*map(float, o.split(":"))) for o in args.nested_prior]
+                opts = [PriorOption(None)] + [parse_prior_option(o) for o in args.nested_prior]
                 result = nested_prior(npr, args.estimators, args.overrides, opts, progress=not args.no_progress)
                 command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
                 stem = npr.folds_csv.name[: -len("_folds.csv")] + "_nested_prior" + (f"_{args.tag}" if args.tag else "")

@@ -217,3 +217,11 @@ def test_the_nested_prior_choice_never_sees_the_held_out_truth(tmp_path, monkeyp
     md = tuning_cli.nested_prior_markdown(clean, tuning.read_no_prior_run(
         tmp_path / "clean" / "tables" / "tune_sim_quick_oracle_folds.csv"), "python -m ...")
     assert "chosen per fold (nested)" in md and "| smoother |" in md
+
+
+def test_prior_options_are_checked_before_any_work():
+    assert tuning_cli.parse_prior_option("0.8:0.5") == tuning_cli.PriorOption(0.8, 0.5)
+    assert tuning_cli.parse_prior_option("0.05") == tuning_cli.PriorOption(0.05, 1.0)
+    for bad in ("1.5:1", "0.5:0", "x", "0.5:1:2", "0:1"):
+        with pytest.raises(ConfigError, match="FLOOR:WEIGHT"):
+            tuning_cli.parse_prior_option(bad)
