@@ -35,6 +35,10 @@ import numpy as np
 VS_UNPRUNED_TARGET = {2.0: 3.0, 4.0: 2.0}
 """Issue 18: the exact decoder at least this many times faster than the unpruned baseline, by
 grid spacing (cm)."""
+UNPRUNED_REPEAT_S = 10.0
+"""The unpruned baseline is repeated (minimum of ``Config.repeats``, as the decoder) when one of
+its runs takes less than this: a single run carries the machine's noise into the ratio (the
+4 cm ratio read 2.01x and 1.28x in two runs of one day)."""
 SMOOTHER_OVER_VITERBI_TARGET = {2.0: 3.0}
 """Issue 18: the offline smoother within this many times the full Viterbi's CPU time on the same
 trace, by grid spacing (cm)."""
@@ -383,11 +387,16 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
             cpus.append(time.process_time() - c0)
         wall, cpu = min(walls), min(cpus)
         # Same run, same problem: the unpruned baseline (every allowed transition evaluated,
-        # same float32/float64 arithmetic; one run, it is slow) and the decoder on 2 threads
-        # (wall time: CPU time counts both threads).
-        c0 = time.process_time()
-        base = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, prune=False)[0]
-        cpu_unpruned = time.process_time() - c0
+        # same float32/float64 arithmetic; the minimum of as many runs as the decoder's where
+        # one takes under UNPRUNED_REPEAT_S, else one run: at 2 cm it is slow) and the decoder
+        # on 2 threads (wall time: CPU time counts both threads).
+        cpus_unpruned = []
+        while not cpus_unpruned or (len(cpus_unpruned) < max(1, cfg.repeats)
+                                    and cpus_unpruned[0] < UNPRUNED_REPEAT_S):
+            c0 = time.process_time()
+            base = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, prune=False)[0]
+            cpus_unpruned.append(time.process_time() - c0)
+        cpu_unpruned = min(cpus_unpruned)
         walls2 = []
         for _ in range(max(1, cfg.repeats)):
             t0 = time.perf_counter()
@@ -404,7 +413,8 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
                          evaluated_fraction=info["evaluated_fraction"],
                          rescan_fraction=info["rescan_fraction"],
                          median_elbow_cm=e, median_wrist_cm=w, resets=len(dec.resets),
-                         unpruned_cpu_s=cpu_unpruned, unpruned_over_pruned=cpu_unpruned / cpu,
+                         unpruned_cpu_s=cpu_unpruned, unpruned_repeats=len(cpus_unpruned),
+                         unpruned_over_pruned=cpu_unpruned / cpu,
                          unpruned_target=VS_UNPRUNED_TARGET.get(s), wall_s_2_threads=min(walls2),
                          speedup_2_threads=wall / min(walls2),
                          same_path_and_score_unpruned_2_threads=same))
