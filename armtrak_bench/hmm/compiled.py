@@ -1341,20 +1341,35 @@ def launcher_workers(workers: int):
         _LAUNCHER_WORKERS.reset(token)
 
 
+def cgroup_cpu_limit(root: str = "/sys/fs/cgroup") -> int | None:
+    """A container's CPU quota in whole cores (cgroup v2 ``cpu.max``, or v1
+    ``cpu/cpu.cfs_quota_us`` over ``cpu.cfs_period_us``, rounded up), or None where there is none
+    or it cannot be read."""
+    try:
+        quota, period = open(os.path.join(root, "cpu.max")).read().split()[:2]
+    except (OSError, ValueError):
+        try:
+            quota = open(os.path.join(root, "cpu", "cpu.cfs_quota_us")).read().strip()
+            period = open(os.path.join(root, "cpu", "cpu.cfs_period_us")).read().strip()
+        except OSError:
+            return None
+    try:
+        q, p = int(quota), int(period)
+    except ValueError:  # "max": no quota
+        return None
+    return max(1, math.ceil(q / p)) if q > 0 and p > 0 else None
+
+
 def usable_cores() -> int:
     """The cores this process may run on: its CPU affinity (a cluster job's allocation, not the
-    whole node; the machine's where the platform has none), and no more than joblib counts
-    (which also reads a container's CPU quota), so that the launcher's ``n_jobs`` and the
-    decoder's threads count the same cores."""
+    whole node; the machine's where the platform has none), and no more than a container's CPU
+    quota (``cgroup_cpu_limit``; joblib counts its ``n_jobs=-1`` the same way)."""
     try:
         n = len(os.sched_getaffinity(0))
     except AttributeError:
         n = os.cpu_count() or 1
-    try:
-        from joblib import cpu_count
-    except ImportError:  # joblib comes with hydra's joblib launcher, a dependency
-        return n
-    return max(1, min(n, cpu_count()))
+    limit = cgroup_cpu_limit()
+    return max(1, min(n, limit) if limit else n)
 
 
 def decode_threads(threads: int = 0, workers: int | None = None) -> int:

@@ -376,3 +376,20 @@ def test_the_online_decoders_give_the_same_path_on_two_threads(monkeypatch):
         checked += 1
     assert checked >= 5
     assert max(p.allowed.sum(axis=1)) > 2 * hmm_fast.TILE  # several tiles per step
+
+
+def test_a_containers_cpu_quota_counts_in_whole_cores(tmp_path):
+    # cgroup v2's cpu.max ("quota period", or "max"), v1's pair of files, rounded up; nothing
+    # readable: no limit.
+    (tmp_path / "v2").mkdir()
+    for text, expect in (("150000 100000", 2), ("400000 100000", 4), ("50000 100000", 1),
+                         ("max 100000", None)):
+        (tmp_path / "v2" / "cpu.max").write_text(text + "\n")
+        assert hmm_fast.cgroup_cpu_limit(str(tmp_path / "v2")) == expect, text
+    (tmp_path / "v1" / "cpu").mkdir(parents=True)
+    (tmp_path / "v1" / "cpu" / "cpu.cfs_quota_us").write_text("300000\n")
+    (tmp_path / "v1" / "cpu" / "cpu.cfs_period_us").write_text("100000\n")
+    assert hmm_fast.cgroup_cpu_limit(str(tmp_path / "v1")) == 3
+    (tmp_path / "v1" / "cpu" / "cpu.cfs_quota_us").write_text("-1\n")  # v1: no quota
+    assert hmm_fast.cgroup_cpu_limit(str(tmp_path / "v1")) is None
+    assert hmm_fast.cgroup_cpu_limit(str(tmp_path / "none")) is None
