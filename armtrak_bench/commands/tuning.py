@@ -204,6 +204,43 @@ def prior_suffix(prior_weight: float) -> str:
     return "_prior" if float(prior_weight) == 1.0 else f"_prior_w{float(prior_weight):g}"
 
 
+def _prior_labels(no_prior, labels: Sequence[str] | None, overrides: Sequence[str]) -> list[str]:
+    """The checks both prior protocols make before any work: the overrides (no prior=: the
+    protocol sets it) and the estimator labels (those the run without a prior tuned)."""
+    check_overrides(overrides)
+    for ov in overrides:
+        if ov.split("=", 1)[0].lstrip("+~") == "prior":
+            raise ConfigError("command line", "prior", "is set by the prior protocol (prior=leave_one_user_out)",
+                              "drop the prior= override")
+    labels = list(labels) if labels else list(no_prior.fold_settings)
+    missing = [lb for lb in labels if lb not in no_prior.fold_settings]
+    if missing:
+        raise ConfigError("command line", "--estimators", f"names {missing[0]!r}, which {no_prior.folds_csv.name} "
+                          "did not tune", f"use some of: {', '.join(no_prior.fold_settings)}")
+    return labels
+
+
+def _prior_folds(no_prior, first, labels: Sequence[str]) -> tuple[list, set, list]:
+    """(users, selected trace ids, folds) of the run without a prior, rebuilt on the dataset of
+    ``first`` (a cell of this run) and checked to be that run's: the same dataset, orientation
+    and test users per fold."""
+    from armtrak_bench.evaluation.tuning import fold_test_text
+
+    if first.dataset_name != no_prior.dataset or first.orientation_name != no_prior.orientation:
+        raise ConfigError("command line", "dataset/orientation", f"are {first.dataset_name}/{first.orientation_name}, "
+                          f"but {no_prior.folds_csv.name} was tuned on {no_prior.dataset}/{no_prior.orientation}",
+                          f"pass dataset={no_prior.dataset} orientation={no_prior.orientation}")
+    users, keep = dataset_selection(first, no_prior.traces)
+    n_folds = len(next(iter(no_prior.fold_tests.values())))
+    folds = make_folds(users, 0 if n_folds == len(set(users)) else n_folds, f"dataset '{first.dataset_name}'")
+    for label in labels:
+        if [fold_test_text(test) for _, test in folds] != no_prior.fold_tests[label]:
+            raise DataError(f"tuning table {no_prior.folds_csv.name}", "test_users",
+                            f"are not this dataset's folds for '{label}' ({[fold_test_text(t) for _, t in folds]})",
+                            "use the folds table of a run on the same dataset, trace selection and --folds")
+    return users, keep, folds
+
+
 def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Sequence[str] = (),
                     prior_weight: float = 1.0, progress: bool = True, tune_dir: Path | None = None) -> PriorRun:
     """Score each held-out user with a posture prior fitted on the other users, at the knobs its
@@ -216,22 +253,13 @@ def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Se
     from armtrak_bench import registry
     from armtrak_bench.evaluation.results import check_output_dir
     from armtrak_bench.evaluation.runner import run_cells
-    from armtrak_bench.evaluation.tuning import TUNE_DIR, held_out_with_prior, fold_test_text
+    from armtrak_bench.evaluation.tuning import TUNE_DIR, held_out_with_prior
 
-    check_overrides(overrides)
-    for ov in overrides:
-        if ov.split("=", 1)[0].lstrip("+~") == "prior":
-            raise ConfigError("command line", "prior", "is set by the prior protocol (prior=leave_one_user_out)",
-                              "drop the prior= override")
+    labels = _prior_labels(no_prior, labels, overrides)
     w = prior_weight
     if not (isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and 0 < w <= 1e3):
         raise ConfigError("command line", "--prior-weight", f"{w!r} is not a number in (0, 1000]",
                           "use the Bayesian weight 1, or e.g. 0.5 or 2 for a sensitivity row")
-    labels = list(labels) if labels else list(no_prior.fold_settings)
-    missing = [lb for lb in labels if lb not in no_prior.fold_settings]
-    if missing:
-        raise ConfigError("command line", "--estimators", f"names {missing[0]!r}, which {no_prior.folds_csv.name} "
-                          "did not tune", f"use some of: {', '.join(no_prior.fold_settings)}")
     prior_overrides = [*overrides, "prior=leave_one_user_out"]
     protocol = TuneProtocol(traces=no_prior.traces, criterion=no_prior.criterion, max_settings=10_000)
     plans, fold_settings = [], []
@@ -245,19 +273,7 @@ def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Se
                  with_defaults=False)
         plans.append(p)
         fold_settings.append(p.cell_of)  # fold f's setting is the f-th expanded one
-    first = plans[0].cells[0]
-    if first.dataset_name != no_prior.dataset or first.orientation_name != no_prior.orientation:
-        raise ConfigError("command line", "dataset/orientation", f"are {first.dataset_name}/{first.orientation_name}, "
-                          f"but {no_prior.folds_csv.name} was tuned on {no_prior.dataset}/{no_prior.orientation}",
-                          f"pass dataset={no_prior.dataset} orientation={no_prior.orientation}")
-    users, keep = dataset_selection(first, no_prior.traces)
-    n_folds = len(next(iter(no_prior.fold_tests.values())))
-    folds = make_folds(users, 0 if n_folds == len(set(users)) else n_folds, f"dataset '{first.dataset_name}'")
-    for label in labels:
-        if [fold_test_text(test) for _, test in folds] != no_prior.fold_tests[label]:
-            raise DataError(f"tuning table {no_prior.folds_csv.name}", "test_users",
-                            f"are not this dataset's folds for '{label}' ({[fold_test_text(t) for _, t in folds]})",
-                            "use the folds table of a run on the same dataset, trace selection and --folds")
+    users, keep, folds = _prior_folds(no_prior, plans[0].cells[0], labels)
     cfg, _ = _compose([*prior_overrides, f"estimator={plans[0].grid.estimator}"])
     store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
     outcomes, ran, reused = [], 0, 0
@@ -298,7 +314,7 @@ def parse_prior_option(text: str) -> PriorOption:
 
 
 def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str], options: Sequence[PriorOption],
-                 progress: bool = False, tune_dir: Path | None = None) -> dict:
+                 tune_dir: Path | None = None) -> dict:
     """Nested selection of the prior (docs/tuning.md, "Nested: the prior chosen per fold").
 
     Fold f holds out users H; its knobs are the ones it chose without a prior (``no_prior``). Each
@@ -310,41 +326,29 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
     that fold only. Returns {label: dict(folds=[(test users, chosen option, training scores)],
     held_out=summary, per_user=[summary per fold])}."""
     from armtrak_bench.arm.priors import fit_prior
-    from armtrak_bench.evaluation.metrics import error_quantiles
-    from armtrak_bench.evaluation.runner import estimator_input, run_trace
+    from armtrak_bench.evaluation.runner import estimator_input, run_trace, trace_record
     from armtrak_bench.evaluation.tuning import TUNE_DIR, criterion_value, fold_test_text, summarise
 
-    check_overrides(overrides)
+    labels = _prior_labels(no_prior, labels, overrides)
     if not options:
         raise ConfigError("command line", "--nested-prior", "has no option", "give at least one prior option")
-    labels = list(labels) if labels else list(no_prior.fold_settings)
     protocol = TuneProtocol(traces=no_prior.traces, criterion=no_prior.criterion, max_settings=10_000)
+    plans = [plan(dataclasses.replace(grid, grid={}, settings=tuple(no_prior.fold_settings[label])), overrides,
+                  protocol, with_defaults=False)
+             for label in labels for grid in [load_grid(label, tune_dir or TUNE_DIR)]]
+    first = plans[0].cells[0]
+    users, keep, folds = _prior_folds(no_prior, first, labels)
+    # The prior is fitted on every trace of a training user (as the runner's leave-one-user-out
+    # mode does); only the selected traces are run.
+    traces = [first.dataset.load(t) for t in first.dataset.trace_ids()]
+    blind = {tr.trace_id: estimator_input(tr, first.orientation, first.seed) for tr in traces
+             if tr.trace_id in keep}
+    by_user: dict = {}
+    for tr in traces:
+        by_user.setdefault(tr.meta["user"], []).append(tr)
+    prior_cache: dict = {}
     out = {}
-    first = None
-    for label in labels:
-        grid = load_grid(label, tune_dir or TUNE_DIR)
-        p = plan(dataclasses.replace(grid, grid={}, settings=tuple(no_prior.fold_settings[label])), overrides,
-                 protocol, with_defaults=False)
-        if first is None:
-            first = p.cells[0]
-            if first.dataset_name != no_prior.dataset or first.orientation_name != no_prior.orientation:
-                raise ConfigError("command line", "dataset/orientation", f"are {first.dataset_name}/"
-                                  f"{first.orientation_name}, but {no_prior.folds_csv.name} was tuned on "
-                                  f"{no_prior.dataset}/{no_prior.orientation}",
-                                  f"pass dataset={no_prior.dataset} orientation={no_prior.orientation}")
-            users, keep = dataset_selection(first, no_prior.traces)
-            n_folds = len(next(iter(no_prior.fold_tests.values())))
-            folds = make_folds(users, 0 if n_folds == len(set(users)) else n_folds, f"dataset '{first.dataset_name}'")
-            traces = [first.dataset.load(t) for t in first.dataset.trace_ids()]
-            blind = {tr.trace_id: estimator_input(tr, first.orientation, first.seed) for tr in traces}
-            by_user: dict = {}
-            for tr in traces:
-                by_user.setdefault(tr.meta["user"], []).append(tr)
-            prior_cache: dict = {}
-        if [fold_test_text(test) for _, test in folds] != no_prior.fold_tests[label]:
-            raise DataError(f"tuning table {no_prior.folds_csv.name}", "test_users",
-                            f"are not this dataset's folds for '{label}'", "use the folds table of a run on the "
-                            "same dataset, trace selection and --folds")
+    for label, p in zip(labels, plans):
         has_weight = "prior_weight" in p.cells[0].estimator.knobs()
         run_cache: dict = {}
 
@@ -370,10 +374,7 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
                     if tr.trace_id not in keep:
                         continue
                     run = run_trace(est, tr, first.orientation, first.seed, blind=blind[tr.trace_id])
-                    recs.append({"trace_id": tr.trace_id, "user": user, "n_scored": int(len(run.errors.t)),
-                                 "error_quantiles": {"q": [i / 20 for i in range(21)],
-                                                     "elbow_cm": error_quantiles(run.errors.elbow_cm),
-                                                     "wrist_cm": error_quantiles(run.errors.wrist_cm)}})
+                    recs.append(trace_record(run, first.seed, metrics=()))
                 run_cache[ckey] = recs
             return run_cache[ckey]
 
@@ -605,11 +606,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not args.no_configs:
                 check_output_dir(args.configs_dir, "--configs-dir", "command line")
             if args.nested_prior:
+                if args.prior_weight != 1.0:  # (its default)
+                    raise ConfigError("command line", "--prior-weight", "is not read by --nested-prior (each "
+                                      "option carries its weight)", "drop --prior-weight, or write the weights "
+                                      "into the options (FLOOR:WEIGHT)")
                 npr = read_no_prior_run(args.prior_at)
                 opts = [PriorOption(None)] + [parse_prior_option(o) for o in args.nested_prior]
-                result = nested_prior(npr, args.estimators, args.overrides, opts, progress=not args.no_progress)
+                result = nested_prior(npr, args.estimators, args.overrides, opts)
                 command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
                 stem = npr.folds_csv.name[: -len("_folds.csv")] + "_nested_prior" + (f"_{args.tag}" if args.tag else "")
+                Path(args.tables_dir).mkdir(parents=True, exist_ok=True)
                 md = Path(args.tables_dir) / f"{stem}.md"
                 md.write_text(nested_prior_markdown(result, npr, command))
                 print(md.read_text())

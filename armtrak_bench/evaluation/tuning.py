@@ -397,6 +397,20 @@ class TuneOutcome:
     criterion: str
 
 
+def records_by_user(label: str, docs: Sequence[Mapping[str, Any]]):
+    """``records(i, users)``: the trace records of ``docs[i]`` (one result document per setting)
+    whose user is in ``users``, in the users' order; a record without a user is refused."""
+    by_user: list[dict] = [{} for _ in docs]
+    for i, doc in enumerate(docs):
+        for r in doc["traces"]:
+            by_user[i].setdefault(user_of(r, f"estimator '{label}'"), []).append(r)
+
+    def records(i: int, users) -> list:
+        return [r for u in users for r in by_user[i].get(u, [])]
+
+    return records
+
+
 def cross_validate(label: str, settings: Sequence[Mapping[str, Any]], docs: Sequence[Mapping[str, Any]],
                    folds: Sequence[tuple[tuple, tuple]], criterion: str) -> TuneOutcome:
     """Choose a setting per fold on the training users and score it on the held-out ones.
@@ -405,13 +419,7 @@ def cross_validate(label: str, settings: Sequence[Mapping[str, Any]], docs: Sequ
     lower index, so the defaults win a tie."""
     if len(settings) != len(docs) or not docs:
         raise ValueError("one document per setting, at least one")
-    by_user = [{} for _ in docs]
-    for i, doc in enumerate(docs):
-        for r in doc["traces"]:
-            by_user[i].setdefault(user_of(r, f"estimator '{label}'"), []).append(r)
-
-    def records(i: int, users) -> list:
-        return [r for u in users for r in by_user[i].get(u, [])]
+    records = records_by_user(label, docs)
 
     choices, test_records = [], []
     for f, (train, test) in enumerate(folds):
@@ -841,13 +849,7 @@ def held_out_with_prior(label: str, settings: Sequence[Mapping[str, Any]], docs:
     pool them. ``fold_setting`` was fixed before any of these documents were read."""
     if len(settings) != len(docs) or len(fold_setting) != len(folds):
         raise ValueError("one document per setting and one setting per fold")
-    by_user = [{} for _ in docs]
-    for i, doc in enumerate(docs):
-        for r in doc["traces"]:
-            by_user[i].setdefault(user_of(r, f"estimator '{label}'"), []).append(r)
-
-    def records(i: int, users) -> list:
-        return [r for u in users for r in by_user[i].get(u, [])]
+    records = records_by_user(label, docs)
 
     choices, test_records = [], []
     nan = float("nan")

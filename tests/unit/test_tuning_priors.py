@@ -30,10 +30,9 @@ GRIDS = [tuning.KnobGrid(label="averaging", estimator="averaging",
 TURN = Rotation.from_euler("x", 70, degrees=True)
 
 
-def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None):
-    """The run without a prior (tables written), then the prior protocol on its folds table; with
-    ``corrupt_user``, that user's elbow directions are turned by 70 degrees wherever a prior is
-    fitted on them. Each run has its own store (a cell's key does not hold the truth)."""
+def _corrupt(monkeypatch, corrupt_user):
+    """Turn ``corrupt_user``'s elbow directions by 70 degrees wherever a prior is fitted on them
+    (None: nobody's); return the real function, to restore."""
     real = priors._elbow_directions
 
     def directions(trace, every_s):
@@ -41,13 +40,27 @@ def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None):
         return TURN.apply(u) if trace.meta.get("user") == corrupt_user else u
 
     monkeypatch.setattr(priors, "_elbow_directions", directions)
+    return real
+
+
+def _no_prior_run(tmp_path, name: str):
+    """The tuning run without a prior on its own store, its tables written: (run, its
+    NoPriorRun read back from the folds table, the overrides)."""
     overrides = [*TINY3, f"results_dir={tmp_path / name / 'cells'}"]
     plain = tuning_cli.tune(GRIDS, overrides, progress=False)
     first = plain.plans[0].cells[0]
     tuning_cli.write_outputs(plain, first.dataset_name, first.orientation_name, "python -m ... (test)",
                              tmp_path / name / "tables", None)
     folds_csv = tmp_path / name / "tables" / f"tune_{first.dataset_name}_{first.orientation_name}_folds.csv"
-    no_prior = tuning.read_no_prior_run(folds_csv)
+    return plain, tuning.read_no_prior_run(folds_csv), overrides
+
+
+def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None):
+    """The run without a prior (tables written), then the prior protocol on its folds table; with
+    ``corrupt_user``, that user's elbow directions are turned by 70 degrees wherever a prior is
+    fitted on them. Each run has its own store (a cell's key does not hold the truth)."""
+    real = _corrupt(monkeypatch, corrupt_user)
+    plain, no_prior, overrides = _no_prior_run(tmp_path, name)
     seen = []  # (the trace's user, the users its prior was fitted on)
     real_run_trace = runner.run_trace
 
@@ -97,8 +110,10 @@ def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_p
         # comparison above can fail.
         assert any(_records(a, u).test != _records(b, u).test for u in users[1:])
 
-    # The choice of the held-out user's knobs: made without a prior, so its training scores do
-    # not move; chosen on prior cells (the leak), they do.
+    # The choice of the held-out user's knobs: made without a prior. The three assertions below
+    # hold by construction (the corruption reaches only the priors' fit, which a run without a
+    # prior never calls); what makes the protocol's point is the contrast with the leaky choice
+    # after them: chosen on prior cells, the training scores of the held-out user's fold move.
     assert no_prior_bent.fold_settings == no_prior.fold_settings
     assert no_prior_bent.held_out == no_prior.held_out
     for a, b in zip(plain.outcomes, plain_bent.outcomes):
@@ -179,21 +194,10 @@ def test_the_nested_prior_choice_never_sees_the_held_out_truth(tmp_path, monkeyp
     held-out errors stay the same; the other folds' training scores move (their training users'
     priors see that user), so the comparison can fail."""
     options = [tuning_cli.PriorOption(None), tuning_cli.PriorOption(0.05, 1.0), tuning_cli.PriorOption(0.8, 0.5)]
-    real = priors._elbow_directions
 
     def nested(name, corrupt_user=None):
-        def directions(trace, every_s):
-            u = real(trace, every_s)
-            return TURN.apply(u) if trace.meta.get("user") == corrupt_user else u
-
-        monkeypatch.setattr(priors, "_elbow_directions", directions)
-        overrides = [*TINY3, f"results_dir={tmp_path / name / 'cells'}"]
-        plain = tuning_cli.tune(GRIDS, overrides, progress=False)
-        first = plain.plans[0].cells[0]
-        tuning_cli.write_outputs(plain, first.dataset_name, first.orientation_name, "python -m ... (test)",
-                                 tmp_path / name / "tables", None)
-        no_prior = tuning.read_no_prior_run(
-            tmp_path / name / "tables" / f"tune_{first.dataset_name}_{first.orientation_name}_folds.csv")
+        real = _corrupt(monkeypatch, corrupt_user)
+        plain, no_prior, overrides = _no_prior_run(tmp_path, name)
         result = tuning_cli.nested_prior(no_prior, None, overrides, options)
         monkeypatch.setattr(priors, "_elbow_directions", real)
         return plain, result
