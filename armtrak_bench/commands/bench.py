@@ -29,6 +29,12 @@ def main(argv=None) -> None:
                     "results/figures)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    if args.command == "targets":
+        path = (Path(args.out) if args.out else RESULTS_DIR / "bench") / "bench.json"
+        if not path.exists():
+            raise SystemExit(f"{ap.prog}: {path} does not exist: run the benchmark first")
+        print(bench.targets_markdown(bench.targets(json.loads(path.read_text()))))
+        return
     if args.out:  # checked before the benchmarks run, not when their results are written
         from armtrak_bench.errors import ArmtrakError
         from armtrak_bench.evaluation.results import check_output_dir, command_line_error
@@ -37,12 +43,6 @@ def main(argv=None) -> None:
             check_output_dir(args.out, "--out", "command line", "give --out a folder that you can write")
         except ArmtrakError as exc:
             raise SystemExit(command_line_error(ap.prog, exc)) from None
-    if args.command == "targets":
-        path = (Path(args.out) if args.out else RESULTS_DIR / "bench") / "bench.json"
-        if not path.exists():
-            raise SystemExit(f"{ap.prog}: {path} does not exist: run the benchmark first")
-        print(bench.targets_markdown(bench.targets(json.loads(path.read_text()))))
-        return
     if args.command == "figures":
         out = Path(args.out) if args.out else RESULTS_DIR / "figures"
         kw = dict(duration_s=20.0, n_traces=1, spacing_cm=6.0, lags=(0, 2, 5, 10),

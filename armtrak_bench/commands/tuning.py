@@ -398,12 +398,7 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
 
 
 def nested_prior_markdown(result: dict, no_prior, command: str) -> str:
-    from armtrak_bench.evaluation.tuning import CENTROID, JOINTS, STATS, _fmt, _rel, fold_test_text, knobs_text
-
-    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
-
-    def four(s) -> str:
-        return f"{_fmt(s[cols[0]])} / {_fmt(s[cols[1]])}, {_fmt(s[cols[2]])} / {_fmt(s[cols[3]])}"
+    from armtrak_bench.evaluation.tuning import CENTROID, ERROR_COLS as cols, _rel, fold_test_text, four, knobs_text
 
     lines = [f"# Posture priors chosen per fold (nested), held out: {no_prior.dataset}, orientation="
              f"{no_prior.orientation}, traces {no_prior.traces}", "", f"`{command}`", "",
@@ -441,7 +436,7 @@ def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_d
     npr = run.no_prior
     # Named after the run without a prior (its tables' stem, so its own tag too), then _prior[_wW],
     # then this run's --tag: two prior runs on different runs' choices never share outputs.
-    no_prior_stem = npr.folds_csv.name[: -len("_folds.csv")]
+    no_prior_stem = npr.stem
     folder_name = no_prior_stem.removeprefix("tune_") + prior_suffix(run.prior_weight) + (f"_{tag}" if tag else "")
     stem = f"tune_{folder_name}"
     tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
@@ -594,6 +589,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.tag and _slug(args.tag) != args.tag:
             raise ConfigError("command line", "--tag", f"{args.tag!r} is not a plain name",
                               "use letters, digits, '_', '-' and '.' only (it becomes part of file names)")
+        command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
+        if (args.nested_prior or args.prior_weight != 1.0) and not args.prior_at:
+            raise ConfigError("command line", "--nested-prior/--prior-weight", "are read only with --prior-at",
+                              "add --prior-at TUNE_FOLDS_CSV (the folds table of the run without a prior)")
         if args.prior_at:
             from armtrak_bench.evaluation.tuning import read_no_prior_run
 
@@ -613,8 +612,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 npr = read_no_prior_run(args.prior_at)
                 opts = [PriorOption(None)] + [parse_prior_option(o) for o in args.nested_prior]
                 result = nested_prior(npr, args.estimators, args.overrides, opts)
-                command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
-                stem = npr.folds_csv.name[: -len("_folds.csv")] + "_nested_prior" + (f"_{args.tag}" if args.tag else "")
+                stem = npr.stem + "_nested_prior" + (f"_{args.tag}" if args.tag else "")
                 Path(args.tables_dir).mkdir(parents=True, exist_ok=True)
                 md = Path(args.tables_dir) / f"{stem}.md"
                 md.write_text(nested_prior_markdown(result, npr, command))
@@ -622,7 +620,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 0
             prun = tune_with_prior(read_no_prior_run(args.prior_at), args.estimators, args.overrides,
                                    args.prior_weight, progress=not args.no_progress)
-            command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
             written = write_prior_outputs(prun, command, Path(args.tables_dir),
                                           None if args.no_configs else Path(args.configs_dir), args.tag)
             print(Path(written[0]).read_text())
@@ -637,7 +634,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_output_dir(args.configs_dir, "--configs-dir", "command line")
         run = tune(list(grids.values()), args.overrides, protocol, progress=not args.no_progress)
         first = run.plans[0].cells[0]
-        command = "python -m armtrak_bench.commands.tuning " + shlex.join(argv if argv is not None else sys.argv[1:])
         written = write_outputs(run, first.dataset_name, first.orientation_name, command, Path(args.tables_dir),
                                 None if args.no_configs else Path(args.configs_dir), args.tag)
     except ArmtrakError as exc:

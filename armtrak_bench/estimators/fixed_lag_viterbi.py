@@ -68,6 +68,14 @@ class FixedLagViterbi(HmmKnobs, OnlineEstimator):
         self._check_lag()
         check_threads_knob(self)
 
+    def knobs(self) -> dict:
+        """Every knob, except ``threads`` at 1 (it changes no emitted path): the knob hash, and so
+        the stored cells and the leaderboard's key, of the decoder before the knob existed."""
+        d = super().knobs()
+        if self.threads == 1:
+            d.pop("threads")
+        return d
+
     def _check_lag(self) -> None:
         self._require("lag_steps", isinstance(self.lag_steps, int) and not isinstance(self.lag_steps, bool)
                       and self.lag_steps >= 0, "an integer >= 0")

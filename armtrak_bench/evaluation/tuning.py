@@ -67,6 +67,8 @@ CENTROID = "averaging"
 """The baseline label the table compares every tuned estimator with (the cloud centroid)."""
 JOINTS = ("elbow", "wrist")
 STATS = ("median", "p90")
+ERROR_COLS = tuple(f"{j}_{st}_cm" for j in JOINTS for st in STATS)
+"""The four error columns of a summary: elbow median, elbow p90, wrist median, wrist p90."""
 QUANTILE_OF = {"median": 0.5, "p90": 0.9}
 
 MOVING_SHOULDER_MPS = 0.3
@@ -450,6 +452,17 @@ def _fmt(v: float) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v:.2f}"
 
 
+def four(s: Mapping[str, float]) -> str:
+    """A summary's four errors as the tables write them: elbow median / p90, wrist median / p90."""
+    return f"{_fmt(s[ERROR_COLS[0]])} / {_fmt(s[ERROR_COLS[1]])}, {_fmt(s[ERROR_COLS[2]])} / {_fmt(s[ERROR_COLS[3]])}"
+
+
+def fold_test_text(test_users: Sequence[Any]) -> str:
+    """The held-out users of a fold as the folds table writes them (and the prior protocols
+    compare them)."""
+    return " ".join(map(str, test_users))
+
+
 def knobs_text(setting: Mapping[str, Any]) -> str:
     return "defaults" if not setting else ", ".join(f"{k}={v}" for k, v in setting.items())
 
@@ -472,7 +485,7 @@ def fold_rows(outcomes: Sequence[TuneOutcome]) -> list[dict]:
     rows = []
     for o in outcomes:
         for f in o.folds:
-            rows.append({"estimator": o.label, "fold": f.fold, "test_users": " ".join(map(str, f.test_users)),
+            rows.append({"estimator": o.label, "fold": f.fold, "test_users": fold_test_text(f.test_users),
                          "chosen": knobs_text(o.settings[f.setting]), "train_criterion": f.train_criterion,
                          "default_train_criterion": f.default_train_criterion,
                          **{f"test_{j}_{st}_cm": f.test[f"{j}_{st}_cm"] for j in JOINTS for st in STATS}})
@@ -635,7 +648,7 @@ def _target_rows(path: str | Path):
     differences, the target, whether each difference reaches it) of one tune_*.csv table."""
     import pandas as pd
 
-    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    cols = ERROR_COLS
     df = pd.read_csv(path)
     where = f"tuning table {Path(path).name}"
     if not {"dataset", "orientation", "traces", "estimator", "kind", *cols} <= set(df.columns):
@@ -669,13 +682,13 @@ def target_table(csv_paths: Sequence[str | Path]) -> str:
     lines = ["| data | orientation | traces | criterion | tuned centroid: elbow median / p90, wrist median / p90 | "
              "best probabilistic (held out) | elbow median / p90, wrist median / p90 | vs centroid: elbow median, "
              "p90; wrist median, p90 | target | met |", "|---|---|---|---|---|---|---|---|---|---|"]
-    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    cols = ERROR_COLS
     for path in csv_paths:
         _, c, best, rel, need, reached = _target_rows(path)
         lines.append(f"| {c['dataset']} | {c['orientation']} | {c['traces']} | {c['criterion']} | "
-                     f"{_fmt(c[cols[0]])} / {_fmt(c[cols[1]])}, {_fmt(c[cols[2]])} / {_fmt(c[cols[3]])} | "
+                     f"{four(c)} | "
                      f"{best['estimator']} ({best['chosen_all_users']}) | "
-                     f"{_fmt(best[cols[0]])} / {_fmt(best[cols[1]])}, {_fmt(best[cols[2]])} / {_fmt(best[cols[3]])} | "
+                     f"{four(best)} | "
                      + ", ".join(f"{100 * r:+.1f}%" for r in rel[:2]) + "; "
                      + ", ".join(f"{100 * r:+.1f}%" for r in rel[2:]) + f" | -{100 * need:.0f}% | "
                      + _verdict(reached) + " |")
@@ -772,6 +785,11 @@ class NoPriorRun:
     chosen_all: dict
     """label -> the knobs chosen on all users without a prior (its tuned config)."""
 
+    @property
+    def stem(self) -> str:
+        """The run's table name (tune_..., its folds table without ``_folds.csv``)."""
+        return self.folds_csv.name.removesuffix("_folds.csv")
+
 
 def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
     """Read a tuning run's ``tune_*_folds.csv`` and its main ``tune_*.csv`` (same stem)."""
@@ -782,7 +800,7 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
     if not folds_csv.name.endswith("_folds.csv") or not folds_csv.is_file():
         raise DataError(where, "file", "is not an existing tune_*_folds.csv",
                         "pass the _folds.csv a tuning run without a prior wrote (results/tables/)")
-    main_csv = folds_csv.with_name(folds_csv.name[: -len("_folds.csv")] + ".csv")
+    main_csv = folds_csv.with_name(folds_csv.name.removesuffix("_folds.csv") + ".csv")  # (NoPriorRun.stem)
     if not main_csv.is_file():
         raise DataError(where, "main table", f"{main_csv.name} is missing beside it",
                         "keep the main csv the same run wrote next to its folds table")
@@ -800,7 +818,7 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
         if key.lstrip("+~") == "prior" and value != "none":
             raise DataError(where, "command", f"ran with {word}: its knobs were chosen on scores with priors "
                             "fitted on the held-out users' truth", "pass the folds table of a run without a prior")
-    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    cols = ERROR_COLS
     fold_tests, fold_settings, fold_held = {}, {}, {}
     for label, rows in folds_df.groupby("estimator", sort=False):
         rows = rows.sort_values("fold")
@@ -814,11 +832,6 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
                       held_out={str(r["estimator"]): {c: float(r[c]) for c in cols} for _, r in held.iterrows()},
                       chosen_all={str(r["estimator"]): parse_knobs_text(r["chosen_all_users"], where)
                                   for _, r in held.iterrows()})
-
-
-def fold_test_text(test_users: Sequence[Any]) -> str:
-    """The held-out users of a fold as the folds table writes them."""
-    return " ".join(map(str, test_users))
 
 
 @dataclass(frozen=True)
@@ -871,7 +884,7 @@ def _rel(a: float, b: float) -> str:
 def prior_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> list[dict]:
     """The csv of a prior table: per estimator, 'tuned_held_out' (with the prior; what --summary
     reads) and 'no_prior_held_out' (the run without a prior, copied)."""
-    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    cols = ERROR_COLS
     rows = []
     for o in outcomes:
         per_fold = " | ".join(knobs_text(o.settings[i]) for i in o.fold_setting)
@@ -908,7 +921,7 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
                    n_users: int, prior_weight: float) -> str:
     """The prior table: with / without the prior per estimator, against the centroid with the
     same prior, then per held-out user, then every setting with the prior over all users."""
-    cols = [f"{j}_{st}_cm" for j in JOINTS for st in STATS]
+    cols = ERROR_COLS
     lines = [f"# {title}", "", f"`{command}`", "",
              f"Protocol (docs/tuning.md, \"Posture priors on real data (held out)\"): {len(outcomes[0].folds) if outcomes else 0} "
              f"folds over {n_users} users, as in the run without a prior whose choices are used "
@@ -923,9 +936,6 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
              "knobs per fold (chosen without a prior) |",
              "|---|---|---|---|---|---|---|"]
     centroid = next((o for o in outcomes if o.label == CENTROID), None)
-
-    def four(s: Mapping[str, float]) -> str:
-        return f"{_fmt(s['elbow_median_cm'])} / {_fmt(s['elbow_p90_cm'])}, {_fmt(s['wrist_median_cm'])} / {_fmt(s['wrist_p90_cm'])}"
 
     def rel4(a: Mapping[str, float], b: Mapping[str, float]) -> str:
         r = [_rel(a[c], b[c]) for c in cols]

@@ -332,33 +332,33 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                  len(cold), 1 + len(children), "; ".join(", ".join(g) for g in report["groups"]))
         try:
             report["failed_jobs"] += _warm([j for _, fj in groups[0] for j in fj])  # meanwhile
-        except BaseException:  # e.g. an interrupt: no child outlives the run
+            report["own_cpu_s"] = time.process_time() - c0
+            for i, proc, result, err in children:
+                try:
+                    rc = proc.wait(timeout=max(1.0, CHILD_TIMEOUT_S - (time.perf_counter() - t0)))
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    rc = proc.wait()
+                    log.warning("parallel warm-up: the child for %s was stopped after %.0f s",
+                                report["groups"][i], CHILD_TIMEOUT_S)
+                if rc == 0 and result.exists():
+                    done = json.loads(result.read_text())
+                    report["child_cpu_s"] += done["cpu_s"]
+                    report["child_cpus"].append(done["cpu_s"])
+                    report["child_compilations"] += done["compilations"]
+                    report["failed_jobs"] += done["failed_jobs"]
+                else:
+                    err.seek(0)
+                    tail = err.read()[-2000:].strip()
+                    log.warning("parallel warm-up: the child for %s failed (exit %s); compiling "
+                                "them in this process. Its last output:\n%s", report["groups"][i],
+                                rc, tail)
+        finally:  # also on an interrupt, here or while waiting: no child outlives the run
             for _, proc, _, err in children:
-                proc.kill()
-                proc.wait()
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
                 err.close()
-            raise
-        report["own_cpu_s"] = time.process_time() - c0
-        for i, proc, result, err in children:
-            try:
-                rc = proc.wait(timeout=max(1.0, CHILD_TIMEOUT_S - (time.perf_counter() - t0)))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                rc = proc.wait()
-                log.warning("parallel warm-up: the child for %s was stopped after %.0f s",
-                            report["groups"][i], CHILD_TIMEOUT_S)
-            if rc == 0 and result.exists():
-                done = json.loads(result.read_text())
-                report["child_cpu_s"] += done["cpu_s"]
-                report["child_cpus"].append(done["cpu_s"])
-                report["child_compilations"] += done["compilations"]
-                report["failed_jobs"] += done["failed_jobs"]
-            else:
-                err.seek(0)
-                tail = err.read()[-2000:].strip()
-                log.warning("parallel warm-up: the child for %s failed (exit %s); compiling them "
-                            "in this process. Its last output:\n%s", report["groups"][i], rc, tail)
-            err.close()
     report["failed"] = [f.name for g in groups[1:] for f, _ in g
                         if not all(kernel_cached(s) for s in f.sentinels)]
     if report["failed"]:
@@ -376,7 +376,7 @@ def prewarm_cells(cells, processes: int | None = None, pending=None) -> dict:
     import dataclasses
     import functools
 
-    known = [c for c in cells if families_of(c.estimator) and c.dataset.trace_ids()]
+    known = [c for c in cells if warmed_families(c.estimator) and c.dataset.trace_ids()]
     probe = [WarmupJob(c.estimator_name, c.estimator, None, c.seed) for c in known]
     cold = {f.name for f, _ in cold_families(probe)}
     if len(cold) < 2:

@@ -1018,6 +1018,9 @@ class Steps:
         # successors in compact boxes: (order, leaf_off) per step
         partition = spatial_leaves if partition is None else partition
         self.leaves = [partition(p, self.leaf) for p in self.pts]
+        # A writable copy: the pipeline's accelerations are read-only arrays, synthetic ones are
+        # not, and numba compiles a kernel once per flag (cold start).
+        self.accel = np.array(problem.accel, dtype=np.float64, order="C")
 
 
 @dataclass(frozen=True)
@@ -1083,9 +1086,6 @@ class DenseLattice(Steps):
         # exercise the sub-block test on small problems.
         self.l2_min = int(L2_MIN)
         self.parallel_min_work = int(PARALLEL_MIN_WORK)  # idem, for the tests of the threads
-        # A writable copy: the pipeline's accelerations are read-only arrays, synthetic ones are
-        # not, and numba compiles the whole step kernel once per flag (cold start).
-        self.accel = np.array(problem.accel, dtype=np.float64, order="C")
         self._best: tuple[np.ndarray, tuple[int, int, float]] | None = None
 
     def fresh(self, k: int, base: float = 0.0) -> np.ndarray:
@@ -1345,12 +1345,14 @@ def cgroup_cpu_limit(root: str = "/sys/fs/cgroup") -> int | None:
     """A container's CPU quota in whole cores (cgroup v2 ``cpu.max``, or v1
     ``cpu/cpu.cfs_quota_us`` over ``cpu.cfs_period_us``, rounded up), or None where there is none
     or it cannot be read."""
+    from pathlib import Path
+
     try:
-        quota, period = open(os.path.join(root, "cpu.max")).read().split()[:2]
+        quota, period = Path(root, "cpu.max").read_text().split()[:2]
     except (OSError, ValueError):
         try:
-            quota = open(os.path.join(root, "cpu", "cpu.cfs_quota_us")).read().strip()
-            period = open(os.path.join(root, "cpu", "cpu.cfs_period_us")).read().strip()
+            quota = Path(root, "cpu", "cpu.cfs_quota_us").read_text().strip()
+            period = Path(root, "cpu", "cpu.cfs_period_us").read_text().strip()
         except OSError:
             return None
     try:

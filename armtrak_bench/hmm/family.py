@@ -1041,7 +1041,6 @@ class OnlineSmoother:
             self._fwd = _lse_forward_mixture_reference if reference else _lse_forward_mixture
             self._bwd = _lse_backward_mixture_reference if reference else _lse_backward_mixture
             self._trans = mixture_components(problem.sigma_accel, outlier_weight, outlier_scale)
-        self._accel = np.array(problem.accel, order="C")  # writable C rows: one kernel signature
         self.k = -1
         self.layers: dict = {}
         self.alpha: dict[int, np.ndarray] = {}
@@ -1058,7 +1057,7 @@ class OnlineSmoother:
             a = np.empty(lay.n_states)
             alive = self._fwd(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                                  self.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states,
-                                 lat.lps[k], self._accel[k - 1],
+                                 lat.lps[k], lat.accel[k - 1],
                                  lat.dt2, *self._trans, a)
             if not (alive and np.any(a > -np.inf)):
                 if lay.n_states == 0:
@@ -1080,7 +1079,7 @@ class OnlineSmoother:
             b = np.empty(lay.n_states)
             self._bwd(lat.pts[m - 1], lat.pts[m], lat.pts[m + 1], lay.off, lay.prv,
                           nxt.soff, nxt.suc, nxt.spos, lat.lps[m + 1], beta[m + 1],
-                          self._accel[m], lat.dt2, *self._trans, b)
+                          lat.accel[m], lat.dt2, *self._trans, b)
             beta[m] = b
         return beta
 
@@ -1167,7 +1166,7 @@ def outlier_responsibilities(problem: HmmProblem, outlier_weight: float,
         wide = np.empty(lay.n_states)
         _lse_forward(lat.pts[k - 2], lat.pts[k - 1], lat.pts[k], prev.off, prev.prv,
                      sm.alpha[k - 1], lay.soff, lay.suc, lay.spos, lay.n_states, lat.lps[k],
-                     np.array(problem.accel[k - 1]), lat.dt2, float(denoms[1]), wide)
+                     lat.accel[k - 1], lat.dt2, float(denoms[1]), wide)
         log_z = np.logaddexp.reduce(sm.alpha[k] + beta[k])
         out[k - 1] = math.exp(np.logaddexp.reduce(wide + log_weights[1] + beta[k]) - log_z)
     return out

@@ -391,11 +391,12 @@ def sec_viterbi(cfg: Config, traces) -> list[dict]:
         # one takes under UNPRUNED_REPEAT_S, else one run: at 2 cm it is slow) and the decoder
         # on 2 threads (wall time: CPU time counts both threads).
         cpus_unpruned = []
-        while not cpus_unpruned or (len(cpus_unpruned) < max(1, cfg.repeats)
-                                    and cpus_unpruned[0] < UNPRUNED_REPEAT_S):
+        for _ in range(max(1, cfg.repeats)):
             c0 = time.process_time()
             base = viterbi_fast_info(problem, memory_budget_bytes=2 * 1024**3, prune=False)[0]
             cpus_unpruned.append(time.process_time() - c0)
+            if cpus_unpruned[0] >= UNPRUNED_REPEAT_S:
+                break
         cpu_unpruned = min(cpus_unpruned)
         walls2 = []
         for _ in range(max(1, cfg.repeats)):
@@ -457,28 +458,33 @@ def timed_online_decode(problem, lag: int, threads: int = 1, clock=time.thread_t
     return times, path
 
 
+def fastest_online_steps(problem, lag: int, repeats: int, threads: int = 1, clock=time.thread_time):
+    """``repeats`` timed online decodes: (the runs' per-step seconds, per step the fastest of
+    them: noise only adds time, the paths of the runs)."""
+    runs, paths = [], []
+    for _ in range(max(1, repeats)):
+        times, path = timed_online_decode(problem, lag, threads, clock)
+        runs.append(times)
+        paths.append(path)
+    return runs, np.min(np.array(runs), axis=0), paths
+
+
 def sec_fixed_lag(cfg: Config, traces) -> list[dict]:
     trace, view = traces(cfg.lag_duration_s)
     rows = []
     for s in cfg.lag_spacings:
         problem, obs, grid = build(view, s)
-        runs = []
-        for _ in range(max(1, cfg.repeats)):
-            times, path = timed_online_decode(problem, cfg.lag_steps)
-            runs.append(times)
-        # Per step, the fastest of the repeats (noise only adds time), then the percentiles.
-        times = np.min(np.array(runs), axis=0)
+        runs, times, paths = fastest_online_steps(problem, cfg.lag_steps, cfg.repeats)
+        path = paths[-1]
         first_p99 = float(np.percentile(np.array(runs[0][2:]) * 1e3, 99))
         e, w = wrist_error_cm(trace, obs, problem.points[path])
         times = np.array(times[2:]) * 1e3
         # The same decode on 2 threads, per step in wall time (the latency an online user sees;
         # CPU time would count both threads), the fastest of the repeats again; same path.
-        runs2, same = [], True
-        for _ in range(max(1, cfg.repeats)):
-            walls, path2 = timed_online_decode(problem, cfg.lag_steps, 2, time.perf_counter)
-            runs2.append(walls)
-            same = same and bool(np.array_equal(path2, path))
-        walls = np.min(np.array(runs2), axis=0)[2:] * 1e3
+        _, walls, paths2 = fastest_online_steps(problem, cfg.lag_steps, cfg.repeats, 2,
+                                                time.perf_counter)
+        same = all(bool(np.array_equal(p, path)) for p in paths2)
+        walls = walls[2:] * 1e3
         rows.append(dict(spacing_cm=s, lag_steps=cfg.lag_steps, steps=problem.n_steps,
                          step_ms_median=float(np.median(times)),
                          step_ms_p99=float(np.percentile(times, 99)),
@@ -651,8 +657,10 @@ def targets(report: dict) -> list[dict]:
     with the target as the issue states it (a time at most, a ratio at least)."""
     sec = report.get("sections", {})
 
-    def by(name, key, value):
-        return next((r for r in sec.get(name, []) if r.get(key) == value), None)
+    def by(name, **match):
+        """The first row of section ``name`` whose columns equal ``match`` (None: none)."""
+        return next((r for r in sec.get(name, []) if all(r.get(k) == v for k, v in match.items())),
+                    None)
 
     rows = []
 
@@ -662,30 +670,30 @@ def targets(report: dict) -> list[dict]:
                          at_most=at_most, unit=unit, met=met))
 
     for s, goal in VITERBI_CPU_TARGET_S.items():
-        r = by("viterbi", "spacing_cm", s)
+        r = by("viterbi", spacing_cm=s)
         add("exact Viterbi, 3 min trace, one core (CPU s, min of repeats)", s,
             r and r["cpu_s"], goal, True, "s")
     for s, goal in VS_UNPRUNED_TARGET.items():
-        r = by("viterbi", "spacing_cm", s)
+        r = by("viterbi", spacing_cm=s)
         add("exact Viterbi over the unpruned kernel, same run (x)", s,
             r and r["unpruned_over_pruned"], goal, False, "x")
-    for s in (2.0, 4.0):
-        r = by("viterbi", "spacing_cm", s)
+    for s in VITERBI_CPU_TARGET_S:
+        r = by("viterbi", spacing_cm=s)
         add("Viterbi on 2 threads over 1 (wall, x)", s, r and r["speedup_2_threads"],
             TWO_THREADS_TARGET, False, "x")
     for s, goal in FIXED_LAG_P99_TARGET_MS.items():
-        r = by("fixed_lag", "spacing_cm", s)
+        r = by("fixed_lag", spacing_cm=s)
         add("fixed-lag p99 per step, one thread (CPU ms)", s, r and r["step_ms_p99"], goal, True, "ms")
         add("fixed-lag p99 per step, 2 threads (wall ms)", s,
             r and r.get("wall_ms_p99_2_threads"), goal, True, "ms")
     for s, goal in SMOOTHER_OVER_VITERBI_TARGET.items():
-        r = next((r for r in sec.get("smoother", []) if r["spacing_cm"] == s
-                  and r["estimate"] == "smoother_mean"), None)
+        r = by("smoother", spacing_cm=s, estimate="smoother_mean")
         add("smoother over the full Viterbi, 60 s trace (x)", s, r and r["over_viterbi"], goal, True, "x")
-    r = next((r for r in sec.get("beam", []) if r.get("target_over_viterbi") is not None), None)
+    r = by("beam", target_over_viterbi=BEAM_OVER_VITERBI_TARGET)  # the default width's row
     add(f"beam search at its default width over exact Viterbi ({r['beam_width'] if r else '-'}, x)",
-        4.0, r and r["over_viterbi"], BEAM_OVER_VITERBI_TARGET, True, "x")
-    r = by("cold", "estimator", "default suite")
+        report.get("config", {}).get("beam_spacing"), r and r["over_viterbi"],
+        BEAM_OVER_VITERBI_TARGET, True, "x")
+    r = by("cold", estimator="default suite")
     add("cold start of the default suite, parallel warm-up (wall s)", None,
         r and r["parallel_wall_s"], COLD_TARGET_S, True, "s")
     add("cold start of the default suite, serial (wall s)", None, r and r["cold_wall_s"],

@@ -125,11 +125,9 @@ def test_estimator_latency_and_equality_with_viterbi(view):
 def test_the_online_estimators_emit_the_same_on_every_thread_count(view, monkeypatch):
     # Every step on the thread pool (PARALLEL_MIN_WORK 0, read when the lattice is built); the
     # knob must reach the lattice: the parallel kernel runs on 2 threads, never on 1.
-    from armtrak_bench.hmm import compiled
+    from tiny_hmm import parallel_kernel_calls
 
-    monkeypatch.setattr(compiled, "PARALLEL_MIN_WORK", 0)
-    calls, parallel = [], compiled._step_kernel
-    monkeypatch.setattr(compiled, "_step_kernel", lambda *a: calls.append(1) or parallel(*a))
+    calls = parallel_kernel_calls(monkeypatch)
     trace, v = view
     for cls, kw in ((FixedLagViterbi, dict(lag_steps=3)), (BeamSearch, dict(beam_width=30))):
         del calls[:]

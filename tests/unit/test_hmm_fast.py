@@ -355,9 +355,9 @@ def test_the_online_decoders_give_the_same_path_on_two_threads(monkeypatch):
     # Every step on the thread pool (PARALLEL_MIN_WORK 0); fixed lag, instantaneous and beam.
     from armtrak_bench.hmm.family import decode_online
 
-    monkeypatch.setattr(hmm_fast, "PARALLEL_MIN_WORK", 0)
-    calls, parallel = [], hmm_fast._step_kernel
-    monkeypatch.setattr(hmm_fast, "_step_kernel", lambda *a: calls.append(1) or parallel(*a))
+    from tiny_hmm import parallel_kernel_calls
+
+    calls = parallel_kernel_calls(monkeypatch)
     rng = np.random.default_rng(12)
     checked = 0
     for _ in range(8):

@@ -30,6 +30,15 @@ def test_every_suite_entry_is_on_the_leaderboard(current):
     assert set(stored["metric"]) == set(L.METRICS)
 
 
+def test_the_stored_knob_hashes_are_the_frozen_suites():
+    # A knob added to an estimator class must not move the key its stored scores are filed
+    # under without an update on purpose (the knob_hash column is not among the values compared).
+    from armtrak_bench.evaluation.runner import knob_hash
+
+    stored = pd.read_csv(L.LEADERBOARD_CSV).groupby("estimator").knob_hash.first()
+    assert {e.name: knob_hash(L.build_estimator(e)) for e in L.FROZEN_SUITE} == stored.to_dict()
+
+
 def test_worsened_knob_fails_then_passes_after_update(current, tmp_path):
     csv = tmp_path / "leaderboard.csv"
     shutil.copy(L.LEADERBOARD_CSV, csv)

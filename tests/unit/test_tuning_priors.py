@@ -136,6 +136,14 @@ def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
         row = df[(df["estimator"] == o.label) & (df["kind"] == "no_prior_held_out")].iloc[0]
         assert row["elbow_median_cm"] == pytest.approx(o.held_out["elbow_median_cm"], abs=1e-12)
     assert "| -15% |" in tuning.target_table([csv])
+    # ... and the summary reads the rows with the prior (the centroid's with-prior figures are
+    # in it, not its figures without a prior, where the two differ)
+    table = tuning.target_table([csv])
+    with_prior = [o for o in clean.outcomes if o.label == tuning.CENTROID][0].held_out
+    without = [o for o in plain.outcomes if o.label == tuning.CENTROID][0].held_out
+    assert tuning.four(with_prior) in table
+    if tuning.four(without) != tuning.four(with_prior):
+        assert tuning.four(without) not in table
     configs = [p for p in written if p.suffix == ".yaml"]
     assert {p.name for p in configs} == {"averaging.yaml", "smoother.yaml"}
     smoother = [p for p in configs if p.name == "smoother.yaml"][0].read_text()

@@ -44,3 +44,14 @@ def scored_paths(p: HmmProblem) -> Iterator[tuple[np.ndarray, float]]:
 def allowed_paths(p: HmmProblem) -> Iterator[np.ndarray]:
     """Every path that meets the constraints."""
     return (path for path, _ in scored_paths(p))
+
+
+def parallel_kernel_calls(monkeypatch) -> list:
+    """Every step of a decode on the thread pool (PARALLEL_MIN_WORK 0, read when a lattice is
+    built), and a list that grows by one at each call of the parallel step kernel."""
+    from armtrak_bench.hmm import compiled
+
+    monkeypatch.setattr(compiled, "PARALLEL_MIN_WORK", 0)
+    calls, parallel = [], compiled._step_kernel
+    monkeypatch.setattr(compiled, "_step_kernel", lambda *a: calls.append(1) or parallel(*a))
+    return calls

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from armtrak_bench.evaluation.warmup import WARMUP_CHILD_ENV
+
 
 @njit(cache=True)
 def kernel_a(x):
@@ -36,10 +38,11 @@ class FakeB:
     """Raise when called in a warm-up child: a child whose job fails but which exits 0."""
 
     def estimate(self, trace, rng):
-        if self.crash_in_child and os.environ.get("ARMTRAK_WARMUP_CHILD") == "1":
+        in_child = os.environ.get(WARMUP_CHILD_ENV) == "1"
+        if self.crash_in_child and in_child:
             sys.stderr.write("fake child crash\n")
             sys.stderr.flush()
             os._exit(3)
-        if self.raise_in_child and os.environ.get("ARMTRAK_WARMUP_CHILD") == "1":
+        if self.raise_in_child and in_child:
             raise RuntimeError("fake job failure")
         return kernel_b(np.arange(5.0))
