@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from armtrak_bench.reporting.torso_experiment import VARIANTS, run, shoulder_stats, summarise
+from armtrak_bench.reporting.torso_experiment import (VARIANTS, residual_stats, run, shoulder_stats,
+                                                      summarise)
 import armtrak_bench.reporting.torso_experiment as _lib
 
 
@@ -31,9 +32,13 @@ def main(argv=None):
     s.add_argument("--users", default=None, help="e.g. s3,s4")
     s.add_argument("--variants", default=None, help="comma-separated: only these (and the traces they share)")
     sub.add_parser("shoulder-stats")
+    sub.add_parser("residuals", help="mocap: the observation's residual per part removed")
     a = ap.parse_args(argv)
     if a.cmd == "shoulder-stats":
         shoulder_stats()
+        return
+    if a.cmd == "residuals":
+        residual_stats()
         return
     users = None if a.users is None else set(a.users.split(","))
     if a.cmd == "run":

@@ -20,12 +20,13 @@ calibration knob fitted on training users; the point estimate always uses the un
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from armtrak_bench.hmm import torso_accel
+from armtrak_bench.hmm import frame_rotation, torso_accel
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm.family import OnlineSmoother
@@ -146,6 +147,10 @@ class Smoother(HmmKnobs, OnlineEstimator):
             raise ConfigError(f"estimator '{self.name}'", "torso_accel_sigma", "the torso model's "
                               "EM needs the whole trace (offline smoothing)",
                               "set estimator.lag_steps=null or estimator.torso_accel_sigma=0")
+        if self.frame_rotation_passes > 0 and self.lag_steps is not None:
+            raise ConfigError(f"estimator '{self.name}'", "frame_rotation_passes", "the frame "
+                              "correction needs a whole first pass (offline smoothing)",
+                              "set estimator.lag_steps=null or estimator.frame_rotation_passes=0")
 
     def knobs(self) -> dict:
         """Every knob, except the mixture's two at w = 0 (the Gaussian, where the scale is
@@ -161,6 +166,13 @@ class Smoother(HmmKnobs, OnlineEstimator):
         return np.minimum(step_times(float(t[0]), float(t[-1]), self.dt_s), t[-1])
 
     def start(self, trace: Trace, rng: np.random.Generator) -> _SmootherState:
+        frame_info = {}
+        if self.frame_rotation_passes:
+            # docs/torso_model.md: the torso frame's rotation, a plug-in of earlier passes'
+            # wrist; offline only (checked), so the whole trace may be read here.
+            plain = dataclasses.replace(self, frame_rotation_passes=0)
+            trace, frame_info = frame_rotation.frame_corrected_trace(
+                lambda tr: plain.estimate(tr, rng), trace, self.frame_rotation_passes)
         problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
         lag = 10**9 if self.lag_steps is None else int(self.lag_steps)
         prior = self.torso_prior()
@@ -183,4 +195,5 @@ class Smoother(HmmKnobs, OnlineEstimator):
                                self.posterior_temperature, self.grid_spacing_cm / 100.0,
                                float(self.accel_outlier_weight), float(self.accel_outlier_scale))
         state.info.update(torso_info)
+        state.info.update(frame_info)
         return state

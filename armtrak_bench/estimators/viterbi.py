@@ -12,13 +12,14 @@ the end of the trace (latency = trace end - t).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from dataclasses import dataclass
 from typing import Callable, ClassVar
 
 import numpy as np
 
-from armtrak_bench.hmm import torso_accel
+from armtrak_bench.hmm import frame_rotation, torso_accel
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.hmm.problem import Decoded, HmmProblem, check_memory, viterbi_reference
@@ -75,6 +76,12 @@ class Viterbi(HmmKnobs, Estimator):
         check_threads_knob(self)
 
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:
+        frame_info = {}
+        if self.frame_rotation_passes:
+            # docs/torso_model.md: the torso frame's rotation, a plug-in of earlier passes' wrist.
+            plain = dataclasses.replace(self, frame_rotation_passes=0)
+            trace, frame_info = frame_rotation.frame_corrected_trace(
+                lambda tr: plain.estimate(tr, rng), trace, self.frame_rotation_passes)
         decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")
         budget = int(self.memory_budget_gb * 1e9)
         if self.decoder == "fast":
@@ -111,7 +118,7 @@ class Viterbi(HmmKnobs, Estimator):
         # (hmm_pipeline.unlink_inconsistent_clouds), decoded over the whole grid.
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,
                 "lattice_resets": len(decoded.resets), "empty_clouds": len(problem.empty_steps),
-                "score": float(decoded.score), **torso_info}
+                "score": float(decoded.score), **torso_info, **frame_info}
         # Offline: nothing is known before the whole trace has been seen.
         return path_to_estimates(decoded.path, obs, grid, trace,
                                  emitted_at=float(trace.torso.t[-1]), info=info)

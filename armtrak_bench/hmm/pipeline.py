@@ -213,6 +213,13 @@ class HmmKnobs(CloudKnobs):
     'em': the torso acceleration by EM with the path marginalised, then the ascent (viterbi; the
     smoother's 'joint' is already EM); 'highpass': band separation, the torso acceleration
     estimated from the observation alone, one decode."""
+    frame_rotation_passes: int = 0
+    """The torso frame's rotation (docs/torso_model.md, "The torso frame's rotation"): when the
+    torso turns, the observation carries the rotating frame's terms 2 w x v + w' x p +
+    w x (w x p) of the wrist track, w the TCS's angular velocity (from the gyro and the view's
+    orientation). n >= 1: estimate, subtract the terms of the estimated wrist track, estimate
+    again on the corrected view, n times (n + 1 decodes). 0: off (today's model exactly). Only
+    the offline viterbi and smoother use it."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -236,6 +243,22 @@ class HmmKnobs(CloudKnobs):
             raise ConfigError(_where(self), "torso_accel_sigma", "the torso-aware observation is "
                               "only wired into the offline viterbi and smoother",
                               "set estimator.torso_accel_sigma=0 or use one of those estimators")
+        passes = self.frame_rotation_passes
+        if not (isinstance(passes, int) and not isinstance(passes, bool) and 0 <= passes <= 5):
+            raise ConfigError(_where(self), "frame_rotation_passes", f"value {passes!r} is out of "
+                              "range", "set estimator.frame_rotation_passes to an integer in [0, 5]")
+        if passes > 0 and not getattr(self, "torso_model_supported", False):
+            raise ConfigError(_where(self), "frame_rotation_passes", "the frame correction is only "
+                              "wired into the offline viterbi and smoother",
+                              "set estimator.frame_rotation_passes=0 or use one of those estimators")
+
+    def knobs(self) -> dict:
+        """Every knob, except frame_rotation_passes at 0 (off): the knob hash, and so the stored
+        cells, of the HMM estimators before the knob existed."""
+        d = super().knobs()
+        if self.frame_rotation_passes == 0:
+            d.pop("frame_rotation_passes")
+        return d
 
     def torso_prior(self) -> TorsoPrior | None:
         """The torso acceleration's AR(1) prior at the HMM rate, or None when the model is off."""

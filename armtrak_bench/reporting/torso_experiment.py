@@ -5,8 +5,10 @@
 
 One row per (trace, variant): per-trace median elbow / wrist error and the step errors' pooled
 quantiles are computed by ``summarise``. Variants are named in ``VARIANTS`` (estimator, knobs);
-``*_truth`` variants run the default model on the observation with the TRUE shoulder acceleration
-subtracted (mocap only: the upper bound), ``viterbi_student_t*`` the Student-t ablation.
+``*_truth``, ``*_rot_truth`` and ``*_both_truth`` variants run the default model on the
+observation corrected from the truth (upper bounds: ``TRUTH_CORRECTIONS``), ``*_rot1`` and
+``*_rot2`` the frame correction's knob (``frame_rotation_passes``), ``viterbi_student_t*`` the
+Student-t ablation.
 """
 
 from __future__ import annotations
@@ -26,8 +28,13 @@ from armtrak_bench.evaluation.tuning import is_moving  # the moving-clip test (d
 
 
 def _variants() -> dict:
-    v = {"viterbi": ("viterbi", {}), "smoother": ("smoother", {}),
-         "viterbi_truth": ("viterbi", {}), "smoother_truth": ("smoother", {})}
+    v = {"viterbi": ("viterbi", {}), "smoother": ("smoother", {})}
+    for est in ("viterbi", "smoother"):
+        # upper bounds from the truth (TRUTH_CORRECTIONS), and the frame correction's knob
+        for what in TRUTH_CORRECTIONS:
+            v[f"{est}_{what}"] = (est, {})
+        for n in (1, 2):
+            v[f"{est}_rot{n}"] = (est, {"frame_rotation_passes": n})
     # _t<tau>: time scale tau at dt = 0.2 s (phi = exp(-0.2 / tau)); _c<phi>: phi itself.
     phis = {f"t{tau:g}": float(np.exp(-0.2 / tau)) for tau in (0.2, 0.5, 1.0, 2.0)}
     phis.update({f"c{c:g}": c for c in (-0.6, -0.3, 0.0, 0.3)})
@@ -53,7 +60,34 @@ def _variants() -> dict:
     return v
 
 
+TRUTH_CORRECTIONS = ("truth", "rot_truth", "both_truth")
+"""Variant suffixes whose observation is corrected from the truth (upper bounds): ``truth`` the
+TRUE shoulder acceleration subtracted (mocap only), ``rot_truth`` the rotating frame's terms of
+the TRUE wrist track and torso yaw rate (docs/torso_model.md, "The torso frame's rotation"),
+``both_truth`` both (mocap only)."""
+
 VARIANTS = _variants()
+
+
+def truth_correction(kind: str, trace, view, shoulder) -> np.ndarray | None:
+    """(N, 3) what a ``TRUTH_CORRECTIONS`` variant subtracts from the view's acceleration, or None
+    where the trace lacks it (no shoulder track: not mocap)."""
+    from armtrak_bench.hmm.frame_rotation import frame_acceleration
+
+    out = np.zeros_like(view.accel)
+    if kind in ("truth", "both_truth"):
+        if shoulder is None:
+            return None
+        out += shoulder
+    if kind in ("rot_truth", "both_truth"):
+        tr = trace.truth
+        t = np.clip(view.t, tr.t[0], tr.t[-1])
+        yaw = CubicSpline(tr.t, np.unwrap(tr.yaw))  # R_ecs_from_tcs = Rz(yaw): w = yaw' z
+        omega, omega_dot = np.zeros_like(out), np.zeros_like(out)
+        omega[:, 2], omega_dot[:, 2] = yaw(t, 1), yaw(t, 2)
+        wrist = CubicSpline(tr.t, tr.wrist, axis=0)
+        out += frame_acceleration(omega, omega_dot, wrist(t), wrist(t, 1))
+    return out
 
 
 def _estimator(kind: str, knobs: dict, extra: dict):
@@ -131,10 +165,13 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
             for name in variants:
                 kind, knobs = VARIANTS[name]
                 b = blind
-                if name.endswith("_truth"):
-                    if shoulder is None:
+                fix = next((c for c in TRUTH_CORRECTIONS if name.endswith("_" + c)
+                            and name[:-len(c) - 1] in ("viterbi", "smoother")), None)
+                if fix is not None:
+                    corr = truth_correction(fix, trace, view, shoulder)
+                    if corr is None:
                         continue
-                    b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - shoulder))
+                    b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - corr))
                 t0 = time.perf_counter()
                 if kind == "student_t":
                     from armtrak_bench.estimators.viterbi import Viterbi
@@ -211,3 +248,45 @@ def shoulder_stats(dt: float = 0.2) -> None:
         print(f"{'moving' if moving else 'still'} ({len(sel)} clips): median rms x y z "
               f"{np.round(np.median([x[1] for x in sel], axis=0), 2)}, median lag-1 corr "
               f"{np.round(np.median([x[2] for x in sel], axis=0), 2)}")
+
+
+def residual_stats(dt: float = 0.2) -> list[dict]:
+    """The observation's residual against the TRUE arm, per part removed (mocap, oracle view):
+    the rms per axis, over the HMM steps of the moving and of the still clips, of eq. 13's
+    elbow acceleration minus the true elbow path's second difference, then also minus the true
+    shoulder acceleration, the true frame terms (``truth_correction``), both, and the frame
+    terms the estimator can compute (the TCS rate from the gyro and the view, the true wrist
+    track: ``frame_rotation.frame_terms_of_track``). Printed, and returned as rows."""
+    from armtrak_bench.estimators.viterbi import Viterbi
+    from armtrak_bench.hmm.frame_rotation import frame_terms_of_track
+    from armtrak_bench.hmm.observation import triangular_filter
+    from armtrak_bench.orientation.sources import OracleOrientation
+
+    knobs = Viterbi(dt_s=dt)
+    parts = {"observation": [], "minus shoulder": [], "minus frame terms": [],
+             "minus both": [], "minus frame terms (gyro rate)": []}
+    moving_steps = []
+    for trace, shoulder in load_mocap_with_shoulder():
+        blind = estimator_input(trace, OracleOrientation(), seed=0)
+        view, tr = blind.torso, trace.truth
+        obs = knobs.observations(blind)
+        at = lambda x: triangular_filter(view.t, x, obs.t, dt)[1:-1]  # noqa: E731
+        elbow = np.stack([np.interp(obs.t, tr.t, tr.elbow[:, i]) for i in range(3)], axis=1)
+        resid = obs.elbow_accel[1:-1] - (elbow[2:] - 2 * elbow[1:-1] + elbow[:-2]) / dt**2
+        shoulder_k = at(shoulder)
+        frame_k = at(truth_correction("rot_truth", trace, view, None))
+        gyro_k = at(frame_terms_of_track(view, trace.gyro, tr.t, tr.wrist))
+        for name, x in (("observation", resid), ("minus shoulder", resid - shoulder_k),
+                        ("minus frame terms", resid - frame_k),
+                        ("minus both", resid - shoulder_k - frame_k),
+                        ("minus frame terms (gyro rate)", resid - gyro_k)):
+            parts[name].append(x)
+        moving_steps.append(np.full(len(resid), is_moving(trace.meta["shoulder_path_m"], trace.duration)))
+    moving = np.concatenate(moving_steps)
+    rows = []
+    for group, sel in (("moving", moving), ("still", ~moving)):
+        for name, xs in parts.items():
+            rms = np.sqrt(np.mean(np.concatenate(xs)[sel] ** 2, axis=0))
+            rows.append({"group": group, "residual": name, "x": rms[0], "y": rms[1], "z": rms[2]})
+            print(f"{group:7s} {name:32s} rms x y z {rms[0]:.2f} {rms[1]:.2f} {rms[2]:.2f} m/s^2")
+    return rows
