@@ -21,7 +21,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--per-clip", action="store_true", help="print every mocap clip's numbers too")
     p.add_argument("--check", metavar="SIM_YAML", help="instead: compare the torso model of this dataset yaml "
                    "(e.g. conf/dataset/sim_real.yaml) with the clips: shoulder acceleration rms, full band and < 2.5 Hz")
+    p.add_argument("--posture", action="store_true", help="instead: the arm-posture distribution of the mocap "
+                   "performers it is fitted on (mean and covariance of the joint angles' free coordinate x: "
+                   "dataset.posture), beside the held-out performers', UTD-MHAD's and today's simulated free-form")
+    p.add_argument("--no-utd-mhad", action="store_true", help="with --posture: skip UTD-MHAD (faster)")
     args = p.parse_args(argv)
+    if args.posture:
+        from armtrak_bench.reporting.posture_measurements import measure_posture, print_posture
+
+        print_posture(measure_posture(include_utd_mhad=not args.no_utd_mhad))
+        return 0
     if args.check:
         from omegaconf import OmegaConf
 

@@ -133,6 +133,11 @@ class SimulatedDataset(Dataset):
     truth_skeleton: SkeletonTruthSpec = field(default_factory=SkeletonTruthSpec)
     """How the ground truth is measured (skeleton.SkeletonTruthSpec: Kinect-like joint noise, its
     frame rate, clock offset and jitter against the IMU); a mapping works too. Default: exact."""
+    posture: motion.PostureSpec = field(default_factory=motion.PostureSpec)
+    """Where the free-form and below-shoulder knots go (motion.PostureSpec: a mean-reverting walk
+    in the free coordinate x whose stationary law N(mean_x, cov_x) is measured from people,
+    ``python -m armtrak_bench.commands.torso_motion --posture``, at today's knot step); a mapping
+    works too. Default (empty mean_x): today's walk, the traces bit for bit as before."""
     cache: bool = True
     """Cache generated traces on disk (paths.cache_dir()); does not change the traces."""
 
@@ -157,7 +162,7 @@ class SimulatedDataset(Dataset):
                 raise ConfigError(where, f"fused.{unknown[0]}", "is not a fused-stream knob",
                                   f"use one of {', '.join(sorted(known))}")
             object.__setattr__(self, "fused", FusedSpec(**{str(k): v for k, v in self.fused.items()}))
-        for knob, cls in (("torso", TorsoSpec), ("truth_skeleton", SkeletonTruthSpec)):
+        for knob, cls in (("torso", TorsoSpec), ("truth_skeleton", SkeletonTruthSpec), ("posture", motion.PostureSpec)):
             value = getattr(self, knob)
             if not isinstance(value, cls):
                 if not hasattr(value, "items"):
@@ -236,6 +241,8 @@ class SimulatedDataset(Dataset):
             d.pop("torso")
         if self.truth_skeleton == SkeletonTruthSpec():
             d.pop("truth_skeleton")
+        if self.posture == motion.PostureSpec():
+            d.pop("posture")
         return d
 
     @cached_property
@@ -353,11 +360,12 @@ class SimulatedDataset(Dataset):
         fs = self.imu.imu_rate_hz
         if session == "free_form":
             traj = motion.free_form(self.free_form_s + lead, arm, motion_rng, rate_hz=fs, hang_s=self.hang_s,
-                                    style=style)
+                                    style=style, posture=self.posture)
         elif session == "below_shoulder":
             traj = motion.below_shoulder(self.below_shoulder_s + lead, arm, motion_rng, rate_hz=fs,
                                          hang_s=self.hang_s, style=style,
-                                         free_form_steps=self.below_shoulder_free_form_steps)
+                                         free_form_steps=self.below_shoulder_free_form_steps,
+                                         posture=self.posture)
         else:
             rep_style = motion.repetition_style(style, motion_rng)
             traj = motion.gesture(gesture, arm, motion_rng, style=rep_style, repetition=rep, rate_hz=fs,

@@ -177,6 +177,72 @@ def _hang_posture(rng: np.random.Generator, bounds: np.ndarray) -> np.ndarray:
 # Free-form sessions
 # ---------------------------------------------------------------------------------------------
 
+TODAY_STEP_X = 0.5
+"""Today's free-form knot step in the free coordinate x: a normal step of a quarter of a joint's
+range is, at the centre of the range (d theta / d x = (hi - lo) / 2 there), a step of rms 0.5 in x."""
+
+
+@dataclass(frozen=True)
+class PostureSpec:
+    """Where free-form knots go: a mean-reverting walk in the free coordinate x of ``to_free`` (the
+    full range of motion) whose stationary law is N(mean_x, cov_x), measured from people
+    (``python -m armtrak_bench.commands.torso_motion --posture``). Empty mean_x: off, today's
+    walk (a normal step of a quarter of each joint's range, reflected at the bounds)."""
+
+    mean_x: tuple[float, ...] = ()
+    """Mean of the knots' free coordinate x (5 values, theta1..theta5); empty: off."""
+    cov_x: tuple[tuple[float, ...], ...] = ()
+    """Covariance of x (5 x 5, symmetric positive definite); empty exactly when mean_x is."""
+    step_x: float = TODAY_STEP_X
+    """RMS knot-to-knot step in x, per joint, averaged over the joints, in the walk's stationary
+    state: today's step (0.5) by default, so that the arm moves as far between knots as today.
+    It fixes the walk's reversion: x' = m + a (x - m) + sqrt(1 - a^2) L e, L L^T = cov_x,
+    a = 1 - 5 step_x^2 / (4 trace(cov_x)) (E|x' - x|^2 = 2 (1 - a) cov_jj); where the law is
+    too narrow for that step, a = 0 (independent draws, smaller steps)."""
+
+    def __post_init__(self):
+        where = "posture spec"
+        mean = tuple(float(v) for v in self.mean_x)
+        cov = tuple(tuple(float(v) for v in row) for row in self.cov_x)
+        object.__setattr__(self, "mean_x", mean)
+        object.__setattr__(self, "cov_x", cov)
+        if not (isinstance(self.step_x, (int, float)) and not isinstance(self.step_x, bool)
+                and np.isfinite(self.step_x) and 0.0 < self.step_x <= 3.0):
+            raise ConfigError(where, "step_x", f"{self.step_x!r} is out of range",
+                              "set dataset.posture.step_x in (0, 3] (0.5: today's step)")
+        if not mean and not cov:
+            return
+        if len(mean) != 5 or not np.all(np.isfinite(mean)) or np.any(np.abs(mean) > 5.0):
+            raise ConfigError(where, "mean_x", f"{list(mean)!r} is not 5 finite values in [-5, 5]",
+                              "give the mean of x for theta1..theta5 (or leave both mean_x and cov_x empty)")
+        c = np.asarray(cov, float) if cov and all(len(r) == 5 for r in cov) else None
+        if c is None or c.shape != (5, 5) or not np.all(np.isfinite(c)) or not np.allclose(c, c.T, atol=1e-9):
+            raise ConfigError(where, "cov_x", "is not a symmetric 5 x 5 matrix of finite numbers",
+                              "give the covariance of x as 5 rows of 5 values (or leave both empty)")
+        if np.linalg.eigvalsh(c).min() <= 1e-9:
+            raise ConfigError(where, "cov_x", "is not positive definite",
+                              "give a covariance with positive eigenvalues (measured over enough frames)")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.mean_x)
+
+    @property
+    def reversion(self) -> float:
+        """The walk's coefficient a in [0, 1) (see ``step_x``)."""
+        tr = float(np.trace(np.asarray(self.cov_x)))
+        return float(np.clip(1.0 - 5.0 * self.step_x ** 2 / (4.0 * tr), 0.0, 1.0 - 1e-9))
+
+
+def posture_step(x_prev: np.ndarray, spec: PostureSpec, rng: np.random.Generator) -> np.ndarray:
+    """One knot of the mean-reverting walk in x (5,): stationary law N(mean_x, cov_x), which it
+    keeps exactly (a^2 cov + (1 - a^2) cov = cov). Draws 5 standard normals, as today's step does."""
+    mean = np.asarray(spec.mean_x)
+    a = spec.reversion
+    chol = np.linalg.cholesky(np.asarray(spec.cov_x))
+    return mean + a * (np.asarray(x_prev, float) - mean) + np.sqrt(1.0 - a * a) * (chol @ rng.normal(0.0, 1.0, 5))
+
+
 def _spline_trajectory(knot_t: np.ndarray, knot_theta: np.ndarray, bounds: np.ndarray, arm: ArmLengths,
                        rate_hz: float, duration: float) -> tuple[np.ndarray, np.ndarray]:
     """Sample a bounded C2 spline through the knots on [0, duration], with human speeds enforced.
@@ -219,7 +285,7 @@ def _spline_trajectory(knot_t: np.ndarray, knot_theta: np.ndarray, bounds: np.nd
 
 def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, rate_hz: float = 200.0,
               below_shoulder: bool = False, hang_s: float = 1.5, style: Style | None = None,
-              free_form_steps: bool = False) -> JointTrajectory:
+              free_form_steps: bool = False, posture: PostureSpec | None = None) -> JointTrajectory:
     """Smooth random arm movement for duration_s seconds, starting from a relaxed hang.
 
     Knots every 0.5-1.4 s (times the style's tempo) step from the previous posture by a normal
@@ -233,6 +299,12 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     of theta1 and theta2: the knots then move as far (and the arm as fast) as in free-form,
     reflected inside the below-shoulder bounds (issue 14: 0.52 against 0.87 m/s^2 of elbow
     acceleration otherwise). Off, the draws are those of before, bit for bit.
+
+    ``posture`` (a ``PostureSpec`` with a mean): the non-hang knots follow its mean-reverting
+    walk in the free coordinate x of the FULL range (``posture_step``), the people's posture
+    distribution, instead of today's uniform-ish walk; below-shoulder folds theta1 and theta2
+    back inside its bounds (``_reflect``), as today's walk does. The hang returns, the knot times
+    and the number of draws are today's. None or off: today's draws, bit for bit.
     """
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("motion free_form", "duration_s", f"{duration_s!r} is not positive",
@@ -242,6 +314,7 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     lo, hi = bounds[:, 0], bounds[:, 1]
     step_bounds = FULL_BOUNDS_DEG if (below_shoulder and free_form_steps) else bounds
     step_std = 0.25 * (step_bounds[:, 1] - step_bounds[:, 0])
+    walk = posture is not None and posture.active
     hang = _hang_posture(rng, bounds)
     times, postures = [0.0, max(hang_s, 0.2)], [hang, hang]
     while times[-1] < duration_s + 2.0:
@@ -250,6 +323,11 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
             p = _clip_inside(hang + rng.normal(0.0, 2.0, 5), bounds)
             times += [times[-1] + 1.5 * dt, times[-1] + 1.5 * dt + rng.uniform(0.8, 2.0)]
             postures += [p, p]
+        elif walk:
+            x_new = posture_step(to_free(postures[-1], FULL_BOUNDS_DEG), posture, rng)
+            p = _clip_inside(_reflect(from_free(x_new, FULL_BOUNDS_DEG), lo, hi), bounds)
+            times.append(times[-1] + dt)
+            postures.append(p)
         else:
             p = _clip_inside(_reflect(postures[-1] + rng.normal(0.0, 1.0, 5) * step_std, lo, hi), bounds)
             times.append(times[-1] + dt)
@@ -259,13 +337,13 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
 
 
 def below_shoulder(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, rate_hz: float = 200.0,
-                   hang_s: float = 1.5, style: Style | None = None, free_form_steps: bool = False
-                   ) -> JointTrajectory:
+                   hang_s: float = 1.5, style: Style | None = None, free_form_steps: bool = False,
+                   posture: PostureSpec | None = None) -> JointTrajectory:
     """Free-form movement with the elbow kept below the shoulder (elbow z < 0 throughout).
 
-    ``free_form_steps``: knot steps as large as free-form's (see ``free_form``)."""
+    ``free_form_steps``: knot steps as large as free-form's; ``posture``: the knots' walk (see ``free_form``)."""
     return free_form(duration_s, arm, rng, rate_hz=rate_hz, below_shoulder=True, hang_s=hang_s, style=style,
-                     free_form_steps=free_form_steps)
+                     free_form_steps=free_form_steps, posture=posture)
 
 
 # ---------------------------------------------------------------------------------------------

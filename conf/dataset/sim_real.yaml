@@ -3,6 +3,7 @@
 # recordings that start in motion, and the below-shoulder session at the free-form tempo.
 # Every number below is MEASURED from the real data, none was tuned on estimator errors:
 #   python -m armtrak_bench.commands.torso_motion            (reads $ARMTRAK_DATA/mocap and utd_mhad)
+#   python -m armtrak_bench.commands.torso_motion --posture  (posture: the mocap performers named below)
 # prints them (torso: the 27 motion-capture clips; truth, clock, mounting: the 335 UTD-MHAD trials).
 # Every knob is documented on armtrak_bench.datasets.simulated.SimulatedDataset (torso:
 # armtrak_bench.simulation.torso_motion.TorsoSpec, truth_skeleton: armtrak_bench.datasets.skeleton.SkeletonTruthSpec);
@@ -30,3 +31,11 @@ truth_skeleton:
   rate_hz: 19.0                       # differs: UTD-MHAD Kinect, effective skeleton rate, median 18.99 fps
   clock_offset_sd_s: 0.0094           # differs: UTD-MHAD, median standard error of the estimated IMU/skeleton offset (sync.py)
   clock_jitter_s: 0.0096              # differs: UTD-MHAD Kinect, frames on a 30 Hz clock with drops: (1/30)/sqrt(12)
+posture:                              # differs: mocap, the arm-posture distribution of half the performers (CMU 2, 5, 7, 13, 135; the rest and UTD-MHAD held out)
+  mean_x: [-0.287, -0.129, -0.208, -0.153, 0.399]   # differs: python -m armtrak_bench.commands.torso_motion --posture, mean of the joint angles' free coordinate x (theta1..theta5)
+  cov_x:                              # differs: the same command, their covariance
+    - [0.753, 0.364, 0.513, -0.168, 0.211]
+    - [0.364, 0.767, 0.708, -0.069, 0.049]
+    - [0.513, 0.708, 0.953, -0.030, -0.023]
+    - [-0.168, -0.069, -0.030, 0.243, -0.147]
+    - [0.211, 0.049, -0.023, -0.147, 0.469]
