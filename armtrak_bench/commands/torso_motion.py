@@ -25,7 +25,19 @@ def main(argv: list[str] | None = None) -> int:
                    "performers it is fitted on (mean and covariance of the joint angles' free coordinate x: "
                    "dataset.posture), beside the held-out performers', UTD-MHAD's and today's simulated free-form")
     p.add_argument("--no-utd-mhad", action="store_true", help="with --posture: skip UTD-MHAD (faster)")
+    p.add_argument("--posture-held-out", nargs=2, metavar=("SIM_STORE", "REAL_STORE"),
+                   help="instead: Spearman rho of the real-suite estimators between sim_real (cells in SIM_STORE) "
+                        "and the mocap clips of the performers the posture was NOT fitted on (cells in REAL_STORE)")
     args = p.parse_args(argv)
+    if args.posture_held_out:
+        from armtrak_bench.reporting.posture_measurements import held_out_rank_correlation
+
+        res = held_out_rank_correlation(*args.posture_held_out)
+        for (orient, metric), r in res.items():
+            print(f"{orient:13s} {metric:16s} rho {r['rho']:+.2f}  held-out mocap (cm): "
+                  + ", ".join(f"{e} {v:.2f}" for e, v in r["held_out_cm"].items())
+                  + f"  (pooled-median approximation off by <= {r['approx_max_err_cm']:.2f} cm over all clips)")
+        return 0
     if args.posture:
         from armtrak_bench.reporting.posture_measurements import measure_posture, print_posture
 

@@ -22,7 +22,7 @@ import numpy as np
 from armtrak_bench.arm.frames import quat_to_matrix
 from armtrak_bench.arm.model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics
 from armtrak_bench.arm.point_cloud import inverse_postures
-from armtrak_bench.simulation.motion import FULL_BOUNDS_DEG, to_free
+from armtrak_bench.simulation.motion import FULL_BOUNDS_DEG, PostureSpec, to_free
 
 MOCAP_FIT_PERFORMERS = ("CMU 2", "CMU 5", "CMU 7", "CMU 13", "CMU 135")
 """The motion-capture performers the posture summary is fitted on: 9 clips, 107 s (about half of
@@ -106,7 +106,8 @@ def _pooled(traces) -> dict:
 
 def measure_posture(include_utd_mhad: bool = True) -> dict[str, dict]:
     """Summaries of the fitted mocap performers (``fit``: the preset's numbers), of the held-out
-    performers, of UTD-MHAD (held out) and, for comparison, of today's simulated free-form."""
+    performers, of UTD-MHAD (held out) and, for comparison, of the simulated free-form session,
+    today's and with the fitted ``PostureSpec`` (its spline samples, not its knots)."""
     from armtrak_bench.datasets.mocap import MocapDataset
 
     ds = MocapDataset()
@@ -122,6 +123,8 @@ def measure_posture(include_utd_mhad: bool = True) -> dict[str, dict]:
         u = UtdMhadDataset()
         out["utd_mhad"] = _pooled(u.load(i) for i in u.trace_ids())
     out["sim_free_form_today"] = simulated_free_form_summary()
+    fitted = PostureSpec(mean_x=tuple(out["fit"]["mean_x"]), cov_x=tuple(map(tuple, out["fit"]["cov_x"])))
+    out["sim_free_form_posture"] = simulated_free_form_summary(posture=fitted)
     return out
 
 
@@ -151,7 +154,8 @@ def print_posture(m: dict[str, dict]) -> None:
     for row in fit["cov_x"]:
         print("    - [" + ", ".join(f"{v:.3f}" for v in row) + "]")
     names = {"fit": "mocap, fitted", "mocap_held_out": "mocap, held out", "utd_mhad": "UTD-MHAD (held out)",
-             "sim_free_form_today": "simulated free-form, today"}
+             "sim_free_form_today": "simulated free-form, today",
+             "sim_free_form_posture": "simulated, with that posture"}
     print(f"\n{'':28s} {'frames':>6s}  {'mean x (theta1..5)':34s} {'std x':29s} {'median theta, deg':30s} "
           f"{'straight':>8s} {'raised':>6s} {'clipped':>7s} {'fa err':>6s}")
     for key, s in m.items():
@@ -167,3 +171,50 @@ def print_posture(m: dict[str, dict]) -> None:
     print("(straight: elbow flexion < 5 deg, where theta3 / theta5 are ill-posed; raised: elbow above the "
           "shoulder; clipped: the inverse lay > 1 deg outside the range of motion; fa err: median angle "
           "between the model's forearm and the truth's, deg)")
+
+
+def pooled_median_from_quantiles(traces: list[dict], metric: str) -> float:
+    """The median over all scored steps of several traces, from each trace's stored error
+    quantiles (``error_quantiles``: 21 levels): the mixture of their piecewise-linear quantile
+    functions, weighted by the scored steps. An approximation of the pooled median (checked in
+    ``held_out_rank_correlation`` against the stored pooled value over all clips)."""
+    qs = [np.asarray(t["error_quantiles"]["q"]) for t in traces]
+    vals = [np.asarray(t["error_quantiles"][metric]) for t in traces]
+    w = np.array([t["n_scored"] for t in traces], float)
+    grid = np.linspace(min(v[0] for v in vals), max(v[-1] for v in vals), 20001)
+    cdf = sum(wi * np.interp(grid, v, q) for wi, v, q in zip(w, vals, qs)) / w.sum()
+    return float(np.interp(0.5, cdf, grid))
+
+
+def held_out_rank_correlation(sim_store, real_store, performers=None) -> dict:
+    """Spearman rho of the six real-suite estimators' median errors between sim_real (its pooled
+    values, from ``sim_store``) and the mocap clips of the held-out performers only (pooled from
+    per-clip quantiles, from ``real_store``), per orientation and metric. Also the same
+    approximation over all clips against the stored exact value (its error, cm)."""
+    import json
+
+    from scipy.stats import spearmanr
+
+    from armtrak_bench.reporting.rank_correlation import error_table
+    from pathlib import Path
+
+    wide, used = error_table([Path(sim_store), Path(real_store)])
+    fit = set(MOCAP_FIT_PERFORMERS if performers is None else performers)
+    files = {p.stem.split("__")[-1]: p for p in Path(real_store).rglob("*.json")}
+    out = {}
+    for orient in ("oracle", "complementary"):
+        for metric, qkey in (("elbow_median_cm", "elbow_cm"), ("wrist_median_cm", "wrist_cm")):
+            held, approx_err = {}, []
+            for _, row in used[(used["dataset"] == "mocap") & (used["orientation"] == orient)].iterrows():
+                doc = json.loads(files[row["cell_id"]].read_text())
+                traces = [t for t in doc["traces"] if t.get("error_quantiles")]
+                held[row["estimator"]] = pooled_median_from_quantiles(
+                    [t for t in traces if t["user"] not in fit], qkey)
+                approx_err.append(pooled_median_from_quantiles(traces, qkey)
+                                  - wide.loc[("mocap", orient, metric), row["estimator"]])
+            sim = wide.loc[("sim_real", orient, metric)]
+            names = [e for e in wide.columns if e in held and np.isfinite(sim[e])]
+            rho = spearmanr([sim[e] for e in names], [held[e] for e in names]).statistic
+            out[(orient, metric)] = {"rho": float(rho), "held_out_cm": {e: held[e] for e in names},
+                                     "approx_max_err_cm": float(np.max(np.abs(approx_err)))}
+    return out

@@ -197,8 +197,9 @@ class PostureSpec:
     """RMS knot-to-knot step in x, per joint, averaged over the joints, in the walk's stationary
     state: today's step (0.5) by default, so that the arm moves as far between knots as today.
     It fixes the walk's reversion: x' = m + a (x - m) + sqrt(1 - a^2) L e, L L^T = cov_x,
-    a = 1 - 5 step_x^2 / (4 trace(cov_x)) (E|x' - x|^2 = 2 (1 - a) cov_jj); where the law is
-    too narrow for that step, a = 0 (independent draws, smaller steps)."""
+    a = 1 - 5 step_x^2 / (2 trace(cov_x)), since E|x'_j - x_j|^2 = 2 (1 - a) cov_jj in the stationary
+    state, whose mean over the 5 joints is then step_x^2; where the law is too narrow for that
+    step, a = 0 (independent draws, smaller steps)."""
 
     def __post_init__(self):
         where = "posture spec"
@@ -231,7 +232,7 @@ class PostureSpec:
     def reversion(self) -> float:
         """The walk's coefficient a in [0, 1) (see ``step_x``)."""
         tr = float(np.trace(np.asarray(self.cov_x)))
-        return float(np.clip(1.0 - 5.0 * self.step_x ** 2 / (4.0 * tr), 0.0, 1.0 - 1e-9))
+        return float(np.clip(1.0 - 5.0 * self.step_x ** 2 / (2.0 * tr), 0.0, 1.0 - 1e-9))
 
 
 def posture_step(x_prev: np.ndarray, spec: PostureSpec, rng: np.random.Generator) -> np.ndarray:
@@ -303,8 +304,10 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     ``posture`` (a ``PostureSpec`` with a mean): the non-hang knots follow its mean-reverting
     walk in the free coordinate x of the FULL range (``posture_step``), the people's posture
     distribution, instead of today's uniform-ish walk; below-shoulder folds theta1 and theta2
-    back inside its bounds (``_reflect``), as today's walk does. The hang returns, the knot times
-    and the number of draws are today's. None or off: today's draws, bit for bit.
+    back inside its bounds (``_reflect``), as today's walk does. The knot times are today's; the
+    returns to the hang are left out (whatever rests the people took are in the measured law:
+    kept, they put 11 % of the time at a straight elbow, against 0-1 % in the clips and UTD-MHAD).
+    None or off: today's draws, bit for bit.
     """
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("motion free_form", "duration_s", f"{duration_s!r} is not positive",
@@ -319,7 +322,7 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     times, postures = [0.0, max(hang_s, 0.2)], [hang, hang]
     while times[-1] < duration_s + 2.0:
         dt = style.tempo * rng.uniform(0.5, 1.4)
-        if rng.random() < 0.08:
+        if not walk and rng.random() < 0.08:
             p = _clip_inside(hang + rng.normal(0.0, 2.0, 5), bounds)
             times += [times[-1] + 1.5 * dt, times[-1] + 1.5 * dt + rng.uniform(0.8, 2.0)]
             postures += [p, p]

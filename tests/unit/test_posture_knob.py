@@ -1,0 +1,193 @@
+"""The posture knob (issue 14 item 5): the free-form knots' walk in the free coordinate x whose
+stationary law is measured from people (motion.PostureSpec, SimulatedDataset.posture), and the
+measurement's inverse kinematics (reporting.posture_measurements)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from armtrak_bench.arm.model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics, sample_in_range
+from armtrak_bench.datasets.simulated import SimulatedDataset
+from armtrak_bench.errors import ConfigError
+from armtrak_bench.reporting.posture_measurements import joint_angles_from_truth
+from armtrak_bench.simulation import motion
+from armtrak_bench.simulation.motion import (BELOW_SHOULDER_BOUNDS_DEG, FULL_BOUNDS_DEG, PostureSpec, free_form,
+                                             from_free, posture_step)
+
+ARM = ArmLengths(0.30, 0.25)
+
+# The numbers of conf/dataset/sim_real.yaml (measured from people): a realistic case.
+MEASURED = PostureSpec(
+    mean_x=(-0.287, -0.129, -0.208, -0.153, 0.399),
+    cov_x=((0.753, 0.364, 0.513, -0.168, 0.211), (0.364, 0.767, 0.708, -0.069, 0.049),
+           (0.513, 0.708, 0.953, -0.030, -0.023), (-0.168, -0.069, -0.030, 0.243, -0.147),
+           (0.211, 0.049, -0.023, -0.147, 0.469)))
+
+
+@st.composite
+def posture_specs(draw):
+    mean = draw(st.lists(st.floats(-1.5, 1.5), min_size=5, max_size=5))
+    a = np.array(draw(st.lists(st.floats(-1.0, 1.0), min_size=25, max_size=25))).reshape(5, 5)
+    scale = draw(st.floats(0.05, 1.5))
+    cov = scale * (a @ a.T / 5.0 + 0.05 * np.eye(5))
+    cov = 0.5 * (cov + cov.T)
+    step = draw(st.floats(0.1, 1.0))
+    return PostureSpec(mean_x=tuple(mean), cov_x=tuple(map(tuple, cov)), step_x=step)
+
+
+def _chain(spec: PostureSpec, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x = np.empty((n, 5))
+    x[0] = np.asarray(spec.mean_x)
+    for i in range(1, n):
+        x[i] = posture_step(x[i - 1], spec, rng)
+    return x
+
+
+@settings(max_examples=25, deadline=None)
+@given(spec=posture_specs(), seed=st.integers(0, 2**31 - 1), below=st.booleans())
+def test_knots_and_trajectories_stay_inside_the_joint_bounds(spec, seed, below):
+    bounds = BELOW_SHOULDER_BOUNDS_DEG if below else FULL_BOUNDS_DEG
+    traj = free_form(12.0, ARM, np.random.default_rng(seed), below_shoulder=below, posture=spec)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    assert np.all(traj.theta_deg > lo) and np.all(traj.theta_deg < hi)
+    if below:  # the elbow stays below the shoulder
+        assert np.all(forward_kinematics(traj.theta_deg, ARM).elbow[:, 2] < 0.0)
+    # the knots themselves: x anywhere maps strictly inside the full range
+    x = _chain(spec, 200, seed) * 3.0  # far into the tails too
+    th = from_free(x, FULL_BOUNDS_DEG)
+    assert np.all(th >= FULL_BOUNDS_DEG[:, 0]) and np.all(th <= FULL_BOUNDS_DEG[:, 1])
+
+
+@settings(max_examples=5, deadline=None)
+@given(spec=posture_specs(), seed=st.integers(0, 2**31 - 1))
+def test_a_long_walk_has_the_configured_moments_and_step(spec, seed):
+    n = 20000
+    x = _chain(spec, n, seed)
+    mean, cov, a = np.asarray(spec.mean_x), np.asarray(spec.cov_x), spec.reversion
+    # An AR(1) of coefficient a: the sample mean's variance is cov_jj / n * (1 + a) / (1 - a), and a
+    # sample (co)variance's about (cov_ii cov_jj + cov_ij^2) / n * (1 + a^2) / (1 - a^2).
+    ess = n * (1.0 - a) / (1.0 + a)
+    sd_mean = np.sqrt(np.diag(cov) / ess)
+    assert np.all(np.abs(x.mean(axis=0) - mean) < 5.0 * sd_mean)
+    ess2 = n * (1.0 - a * a) / (1.0 + a * a)
+    d = np.diag(cov)
+    sd_cov = np.sqrt((np.outer(d, d) + cov ** 2) / ess2)
+    assert np.all(np.abs(np.cov(x, rowvar=False) - cov) < 5.0 * sd_cov + 1e-12)
+    # the stationary step: mean over joints of E|dx|^2 = 2 (1 - a) tr(cov) / 5, which is step_x^2
+    # unless the law is too narrow for that step (then a = 0 and the step is smaller)
+    step2 = float(np.mean(np.diff(x, axis=0) ** 2))
+    expected = 2.0 * (1.0 - a) * np.trace(cov) / 5.0
+    assert step2 == pytest.approx(expected, rel=0.1)
+    if a > 0:
+        assert expected == pytest.approx(spec.step_x ** 2, rel=1e-6)
+    else:
+        assert expected <= spec.step_x ** 2 + 1e-12
+
+
+def test_the_walk_keeps_its_stationary_law_exactly():
+    # one step from N(m, S) gives N(m, a^2 S + (1 - a^2) S) = N(m, S): checked on 20000 parallel
+    # draws started from the stationary law (no chain correlation: a tight, independent check)
+    rng = np.random.default_rng(3)
+    m, s = np.asarray(MEASURED.mean_x), np.asarray(MEASURED.cov_x)
+    x0 = rng.multivariate_normal(m, s, 20000)
+    x1 = np.array([posture_step(x, MEASURED, rng) for x in x0])
+    assert np.abs(x1.mean(axis=0) - m).max() < 5 * np.sqrt(np.diag(s).max() / 20000)
+    assert np.abs(np.cov(x1, rowvar=False) - s).max() < 0.05
+
+
+def test_off_by_default_and_today_s_draws_bit_for_bit():
+    assert not SimulatedDataset().posture.active
+    assert "posture" not in SimulatedDataset().knobs()  # the knob hash of the versions before it
+    a = free_form(30.0, ARM, np.random.default_rng(5))
+    b = free_form(30.0, ARM, np.random.default_rng(5), posture=PostureSpec())
+    np.testing.assert_array_equal(a.theta_deg, b.theta_deg)
+
+
+def test_the_knob_moves_the_free_form_sessions_only():
+    base = SimulatedDataset(n_users=1, cache=False, gestures=("eating",))
+    on = SimulatedDataset(n_users=1, cache=False, gestures=("eating",),
+                          posture={"mean_x": MEASURED.mean_x, "cov_x": MEASURED.cov_x})
+    assert on.posture == MEASURED and on.version != base.version
+    g0, g1 = base.generate("u01-gestures-eating-r00"), on.generate("u01-gestures-eating-r00")
+    np.testing.assert_array_equal(g0.truth.elbow, g1.truth.elbow)
+    for tid in ("u01-free_form-r00", "u01-below_shoulder-r00"):
+        assert not np.allclose(base.generate(tid).truth.elbow[500:], on.generate(tid).truth.elbow[500:])
+
+
+def test_the_walk_concentrates_where_people_are():
+    # today's walk spreads theta1..3 over the range; the measured law correlates them (people raise
+    # the arm forward and out together): the sample correlation of x1, x3 follows the configured one
+    x = []
+    for k in range(6):
+        traj = free_form(120.0, ARM, np.random.default_rng([9, k]), posture=MEASURED)
+        x.append(motion.to_free(traj.theta_deg[::10], FULL_BOUNDS_DEG))
+    x = np.concatenate(x)
+    c = np.asarray(MEASURED.cov_x)
+    want = c[1, 2] / np.sqrt(c[1, 1] * c[2, 2])
+    got = np.corrcoef(x[:, 1], x[:, 2])[0, 1]
+    assert got == pytest.approx(want, abs=0.2)
+    today = np.concatenate([motion.to_free(free_form(120.0, ARM, np.random.default_rng([9, k])).theta_deg[::10],
+                                           FULL_BOUNDS_DEG) for k in range(6)])
+    assert abs(np.corrcoef(today[:, 1], today[:, 2])[0, 1]) < 0.2
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"mean_x": (0.0,) * 4, "cov_x": tuple(map(tuple, np.eye(5)))}, "mean_x"),
+    ({"mean_x": (0.0,) * 5}, "cov_x"),
+    ({"mean_x": (0.0,) * 5, "cov_x": tuple(map(tuple, np.eye(4)))}, "cov_x"),
+    ({"mean_x": (0.0,) * 5, "cov_x": tuple(map(tuple, np.eye(5) + np.triu(np.ones((5, 5)), 1)))}, "cov_x"),
+    ({"mean_x": (0.0,) * 5, "cov_x": tuple(map(tuple, np.diag([1.0, 1, 1, 1, -1])))}, "cov_x"),
+    ({"mean_x": (float("nan"),) + (0.0,) * 4, "cov_x": tuple(map(tuple, np.eye(5)))}, "mean_x"),
+    ({"cov_x": tuple(map(tuple, np.eye(5)))}, "mean_x"),
+    ({"step_x": 0.0}, "step_x"),
+    ({"step_x": True}, "step_x"),
+])
+def test_a_bad_spec_is_refused_with_the_field_named(kw, field):
+    with pytest.raises(ConfigError, match=field):
+        PostureSpec(**kw)
+
+
+def test_an_unknown_posture_knob_is_refused():
+    with pytest.raises(ConfigError, match="posture.mean"):
+        SimulatedDataset(posture={"mean": (0.0,) * 5})
+
+
+def test_inverse_kinematics_of_the_truth_reproduces_the_posture():
+    rng = np.random.default_rng(0)
+    lo, hi = RANGE_OF_MOTION_DEG[:, 0], RANGE_OF_MOTION_DEG[:, 1]
+    theta = sample_in_range(rng, 400)
+    theta = np.clip(theta, lo + 2.0, hi - 2.0)
+    theta[:, 3] = np.maximum(theta[:, 3], 5.0)  # away from the straight elbow (theta3 + theta5 only)
+    post = forward_kinematics(theta, ARM)
+    out = joint_angles_from_truth(post.elbow, post.r_watch)
+    back = forward_kinematics(out["theta"], ARM)
+    # the same arm (elbow, wrist, watch) whichever in-range branch was taken
+    np.testing.assert_allclose(back.elbow, post.elbow, atol=1e-9)
+    np.testing.assert_allclose(back.wrist, post.wrist, atol=1e-9)
+    np.testing.assert_allclose(back.r_watch, post.r_watch, atol=1e-9)
+    assert np.all(out["out_of_range_deg"] < 1e-6)
+    # and mostly the very angles (a second in-range branch exists only for a raised, abducted arm)
+    assert np.mean(np.all(np.abs(out["theta"] - theta) < 1e-6, axis=1)) > 0.8
+
+
+def test_inverse_kinematics_clips_a_posture_out_of_range():
+    theta = np.array([[30.0, -60.0, 20.0, 60.0, 90.0]])  # adducted 20 deg past the range
+    post = forward_kinematics(theta, ARM)
+    out = joint_angles_from_truth(post.elbow, post.r_watch)
+    assert out["out_of_range_deg"][0] > 1.0
+    assert np.all(out["theta"] >= RANGE_OF_MOTION_DEG[:, 0]) and np.all(out["theta"] <= RANGE_OF_MOTION_DEG[:, 1])
+
+
+def test_with_the_knob_the_arm_does_not_return_to_the_hang():
+    # today 8 % of the knots return to the relaxed hang (elbow nearly straight, held 0.8-2 s); the
+    # measured law holds whatever rests people took, so the walk leaves those returns out
+    def straight_share(posture):
+        th = np.concatenate([free_form(120.0, ARM, np.random.default_rng([4, k]), posture=posture).theta_deg[400:]
+                             for k in range(4)])
+        return float(np.mean(th[:, 3] < 5.0))
+
+    assert straight_share(None) > 0.05
+    assert straight_share(MEASURED) < 0.03
