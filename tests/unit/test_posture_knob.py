@@ -191,3 +191,17 @@ def test_with_the_knob_the_arm_does_not_return_to_the_hang():
 
     assert straight_share(None) > 0.05
     assert straight_share(MEASURED) < 0.03
+
+
+def test_the_pooled_median_rebuilt_from_per_trace_quantiles_is_close_to_the_exact_one():
+    from armtrak_bench.reporting.posture_measurements import pooled_median_from_quantiles
+
+    rng = np.random.default_rng(1)
+    samples = [rng.gamma(2.0, 4.0, 900) + 3.0, rng.normal(20.0, 3.0, 300), rng.lognormal(2.0, 0.5, 1500)]
+    q = np.linspace(0.0, 1.0, 21)
+    traces = [{"n_scored": len(s), "error_quantiles": {"q": list(q), "elbow_cm": list(np.quantile(s, q))}}
+              for s in samples]
+    exact = float(np.median(np.concatenate(samples)))
+    assert pooled_median_from_quantiles(traces, "elbow_cm") == pytest.approx(exact, abs=0.15)
+    # one trace: its own median exactly (the 0.5 level is on the grid)
+    assert pooled_median_from_quantiles(traces[:1], "elbow_cm") == pytest.approx(np.median(samples[0]), abs=1e-3)
