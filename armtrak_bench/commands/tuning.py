@@ -17,7 +17,7 @@ import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Callable, Sequence
 import logging
 
 import numpy as np
@@ -140,6 +140,27 @@ def dataset_selection(cell, selection: str = "all") -> tuple[list, set]:
     return users, keep
 
 
+def run_plans(plans: Sequence[Plan], overrides: Sequence[str], keep: set, progress: bool,
+              score: Callable[[Plan, list], Any]) -> tuple[list, int, int]:
+    """Run or reuse every plan's cells in the results store of ``overrides`` (a killed run
+    resumes there; cells an ordinary run stored are reused), and score each plan's result
+    documents, their records kept to the trace ids ``keep``, with ``score(plan, docs)``, in turn.
+    Returns (the scores, cells computed, cells reused): the run loop of both tuning protocols."""
+    from armtrak_bench.evaluation.results import check_output_dir
+    from armtrak_bench.evaluation.runner import run_cells
+
+    cfg, _ = _compose([*overrides, f"estimator={plans[0].grid.estimator}"])
+    store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
+    scores, ran, reused = [], 0, 0
+    for p in plans:
+        docs = run_cells(p.cells, store_dir=store, progress=progress, memory=str(cfg.get("memory", "rss")))
+        ran += sum(r for _, r in docs)
+        reused += sum(not r for _, r in docs)
+        scores.append(score(p, select_traces([d for d, _ in docs], keep)))
+        log.info("%s: %d settings done", p.grid.label, len(p.cells))
+    return scores, ran, reused
+
+
 @dataclass
 class TuneRun:
     outcomes: list
@@ -157,9 +178,6 @@ class TuneRun:
 def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: TuneProtocol = TuneProtocol(),
          progress: bool = True) -> TuneRun:
     """Plan every estimator's cells (all checks first), run or reuse them, cross-validate."""
-    from armtrak_bench.evaluation.results import check_output_dir
-    from armtrak_bench.evaluation.runner import run_cells
-
     check_overrides(overrides)
     if not grids:
         raise ConfigError("command line", "--estimators", "names no estimator",
@@ -168,16 +186,9 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
     first = plans[0].cells[0]
     users, keep = dataset_selection(first, protocol.traces)
     folds = make_folds(users, protocol.folds, f"dataset '{first.dataset_name}'")
-    cfg, _ = _compose([*overrides, f"estimator={grids[0].estimator}"])
-    store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
-    outcomes, ran, reused = [], 0, 0
-    for p in plans:
-        docs = run_cells(p.cells, store_dir=store, progress=progress, memory=str(cfg.get("memory", "rss")))
-        ran += sum(r for _, r in docs)
-        reused += sum(not r for _, r in docs)
-        outcomes.append(cross_validate(p.grid.label, p.settings, select_traces([d for d, _ in docs], keep), folds,
-                                       protocol.criterion))
-        log.info("%s: %d settings done", p.grid.label, len(p.cells))
+    outcomes, ran, reused = run_plans(plans, overrides, keep, progress,
+                                      lambda p, docs: cross_validate(p.grid.label, p.settings, docs, folds,
+                                                                     protocol.criterion))
     return TuneRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
                    ran=ran, reused=reused, traces=protocol.traces, n_traces=len(keep),
                    criterion=protocol.criterion)
@@ -251,8 +262,6 @@ def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Se
     centroid always weighs its cloud by the prior's density). Cells run with
     prior=leave_one_user_out, as ordinary stored cells (a re-run reuses them)."""
     from armtrak_bench import registry
-    from armtrak_bench.evaluation.results import check_output_dir
-    from armtrak_bench.evaluation.runner import run_cells
     from armtrak_bench.evaluation.tuning import TUNE_DIR, held_out_with_prior
 
     labels = _prior_labels(no_prior, labels, overrides)
@@ -262,27 +271,20 @@ def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Se
                           "use the Bayesian weight 1, or e.g. 0.5 or 2 for a sensitivity row")
     prior_overrides = [*overrides, "prior=leave_one_user_out"]
     protocol = TuneProtocol(traces=no_prior.traces, criterion=no_prior.criterion, max_settings=10_000)
-    plans, fold_settings = [], []
+    plans = []
     for label in labels:
         grid = load_grid(label, tune_dir or TUNE_DIR)
         cfg, _ = _compose([*prior_overrides, f"estimator={grid.estimator}"])
         cls = registry.resolve_target(str(cfg.estimator["_target_"]), grid.source, "estimator")
         extra = {"prior_weight": float(w)} if "prior_weight" in registry.knob_names(cls) else {}
         per_fold = [{**s, **extra} for s in no_prior.fold_settings[label]]
-        p = plan(dataclasses.replace(grid, grid={}, settings=tuple(per_fold)), prior_overrides, protocol,
-                 with_defaults=False)
-        plans.append(p)
-        fold_settings.append(p.cell_of)  # fold f's setting is the f-th expanded one
+        plans.append(plan(dataclasses.replace(grid, grid={}, settings=tuple(per_fold)), prior_overrides, protocol,
+                          with_defaults=False))
     users, keep, folds = _prior_folds(no_prior, plans[0].cells[0], labels)
-    cfg, _ = _compose([*prior_overrides, f"estimator={plans[0].grid.estimator}"])
-    store = check_output_dir(str(cfg.results_dir), "results_dir", "config")
-    outcomes, ran, reused = [], 0, 0
-    for p, index in zip(plans, fold_settings):
-        docs = run_cells(p.cells, store_dir=store, progress=progress, memory=str(cfg.get("memory", "rss")))
-        ran += sum(r for _, r in docs)
-        reused += sum(not r for _, r in docs)
-        outcomes.append(held_out_with_prior(p.grid.label, p.settings, select_traces([d for d, _ in docs], keep),
-                                            folds, index, no_prior.criterion))
+    # Fold f's setting is the f-th expanded one: its cell is p.cell_of[f].
+    outcomes, ran, reused = run_plans(plans, prior_overrides, keep, progress,
+                                      lambda p, docs: held_out_with_prior(p.grid.label, p.settings, docs, folds,
+                                                                          p.cell_of, no_prior.criterion))
     return PriorRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
                     no_prior=no_prior, prior_weight=float(w), ran=ran, reused=reused, n_traces=len(keep))
 
@@ -426,11 +428,42 @@ def nested_prior_markdown(result: dict, no_prior, command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_dir: Path | None,
-                        tag: str = "") -> list[Path]:
+def write_tables(tables_dir: Path, stem: str, markdown_text: str, rows: Sequence[dict] | None = None,
+                 folds_rows: Sequence[dict] | None = None, context: dict | None = None) -> list[Path]:
+    """Write a run's tables into ``tables_dir`` (made if missing): STEM.md, then, given ``rows``,
+    STEM.csv (each row after the run's ``context`` columns) and STEM_folds.csv. Returns their paths."""
     import pandas as pd
 
     from armtrak_bench.evaluation.results import check_output_dir
+
+    tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
+    tables_dir.mkdir(parents=True, exist_ok=True)
+    md = tables_dir / f"{stem}.md"
+    md.write_text(markdown_text)
+    if rows is None:
+        return [md]
+    pd.DataFrame([{**(context or {}), **r} for r in rows]).to_csv(tables_dir / f"{stem}.csv", index=False)
+    pd.DataFrame(list(folds_rows or [])).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
+    return [md, tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
+
+
+def write_configs(configs_dir: Path, folder_name: str, texts: Sequence[tuple[str, str]]) -> list[Path]:
+    """Write each (label, config text) as ``configs_dir/folder_name/LABEL.yaml`` (the folder made
+    if missing). Returns their paths."""
+    from armtrak_bench.evaluation.results import check_output_dir
+
+    folder = check_output_dir(Path(configs_dir) / folder_name, "--configs-dir", "command line")
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for label, text in texts:
+        path = folder / f"{label}.yaml"
+        path.write_text(text)
+        out.append(path)
+    return out
+
+
+def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_dir: Path | None,
+                        tag: str = "") -> list[Path]:
     from armtrak_bench.evaluation.tuning import prior_config_text, prior_fold_rows, prior_markdown, prior_rows
 
     npr = run.no_prior
@@ -439,31 +472,24 @@ def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_d
     no_prior_stem = npr.stem
     folder_name = no_prior_stem.removeprefix("tune_") + prior_suffix(run.prior_weight) + (f"_{tag}" if tag else "")
     stem = f"tune_{folder_name}"
-    tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
-    tables_dir.mkdir(parents=True, exist_ok=True)
     title = f"Posture priors, held out: {npr.dataset}, orientation={npr.orientation}"
     if npr.traces != "all":
         title += f", {npr.traces} traces only ({run.n_traces})"
-    md = tables_dir / f"{stem}.md"
-    md.write_text(prior_markdown(run.outcomes, npr, title, command, len(run.users), run.prior_weight))
     context = {"dataset": npr.dataset, "orientation": npr.orientation, "traces": npr.traces, "command": command,
                "prior": "leave_one_user_out", "prior_weight": run.prior_weight,
                "knobs_from": npr.folds_csv.name}
-    pd.DataFrame([{**context, **r} for r in prior_rows(run.outcomes, npr)]).to_csv(tables_dir / f"{stem}.csv",
-                                                                                  index=False)
-    pd.DataFrame(prior_fold_rows(run.outcomes, npr)).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
-    out = [md, tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
+    out = write_tables(tables_dir, stem, prior_markdown(run.outcomes, npr, title, command, len(run.users),
+                                                        run.prior_weight),
+                       prior_rows(run.outcomes, npr), prior_fold_rows(run.outcomes, npr), context)
     if configs_dir is not None:
-        folder = check_output_dir(Path(configs_dir) / folder_name, "--configs-dir", "command line")
-        folder.mkdir(parents=True, exist_ok=True)
+        texts = []
         for o, p in zip(run.outcomes, run.plans):
             setting = dict(npr.chosen_all.get(o.label, {}))
             if "prior_weight" in p.cells[0].estimator.knobs():
                 setting["prior_weight"] = run.prior_weight
-            path = folder / f"{o.label}.yaml"
-            path.write_text(prior_config_text(p.estimator_config, setting, o.label, npr, command, stem,
-                                              folder_name, p.grid.estimator))
-            out.append(path)
+            texts.append((o.label, prior_config_text(p.estimator_config, setting, o.label, npr, command, stem,
+                                                     folder_name, p.grid.estimator)))
+        out += write_configs(configs_dir, folder_name, texts)
     return out
 
 
@@ -488,36 +514,21 @@ def dry_run(grids: Sequence[KnobGrid], overrides: Sequence[str], protocol: TuneP
 
 def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, tables_dir: Path,
                   configs_dir: Path | None, tag: str = "") -> list[Path]:
-    import pandas as pd
-
-    from armtrak_bench.evaluation.results import check_output_dir
-
     suffix = output_suffix(run.traces, run.criterion, tag)
     stem = f"tune_{_slug(dataset)}_{_slug(orientation)}{suffix}"
-    tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
-    tables_dir.mkdir(parents=True, exist_ok=True)
-    md = tables_dir / f"{stem}.md"
     title = f"Cross-validated tuning: {dataset}, orientation={orientation}"
     if run.traces != "all":
         title += f", {run.traces} traces only ({run.n_traces}; fitted and scored on them)"
-    md.write_text(markdown(run.outcomes, title, command, len(run.users), len(run.folds)))
-    out = [md]
     context = {"dataset": dataset, "orientation": orientation, "traces": run.traces, "command": command}
-    pd.DataFrame([{**context, **r} for r in outcome_rows(run.outcomes)]).to_csv(tables_dir / f"{stem}.csv",
-                                                                               index=False)
-    pd.DataFrame(fold_rows(run.outcomes)).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
-    out += [tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
+    out = write_tables(tables_dir, stem, markdown(run.outcomes, title, command, len(run.users), len(run.folds)),
+                       outcome_rows(run.outcomes), fold_rows(run.outcomes), context)
     if configs_dir is not None:
-        folder = check_output_dir(Path(configs_dir) / f"{_slug(dataset)}_{_slug(orientation)}{suffix}",
-                                  "--configs-dir", "command line")
-        folder.mkdir(parents=True, exist_ok=True)
-        for o, p in zip(run.outcomes, run.plans):
-            text = tuned_config_text(p.estimator_config, o.settings[o.chosen_all], o.label, dataset, orientation,
-                                     command, o.all_users[o.chosen_all], o.criterion, len(run.users),
-                                     len(o.settings), p.grid.estimator, run.traces, tag)
-            path = folder / f"{o.label}.yaml"
-            path.write_text(text)
-            out.append(path)
+        out += write_configs(configs_dir, f"{_slug(dataset)}_{_slug(orientation)}{suffix}",
+                             [(o.label, tuned_config_text(p.estimator_config, o.settings[o.chosen_all], o.label,
+                                                          dataset, orientation, command, o.all_users[o.chosen_all],
+                                                          o.criterion, len(run.users), len(o.settings),
+                                                          p.grid.estimator, run.traces, tag))
+                              for o, p in zip(run.outcomes, run.plans)])
     return out
 
 
@@ -613,9 +624,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 opts = [PriorOption(None)] + [parse_prior_option(o) for o in args.nested_prior]
                 result = nested_prior(npr, args.estimators, args.overrides, opts)
                 stem = npr.stem + "_nested_prior" + (f"_{args.tag}" if args.tag else "")
-                Path(args.tables_dir).mkdir(parents=True, exist_ok=True)
-                md = Path(args.tables_dir) / f"{stem}.md"
-                md.write_text(nested_prior_markdown(result, npr, command))
+                [md] = write_tables(Path(args.tables_dir), stem, nested_prior_markdown(result, npr, command))
                 print(md.read_text())
                 return 0
             prun = tune_with_prior(read_no_prior_run(args.prior_at), args.estimators, args.overrides,

@@ -11,6 +11,8 @@ prior cells (the leak the protocol avoids), which shows that the comparison can 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -20,6 +22,7 @@ from armtrak_bench.arm import priors
 from armtrak_bench.commands import tuning as tuning_cli
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.evaluation import runner, tuning
+from armtrak_bench.paths import RESULTS_DIR
 
 TINY3 = ["dataset=sim_quick", "dataset.n_users=3", "dataset.free_form_s=6", "dataset.below_shoulder_s=6",
          "dataset.gestures=[circle]"]
@@ -151,6 +154,35 @@ def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
     assert "prior_weight" not in [p for p in configs if p.name == "averaging.yaml"][0].read_text().split("_target_")[1]
     # A weight other than 1 is named apart.
     assert tuning_cli.prior_suffix(1.0) == "_prior" and tuning_cli.prior_suffix(0.5) == "_prior_w0.5"
+
+
+def _header(path) -> list[str]:
+    return Path(path).read_text().splitlines()[0].split(",")
+
+
+def test_the_writers_write_the_tables_builders_text_in_the_committed_layout(tmp_path, monkeypatch):
+    """Both writers (one shared table writer and config writer): each .md is its builder's text,
+    and each csv has the columns, in the order, of the committed tables of its kind (so a new
+    table reads as the committed ones do)."""
+    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "w", monkeypatch)
+    tables = tmp_path / "w" / "tables"
+    first = plain.plans[0].cells[0]
+    stem = f"tune_{first.dataset_name}_{first.orientation_name}"
+    title = f"Cross-validated tuning: {first.dataset_name}, orientation={first.orientation_name}"
+    assert (tables / f"{stem}.md").read_text() == tuning.markdown(plain.outcomes, title, "python -m ... (test)",
+                                                                  len(plain.users), len(plain.folds))
+    committed = RESULTS_DIR / "tables"
+    assert _header(tables / f"{stem}.csv") == _header(committed / "tune_mocap_oracle_mean_median_p90.csv")
+    assert _header(tables / f"{stem}_folds.csv") == _header(committed / "tune_mocap_oracle_mean_median_p90_folds.csv")
+
+    written = tuning_cli.write_prior_outputs(clean, "python -m ... --prior-at X", tmp_path / "out", tmp_path / "conf")
+    md, csv, folds_csv = written[:3]
+    assert md.read_text() == tuning.prior_markdown(
+        clean.outcomes, no_prior, f"Posture priors, held out: {no_prior.dataset}, orientation={no_prior.orientation}",
+        "python -m ... --prior-at X", len(clean.users), 1.0)
+    assert _header(csv) == _header(committed / "tune_mocap_oracle_mean_median_p90_prior.csv")
+    assert _header(folds_csv) == _header(committed / "tune_mocap_oracle_mean_median_p90_prior_folds.csv")
+    assert [p.parent.name for p in written[3:]] == [f"{stem.removeprefix('tune_')}_prior"] * 2
 
 
 def test_knobs_text_reads_back():
