@@ -173,6 +173,9 @@ class TuneRun:
     """The trace selection the folds were made on (TuneProtocol.traces)."""
     n_traces: int = 0
     criterion: str = "mean_median"
+    prior: str = "none"
+    """The prior mode of the run's cells (the prior= override, 'none' without one): written as the
+    main table's ``prior`` column, which the prior protocol reads (tuning.read_no_prior_run)."""
 
 
 def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: TuneProtocol = TuneProtocol(),
@@ -191,7 +194,7 @@ def tune(grids: Sequence[KnobGrid], overrides: Sequence[str] = (), protocol: Tun
                                                                      protocol.criterion))
     return TuneRun(outcomes=outcomes, plans=plans, folds=folds, users=sorted(set(users), key=str),
                    ran=ran, reused=reused, traces=protocol.traces, n_traces=len(keep),
-                   criterion=protocol.criterion)
+                   criterion=protocol.criterion, prior=first.prior)
 
 
 @dataclass
@@ -519,7 +522,8 @@ def write_outputs(run: TuneRun, dataset: str, orientation: str, command: str, ta
     title = f"Cross-validated tuning: {dataset}, orientation={orientation}"
     if run.traces != "all":
         title += f", {run.traces} traces only ({run.n_traces}; fitted and scored on them)"
-    context = {"dataset": dataset, "orientation": orientation, "traces": run.traces, "command": command}
+    context = {"dataset": dataset, "orientation": orientation, "traces": run.traces, "command": command,
+               "prior": run.prior}
     out = write_tables(tables_dir, stem, markdown(run.outcomes, title, command, len(run.users), len(run.folds)),
                        outcome_rows(run.outcomes), fold_rows(run.outcomes), context)
     if configs_dir is not None:

@@ -773,7 +773,7 @@ class NoPriorRun:
     traces: str
     criterion: str
     command: str
-    """The command of the run without a prior (checked to have no prior= override)."""
+    """The command of the run without a prior, as its table records it."""
     fold_tests: dict
     """label -> per fold, the held-out users as the folds table writes them."""
     fold_settings: dict
@@ -791,8 +791,27 @@ class NoPriorRun:
         return self.folds_csv.name.removesuffix("_folds.csv")
 
 
+def _run_prior(main) -> str:
+    """The prior mode a tuning run's main table says its cells ran with: its ``prior`` column
+    (written since that column exists; a prior table's is 'leave_one_user_out'), or, in a table
+    written before it (the committed ``tune_*.csv`` without a prior column), the ``prior=``
+    override of its recorded command ('none' without one: the config's default). A table with
+    neither column is refused by read_no_prior_run's column check."""
+    import shlex
+
+    if "prior" in main.columns:
+        return str(main["prior"].iloc[0])
+    prior = "none"
+    for word in shlex.split(str(main["command"].iloc[0])):
+        key, _, value = word.partition("=")
+        if key.lstrip("+~") == "prior":
+            prior = value
+    return prior
+
+
 def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
-    """Read a tuning run's ``tune_*_folds.csv`` and its main ``tune_*.csv`` (same stem)."""
+    """Read a tuning run's ``tune_*_folds.csv`` and its main ``tune_*.csv`` (same stem), refused
+    unless the run's cells ran without a prior (_run_prior)."""
     import pandas as pd
 
     folds_csv = Path(folds_csv)
@@ -811,13 +830,10 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
                         "re-run the tuning command that made it (its cells are reused)")
     context = main.iloc[0]
     command = str(context["command"])
-    import shlex
-
-    for word in shlex.split(command):
-        key, _, value = word.partition("=")
-        if key.lstrip("+~") == "prior" and value != "none":
-            raise DataError(where, "command", f"ran with {word}: its knobs were chosen on scores with priors "
-                            "fitted on the held-out users' truth", "pass the folds table of a run without a prior")
+    prior = _run_prior(main)
+    if prior != "none":
+        raise DataError(where, "prior", f"is {prior}: its knobs were chosen on scores with priors fitted on the "
+                        "held-out users' truth", "pass the folds table of a run without a prior")
     cols = ERROR_COLS
     fold_tests, fold_settings, fold_held = {}, {}, {}
     for label, rows in folds_df.groupby("estimator", sort=False):

@@ -125,6 +125,13 @@ def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_p
     leak_moved = [lk.folds[fold_of_held].train_criteria != lb.folds[fold_of_held].train_criteria
                   for lk, lb in zip(leaky.outcomes, leaky_bent.outcomes)]
     assert any(leak_moved)
+    # A run like the leaky one says so in its table, and the prior protocol refuses its choices.
+    assert plain.prior == "none" and leaky.prior == "leave_one_user_out"
+    first = leaky.plans[0].cells[0]
+    tuning_cli.write_outputs(leaky, first.dataset_name, first.orientation_name, "python -m ... (test)",
+                             tmp_path / "leaky", None)
+    with pytest.raises(DataError, match="'prior': is leave_one_user_out"):
+        tuning.read_no_prior_run(tmp_path / "leaky" / f"tune_{first.dataset_name}_{first.orientation_name}_folds.csv")
 
 
 def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
@@ -172,7 +179,9 @@ def test_the_writers_write_the_tables_builders_text_in_the_committed_layout(tmp_
     assert (tables / f"{stem}.md").read_text() == tuning.markdown(plain.outcomes, title, "python -m ... (test)",
                                                                   len(plain.users), len(plain.folds))
     committed = RESULTS_DIR / "tables"
-    assert _header(tables / f"{stem}.csv") == _header(committed / "tune_mocap_oracle_mean_median_p90.csv")
+    # The committed tables without a prior were written before the prior column (after the command).
+    old = _header(committed / "tune_mocap_oracle_mean_median_p90.csv")
+    assert _header(tables / f"{stem}.csv") == [*old[:old.index("command") + 1], "prior", *old[old.index("command") + 1:]]
     assert _header(tables / f"{stem}_folds.csv") == _header(committed / "tune_mocap_oracle_mean_median_p90_folds.csv")
 
     written = tuning_cli.write_prior_outputs(clean, "python -m ... --prior-at X", tmp_path / "out", tmp_path / "conf")
@@ -196,9 +205,11 @@ def test_knobs_text_reads_back():
         tuning.parse_knobs_text("v=0.50")
 
 
-def _tables(tmp_path, command: str):
+def _tables(tmp_path, command: str, prior: str | None = None):
+    """A main and a folds table of a run on two users, as the tuning command writes them; with
+    ``prior``, the main table has the prior column (else: written before it, as committed ones)."""
     pd.DataFrame([{"dataset": "d", "orientation": "oracle", "traces": "all", "command": command,
-                   "estimator": "averaging", "kind": "tuned_held_out", "criterion": "mean_median",
+                   **({} if prior is None else {"prior": prior}), "estimator": "averaging", "kind": "tuned_held_out", "criterion": "mean_median",
                    "chosen_all_users": "defaults", "elbow_median_cm": 1.0, "elbow_p90_cm": 2.0,
                    "wrist_median_cm": 1.0, "wrist_p90_cm": 2.0}]).to_csv(tmp_path / "tune_d_oracle.csv", index=False)
     pd.DataFrame([{"estimator": "averaging", "fold": f, "test_users": u, "chosen": "defaults",
@@ -208,11 +219,30 @@ def _tables(tmp_path, command: str):
 
 
 def test_a_run_that_chose_with_a_prior_is_refused(tmp_path):
+    # The prior column says it (the command is not read then) ...
+    for command in ("python -m armtrak_bench.commands.tuning dataset=d",
+                    "python -m armtrak_bench.commands.tuning dataset=d prior=none"):
+        path = _tables(tmp_path, command, prior="leave_one_user_out")
+        with pytest.raises(DataError, match="'prior': is leave_one_user_out.*held-out users' truth"):
+            tuning.read_no_prior_run(path)
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=leave_one_user_out",
+                   prior="none")
+    assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    # ... and in a table written before the column, the command's prior= override (the fallback).
     path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=leave_one_user_out")
-    with pytest.raises(DataError, match="prior=leave_one_user_out.*held-out users' truth"):
+    with pytest.raises(DataError, match="'prior': is leave_one_user_out.*held-out users' truth"):
         tuning.read_no_prior_run(path)
     path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=none")
     assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d")
+    assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    # The committed tables: one without a prior (written before the column) is read, a prior
+    # table's own folds table is refused by its prior column.
+    committed = RESULTS_DIR / "tables"
+    assert set(tuning.read_no_prior_run(committed / "tune_mocap_oracle_mean_median_p90_folds.csv").fold_tests) \
+        == {"averaging", "smoother", "smoother_tail"}
+    with pytest.raises(DataError, match="'prior': is leave_one_user_out"):
+        tuning.read_no_prior_run(committed / "tune_mocap_oracle_mean_median_p90_prior_folds.csv")
     with pytest.raises(DataError, match="_folds.csv"):
         tuning.read_no_prior_run(tmp_path / "tune_d_oracle.csv")
 
