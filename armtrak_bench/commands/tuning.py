@@ -419,8 +419,7 @@ def nested_prior_markdown(result: dict, no_prior, command: str) -> str:
         counts: dict = {}
         for _, o, _ in r["folds"]:
             counts[o.text()] = counts.get(o.text(), 0) + 1
-        before = no_prior.held_out.get(label)
-        lines.append(f"| {label} | {four(before) if before else '-'} | **{four(r['held_out'])}** | {vs} | "
+        lines.append(f"| {label} | {four(no_prior.held_out[label])} | **{four(r['held_out'])}** | {vs} | "
                      + "; ".join(f"{k} ({n})" for k, n in counts.items()) + " |")
     lines += ["", "| estimator | held-out users | knobs | option chosen | training criterion per option | held out |",
               "|---|---|---|---|---|---|"]
@@ -487,7 +486,7 @@ def write_prior_outputs(run: PriorRun, command: str, tables_dir: Path, configs_d
     if configs_dir is not None:
         texts = []
         for o, p in zip(run.outcomes, run.plans):
-            setting = dict(npr.chosen_all.get(o.label, {}))
+            setting = dict(npr.chosen_all[o.label])
             if "prior_weight" in p.cells[0].estimator.knobs():
                 setting["prior_weight"] = run.prior_weight
             texts.append((o.label, prior_config_text(p.estimator_config, setting, o.label, npr, command, stem,

@@ -755,7 +755,7 @@ def parse_knobs_text(text: str, where: str = "tuning table") -> dict[str, Any]:
         try:
             out[knob] = yaml.safe_load(value)
         except yaml.YAMLError:
-            out[knob] = value  # refused below: it does not read back
+            out[knob] = value  # a string yaml cannot read ('['): knobs_text writes it as it is
     if knobs_text(out) != text:
         raise DataError(where, "chosen", f"{text!r} does not read back to the same knobs ({knobs_text(out)!r})",
                         "use a folds table written by the tuning command, whose knob values are scalars")
@@ -775,7 +775,8 @@ class NoPriorRun:
     command: str
     """The command of the run without a prior, as its table records it."""
     fold_tests: dict
-    """label -> per fold, the held-out users as the folds table writes them."""
+    """label -> per fold, the held-out users as the folds table writes them. Every dict of a
+    NoPriorRun has the same labels, at least one (read_no_prior_run refuses tables that differ)."""
     fold_settings: dict
     """label -> per fold, the knobs chosen on that fold's training users (without a prior)."""
     fold_held_out: dict
@@ -834,6 +835,12 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
     if prior != "none":
         raise DataError(where, "prior", f"is {prior}: its knobs were chosen on scores with priors fitted on the "
                         "held-out users' truth", "pass the folds table of a run without a prior")
+    held = main[main["kind"] == "tuned_held_out"]
+    in_folds, in_main = sorted(map(str, set(folds_df["estimator"]))), sorted(map(str, set(held["estimator"])))
+    if not in_folds or in_folds != in_main:
+        raise DataError(where, "estimator", f"names {in_folds or 'no estimator'}, and the held-out rows of "
+                        f"{main_csv.name} name {in_main}: not the two tables of one run",
+                        "pass the folds table that the tuning run wrote together with its main table")
     cols = ERROR_COLS
     fold_tests, fold_settings, fold_held = {}, {}, {}
     for label, rows in folds_df.groupby("estimator", sort=False):
@@ -841,7 +848,6 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
         fold_tests[label] = [str(t) for t in rows["test_users"]]
         fold_settings[label] = [parse_knobs_text(c, where) for c in rows["chosen"]]
         fold_held[label] = [{c: float(r[f"test_{c}"]) for c in cols} for _, r in rows.iterrows()]
-    held = main[main["kind"] == "tuned_held_out"]
     return NoPriorRun(folds_csv=folds_csv, dataset=str(context["dataset"]), orientation=str(context["orientation"]),
                       traces=str(context["traces"]), criterion=str(context["criterion"]), command=command,
                       fold_tests=fold_tests, fold_settings=fold_settings, fold_held_out=fold_held,
@@ -910,13 +916,12 @@ def prior_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> list[d
                      "n_traces": int(o.held_out["n_traces"]), **{c: o.held_out[c] for c in cols},
                      "criterion": o.criterion, "criterion_value": criterion_value(o.held_out, o.criterion),
                      "chosen_per_fold": per_fold, "chosen_all_users": "with the prior, per fold: " + summary})
-        if o.label in no_prior.held_out:
-            s = no_prior.held_out[o.label]
-            rows.append({"estimator": o.label, "kind": "no_prior_held_out", "n_settings": len(o.settings),
-                         "n_traces": int(o.held_out["n_traces"]), **s, "criterion": o.criterion,
-                         "criterion_value": criterion_value(s, o.criterion),
-                         "chosen_per_fold": " | ".join(knobs_text(x) for x in no_prior.fold_settings[o.label]),
-                         "chosen_all_users": knobs_text(no_prior.chosen_all.get(o.label, {}))})
+        s = no_prior.held_out[o.label]
+        rows.append({"estimator": o.label, "kind": "no_prior_held_out", "n_settings": len(o.settings),
+                     "n_traces": int(o.held_out["n_traces"]), **s, "criterion": o.criterion,
+                     "criterion_value": criterion_value(s, o.criterion),
+                     "chosen_per_fold": " | ".join(knobs_text(x) for x in no_prior.fold_settings[o.label]),
+                     "chosen_all_users": knobs_text(no_prior.chosen_all[o.label])})
     return rows
 
 
@@ -924,12 +929,11 @@ def prior_fold_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> l
     rows = []
     for o in outcomes:
         for f in o.folds:
-            before = no_prior.fold_held_out.get(o.label, [{}] * len(o.folds))[f.fold]
+            before = no_prior.fold_held_out[o.label][f.fold]
             rows.append({"estimator": o.label, "fold": f.fold, "test_users": fold_test_text(f.test_users),
                          "chosen": knobs_text(o.settings[f.setting]),
-                         **{f"test_{j}_{st}_cm": f.test[f"{j}_{st}_cm"] for j in JOINTS for st in STATS},
-                         **{f"no_prior_test_{j}_{st}_cm": before.get(f"{j}_{st}_cm", float("nan"))
-                            for j in JOINTS for st in STATS}})
+                         **{f"test_{c}": f.test[c] for c in ERROR_COLS},
+                         **{f"no_prior_test_{c}": before[c] for c in ERROR_COLS}})
     return rows
 
 
@@ -939,7 +943,7 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
     same prior, then per held-out user, then every setting with the prior over all users."""
     cols = ERROR_COLS
     lines = [f"# {title}", "", f"`{command}`", "",
-             f"Protocol (docs/tuning.md, \"Posture priors on real data (held out)\"): {len(outcomes[0].folds) if outcomes else 0} "
+             f"Protocol (docs/tuning.md, \"Posture priors on real data (held out)\"): {len(outcomes[0].folds)} "
              f"folds over {n_users} users, as in the run without a prior whose choices are used "
              f"(`{no_prior.folds_csv.name}`, criterion `{no_prior.criterion}`); each fold's knobs are the ones that "
              "fold chose without a prior, the prior is added at a weight fixed in advance "
@@ -958,21 +962,21 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
         return f"{r[0]}, {r[1]}; {r[2]}, {r[3]}"
 
     for o in sorted(outcomes, key=lambda o: criterion_value(o.held_out, o.criterion)):
-        before = no_prior.held_out.get(o.label)
+        before = no_prior.held_out[o.label]
         vs = "-" if centroid is None or o is centroid else rel4(o.held_out, centroid.held_out)
         knobs = sorted({knobs_text(o.settings[i]) for i in o.fold_setting})
         plain = no_prior.held_out.get(CENTROID)
         vs_plain = "-" if plain is None else rel4(o.held_out, plain)
-        lines.append(f"| {o.label} | {four(before) if before else '-'} | **{four(o.held_out)}** | "
-                     f"{rel4(o.held_out, before) if before else '-'} | {vs} | {vs_plain} | {'; '.join(knobs)} |")
+        lines.append(f"| {o.label} | {four(before)} | **{four(o.held_out)}** | "
+                     f"{rel4(o.held_out, before)} | {vs} | {vs_plain} | {'; '.join(knobs)} |")
     lines += ["", "Per held-out user (its fold's knobs; its prior fitted on the other users):", "",
               "| estimator | held-out users | knobs | no prior: elbow median / p90, wrist median / p90 | with the prior |",
               "|---|---|---|---|---|"]
     for o in outcomes:
         for f in o.folds:
-            before = no_prior.fold_held_out.get(o.label, [None] * len(o.folds))[f.fold]
+            before = no_prior.fold_held_out[o.label][f.fold]
             lines.append(f"| {o.label} | {fold_test_text(f.test_users)} | {knobs_text(o.settings[f.setting])} | "
-                         f"{four(before) if before else '-'} | {four(f.test)} |")
+                         f"{four(before)} | {four(f.test)} |")
     lines += ["", "Each setting with the prior over all users (each user's prior fitted on the others; in-sample "
               "for the knobs, shown for the shape):", "",
               "| estimator | setting | elbow median / p90, wrist median / p90 | criterion |", "|---|---|---|---:|"]

@@ -203,6 +203,8 @@ def test_knobs_text_reads_back():
         tuning.parse_knobs_text("sigma_accel 4")
     with pytest.raises(DataError, match="does not read back"):
         tuning.parse_knobs_text("v=0.50")
+    # A string value yaml cannot read is written as it is, and read back as that string.
+    assert tuning.knobs_text({"v": "["}) == "v=[" and tuning.parse_knobs_text("v=[") == {"v": "["}
 
 
 def _tables(tmp_path, command: str, prior: str | None = None):
@@ -245,6 +247,25 @@ def test_a_run_that_chose_with_a_prior_is_refused(tmp_path):
         tuning.read_no_prior_run(committed / "tune_mocap_oracle_mean_median_p90_prior_folds.csv")
     with pytest.raises(DataError, match="_folds.csv"):
         tuning.read_no_prior_run(tmp_path / "tune_d_oracle.csv")
+
+
+def test_a_folds_table_and_a_main_table_of_different_runs_are_refused(tmp_path):
+    """Every estimator of the folds table has held-out rows in the main table and the other way
+    round (what the prior tables' rows rely on), and there is at least one."""
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d")
+    folds = pd.read_csv(path)
+    pd.concat([folds, folds.assign(estimator="smoother")]).to_csv(path, index=False)
+    with pytest.raises(DataError, match=r"names \['averaging', 'smoother'\].*name \['averaging'\]"):
+        tuning.read_no_prior_run(path)
+    folds.iloc[:0].to_csv(path, index=False)
+    with pytest.raises(DataError, match="names no estimator"):
+        tuning.read_no_prior_run(path)
+
+
+def test_the_nested_prior_needs_an_option(tmp_path):
+    no_prior = tuning.read_no_prior_run(_tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d"))
+    with pytest.raises(ConfigError, match="has no option"):
+        tuning_cli.nested_prior(no_prior, None, TINY3, [])
 
 
 def test_folds_of_another_dataset_and_a_prior_override_are_refused(tmp_path):
