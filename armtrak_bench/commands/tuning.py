@@ -26,8 +26,9 @@ from armtrak_bench.errors import ArmtrakError, ConfigError, DataError
 from armtrak_bench.paths import CONF_DIR, RESULTS_DIR
 from armtrak_bench.evaluation.tuning import (CRITERIA, TRACE_SELECTIONS, TUNED_DIR, KnobGrid, TuneProtocol, _slug,
                                              cross_validate, fold_rows, grid_labels, knobs_text, load_grid,
-                                             make_folds, markdown, outcome_rows, output_suffix, parse_axis, select_traces,
-                                             trace_selected, tuned_config_text, user_of)
+                                             make_folds, markdown, nested_prior_markdown, outcome_rows,
+                                             output_suffix, parse_axis, select_traces, trace_selected,
+                                             tuned_config_text, user_of)
 
 log = logging.getLogger(__name__)
 
@@ -400,34 +401,6 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
         out[label] = dict(folds=choices, held_out=summarise(held_records), per_user=per_user,
                           options=usable, knobs=[no_prior.fold_settings[label][f] for f in range(len(folds))])
     return out
-
-
-def nested_prior_markdown(result: dict, no_prior, command: str) -> str:
-    from armtrak_bench.evaluation.tuning import CENTROID, ERROR_COLS as cols, _rel, fold_test_text, four, knobs_text
-
-    lines = [f"# Posture priors chosen per fold (nested), held out: {no_prior.dataset}, orientation="
-             f"{no_prior.orientation}, traces {no_prior.traces}", "", f"`{command}`", "",
-             "Each fold's knobs: its choice without a prior (`" + no_prior.folds_csv.name + "`). The prior option "
-             "(none, or a floor and weight) is chosen per fold on the training users, each with a prior fitted on "
-             "the users other than itself and the held-out ones; the held-out users are scored with a prior fitted "
-             f"on every other user. Criterion `{no_prior.criterion}`. Errors in cm, pooled over the held-out users.", "",
-             "| estimator | no prior (held out) | prior chosen per fold (held out) | vs the centroid, each chosen per fold | "
-             "options chosen |", "|---|---|---|---|---|"]
-    c = result.get(CENTROID)
-    for label, r in result.items():
-        vs = "-" if c is None or label == CENTROID else ", ".join(_rel(r["held_out"][k], c["held_out"][k]) for k in cols)
-        counts: dict = {}
-        for _, o, _ in r["folds"]:
-            counts[o.text()] = counts.get(o.text(), 0) + 1
-        lines.append(f"| {label} | {four(no_prior.held_out[label])} | **{four(r['held_out'])}** | {vs} | "
-                     + "; ".join(f"{k} ({n})" for k, n in counts.items()) + " |")
-    lines += ["", "| estimator | held-out users | knobs | option chosen | training criterion per option | held out |",
-              "|---|---|---|---|---|---|"]
-    for label, r in result.items():
-        for (test, o, scores), knobs, s in zip(r["folds"], r["knobs"], r["per_user"]):
-            sc = ", ".join(f"{x.text()}: {v:.2f}" for x, v in zip(r["options"], scores))
-            lines.append(f"| {label} | {fold_test_text(test)} | {knobs_text(knobs)} | {o.text()} | {sc} | {four(s)} |")
-    return "\n".join(lines) + "\n"
 
 
 def write_tables(tables_dir: Path, stem: str, markdown_text: str, rows: Sequence[dict] | None = None,

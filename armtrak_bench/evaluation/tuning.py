@@ -984,3 +984,36 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
         for i, s in enumerate(o.all_users):
             lines.append(f"| {o.label} | {knobs_text(o.settings[i])} | {four(s)} | {_fmt(criterion_value(s, o.criterion))} |")
     return "\n".join(lines) + "\n"
+
+
+def nested_prior_markdown(result: Mapping[str, Mapping[str, Any]], no_prior: NoPriorRun,
+                          command: str) -> str:
+    """The nested prior table (docs/tuning.md, "Nested: the prior chosen per fold"): per estimator
+    the held-out errors without a prior and with the option each fold chose, against the centroid
+    chosen the same way, then per fold the option, every option's training criterion and the
+    held-out errors. ``result``: what commands.tuning.nested_prior returns (its options' .text()
+    names them)."""
+    cols = ERROR_COLS
+    lines = [f"# Posture priors chosen per fold (nested), held out: {no_prior.dataset}, orientation="
+             f"{no_prior.orientation}, traces {no_prior.traces}", "", f"`{command}`", "",
+             "Each fold's knobs: its choice without a prior (`" + no_prior.folds_csv.name + "`). The prior option "
+             "(none, or a floor and weight) is chosen per fold on the training users, each with a prior fitted on "
+             "the users other than itself and the held-out ones; the held-out users are scored with a prior fitted "
+             f"on every other user. Criterion `{no_prior.criterion}`. Errors in cm, pooled over the held-out users.", "",
+             "| estimator | no prior (held out) | prior chosen per fold (held out) | vs the centroid, each chosen per fold | "
+             "options chosen |", "|---|---|---|---|---|"]
+    c = result.get(CENTROID)
+    for label, r in result.items():
+        vs = "-" if c is None or label == CENTROID else ", ".join(_rel(r["held_out"][k], c["held_out"][k]) for k in cols)
+        counts: dict = {}
+        for _, o, _ in r["folds"]:
+            counts[o.text()] = counts.get(o.text(), 0) + 1
+        lines.append(f"| {label} | {four(no_prior.held_out[label])} | **{four(r['held_out'])}** | {vs} | "
+                     + "; ".join(f"{k} ({n})" for k, n in counts.items()) + " |")
+    lines += ["", "| estimator | held-out users | knobs | option chosen | training criterion per option | held out |",
+              "|---|---|---|---|---|---|"]
+    for label, r in result.items():
+        for (test, o, scores), knobs, s in zip(r["folds"], r["knobs"], r["per_user"]):
+            sc = ", ".join(f"{x.text()}: {v:.2f}" for x, v in zip(r["options"], scores))
+            lines.append(f"| {label} | {fold_test_text(test)} | {knobs_text(knobs)} | {o.text()} | {sc} | {four(s)} |")
+    return "\n".join(lines) + "\n"

@@ -181,7 +181,8 @@ def test_the_writers_write_the_tables_builders_text_in_the_committed_layout(tmp_
     committed = RESULTS_DIR / "tables"
     # The committed tables without a prior were written before the prior column (after the command).
     old = _header(committed / "tune_mocap_oracle_mean_median_p90.csv")
-    assert _header(tables / f"{stem}.csv") == [*old[:old.index("command") + 1], "prior", *old[old.index("command") + 1:]]
+    at = old.index("command") + 1
+    assert _header(tables / f"{stem}.csv") == [*old[:at], "prior", *old[at:]]
     assert _header(tables / f"{stem}_folds.csv") == _header(committed / "tune_mocap_oracle_mean_median_p90_folds.csv")
 
     written = tuning_cli.write_prior_outputs(clean, "python -m ... --prior-at X", tmp_path / "out", tmp_path / "conf")
@@ -211,7 +212,8 @@ def _tables(tmp_path, command: str, prior: str | None = None):
     """A main and a folds table of a run on two users, as the tuning command writes them; with
     ``prior``, the main table has the prior column (else: written before it, as committed ones)."""
     pd.DataFrame([{"dataset": "d", "orientation": "oracle", "traces": "all", "command": command,
-                   **({} if prior is None else {"prior": prior}), "estimator": "averaging", "kind": "tuned_held_out", "criterion": "mean_median",
+                   **({} if prior is None else {"prior": prior}), "estimator": "averaging",
+                   "kind": "tuned_held_out", "criterion": "mean_median",
                    "chosen_all_users": "defaults", "elbow_median_cm": 1.0, "elbow_p90_cm": 2.0,
                    "wrist_median_cm": 1.0, "wrist_p90_cm": 2.0}]).to_csv(tmp_path / "tune_d_oracle.csv", index=False)
     pd.DataFrame([{"estimator": "averaging", "fold": f, "test_users": u, "chosen": "defaults",
@@ -309,7 +311,7 @@ def test_the_nested_prior_choice_never_sees_the_held_out_truth(tmp_path, monkeyp
         for (_, _, scores), (_, _, scores_b) in zip(clean[label]["folds"], bent[label]["folds"]):
             assert scores[0] == scores_b[0]
     assert any(moved)
-    md = tuning_cli.nested_prior_markdown(clean, tuning.read_no_prior_run(
+    md = tuning.nested_prior_markdown(clean, tuning.read_no_prior_run(
         tmp_path / "clean" / "tables" / "tune_sim_quick_oracle_folds.csv"), "python -m ...")
     assert "chosen per fold (nested)" in md and "| smoother |" in md
 
