@@ -403,23 +403,28 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
     return out
 
 
-def write_tables(tables_dir: Path, stem: str, markdown_text: str, rows: Sequence[dict] | None = None,
-                 folds_rows: Sequence[dict] | None = None, context: dict | None = None) -> list[Path]:
-    """Write a run's tables into ``tables_dir`` (made if missing): STEM.md, then, given ``rows``,
-    STEM.csv (each row after the run's ``context`` columns) and STEM_folds.csv. Returns their paths."""
-    import pandas as pd
-
+def write_markdown(tables_dir: Path, stem: str, text: str) -> Path:
+    """Write ``tables_dir/STEM.md`` (the folder made if missing) and return its path."""
     from armtrak_bench.evaluation.results import check_output_dir
 
     tables_dir = check_output_dir(tables_dir, "--tables-dir", "command line")
     tables_dir.mkdir(parents=True, exist_ok=True)
     md = tables_dir / f"{stem}.md"
-    md.write_text(markdown_text)
-    if rows is None:
-        return [md]
-    pd.DataFrame([{**(context or {}), **r} for r in rows]).to_csv(tables_dir / f"{stem}.csv", index=False)
-    pd.DataFrame(list(folds_rows or [])).to_csv(tables_dir / f"{stem}_folds.csv", index=False)
-    return [md, tables_dir / f"{stem}.csv", tables_dir / f"{stem}_folds.csv"]
+    md.write_text(text)
+    return md
+
+
+def write_tables(tables_dir: Path, stem: str, markdown_text: str, rows: Sequence[dict],
+                 folds_rows: Sequence[dict], context: dict) -> list[Path]:
+    """Write a run's tables into ``tables_dir``: STEM.md, STEM.csv (each row after the run's
+    ``context`` columns) and STEM_folds.csv. Returns their paths."""
+    import pandas as pd
+
+    md = write_markdown(tables_dir, stem, markdown_text)
+    csv, folds_csv = md.with_name(f"{stem}.csv"), md.with_name(f"{stem}_folds.csv")
+    pd.DataFrame([{**context, **r} for r in rows]).to_csv(csv, index=False)
+    pd.DataFrame(list(folds_rows)).to_csv(folds_csv, index=False)
+    return [md, csv, folds_csv]
 
 
 def write_configs(configs_dir: Path, folder_name: str, texts: Sequence[tuple[str, str]]) -> list[Path]:
@@ -600,7 +605,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 opts = [PriorOption(None)] + [parse_prior_option(o) for o in args.nested_prior]
                 result = nested_prior(npr, args.estimators, args.overrides, opts)
                 stem = npr.stem + "_nested_prior" + (f"_{args.tag}" if args.tag else "")
-                [md] = write_tables(Path(args.tables_dir), stem, nested_prior_markdown(result, npr, command))
+                md = write_markdown(Path(args.tables_dir), stem, nested_prior_markdown(result, npr, command))
                 print(md.read_text())
                 return 0
             prun = tune_with_prior(read_no_prior_run(args.prior_at), args.estimators, args.overrides,
