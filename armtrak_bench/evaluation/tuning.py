@@ -755,7 +755,7 @@ def parse_knobs_text(text: str, where: str = "tuning table") -> dict[str, Any]:
         try:
             out[knob] = yaml.safe_load(value)
         except yaml.YAMLError:
-            out[knob] = value  # refused below: it does not read back
+            out[knob] = value  # a string yaml cannot read ('['): knobs_text writes it as it is
     if knobs_text(out) != text:
         raise DataError(where, "chosen", f"{text!r} does not read back to the same knobs ({knobs_text(out)!r})",
                         "use a folds table written by the tuning command, whose knob values are scalars")
@@ -773,9 +773,10 @@ class NoPriorRun:
     traces: str
     criterion: str
     command: str
-    """The command of the run without a prior (checked to have no prior= override)."""
+    """The command of the run without a prior, as its table records it."""
     fold_tests: dict
-    """label -> per fold, the held-out users as the folds table writes them."""
+    """label -> per fold, the held-out users as the folds table writes them. Every dict of a
+    NoPriorRun has the same labels, at least one (read_no_prior_run refuses tables that differ)."""
     fold_settings: dict
     """label -> per fold, the knobs chosen on that fold's training users (without a prior)."""
     fold_held_out: dict
@@ -791,8 +792,27 @@ class NoPriorRun:
         return self.folds_csv.name.removesuffix("_folds.csv")
 
 
+def _run_prior(main) -> str:
+    """The prior mode a tuning run's main table says its cells ran with: its ``prior`` column
+    (written since that column exists; a prior table's is 'leave_one_user_out'), or, in a table
+    written before it (the committed ``tune_*.csv`` without a prior column), the ``prior=``
+    override of its recorded command ('none' without one: the config's default). A table with
+    neither column is refused by read_no_prior_run's column check."""
+    import shlex
+
+    if "prior" in main.columns:
+        return str(main["prior"].iloc[0])
+    prior = "none"
+    for word in shlex.split(str(main["command"].iloc[0])):
+        key, _, value = word.partition("=")
+        if key.lstrip("+~") == "prior":
+            prior = value
+    return prior
+
+
 def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
-    """Read a tuning run's ``tune_*_folds.csv`` and its main ``tune_*.csv`` (same stem)."""
+    """Read a tuning run's ``tune_*_folds.csv`` and its main ``tune_*.csv`` (same stem), refused
+    unless the run's cells ran without a prior (_run_prior)."""
     import pandas as pd
 
     folds_csv = Path(folds_csv)
@@ -811,13 +831,16 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
                         "re-run the tuning command that made it (its cells are reused)")
     context = main.iloc[0]
     command = str(context["command"])
-    import shlex
-
-    for word in shlex.split(command):
-        key, _, value = word.partition("=")
-        if key.lstrip("+~") == "prior" and value != "none":
-            raise DataError(where, "command", f"ran with {word}: its knobs were chosen on scores with priors "
-                            "fitted on the held-out users' truth", "pass the folds table of a run without a prior")
+    prior = _run_prior(main)
+    if prior != "none":
+        raise DataError(where, "prior", f"is {prior}: its knobs were chosen on scores with priors fitted on the "
+                        "held-out users' truth", "pass the folds table of a run without a prior")
+    held = main[main["kind"] == "tuned_held_out"]
+    in_folds, in_main = sorted(map(str, set(folds_df["estimator"]))), sorted(map(str, set(held["estimator"])))
+    if not in_folds or in_folds != in_main:
+        raise DataError(where, "estimator", f"names {in_folds or 'no estimator'}, and the held-out rows of "
+                        f"{main_csv.name} name {in_main}: not the two tables of one run",
+                        "pass the folds table that the tuning run wrote together with its main table")
     cols = ERROR_COLS
     fold_tests, fold_settings, fold_held = {}, {}, {}
     for label, rows in folds_df.groupby("estimator", sort=False):
@@ -825,7 +848,6 @@ def read_no_prior_run(folds_csv: str | Path) -> NoPriorRun:
         fold_tests[label] = [str(t) for t in rows["test_users"]]
         fold_settings[label] = [parse_knobs_text(c, where) for c in rows["chosen"]]
         fold_held[label] = [{c: float(r[f"test_{c}"]) for c in cols} for _, r in rows.iterrows()]
-    held = main[main["kind"] == "tuned_held_out"]
     return NoPriorRun(folds_csv=folds_csv, dataset=str(context["dataset"]), orientation=str(context["orientation"]),
                       traces=str(context["traces"]), criterion=str(context["criterion"]), command=command,
                       fold_tests=fold_tests, fold_settings=fold_settings, fold_held_out=fold_held,
@@ -894,13 +916,12 @@ def prior_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> list[d
                      "n_traces": int(o.held_out["n_traces"]), **{c: o.held_out[c] for c in cols},
                      "criterion": o.criterion, "criterion_value": criterion_value(o.held_out, o.criterion),
                      "chosen_per_fold": per_fold, "chosen_all_users": "with the prior, per fold: " + summary})
-        if o.label in no_prior.held_out:
-            s = no_prior.held_out[o.label]
-            rows.append({"estimator": o.label, "kind": "no_prior_held_out", "n_settings": len(o.settings),
-                         "n_traces": int(o.held_out["n_traces"]), **s, "criterion": o.criterion,
-                         "criterion_value": criterion_value(s, o.criterion),
-                         "chosen_per_fold": " | ".join(knobs_text(x) for x in no_prior.fold_settings[o.label]),
-                         "chosen_all_users": knobs_text(no_prior.chosen_all.get(o.label, {}))})
+        s = no_prior.held_out[o.label]
+        rows.append({"estimator": o.label, "kind": "no_prior_held_out", "n_settings": len(o.settings),
+                     "n_traces": int(o.held_out["n_traces"]), **s, "criterion": o.criterion,
+                     "criterion_value": criterion_value(s, o.criterion),
+                     "chosen_per_fold": " | ".join(knobs_text(x) for x in no_prior.fold_settings[o.label]),
+                     "chosen_all_users": knobs_text(no_prior.chosen_all[o.label])})
     return rows
 
 
@@ -908,12 +929,11 @@ def prior_fold_rows(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun) -> l
     rows = []
     for o in outcomes:
         for f in o.folds:
-            before = no_prior.fold_held_out.get(o.label, [{}] * len(o.folds))[f.fold]
+            before = no_prior.fold_held_out[o.label][f.fold]
             rows.append({"estimator": o.label, "fold": f.fold, "test_users": fold_test_text(f.test_users),
                          "chosen": knobs_text(o.settings[f.setting]),
-                         **{f"test_{j}_{st}_cm": f.test[f"{j}_{st}_cm"] for j in JOINTS for st in STATS},
-                         **{f"no_prior_test_{j}_{st}_cm": before.get(f"{j}_{st}_cm", float("nan"))
-                            for j in JOINTS for st in STATS}})
+                         **{f"test_{c}": f.test[c] for c in ERROR_COLS},
+                         **{f"no_prior_test_{c}": before[c] for c in ERROR_COLS}})
     return rows
 
 
@@ -923,7 +943,7 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
     same prior, then per held-out user, then every setting with the prior over all users."""
     cols = ERROR_COLS
     lines = [f"# {title}", "", f"`{command}`", "",
-             f"Protocol (docs/tuning.md, \"Posture priors on real data (held out)\"): {len(outcomes[0].folds) if outcomes else 0} "
+             f"Protocol (docs/tuning.md, \"Posture priors on real data (held out)\"): {len(outcomes[0].folds)} "
              f"folds over {n_users} users, as in the run without a prior whose choices are used "
              f"(`{no_prior.folds_csv.name}`, criterion `{no_prior.criterion}`); each fold's knobs are the ones that "
              "fold chose without a prior, the prior is added at a weight fixed in advance "
@@ -942,25 +962,58 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
         return f"{r[0]}, {r[1]}; {r[2]}, {r[3]}"
 
     for o in sorted(outcomes, key=lambda o: criterion_value(o.held_out, o.criterion)):
-        before = no_prior.held_out.get(o.label)
+        before = no_prior.held_out[o.label]
         vs = "-" if centroid is None or o is centroid else rel4(o.held_out, centroid.held_out)
         knobs = sorted({knobs_text(o.settings[i]) for i in o.fold_setting})
         plain = no_prior.held_out.get(CENTROID)
         vs_plain = "-" if plain is None else rel4(o.held_out, plain)
-        lines.append(f"| {o.label} | {four(before) if before else '-'} | **{four(o.held_out)}** | "
-                     f"{rel4(o.held_out, before) if before else '-'} | {vs} | {vs_plain} | {'; '.join(knobs)} |")
+        lines.append(f"| {o.label} | {four(before)} | **{four(o.held_out)}** | "
+                     f"{rel4(o.held_out, before)} | {vs} | {vs_plain} | {'; '.join(knobs)} |")
     lines += ["", "Per held-out user (its fold's knobs; its prior fitted on the other users):", "",
               "| estimator | held-out users | knobs | no prior: elbow median / p90, wrist median / p90 | with the prior |",
               "|---|---|---|---|---|"]
     for o in outcomes:
         for f in o.folds:
-            before = no_prior.fold_held_out.get(o.label, [None] * len(o.folds))[f.fold]
+            before = no_prior.fold_held_out[o.label][f.fold]
             lines.append(f"| {o.label} | {fold_test_text(f.test_users)} | {knobs_text(o.settings[f.setting])} | "
-                         f"{four(before) if before else '-'} | {four(f.test)} |")
+                         f"{four(before)} | {four(f.test)} |")
     lines += ["", "Each setting with the prior over all users (each user's prior fitted on the others; in-sample "
               "for the knobs, shown for the shape):", "",
               "| estimator | setting | elbow median / p90, wrist median / p90 | criterion |", "|---|---|---|---:|"]
     for o in outcomes:
         for i, s in enumerate(o.all_users):
             lines.append(f"| {o.label} | {knobs_text(o.settings[i])} | {four(s)} | {_fmt(criterion_value(s, o.criterion))} |")
+    return "\n".join(lines) + "\n"
+
+
+def nested_prior_markdown(result: Mapping[str, Mapping[str, Any]], no_prior: NoPriorRun,
+                          command: str) -> str:
+    """The nested prior table (docs/tuning.md, "Nested: the prior chosen per fold"): per estimator
+    the held-out errors without a prior and with the option each fold chose, against the centroid
+    chosen the same way, then per fold the option, every option's training criterion and the
+    held-out errors. ``result``: what commands.tuning.nested_prior returns (its options' .text()
+    names them)."""
+    cols = ERROR_COLS
+    lines = [f"# Posture priors chosen per fold (nested), held out: {no_prior.dataset}, orientation="
+             f"{no_prior.orientation}, traces {no_prior.traces}", "", f"`{command}`", "",
+             "Each fold's knobs: its choice without a prior (`" + no_prior.folds_csv.name + "`). The prior option "
+             "(none, or a floor and weight) is chosen per fold on the training users, each with a prior fitted on "
+             "the users other than itself and the held-out ones; the held-out users are scored with a prior fitted "
+             f"on every other user. Criterion `{no_prior.criterion}`. Errors in cm, pooled over the held-out users.", "",
+             "| estimator | no prior (held out) | prior chosen per fold (held out) | vs the centroid, each chosen per fold | "
+             "options chosen |", "|---|---|---|---|---|"]
+    c = result.get(CENTROID)
+    for label, r in result.items():
+        vs = "-" if c is None or label == CENTROID else ", ".join(_rel(r["held_out"][k], c["held_out"][k]) for k in cols)
+        counts: dict = {}
+        for _, o, _ in r["folds"]:
+            counts[o.text()] = counts.get(o.text(), 0) + 1
+        lines.append(f"| {label} | {four(no_prior.held_out[label])} | **{four(r['held_out'])}** | {vs} | "
+                     + "; ".join(f"{k} ({n})" for k, n in counts.items()) + " |")
+    lines += ["", "| estimator | held-out users | knobs | option chosen | training criterion per option | held out |",
+              "|---|---|---|---|---|---|"]
+    for label, r in result.items():
+        for (test, o, scores), knobs, s in zip(r["folds"], r["knobs"], r["per_user"]):
+            sc = ", ".join(f"{x.text()}: {v:.2f}" for x, v in zip(r["options"], scores))
+            lines.append(f"| {label} | {fold_test_text(test)} | {knobs_text(knobs)} | {o.text()} | {sc} | {four(s)} |")
     return "\n".join(lines) + "\n"

@@ -11,6 +11,8 @@ prior cells (the leak the protocol avoids), which shows that the comparison can 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -20,6 +22,7 @@ from armtrak_bench.arm import priors
 from armtrak_bench.commands import tuning as tuning_cli
 from armtrak_bench.errors import ConfigError, DataError
 from armtrak_bench.evaluation import runner, tuning
+from armtrak_bench.paths import RESULTS_DIR
 
 TINY3 = ["dataset=sim_quick", "dataset.n_users=3", "dataset.free_form_s=6", "dataset.below_shoulder_s=6",
          "dataset.gestures=[circle]"]
@@ -122,6 +125,13 @@ def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_p
     leak_moved = [lk.folds[fold_of_held].train_criteria != lb.folds[fold_of_held].train_criteria
                   for lk, lb in zip(leaky.outcomes, leaky_bent.outcomes)]
     assert any(leak_moved)
+    # A run like the leaky one says so in its table, and the prior protocol refuses its choices.
+    assert plain.prior == "none" and leaky.prior == "leave_one_user_out"
+    first = leaky.plans[0].cells[0]
+    tuning_cli.write_outputs(leaky, first.dataset_name, first.orientation_name, "python -m ... (test)",
+                             tmp_path / "leaky", None)
+    with pytest.raises(DataError, match="'prior': is leave_one_user_out"):
+        tuning.read_no_prior_run(tmp_path / "leaky" / f"tune_{first.dataset_name}_{first.orientation_name}_folds.csv")
 
 
 def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
@@ -153,6 +163,38 @@ def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
     assert tuning_cli.prior_suffix(1.0) == "_prior" and tuning_cli.prior_suffix(0.5) == "_prior_w0.5"
 
 
+def _header(path) -> list[str]:
+    return Path(path).read_text().splitlines()[0].split(",")
+
+
+def test_the_writers_write_the_tables_builders_text_in_the_committed_layout(tmp_path, monkeypatch):
+    """Both writers (one shared table writer and config writer): each .md is its builder's text,
+    and each csv has the columns, in the order, of the committed tables of its kind (so a new
+    table reads as the committed ones do)."""
+    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "w", monkeypatch)
+    tables = tmp_path / "w" / "tables"
+    first = plain.plans[0].cells[0]
+    stem = f"tune_{first.dataset_name}_{first.orientation_name}"
+    title = f"Cross-validated tuning: {first.dataset_name}, orientation={first.orientation_name}"
+    assert (tables / f"{stem}.md").read_text() == tuning.markdown(plain.outcomes, title, "python -m ... (test)",
+                                                                  len(plain.users), len(plain.folds))
+    committed = RESULTS_DIR / "tables"
+    # The committed tables without a prior were written before the prior column (after the command).
+    old = _header(committed / "tune_mocap_oracle_mean_median_p90.csv")
+    at = old.index("command") + 1
+    assert _header(tables / f"{stem}.csv") == [*old[:at], "prior", *old[at:]]
+    assert _header(tables / f"{stem}_folds.csv") == _header(committed / "tune_mocap_oracle_mean_median_p90_folds.csv")
+
+    written = tuning_cli.write_prior_outputs(clean, "python -m ... --prior-at X", tmp_path / "out", tmp_path / "conf")
+    md, csv, folds_csv = written[:3]
+    assert md.read_text() == tuning.prior_markdown(
+        clean.outcomes, no_prior, f"Posture priors, held out: {no_prior.dataset}, orientation={no_prior.orientation}",
+        "python -m ... --prior-at X", len(clean.users), 1.0)
+    assert _header(csv) == _header(committed / "tune_mocap_oracle_mean_median_p90_prior.csv")
+    assert _header(folds_csv) == _header(committed / "tune_mocap_oracle_mean_median_p90_prior_folds.csv")
+    assert [p.parent.name for p in written[3:]] == [f"{stem.removeprefix('tune_')}_prior"] * 2
+
+
 def test_knobs_text_reads_back():
     for setting in ({}, {"sigma_accel": 4.0, "project_to_sphere": False}, {"cloud_softness_deg": 0},
                     {"cloud_tolerance_deg": 25.0, "cloud_softness_deg": 5.0}):
@@ -162,11 +204,16 @@ def test_knobs_text_reads_back():
         tuning.parse_knobs_text("sigma_accel 4")
     with pytest.raises(DataError, match="does not read back"):
         tuning.parse_knobs_text("v=0.50")
+    # A string value yaml cannot read is written as it is, and read back as that string.
+    assert tuning.knobs_text({"v": "["}) == "v=[" and tuning.parse_knobs_text("v=[") == {"v": "["}
 
 
-def _tables(tmp_path, command: str):
+def _tables(tmp_path, command: str, prior: str | None = None):
+    """A main and a folds table of a run on two users, as the tuning command writes them; with
+    ``prior``, the main table has the prior column (else: written before it, as committed ones)."""
     pd.DataFrame([{"dataset": "d", "orientation": "oracle", "traces": "all", "command": command,
-                   "estimator": "averaging", "kind": "tuned_held_out", "criterion": "mean_median",
+                   **({} if prior is None else {"prior": prior}), "estimator": "averaging",
+                   "kind": "tuned_held_out", "criterion": "mean_median",
                    "chosen_all_users": "defaults", "elbow_median_cm": 1.0, "elbow_p90_cm": 2.0,
                    "wrist_median_cm": 1.0, "wrist_p90_cm": 2.0}]).to_csv(tmp_path / "tune_d_oracle.csv", index=False)
     pd.DataFrame([{"estimator": "averaging", "fold": f, "test_users": u, "chosen": "defaults",
@@ -176,13 +223,51 @@ def _tables(tmp_path, command: str):
 
 
 def test_a_run_that_chose_with_a_prior_is_refused(tmp_path):
+    # The prior column says it (the command is not read then) ...
+    for command in ("python -m armtrak_bench.commands.tuning dataset=d",
+                    "python -m armtrak_bench.commands.tuning dataset=d prior=none"):
+        path = _tables(tmp_path, command, prior="leave_one_user_out")
+        with pytest.raises(DataError, match="'prior': is leave_one_user_out.*held-out users' truth"):
+            tuning.read_no_prior_run(path)
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=leave_one_user_out",
+                   prior="none")
+    assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    # ... and in a table written before the column, the command's prior= override (the fallback).
     path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=leave_one_user_out")
-    with pytest.raises(DataError, match="prior=leave_one_user_out.*held-out users' truth"):
+    with pytest.raises(DataError, match="'prior': is leave_one_user_out.*held-out users' truth"):
         tuning.read_no_prior_run(path)
     path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d prior=none")
     assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d")
+    assert tuning.read_no_prior_run(path).fold_tests == {"averaging": ["a", "b"]}
+    # The committed tables: one without a prior (written before the column) is read, a prior
+    # table's own folds table is refused by its prior column.
+    committed = RESULTS_DIR / "tables"
+    assert set(tuning.read_no_prior_run(committed / "tune_mocap_oracle_mean_median_p90_folds.csv").fold_tests) \
+        == {"averaging", "smoother", "smoother_tail"}
+    with pytest.raises(DataError, match="'prior': is leave_one_user_out"):
+        tuning.read_no_prior_run(committed / "tune_mocap_oracle_mean_median_p90_prior_folds.csv")
     with pytest.raises(DataError, match="_folds.csv"):
         tuning.read_no_prior_run(tmp_path / "tune_d_oracle.csv")
+
+
+def test_a_folds_table_and_a_main_table_of_different_runs_are_refused(tmp_path):
+    """Every estimator of the folds table has held-out rows in the main table and the other way
+    round (what the prior tables' rows rely on), and there is at least one."""
+    path = _tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d")
+    folds = pd.read_csv(path)
+    pd.concat([folds, folds.assign(estimator="smoother")]).to_csv(path, index=False)
+    with pytest.raises(DataError, match=r"names \['averaging', 'smoother'\].*name \['averaging'\]"):
+        tuning.read_no_prior_run(path)
+    folds.iloc[:0].to_csv(path, index=False)
+    with pytest.raises(DataError, match="names no estimator"):
+        tuning.read_no_prior_run(path)
+
+
+def test_the_nested_prior_needs_an_option(tmp_path):
+    no_prior = tuning.read_no_prior_run(_tables(tmp_path, "python -m armtrak_bench.commands.tuning dataset=d"))
+    with pytest.raises(ConfigError, match="has no option"):
+        tuning_cli.nested_prior(no_prior, None, TINY3, [])
 
 
 def test_folds_of_another_dataset_and_a_prior_override_are_refused(tmp_path):
@@ -226,7 +311,7 @@ def test_the_nested_prior_choice_never_sees_the_held_out_truth(tmp_path, monkeyp
         for (_, _, scores), (_, _, scores_b) in zip(clean[label]["folds"], bent[label]["folds"]):
             assert scores[0] == scores_b[0]
     assert any(moved)
-    md = tuning_cli.nested_prior_markdown(clean, tuning.read_no_prior_run(
+    md = tuning.nested_prior_markdown(clean, tuning.read_no_prior_run(
         tmp_path / "clean" / "tables" / "tune_sim_quick_oracle_folds.csv"), "python -m ...")
     assert "chosen per fold (nested)" in md and "| smoother |" in md
 
