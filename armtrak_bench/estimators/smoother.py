@@ -20,13 +20,12 @@ calibration knob fitted on training users; the point estimate always uses the un
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from armtrak_bench.hmm import frame_rotation, torso_accel
+from armtrak_bench.hmm import torso_accel
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import OnlineEstimator, OnlineState
 from armtrak_bench.hmm.family import OnlineSmoother
@@ -166,13 +165,9 @@ class Smoother(HmmKnobs, OnlineEstimator):
         return np.minimum(step_times(float(t[0]), float(t[-1]), self.dt_s), t[-1])
 
     def start(self, trace: Trace, rng: np.random.Generator) -> _SmootherState:
-        frame_info = {}
-        if self.frame_rotation_passes:
-            # docs/torso_model.md: the torso frame's rotation, a plug-in of earlier passes'
-            # wrist; offline only (checked), so the whole trace may be read here.
-            plain = dataclasses.replace(self, frame_rotation_passes=0)
-            trace, frame_info = frame_rotation.frame_corrected_trace(
-                lambda tr: plain.estimate(tr, rng), trace, self.frame_rotation_passes)
+        # docs/torso_model.md: the torso frame's rotation from earlier passes; offline only
+        # (checked), so the whole trace may be read here.
+        trace, frame_info = self.frame_corrected(trace, rng)
         problem, obs, grid = self.build_problem(trace, BYTES_PER_STATE)
         lag = 10**9 if self.lag_steps is None else int(self.lag_steps)
         prior = self.torso_prior()

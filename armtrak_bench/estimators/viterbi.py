@@ -12,14 +12,13 @@ the end of the trace (latency = trace end - t).
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 from dataclasses import dataclass
 from typing import Callable, ClassVar
 
 import numpy as np
 
-from armtrak_bench.hmm import frame_rotation, torso_accel
+from armtrak_bench.hmm import torso_accel
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.estimator import Estimator
 from armtrak_bench.hmm.problem import Decoded, HmmProblem, check_memory, viterbi_reference
@@ -76,12 +75,7 @@ class Viterbi(HmmKnobs, Estimator):
         check_threads_knob(self)
 
     def estimate(self, trace: Trace, rng: np.random.Generator) -> Estimates:
-        frame_info = {}
-        if self.frame_rotation_passes:
-            # docs/torso_model.md: the torso frame's rotation, a plug-in of earlier passes' wrist.
-            plain = dataclasses.replace(self, frame_rotation_passes=0)
-            trace, frame_info = frame_rotation.frame_corrected_trace(
-                lambda tr: plain.estimate(tr, rng), trace, self.frame_rotation_passes)
+        trace, frame_info = self.frame_corrected(trace, rng)  # docs/torso_model.md
         decode, bytes_per_state = resolve_decoder(self.decoder, f"estimator '{self.name}'")
         budget = int(self.memory_budget_gb * 1e9)
         if self.decoder == "fast":

@@ -17,13 +17,17 @@ Two pieces of it are known to an estimator:
 
 - w: the gyro gives the watch's inertial angular velocity in the watch frame, the torso view
   gives R_watch in TCS, whose own rate is the watch's rate relative to the TCS; the difference,
-  turned into TCS, is the TCS's rate (``tcs_angular_velocity``). A view whose TCS does not turn
-  (the complementary filter's, whose facing is fixed) gives w close to 0, and the correction
-  vanishes by itself.
-- p, p': the wrist track is what the estimator estimates. The correction is therefore a plug-in
+  turned into TCS, is the TCS's rate (``tcs_angular_velocity``). The TCS is upright (yaw only,
+  docs/conventions.md sec. 2), so only its vertical component is kept: the others are the
+  estimate's error. A view whose TCS does not turn (the complementary filter's, whose facing fix
+  is held) gives w near 0 and a small correction.
+- p: the wrist track is what the estimator estimates. The correction is therefore a plug-in
   (``frame_corrected_trace``): a first pass without it, the frame terms of its wrist track
   subtracted from the view's acceleration, the estimator again on the corrected view, as many
   passes as asked. Each pass is an exact decode of an ordinary problem: no decoder changes.
+  The plug-in keeps the Euler and centripetal terms, which need the track's position only, and
+  drops the Coriolis term 2 w x p': the velocity of a grid-quantised 5 Hz track is as noisy as
+  that term is large, and subtracting it made the p90 worse (docs/torso_model.md measures both).
 """
 
 from __future__ import annotations
@@ -49,48 +53,57 @@ def frame_acceleration(omega: np.ndarray, omega_dot: np.ndarray, p: np.ndarray,
 def tcs_angular_velocity(torso: TorsoView, gyro: SensorStream) -> np.ndarray:
     """(N, 3) the TCS's angular velocity against the inertial frame, TCS coordinates, rad/s, at
     the view's times: R_watch (gyro - w_rel), with w_rel the watch's rate relative to the TCS in
-    watch coordinates (central differences of the view's orientation; one-sided at the ends)."""
-    t = torso.t
+    watch coordinates, then only its vertical component (the TCS is upright: w = psi' z).
+
+    w_rel is the forward difference log(Q_k^T Q_{k+1}) / dt of the view's orientation Q (the
+    last sample repeats the one before), the convention of the project's gyro synthesis
+    (``simulation.imu.ideal_angular_rate``), so that a view and a gyro of the same motion cancel
+    sample by sample."""
     r = Rotation.from_quat(torso.quat_watch)
-    g = np.stack([np.interp(t, gyro.t, gyro.data[:, i]) for i in range(3)], axis=1)
-    rel = np.empty_like(g)
-    step = (r[:-1].inv() * r[1:]).as_rotvec() / np.diff(t)[:, None]
-    rel[1:-1] = 0.5 * (step[:-1] + step[1:])
-    rel[0], rel[-1] = step[0], step[-1]
-    return r.apply(g - rel)
+    step = (r[:-1].inv() * r[1:]).as_rotvec() / np.diff(torso.t)[:, None]
+    rel = np.vstack([step, step[-1:]])
+    # the gyro at the view's times (orientation.sources.resample_stream does the same, but hmm/
+    # sits below orientation/ in the layers: pyproject.toml [tool.importlinter])
+    g = np.stack([np.interp(torso.t, gyro.t, gyro.data[:, i]) for i in range(3)], axis=1)
+    omega = r.apply(g - rel)
+    omega[:, :2] = 0.0
+    return omega
 
 
-def frame_terms_of_track(torso: TorsoView, gyro: SensorStream, track_t: np.ndarray,
-                         wrist: np.ndarray) -> np.ndarray:
-    """(N, 3) the frame terms at the view's times for a wrist track (track_t, wrist) in TCS: a
-    cubic spline through the track gives p and p' (held at its ends outside it)."""
+def frame_terms_of_track(omega: np.ndarray, omega_dot: np.ndarray, t: np.ndarray,
+                         track_t: np.ndarray, wrist: np.ndarray, where: str,
+                         coriolis: bool = False) -> np.ndarray:
+    """(N, 3) the frame terms at times t (where omega, omega_dot are given) of a wrist track
+    (track_t, wrist) in TCS, through a cubic spline of the track (t clipped to its span);
+    ``coriolis`` adds 2 w x p' (the plug-in leaves it out: module docstring)."""
     keep = np.isfinite(wrist).all(axis=1)
     tt, ww = np.asarray(track_t, float)[keep], np.asarray(wrist, float)[keep]
     if len(tt) < 4:
-        raise DataError(f"torso view '{torso.source}'", "wrist", f"has {len(tt)} finite estimates, "
-                        "too few for the frame correction's spline (4 or more)",
+        raise DataError(where, "frame_rotation_passes", f"the first pass gave {len(tt)} finite "
+                        "wrist estimates, too few for the correction's spline (4 or more)",
                         "use a longer trace or set estimator.frame_rotation_passes=0")
     spline = CubicSpline(tt, ww, axis=0)
-    t = np.clip(torso.t, tt[0], tt[-1])
-    omega = tcs_angular_velocity(torso, gyro)
-    omega_dot = np.gradient(omega, torso.t, axis=0)
-    return frame_acceleration(omega, omega_dot, spline(t), spline(t, 1))
+    tc = np.clip(t, tt[0], tt[-1])
+    p_dot = spline(tc, 1) if coriolis else np.zeros((len(tc), 3))
+    return frame_acceleration(omega, omega_dot, spline(tc), p_dot)
 
 
-def frame_corrected_trace(estimate, trace: Trace, passes: int) -> tuple[Trace, dict]:
+def frame_corrected_trace(estimate, trace: Trace, passes: int, where: str) -> tuple[Trace, dict]:
     """The trace whose torso view's acceleration has the frame terms of the wrist track removed,
     after ``passes`` rounds of ``estimate(trace) -> Estimates`` (the estimator without the
-    correction), each on the previous round's corrected view; and diagnostics (the rms of the
-    last correction, m/s^2)."""
+    correction), each correcting the RAW view with the previous round's track; and diagnostics
+    (the rms of the last correction, m/s^2). ``where`` names the estimator in errors."""
     if trace.torso is None:
         raise DataError(f"trace '{trace.trace_id}'", "torso", "has no torso view",
                         "run estimators through the runner, which attaches one")
     view = trace.torso
+    omega = tcs_angular_velocity(view, trace.gyro)
+    omega_dot = np.gradient(omega, view.t, axis=0)
     current = trace
     correction = np.zeros_like(view.accel)
     for _ in range(passes):
         est: Estimates = estimate(current)
-        correction = frame_terms_of_track(view, trace.gyro, est.t, est.wrist)
+        correction = frame_terms_of_track(omega, omega_dot, view.t, est.t, est.wrist, where)
         current = trace.with_torso(dataclasses.replace(view, accel=view.accel - correction))
     return current, {"frame_rotation_passes": int(passes),
                      "frame_correction_rms": float(np.sqrt(np.mean(correction**2)))}

@@ -30,6 +30,7 @@ sigma is more faithful.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar
 
@@ -251,6 +252,18 @@ class HmmKnobs(CloudKnobs):
             raise ConfigError(_where(self), "frame_rotation_passes", "the frame correction is only "
                               "wired into the offline viterbi and smoother",
                               "set estimator.frame_rotation_passes=0 or use one of those estimators")
+
+    def frame_corrected(self, trace: Trace, rng) -> tuple[Trace, dict]:
+        """The trace to estimate from, and diagnostics: with frame_rotation_passes > 0 the view
+        corrected for the torso frame's rotation from this estimator's own earlier passes
+        (hmm/frame_rotation.py; offline estimators only, checked), else the trace itself."""
+        if not self.frame_rotation_passes:
+            return trace, {}
+        from armtrak_bench.hmm import frame_rotation
+
+        plain = dataclasses.replace(self, frame_rotation_passes=0)
+        return frame_rotation.frame_corrected_trace(lambda tr: plain.estimate(tr, rng), trace,
+                                                    self.frame_rotation_passes, _where(self))
 
     def knobs(self) -> dict:
         """Every knob, except frame_rotation_passes at 0 (off): the knob hash, and so the stored

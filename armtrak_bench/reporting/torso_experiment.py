@@ -67,6 +67,8 @@ the TRUE wrist track and torso yaw rate (docs/torso_model.md, "The torso frame's
 ``both_truth`` both (mocap only)."""
 
 VARIANTS = _variants()
+TRUTH_VARIANTS = {f"{est}_{c}": c for est in ("viterbi", "smoother") for c in TRUTH_CORRECTIONS}
+"""Variant name -> its truth correction (``truth_correction``'s kind)."""
 
 
 def truth_correction(kind: str, trace, view, shoulder) -> np.ndarray | None:
@@ -145,6 +147,11 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
     from armtrak_bench.orientation.sources import ComplementaryOrientation, OracleOrientation
 
     source = OracleOrientation() if orientation == "oracle" else ComplementaryOrientation()
+    if orientation != "oracle" and any(n in TRUTH_VARIANTS for n in variants):
+        # the truth's torso frame turns, an estimated view's need not: its corrections would be
+        # subtracted in a frame they do not belong to
+        raise ValueError(f"the truth-corrected variants ({', '.join(n for n in variants if n in TRUTH_VARIANTS)}) "
+                         "are upper bounds for the oracle view only: run them with --orientation oracle")
     traces = load_mocap_with_shoulder() if dataset == "mocap" else load_utd(users)
     out.parent.mkdir(parents=True, exist_ok=True)
     extra = {"grid_spacing_cm": grid_spacing_cm}
@@ -165,10 +172,8 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
             for name in variants:
                 kind, knobs = VARIANTS[name]
                 b = blind
-                fix = next((c for c in TRUTH_CORRECTIONS if name.endswith("_" + c)
-                            and name[:-len(c) - 1] in ("viterbi", "smoother")), None)
-                if fix is not None:
-                    corr = truth_correction(fix, trace, view, shoulder)
+                if name in TRUTH_VARIANTS:
+                    corr = truth_correction(TRUTH_VARIANTS[name], trace, view, shoulder)
                     if corr is None:
                         continue
                     b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - corr))
@@ -254,17 +259,21 @@ def residual_stats(dt: float = 0.2) -> list[dict]:
     """The observation's residual against the TRUE arm, per part removed (mocap, oracle view):
     the rms per axis, over the HMM steps of the moving and of the still clips, of eq. 13's
     elbow acceleration minus the true elbow path's second difference, then also minus the true
-    shoulder acceleration, the true frame terms (``truth_correction``), both, and the frame
-    terms the estimator can compute (the TCS rate from the gyro and the view, the true wrist
-    track: ``frame_rotation.frame_terms_of_track``). Printed, and returned as rows."""
+    shoulder acceleration, the true frame terms (``truth_correction``), both, the frame terms
+    with the rate from the gyro and the view (``frame_rotation.tcs_angular_velocity``) and the
+    true wrist track, and the plug-in's terms (that rate, no Coriolis term, the wrist track of
+    the default viterbi's and smoother's first pass: what ``frame_rotation_passes=1``
+    subtracts; and with the Coriolis term of that track, which the plug-in leaves out). Printed,
+    and returned as rows."""
+    from armtrak_bench.estimators.smoother import Smoother
     from armtrak_bench.estimators.viterbi import Viterbi
-    from armtrak_bench.hmm.frame_rotation import frame_terms_of_track
+    from armtrak_bench.hmm.frame_rotation import frame_terms_of_track, tcs_angular_velocity
     from armtrak_bench.hmm.observation import triangular_filter
     from armtrak_bench.orientation.sources import OracleOrientation
 
     knobs = Viterbi(dt_s=dt)
-    parts = {"observation": [], "minus shoulder": [], "minus frame terms": [],
-             "minus both": [], "minus frame terms (gyro rate)": []}
+    firsts = {"viterbi": Viterbi(dt_s=dt), "smoother": Smoother(dt_s=dt)}
+    parts = {}
     moving_steps = []
     for trace, shoulder in load_mocap_with_shoulder():
         blind = estimator_input(trace, OracleOrientation(), seed=0)
@@ -275,18 +284,27 @@ def residual_stats(dt: float = 0.2) -> list[dict]:
         resid = obs.elbow_accel[1:-1] - (elbow[2:] - 2 * elbow[1:-1] + elbow[:-2]) / dt**2
         shoulder_k = at(shoulder)
         frame_k = at(truth_correction("rot_truth", trace, view, None))
-        gyro_k = at(frame_terms_of_track(view, trace.gyro, tr.t, tr.wrist))
-        for name, x in (("observation", resid), ("minus shoulder", resid - shoulder_k),
-                        ("minus frame terms", resid - frame_k),
-                        ("minus both", resid - shoulder_k - frame_k),
-                        ("minus frame terms (gyro rate)", resid - gyro_k)):
-            parts[name].append(x)
+        omega = tcs_angular_velocity(view, trace.gyro)
+        omega_dot = np.gradient(omega, view.t, axis=0)
+        gyro_k = at(frame_terms_of_track(omega, omega_dot, view.t, tr.t, tr.wrist, "residuals",
+                                         coriolis=True))
+        rows = {"observation": resid, "minus shoulder": resid - shoulder_k,
+                "minus frame terms": resid - frame_k, "minus both": resid - shoulder_k - frame_k,
+                "minus frame terms (gyro rate)": resid - gyro_k}
+        for name, est in firsts.items():
+            first = est.estimate(blind, np.random.default_rng(0))
+            for coriolis in (False, True):
+                rows[f"minus plug-in terms ({name}{', Coriolis' if coriolis else ''})"] = resid - at(
+                    frame_terms_of_track(omega, omega_dot, view.t, first.t, first.wrist,
+                                         "residuals", coriolis=coriolis))
+        for name, x in rows.items():
+            parts.setdefault(name, []).append(x)
         moving_steps.append(np.full(len(resid), is_moving(trace.meta["shoulder_path_m"], trace.duration)))
     moving = np.concatenate(moving_steps)
-    rows = []
+    out = []
     for group, sel in (("moving", moving), ("still", ~moving)):
         for name, xs in parts.items():
             rms = np.sqrt(np.mean(np.concatenate(xs)[sel] ** 2, axis=0))
-            rows.append({"group": group, "residual": name, "x": rms[0], "y": rms[1], "z": rms[2]})
-            print(f"{group:7s} {name:32s} rms x y z {rms[0]:.2f} {rms[1]:.2f} {rms[2]:.2f} m/s^2")
-    return rows
+            out.append({"group": group, "residual": name, "x": rms[0], "y": rms[1], "z": rms[2]})
+            print(f"{group:7s} {name:44s} rms x y z {rms[0]:.2f} {rms[1]:.2f} {rms[2]:.2f} m/s^2")
+    return out

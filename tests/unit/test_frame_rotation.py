@@ -60,37 +60,42 @@ def test_a_fixed_frame_has_no_frame_terms_and_a_spin_gives_the_centripetal_term(
 
 def _view_and_gyro(rate_hz=200.0, duration=6.0):
     """A TCS turning with yaw(t); the watch turning inside it; the gyro the watch's inertial
-    rate in its own frame, exact (central differences of the analytic orientation)."""
+    rate in its own frame as the project synthesises it (``ideal_angular_rate``: forward
+    differences); and the TCS's yaw rate over each sample interval (the forward difference of
+    the yaw, which is what that convention makes the TCS's rate)."""
+    from armtrak_bench.simulation.imu import ideal_angular_rate
+
     t = np.arange(0.0, duration, 1.0 / rate_hz)
-    yaw = lambda s: 0.6 * np.sin(0.8 * s) + 0.3 * s  # noqa: E731
-    yaw_rate = 0.48 * np.cos(0.8 * t) + 0.3
-    tcs = lambda s: Rotation.from_euler("z", yaw(s)[:, None])  # noqa: E731
-    watch_in_tcs = lambda s: Rotation.from_rotvec(np.stack(  # noqa: E731
-        [0.5 * np.sin(1.3 * s), 0.4 * np.cos(0.9 * s), 0.7 * np.sin(0.5 * s) + 0.1], axis=-1))
-    watch = lambda s: tcs(s) * watch_in_tcs(s)  # noqa: E731
-    h = 1e-5
-    gyro = (watch(t - h).inv() * watch(t + h)).as_rotvec() / (2 * h)
-    view = TorsoView(t=t, quat_watch=watch_in_tcs(t).as_quat(), accel=np.zeros((len(t), 3)),
+    yaw = 0.6 * np.sin(0.8 * t) + 0.3 * t
+    tcs = Rotation.from_euler("z", yaw[:, None])
+    watch_in_tcs = Rotation.from_rotvec(np.stack(
+        [0.5 * np.sin(1.3 * t), 0.4 * np.cos(0.9 * t), 0.7 * np.sin(0.5 * t) + 0.1], axis=-1))
+    gyro = ideal_angular_rate(t, (tcs * watch_in_tcs).as_matrix())
+    view = TorsoView(t=t, quat_watch=watch_in_tcs.as_quat(), accel=np.zeros((len(t), 3)),
                      source="synthetic")
+    yaw_rate = np.append(np.diff(yaw) / np.diff(t), np.nan)
     return view, SensorStream(name="gyro", t=t, data=gyro, unit="rad/s"), yaw_rate
 
 
 def test_the_tcs_rate_is_recovered_from_the_gyro_and_the_view():
     view, gyro, yaw_rate = _view_and_gyro()
     omega = tcs_angular_velocity(view, gyro)
-    inner = slice(1, -1)  # one-sided differences at the two ends
-    np.testing.assert_allclose(omega[inner, 2], yaw_rate[inner], atol=2e-4)
-    np.testing.assert_allclose(omega[inner, :2], 0.0, atol=2e-4)
+    # sample by sample: the view's forward rate and the gyro's cancel but for the TCS's turn, up
+    # to the second-order (Baker-Campbell-Hausdorff) term of composing two rotations per sample
+    # (under 1e-6 rad/s here; central differences, the wrong convention, are 4e-4 off)
+    np.testing.assert_allclose(omega[:-1, 2], yaw_rate[:-1], atol=1e-5)
+    np.testing.assert_array_equal(omega[:, :2], 0.0)  # the TCS is upright: yaw only
+    assert np.ptp(omega[:, 2]) > 0.5
 
 
 def test_a_view_whose_frame_does_not_turn_gives_no_rate():
-    view, gyro, _ = _view_and_gyro()
-    # the gyro of a watch turning only inside a fixed TCS: the view's own rate
-    r = Rotation.from_quat(view.quat_watch)
-    rel = (r[:-1].inv() * r[1:]).as_rotvec() / np.diff(view.t)[:, None]
-    still = SensorStream(name="gyro", t=view.t[:-1] + 0.5 * np.diff(view.t), data=rel, unit="rad/s")
-    omega = tcs_angular_velocity(view, still)
-    assert np.abs(omega[5:-5]).max() < 5e-3
+    from armtrak_bench.simulation.imu import ideal_angular_rate
+
+    view, _, _ = _view_and_gyro()
+    # the gyro of the same watch motion inside a TCS fixed in the world
+    still = SensorStream(name="gyro", t=view.t, unit="rad/s", data=ideal_angular_rate(
+        view.t, Rotation.from_quat(view.quat_watch).as_matrix()))
+    np.testing.assert_allclose(tcs_angular_velocity(view, still), 0.0, atol=1e-9)
 
 
 def _turning_trace():
@@ -109,14 +114,17 @@ def _turning_trace():
 
 def test_the_correction_of_the_true_wrist_track_leaves_the_arm_acceleration_in_the_simulator():
     """The simulator synthesises the IMU from the world motion (its own code): with the oracle
-    view, its TCS acceleration minus the frame terms of the TRUE wrist track is the second
-    derivative of that track in TCS (the shoulder does not move in sim_quick-like presets)."""
+    view, its TCS acceleration minus the frame terms (the rate from the gyro and the view, all
+    three terms) of the TRUE wrist track is the second derivative of that track in TCS (the
+    shoulder does not move in sim_quick-like presets)."""
     from scipy.interpolate import CubicSpline
 
     trace, view = _turning_trace()
     tr = trace.truth
     assert np.ptp(np.unwrap(tr.yaw)) > 0.5  # the torso turns in this trace
-    corr = frame_terms_of_track(view, trace.gyro, tr.t, tr.wrist)
+    omega = tcs_angular_velocity(view, trace.gyro)
+    corr = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, tr.t, tr.wrist,
+                                "test", coriolis=True)
     t = np.clip(view.t, tr.t[0], tr.t[-1])
     arm = CubicSpline(tr.t, tr.wrist, axis=0)(t, 2)
     inner = slice(len(t) // 10, -len(t) // 10)
@@ -136,7 +144,7 @@ def test_the_plug_in_runs_the_passes_on_corrected_views():
         seen.append(tr.torso.accel.copy())
         return Averaging(grid_spacing_cm=8.0).estimate(tr, np.random.default_rng(0))
 
-    corrected, info = frame_corrected_trace(estimate, blind, 2)
+    corrected, info = frame_corrected_trace(estimate, blind, 2, "test")
     assert len(seen) == 2 and info["frame_rotation_passes"] == 2
     np.testing.assert_array_equal(seen[0], view.accel)  # the first pass sees the raw view
     assert not np.array_equal(seen[1], view.accel)  # the second the corrected one
@@ -144,7 +152,9 @@ def test_the_plug_in_runs_the_passes_on_corrected_views():
     # ignores the acceleration: both passes see the same track, so a cumulative correction
     # would subtract the terms twice)
     est = estimate(blind.with_torso(dataclasses.replace(view, accel=seen[1])))
-    terms = frame_terms_of_track(view, trace.gyro, est.t, est.wrist)
+    omega = tcs_angular_velocity(view, trace.gyro)
+    terms = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, est.t,
+                                 est.wrist, "test")
     np.testing.assert_array_equal(corrected.torso.accel, view.accel - terms)
     np.testing.assert_allclose(info["frame_correction_rms"], np.sqrt(np.mean(terms**2)))
     assert info["frame_correction_rms"] > 0.05
@@ -178,8 +188,10 @@ def test_the_estimators_decode_the_corrected_view(name):
     blind = trace.without_truth().with_torso(view)
     plain = cls(grid_spacing_cm=8.0)
     first = plain.estimate(blind, np.random.default_rng(0))
-    corrected = blind.with_torso(dataclasses.replace(
-        view, accel=view.accel - frame_terms_of_track(view, trace.gyro, first.t, first.wrist)))
+    omega = tcs_angular_velocity(view, trace.gyro)
+    terms = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, first.t,
+                                 first.wrist, "test")
+    corrected = blind.with_torso(dataclasses.replace(view, accel=view.accel - terms))
     by_hand = plain.estimate(corrected, np.random.default_rng(0))
     knob = cls(grid_spacing_cm=8.0, frame_rotation_passes=1).estimate(blind, np.random.default_rng(0))
     np.testing.assert_array_equal(knob.elbow, by_hand.elbow)
