@@ -11,6 +11,7 @@ from pathlib import Path
 from armtrak_bench.reporting.torso_experiment import (VARIANTS, residual_stats, run, shoulder_stats,
                                                       summarise)
 import armtrak_bench.reporting.torso_experiment as _lib
+from armtrak_bench.errors import ArmtrakError
 
 
 def main(argv=None):
@@ -46,8 +47,11 @@ def main(argv=None):
         unknown = [n for n in names if n not in VARIANTS]
         if unknown:
             ap.error(f"unknown variants {unknown}; known: {', '.join(VARIANTS)}")
-        run(a.dataset, a.orientation, names, a.out, users, limit=a.limit, start=a.start, stride=a.stride,
-            only_moving=a.only_moving)
+        try:
+            run(a.dataset, a.orientation, names, a.out, users, limit=a.limit, start=a.start,
+                stride=a.stride, only_moving=a.only_moving)
+        except ArmtrakError as exc:
+            ap.error(str(exc))
     else:
         print(f"{'variant':28s} {'n':>4s} {'trace-med el/wr':>16s} {'pooled med el/wr':>17s} "
               f"{'p90 el/wr':>12s} {'time s':>7s}")

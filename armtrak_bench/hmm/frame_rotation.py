@@ -26,8 +26,9 @@ Two pieces of it are known to an estimator:
   subtracted from the view's acceleration, the estimator again on the corrected view, as many
   passes as asked. Each pass is an exact decode of an ordinary problem: no decoder changes.
   The plug-in keeps the Euler and centripetal terms, which need the track's position only, and
-  drops the Coriolis term 2 w x p': the velocity of a grid-quantised 5 Hz track is as noisy as
-  that term is large, and subtracting it made the p90 worse (docs/torso_model.md measures both).
+  leaves out the Coriolis term 2 w x p' of the estimated track: with it the residual is smaller
+  but the decode worse, most of all the p90 (docs/torso_model.md measures both; why is not
+  measured).
 """
 
 from __future__ import annotations
@@ -79,8 +80,8 @@ def frame_terms_of_track(omega: np.ndarray, omega_dot: np.ndarray, t: np.ndarray
     keep = np.isfinite(wrist).all(axis=1)
     tt, ww = np.asarray(track_t, float)[keep], np.asarray(wrist, float)[keep]
     if len(tt) < 4:
-        raise DataError(where, "frame_rotation_passes", f"the first pass gave {len(tt)} finite "
-                        "wrist estimates, too few for the correction's spline (4 or more)",
+        raise DataError(where, "frame_rotation_passes", f"the wrist track has {len(tt)} finite "
+                        "estimates, too few for the correction's spline (4 or more)",
                         "use a longer trace or set estimator.frame_rotation_passes=0")
     spline = CubicSpline(tt, ww, axis=0)
     tc = np.clip(t, tt[0], tt[-1])
@@ -103,7 +104,8 @@ def frame_corrected_trace(estimate, trace: Trace, passes: int, where: str) -> tu
     correction = np.zeros_like(view.accel)
     for _ in range(passes):
         est: Estimates = estimate(current)
-        correction = frame_terms_of_track(omega, omega_dot, view.t, est.t, est.wrist, where)
+        correction = frame_terms_of_track(omega, omega_dot, view.t, est.t, est.wrist,
+                                          f"{where} on trace '{trace.trace_id}'")
         current = trace.with_torso(dataclasses.replace(view, accel=view.accel - correction))
     return current, {"frame_rotation_passes": int(passes),
                      "frame_correction_rms": float(np.sqrt(np.mean(correction**2)))}

@@ -216,11 +216,11 @@ class HmmKnobs(CloudKnobs):
     estimated from the observation alone, one decode."""
     frame_rotation_passes: int = 0
     """The torso frame's rotation (docs/torso_model.md, "The torso frame's rotation"): when the
-    torso turns, the observation carries the rotating frame's terms 2 w x v + w' x p +
-    w x (w x p) of the wrist track, w the TCS's angular velocity (from the gyro and the view's
-    orientation). n >= 1: estimate, subtract the terms of the estimated wrist track, estimate
-    again on the corrected view, n times (n + 1 decodes). 0: off (today's model exactly). Only
-    the offline viterbi and smoother use it."""
+    torso turns, the observation carries the rotating frame's terms of the wrist track. n >= 1:
+    estimate, subtract the Euler and centripetal terms w' x p + w x (w x p) of the estimated wrist
+    track p (w the TCS's yaw rate, from the gyro against the view's orientation; the Coriolis
+    term is left out, measured there), estimate again on the corrected view, n times (n + 1
+    decodes). 0: off (today's model exactly). Only the offline viterbi and smoother use it."""
 
     def __post_init__(self):
         super().__post_init__()

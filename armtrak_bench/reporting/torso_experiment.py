@@ -7,8 +7,8 @@ One row per (trace, variant): per-trace median elbow / wrist error and the step 
 quantiles are computed by ``summarise``. Variants are named in ``VARIANTS`` (estimator, knobs);
 ``*_truth``, ``*_rot_truth`` and ``*_both_truth`` variants run the default model on the
 observation corrected from the truth (upper bounds: ``TRUTH_CORRECTIONS``), ``*_rot1`` and
-``*_rot2`` the frame correction's knob (``frame_rotation_passes``), ``viterbi_student_t*`` the
-Student-t ablation.
+``*_rot2`` the frame correction's knob (``frame_rotation_passes``), ``*_rot1_coriolis`` one
+plug-in pass with the Coriolis term too, ``viterbi_student_t*`` the Student-t ablation.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from armtrak_bench.errors import ConfigError
 from armtrak_bench.hmm import torso_accel
 from armtrak_bench.evaluation.metrics import TraceRun
 from armtrak_bench.evaluation.runner import estimator_input, run_trace
@@ -35,6 +36,9 @@ def _variants() -> dict:
             v[f"{est}_{what}"] = (est, {})
         for n in (1, 2):
             v[f"{est}_rot{n}"] = (est, {"frame_rotation_passes": n})
+        # the plug-in with the Coriolis term of the first pass's track (which the knob leaves
+        # out): the estimator without the knob on the view corrected here (CORIOLIS_VARIANTS)
+        v[f"{est}_rot1_coriolis"] = (est, {})
     # _t<tau>: time scale tau at dt = 0.2 s (phi = exp(-0.2 / tau)); _c<phi>: phi itself.
     phis = {f"t{tau:g}": float(np.exp(-0.2 / tau)) for tau in (0.2, 0.5, 1.0, 2.0)}
     phis.update({f"c{c:g}": c for c in (-0.6, -0.3, 0.0, 0.3)})
@@ -69,6 +73,22 @@ the TRUE wrist track and torso yaw rate (docs/torso_model.md, "The torso frame's
 VARIANTS = _variants()
 TRUTH_VARIANTS = {f"{est}_{c}": c for est in ("viterbi", "smoother") for c in TRUTH_CORRECTIONS}
 """Variant name -> its truth correction (``truth_correction``'s kind)."""
+CORIOLIS_VARIANTS = {"viterbi_rot1_coriolis", "smoother_rot1_coriolis"}
+"""One plug-in pass with all three frame terms of the first pass's wrist track (the knob's
+correction plus the Coriolis term): the evidence for leaving that term out."""
+
+
+def coriolis_corrected(kind: str, knobs: dict, extra: dict, blind):
+    """The view of a ``CORIOLIS_VARIANTS`` run: the plain estimator's first pass, then its wrist
+    track's Euler, centripetal AND Coriolis terms subtracted (hmm/frame_rotation.py)."""
+    from armtrak_bench.hmm.frame_rotation import frame_terms_of_track, tcs_angular_velocity
+
+    view = blind.torso
+    first = _estimator(kind, knobs, extra).estimate(blind, np.random.default_rng(0))
+    omega = tcs_angular_velocity(view, blind.gyro)
+    terms = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, first.t,
+                                 first.wrist, f"trace '{blind.trace_id}'", coriolis=True)
+    return blind.with_torso(dataclasses.replace(view, accel=view.accel - terms))
 
 
 def truth_correction(kind: str, trace, view, shoulder) -> np.ndarray | None:
@@ -147,11 +167,13 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
     from armtrak_bench.orientation.sources import ComplementaryOrientation, OracleOrientation
 
     source = OracleOrientation() if orientation == "oracle" else ComplementaryOrientation()
-    if orientation != "oracle" and any(n in TRUTH_VARIANTS for n in variants):
+    truth_corrected = [n for n in variants if n in TRUTH_VARIANTS]
+    if orientation != "oracle" and truth_corrected:
         # the truth's torso frame turns, an estimated view's need not: its corrections would be
         # subtracted in a frame they do not belong to
-        raise ValueError(f"the truth-corrected variants ({', '.join(n for n in variants if n in TRUTH_VARIANTS)}) "
-                         "are upper bounds for the oracle view only: run them with --orientation oracle")
+        raise ConfigError("torso_experiment run", "--orientation", f"is {orientation!r} with the "
+                          f"truth-corrected variants {', '.join(truth_corrected)}, upper bounds "
+                          "for the oracle view only", "run them with --orientation oracle")
     traces = load_mocap_with_shoulder() if dataset == "mocap" else load_utd(users)
     out.parent.mkdir(parents=True, exist_ok=True)
     extra = {"grid_spacing_cm": grid_spacing_cm}
@@ -177,6 +199,8 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                     if corr is None:
                         continue
                     b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - corr))
+                elif name in CORIOLIS_VARIANTS:
+                    b = coriolis_corrected(kind, knobs, extra, blind)
                 t0 = time.perf_counter()
                 if kind == "student_t":
                     from armtrak_bench.estimators.viterbi import Viterbi

@@ -156,6 +156,10 @@ def test_the_plug_in_runs_the_passes_on_corrected_views():
     terms = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, est.t,
                                  est.wrist, "test")
     np.testing.assert_array_equal(corrected.torso.accel, view.accel - terms)
+    # the plug-in leaves out the Coriolis term of the estimated track (docs/torso_model.md)
+    with_coriolis = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, est.t,
+                                         est.wrist, "test", coriolis=True)
+    assert np.abs(with_coriolis - terms).max() > 0.05
     np.testing.assert_allclose(info["frame_correction_rms"], np.sqrt(np.mean(terms**2)))
     assert info["frame_correction_rms"] > 0.05
 

@@ -50,3 +50,23 @@ def test_variants_are_valid_estimator_knobs():
             Smoother(**knobs)
         else:
             assert kind == "student_t" and knobs["nu"] > 0, name
+
+
+def test_truth_corrected_variants_are_refused_off_the_oracle_before_any_data(tmp_path):
+    from armtrak_bench.errors import ConfigError
+    from armtrak_bench.reporting.torso_experiment import run
+
+    with pytest.raises(ConfigError, match="oracle"):
+        run("mocap", "complementary", ["smoother", "smoother_rot_truth"], tmp_path / "x.csv")
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_the_variant_maps_name_their_corrections():
+    from armtrak_bench.reporting.torso_experiment import CORIOLIS_VARIANTS, TRUTH_VARIANTS
+
+    assert TRUTH_VARIANTS["viterbi_rot_truth"] == "rot_truth"
+    assert TRUTH_VARIANTS["smoother_truth"] == "truth"
+    assert TRUTH_VARIANTS["smoother_both_truth"] == "both_truth"
+    assert "viterbi_rot1" not in TRUTH_VARIANTS and "viterbi_rot1" not in CORIOLIS_VARIANTS
+    assert CORIOLIS_VARIANTS <= set(VARIANTS)
+    assert VARIANTS["smoother_rot1"] == ("smoother", {"frame_rotation_passes": 1})
