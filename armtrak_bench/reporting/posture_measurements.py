@@ -4,8 +4,8 @@
 From a trace's ground truth (elbow direction and watch orientation in TCS) the five joint angles
 follow from the arm model's inverse (``point_cloud.inverse_postures``: four candidates, two
 shoulder branches times two forearm Euler branches); the one inside the range of motion is kept
-(the least out of it where none is inside, then clipped in), ties broken by continuity with the
-previous frame. The angles are summarised in the simulator's free coordinate x of
+(the least out of it where none is inside, each angle's violation the circular distance to its
+NEARER bound, then clipped to that bound), ties broken by continuity with the previous frame. The angles are summarised in the simulator's free coordinate x of
 ``motion.to_free`` (theta = lo + (hi - lo)(1 + tanh x) / 2, the full range of motion) by their
 mean and covariance: what ``motion.PostureSpec`` holds.
 
@@ -39,16 +39,33 @@ STRAIGHT_ELBOW_DEG = 5.0
 """Below this elbow flexion theta3 and theta5 are ill-posed (only their sum is seen): counted."""
 
 
+def circular_distances_outside(angle_deg: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                               ) -> tuple[np.ndarray, np.ndarray]:
+    """How far angles (degrees, any wrapping) lie below ``lo`` and above ``hi`` around the circle:
+    (lo - angle) mod 360 and (angle - hi) mod 360, both 0 for an angle inside [lo, hi] (ranges
+    narrower than 360 deg). An angle outside the range is nearer to the bound of the smaller one:
+    theta2 = -45 (the inverse wraps it to 315) is 5 deg below -40, not 195 above 120."""
+    a = np.asarray(angle_deg, float)
+    inside = ((a - lo) % 360.0) <= (hi - lo) + 1e-9
+    below = np.where(inside, 0.0, (lo - a) % 360.0)
+    above = np.where(inside, 0.0, (a - hi) % 360.0)
+    return below, above
+
+
 def joint_angles_from_truth(elbow: np.ndarray, r_watch: np.ndarray) -> dict[str, np.ndarray]:
     """Joint angles (N, 5), degrees, of truth frames: elbow (N, 3) and R_watch (N, 3, 3) in TCS.
 
     Returns ``theta`` (inside the range of motion), ``out_of_range_deg`` (N,: how far the best
-    candidate lay outside the range before it was clipped in, summed over joints).
+    candidate lay outside the range, around the circle to the nearer bound, before it was clipped
+    to that bound, summed over joints).
     """
     u = elbow / np.linalg.norm(elbow, axis=1, keepdims=True)
     cands = inverse_postures(u, r_watch)  # (N, 4, 5)
     lo, hi = RANGE_OF_MOTION_DEG[:, 0], RANGE_OF_MOTION_DEG[:, 1]
-    viol = (np.maximum(lo - cands, 0.0) + np.maximum(cands - hi, 0.0)).sum(axis=-1)  # (N, 4)
+    below, above = circular_distances_outside(cands, lo, hi)
+    viol = np.minimum(below, above).sum(axis=-1)  # (N, 4)
+    # an angle outside the range goes to the bound it is nearer to around the circle
+    cands = np.where((below > 0.0) & (below <= above), lo, np.where(above > 0.0, hi, cands))
     best = viol.min(axis=1)
     theta = np.empty((len(u), 5))
     prev = None
@@ -59,7 +76,7 @@ def joint_angles_from_truth(elbow: np.ndarray, r_watch: np.ndarray) -> dict[str,
         else:  # several candidates as good: the one nearest the previous frame's posture
             k = ok[np.argmin(np.abs(cands[i, ok] - prev).sum(axis=1))]
         prev = cands[i, k]
-        theta[i] = np.clip(prev, lo, hi)
+        theta[i] = np.clip(prev, lo, hi)  # only the 1e-9 tolerance of the inside test is left to clip
     return {"theta": theta, "out_of_range_deg": best}
 
 

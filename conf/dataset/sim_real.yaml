@@ -32,10 +32,10 @@ truth_skeleton:
   clock_offset_sd_s: 0.0094           # differs: UTD-MHAD, median standard error of the estimated IMU/skeleton offset (sync.py)
   clock_jitter_s: 0.0096              # differs: UTD-MHAD Kinect, frames on a 30 Hz clock with drops: (1/30)/sqrt(12)
 posture:                              # differs: mocap, the arm-posture distribution of half the performers (CMU 2, 5, 7, 13, 135; the rest and UTD-MHAD held out)
-  mean_x: [-0.287, -0.129, -0.208, -0.153, 0.399]   # differs: python -m armtrak_bench.commands.torso_motion --posture, mean of the joint angles' free coordinate x (theta1..theta5)
+  mean_x: [-0.514, -0.343, -0.542, -0.155, 0.395]   # differs: python -m armtrak_bench.commands.torso_motion --posture, mean of the joint angles' free coordinate x (theta1..theta5)
   cov_x:                              # differs: the same command, their covariance
-    - [0.753, 0.364, 0.513, -0.168, 0.211]
-    - [0.364, 0.767, 0.708, -0.069, 0.049]
-    - [0.513, 0.708, 0.953, -0.030, -0.023]
-    - [-0.168, -0.069, -0.030, 0.243, -0.147]
-    - [0.211, 0.049, -0.023, -0.147, 0.469]
+    - [0.746, 0.112, 0.290, -0.126, 0.261]
+    - [0.112, 0.196, 0.077, -0.017, 0.083]
+    - [0.290, 0.077, 0.482, 0.076, 0.004]
+    - [-0.126, -0.017, 0.076, 0.248, -0.139]
+    - [0.261, 0.083, 0.004, -0.139, 0.477]

@@ -11,7 +11,7 @@ from hypothesis import given, settings, strategies as st
 from armtrak_bench.arm.model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics, sample_in_range
 from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError
-from armtrak_bench.reporting.posture_measurements import joint_angles_from_truth
+from armtrak_bench.reporting.posture_measurements import circular_distances_outside, joint_angles_from_truth
 from armtrak_bench.simulation import motion
 from armtrak_bench.simulation.motion import (BELOW_SHOULDER_BOUNDS_DEG, FULL_BOUNDS_DEG, PostureSpec, free_form,
                                              from_free, posture_step)
@@ -20,10 +20,10 @@ ARM = ArmLengths(0.30, 0.25)
 
 # The numbers of conf/dataset/sim_real.yaml (measured from people): a realistic case.
 MEASURED = PostureSpec(
-    mean_x=(-0.287, -0.129, -0.208, -0.153, 0.399),
-    cov_x=((0.753, 0.364, 0.513, -0.168, 0.211), (0.364, 0.767, 0.708, -0.069, 0.049),
-           (0.513, 0.708, 0.953, -0.030, -0.023), (-0.168, -0.069, -0.030, 0.243, -0.147),
-           (0.211, 0.049, -0.023, -0.147, 0.469)))
+    mean_x=(-0.514, -0.343, -0.542, -0.155, 0.395),
+    cov_x=((0.746, 0.112, 0.290, -0.126, 0.261), (0.112, 0.196, 0.077, -0.017, 0.083),
+           (0.290, 0.077, 0.482, 0.076, 0.004), (-0.126, -0.017, 0.076, 0.248, -0.139),
+           (0.261, 0.083, 0.004, -0.139, 0.477)))
 
 
 @st.composite
@@ -118,20 +118,20 @@ def test_the_knob_moves_the_free_form_sessions_only():
 
 
 def test_the_walk_concentrates_where_people_are():
-    # today's walk spreads theta1..3 over the range; the measured law correlates them (people raise
-    # the arm forward and out together): the sample correlation of x1, x3 follows the configured one
+    # today's walk moves each joint on its own; the measured law correlates some (theta1 and theta3:
+    # 0.48): the sample correlation of x1, x3 follows the configured one
     x = []
     for k in range(6):
         traj = free_form(120.0, ARM, np.random.default_rng([9, k]), posture=MEASURED)
         x.append(motion.to_free(traj.theta_deg[::10], FULL_BOUNDS_DEG))
     x = np.concatenate(x)
     c = np.asarray(MEASURED.cov_x)
-    want = c[1, 2] / np.sqrt(c[1, 1] * c[2, 2])
-    got = np.corrcoef(x[:, 1], x[:, 2])[0, 1]
+    want = c[0, 2] / np.sqrt(c[0, 0] * c[2, 2])
+    got = np.corrcoef(x[:, 0], x[:, 2])[0, 1]
     assert got == pytest.approx(want, abs=0.2)
     today = np.concatenate([motion.to_free(free_form(120.0, ARM, np.random.default_rng([9, k])).theta_deg[::10],
                                            FULL_BOUNDS_DEG) for k in range(6)])
-    assert abs(np.corrcoef(today[:, 1], today[:, 2])[0, 1]) < 0.2
+    assert abs(np.corrcoef(today[:, 0], today[:, 2])[0, 1]) < 0.2
 
 
 @pytest.mark.parametrize("kw, field", [
@@ -173,12 +173,26 @@ def test_inverse_kinematics_of_the_truth_reproduces_the_posture():
     assert np.mean(np.all(np.abs(out["theta"] - theta) < 1e-6, axis=1)) > 0.8
 
 
-def test_inverse_kinematics_clips_a_posture_out_of_range():
-    theta = np.array([[30.0, -60.0, 20.0, 60.0, 90.0]])  # adducted 20 deg past the range
-    post = forward_kinematics(theta, ARM)
+@pytest.mark.parametrize("joint, past, bound", [(1, -45.0, -40.0), (0, -70.0, -60.0), (2, -35.0, -30.0),
+                                                (4, -5.0, 0.0), (1, 125.0, 120.0), (2, 130.0, 120.0)])
+def test_inverse_kinematics_clips_a_posture_out_of_range_to_the_nearer_bound(joint, past, bound):
+    # a joint a few degrees past a bound comes back AT that bound, the rest of the posture untouched
+    # (the inverse wraps -45 to 315: scored as 195 deg above 120 it was clipped to the far bound)
+    theta = np.array([30.0, 20.0, 20.0, 60.0, 90.0])
+    theta[joint] = past
+    post = forward_kinematics(theta[None], ARM)
     out = joint_angles_from_truth(post.elbow, post.r_watch)
-    assert out["out_of_range_deg"][0] > 1.0
-    assert np.all(out["theta"] >= RANGE_OF_MOTION_DEG[:, 0]) and np.all(out["theta"] <= RANGE_OF_MOTION_DEG[:, 1])
+    want = theta.copy()
+    want[joint] = bound
+    np.testing.assert_allclose(out["theta"][0], want, atol=1e-6)
+    assert out["out_of_range_deg"][0] == pytest.approx(abs(past - bound), abs=1e-6)
+
+
+def test_circular_distances_outside_the_range():
+    lo, hi = np.array([-40.0]), np.array([120.0])
+    below, above = circular_distances_outside(np.array([[315.0], [-45.0], [125.0], [0.0], [-40.0], [200.0]]), lo, hi)
+    np.testing.assert_allclose(below[:, 0], [5.0, 5.0, 195.0, 0.0, 0.0, 120.0])
+    np.testing.assert_allclose(above[:, 0], [195.0, 195.0, 5.0, 0.0, 0.0, 80.0])
 
 
 def test_with_the_knob_the_arm_does_not_return_to_the_hang():
