@@ -27,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-utd-mhad", action="store_true", help="with --posture: skip UTD-MHAD (faster)")
     p.add_argument("--posture-held-out", nargs=2, metavar=("SIM_STORE", "REAL_STORE"),
                    help="instead: Spearman rho of the real-suite estimators between sim_real (cells in SIM_STORE) "
-                        "and the mocap clips of the performers the posture was NOT fitted on (cells in REAL_STORE)")
+                        "and the mocap clips of the performers the posture was NOT fitted on (cells in REAL_STORE). "
+                        "Only the posture fit is held out: sim_real's torso is measured on all 27 clips, its "
+                        "truth_skeleton and mounting_error_deg on all UTD-MHAD trials")
     args = p.parse_args(argv)
     if args.posture_held_out:
         from armtrak_bench.reporting.posture_measurements import held_out_rank_correlation

@@ -17,12 +17,16 @@ other performers and UTD-MHAD are held out, and the command prints their summari
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from armtrak_bench.arm.frames import quat_to_matrix
 from armtrak_bench.arm.model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics
 from armtrak_bench.arm.point_cloud import inverse_postures
-from armtrak_bench.simulation.motion import FULL_BOUNDS_DEG, PostureSpec, to_free
+from armtrak_bench.simulation.motion import (FULL_BOUNDS_DEG, TODAY_STEP_X, PostureSpec, posture_knot_walk,
+                                             rms_knot_step_wrist_m, rms_knot_step_x, to_free, today_knot_walk,
+                                             wrist_matched_step_x)
 
 MOCAP_FIT_PERFORMERS = ("CMU 2", "CMU 5", "CMU 7", "CMU 13", "CMU 135")
 """The motion-capture performers the posture summary is fitted on: 9 clips, 107 s (about half of
@@ -140,9 +144,25 @@ def measure_posture(include_utd_mhad: bool = True) -> dict[str, dict]:
         u = UtdMhadDataset()
         out["utd_mhad"] = _pooled(u.load(i) for i in u.trace_ids())
     out["sim_free_form_today"] = simulated_free_form_summary()
-    fitted = PostureSpec(mean_x=tuple(out["fit"]["mean_x"]), cov_x=tuple(map(tuple, out["fit"]["cov_x"])))
+    # the yaml's rounded numbers, so that the step is the one of the law the preset will hold
+    fitted = PostureSpec(mean_x=tuple(np.round(out["fit"]["mean_x"], 3)),
+                         cov_x=tuple(map(tuple, np.round(out["fit"]["cov_x"], 3))))
+    fitted = replace(fitted, step_x=wrist_matched_step_x(fitted, _ANY_ARM))
+    out["fit"]["step_x"] = fitted.step_x
+    out["knot_steps"] = knot_steps(fitted)
     out["sim_free_form_posture"] = simulated_free_form_summary(posture=fitted)
     return out
+
+
+def knot_steps(spec: PostureSpec, n_knots: int = 20000, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """RMS knot-to-knot steps (in x, of the wrist in m on the 0.30 / 0.25 m arm) of today's walk,
+    of the posture walk at today's x step and at ``spec``'s step: what the choice of step_x rests on."""
+    walks = {"today": today_knot_walk(n_knots, np.random.default_rng(seed)),
+             f"posture, step_x {TODAY_STEP_X} (today's x step)":
+                 posture_knot_walk(replace(spec, step_x=TODAY_STEP_X), n_knots, np.random.default_rng(seed)),
+             f"posture, step_x {spec.step_x} (today's wrist step)":
+                 posture_knot_walk(spec, n_knots, np.random.default_rng(seed))}
+    return {k: (rms_knot_step_x(w), rms_knot_step_wrist_m(w, _ANY_ARM)) for k, w in walks.items()}
 
 
 def simulated_free_form_summary(n: int = 8, duration_s: float = 120.0, seed: int = 0, posture=None) -> dict:
@@ -170,12 +190,18 @@ def print_posture(m: dict[str, dict]) -> None:
     print("  cov_x:")
     for row in fit["cov_x"]:
         print("    - [" + ", ".join(f"{v:.3f}" for v in row) + "]")
+    print(f"  step_x: {fit['step_x']}   # the x step whose rms wrist step per knot is today's")
+    print("\nrms knot-to-knot step (20000 knots of each walk):  in x   wrist (m, 0.30 / 0.25 m arm)")
+    for name, (sx, sw) in m["knot_steps"].items():
+        print(f"  {name:48s} {sx:5.3f}  {sw:5.3f}")
     names = {"fit": "mocap, fitted", "mocap_held_out": "mocap, held out", "utd_mhad": "UTD-MHAD (held out)",
              "sim_free_form_today": "simulated free-form, today",
              "sim_free_form_posture": "simulated, with that posture"}
     print(f"\n{'':28s} {'frames':>6s}  {'mean x (theta1..5)':34s} {'std x':29s} {'median theta, deg':30s} "
           f"{'straight':>8s} {'raised':>6s} {'clipped':>7s} {'fa err':>6s}")
     for key, s in m.items():
+        if key == "knot_steps":
+            continue
         sd = np.sqrt(np.diag(s["cov_x"]))
         print(f"{names.get(key, key):28s} {s['n_frames']:6d}  " + " ".join(f"{v:+6.2f}" for v in s["mean_x"])
               + "   " + " ".join(f"{v:5.2f}" for v in sd) + "   "
@@ -190,45 +216,36 @@ def print_posture(m: dict[str, dict]) -> None:
           "between the model's forearm and the truth's, deg)")
 
 
-def pooled_median_from_quantiles(traces: list[dict], metric: str) -> float:
-    """The median over all scored steps of several traces, from each trace's stored error
-    quantiles (``error_quantiles``: 21 levels): the mixture of their piecewise-linear quantile
-    functions, weighted by the scored steps. An approximation of the pooled median (checked in
-    ``held_out_rank_correlation`` against the stored pooled value over all clips)."""
-    qs = [np.asarray(t["error_quantiles"]["q"]) for t in traces]
-    vals = [np.asarray(t["error_quantiles"][metric]) for t in traces]
-    w = np.array([t["n_scored"] for t in traces], float)
-    grid = np.linspace(min(v[0] for v in vals), max(v[-1] for v in vals), 20001)
-    cdf = sum(wi * np.interp(grid, v, q) for wi, v, q in zip(w, vals, qs)) / w.sum()
-    return float(np.interp(0.5, cdf, grid))
-
-
 def held_out_rank_correlation(sim_store, real_store, performers=None) -> dict:
     """Spearman rho of the six real-suite estimators' median errors between sim_real (its pooled
     values, from ``sim_store``) and the mocap clips of the held-out performers only (pooled from
-    per-clip quantiles, from ``real_store``), per orientation and metric. Also the same
-    approximation over all clips against the stored exact value (its error, cm)."""
+    per-clip quantiles, ``evaluation.tuning.pooled_quantiles``: the steps read back from each clip's
+    21 stored levels; clips without finite quantiles are left out), per orientation and metric. Also
+    the same rebuild over all clips against the stored exact value (its error, cm)."""
     import json
 
     from scipy.stats import spearmanr
 
-    from armtrak_bench.reporting.rank_correlation import error_table
     from pathlib import Path
+
+    from armtrak_bench.evaluation.tuning import pooled_quantiles
+    from armtrak_bench.reporting.rank_correlation import error_table
+
+    def pooled_median(records, joint):
+        return float(pooled_quantiles(records, joint, [0.5])[0])
 
     wide, used = error_table([Path(sim_store), Path(real_store)])
     fit = set(MOCAP_FIT_PERFORMERS if performers is None else performers)
     files = {p.stem.split("__")[-1]: p for p in Path(real_store).rglob("*.json")}
     out = {}
     for orient in ("oracle", "complementary"):
-        for metric, qkey in (("elbow_median_cm", "elbow_cm"), ("wrist_median_cm", "wrist_cm")):
+        for metric, joint in (("elbow_median_cm", "elbow"), ("wrist_median_cm", "wrist")):
             held, approx_err = {}, []
             for _, row in used[(used["dataset"] == "mocap") & (used["orientation"] == orient)].iterrows():
                 doc = json.loads(files[row["cell_id"]].read_text())
-                traces = [t for t in doc["traces"] if t.get("error_quantiles")]
-                held[row["estimator"]] = pooled_median_from_quantiles(
-                    [t for t in traces if t["user"] not in fit], qkey)
-                approx_err.append(pooled_median_from_quantiles(traces, qkey)
-                                  - wide.loc[("mocap", orient, metric), row["estimator"]])
+                traces = doc["traces"]
+                held[row["estimator"]] = pooled_median([t for t in traces if t["user"] not in fit], joint)
+                approx_err.append(pooled_median(traces, joint) - wide.loc[("mocap", orient, metric), row["estimator"]])
             sim = wide.loc[("sim_real", orient, metric)]
             names = [e for e in wide.columns if e in held and np.isfinite(sim[e])]
             rho = spearmanr([sim[e] for e in names], [held[e] for e in names]).statistic

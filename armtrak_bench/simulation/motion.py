@@ -177,9 +177,13 @@ def _hang_posture(rng: np.random.Generator, bounds: np.ndarray) -> np.ndarray:
 # Free-form sessions
 # ---------------------------------------------------------------------------------------------
 
-TODAY_STEP_X = 0.5
-"""Today's free-form knot step in the free coordinate x: a normal step of a quarter of a joint's
-range is, at the centre of the range (d theta / d x = (hi - lo) / 2 there), a step of rms 0.5 in x."""
+TODAY_STEP_X = 0.755
+"""Today's free-form knot step in the free coordinate x, in effect: the rms knot-to-knot step of
+today's walk (a normal step of a quarter of each joint's range, reflected at the bounds, without
+its returns to the hang) over a long walk, the same on every joint (0.75-0.76), measured by
+``today_rms_knot_step_x`` (tests/unit/test_posture_knob.py holds the two together). It is 0.5
+only at the centre of the range (d theta / d x = (hi - lo) / 2 there); nearer the bounds a step
+of a quarter of the range is a larger step in x."""
 
 
 @dataclass(frozen=True)
@@ -195,7 +199,9 @@ class PostureSpec:
     """Covariance of x (5 x 5, symmetric positive definite); empty exactly when mean_x is."""
     step_x: float = TODAY_STEP_X
     """RMS knot-to-knot step in x, per joint, averaged over the joints, in the walk's stationary
-    state: today's step (0.5) by default, so that the arm moves as far between knots as today.
+    state. Default: today's rms step in x (``TODAY_STEP_X``, 0.755). The same x step moves the arm
+    farther where the law sits mid-range (there d theta / d x is largest): sim_real sets the step
+    whose rms WRIST step per knot is today's (``wrist_matched_step_x``, printed by ``--posture``).
     It fixes the walk's reversion: x' = m + a (x - m) + sqrt(1 - a^2) L e, L L^T = cov_x,
     a = 1 - 5 step_x^2 / (2 trace(cov_x)), since E|x'_j - x_j|^2 = 2 (1 - a) cov_jj in the stationary
     state, whose mean over the 5 joints is then step_x^2; where the law is too narrow for that
@@ -203,26 +209,37 @@ class PostureSpec:
 
     def __post_init__(self):
         where = "posture spec"
-        mean = tuple(float(v) for v in self.mean_x)
-        cov = tuple(tuple(float(v) for v in row) for row in self.cov_x)
-        object.__setattr__(self, "mean_x", mean)
-        object.__setattr__(self, "cov_x", cov)
+        for name, fix in (("mean_x", "give dataset.posture.mean_x as 5 numbers (theta1..theta5), or leave it "
+                                     "and dataset.posture.cov_x empty"),
+                          ("cov_x", "give dataset.posture.cov_x as 5 rows of 5 numbers, or leave it and "
+                                    "dataset.posture.mean_x empty")):
+            value = getattr(self, name)
+            try:
+                conv = (tuple(float(v) for v in value) if name == "mean_x"
+                        else tuple(tuple(float(v) for v in row) for row in value))
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(where, name, f"{value!r} is not {'a list' if name == 'mean_x' else 'rows'} "
+                                  f"of numbers ({exc})", fix) from None
+            object.__setattr__(self, name, conv)
+        mean, cov = self.mean_x, self.cov_x
         if not (isinstance(self.step_x, (int, float)) and not isinstance(self.step_x, bool)
                 and np.isfinite(self.step_x) and 0.0 < self.step_x <= 3.0):
             raise ConfigError(where, "step_x", f"{self.step_x!r} is out of range",
-                              "set dataset.posture.step_x in (0, 3] (0.5: today's step)")
+                              f"set dataset.posture.step_x in (0, 3] ({TODAY_STEP_X}: today's step in x)")
         if not mean and not cov:
             return
         if len(mean) != 5 or not np.all(np.isfinite(mean)) or np.any(np.abs(mean) > 5.0):
             raise ConfigError(where, "mean_x", f"{list(mean)!r} is not 5 finite values in [-5, 5]",
-                              "give the mean of x for theta1..theta5 (or leave both mean_x and cov_x empty)")
+                              "give dataset.posture.mean_x as the mean of x for theta1..theta5 (or leave "
+                              "both dataset.posture.mean_x and dataset.posture.cov_x empty)")
         c = np.asarray(cov, float) if cov and all(len(r) == 5 for r in cov) else None
         if c is None or c.shape != (5, 5) or not np.all(np.isfinite(c)) or not np.allclose(c, c.T, atol=1e-9):
             raise ConfigError(where, "cov_x", "is not a symmetric 5 x 5 matrix of finite numbers",
-                              "give the covariance of x as 5 rows of 5 values (or leave both empty)")
+                              "give dataset.posture.cov_x as 5 rows of 5 values (or leave both "
+                              "dataset.posture.mean_x and dataset.posture.cov_x empty)")
         if np.linalg.eigvalsh(c).min() <= 1e-9:
             raise ConfigError(where, "cov_x", "is not positive definite",
-                              "give a covariance with positive eigenvalues (measured over enough frames)")
+                              "give dataset.posture.cov_x with positive eigenvalues (measured over enough frames)")
 
     @property
     def active(self) -> bool:
@@ -242,6 +259,81 @@ def posture_step(x_prev: np.ndarray, spec: PostureSpec, rng: np.random.Generator
     a = spec.reversion
     chol = np.linalg.cholesky(np.asarray(spec.cov_x))
     return mean + a * (np.asarray(x_prev, float) - mean) + np.sqrt(1.0 - a * a) * (chol @ rng.normal(0.0, 1.0, 5))
+
+
+def _today_step(prev: np.ndarray, step_std: np.ndarray, bounds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Today's free-form knot step: a normal step of ``step_std`` per joint, reflected at the bounds."""
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    return _clip_inside(_reflect(prev + rng.normal(0.0, 1.0, 5) * step_std, lo, hi), bounds)
+
+
+def _fold_knot(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """The knot placed for the walk's state x (full-range free coordinate): folded inside ``bounds``
+    (below-shoulder) as today's walk folds its steps, then kept off the bounds' ends."""
+    return _clip_inside(_reflect(from_free(x, FULL_BOUNDS_DEG), bounds[:, 0], bounds[:, 1]), bounds)
+
+
+def today_knot_walk(n_knots: int, rng: np.random.Generator, bounds: np.ndarray = FULL_BOUNDS_DEG) -> np.ndarray:
+    """(n_knots, 5) knots of today's free-form walk (``_today_step``, steps of a quarter of each
+    range) from the hang, without the returns to the hang: the walk the posture knob replaces."""
+    step_std = 0.25 * (bounds[:, 1] - bounds[:, 0])
+    knots = np.empty((n_knots, 5))
+    knots[0] = _clip_inside(HANG_DEG, bounds)
+    for i in range(1, n_knots):
+        knots[i] = _today_step(knots[i - 1], step_std, bounds, rng)
+    return knots
+
+
+def posture_knot_walk(spec: PostureSpec, n_knots: int, rng: np.random.Generator,
+                      bounds: np.ndarray = FULL_BOUNDS_DEG) -> np.ndarray:
+    """(n_knots, 5) knots of the posture walk (``posture_step`` on the state x, ``_fold_knot`` for
+    the knot placed), started at the mean: what ``free_form`` places, without its first hang."""
+    mean, a = np.asarray(spec.mean_x, float), spec.reversion
+    chol = np.linalg.cholesky(np.asarray(spec.cov_x))
+    drive = np.sqrt(1.0 - a * a) * (rng.normal(0.0, 1.0, (max(n_knots - 1, 0), 5)) @ chol.T)  # posture_step's draws
+    x = np.empty((n_knots, 5))
+    x[0] = mean
+    for i in range(1, n_knots):
+        x[i] = mean + a * (x[i - 1] - mean) + drive[i - 1]
+    return _fold_knot(x, bounds)
+
+
+def rms_knot_step_x(knots_deg: np.ndarray, bounds: np.ndarray = FULL_BOUNDS_DEG) -> float:
+    """RMS knot-to-knot step of knots (K, 5) in the free coordinate x of ``bounds``, over the
+    steps and the 5 joints (the quantity ``PostureSpec.step_x`` sets)."""
+    return float(np.sqrt(np.mean(np.diff(to_free(knots_deg, bounds), axis=0) ** 2)))
+
+
+def rms_knot_step_wrist_m(knots_deg: np.ndarray, arm: ArmLengths) -> float:
+    """RMS knot-to-knot displacement of the wrist (m) of knots (K, 5) on ``arm``."""
+    w = forward_kinematics(np.asarray(knots_deg, float), arm).wrist
+    return float(np.sqrt(np.mean(np.sum(np.diff(w, axis=0) ** 2, axis=1))))
+
+
+def today_rms_knot_step_x(n_knots: int = 50000, seed: int = 0) -> float:
+    """Today's rms knot step in x (``TODAY_STEP_X``), measured on a long walk of today's steps."""
+    return rms_knot_step_x(today_knot_walk(n_knots, np.random.default_rng(seed)))
+
+
+def wrist_matched_step_x(spec: PostureSpec, arm: ArmLengths, n_knots: int = 20000, seed: int = 0) -> float:
+    """The ``step_x`` at which the posture walk of ``spec`` (full range) moves the wrist of ``arm``
+    as far per knot, rms, as today's walk does: bisection on step_x (the wrist step grows with it;
+    both walks on their own fixed draws, seeded by ``seed``), to 0.001."""
+    from dataclasses import replace
+
+    target = rms_knot_step_wrist_m(today_knot_walk(n_knots, np.random.default_rng(seed)), arm)
+
+    def wrist(step):
+        return rms_knot_step_wrist_m(posture_knot_walk(replace(spec, step_x=step), n_knots,
+                                                       np.random.default_rng(seed)), arm)
+
+    lo, hi = 0.01, 3.0
+    if wrist(hi) < target:
+        return hi
+    while hi - lo > 1e-3:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if wrist(mid) < target else (lo, mid)
+    return round(0.5 * (lo + hi), 3)
 
 
 def _spline_trajectory(knot_t: np.ndarray, knot_theta: np.ndarray, bounds: np.ndarray, arm: ArmLengths,
@@ -303,8 +395,10 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
 
     ``posture`` (a ``PostureSpec`` with a mean): the non-hang knots follow its mean-reverting
     walk in the free coordinate x of the FULL range (``posture_step``), the people's posture
-    distribution, instead of today's uniform-ish walk; below-shoulder folds theta1 and theta2
-    back inside its bounds (``_reflect``), as today's walk does. The knot times are today's; the
+    distribution, instead of today's uniform-ish walk. The walk's state is the unfolded x (its
+    law N(mean_x, cov_x)); the knot placed is its angle, below-shoulder folding theta1 and theta2
+    back inside its bounds (``_reflect``) as today's walk does: there the knots' law is that fold
+    of the full-range law, not N(mean_x, cov_x) itself. The knot times are today's; the
     returns to the hang are left out (whatever rests the people took are in the measured law:
     kept, they put 11 % of the time at a straight elbow, against 0-1 % in the clips and UTD-MHAD).
     None or off: today's draws, bit for bit.
@@ -312,14 +406,25 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("motion free_form", "duration_s", f"{duration_s!r} is not positive",
                           "give a positive duration in seconds")
+    times, postures, bounds = _free_form_knots(duration_s, rng, below_shoulder=below_shoulder, hang_s=hang_s,
+                                               style=style, free_form_steps=free_form_steps, posture=posture)
+    t, theta = _spline_trajectory(times, postures, bounds, arm, rate_hz, duration_s)
+    return JointTrajectory(t=t, theta_deg=theta, label="below_shoulder" if below_shoulder else "free_form")
+
+
+def _free_form_knots(duration_s: float, rng: np.random.Generator, *, below_shoulder: bool = False,
+                     hang_s: float = 1.5, style: Style | None = None, free_form_steps: bool = False,
+                     posture: PostureSpec | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The knots ``free_form`` splines through: times (K,), postures (K, 5) and the session's bounds."""
     style = style or Style()
     bounds = BELOW_SHOULDER_BOUNDS_DEG if below_shoulder else FULL_BOUNDS_DEG
-    lo, hi = bounds[:, 0], bounds[:, 1]
     step_bounds = FULL_BOUNDS_DEG if (below_shoulder and free_form_steps) else bounds
     step_std = 0.25 * (step_bounds[:, 1] - step_bounds[:, 0])
     walk = posture is not None and posture.active
     hang = _hang_posture(rng, bounds)
     times, postures = [0.0, max(hang_s, 0.2)], [hang, hang]
+    # the posture walk's state: x unfolded (its law N(m, S)); only the knot placed is folded
+    x_state = to_free(hang, FULL_BOUNDS_DEG)
     while times[-1] < duration_s + 2.0:
         dt = style.tempo * rng.uniform(0.5, 1.4)
         if not walk and rng.random() < 0.08:
@@ -327,16 +432,13 @@ def free_form(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, r
             times += [times[-1] + 1.5 * dt, times[-1] + 1.5 * dt + rng.uniform(0.8, 2.0)]
             postures += [p, p]
         elif walk:
-            x_new = posture_step(to_free(postures[-1], FULL_BOUNDS_DEG), posture, rng)
-            p = _clip_inside(_reflect(from_free(x_new, FULL_BOUNDS_DEG), lo, hi), bounds)
+            x_state = posture_step(x_state, posture, rng)
             times.append(times[-1] + dt)
-            postures.append(p)
+            postures.append(_fold_knot(x_state, bounds))
         else:
-            p = _clip_inside(_reflect(postures[-1] + rng.normal(0.0, 1.0, 5) * step_std, lo, hi), bounds)
             times.append(times[-1] + dt)
-            postures.append(p)
-    t, theta = _spline_trajectory(np.array(times), np.array(postures), bounds, arm, rate_hz, duration_s)
-    return JointTrajectory(t=t, theta_deg=theta, label="below_shoulder" if below_shoulder else "free_form")
+            postures.append(_today_step(postures[-1], step_std, bounds, rng))
+    return np.array(times), np.array(postures), bounds
 
 
 def below_shoulder(duration_s: float, arm: ArmLengths, rng: np.random.Generator, *, rate_hz: float = 200.0,

@@ -39,3 +39,4 @@ posture:                              # differs: mocap, the arm-posture distribu
     - [0.290, 0.077, 0.482, 0.076, 0.004]
     - [-0.126, -0.017, 0.076, 0.248, -0.139]
     - [0.261, 0.083, 0.004, -0.139, 0.477]
+  step_x: 0.518                       # differs: the same command, the knot step in x at which the walk moves the wrist as far per knot (rms) as today's walk does (0.369 m); today's x step 0.755 would move it 0.486 m, the law sitting mid-range where x is steep

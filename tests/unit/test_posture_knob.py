@@ -4,6 +4,8 @@ measurement's inverse kinematics (reporting.posture_measurements)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -13,8 +15,8 @@ from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.reporting.posture_measurements import circular_distances_outside, joint_angles_from_truth
 from armtrak_bench.simulation import motion
-from armtrak_bench.simulation.motion import (BELOW_SHOULDER_BOUNDS_DEG, FULL_BOUNDS_DEG, PostureSpec, free_form,
-                                             from_free, posture_step)
+from armtrak_bench.simulation.motion import (BELOW_SHOULDER_BOUNDS_DEG, FULL_BOUNDS_DEG, PostureSpec,
+                                             _free_form_knots, free_form, posture_step)
 
 ARM = ArmLengths(0.30, 0.25)
 
@@ -37,13 +39,23 @@ def posture_specs(draw):
     return PostureSpec(mean_x=tuple(mean), cov_x=tuple(map(tuple, cov)), step_x=step)
 
 
-def _chain(spec: PostureSpec, n: int, seed: int) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    x = np.empty((n, 5))
-    x[0] = np.asarray(spec.mean_x)
-    for i in range(1, n):
-        x[i] = posture_step(x[i - 1], spec, rng)
-    return x
+@st.composite
+def narrow_posture_specs(draw):
+    # laws whose tails stay inside |x| < 2.65, where to_free's margin clip (0.5 % of each range) starts
+    mean = draw(st.lists(st.floats(-0.8, 0.8), min_size=5, max_size=5))
+    a = np.array(draw(st.lists(st.floats(-1.0, 1.0), min_size=25, max_size=25))).reshape(5, 5)
+    scale = draw(st.floats(0.05, 0.35))
+    cov = scale * (a @ a.T / 5.0 + 0.05 * np.eye(5))
+    cov = 0.5 * (cov + cov.T)
+    step = draw(st.floats(0.1, 1.0))
+    return PostureSpec(mean_x=tuple(mean), cov_x=tuple(map(tuple, cov)), step_x=step)
+
+
+def _placed_knots_x(spec: PostureSpec, n: int, seed: int, below: bool = False) -> np.ndarray:
+    """The free coordinate x of the knots free_form places (after the fold and the clip), about n
+    of them, the first two (the starting hang) left out."""
+    _, knots, _ = _free_form_knots(0.95 * n, np.random.default_rng(seed), below_shoulder=below, posture=spec)
+    return motion.to_free(knots[2:], FULL_BOUNDS_DEG)
 
 
 @settings(max_examples=25, deadline=None)
@@ -55,17 +67,16 @@ def test_knots_and_trajectories_stay_inside_the_joint_bounds(spec, seed, below):
     assert np.all(traj.theta_deg > lo) and np.all(traj.theta_deg < hi)
     if below:  # the elbow stays below the shoulder
         assert np.all(forward_kinematics(traj.theta_deg, ARM).elbow[:, 2] < 0.0)
-    # the knots themselves: x anywhere maps strictly inside the full range
-    x = _chain(spec, 200, seed) * 3.0  # far into the tails too
-    th = from_free(x, FULL_BOUNDS_DEG)
-    assert np.all(th >= FULL_BOUNDS_DEG[:, 0]) and np.all(th <= FULL_BOUNDS_DEG[:, 1])
+    # and the knots it splines through
+    _, knots, _ = _free_form_knots(12.0, np.random.default_rng(seed), below_shoulder=below, posture=spec)
+    assert np.all(knots > lo) and np.all(knots < hi)
 
 
 @settings(max_examples=5, deadline=None)
-@given(spec=posture_specs(), seed=st.integers(0, 2**31 - 1))
-def test_a_long_walk_has_the_configured_moments_and_step(spec, seed):
-    n = 20000
-    x = _chain(spec, n, seed)
+@given(spec=narrow_posture_specs(), seed=st.integers(0, 2**31 - 1))
+def test_the_knots_free_form_places_have_the_configured_moments_and_step(spec, seed):
+    x = _placed_knots_x(spec, 20000, seed)
+    n = len(x)
     mean, cov, a = np.asarray(spec.mean_x), np.asarray(spec.cov_x), spec.reversion
     # An AR(1) of coefficient a: the sample mean's variance is cov_jj / n * (1 + a) / (1 - a), and a
     # sample (co)variance's about (cov_ii cov_jj + cov_ij^2) / n * (1 + a^2) / (1 - a^2).
@@ -85,6 +96,53 @@ def test_a_long_walk_has_the_configured_moments_and_step(spec, seed):
         assert expected == pytest.approx(spec.step_x ** 2, rel=1e-6)
     else:
         assert expected <= spec.step_x ** 2 + 1e-12
+
+
+def test_below_shoulder_folds_the_knot_placed_not_the_walk_s_state():
+    # the same draws in both sessions (the hang and the knot times draw alike): the below-shoulder
+    # knots are the full-range knots folded into its bounds, knot by knot, so the walk's state (the
+    # unfolded x) is the full-range walk's, whose law is N(m, S); folding the state instead would
+    # make the two walks part after the first fold
+    spec = PostureSpec(mean_x=(0.6, 0.6, 0.0, 0.0, 0.0), cov_x=tuple(map(tuple, 0.3 * np.eye(5))))
+    _, full, _ = _free_form_knots(600.0, np.random.default_rng(2), posture=spec)
+    _, below, bounds = _free_form_knots(600.0, np.random.default_rng(2), below_shoulder=True, posture=spec)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    assert np.mean(np.any(full > hi, axis=1)) > 0.2  # the fold is exercised
+    np.testing.assert_allclose(below, motion._clip_inside(motion._reflect(full, lo, hi), bounds), atol=1e-9)
+
+
+def test_today_s_step_in_x_is_the_measured_one():
+    # a second, independent walk of today's steps (seed 1; the constant was read off seed 0)
+    assert motion.today_rms_knot_step_x(seed=1) == pytest.approx(motion.TODAY_STEP_X, abs=0.01)
+    assert PostureSpec().step_x == motion.TODAY_STEP_X
+    # it is 0.5 only at the centre of a range: today's walk spends most knots away from it
+    assert motion.TODAY_STEP_X > 0.7
+
+
+def test_the_posture_walk_steps_as_far_as_today_s_walk():
+    today = motion.today_knot_walk(20000, np.random.default_rng(7))
+    # default step_x: the knots free_form places step as far in x as today's walk's
+    x = _placed_knots_x(MEASURED, 20000, 8)
+    got = float(np.sqrt(np.mean(np.diff(x, axis=0) ** 2)))
+    assert got == pytest.approx(motion.rms_knot_step_x(today), rel=0.03)
+    # the wrist-matched step: the placed knots move the wrist as far per knot as today's walk
+    step = motion.wrist_matched_step_x(MEASURED, ARM)
+    _, knots, _ = _free_form_knots(0.95 * 20000, np.random.default_rng(8),
+                                   posture=dataclasses.replace(MEASURED, step_x=step))
+    assert motion.rms_knot_step_wrist_m(knots[2:], ARM) == pytest.approx(motion.rms_knot_step_wrist_m(today, ARM),
+                                                                         rel=0.03)
+    # and the two criteria differ for the measured law (it sits mid-range, where x is steep)
+    assert step < 0.8 * motion.TODAY_STEP_X
+
+
+def test_rms_knot_steps_by_hand():
+    knots = np.array([[0.0, 0, 0, 0, 90], [10.0, 0, 0, 0, 90], [10.0, 0, 0, 30, 90]])
+    x = motion.to_free(knots, FULL_BOUNDS_DEG)
+    want = np.sqrt((np.sum((x[1] - x[0]) ** 2) + np.sum((x[2] - x[1]) ** 2)) / 10.0)
+    assert motion.rms_knot_step_x(knots) == pytest.approx(want, rel=1e-12)
+    w = forward_kinematics(knots, ARM).wrist
+    want_w = np.sqrt((np.sum((w[1] - w[0]) ** 2) + np.sum((w[2] - w[1]) ** 2)) / 2.0)
+    assert motion.rms_knot_step_wrist_m(knots, ARM) == pytest.approx(want_w, rel=1e-12)
 
 
 def test_the_walk_keeps_its_stationary_law_exactly():
@@ -144,10 +202,14 @@ def test_the_walk_concentrates_where_people_are():
     ({"cov_x": tuple(map(tuple, np.eye(5)))}, "mean_x"),
     ({"step_x": 0.0}, "step_x"),
     ({"step_x": True}, "step_x"),
+    ({"mean_x": ("a",) + (0.0,) * 4, "cov_x": tuple(map(tuple, np.eye(5)))}, "mean_x"),
+    ({"mean_x": (0.0,) * 5, "cov_x": ((None,) * 5,) * 5}, "cov_x"),
+    ({"mean_x": 3.0, "cov_x": tuple(map(tuple, np.eye(5)))}, "mean_x"),
 ])
 def test_a_bad_spec_is_refused_with_the_field_named(kw, field):
-    with pytest.raises(ConfigError, match=field):
+    with pytest.raises(ConfigError, match=field) as err:
         PostureSpec(**kw)
+    assert f"dataset.posture.{field}" in str(err.value)  # the fix names the config path
 
 
 def test_an_unknown_posture_knob_is_refused():
@@ -207,15 +269,20 @@ def test_with_the_knob_the_arm_does_not_return_to_the_hang():
     assert straight_share(MEASURED) < 0.03
 
 
-def test_the_pooled_median_rebuilt_from_per_trace_quantiles_is_close_to_the_exact_one():
-    from armtrak_bench.reporting.posture_measurements import pooled_median_from_quantiles
+def test_the_held_out_pooled_median_rebuilt_from_per_trace_quantiles_is_close_to_the_exact_one():
+    # held_out_rank_correlation pools clips through evaluation.tuning.pooled_quantiles: per-trace
+    # records as the runner stores them (21 levels, n_scored), one without quantiles left out
+    from armtrak_bench.evaluation.tuning import pooled_quantiles
 
     rng = np.random.default_rng(1)
-    samples = [rng.gamma(2.0, 4.0, 900) + 3.0, rng.normal(20.0, 3.0, 300), rng.lognormal(2.0, 0.5, 1500)]
+    samples = [rng.gamma(2.0, 4.0, 901) + 3.0, rng.normal(20.0, 3.0, 301), rng.lognormal(2.0, 0.5, 1501)]
     q = np.linspace(0.0, 1.0, 21)
     traces = [{"n_scored": len(s), "error_quantiles": {"q": list(q), "elbow_cm": list(np.quantile(s, q))}}
               for s in samples]
+    broken = {"n_scored": 500, "error_quantiles": {"q": list(q), "elbow_cm": [None] * 21}}
     exact = float(np.median(np.concatenate(samples)))
-    assert pooled_median_from_quantiles(traces, "elbow_cm") == pytest.approx(exact, abs=0.15)
-    # one trace: its own median exactly (the 0.5 level is on the grid)
-    assert pooled_median_from_quantiles(traces[:1], "elbow_cm") == pytest.approx(np.median(samples[0]), abs=1e-3)
+    got = float(pooled_quantiles(traces + [broken], "elbow", [0.5])[0])
+    assert got == pytest.approx(exact, abs=0.15)
+    # unweighted pooling would be about 3 cm off: the weights are the scored steps
+    unweighted = [{**t, "n_scored": 301} for t in traces]
+    assert abs(float(pooled_quantiles(unweighted, "elbow", [0.5])[0]) - exact) > 1.0
