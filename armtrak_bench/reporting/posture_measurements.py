@@ -10,7 +10,9 @@ NEARER bound, then clipped to that bound), ties broken by continuity with the pr
 mean and covariance: what ``motion.PostureSpec`` holds.
 
 The summary is FITTED on half of the motion-capture performers (``MOCAP_FIT_PERFORMERS``); the
-other performers and UTD-MHAD are held out, and the command prints their summaries beside it.
+other performers and UTD-MHAD are held out from this fit (only from it: sim_real's torso is
+measured on all the clips, its truth_skeleton and mounting error on all UTD-MHAD trials), and the
+command prints their summaries beside it.
 
     python -m armtrak_bench.commands.torso_motion --posture
 """
