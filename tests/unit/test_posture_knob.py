@@ -28,27 +28,29 @@ MEASURED = PostureSpec(
            (0.261, 0.083, 0.004, -0.139, 0.477)))
 
 
-@st.composite
-def posture_specs(draw):
-    mean = draw(st.lists(st.floats(-1.5, 1.5), min_size=5, max_size=5))
-    a = np.array(draw(st.lists(st.floats(-1.0, 1.0), min_size=25, max_size=25))).reshape(5, 5)
-    scale = draw(st.floats(0.05, 1.5))
-    cov = scale * (a @ a.T / 5.0 + 0.05 * np.eye(5))
-    cov = 0.5 * (cov + cov.T)
-    step = draw(st.floats(0.1, 1.0))
-    return PostureSpec(mean_x=tuple(mean), cov_x=tuple(map(tuple, cov)), step_x=step)
+def _specs(mean_range: float, max_scale: float):
+    """PostureSpec strategy: means in +-mean_range, covariances up to max_scale."""
+
+    @st.composite
+    def spec(draw):
+        mean = draw(st.lists(st.floats(-mean_range, mean_range), min_size=5, max_size=5))
+        a = np.array(draw(st.lists(st.floats(-1.0, 1.0), min_size=25, max_size=25))).reshape(5, 5)
+        cov = draw(st.floats(0.05, max_scale)) * (a @ a.T / 5.0 + 0.05 * np.eye(5))
+        cov = 0.5 * (cov + cov.T)
+        return PostureSpec(mean_x=tuple(mean), cov_x=tuple(map(tuple, cov)),
+                           step_x=draw(st.floats(0.1, 1.0)))
+
+    return spec()
 
 
-@st.composite
-def narrow_posture_specs(draw):
-    # laws whose tails stay inside |x| < 2.65, where to_free's margin clip (0.5 % of each range) starts
-    mean = draw(st.lists(st.floats(-0.8, 0.8), min_size=5, max_size=5))
-    a = np.array(draw(st.lists(st.floats(-1.0, 1.0), min_size=25, max_size=25))).reshape(5, 5)
-    scale = draw(st.floats(0.05, 0.35))
-    cov = scale * (a @ a.T / 5.0 + 0.05 * np.eye(5))
-    cov = 0.5 * (cov + cov.T)
-    step = draw(st.floats(0.1, 1.0))
-    return PostureSpec(mean_x=tuple(mean), cov_x=tuple(map(tuple, cov)), step_x=step)
+def posture_specs():
+    return _specs(1.5, 1.5)
+
+
+def narrow_posture_specs():
+    """Laws whose tails stay inside |x| < 2.65, where to_free's margin clip (0.5 % of each
+    range) starts."""
+    return _specs(0.8, 0.35)
 
 
 def _placed_knots_x(spec: PostureSpec, n: int, seed: int, below: bool = False) -> np.ndarray:
