@@ -136,8 +136,10 @@ class SimulatedDataset(Dataset):
     posture: motion.PostureSpec = field(default_factory=motion.PostureSpec)
     """Where the free-form and below-shoulder knots go (motion.PostureSpec: a mean-reverting walk
     in the free coordinate x whose stationary law N(mean_x, cov_x) is measured from people,
-    ``python -m armtrak_bench.commands.torso_motion --posture``, at today's knot step); a mapping
-    works too. Default (empty mean_x): today's walk, the traces bit for bit as before."""
+    ``python -m armtrak_bench.commands.torso_motion --posture``, with its own knot step
+    ``step_x``: today's step in x by default, in sim_real the step that moves the wrist as far per
+    knot as today's walk does); a mapping works too. Default (empty mean_x): today's walk, the
+    traces bit for bit as before."""
     cache: bool = True
     """Cache generated traces on disk (paths.cache_dir()); does not change the traces."""
 
