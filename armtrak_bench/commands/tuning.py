@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import shlex
 import sys
 from dataclasses import dataclass
@@ -270,7 +269,7 @@ def tune_with_prior(no_prior, labels: Sequence[str] | None = None, overrides: Se
 
     labels = _prior_labels(no_prior, labels, overrides)
     w = prior_weight
-    if not (isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and 0 < w <= 1e3):
+    if not (isinstance(w, (int, float)) and not isinstance(w, bool) and 0 < w <= 1e3):
         raise ConfigError("command line", "--prior-weight", f"{w!r} is not a number in (0, 1000]",
                           "use the Bayesian weight 1, or e.g. 0.5 or 2 for a sensitivity row")
     prior_overrides = [*overrides, "prior=leave_one_user_out"]
@@ -352,18 +351,19 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
     by_user: dict = {}
     for tr in traces:
         by_user.setdefault(tr.meta["user"], []).append(tr)
-    prior_cache: dict = {}
+    prior_cache: dict = {}  # shared by every estimator: the same fits
+
+    def prior_without(excluded: frozenset, floor: float):
+        key = (excluded, floor)
+        if key not in prior_cache:
+            prior_cache[key] = fit_prior([t for u, ts in by_user.items() if u not in excluded for t in ts],
+                                         floor=floor)
+        return prior_cache[key]
+
     out = {}
     for label, p in zip(labels, plans):
         has_weight = "prior_weight" in p.cells[0].estimator.knobs()
         run_cache: dict = {}
-
-        def prior_without(excluded: frozenset, floor: float):
-            key = (excluded, floor)
-            if key not in prior_cache:
-                prior_cache[key] = fit_prior([t for u, ts in by_user.items() if u not in excluded for t in ts],
-                                             floor=floor)
-            return prior_cache[key]
 
         def records(cell_index: int, user, option: PriorOption, excluded: frozenset) -> list:
             """The records of ``user``'s selected traces at the fold's knobs and ``option``, the
@@ -399,7 +399,7 @@ def nested_prior(no_prior, labels: Sequence[str] | None, overrides: Sequence[str
             per_user.append(summarise(held))
             log.info("%s fold %d (%s): %s", label, f, fold_test_text(test), best.text())
         out[label] = dict(folds=choices, held_out=summarise(held_records), per_user=per_user,
-                          options=usable, knobs=[no_prior.fold_settings[label][f] for f in range(len(folds))])
+                          options=usable, knobs=list(no_prior.fold_settings[label]))
     return out
 
 

@@ -956,6 +956,7 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
              "knobs per fold (chosen without a prior) |",
              "|---|---|---|---|---|---|---|"]
     centroid = next((o for o in outcomes if o.label == CENTROID), None)
+    plain = no_prior.held_out.get(CENTROID)
 
     def rel4(a: Mapping[str, float], b: Mapping[str, float]) -> str:
         r = [_rel(a[c], b[c]) for c in cols]
@@ -965,7 +966,6 @@ def prior_markdown(outcomes: Sequence[PriorOutcome], no_prior: NoPriorRun, title
         before = no_prior.held_out[o.label]
         vs = "-" if centroid is None or o is centroid else rel4(o.held_out, centroid.held_out)
         knobs = sorted({knobs_text(o.settings[i]) for i in o.fold_setting})
-        plain = no_prior.held_out.get(CENTROID)
         vs_plain = "-" if plain is None else rel4(o.held_out, plain)
         lines.append(f"| {o.label} | {four(before)} | **{four(o.held_out)}** | "
                      f"{rel4(o.held_out, before)} | {vs} | {vs_plain} | {'; '.join(knobs)} |")

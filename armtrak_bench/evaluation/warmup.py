@@ -229,7 +229,7 @@ def cold_families(jobs: Sequence[WarmupJob]) -> list[tuple[Family, list[WarmupJo
         own = families_of(job.estimator)
         if own:
             family_jobs(own[0]).append(job)
-        for fam in warmed_families(job.estimator)[1 if own else 0:]:
+        for fam in warmed_families(job.estimator):  # family_jobs adds each group once
             family_jobs(fam)
     cold = []
     for fam, fjobs in groups.values():
@@ -347,6 +347,11 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                     report["child_cpus"].append(done["cpu_s"])
                     report["child_compilations"] += done["compilations"]
                     report["failed_jobs"] += done["failed_jobs"]
+                    if done["failed_jobs"]:  # the child exited 0: its log is read only here
+                        err.seek(0)
+                        log.warning("parallel warm-up: in the child for %s, %s raised; their cells "
+                                    "compile them. Its last output:\n%s", report["groups"][i],
+                                    ", ".join(done["failed_jobs"]), err.read()[-2000:].strip())
                 else:
                     err.seek(0)
                     tail = err.read()[-2000:].strip()

@@ -89,11 +89,13 @@ def frame_terms_of_track(omega: np.ndarray, omega_dot: np.ndarray, t: np.ndarray
     return frame_acceleration(omega, omega_dot, spline(tc), p_dot)
 
 
-def frame_corrected_trace(estimate, trace: Trace, passes: int, where: str) -> tuple[Trace, dict]:
+def frame_corrected_trace(estimate, trace: Trace, passes: int, where: str,
+                          coriolis: bool = False) -> tuple[Trace, dict]:
     """The trace whose torso view's acceleration has the frame terms of the wrist track removed,
     after ``passes`` rounds of ``estimate(trace) -> Estimates`` (the estimator without the
     correction), each correcting the RAW view with the previous round's track; and diagnostics
-    (the rms of the last correction, m/s^2). ``where`` names the estimator in errors."""
+    (the rms of the last correction, m/s^2). ``where`` names the estimator in errors;
+    ``coriolis`` as in ``frame_terms_of_track`` (the knob leaves it False)."""
     if trace.torso is None:
         raise DataError(f"trace '{trace.trace_id}'", "torso", "has no torso view",
                         "run estimators through the runner, which attaches one")
@@ -105,7 +107,7 @@ def frame_corrected_trace(estimate, trace: Trace, passes: int, where: str) -> tu
     for _ in range(passes):
         est: Estimates = estimate(current)
         correction = frame_terms_of_track(omega, omega_dot, view.t, est.t, est.wrist,
-                                          f"{where} on trace '{trace.trace_id}'")
+                                          f"{where} on trace '{trace.trace_id}'", coriolis)
         current = trace.with_torso(dataclasses.replace(view, accel=view.accel - correction))
     return current, {"frame_rotation_passes": int(passes),
                      "frame_correction_rms": float(np.sqrt(np.mean(correction**2)))}

@@ -61,6 +61,14 @@ def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, 
                           f"set estimator.{knob} to a number {rng}")
 
 
+def _integer(obj, knob: str, lo: int, hi: int) -> None:
+    """An integer knob in [lo, hi] (bools refused), with _positive's error texts."""
+    v = getattr(obj, knob)
+    if not (isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi):
+        raise ConfigError(_where(obj), knob, f"value {v!r} is out of range",
+                          f"set estimator.{knob} to an integer in [{lo}, {hi}]")
+
+
 def check_threads_knob(obj) -> None:
     """The ``threads`` knob of a decoder that runs the compiled step kernel (viterbi, fixed-lag,
     beam search): 0 (the usable cores, shared among the launcher's workers) or a thread count."""
@@ -233,10 +241,7 @@ class HmmKnobs(CloudKnobs):
         if not (isinstance(corr, (int, float)) and not isinstance(corr, bool) and -0.99 <= corr <= 0.99):
             raise ConfigError(_where(self), "torso_step_corr", f"value {corr!r} is out of range",
                               "set estimator.torso_step_corr to a number in [-0.99, 0.99]")
-        if not (isinstance(self.torso_iterations, int) and not isinstance(self.torso_iterations, bool)
-                and 0 <= self.torso_iterations <= 100):
-            raise ConfigError(_where(self), "torso_iterations", f"value {self.torso_iterations!r} is "
-                              "out of range", "set estimator.torso_iterations to an integer in [0, 100]")
+        _integer(self, "torso_iterations", 0, 100)
         if self.torso_mode not in TORSO_MODES:
             raise ConfigError(_where(self), "torso_mode", f"{self.torso_mode!r} is unknown",
                               f"set estimator.torso_mode to one of {', '.join(TORSO_MODES)}")
@@ -244,11 +249,8 @@ class HmmKnobs(CloudKnobs):
             raise ConfigError(_where(self), "torso_accel_sigma", "the torso-aware observation is "
                               "only wired into the offline viterbi and smoother",
                               "set estimator.torso_accel_sigma=0 or use one of those estimators")
-        passes = self.frame_rotation_passes
-        if not (isinstance(passes, int) and not isinstance(passes, bool) and 0 <= passes <= 5):
-            raise ConfigError(_where(self), "frame_rotation_passes", f"value {passes!r} is out of "
-                              "range", "set estimator.frame_rotation_passes to an integer in [0, 5]")
-        if passes > 0 and not getattr(self, "torso_model_supported", False):
+        _integer(self, "frame_rotation_passes", 0, 5)
+        if self.frame_rotation_passes > 0 and not getattr(self, "torso_model_supported", False):
             raise ConfigError(_where(self), "frame_rotation_passes", "the frame correction is only "
                               "wired into the offline viterbi and smoother",
                               "set estimator.frame_rotation_passes=0 or use one of those estimators")

@@ -26,7 +26,8 @@ import numpy as np
 from armtrak_bench.arm.frames import quat_to_matrix
 from armtrak_bench.arm.model import RANGE_OF_MOTION_DEG, ArmLengths, forward_kinematics
 from armtrak_bench.arm.point_cloud import inverse_postures
-from armtrak_bench.simulation.motion import (FULL_BOUNDS_DEG, TODAY_STEP_X, PostureSpec, posture_knot_walk,
+from armtrak_bench.simulation.motion import (FULL_BOUNDS_DEG, TODAY_STEP_X, PostureSpec, free_form,
+                                             posture_knot_walk,
                                              rms_knot_step_wrist_m, rms_knot_step_x, to_free, today_knot_walk,
                                              wrist_matched_step_x)
 
@@ -170,8 +171,6 @@ def knot_steps(spec: PostureSpec, n_knots: int = 20000, seed: int = 0) -> dict[s
 def simulated_free_form_summary(n: int = 8, duration_s: float = 120.0, seed: int = 0, posture=None) -> dict:
     """The same summary of the simulator's free-form session (n traces, one 0.30 / 0.25 m arm),
     today's (``posture`` None) or with a ``motion.PostureSpec``."""
-    from armtrak_bench.simulation.motion import free_form
-
     arm = _ANY_ARM
     thetas = []
     for k in range(n):
@@ -239,13 +238,16 @@ def held_out_rank_correlation(sim_store, real_store, performers=None) -> dict:
     wide, used = error_table([Path(sim_store), Path(real_store)])
     fit = set(MOCAP_FIT_PERFORMERS if performers is None else performers)
     files = {p.stem.split("__")[-1]: p for p in Path(real_store).rglob("*.json")}
+    docs = {}  # cell id -> its traces, read once for both joints and both metrics
     out = {}
     for orient in ("oracle", "complementary"):
         for metric, joint in (("elbow_median_cm", "elbow"), ("wrist_median_cm", "wrist")):
             held, approx_err = {}, []
             for _, row in used[(used["dataset"] == "mocap") & (used["orientation"] == orient)].iterrows():
-                doc = json.loads(files[row["cell_id"]].read_text())
-                traces = doc["traces"]
+                cid = row["cell_id"]
+                if cid not in docs:
+                    docs[cid] = json.loads(files[cid].read_text())["traces"]
+                traces = docs[cid]
                 held[row["estimator"]] = pooled_median([t for t in traces if t["user"] not in fit], joint)
                 approx_err.append(pooled_median(traces, joint) - wide.loc[("mocap", orient, metric), row["estimator"]])
             sim = wide.loc[("sim_real", orient, metric)]

@@ -81,14 +81,11 @@ correction plus the Coriolis term): the evidence for leaving that term out."""
 def coriolis_corrected(kind: str, knobs: dict, extra: dict, blind):
     """The view of a ``CORIOLIS_VARIANTS`` run: the plain estimator's first pass, then its wrist
     track's Euler, centripetal AND Coriolis terms subtracted (hmm/frame_rotation.py)."""
-    from armtrak_bench.hmm.frame_rotation import frame_terms_of_track, tcs_angular_velocity
+    from armtrak_bench.hmm.frame_rotation import frame_corrected_trace
 
-    view = blind.torso
-    first = _estimator(kind, knobs, extra).estimate(blind, np.random.default_rng(0))
-    omega = tcs_angular_velocity(view, blind.gyro)
-    terms = frame_terms_of_track(omega, np.gradient(omega, view.t, axis=0), view.t, first.t,
-                                 first.wrist, f"trace '{blind.trace_id}'", coriolis=True)
-    return blind.with_torso(dataclasses.replace(view, accel=view.accel - terms))
+    est = _estimator(kind, knobs, extra)
+    return frame_corrected_trace(lambda tr: est.estimate(tr, np.random.default_rng(0)), blind, 1,
+                                 f"estimator '{kind}'", coriolis=True)[0]
 
 
 def truth_correction(kind: str, trace, view, shoulder) -> np.ndarray | None:
@@ -295,14 +292,13 @@ def residual_stats(dt: float = 0.2) -> list[dict]:
     from armtrak_bench.hmm.observation import triangular_filter
     from armtrak_bench.orientation.sources import OracleOrientation
 
-    knobs = Viterbi(dt_s=dt)
     firsts = {"viterbi": Viterbi(dt_s=dt), "smoother": Smoother(dt_s=dt)}
     parts = {}
     moving_steps = []
     for trace, shoulder in load_mocap_with_shoulder():
         blind = estimator_input(trace, OracleOrientation(), seed=0)
         view, tr = blind.torso, trace.truth
-        obs = knobs.observations(blind)
+        obs = firsts["viterbi"].observations(blind)
         at = lambda x: triangular_filter(view.t, x, obs.t, dt)[1:-1]  # noqa: E731
         elbow = np.stack([np.interp(obs.t, tr.t, tr.elbow[:, i]) for i in range(3)], axis=1)
         resid = obs.elbow_accel[1:-1] - (elbow[2:] - 2 * elbow[1:-1] + elbow[:-2]) / dt**2
