@@ -177,7 +177,7 @@ class Smoother(HmmKnobs, OnlineEstimator):
             # EM runs before the first step: allowed because the torso model is offline only.
             if self.torso_mode in ("joint", "em"):  # for the posterior mean both are EM
                 fit = torso_accel.em_smoother(problem, torso_accel.smoother_posterior_means, prior,
-                                              self.torso_iterations)
+                                              self.torso_iterations, fit_prior=self.torso_prior_fitter())
                 torso_info = {"torso_iterations": fit.iterations, "torso_objective": list(fit.objective)}
                 problem = fit.problem
             else:
@@ -185,6 +185,7 @@ class Smoother(HmmKnobs, OnlineEstimator):
                 problem = torso_accel.with_torso(problem, s)
                 fit = torso_accel.TorsoFit(s=s, problem=problem)
             torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
+            torso_info.update(self.fitted_prior_info(fit))  # the prior this trace chose, if fitted
         state = _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
                                self.project_to_sphere, trace.arm.upper_arm, self.posterior_support,
                                self.posterior_temperature, self.grid_spacing_cm / 100.0,

@@ -96,10 +96,12 @@ class Viterbi(HmmKnobs, Estimator):
             # docs/torso_model.md: the shoulder's acceleration as a latent AR(1) process.
             if self.torso_mode in ("joint", "em"):
                 if self.torso_mode == "joint":
-                    fit = torso_accel.alternate_viterbi(problem, run, prior, self.torso_iterations)
+                    fit = torso_accel.alternate_viterbi(problem, run, prior, self.torso_iterations,
+                                                      fit_prior=self.torso_prior_fitter())
                 else:  # the E-steps keep forward and backward messages: 16 bytes per pair state
                     check_memory(problem, 16, budget, what=self.name)
-                    fit = torso_accel.em_then_viterbi(problem, run, prior, self.torso_iterations)
+                    fit = torso_accel.em_then_viterbi(problem, run, prior, self.torso_iterations,
+                                                    fit_prior=self.torso_prior_fitter())
                 decoded = fit.decoded
                 torso_info = {"torso_iterations": fit.iterations, "torso_objective": list(fit.objective)}
             else:
@@ -108,6 +110,7 @@ class Viterbi(HmmKnobs, Estimator):
                 decoded = run(problem)
                 fit = torso_accel.TorsoFit(s=s, problem=problem, decoded=decoded)
             torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
+            torso_info.update(self.fitted_prior_info(fit))  # the prior this trace chose, if fitted
         # empty_clouds: steps whose cloud was empty or unreachable from the previous one
         # (hmm_pipeline.unlink_inconsistent_clouds), decoded over the whole grid.
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,

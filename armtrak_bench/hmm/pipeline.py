@@ -40,7 +40,8 @@ from armtrak_bench.errors import ConfigError, DataError, MemoryBudgetError
 from armtrak_bench.hmm.problem import HmmProblem, check_memory, format_bytes, make_problem
 from armtrak_bench.hmm.observation import StepObservations, step_observations
 from armtrak_bench.arm.sphere_grid import ElbowGrid, make_elbow_grid
-from armtrak_bench.hmm.torso_accel import TORSO_MODES, TorsoPrior
+from armtrak_bench.hmm.torso_accel import (TORSO_MODES, PriorFit, TorsoFit, TorsoPrior, fit_torso_prior,
+                                           is_stationary)
 from armtrak_bench.types import Estimates, Trace
 
 CLOUD_METHODS = ("exact", "lookup")
@@ -192,6 +193,15 @@ class CloudKnobs:
         return lp
 
 
+TORSO_AXES = {"xyz": (0, 1, 2), "z": (2,)}
+"""torso_axes -> the TCS axes that carry the torso term."""
+TORSO_PRIOR_FITS = ("fixed", "residual")
+_LATER_KNOBS_OFF = {"frame_rotation_passes": 0, "torso_step_corr2": 0.0, "torso_axes": "xyz",
+                    "torso_prior_fit": "fixed"}
+"""HmmKnobs added after stored cells existed, at the values that leave the model as it was: left
+out of ``knobs()`` there, so those cells' hashes stay valid."""
+
+
 @dataclass(frozen=True)
 class HmmKnobs(CloudKnobs):
     """CloudKnobs plus the pair-state HMM's motion model (docs/conventions.md sec. 5)."""
@@ -213,7 +223,20 @@ class HmmKnobs(CloudKnobs):
     torso_step_corr: float = 0.67
     """Correlation phi of the torso acceleration between consecutive HMM steps (its AR(1)
     prior), in [-0.99, 0.99]: > 0 low-frequency (time scale -dt_s / ln(phi); 0.67 is 0.5 s at
-    dt_s = 0.2), < 0 alternating near the HMM's Nyquist rate, as a walking gait does at 5 Hz."""
+    dt_s = 0.2), < 0 alternating near the HMM's Nyquist rate, as a walking gait does at 5 Hz.
+    With torso_step_corr2 != 0 it is the AR(2)'s coefficient of s[k-1] instead, in [-1.99, 1.99]
+    (a resonance needs |phi| up to 2)."""
+    torso_step_corr2: float = 0.0
+    """The AR(2) coefficient phi2 of s[k-2] in s[k] (docs/torso_model.md, "A resonant gait
+    prior"): 0 is the AR(1) above; torso_step_corr is then phi, the coefficient of s[k-1]. The
+    pair must be stationary (|phi2| < 1, phi + phi2 < 1, phi2 - phi < 1)."""
+    torso_axes: str = "xyz"
+    """The TCS axes that carry the torso term: 'xyz' or 'z' (the vertical only: the gait's bounce;
+    the horizontal residual is then the frame's rotation's, frame_rotation_passes)."""
+    torso_prior_fit: str = "fixed"
+    """'fixed': the prior of the knobs above. 'residual': the AR(2) prior fitted per trace by
+    Yule-Walker to the first pass's residual on torso_axes (watch-only; torso_accel_sigma > 0
+    then only switches the model on, the sigma and coefficients are the fit's)."""
     torso_iterations: int = 4
     """Most s-updates: joint-MAP alternation (viterbi) or EM steps (smoother); stops earlier at
     a fixed point."""
@@ -238,13 +261,37 @@ class HmmKnobs(CloudKnobs):
         _positive(self, "memory_budget_gb", 1e-3, 1e4)
         _positive(self, "torso_accel_sigma", 0.0, 100.0, zero_ok=True)
         corr = self.torso_step_corr
-        if not (isinstance(corr, (int, float)) and not isinstance(corr, bool) and -0.99 <= corr <= 0.99):
+        # an AR(2)'s phi may exceed 1 in size (a resonance); the stationarity check below then
+        # bounds the pair
+        if not (isinstance(corr, (int, float)) and not isinstance(corr, bool)
+                and (-0.99 <= corr <= 0.99 or (self.torso_step_corr2 != 0 and -1.99 <= corr <= 1.99))):
             raise ConfigError(_where(self), "torso_step_corr", f"value {corr!r} is out of range",
-                              "set estimator.torso_step_corr to a number in [-0.99, 0.99]")
+                              "set estimator.torso_step_corr to a number in [-0.99, 0.99] "
+                              "([-1.99, 1.99] with torso_step_corr2 != 0)")
+        corr2 = self.torso_step_corr2
+        if not (isinstance(corr2, (int, float)) and not isinstance(corr2, bool) and -1.0 < corr2 < 1.0):
+            raise ConfigError(_where(self), "torso_step_corr2", f"value {corr2!r} is out of range",
+                              "set estimator.torso_step_corr2 to a number in (-1, 1) (0: the AR(1))")
+        if not is_stationary(float(corr), float(corr2)):
+            raise ConfigError(_where(self), "torso_step_corr2", f"torso_step_corr={corr!r} with "
+                              f"torso_step_corr2={corr2!r} is not a stationary AR(2) (needs "
+                              "phi + phi2 < 1 and phi2 - phi < 1)",
+                              "lower estimator.torso_step_corr2 or move estimator.torso_step_corr towards 0")
+        if not isinstance(self.torso_axes, str) or self.torso_axes not in TORSO_AXES:
+            raise ConfigError(_where(self), "torso_axes", f"{self.torso_axes!r} is unknown",
+                              f"set estimator.torso_axes to one of {', '.join(TORSO_AXES)}")
+        if not isinstance(self.torso_prior_fit, str) or self.torso_prior_fit not in TORSO_PRIOR_FITS:
+            raise ConfigError(_where(self), "torso_prior_fit", f"{self.torso_prior_fit!r} is unknown",
+                              f"set estimator.torso_prior_fit to one of {', '.join(TORSO_PRIOR_FITS)}")
         _integer(self, "torso_iterations", 0, 100)
         if self.torso_mode not in TORSO_MODES:
             raise ConfigError(_where(self), "torso_mode", f"{self.torso_mode!r} is unknown",
                               f"set estimator.torso_mode to one of {', '.join(TORSO_MODES)}")
+        if self.torso_prior_fit == "residual" and self.torso_mode == "highpass":
+            raise ConfigError(_where(self), "torso_prior_fit", "'residual' fits the prior to a first "
+                              "pass's residual, and torso_mode=highpass makes no pass before the "
+                              "torso estimate", "set estimator.torso_mode to joint or em, or "
+                              "estimator.torso_prior_fit=fixed")
         if self.torso_accel_sigma > 0 and not getattr(self, "torso_model_supported", False):
             raise ConfigError(_where(self), "torso_accel_sigma", "the torso-aware observation is "
                               "only wired into the offline viterbi and smoother",
@@ -268,18 +315,37 @@ class HmmKnobs(CloudKnobs):
                                                     self.frame_rotation_passes, _where(self))
 
     def knobs(self) -> dict:
-        """Every knob, except frame_rotation_passes at 0 (off): the knob hash, and so the stored
-        cells, of the HMM estimators before the knob existed."""
+        """Every knob, except those added later at their off values (frame_rotation_passes 0,
+        torso_step_corr2 0, torso_axes 'xyz', torso_prior_fit 'fixed'): the knob hash, and so
+        the stored cells, of the HMM estimators before those knobs existed."""
         d = super().knobs()
-        if self.frame_rotation_passes == 0:
-            d.pop("frame_rotation_passes")
+        for name, off in _LATER_KNOBS_OFF.items():
+            if d[name] == off:
+                d.pop(name)
         return d
 
     def torso_prior(self) -> TorsoPrior | None:
-        """The torso acceleration's AR(1) prior at the HMM rate, or None when the model is off."""
+        """The torso acceleration's prior at the HMM rate, or None when the model is off (with
+        torso_prior_fit='residual', the placeholder that ``torso_prior_fitter`` replaces)."""
         if self.torso_accel_sigma == 0:
             return None
-        return TorsoPrior(sigma=float(self.torso_accel_sigma), phi=float(self.torso_step_corr))
+        return TorsoPrior(sigma=float(self.torso_accel_sigma), phi=float(self.torso_step_corr),
+                          phi2=float(self.torso_step_corr2), axes=TORSO_AXES[self.torso_axes])
+
+    def torso_prior_fitter(self) -> PriorFit | None:
+        """torso_prior_fit='residual': the per-trace fit of the prior to a first pass's residual
+        (``torso_accel.fit_torso_prior`` on torso_axes); else None."""
+        if self.torso_prior_fit != "residual":
+            return None
+        axes = TORSO_AXES[self.torso_axes]
+        return lambda residual: fit_torso_prior(residual, axes)
+
+    def fitted_prior_info(self, fit: TorsoFit) -> dict:
+        """The estimate's info entry ``torso_prior_fitted`` [sigma, phi, phi2] with
+        torso_prior_fit='residual' and a fit made; else nothing."""
+        if self.torso_prior_fit != "residual" or fit.prior is None:
+            return {}
+        return {"torso_prior_fitted": [fit.prior.sigma, fit.prior.phi, fit.prior.phi2]}
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
                       memory_need: Callable[[HmmProblem, int], int] | None = None,

@@ -14,11 +14,15 @@ steps k = 1..T-2:
     a low-frequency process of time scale -dt / ln(phi), phi < 0 one that alternates near the
     HMM's Nyquist rate, as a 1.5-2.5 Hz gait does at 5 Hz; docs/torso_model.md measures it).
 
-Its negative log density is s^T Q s / 2 per axis with Q tridiagonal (``ar1_precision_banded``).
+Its negative log density is s^T Q s / 2 per axis with Q tridiagonal (``precision_banded``).
+The same machinery takes an AR(2) prior (``TorsoPrior.phi2``; Q pentadiagonal), which can be a
+resonance at a gait's step frequency, on some axes only (``TorsoPrior.axes``: the vertical
+bounce), with its parameters fixed or fitted per trace to a first pass's residual
+(``fit_torso_prior``).
 
 Viterbi (joint MAP over (path, s)) alternates two exact maximisations, so the joint objective
 never decreases: for fixed s the best path is an exact decode of the problem whose observation is
-a_obs - s (any exact decoder, unchanged); for fixed path the best s solves the tridiagonal system
+a_obs - s (any exact decoder, unchanged); for fixed path the best s solves the banded system
 
     (I / sigma_accel^2 + Q) s = (a_obs - D2 p[x]) / sigma_accel^2          (per axis).
 
@@ -55,56 +59,120 @@ TORSO_MODES = ("joint", "em", "highpass")
 
 @dataclass(frozen=True)
 class TorsoPrior:
-    """The AR(1) prior of the shoulder acceleration at the HMM rate."""
+    """The stationary AR(2) prior of the shoulder acceleration at the HMM rate (AR(1) when
+    ``phi2`` is 0), the same on each of ``axes``; the other TCS axes carry no torso term."""
 
     sigma: float
     """Stationary per-axis standard deviation of s, m/s^2 (> 0)."""
     phi: float
-    """Correlation of s between consecutive HMM steps, in (-1, 1)."""
+    """Coefficient of s[k-1] in s[k] (with phi2 = 0: the correlation between consecutive steps)."""
+    phi2: float = 0.0
+    """Coefficient of s[k-2] in s[k]; 0 is the AR(1). A pair with phi2 < 0 and phi^2 + 4 phi2 < 0
+    is a resonance: a gait's bounce at the frequency arccos(phi / (2 sqrt(-phi2))) / (2 pi dt)."""
+    axes: tuple[int, ...] = (0, 1, 2)
+    """TCS axes (0 x, 1 y, 2 z up) that carry a torso term."""
+
+    def lag1_corr(self) -> float:
+        """The stationary correlation between consecutive steps, phi / (1 - phi2)."""
+        return self.phi / (1.0 - self.phi2)
 
 
-def ar1_precision_banded(n: int, sigma: float, phi: float) -> np.ndarray:
-    """(2, n) upper banded form (scipy ``solveh_banded``) of the AR(1) precision Q.
+def is_stationary(phi: float, phi2: float) -> bool:
+    """Whether s[k] = phi s[k-1] + phi2 s[k-2] + noise has a stationary solution (the AR(2)
+    triangle: |phi2| < 1, phi + phi2 < 1, phi2 - phi < 1)."""
+    return abs(phi2) < 1.0 and phi + phi2 < 1.0 and phi2 - phi < 1.0
 
-    Row 1 is the diagonal (1, 1 + phi^2, ..., 1 + phi^2, 1) / c, row 0 the superdiagonal -phi / c
-    (row 0, column 0 unused), c = sigma^2 (1 - phi^2); n = 1 gives Q = 1 / sigma^2.
+
+def precision_banded(n: int, prior: TorsoPrior) -> np.ndarray:
+    """(3, n) upper banded form (scipy ``solveh_banded``: row 2 the diagonal, row 1 the first
+    superdiagonal from column 1, row 0 the second from column 2) of the prior's precision Q.
+
+    Q = L^T W^-1 L from the chain rule of the stationary process: row 0 of L is s[0] (variance
+    sigma^2), row 1 is s[1] - rho1 s[0] (variance sigma^2 (1 - rho1^2), rho1 the lag-1
+    correlation), row k >= 2 the innovation s[k] - phi s[k-1] - phi2 s[k-2] (variance
+    sigma^2 (1 - phi rho1 - phi2 rho2), rho2 = phi rho1 + phi2): exact, banded, O(n).
+    With phi2 = 0 it is the AR(1)'s tridiagonal (1, 1 + phi^2, ..., 1 + phi^2, 1) / (sigma^2 (1 - phi^2)).
     """
-    c = sigma**2 * (1.0 - phi**2)
-    ab = np.zeros((2, n))
-    if n == 1:
-        ab[1, 0] = 1.0 / sigma**2
-        return ab
-    ab[1, :] = (1.0 + phi**2) / c
-    ab[1, 0] = ab[1, -1] = 1.0 / c
-    ab[0, 1:] = -phi / c
+    rho1 = prior.lag1_corr()
+    rho2 = prior.phi * rho1 + prior.phi2
+    var = prior.sigma**2
+    w = np.full(n, var * (1.0 - prior.phi * rho1 - prior.phi2 * rho2))
+    l1 = np.full(n, -prior.phi)    # L[k, k-1]
+    l2 = np.full(n, -prior.phi2)   # L[k, k-2]
+    w[0], l1[0], l2[:2] = var, 0.0, 0.0
+    if n > 1:
+        w[1], l1[1] = var * (1.0 - rho1**2), -rho1
+    ab = np.zeros((3, n))
+    inv_w = 1.0 / w
+    ab[2] = inv_w
+    ab[2, :-1] += l1[1:] ** 2 * inv_w[1:]
+    ab[2, :-2] += l2[2:] ** 2 * inv_w[2:]
+    ab[1, 1:] = l1[1:] * inv_w[1:]
+    ab[1, 1:-1] += l2[2:] * l1[2:] * inv_w[2:]
+    ab[0, 2:] = l2[2:] * inv_w[2:]
     return ab
 
 
-def ar1_precision_dense(n: int, sigma: float, phi: float) -> np.ndarray:
-    """The dense (n, n) Q of ``ar1_precision_banded`` (tests, small n)."""
-    ab = ar1_precision_banded(n, sigma, phi)
-    q = np.diag(ab[1])
-    q += np.diag(ab[0, 1:], 1) + np.diag(ab[0, 1:], -1)
+def precision_dense(n: int, prior: TorsoPrior) -> np.ndarray:
+    """The dense (n, n) Q of ``precision_banded`` (tests, small n)."""
+    ab = precision_banded(n, prior)
+    q = np.diag(ab[2])
+    for d in (1, 2):
+        if n > d:
+            q += np.diag(ab[2 - d, d:], d) + np.diag(ab[2 - d, d:], -d)
     return q
 
 
 def torso_log_prior(s_interior: np.ndarray, prior: TorsoPrior) -> float:
-    """-sum over axes of s^T Q s / 2 (constants dropped) for s at the interior steps (n, 3)."""
-    s = np.asarray(s_interior, dtype=float)
-    ab = ar1_precision_banded(s.shape[0], prior.sigma, prior.phi)
-    qs = ab[1][:, None] * s
-    qs[:-1] += ab[0, 1:, None] * s[1:]
-    qs[1:] += ab[0, 1:, None] * s[:-1]
+    """-sum over the prior's axes of s^T Q s / 2 (constants dropped) for s at the interior steps
+    (n, 3); the other axes' s is zero by construction and not scored."""
+    s = np.asarray(s_interior, dtype=float)[:, list(prior.axes)]
+    ab = precision_banded(s.shape[0], prior)
+    qs = ab[2][:, None] * s
+    qs[:-1] += ab[1, 1:, None] * s[1:]
+    qs[1:] += ab[1, 1:, None] * s[:-1]
+    qs[:-2] += ab[0, 2:, None] * s[2:]
+    qs[2:] += ab[0, 2:, None] * s[:-2]
     return float(-0.5 * np.sum(s * qs))
 
 
 def solve_torso(residual: np.ndarray, sigma_accel: float, prior: TorsoPrior) -> np.ndarray:
-    """The s maximising -|r - s|^2 / (2 sigma_accel^2) - s^T Q s / 2 per axis, r (n, 3): the
-    solution of (I / sigma_accel^2 + Q) s = r / sigma_accel^2 (tridiagonal, SPD)."""
+    """The s maximising -|r - s|^2 / (2 sigma_accel^2) - s^T Q s / 2 per axis of the prior, r
+    (n, 3): the solution of (I / sigma_accel^2 + Q) s = r / sigma_accel^2 (banded, SPD); zero on
+    the other axes."""
     r = np.asarray(residual, dtype=float)
-    ab = ar1_precision_banded(r.shape[0], prior.sigma, prior.phi)
-    ab[1] += 1.0 / sigma_accel**2
-    return solveh_banded(ab, r / sigma_accel**2)
+    out = np.zeros_like(r)
+    if r.shape[0] == 0:
+        return out
+    ab = precision_banded(r.shape[0], prior)
+    ab[2] += 1.0 / sigma_accel**2
+    axes = list(prior.axes)
+    out[:, axes] = solveh_banded(ab, r[:, axes] / sigma_accel**2)
+    return out
+
+
+def fit_torso_prior(residual: np.ndarray, axes: tuple[int, ...]) -> TorsoPrior | None:
+    """The AR(2) prior fitted to a residual (n, 3) by Yule-Walker, pooled over ``axes``: the
+    zero-mean autocovariances g0, g1, g2 (biased, so the fit is stationary), phi and phi2 from
+    the 2x2 Toeplitz system, sigma = sqrt(g0). None when there is nothing to fit (fewer than 3
+    steps, or a residual that is zero). The mean is not removed: the model's s is zero-mean, so
+    a constant offset in the residual is fitted as slow (near-unit-root) torso acceleration.
+
+    ``torso_prior_fit='residual'``: the residual of the first pass's arm track (posterior mean or
+    path) is the shoulder's acceleration plus what that pass got wrong, so this is a per-trace,
+    watch-only empirical-Bayes estimate of the prior (docs/torso_model.md, "A resonant gait prior").
+    """
+    x = np.asarray(residual, dtype=float)[:, list(axes)]
+    n = x.shape[0]
+    if n < 3:
+        return None
+    g = np.array([np.sum(x[: n - lag] * x[lag:]) for lag in range(3)]) / (n * x.shape[1])
+    if not g[0] > 1e-12:
+        return None
+    r1, r2 = g[1] / g[0], g[2] / g[0]
+    phi = r1 * (1.0 - r2) / (1.0 - r1**2)
+    phi2 = (r2 - r1**2) / (1.0 - r1**2)
+    return TorsoPrior(sigma=float(np.sqrt(g[0])), phi=float(phi), phi2=float(phi2), axes=tuple(axes))
 
 
 def path_accel(points: np.ndarray, path: np.ndarray, dt: float) -> np.ndarray:
@@ -159,21 +227,36 @@ class TorsoFit:
     """Viterbi only: the final decode of ``problem``."""
     iterations: int = 0
     """s-updates done."""
+    prior: TorsoPrior | None = None
+    """The prior the s-updates used: the fitted one when a ``fit_prior`` was given, None when
+    that fit found nothing to fit or was never made (no E-step: iterations 0), and s stayed at
+    its start."""
+
+
+PriorFit = Callable[[np.ndarray], "TorsoPrior | None"]
+"""A prior fitted to the first pass's (n, 3) residual a_obs - D2 p (``fit_torso_prior`` with its axes)."""
 
 
 def alternate_viterbi(problem: HmmProblem, decode: Callable[[HmmProblem], Decoded],
-                      prior: TorsoPrior, iterations: int, s0: np.ndarray | None = None) -> TorsoFit:
+                      prior: TorsoPrior, iterations: int, s0: np.ndarray | None = None,
+                      fit_prior: PriorFit | None = None) -> TorsoFit:
     """Joint MAP over (path, s) by block-coordinate ascent, starting from s = s0 (default 0).
 
     path <- decode(a_obs - s0); then up to ``iterations`` times: s <- argmax_s J(path, s), path <-
     decode(a_obs - s). Stops when a decode returns the previous path (then s is also unchanged:
     a fixed point). ``objective`` lists J after each half-step; it never decreases for an exact
     decoder (up to rounding; NaN where the lattice restarted, see ``_decoder_score``).
+    ``fit_prior``: the prior is replaced, before the first s-update, by the one fitted to the
+    first decode's residual (J is then the fitted prior's; its first entry is at s = s0).
     """
     n = problem.n_steps - 2
     s = np.zeros((n, 3)) if s0 is None else np.asarray(s0, dtype=float)
     current = problem if s0 is None else with_torso(problem, s)
     decoded = decode(current)
+    if fit_prior is not None:
+        prior = fit_prior(problem.accel[1:-1] - path_accel(problem.points, decoded.path, problem.dt))
+        if prior is None:
+            return TorsoFit(s=s, problem=current, objective=(float(decoded.score),), decoded=decoded)
     history = [float(decoded.score) + torso_log_prior(s, prior)]
     done = 0
     for _ in range(iterations):
@@ -187,17 +270,21 @@ def alternate_viterbi(problem: HmmProblem, decode: Callable[[HmmProblem], Decode
         decoded = new
         if same:
             break
-    return TorsoFit(s=s, problem=current, objective=tuple(history), decoded=decoded, iterations=done)
+    return TorsoFit(s=s, problem=current, objective=tuple(history), decoded=decoded, iterations=done,
+                    prior=prior)
 
 
 def em_then_viterbi(problem: HmmProblem, decode: Callable[[HmmProblem], Decoded], prior: TorsoPrior,
-                    iterations: int) -> TorsoFit:
+                    iterations: int, fit_prior: PriorFit | None = None) -> TorsoFit:
     """torso_mode='em' for the Viterbi: s from EM with the path marginalised (``em_smoother``,
     the MAP of p(s | a_obs)), then the joint ascent from that s. The hard alternation from s = 0
     stays at today's path in practice: the s fitted to a path's residual makes that path optimal
     again (docs/torso_model.md); the soft E-step does not lock onto one path."""
-    em = em_smoother(problem, smoother_posterior_means, prior, iterations)
-    fit = alternate_viterbi(problem, decode, prior, iterations, s0=em.s)
+    em = em_smoother(problem, smoother_posterior_means, prior, iterations, fit_prior=fit_prior)
+    if em.prior is None:  # a fit found nothing: today's decode
+        decoded = decode(problem)
+        return TorsoFit(s=em.s, problem=problem, objective=(float(decoded.score),), decoded=decoded)
+    fit = alternate_viterbi(problem, decode, em.prior, iterations, s0=em.s)
     return dataclasses.replace(fit, iterations=em.iterations + fit.iterations)
 
 
@@ -208,15 +295,21 @@ def _decoder_score(problem: HmmProblem, decoded: Decoded) -> float:
 
 
 def em_smoother(problem: HmmProblem, posterior_means: Callable[[HmmProblem], tuple[np.ndarray, float]],
-                prior: TorsoPrior, iterations: int, tol: float = 1e-6) -> TorsoFit:
+                prior: TorsoPrior, iterations: int, tol: float = 1e-6,
+                fit_prior: PriorFit | None = None) -> TorsoFit:
     """EM for the MAP of s with the path marginalised (the smoother's s-step).
 
     ``posterior_means(problem) -> ((T, 3) posterior mean elbow per step, log Z or NaN)`` is the
     E-step (a forward-backward pass). M-step: s <- solve with D2 of the posterior means (the
     posterior expectation of the arm's acceleration). ``objective`` lists log Z(s) + log p(s)
     before each M-step and after the last; it never decreases (EM). Stops when s moves by less
-    than ``tol`` m/s^2 (max norm).
+    than ``tol`` m/s^2 (max norm). ``fit_prior``: before the first M-step the prior is replaced
+    by the one fitted to the first E-step's residual (then fixed; an empirical-Bayes choice of
+    the prior, so the objective is that prior's); a fit that finds nothing, or none made
+    (iterations 0), leaves s = 0 and returns ``prior`` None.
     """
+    if fit_prior is not None and iterations == 0:
+        return TorsoFit(s=np.zeros((problem.n_steps - 2, 3)), problem=problem)
     n = problem.n_steps - 2
     s = np.zeros((n, 3))
     current = problem
@@ -224,8 +317,12 @@ def em_smoother(problem: HmmProblem, posterior_means: Callable[[HmmProblem], tup
     done = 0
     for _ in range(iterations):
         means, log_z = posterior_means(current)
-        history.append(float(log_z) + torso_log_prior(s, prior))
         resid = problem.accel[1:-1] - path_accel(means, None, problem.dt)
+        if fit_prior is not None and done == 0:
+            prior = fit_prior(resid)
+            if prior is None:
+                return TorsoFit(s=s, problem=problem, objective=(float(log_z),))
+        history.append(float(log_z) + torso_log_prior(s, prior))
         new = solve_torso(resid, problem.sigma_accel, prior)
         done += 1
         moved = float(np.max(np.abs(new - s))) if n else 0.0
@@ -236,7 +333,7 @@ def em_smoother(problem: HmmProblem, posterior_means: Callable[[HmmProblem], tup
     if iterations:
         _, log_z = posterior_means(current)
         history.append(float(log_z) + torso_log_prior(s, prior))
-    return TorsoFit(s=s, problem=current, objective=tuple(history), iterations=done)
+    return TorsoFit(s=s, problem=current, objective=tuple(history), iterations=done, prior=prior)
 
 
 def smoother_posterior_means(problem: HmmProblem) -> tuple[np.ndarray, float]:

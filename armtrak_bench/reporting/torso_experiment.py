@@ -61,6 +61,18 @@ def _variants() -> dict:
                                                              "torso_step_corr": round(phi, 6)})
     for nu in (1.0, 3.0, 10.0):
         v[f"viterbi_student_t{nu:g}"] = ("student_t", {"nu": nu})
+    # The resonant gait prior (docs/torso_model.md, "A resonant gait prior"): an AR(2) fitted per
+    # trace to the first pass's residual (watch-only), or to the TRUE shoulder acceleration
+    # (``AR2_TRUTH_VARIANTS``, an upper bound for the prior family), on top of the frame
+    # correction; at the defaults and at the smoother's tuned tail setting ("smoother_tail").
+    tail = {"sigma_accel": 2.0, "project_to_sphere": False}
+    v["smoother_tail_rot1"] = ("smoother", {**tail, "frame_rotation_passes": 1})
+    for est, base in (("viterbi", {"torso_mode": "em"}), ("smoother", {}), ("smoother_tail", tail)):
+        kind = est.split("_")[0]
+        on = {**base, "frame_rotation_passes": 1, "torso_accel_sigma": 1.0, "torso_iterations": 8}
+        for axes in ("z", "xyz"):
+            v[f"{est}_rot1_ar2fit_{axes}"] = (kind, {**on, "torso_axes": axes, "torso_prior_fit": "residual"})
+            v[f"{est}_rot1_ar2truth_{axes}"] = (kind, {**on, "torso_axes": axes})
     return v
 
 
@@ -73,6 +85,9 @@ the TRUE wrist track and torso yaw rate (docs/torso_model.md, "The torso frame's
 VARIANTS = _variants()
 TRUTH_VARIANTS = {f"{est}_{c}": c for est in ("viterbi", "smoother") for c in TRUTH_CORRECTIONS}
 """Variant name -> its truth correction (``truth_correction``'s kind)."""
+AR2_TRUTH_VARIANTS = {n for n in VARIANTS if "_ar2truth_" in n}
+"""The AR(2) prior's sigma and coefficients fitted (``torso_accel.fit_torso_prior``) to the
+clip's TRUE shoulder acceleration at the HMM rate: mocap only, the best this prior family can do."""
 CORIOLIS_VARIANTS = {"viterbi_rot1_coriolis", "smoother_rot1_coriolis"}
 """One plug-in pass with all three frame terms of the first pass's wrist track (the knob's
 correction plus the Coriolis term): the evidence for leaving that term out."""
@@ -107,6 +122,23 @@ def truth_correction(kind: str, trace, view, shoulder) -> np.ndarray | None:
         wrist = CubicSpline(tr.t, tr.wrist, axis=0)
         out += frame_acceleration(omega, omega_dot, wrist(t), wrist(t, 1))
     return out
+
+
+def ar2_truth_knobs(knobs: dict, view, shoulder) -> dict | None:
+    """An ``AR2_TRUTH_VARIANTS`` run's knobs: its prior fitted to the TRUE shoulder acceleration
+    (triangular-filtered at the HMM steps, dt_s of the knobs or the class's 0.2 s, as eq. 13
+    filters the wrist's), or None without it."""
+    from armtrak_bench.hmm.observation import step_times, triangular_filter
+    from armtrak_bench.hmm.pipeline import TORSO_AXES
+
+    if shoulder is None:
+        return None
+    dt = float(knobs.get("dt_s", 0.2))
+    s = triangular_filter(view.t, shoulder, step_times(view.t[0], view.t[-1], dt), dt)[1:-1]
+    fit = torso_accel.fit_torso_prior(s, TORSO_AXES[knobs["torso_axes"]])
+    if fit is None:
+        return None
+    return {**knobs, "torso_accel_sigma": fit.sigma, "torso_step_corr": fit.phi, "torso_step_corr2": fit.phi2}
 
 
 def _estimator(kind: str, knobs: dict, extra: dict):
@@ -164,7 +196,7 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
     from armtrak_bench.orientation.sources import ComplementaryOrientation, OracleOrientation
 
     source = OracleOrientation() if orientation == "oracle" else ComplementaryOrientation()
-    truth_corrected = [n for n in variants if n in TRUTH_VARIANTS]
+    truth_corrected = [n for n in variants if n in TRUTH_VARIANTS or n in AR2_TRUTH_VARIANTS]
     if orientation != "oracle" and truth_corrected:
         # the truth's torso frame turns, an estimated view's need not: its corrections would be
         # subtracted in a frame they do not belong to
@@ -198,6 +230,10 @@ def run(dataset: str, orientation: str, variants: list[str], out: Path, users=No
                     b = trace.without_truth().with_torso(dataclasses.replace(view, accel=view.accel - corr))
                 elif name in CORIOLIS_VARIANTS:
                     b = coriolis_corrected(kind, knobs, extra, blind)
+                elif name in AR2_TRUTH_VARIANTS:
+                    knobs = ar2_truth_knobs(knobs, view, shoulder)
+                    if knobs is None:
+                        continue
                 t0 = time.perf_counter()
                 if kind == "student_t":
                     from armtrak_bench.estimators.viterbi import Viterbi

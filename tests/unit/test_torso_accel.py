@@ -1,6 +1,6 @@
 """The torso-aware observation model (armtrak_bench.hmm.torso_accel; docs/torso_model.md): the s-step
-against least squares and a generic optimiser, the AR(1) precision against its closed-form
-covariance, monotone ascent, the off switch, brute force over every path on tiny problems,
+against least squares and a generic optimiser, the AR(1) and AR(2) precisions against their
+closed-form covariances, the per-trace Yule-Walker fit against a long sample, monotone ascent, the off switch, brute force over every path on tiny problems,
 recovery of a known torso acceleration, and the Student-t ablation against brute force."""
 
 from __future__ import annotations
@@ -24,6 +24,20 @@ def _prior(sigma=1.0, tau=0.5, dt=0.2):
     return ta.TorsoPrior(sigma=sigma, phi=float(np.exp(-dt / tau)))
 
 
+# A resonant AR(2) (phi^2 + 4 phi2 < 0: poles at 0.375 cycles per step, a 1.9 Hz gait at
+# 5 Hz) on the vertical axis only: the second prior family every ascent test also runs.
+AR2_Z = ta.TorsoPrior(sigma=1.5, phi=-1.1, phi2=-0.6, axes=(2,))
+
+
+def _ar_cov(n, prior):
+    """Stationary AR(2) covariance from the Yule-Walker recursion rho_k = phi rho_k-1 + phi2 rho_k-2
+    (rho_0 = 1, rho_1 = phi / (1 - phi2)): independent of the chain-rule precision."""
+    rho = [1.0, prior.phi / (1.0 - prior.phi2)]
+    for _ in range(2, n):
+        rho.append(prior.phi * rho[-1] + prior.phi2 * rho[-2])
+    return prior.sigma**2 * np.array(rho)[np.abs(np.subtract.outer(np.arange(n), np.arange(n)))]
+
+
 def _tiny(seed, n_points=10, n_steps=5, prior=True):
     """A small problem without lattice restarts (every path is scored the same way)."""
     return tiny_problem(seed, n_points, n_steps, prior=prior)
@@ -36,26 +50,92 @@ def test_ar1_precision_inverts_the_ar1_covariance(n, phi):
     # Closed form of a stationary AR(1): Cov[s_i, s_j] = sigma^2 phi^|i-j|.
     sigma = 1.3
     cov = sigma**2 * phi ** np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
-    np.testing.assert_allclose(ta.ar1_precision_dense(n, sigma, phi) @ cov, np.eye(n), atol=1e-12)
+    q = ta.precision_dense(n, ta.TorsoPrior(sigma=sigma, phi=phi))
+    np.testing.assert_allclose(q @ cov, np.eye(n), atol=1e-12)
+    if n > 1:  # and it is the AR(1)'s tridiagonal closed form
+        c = sigma**2 * (1 - phi**2)
+        want = np.diag(np.r_[1.0, np.full(n - 2, 1 + phi**2), 1.0]) / c
+        want += (np.diag(np.full(n - 1, -phi), 1) + np.diag(np.full(n - 1, -phi), -1)) / c
+        np.testing.assert_allclose(q, want, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 9])
+@pytest.mark.parametrize("phi,phi2", [(-1.1, -0.6), (0.5, 0.3), (1.2, -0.5), (-0.2, -0.9), (0.0, 0.5)])
+def test_ar2_precision_inverts_the_ar2_covariance(n, phi, phi2):
+    prior = ta.TorsoPrior(sigma=0.9, phi=phi, phi2=phi2)
+    assert ta.is_stationary(phi, phi2)
+    q = ta.precision_dense(n, prior)
+    np.testing.assert_allclose(q @ _ar_cov(n, prior), np.eye(n), atol=1e-10)
+    # the banded form is scipy's upper layout of the same matrix: it solves as the dense one
+    from scipy.linalg import solveh_banded
+
+    b = np.arange(1.0, n + 1)
+    np.testing.assert_allclose(solveh_banded(ta.precision_banded(n, prior), b), np.linalg.solve(q, b),
+                               rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("phi,phi2,ok", [(0.5, 0.3, True), (0.7, 0.4, False), (-0.7, 0.4, False),
+                                         (1.5, -0.9, True), (0.0, -1.0, False), (-1.9, -0.95, True)])
+def test_the_stationarity_triangle(phi, phi2, ok):
+    assert ta.is_stationary(phi, phi2) is ok
+    if ok:  # a stationary pair's covariance is positive definite at any length
+        assert np.all(np.linalg.eigvalsh(_ar_cov(12, ta.TorsoPrior(1.0, phi, phi2))) > 0)
+
+
+def test_yule_walker_fit_recovers_a_long_ar2_sample():
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(3)
+    n = 40000
+    phi, phi2 = -1.1, -0.6
+    a = [1.0, -phi, -phi2]
+    e = rng.normal(size=(n + 500, 2))
+    x = lfilter([1.0], a, e, axis=0)[500:]  # unit innovations, burn-in dropped
+    # the stationary sd of unit innovations: the impulse response's energy (the MA(inf) form)
+    sd = np.sqrt(np.sum(lfilter([1.0], a, np.r_[1.0, np.zeros(2000)]) ** 2))
+    r = np.zeros((n, 3))
+    r[:, 1:] = x  # y and z: the fit pools its axes; x stays zero and is not one of them
+    fit = ta.fit_torso_prior(r, axes=(1, 2))
+    assert fit.axes == (1, 2)
+    # sampling error of the coefficients ~ 1 / sqrt(2 n) ~ 0.004
+    assert fit.phi == pytest.approx(phi, abs=0.02) and fit.phi2 == pytest.approx(phi2, abs=0.02)
+    assert fit.sigma == pytest.approx(sd, rel=0.03)  # sd = 1.72
+    assert ta.is_stationary(fit.phi, fit.phi2)
+    assert ta.fit_torso_prior(np.zeros((10, 3)), (2,)) is None
+    assert ta.fit_torso_prior(r[:2], (2,)) is None
+
+
+def test_a_prior_on_some_axes_leaves_the_others_at_zero():
+    rng = np.random.default_rng(1)
+    n, sig = 11, 0.7
+    r = rng.normal(size=(n, 3)) * 2
+    s = ta.solve_torso(r, sig, AR2_Z)
+    assert np.all(s[:, :2] == 0)
+    full = ta.solve_torso(r, sig, dataclasses.replace(AR2_Z, axes=(0, 1, 2)))
+    np.testing.assert_allclose(s[:, 2], full[:, 2], atol=1e-12)  # axes are separate problems
+    q = ta.precision_dense(n, AR2_Z)
+    assert ta.torso_log_prior(full, AR2_Z) == pytest.approx(-0.5 * full[:, 2] @ q @ full[:, 2], rel=1e-12)
 
 
 def test_torso_log_prior_is_the_quadratic_form():
     rng = np.random.default_rng(0)
     s = rng.normal(size=(9, 3))
     prior = _prior(0.8, 0.7)
-    q = ta.ar1_precision_dense(9, prior.sigma, prior.phi)
-    assert ta.torso_log_prior(s, prior) == pytest.approx(-0.5 * np.einsum("ia,ij,ja->", s, q, s), rel=1e-12)
+    for pr in (prior, dataclasses.replace(AR2_Z, axes=(0, 1, 2))):
+        q = ta.precision_dense(9, pr)
+        assert ta.torso_log_prior(s, pr) == pytest.approx(-0.5 * np.einsum("ia,ij,ja->", s, q, s), rel=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_s_step_is_the_least_squares_solution(seed):
     rng = np.random.default_rng(seed)
     n, sig = 12, 0.7
-    prior = ta.TorsoPrior(sigma=rng.uniform(0.3, 3), phi=rng.uniform(-0.9, 0.95))
+    prior = ta.TorsoPrior(sigma=rng.uniform(0.3, 3), phi=rng.uniform(-0.9, 0.95),
+                          phi2=0.0 if seed < 2 else rng.uniform(-0.8, -0.3))
     r = rng.normal(size=(n, 3)) * 2
     s = ta.solve_torso(r, sig, prior)
     # Independent: stack |(r - s) / sig|^2 + |L^T s|^2 with Q = L L^T and solve with lstsq.
-    chol = np.linalg.cholesky(ta.ar1_precision_dense(n, prior.sigma, prior.phi))
+    chol = np.linalg.cholesky(ta.precision_dense(n, prior))
     a = np.vstack([np.eye(n) / sig, chol.T])
     b = np.vstack([r / sig, np.zeros((n, 3))])
     np.testing.assert_allclose(s, np.linalg.lstsq(a, b, rcond=None)[0], atol=1e-10)
@@ -75,14 +155,17 @@ def test_s_step_maximises_the_joint_objective_for_a_fixed_path():
 @pytest.mark.parametrize("seed", range(3))
 def test_profiled_objective_is_the_marginal_model(seed):
     # max_s J(path, s) = -r^T (sigma^2 I + Q^-1)^-1 r / 2 + prior terms: s integrated out gives the
-    # structured residual covariance, up to a path-independent constant (docs/torso_model.md).
+    # structured residual covariance, up to a path-independent constant (docs/torso_model.md);
+    # on an axis without a torso term the covariance is sigma^2 I.
     p = _tiny(seed)
-    prior = _prior(1.2, 0.8)
+    prior = _prior(1.2, 0.8) if seed != 2 else AR2_Z
     for path in list(allowed_paths(p))[:20]:
         r = p.accel[1:-1] - ta.path_accel(p.points, path, p.dt)
         n = r.shape[0]
-        cov = p.sigma_accel**2 * np.eye(n) + np.linalg.inv(ta.ar1_precision_dense(n, prior.sigma, prior.phi))
-        marginal = -0.5 * np.einsum("ia,ij,ja->", r, np.linalg.inv(cov), r) \
+        inv_covs = [np.linalg.inv(p.sigma_accel**2 * np.eye(n)
+                                  + (np.linalg.inv(ta.precision_dense(n, prior)) if ax in prior.axes else 0))
+                    for ax in range(3)]
+        marginal = -0.5 * sum(r[:, ax] @ inv_covs[ax] @ r[:, ax] for ax in range(3)) \
             + p.point_log_prior()[path].sum()
         assert ta.profiled_objective(p, path, prior) == pytest.approx(marginal, rel=1e-9, abs=1e-9)
 
@@ -122,7 +205,7 @@ def test_a_vanishing_torso_prior_gives_todays_path(seed):
 @pytest.mark.parametrize("seed", range(8))
 def test_alternation_against_brute_force_over_every_path(seed):
     p = _tiny(seed, n_points=9, n_steps=5)
-    prior = _prior(1.5, 0.5) if seed % 2 else ta.TorsoPrior(sigma=1.5, phi=-0.6)
+    prior = [_prior(1.5, 0.5), ta.TorsoPrior(sigma=1.5, phi=-0.6), AR2_Z, dataclasses.replace(AR2_Z, axes=(0, 1, 2))][seed % 4]
     fit = ta.alternate_viterbi(p, viterbi_reference, prior, iterations=20)
     ours = ta.joint_objective(p, fit.decoded.path, fit.s, prior)
     paths = list(allowed_paths(p))
@@ -220,13 +303,47 @@ def test_e_step_against_brute_force(seed):
 @pytest.mark.parametrize("seed", range(4))
 def test_em_never_decreases_the_marginal_posterior_of_s(seed):
     p = _tiny(seed, n_points=10, n_steps=6)
-    prior = _prior(2.0, 0.6) if seed % 2 else ta.TorsoPrior(sigma=2.0, phi=-0.5)
+    prior = [_prior(2.0, 0.6), ta.TorsoPrior(sigma=2.0, phi=-0.5), AR2_Z, dataclasses.replace(AR2_Z, sigma=2.5)][seed % 4]
     fit = ta.em_smoother(p, _brute_posterior, prior, iterations=10)
     h = np.array(fit.objective)
     assert np.all(np.diff(h) >= -1e-9 * np.abs(h).max()), h
     # The objective is log p(s | a) up to a constant: check its last value by brute force.
     _, log_z = _brute_posterior(fit.problem)
     assert h[-1] == pytest.approx(log_z + ta.torso_log_prior(fit.s, prior), rel=1e-9)
+
+
+def test_a_fitted_prior_is_the_fit_of_the_first_passes_residual():
+    p = _tiny(2, n_points=10, n_steps=8)
+    fitter = lambda r: ta.fit_torso_prior(r, (2,))  # noqa: E731
+    # the smoother's EM: fitted to the first E-step's residual, then EM with that prior fixed
+    em = ta.em_smoother(p, _brute_posterior, AR2_Z, iterations=6, fit_prior=fitter)
+    means, _ = _brute_posterior(p)
+    want = fitter(p.accel[1:-1] - ta.path_accel(means, None, p.dt))
+    assert em.prior == want and want.axes == (2,)
+    fixed = ta.em_smoother(p, _brute_posterior, want, iterations=6)
+    np.testing.assert_allclose(em.s, fixed.s, atol=1e-12)
+    # the Viterbi's ascent: fitted to the first decode's residual
+    first = viterbi_reference(p).path
+    vit = ta.alternate_viterbi(p, viterbi_reference, AR2_Z, iterations=6, fit_prior=fitter)
+    assert vit.prior == fitter(p.accel[1:-1] - ta.path_accel(p.points, first, p.dt))
+    # nothing to fit: s stays zero and the decode is today's
+    none = ta.alternate_viterbi(p, viterbi_reference, AR2_Z, iterations=6, fit_prior=lambda r: None)
+    assert none.prior is None and np.all(none.s == 0)
+    np.testing.assert_array_equal(none.decoded.path, first)
+    assert ta.em_smoother(p, _brute_posterior, AR2_Z, 6, fit_prior=lambda r: None).prior is None
+    # no E-step, no fit: s = 0 and no prior is reported (not the placeholder)
+    zero = ta.em_smoother(p, _brute_posterior, AR2_Z, 0, fit_prior=fitter)
+    assert zero.prior is None and np.all(zero.s == 0) and zero.iterations == 0
+    # the Viterbi's EM then ascent: the EM's fitted prior carries over to the ascent
+    both = ta.em_then_viterbi(p, viterbi_reference, AR2_Z, iterations=6, fit_prior=fitter)
+    em_project = ta.em_smoother(p, ta.smoother_posterior_means, AR2_Z, 6, fit_prior=fitter)  # its E-step
+    assert both.prior == em_project.prior
+    assert (both.prior.sigma, both.prior.phi, both.prior.phi2) == pytest.approx((want.sigma, want.phi, want.phi2), rel=1e-8)
+    want_path = ta.alternate_viterbi(p, viterbi_reference, em_project.prior, 6, s0=em_project.s).decoded.path
+    np.testing.assert_array_equal(both.decoded.path, want_path)
+    nothing = ta.em_then_viterbi(p, viterbi_reference, AR2_Z, iterations=6, fit_prior=lambda r: None)
+    assert nothing.prior is None
+    np.testing.assert_array_equal(nothing.decoded.path, first)
 
 
 def test_em_with_the_project_smoother_matches_brute_force_em():
@@ -260,6 +377,32 @@ def test_off_is_exactly_today(views):
         np.testing.assert_array_equal(a.wrist, b.wrist)
 
 
+def test_the_later_knobs_leave_the_knob_hash_at_their_off_values():
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
+
+    later = ("frame_rotation_passes", "torso_step_corr2", "torso_axes", "torso_prior_fit")
+    for cls in (Viterbi, Smoother):
+        assert not set(later) & set(cls().knobs())
+        on = cls(torso_step_corr2=-0.2, torso_axes="z", torso_prior_fit="residual").knobs()
+        assert on["torso_step_corr2"] == -0.2 and on["torso_axes"] == "z" and on["torso_prior_fit"] == "residual"
+
+
+@pytest.mark.parametrize("cls_name", ["viterbi", "smoother"])
+@pytest.mark.parametrize("mode", ["joint", "em"])
+def test_estimators_fit_the_prior_per_trace(views, cls_name, mode):
+    from armtrak_bench.estimators.smoother import Smoother
+    from armtrak_bench.estimators.viterbi import Viterbi
+
+    _, view = views
+    cls = Viterbi if cls_name == "viterbi" else Smoother
+    est = cls(torso_accel_sigma=1.0, torso_axes="z", torso_prior_fit="residual", torso_mode=mode)
+    out = est.estimate(view, np.random.default_rng(0))
+    assert np.all(np.isfinite(out.elbow)) and out.info["torso_accel_rms"] > 0
+    sigma, phi, phi2 = out.info["torso_prior_fitted"]
+    assert sigma > 0 and ta.is_stationary(phi, phi2)
+
+
 @pytest.mark.parametrize("mode", ["joint", "highpass"])
 def test_estimators_run_the_model(views, mode):
     from armtrak_bench.estimators.smoother import Smoother
@@ -289,9 +432,17 @@ def test_knobs_are_validated():
     from armtrak_bench.estimators.viterbi import Viterbi
 
     for bad in ({"torso_accel_sigma": -1.0}, {"torso_step_corr": 1.0}, {"torso_step_corr": -2.0}, {"torso_iterations": -1},
-                {"torso_iterations": 1.5}, {"torso_mode": "magic"}):
+                {"torso_iterations": 1.5}, {"torso_mode": "magic"}, {"torso_step_corr2": 1.0},
+                {"torso_step_corr": 1.2}, {"torso_step_corr": -1.2, "torso_step_corr2": 0.0},
+                {"torso_axes": "y"}, {"torso_axes": ["z"]}, {"torso_prior_fit": "magic"},
+                {"torso_prior_fit": ["residual"]}, {"torso_step_corr2": -1.0}):
         with pytest.raises(ConfigError):
             Viterbi(**bad)
+    with pytest.raises(ConfigError, match="not a stationary AR"):
+        Smoother(torso_step_corr=0.7, torso_step_corr2=0.4)
+    with pytest.raises(ConfigError, match="highpass"):
+        Smoother(torso_accel_sigma=1.0, torso_prior_fit="residual", torso_mode="highpass")
+    Viterbi(torso_step_corr=-1.1, torso_step_corr2=-0.6)  # a resonance: |phi| > 1 is allowed there
     with pytest.raises(ConfigError, match="offline"):
         Smoother(torso_accel_sigma=1.0, lag_steps=3)
     with pytest.raises(ConfigError, match="only wired"):

@@ -70,3 +70,30 @@ def test_the_variant_maps_name_their_corrections():
     assert "viterbi_rot1" not in TRUTH_VARIANTS and "viterbi_rot1" not in CORIOLIS_VARIANTS
     assert CORIOLIS_VARIANTS <= set(VARIANTS)
     assert VARIANTS["smoother_rot1"] == ("smoother", {"frame_rotation_passes": 1})
+
+
+def test_ar2_truth_variants_fit_the_true_shoulder_at_the_hmm_rate(tmp_path):
+    from types import SimpleNamespace
+
+    from scipy.signal import lfilter
+
+    from armtrak_bench.errors import ConfigError
+    from armtrak_bench.hmm import torso_accel
+    from armtrak_bench.hmm.observation import step_times, triangular_filter
+    from armtrak_bench.reporting.torso_experiment import AR2_TRUTH_VARIANTS, ar2_truth_knobs, run
+
+    assert "smoother_rot1_ar2truth_z" in AR2_TRUTH_VARIANTS and "smoother_rot1_ar2fit_z" not in AR2_TRUTH_VARIANTS
+    kind, knobs = VARIANTS["smoother_tail_rot1_ar2truth_z"]
+    t = np.arange(0.0, 60.0, 0.01)
+    rng = np.random.default_rng(0)
+    shoulder = np.zeros((len(t), 3))
+    shoulder[:, 2] = lfilter([1.0], [1.0, 1.2, 0.6], rng.normal(size=len(t)))  # any process
+    got = ar2_truth_knobs(knobs, SimpleNamespace(t=t), shoulder)
+    want = torso_accel.fit_torso_prior(
+        triangular_filter(t, shoulder, step_times(t[0], t[-1], 0.2), 0.2)[1:-1], (2,))
+    assert got["torso_accel_sigma"] == pytest.approx(want.sigma, abs=1e-6)
+    assert (got["torso_step_corr"], got["torso_step_corr2"]) == pytest.approx((want.phi, want.phi2), abs=1e-6)
+    assert got["sigma_accel"] == 2.0 and "torso_prior_fit" not in got  # the variant's other knobs; a fixed prior
+    assert ar2_truth_knobs(knobs, SimpleNamespace(t=t), None) is None  # no shoulder track: skipped
+    with pytest.raises(ConfigError, match="oracle"):
+        run("mocap", "complementary", ["smoother_rot1_ar2truth_z"], tmp_path / "y.csv")
