@@ -200,6 +200,9 @@ _LATER_KNOBS_OFF = {"frame_rotation_passes": 0, "torso_step_corr2": 0.0, "torso_
                     "torso_prior_fit": "fixed"}
 """HmmKnobs added after stored cells existed, at the values that leave the model as it was: left
 out of ``knobs()`` there, so those cells' hashes stay valid."""
+_INERT_WITHOUT_TORSO_MODEL = ("torso_step_corr2", "torso_axes", "torso_prior_fit")
+"""Later knobs of the torso model that do nothing while torso_accel_sigma is 0: left out of
+``knobs()`` then too, so a grid that switches the model on and off reuses the off cells."""
 
 
 @dataclass(frozen=True)
@@ -316,11 +319,12 @@ class HmmKnobs(CloudKnobs):
 
     def knobs(self) -> dict:
         """Every knob, except those added later at their off values (frame_rotation_passes 0,
-        torso_step_corr2 0, torso_axes 'xyz', torso_prior_fit 'fixed'): the knob hash, and so
-        the stored cells, of the HMM estimators before those knobs existed."""
+        torso_step_corr2 0, torso_axes 'xyz', torso_prior_fit 'fixed') or, for the last three,
+        with the torso model off: the knob hash, and so the stored cells, of the HMM estimators
+        before those knobs existed."""
         d = super().knobs()
         for name, off in _LATER_KNOBS_OFF.items():
-            if d[name] == off:
+            if d[name] == off or (name in _INERT_WITHOUT_TORSO_MODEL and self.torso_accel_sigma == 0):
                 d.pop(name)
         return d
 

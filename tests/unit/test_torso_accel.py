@@ -384,8 +384,12 @@ def test_the_later_knobs_leave_the_knob_hash_at_their_off_values():
     later = ("frame_rotation_passes", "torso_step_corr2", "torso_axes", "torso_prior_fit")
     for cls in (Viterbi, Smoother):
         assert not set(later) & set(cls().knobs())
-        on = cls(torso_step_corr2=-0.2, torso_axes="z", torso_prior_fit="residual").knobs()
+        new = dict(torso_step_corr2=-0.2, torso_axes="z", torso_prior_fit="residual")
+        on = cls(torso_accel_sigma=1.0, **new).knobs()
         assert on["torso_step_corr2"] == -0.2 and on["torso_axes"] == "z" and on["torso_prior_fit"] == "residual"
+        # with the torso model off they do nothing, and the hash is the model-off one
+        assert cls(**new).knobs() == cls().knobs()
+        assert cls(frame_rotation_passes=1, **new).knobs() == cls(frame_rotation_passes=1).knobs()
 
 
 @pytest.mark.parametrize("cls_name", ["viterbi", "smoother"])
