@@ -184,8 +184,7 @@ class Smoother(HmmKnobs, OnlineEstimator):
                 s = torso_accel.highpass_torso(problem, prior)
                 problem = torso_accel.with_torso(problem, s)
                 fit = torso_accel.TorsoFit(s=s, problem=problem)
-            torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
-            torso_info.update(self.fitted_prior_info(fit))  # the prior this trace chose, if fitted
+            torso_info.update(self.torso_fit_info(fit))  # the rms, and the prior this trace chose if fitted
         state = _SmootherState(problem, obs, grid.points(trace.arm.upper_arm), lag, self.output,
                                self.project_to_sphere, trace.arm.upper_arm, self.posterior_support,
                                self.posterior_temperature, self.grid_spacing_cm / 100.0,

@@ -109,8 +109,7 @@ class Viterbi(HmmKnobs, Estimator):
                 problem = torso_accel.with_torso(problem, s)
                 decoded = run(problem)
                 fit = torso_accel.TorsoFit(s=s, problem=problem, decoded=decoded)
-            torso_info["torso_accel_rms"] = float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0
-            torso_info.update(self.fitted_prior_info(fit))  # the prior this trace chose, if fitted
+            torso_info.update(self.torso_fit_info(fit))  # the rms, and the prior this trace chose if fitted
         # empty_clouds: steps whose cloud was empty or unreachable from the previous one
         # (hmm_pipeline.unlink_inconsistent_clouds), decoded over the whole grid.
         info = {"decoder": self.decoder, "n_steps": problem.n_steps, "n_points": problem.n_points,

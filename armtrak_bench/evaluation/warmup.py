@@ -286,6 +286,12 @@ def _child_env() -> dict:
                 **{WARMUP_CHILD_ENV: "1"})
 
 
+def _tail(log_file) -> str:
+    """The last 2,000 characters of a child's output file (read from the start)."""
+    log_file.seek(0)
+    return log_file.read()[-2000:].strip()
+
+
 def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
     """Compile the cold kernel families of ``jobs`` side by side (module doc); return what was
     done: ``spawned`` children, per process the families (``groups``, this process's first),
@@ -348,13 +354,11 @@ def prewarm(jobs: Sequence[WarmupJob], processes: int | None = None) -> dict:
                     report["child_compilations"] += done["compilations"]
                     report["failed_jobs"] += done["failed_jobs"]
                     if done["failed_jobs"]:  # the child exited 0: its log is read only here
-                        err.seek(0)
                         log.warning("parallel warm-up: in the child for %s, %s raised; their cells "
                                     "compile them. Its last output:\n%s", report["groups"][i],
-                                    ", ".join(done["failed_jobs"]), err.read()[-2000:].strip())
+                                    ", ".join(done["failed_jobs"]), _tail(err))
                 else:
-                    err.seek(0)
-                    tail = err.read()[-2000:].strip()
+                    tail = _tail(err)
                     log.warning("parallel warm-up: the child for %s failed (exit %s); compiling "
                                 "them in this process. Its last output:\n%s", report["groups"][i],
                                 rc, tail)

@@ -51,9 +51,22 @@ def _where(obj) -> str:
     return f"estimator '{getattr(obj, 'name', type(obj).__name__)}'"
 
 
+def _is_number(value) -> bool:
+    """An int or float knob value (bools refused)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _choice(obj, knob: str, options) -> None:
+    """A string knob that must be one of ``options``."""
+    value = getattr(obj, knob)
+    if not isinstance(value, str) or value not in options:
+        raise ConfigError(_where(obj), knob, f"{value!r} is unknown",
+                          f"set estimator.{knob} to one of {', '.join(options)}")
+
+
 def _positive(obj, knob: str, lo: float | None = None, hi: float | None = None, zero_ok=False):
     value = getattr(obj, knob)
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    ok = _is_number(value) and np.isfinite(value)
     ok = ok and (value >= 0 if zero_ok else value > 0)
     ok = ok and (lo is None or value >= lo) and (hi is None or value <= hi)
     if not ok:
@@ -120,9 +133,7 @@ class CloudKnobs:
     def __post_init__(self):
         _positive(self, "grid_spacing_cm", 0.2, 30.0)
         _positive(self, "dt_s", 0.005, 5.0)
-        if self.cloud_method not in CLOUD_METHODS:
-            raise ConfigError(_where(self), "cloud_method", f"{self.cloud_method!r} is unknown",
-                              f"set estimator.cloud_method to one of {', '.join(CLOUD_METHODS)}")
+        _choice(self, "cloud_method", CLOUD_METHODS)
         _positive(self, "cloud_tolerance_deg", 0.0, 90.0, zero_ok=True)
         _positive(self, "cloud_softness_deg", 0.0, 60.0, zero_ok=True)
         _positive(self, "cloud_softness_cutoff", 0.5, 10.0)
@@ -266,13 +277,13 @@ class HmmKnobs(CloudKnobs):
         corr = self.torso_step_corr
         # an AR(2)'s phi may exceed 1 in size (a resonance); the stationarity check below then
         # bounds the pair
-        if not (isinstance(corr, (int, float)) and not isinstance(corr, bool)
+        if not (_is_number(corr)
                 and (-0.99 <= corr <= 0.99 or (self.torso_step_corr2 != 0 and -1.99 <= corr <= 1.99))):
             raise ConfigError(_where(self), "torso_step_corr", f"value {corr!r} is out of range",
                               "set estimator.torso_step_corr to a number in [-0.99, 0.99] "
                               "([-1.99, 1.99] with torso_step_corr2 != 0)")
         corr2 = self.torso_step_corr2
-        if not (isinstance(corr2, (int, float)) and not isinstance(corr2, bool) and -1.0 < corr2 < 1.0):
+        if not (_is_number(corr2) and -1.0 < corr2 < 1.0):
             raise ConfigError(_where(self), "torso_step_corr2", f"value {corr2!r} is out of range",
                               "set estimator.torso_step_corr2 to a number in (-1, 1) (0: the AR(1))")
         if not is_stationary(float(corr), float(corr2)):
@@ -280,16 +291,10 @@ class HmmKnobs(CloudKnobs):
                               f"torso_step_corr2={corr2!r} is not a stationary AR(2) (needs "
                               "phi + phi2 < 1 and phi2 - phi < 1)",
                               "lower estimator.torso_step_corr2 or move estimator.torso_step_corr towards 0")
-        if not isinstance(self.torso_axes, str) or self.torso_axes not in TORSO_AXES:
-            raise ConfigError(_where(self), "torso_axes", f"{self.torso_axes!r} is unknown",
-                              f"set estimator.torso_axes to one of {', '.join(TORSO_AXES)}")
-        if not isinstance(self.torso_prior_fit, str) or self.torso_prior_fit not in TORSO_PRIOR_FITS:
-            raise ConfigError(_where(self), "torso_prior_fit", f"{self.torso_prior_fit!r} is unknown",
-                              f"set estimator.torso_prior_fit to one of {', '.join(TORSO_PRIOR_FITS)}")
+        _choice(self, "torso_axes", TORSO_AXES)
+        _choice(self, "torso_prior_fit", TORSO_PRIOR_FITS)
         _integer(self, "torso_iterations", 0, 100)
-        if self.torso_mode not in TORSO_MODES:
-            raise ConfigError(_where(self), "torso_mode", f"{self.torso_mode!r} is unknown",
-                              f"set estimator.torso_mode to one of {', '.join(TORSO_MODES)}")
+        _choice(self, "torso_mode", TORSO_MODES)
         if self.torso_prior_fit == "residual" and self.torso_mode == "highpass":
             raise ConfigError(_where(self), "torso_prior_fit", "'residual' fits the prior to a first "
                               "pass's residual, and torso_mode=highpass makes no pass before the "
@@ -344,12 +349,13 @@ class HmmKnobs(CloudKnobs):
         axes = TORSO_AXES[self.torso_axes]
         return lambda residual: fit_torso_prior(residual, axes)
 
-    def fitted_prior_info(self, fit: TorsoFit) -> dict:
-        """The estimate's info entry ``torso_prior_fitted`` [sigma, phi, phi2] with
-        torso_prior_fit='residual' and a fit made; else nothing."""
-        if self.torso_prior_fit != "residual" or fit.prior is None:
-            return {}
-        return {"torso_prior_fitted": [fit.prior.sigma, fit.prior.phi, fit.prior.phi2]}
+    def torso_fit_info(self, fit: TorsoFit) -> dict:
+        """The estimate's info entries of a torso fit: ``torso_accel_rms`` (over all three axes),
+        and with torso_prior_fit='residual' and a fit made ``torso_prior_fitted`` [sigma, phi, phi2]."""
+        info = {"torso_accel_rms": float(np.sqrt(np.mean(fit.s**2))) if fit.s.size else 0.0}
+        if self.torso_prior_fit == "residual" and fit.prior is not None:
+            info["torso_prior_fitted"] = [fit.prior.sigma, fit.prior.phi, fit.prior.phi2]
+        return info
 
     def build_problem(self, trace: Trace, bytes_per_state: int = 8,
                       memory_need: Callable[[HmmProblem, int], int] | None = None,

@@ -129,10 +129,9 @@ def torso_log_prior(s_interior: np.ndarray, prior: TorsoPrior) -> float:
     s = np.asarray(s_interior, dtype=float)[:, list(prior.axes)]
     ab = precision_banded(s.shape[0], prior)
     qs = ab[2][:, None] * s
-    qs[:-1] += ab[1, 1:, None] * s[1:]
-    qs[1:] += ab[1, 1:, None] * s[:-1]
-    qs[:-2] += ab[0, 2:, None] * s[2:]
-    qs[2:] += ab[0, 2:, None] * s[:-2]
+    for d in (1, 2):  # the d-th super- and subdiagonal
+        qs[:-d] += ab[2 - d, d:, None] * s[d:]
+        qs[d:] += ab[2 - d, d:, None] * s[:-d]
     return float(-0.5 * np.sum(s * qs))
 
 
@@ -149,6 +148,10 @@ def solve_torso(residual: np.ndarray, sigma_accel: float, prior: TorsoPrior) -> 
     axes = list(prior.axes)
     out[:, axes] = solveh_banded(ab, r[:, axes] / sigma_accel**2)
     return out
+
+
+PriorFit = Callable[[np.ndarray], TorsoPrior | None]
+"""A prior fitted to the first pass's (n, 3) residual a_obs - D2 p (``fit_torso_prior`` with its axes)."""
 
 
 def fit_torso_prior(residual: np.ndarray, axes: tuple[int, ...]) -> TorsoPrior | None:
@@ -233,10 +236,6 @@ class TorsoFit:
     its start."""
 
 
-PriorFit = Callable[[np.ndarray], "TorsoPrior | None"]
-"""A prior fitted to the first pass's (n, 3) residual a_obs - D2 p (``fit_torso_prior`` with its axes)."""
-
-
 def alternate_viterbi(problem: HmmProblem, decode: Callable[[HmmProblem], Decoded],
                       prior: TorsoPrior, iterations: int, s0: np.ndarray | None = None,
                       fit_prior: PriorFit | None = None) -> TorsoFit:
@@ -308,8 +307,6 @@ def em_smoother(problem: HmmProblem, posterior_means: Callable[[HmmProblem], tup
     the prior, so the objective is that prior's); a fit that finds nothing, or none made
     (iterations 0), leaves s = 0 and returns ``prior`` None.
     """
-    if fit_prior is not None and iterations == 0:
-        return TorsoFit(s=np.zeros((problem.n_steps - 2, 3)), problem=problem)
     n = problem.n_steps - 2
     s = np.zeros((n, 3))
     current = problem
@@ -333,7 +330,9 @@ def em_smoother(problem: HmmProblem, posterior_means: Callable[[HmmProblem], tup
     if iterations:
         _, log_z = posterior_means(current)
         history.append(float(log_z) + torso_log_prior(s, prior))
-    return TorsoFit(s=s, problem=current, objective=tuple(history), iterations=done, prior=prior)
+    fitted = fit_prior is None or done > 0  # with iterations 0 no fit was made: no prior to report
+    return TorsoFit(s=s, problem=current, objective=tuple(history), iterations=done,
+                    prior=prior if fitted else None)
 
 
 def smoother_posterior_means(problem: HmmProblem) -> tuple[np.ndarray, float]:

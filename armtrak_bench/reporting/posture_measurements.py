@@ -217,18 +217,17 @@ def print_posture(m: dict[str, dict]) -> None:
           "between the model's forearm and the truth's, deg)")
 
 
-def held_out_rank_correlation(sim_store, real_store, performers=None) -> dict:
+def held_out_rank_correlation(sim_store, real_store) -> dict:
     """Spearman rho of the six real-suite estimators' median errors between sim_real (its pooled
     values, from ``sim_store``) and the mocap clips of the held-out performers only (pooled from
     per-clip quantiles, ``evaluation.tuning.pooled_quantiles``: the steps read back from each clip's
     21 stored levels; clips without finite quantiles are left out), per orientation and metric. Also
     the same rebuild over all clips against the stored exact value (its error, cm)."""
-    import json
+    from pathlib import Path
 
     from scipy.stats import spearmanr
 
-    from pathlib import Path
-
+    from armtrak_bench.evaluation.results import load_result, result_files
     from armtrak_bench.evaluation.tuning import pooled_quantiles
     from armtrak_bench.reporting.rank_correlation import error_table
 
@@ -236,8 +235,8 @@ def held_out_rank_correlation(sim_store, real_store, performers=None) -> dict:
         return float(pooled_quantiles(records, joint, [0.5])[0])
 
     wide, used = error_table([Path(sim_store), Path(real_store)])
-    fit = set(MOCAP_FIT_PERFORMERS if performers is None else performers)
-    files = {p.stem.split("__")[-1]: p for p in Path(real_store).rglob("*.json")}
+    fit = set(MOCAP_FIT_PERFORMERS)
+    files = {p.stem.split("__")[-1]: p for p in result_files(real_store)}
     docs = {}  # cell id -> its traces, read once for both joints and both metrics
     out = {}
     for orient in ("oracle", "complementary"):
@@ -246,7 +245,7 @@ def held_out_rank_correlation(sim_store, real_store, performers=None) -> dict:
             for _, row in used[(used["dataset"] == "mocap") & (used["orientation"] == orient)].iterrows():
                 cid = row["cell_id"]
                 if cid not in docs:
-                    docs[cid] = json.loads(files[cid].read_text())["traces"]
+                    docs[cid] = load_result(files[cid])["traces"]
                 traces = docs[cid]
                 held[row["estimator"]] = pooled_median([t for t in traces if t["user"] not in fit], joint)
                 approx_err.append(pooled_median(traces, joint) - wide.loc[("mocap", orient, metric), row["estimator"]])

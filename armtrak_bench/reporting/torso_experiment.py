@@ -70,7 +70,7 @@ def _variants() -> dict:
     for est, base in (("viterbi", {"torso_mode": "em"}), ("smoother", {}), ("smoother_tail", tail)):
         kind = est.split("_")[0]
         on = {**base, "frame_rotation_passes": 1, "torso_accel_sigma": 1.0, "torso_iterations": 8}
-        for axes in ("z", "xyz"):
+        for axes in ("z", "xyz") if est == "smoother" else ("z",):  # the runs of docs/torso_model.md
             v[f"{est}_rot1_ar2fit_{axes}"] = (kind, {**on, "torso_axes": axes, "torso_prior_fit": "residual"})
             v[f"{est}_rot1_ar2truth_{axes}"] = (kind, {**on, "torso_axes": axes})
     return v
@@ -88,7 +88,7 @@ TRUTH_VARIANTS = {f"{est}_{c}": c for est in ("viterbi", "smoother") for c in TR
 AR2_TRUTH_VARIANTS = {n for n in VARIANTS if "_ar2truth_" in n}
 """The AR(2) prior's sigma and coefficients fitted (``torso_accel.fit_torso_prior``) to the
 clip's TRUE shoulder acceleration at the HMM rate: mocap only, the best this prior family can do."""
-CORIOLIS_VARIANTS = {"viterbi_rot1_coriolis", "smoother_rot1_coriolis"}
+CORIOLIS_VARIANTS = {n for n in VARIANTS if n.endswith("_rot1_coriolis")}
 """One plug-in pass with all three frame terms of the first pass's wrist track (the knob's
 correction plus the Coriolis term): the evidence for leaving that term out."""
 
@@ -124,17 +124,23 @@ def truth_correction(kind: str, trace, view, shoulder) -> np.ndarray | None:
     return out
 
 
+def shoulder_at_steps(t: np.ndarray, shoulder: np.ndarray, dt: float) -> np.ndarray:
+    """(T - 2, 3) the shoulder acceleration sampled at ``t`` at the interior HMM steps,
+    triangular-filtered as eq. 13 filters the wrist's."""
+    from armtrak_bench.hmm.observation import step_times, triangular_filter
+
+    return triangular_filter(t, shoulder, step_times(t[0], t[-1], dt), dt)[1:-1]
+
+
 def ar2_truth_knobs(knobs: dict, view, shoulder) -> dict | None:
     """An ``AR2_TRUTH_VARIANTS`` run's knobs: its prior fitted to the TRUE shoulder acceleration
-    (triangular-filtered at the HMM steps, dt_s of the knobs or the class's 0.2 s, as eq. 13
-    filters the wrist's), or None without it."""
-    from armtrak_bench.hmm.observation import step_times, triangular_filter
+    at the HMM steps (``shoulder_at_steps``, dt_s of the knobs or the class's 0.2 s), or None
+    without it."""
     from armtrak_bench.hmm.pipeline import TORSO_AXES
 
     if shoulder is None:
         return None
-    dt = float(knobs.get("dt_s", 0.2))
-    s = triangular_filter(view.t, shoulder, step_times(view.t[0], view.t[-1], dt), dt)[1:-1]
+    s = shoulder_at_steps(view.t, shoulder, float(knobs.get("dt_s", 0.2)))
     fit = torso_accel.fit_torso_prior(s, TORSO_AXES[knobs["torso_axes"]])
     if fit is None:
         return None
@@ -293,12 +299,9 @@ def summarise(paths: list[Path], group: str = "all", users=None, variants=None) 
 def shoulder_stats(dt: float = 0.2) -> None:
     """Per mocap clip: the true shoulder acceleration in TCS at the HMM rate (triangular-filtered
     as eq. 13 filters the wrist's), its per-axis rms and lag-1 correlation between steps."""
-    from armtrak_bench.hmm.observation import step_times, triangular_filter
-
     table = []
     for trace, shoulder in load_mocap_with_shoulder():
-        t = trace.accel.t
-        s = triangular_filter(t, shoulder, step_times(t[0], t[-1], dt), dt)[1:-1]
+        s = shoulder_at_steps(trace.accel.t, shoulder, dt)
         moving = is_moving(trace.meta["shoulder_path_m"], trace.duration)
         rms = np.sqrt(np.mean(s**2, axis=0))
         r1 = np.array([np.corrcoef(s[:-1, i], s[1:, i])[0, 1] for i in range(3)])

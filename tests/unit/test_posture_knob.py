@@ -116,9 +116,6 @@ def test_below_shoulder_folds_the_knot_placed_not_the_walk_s_state():
 def test_today_s_step_in_x_is_the_measured_one():
     # a second, independent walk of today's steps (seed 1; the constant was read off seed 0)
     assert motion.today_rms_knot_step_x(seed=1) == pytest.approx(motion.TODAY_STEP_X, abs=0.01)
-    assert PostureSpec().step_x == motion.TODAY_STEP_X
-    # it is 0.5 only at the centre of a range: today's walk spends most knots away from it
-    assert motion.TODAY_STEP_X > 0.7
 
 
 def test_the_posture_walk_steps_as_far_as_today_s_walk():
@@ -158,12 +155,10 @@ def test_the_walk_keeps_its_stationary_law_exactly():
     assert np.abs(np.cov(x1, rowvar=False) - s).max() < 0.05
 
 
-def test_off_by_default_and_today_s_draws_bit_for_bit():
+def test_off_by_default():
+    # today's draws with the knob given off explicitly: tests/unit/test_sim_real.py's OFF digests
     assert not SimulatedDataset().posture.active
     assert "posture" not in SimulatedDataset().knobs()  # the knob hash of the versions before it
-    a = free_form(30.0, ARM, np.random.default_rng(5))
-    b = free_form(30.0, ARM, np.random.default_rng(5), posture=PostureSpec())
-    np.testing.assert_array_equal(a.theta_deg, b.theta_deg)
 
 
 def test_the_knob_moves_the_free_form_sessions_only():

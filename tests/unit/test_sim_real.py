@@ -22,6 +22,7 @@ from armtrak_bench.datasets.simulated import SimulatedDataset
 from armtrak_bench.errors import ConfigError
 from armtrak_bench.simulation.imu import ImuSpec, second_difference
 from armtrak_bench.datasets.skeleton import SkeletonTruthSpec, skeleton_truth
+from armtrak_bench.simulation.motion import PostureSpec
 from armtrak_bench.simulation.torso_motion import TorsoSpec, apply_torso, band_limited_noise, torso_track
 
 # sha256 (first 16 hex digits) of the streams and ground truth of three sim_quick traces, made by
@@ -53,7 +54,7 @@ def test_defaults_give_todays_traces_bit_for_bit(tid):
 
 
 OFF = {"torso": TorsoSpec(), "truth_skeleton": SkeletonTruthSpec(), "mounting_error_deg": 0.0,
-       "start_in_motion": False, "below_shoulder_free_form_steps": False}
+       "start_in_motion": False, "below_shoulder_free_form_steps": False, "posture": PostureSpec()}
 
 
 @pytest.mark.parametrize("knob", sorted(OFF))

@@ -58,10 +58,10 @@ def _no_prior_run(tmp_path, name: str):
     return plain, tuning.read_no_prior_run(folds_csv), overrides
 
 
-def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None, leaky=True):
+def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None, with_leaky=True):
     """The run without a prior (tables written), then the prior protocol on its folds table; with
     ``corrupt_user``, that user's elbow directions are turned by 70 degrees wherever a prior is
-    fitted on them. Each run has its own store (a cell's key does not hold the truth). ``leaky``
+    fitted on them. Each run has its own store (a cell's key does not hold the truth). ``with_leaky``
     False skips the leaky run (None in its place) for tests that do not read it."""
     real = _corrupt(monkeypatch, corrupt_user)
     plain, no_prior, overrides = _no_prior_run(tmp_path, name)
@@ -77,7 +77,7 @@ def _pipeline(tmp_path, name: str, monkeypatch, corrupt_user=None, leaky=True):
     with_prior = tuning_cli.tune_with_prior(no_prior, None, overrides, progress=False)
     # The leaky way: choosing on cells run with prior=leave_one_user_out.
     leaky = (tuning_cli.tune(GRIDS, [*overrides, "prior=leave_one_user_out"], progress=False)
-             if leaky else None)
+             if with_leaky else None)
     monkeypatch.setattr(runner, "run_trace", real_run_trace)
     monkeypatch.setattr(priors, "_elbow_directions", real)
     return plain, no_prior, with_prior, leaky, seen
@@ -137,7 +137,7 @@ def test_no_held_out_truth_enters_its_own_prior_or_the_choice_of_its_knobs(tmp_p
 
 
 def test_the_prior_table_and_its_summary(tmp_path, monkeypatch):
-    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "t", monkeypatch, leaky=False)
+    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "t", monkeypatch, with_leaky=False)
     written = tuning_cli.write_prior_outputs(clean, "python -m ... --prior-at X", tmp_path / "out", tmp_path / "conf")
     md, csv, folds_csv = written[:3]
     assert md.name.endswith("_prior.md") and "Nothing is chosen on a result with a prior" in md.read_text()
@@ -173,7 +173,7 @@ def test_the_writers_write_the_tables_builders_text_in_the_committed_layout(tmp_
     """Both writers (one shared table writer and config writer): each .md is its builder's text,
     and each csv has the columns, in the order, of the committed tables of its kind (so a new
     table reads as the committed ones do)."""
-    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "w", monkeypatch, leaky=False)
+    plain, no_prior, clean, _, _ = _pipeline(tmp_path, "w", monkeypatch, with_leaky=False)
     tables = tmp_path / "w" / "tables"
     first = plain.plans[0].cells[0]
     stem = f"tune_{first.dataset_name}_{first.orientation_name}"
